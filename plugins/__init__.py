@@ -1,0 +1,1 @@
+"""Built-in plugins. Each registers through the ``metrostand`` entry-point group, like a vendor package."""
