@@ -1,0 +1,59 @@
+"""The ``metrostand`` command line. Sub-commands come from core and from plugins (``metrostand_commands``).
+
+Heavy imports stay inside the commands, so ``metrostand --help`` answers fast.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import __version__
+
+
+def _plugins_configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--verbose", "-v", action="store_true", help="show the traceback of plugins that failed to load")
+
+
+def _plugins_run(args: argparse.Namespace) -> int:
+    from .registry import default_registry
+
+    reg = default_registry()
+    for info in reg.plugins:
+        print(f"{info.name}  ({info.distribution} {info.version}, {info.module})")
+        for category, keys in sorted(info.provides.items()):
+            print(f"    {category.replace('_', ' ')}: {', '.join(keys)}")
+    for fail in reg.failures:
+        print(f"BROKEN PLUGIN {fail.name}  ({fail.distribution}, {fail.module}): {fail.error}", file=sys.stderr)
+        if args.verbose:
+            print(fail.traceback, file=sys.stderr)
+    return 1 if reg.failures else 0
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict]:
+    from .hooks import Command
+    from .registry import default_registry
+
+    parser = argparse.ArgumentParser(prog="metrostand", description="Metrology test-stand framework.")
+    parser.add_argument("--version", action="version", version=f"metrostand {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    commands: dict[str, Command] = {"plugins": Command("plugins", "list installed plugins and what they provide", _plugins_configure, _plugins_run)}
+    for name, cmd in default_registry().all("commands").items():
+        commands[name] = cmd
+    for name in sorted(commands):
+        cmd = commands[name]
+        p = sub.add_parser(name, help=cmd.help, description=cmd.help)
+        cmd.configure(p)
+    return parser, commands
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser, commands = build_parser()
+    args = parser.parse_args(argv)
+    if not args.command:
+        parser.print_help()
+        return 0
+    return int(commands[args.command].run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,124 @@
+"""Device interfaces of a test stand, as small ``typing.Protocol``s.
+
+Every implementation (simulated, emulated, real hardware, replay) satisfies one of these; the engine
+knows nothing else about a device. Units: stage angles in degrees (the stand and procedure files use
+degrees), rates in deg/s, times in seconds of the device's clock, centroids in pixels.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+from .status import Status
+
+
+@dataclass(frozen=True)
+class Identity:
+    """What a device says about itself (``*IDN?`` and its kin)."""
+
+    vendor: str
+    model: str
+    serial: str = ""
+    firmware: str = ""
+
+    def as_dict(self) -> dict[str, str]:
+        return {"vendor": self.vendor, "model": self.model, "serial": self.serial, "firmware": self.firmware}
+
+
+@dataclass(frozen=True)
+class AxisLimits:
+    """Soft limits of one stage axis: position range (deg), rate and acceleration limits."""
+
+    min_deg: float = -360.0
+    max_deg: float = 360.0
+    max_rate_deg_s: float = 20.0
+    max_accel_deg_s2: float = 50.0
+
+    def contains(self, angle_deg: float) -> bool:
+        return self.min_deg <= angle_deg <= self.max_deg
+
+
+@runtime_checkable
+class Device(Protocol):
+    name: str
+
+    def identify(self) -> Identity: ...
+
+    def close(self) -> None: ...
+
+
+@runtime_checkable
+class RotaryStage(Device, Protocol):
+    """A stage with named rotary axes (``outer``, ``middle``, ``inner`` for a three-axis table)."""
+
+    axes: tuple[str, ...]
+    limits: Mapping[str, AxisLimits]
+
+    def move_to(self, targets: Mapping[str, float]) -> Status:
+        """Start moving the named axes to ``targets`` (deg); the status finishes once on target."""
+
+    def position(self) -> dict[str, float]:
+        """Reported angle of every axis (deg)."""
+
+    def stop(self) -> None:
+        """Stop all axes now (also used by the teardown: must not raise for a stage already at rest)."""
+
+    def on_target(self) -> bool:
+        """True when every axis is at its last commanded target and at rest."""
+
+
+@dataclass(frozen=True)
+class LightState:
+    on: bool
+    level: float  # 0..1
+
+
+@runtime_checkable
+class LightSource(Device, Protocol):
+    """A light source such as a single-star simulator."""
+
+    def set_on(self, on: bool) -> None: ...
+
+    def set_level(self, level: float) -> None:
+        """Relative output 0..1."""
+
+    def state(self) -> LightState: ...
+
+
+@dataclass
+class Spot:
+    """One star centroid in one FOV's image (pixels); ``sigma_px`` when the sensor knows it."""
+
+    fov: int
+    u_px: float
+    v_px: float
+    sigma_px: float | None = None
+    flux: float | None = None
+
+
+@dataclass
+class Frame:
+    """One exposure of a sensor: its time (s, device clock), frame counter, centroids, optional image."""
+
+    t_s: float
+    counter: int
+    spots: list[Spot] = field(default_factory=list)
+    image: np.ndarray | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Sensor(Device, Protocol):
+    def capture(self, n_frames: int) -> list[Frame]:
+        """Take ``n_frames`` consecutive frames and return them with their timestamps."""
+
+
+@runtime_checkable
+class StarSensor(Sensor, Protocol):
+    """A (multi-FOV) star sensor: frames carry star centroids tagged with their FOV id."""
+
+    fov_ids: Sequence[int]
+    image_size_px: tuple[int, int]
+    pixel_pitch_mm: float

@@ -1,0 +1,131 @@
+"""Hook specifications of metrostand plugins (pluggy, project name ``metrostand``).
+
+A plugin is a module named by an entry point of the group ``metrostand``; it implements any of the
+hooks below with ``@hookimpl``. Built-in plugins register through the same entry points as a
+vendor's package. Each hook returns a list of descriptors; the registry (``metrostand.registry``)
+collects them and reports clashes and import failures by entry-point name.
+
+Plugin modules must import quickly: keep scipy, cv2, rerun and matplotlib imports inside functions.
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import pluggy
+
+from .clock import Clock
+
+PROJECT = "metrostand"
+hookspec = pluggy.HookspecMarker(PROJECT)
+hookimpl = pluggy.HookimplMarker(PROJECT)
+
+
+@dataclass
+class DeviceContext:
+    """What a device factory gets besides its own settings.
+
+    ``record_bytes(direction, data)`` stores raw transport bytes in the run log (direction ``"tx"``
+    or ``"rx"``); ``record_event(kind, fields)`` stores driver events (retries, reconnects, faults);
+    ``peer(name)`` returns another device of the same stand (a simulated sensor looks at the
+    simulated stage it is mounted on); ``base_dir`` is the stand file's folder.
+    """
+
+    name: str
+    clock: Clock
+    stand: dict[str, Any]
+    base_dir: Path
+    record_bytes: Callable[[str, bytes], None] = lambda direction, data: None
+    record_event: Callable[[str, dict[str, Any]], None] = lambda kind, fields: None
+    peer: Callable[[str], Any] = lambda name: None
+    seed: int | None = None
+    on_close: list[Callable[[], None]] = field(default_factory=list)
+
+
+@dataclass
+class DeviceKind:
+    """A device type a stand file can name: ``{kind: turntable, plugin: <name>, ...settings}``."""
+
+    kind: str  # "turntable" | "light_source" | "star_sensor" (| any other device class)
+    name: str
+    factory: Callable[[dict[str, Any], DeviceContext], Any]
+    settings_schema: dict[str, Any] = field(default_factory=lambda: {"type": "object"})
+    description: str = ""
+    simulated: bool = False  # True: runs on the simulated clock
+
+
+@dataclass
+class StepType:
+    """A procedure step type: ``compile(step, ctx)`` yields plain engine messages."""
+
+    name: str
+    schema: dict[str, Any]
+    compile: Callable[[dict[str, Any], Any], Iterator[Any]]
+    description: str = ""
+
+
+@dataclass
+class Analysis:
+    """An analysis a procedure or the CLI can run on a data set (calibrator, diagnoser, ...)."""
+
+    name: str
+    kind: str  # "calibrator" | "diagnoser" | ...
+    run: Callable[..., dict[str, Any]]
+    description: str = ""
+
+
+@dataclass
+class ModelExtension:
+    """An effect of the multi-FOV model's catalogue (conventions.md section 8), by id."""
+
+    id: str
+    factory: Callable[..., Any]
+    description: str = ""
+
+
+@dataclass
+class Command:
+    """A ``metrostand`` sub-command: ``configure(parser)`` adds its arguments, ``run(args)`` returns the exit code."""
+
+    name: str
+    help: str
+    configure: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+
+
+@dataclass
+class Emulator:
+    """A device emulator ``metrostand emulate NAME [--listen ADDR]`` can run in the foreground."""
+
+    name: str
+    help: str
+    serve: Callable[[str | None, dict[str, Any]], None]
+    default_listen: str | None = None
+
+
+class Specs:
+    @hookspec
+    def metrostand_device_kinds(self) -> list[DeviceKind]:
+        """Device types this plugin can build."""
+
+    @hookspec
+    def metrostand_step_types(self) -> list[StepType]:
+        """Procedure step types."""
+
+    @hookspec
+    def metrostand_analyses(self) -> list[Analysis]:
+        """Analyses (calibrators, diagnosers)."""
+
+    @hookspec
+    def metrostand_model_extensions(self) -> list[ModelExtension]:
+        """Effects the multi-FOV model can simulate and fit."""
+
+    @hookspec
+    def metrostand_commands(self) -> list[Command]:
+        """Command-line sub-commands."""
+
+    @hookspec
+    def metrostand_emulators(self) -> list[Emulator]:
+        """Device emulators."""
