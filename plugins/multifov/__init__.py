@@ -1,0 +1,1 @@
+"""The multi-FOV star sensor plugin: model, data sets, calibration (conventions.md)."""

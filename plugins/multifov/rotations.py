@@ -1,0 +1,130 @@
+"""Rotation helpers of conventions.md section 1–4, with analytic derivatives.
+
+``Rot(a, θ)`` is the active right-handed rotation about unit vector ``a``; ``A_k(θ) = Rot(e_k, θ)^T`` the
+passive (frame) rotation about axis k. All angles in radians.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+_EYE = np.eye(3)
+
+
+def skew(a: np.ndarray) -> np.ndarray:
+    """[a]× for a (..., 3) array: (..., 3, 3), so that skew(a) @ x = a × x."""
+    a = np.asarray(a, float)
+    z = np.zeros(a.shape[:-1])
+    return np.stack([
+        np.stack([z, -a[..., 2], a[..., 1]], -1),
+        np.stack([a[..., 2], z, -a[..., 0]], -1),
+        np.stack([-a[..., 1], a[..., 0], z], -1),
+    ], -2)
+
+
+def rot(a: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Rot(a, θ) by Rodrigues' formula; a (3,) or (n, 3) unit vectors, θ scalar or (n,): (..., 3, 3)."""
+    a = np.asarray(a, float)
+    theta = np.asarray(theta, float)
+    c, s = np.cos(theta)[..., None, None], np.sin(theta)[..., None, None]
+    return c * _EYE + s * skew(a) + (1.0 - c) * (a[..., :, None] * a[..., None, :])
+
+
+def rot_dtheta(a: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """∂Rot(a, θ)/∂θ."""
+    a = np.asarray(a, float)
+    theta = np.asarray(theta, float)
+    c, s = np.cos(theta)[..., None, None], np.sin(theta)[..., None, None]
+    return -s * _EYE + c * skew(a) + s * (a[..., :, None] * a[..., None, :])
+
+
+def rot_daxis_apply(a: np.ndarray, theta: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """∂(Rot(a, θ) x)/∂a as (..., 3, 3) (rows: output component, columns: component of a).
+
+    Rot(a,θ)x = x cosθ + sinθ (a × x) + (1 − cosθ) a (a·x), so the derivative is
+    −sinθ [x]× + (1 − cosθ)(a xᵀ + (a·x) I).
+    """
+    a = np.asarray(a, float)
+    x = np.asarray(x, float)
+    c, s = np.cos(theta)[..., None, None], np.sin(theta)[..., None, None]
+    ax = np.sum(a * x, -1)[..., None, None]
+    return -s * skew(x) + (1.0 - c) * (a[..., :, None] * x[..., None, :] + ax * _EYE)
+
+
+def A_x(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]])
+
+
+def A_y(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+
+
+def A_z(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def dA_x(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[0.0, 0.0, 0.0], [0.0, -s, c], [0.0, -c, -s]])
+
+
+def dA_z(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[-s, c, 0.0], [-c, -s, 0.0], [0.0, 0.0, 0.0]])
+
+
+def fov_rotation(yaw: float, pitch: float, roll: float) -> tuple[np.ndarray, np.ndarray]:
+    """M_P^{S_i} = A_z(roll) A_x(pitch) A_z(yaw) and its derivatives (3, 3, 3): d/d(yaw, pitch, roll)."""
+    az_r, ax_p, az_y = A_z(roll), A_x(pitch), A_z(yaw)
+    m = az_r @ ax_p @ az_y
+    d = np.stack([az_r @ ax_p @ dA_z(yaw), az_r @ dA_x(pitch) @ az_y, dA_z(roll) @ ax_p @ az_y])
+    return m, d
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def zxz_angles(m: np.ndarray, nominal: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[float, float, float]:
+    """(yaw, pitch, roll) with m = A_z(roll) A_x(pitch) A_z(yaw), the solution closest to ``nominal``.
+
+    Angles are unwrapped onto the branch nearest the nominal ones (so 240° stays 240°, not −120°).
+    """
+    m = np.asarray(m, float)
+    p = float(np.arccos(np.clip(m[2, 2], -1.0, 1.0)))
+    best = None
+    for pitch in (p, -p):
+        sp = np.sin(pitch)
+        if abs(sp) < 1e-12:
+            raise ValueError("z-x-z angles are singular at pitch 0 or 180 degrees")
+        yaw = float(np.arctan2(m[2, 0] / sp, -m[2, 1] / sp))
+        roll = float(np.arctan2(m[0, 2] / sp, m[1, 2] / sp))
+        cand = np.array([yaw, pitch, roll])
+        cand = nominal + _wrap(cand - np.asarray(nominal))
+        dist = float(np.sum(_wrap(cand - np.asarray(nominal)) ** 2))
+        if best is None or dist < best[0]:
+            best = (dist, cand)
+    yaw, pitch, roll = best[1]
+    return float(yaw), float(pitch), float(roll)
+
+
+def star_vector(alpha: float, beta: float) -> np.ndarray:
+    """v = [cos α cos β, sin α cos β, sin β] (conventions.md eq. 5)."""
+    return np.array([np.cos(alpha) * np.cos(beta), np.sin(alpha) * np.cos(beta), np.sin(beta)])
+
+
+def star_angles(v: np.ndarray) -> tuple[float, float]:
+    """(α, β) of a direction; α is undefined (returned as 0) exactly at the zenith."""
+    v = np.asarray(v, float) / np.linalg.norm(v)
+    return float(np.arctan2(v[1], v[0])), float(np.arcsin(np.clip(v[2], -1.0, 1.0)))
+
+
+def tangent_basis(v_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors e1, e2 completing v_ref to a right-handed orthonormal frame (e1, e2, v_ref)."""
+    v_ref = np.asarray(v_ref, float) / np.linalg.norm(v_ref)
+    helper = _EYE[int(np.argmin(np.abs(v_ref)))]
+    e1 = np.cross(helper, v_ref)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(v_ref, e1)
