@@ -1,0 +1,205 @@
+"""Emulator-side pieces shared by every device emulator: a scaled wall clock, an emulated multi-axis
+table built on :class:`~metrostand.kinematics.AxisKinematics`, and the fault plan.
+
+Fault kinds (the same names in every emulator, the conformance kit and the stand files):
+
+- ``no_reply``        the next request(s) get no answer
+- ``delayed_reply``   the answer comes ``delay_s`` late
+- ``corrupt``         the answer is garbled (bad CRC, garbled line, bad SDO frame)
+- ``protocol_error``  the device refuses (SCPI error status, Modbus exception, SDO abort or EMCY)
+- ``drop_connection`` the connection is closed (CANopen: the drive resets its communication)
+- ``stuck_axis``      an axis holds its angle and ignores motion (``axis``: its name, default the first)
+- ``interlock``       the safety interlock opens: every axis stops, moves are refused until cleared
+
+A fault is armed ``on command`` (:meth:`FaultPlan.inject`) or ``by schedule`` (``after`` requests,
+from the emulator's settings); ``count`` is how many requests it hits (``None``: until cleared).
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Mapping
+
+from ..devices import AxisLimits
+from ..kinematics import AxisKinematics
+
+FAULT_KINDS = ("no_reply", "delayed_reply", "corrupt", "protocol_error", "drop_connection", "stuck_axis", "interlock")
+REQUEST_FAULTS = frozenset(FAULT_KINDS[:5])  # act on one request's answer
+STATE_FAULTS = frozenset(FAULT_KINDS[5:])  # change the emulated device's state
+
+
+class ScaledClock:
+    """Wall time run ``speed`` times faster (an emulated stand's hours pass in minutes)."""
+
+    def __init__(self, speed: float = 1.0) -> None:
+        self.speed = float(speed)
+        self._t0 = time.monotonic()
+
+    def now(self) -> float:
+        return (time.monotonic() - self._t0) * self.speed
+
+    def sleep(self, seconds: float) -> None:
+        if seconds > 0:
+            time.sleep(seconds / self.speed)
+
+
+@dataclass
+class Fault:
+    kind: str
+    count: int | None = 1
+    after: int = 0
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+class FaultPlan:
+    """Faults armed in an emulator; thread safe. ``on_state(fault, active)`` applies state faults."""
+
+    def __init__(self, schedule: Iterable[Mapping[str, Any]] = (), on_state: Callable[[Fault, bool], None] | None = None):
+        self._lock = threading.Lock()
+        self._armed: list[Fault] = []
+        self.on_state = on_state
+        self.log: list[tuple[str, dict[str, Any]]] = []  # (kind, params) of every fault that fired
+        for item in schedule:
+            item = dict(item)
+            self.inject(item.pop("kind"), item.pop("count", 1), item.pop("after", 0), **item)
+
+    def inject(self, kind: str, count: int | None = 1, after: int = 0, **params: Any) -> None:
+        """Arm a fault: it hits ``count`` requests (``None``: all until cleared) after ``after`` requests."""
+        if kind not in FAULT_KINDS:
+            raise ValueError(f"unknown fault kind {kind!r} (known: {', '.join(FAULT_KINDS)})")
+        fault = Fault(kind, count, int(after), params)
+        if kind in STATE_FAULTS and fault.after == 0:
+            self._fire_state(fault)
+            return
+        with self._lock:
+            self._armed.append(fault)
+
+    def clear(self, kind: str | None = None) -> None:
+        """Disarm faults (all, or of one kind) and undo state faults."""
+        with self._lock:
+            self._armed = [f for f in self._armed if kind is not None and f.kind != kind]
+        if self.on_state is not None:
+            for k in STATE_FAULTS if kind is None else {kind} & STATE_FAULTS:
+                self.on_state(Fault(k), False)
+
+    def take(self) -> list[Fault]:
+        """Called once per request: the request faults that hit it (state faults due now are applied)."""
+        hits: list[Fault] = []
+        due_state: list[Fault] = []
+        with self._lock:
+            keep: list[Fault] = []
+            for f in self._armed:
+                if f.after > 0:
+                    f.after -= 1
+                    keep.append(f)
+                    continue
+                if f.kind in STATE_FAULTS:
+                    due_state.append(f)
+                    continue
+                if not any(h.kind == f.kind for h in hits):
+                    hits.append(f)
+                    if f.count is not None:
+                        f.count -= 1
+                if f.count is None or f.count > 0:
+                    keep.append(f)
+            self._armed = keep
+            self.log.extend((f.kind, dict(f.params)) for f in hits)
+        for f in due_state:
+            self._fire_state(f)
+        return hits
+
+    def _fire_state(self, fault: Fault) -> None:
+        with self._lock:
+            self.log.append((fault.kind, dict(fault.params)))
+        if self.on_state is None:
+            raise ValueError(f"this emulator cannot apply {fault.kind!r}")
+        self.on_state(fault, True)
+
+
+class EmulatedTable:
+    """The mechanics behind an emulated turntable: named axes on AxisKinematics, limits, interlock.
+
+    Angles in degrees, times in seconds of ``clock`` (a :class:`ScaledClock` by default). Thread safe.
+    """
+
+    def __init__(self, axes: Iterable[str] = ("outer", "middle", "inner"), *, speed: float = 1.0,
+                 limits: Mapping[str, AxisLimits] | None = None, settle_s: float = 0.2,
+                 encoder_resolution_deg: float = 1e-5, schedule: Iterable[Mapping[str, Any]] = ()):
+        self.clock = ScaledClock(speed)
+        self.names = tuple(axes)
+        self.limits = {a: (limits or {}).get(a, AxisLimits()) for a in self.names}
+        self.axes = {a: AxisKinematics(self.limits[a].max_rate_deg_s, self.limits[a].max_accel_deg_s2, settle_s,
+                                       encoder_resolution_deg) for a in self.names}
+        self.interlock_closed = True
+        self.stuck: set[str] = set()
+        self.lock = threading.RLock()
+        self.faults = FaultPlan(schedule, on_state=self._on_state)
+
+    def now(self) -> float:
+        return self.clock.now()
+
+    def _on_state(self, fault: Fault, active: bool) -> None:
+        with self.lock:
+            now = self.now()
+            if fault.kind == "interlock":
+                self.interlock_closed = not active
+                if active:
+                    for ax in self.axes.values():
+                        ax.stop(now)
+            elif fault.kind == "stuck_axis":
+                names = [fault.params.get("axis", self.names[0])] if active else list(self.stuck)
+                for name in names:
+                    self.axes[name].set_stuck(active, now)
+                    (self.stuck.add if active else self.stuck.discard)(name)
+
+    def move(self, axis: str, target_deg: float) -> str | None:
+        """Start a move; returns why it is refused (interlock open, outside limits) or ``None``."""
+        with self.lock:
+            if not self.interlock_closed:
+                return "interlock open"
+            if not self.limits[axis].contains(target_deg):
+                return f"target {target_deg} outside [{self.limits[axis].min_deg}, {self.limits[axis].max_deg}]"
+            self.axes[axis].command(target_deg, self.now())
+            return None
+
+    def stop(self, axis: str) -> None:
+        with self.lock:
+            self.axes[axis].stop(self.now())
+
+    def position(self, axis: str) -> float:
+        with self.lock:
+            return self.axes[axis].reported_position(self.now())
+
+    def true_angles(self) -> dict[str, float]:
+        """True angle of every axis now (deg): what an emulated sensor on the table sees."""
+        with self.lock:
+            now = self.now()
+            return {a: k.true_position(now) for a, k in self.axes.items()}
+
+    def status(self, axis: str) -> tuple[bool, bool]:
+        """(moving, at rest) of one axis."""
+        with self.lock:
+            now = self.now()
+            k = self.axes[axis]
+            return k.moving(now), k.at_rest(now)
+
+    def in_position(self, axis: str, tolerance_deg: float) -> bool:
+        with self.lock:
+            return self.axes[axis].on_target(self.now(), tolerance_deg)
+
+
+def start_requested_emulator(settings: Mapping[str, Any], ctx: Any, start: Callable[[dict[str, Any]], tuple[Any, dict[str, Any]]]) -> tuple[dict[str, Any], Any]:
+    """Honour a device's ``emulator:`` setting: start the emulator in-process, stop it with the device.
+
+    ``start(emulator_settings)`` returns (emulator, connection settings to use); the result is the
+    device's settings with those merged in (and ``emulator`` removed), plus the emulator (or ``None``).
+    """
+    settings = dict(settings)
+    emu_settings = settings.pop("emulator", None)
+    if emu_settings is None:
+        return settings, None
+    emulator, connection = start(dict(emu_settings))
+    ctx.on_close.append(emulator.stop)
+    ctx.record_event("emulator", {"device": ctx.name, **{k: str(v) for k, v in connection.items()}})
+    return {**settings, **connection}, emulator

@@ -1,0 +1,173 @@
+"""Line-protocol emulator server over TCP (``socket://`` for the driver) or a pty, with request faults.
+
+The protocol logic is one callable ``handle(line, protocol_error) -> reply or None`` (no ``eol``);
+this module applies the transport faults of :mod:`~metrostand.transport.emulation`: no reply,
+delayed reply (``delay_s``), garbled line, dropped connection (TCP only; over a pty it is a no-op,
+a pty cannot be re-opened under the same name), and passes ``protocol_error`` on to ``handle``.
+"""
+from __future__ import annotations
+
+import os
+import select
+import socket
+import threading
+import time
+import tty
+from typing import Callable
+
+from .emulation import FaultPlan
+
+Handler = Callable[[str, bool], "str | None"]
+
+
+def garble(data: bytes) -> bytes:
+    """A reply mangled on the line: bytes swapped for noise, the line end kept."""
+    body = data.rstrip(b"\r\n")
+    return bytes(b ^ 0x5A for b in body[: max(1, len(body) // 2)]) + b"#?" + data[len(body):]
+
+
+def parse_listen(listen: str | None, default_port: int = 0) -> tuple[str, int]:
+    """``host:port`` / ``:port`` / ``port`` / ``None`` -> (host, port); host defaults to 127.0.0.1."""
+    if not listen:
+        return "127.0.0.1", default_port
+    host, _, port = listen.rpartition(":")
+    return host or "127.0.0.1", int(port)
+
+
+class LineServer:
+    """Serves ``handle`` to one client at a time; :meth:`start_tcp` or :meth:`start_pty`, then :meth:`stop`."""
+
+    def __init__(self, handle: Handler, faults: FaultPlan, eol: bytes = b"\n", name: str = "emulator"):
+        self.handle = handle
+        self.faults = faults
+        self.eol = eol
+        self.name = name
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._listener: socket.socket | None = None
+        self._conns: list[socket.socket] = []
+        self._fds: list[int] = []
+        self.address = ""
+
+    # -- starting and stopping -------------------------------------------------------------------
+    def start_tcp(self, listen: str | None = None) -> str:
+        """Listen on ``host:port`` (port 0: any free one); returns the driver's ``socket://`` URL."""
+        host, port = parse_listen(listen)
+        srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        srv.bind((host, port))
+        srv.listen(4)
+        srv.settimeout(0.1)
+        self._listener = srv
+        self.address = f"socket://{host}:{srv.getsockname()[1]}"
+        self._spawn(self._accept_loop)
+        return self.address
+
+    def start_pty(self) -> str:
+        """Open a pty pair; returns the slave's path (a serial port the driver opens)."""
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        self._fds += [master, slave]
+        self.address = os.ttyname(slave)
+        self._spawn(self._pty_loop, master)
+        return self.address
+
+    def stop(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=2)
+        if self._listener is not None:
+            self._listener.close()
+        for c in self._conns:
+            c.close()
+        for fd in self._fds:
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def serve_forever(self) -> None:
+        """Block until interrupted (``metrostand emulate``)."""
+        try:
+            while not self._stop.wait(0.5):
+                pass
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.stop()
+
+    def _spawn(self, target: Callable, *args) -> None:
+        t = threading.Thread(target=target, args=args, name=f"{self.name}-{target.__name__}", daemon=True)
+        self._threads.append(t)
+        t.start()
+
+    # -- serving ---------------------------------------------------------------------------------
+    def _accept_loop(self) -> None:
+        assert self._listener is not None
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._listener.accept()
+            except (socket.timeout, OSError):
+                continue
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._conns.append(conn)
+            self._spawn(self._conn_loop, conn)
+
+    def _conn_loop(self, conn: socket.socket) -> None:
+        conn.settimeout(0.1)
+        buf = b""
+        try:
+            while not self._stop.is_set():
+                try:
+                    data = conn.recv(4096)
+                except socket.timeout:
+                    continue
+                if not data:
+                    return
+                buf += data
+                while self.eol in buf:
+                    line, buf = buf.split(self.eol, 1)
+                    if not self._answer(line, conn.sendall):
+                        conn.shutdown(socket.SHUT_RDWR)
+                        return
+        except OSError:
+            return
+        finally:
+            conn.close()
+            if conn in self._conns:
+                self._conns.remove(conn)
+
+    def _pty_loop(self, master: int) -> None:
+        buf = b""
+
+        def send(data: bytes) -> None:
+            os.write(master, data)
+
+        while not self._stop.is_set():
+            r, _, _ = select.select([master], [], [], 0.1)
+            if not r:
+                continue
+            try:
+                data = os.read(master, 4096)
+            except OSError:
+                return
+            buf += data
+            while self.eol in buf:
+                line, buf = buf.split(self.eol, 1)
+                self._answer(line, send)
+
+    def _answer(self, raw: bytes, send: Callable[[bytes], None]) -> bool:
+        """Answer one line; False when the connection is to be dropped."""
+        kinds = {f.kind: f for f in self.faults.take()}
+        if "drop_connection" in kinds:
+            return False
+        reply = self.handle(raw.decode("ascii", "replace").strip(), "protocol_error" in kinds)
+        if reply is None or "no_reply" in kinds:
+            return True
+        data = reply.encode("ascii") + self.eol
+        if "corrupt" in kinds:
+            data = garble(data)
+        if "delayed_reply" in kinds:
+            time.sleep(float(kinds["delayed_reply"].params.get("delay_s", 0.5)))
+        send(data)
+        return True

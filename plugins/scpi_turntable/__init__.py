@@ -1,0 +1,50 @@
+"""SCPI-style serial three-axis turntable (ACUTROL command style) and its emulator."""
+from __future__ import annotations
+
+from typing import Any
+
+from metrostand.hooks import DeviceContext, DeviceKind, Emulator, hookimpl
+from metrostand.transport.stage import stage_settings_schema
+
+SCHEMA = stage_settings_schema({
+    "url": {"type": "string", "description": "serial port, pty path or pyserial URL such as socket://host:port"},
+    "baudrate": {"type": "integer", "minimum": 300},
+    "axes": {"type": "object", "description": "controller axis number of each stage axis",
+             "additionalProperties": False,
+             "properties": {a: {"type": "integer", "minimum": 1, "maximum": 3} for a in ("outer", "middle", "inner")}},
+}, [])
+SCHEMA["anyOf"] = [{"required": ["url"]}, {"required": ["emulator"]}]
+
+
+def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
+    from metrostand.transport.emulation import start_requested_emulator
+
+    from .driver import ScpiTurntable
+    from .emulator import ScpiTurntableEmulator
+
+    def start(emu: dict[str, Any]):
+        e = ScpiTurntableEmulator({"limits": settings.get("limits", {}), **emu})
+        return e, {"url": e.start(emu.get("listen"))}
+
+    settings, emulator = start_requested_emulator(settings, ctx, start)
+    stage = ScpiTurntable(settings, ctx)
+    stage.emulator = emulator
+    return stage
+
+
+def _serve(listen: str | None, settings: dict[str, Any]) -> None:
+    from .emulator import serve
+
+    serve(listen, settings)
+
+
+@hookimpl
+def metrostand_device_kinds() -> list[DeviceKind]:
+    return [DeviceKind("turntable", "scpi", make_turntable, SCHEMA,
+                       "three-axis turntable controller speaking SCPI (ACUTROL style) over serial, pty or socket://")]
+
+
+@hookimpl
+def metrostand_emulators() -> list[Emulator]:
+    return [Emulator("scpi_turntable", "SCPI three-axis turntable controller over TCP (or --listen pty)", _serve,
+                     default_listen="127.0.0.1:5025")]
