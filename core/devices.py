@@ -122,3 +122,17 @@ class StarSensor(Sensor, Protocol):
     fov_ids: Sequence[int]
     image_size_px: tuple[int, int]
     pixel_pitch_mm: float
+
+
+@runtime_checkable
+class Checkpointable(Protocol):
+    """Optional for any device: its state at a point boundary, so a resumed run continues bit-identically.
+
+    ``snapshot()`` returns JSON-serialisable state (a simulated sensor's frame counter, a simulated
+    stage's axis angles); ``restore(state)`` puts the device back into it. The runner stores the
+    snapshots with every completed point and restores them on ``--resume``.
+    """
+
+    def snapshot(self) -> dict[str, Any]: ...
+
+    def restore(self, state: dict[str, Any]) -> None: ...

@@ -30,7 +30,8 @@ class DeviceContext:
     ``record_bytes(direction, data)`` stores raw transport bytes in the run log (direction ``"tx"``
     or ``"rx"``); ``record_event(kind, fields)`` stores driver events (retries, reconnects, faults);
     ``peer(name)`` returns another device of the same stand (a simulated sensor looks at the
-    simulated stage it is mounted on); ``base_dir`` is the stand file's folder.
+    simulated stage it is mounted on); ``base_dir`` is the stand file's folder; ``connection`` the
+    device's ``connection:`` block of the stand file (transport settings of hardware drivers).
     """
 
     name: str
@@ -41,6 +42,7 @@ class DeviceContext:
     record_event: Callable[[str, dict[str, Any]], None] = lambda kind, fields: None
     peer: Callable[[str], Any] = lambda name: None
     seed: int | None = None
+    connection: dict[str, Any] | None = None
     on_close: list[Callable[[], None]] = field(default_factory=list)
 
 

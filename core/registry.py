@@ -58,13 +58,18 @@ def _item_key(category: str, item: Any) -> str:
 class Registry:
     """Everything the installed plugins provide, by category and key."""
 
-    def __init__(self, extra_plugins: list[Any] | None = None, entry_points: list[md.EntryPoint] | None = None):
+    def __init__(self, extra_plugins: list[Any] | None = None, entry_points: list[md.EntryPoint] | None = None,
+                 builtins: bool = True):
         self.pm = pluggy.PluginManager(hooks.PROJECT)
         self.pm.add_hookspecs(hooks.Specs)
         self.plugins: list[PluginInfo] = []
         self.failures: list[PluginFailure] = []
         self._index: dict[str, dict[str, Any]] = {c: {} for c in _HOOKS}
         self._owner: dict[tuple[str, str], str] = {}
+        if builtins:  # core's own step types, registered like any plugin
+            from . import steps
+
+            self._register(steps, PluginInfo("core", steps.__name__, "metrostand", _version()))
         eps = entry_points if entry_points is not None else list(md.entry_points(group=hooks.PROJECT))
         for ep in sorted(eps, key=lambda e: e.name):
             self._load(ep)
@@ -136,6 +141,12 @@ class Registry:
 
     def all(self, category: str) -> dict[str, Any]:
         return dict(self._index[category])
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
 
 
 @lru_cache(maxsize=1)

@@ -1,0 +1,176 @@
+"""Stand files: load and validate them, and build their devices through the plugin registry.
+
+A stand file names its ``devices`` (``{kind, plugin, settings, connection}`` each), per-stage
+``safety`` limits (deg, deg/s) and the nominal data-set descriptor ``dataset_nominal`` (the
+``sensor``, ``turntable``, ``star_simulator`` and ``centroid_sigma_px`` keys of ``multifov-dataset/1``).
+A stand whose devices are all simulated runs on one :class:`SimClock`; otherwise on wall time.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from .clock import Clock, SimClock, WallClock
+from .devices import AxisLimits
+from .hooks import DeviceContext
+from .validation import Marks, ValidationFailed, load_schema, load_yaml, load_yaml_text, schema_issues
+
+ROLES = {"turntable": "stage", "stage": "stage", "light_source": "light", "star_sensor": "sensor", "sensor": "sensor"}
+
+
+@dataclass
+class StandSpec:
+    path: Path
+    text: str
+    data: dict[str, Any]
+    marks: Marks
+    kinds: dict[str, Any] = field(default_factory=dict)  # device name -> DeviceKind
+
+    @property
+    def name(self) -> str:
+        return self.data["name"]
+
+    @property
+    def devices(self) -> dict[str, dict[str, Any]]:
+        return self.data["devices"]
+
+    @property
+    def simulated(self) -> bool:
+        return all(k.simulated for k in self.kinds.values())
+
+    def role(self, device: str) -> str:
+        return ROLES.get(self.devices[device]["kind"], self.devices[device]["kind"])
+
+    def names_of(self, role: str) -> list[str]:
+        return [n for n in self.devices if self.role(n) == role]
+
+    def device_of(self, role: str, name: str | None) -> str:
+        """``name`` if it is a device of ``role``; with ``name=None`` the stand's only such device."""
+        names = self.names_of(role)
+        if name is not None:
+            if name not in names:
+                raise LookupError(f"no {role} device {name!r} in stand {self.name!r} (its {role}s: {', '.join(names) or 'none'})")
+            return name
+        if len(names) != 1:
+            raise LookupError(f"stand {self.name!r} has {len(names)} {role} devices ({', '.join(names)}): name one")
+        return names[0]
+
+    def nominal_fov(self, fov: int) -> dict[str, Any]:
+        fovs = self.data.get("dataset_nominal", {}).get("sensor", {}).get("fovs", [])
+        for f in fovs:
+            if f["id"] == fov:
+                return f
+        raise LookupError(f"FOV {fov!r} is not in the stand's dataset_nominal.sensor.fovs (ids: {[f['id'] for f in fovs]})")
+
+    def safety_limits(self, stage: str) -> dict[str, dict[str, float]]:
+        return (self.data.get("safety") or {}).get(stage, {})
+
+
+def load_stand(path: str | Path, registry: Any, text: str | None = None) -> StandSpec:
+    """Load and validate a stand file: schema, plugin names, each device's settings against its plugin's schema."""
+    from .registry import PluginError
+
+    path = Path(path)
+    if text is None:
+        data, marks, text = load_yaml(path)
+    else:
+        data, marks = load_yaml_text(text, str(path))
+    issues = schema_issues(data, load_schema("stand.schema.json"), marks)
+    if issues:
+        raise ValidationFailed(issues)
+    spec = StandSpec(path, text, data, marks)
+    for name, dev in data["devices"].items():
+        try:
+            kind = registry.device_kind(dev["kind"], dev["plugin"])
+        except PluginError as exc:
+            issues.append(marks.issue(("devices", name, "plugin"), str(exc)))
+            continue
+        spec.kinds[name] = kind
+        issues += schema_issues(dev.get("settings", {}), kind.settings_schema, marks, ("devices", name, "settings"))
+    for stage in data.get("safety") or {}:
+        if stage not in data["devices"]:
+            issues.append(marks.issue(("safety", stage), f"unknown device {stage!r} (devices: {', '.join(data['devices'])})", key=True))
+    if issues:
+        raise ValidationFailed(issues)
+    return spec
+
+
+@dataclass
+class Stand:
+    """The built devices of a stand, their clock and roles."""
+
+    spec: StandSpec
+    clock: Clock
+    devices: dict[str, Any]
+    seed: int
+
+    def of(self, role: str) -> dict[str, Any]:
+        return {n: d for n, d in self.devices.items() if self.spec.role(n) == role}
+
+    def limits(self, stage: str) -> dict[str, AxisLimits]:
+        """The stage's effective limits: its own, narrowed by the stand file's ``safety`` block."""
+        return effective_limits(getattr(self.devices[stage], "limits", {}), self.spec.safety_limits(stage))
+
+    def close(self) -> None:
+        for dev in reversed(list(self.devices.values())):
+            close = getattr(dev, "close", None)
+            if close:
+                close()
+
+
+def effective_limits(own: dict[str, AxisLimits], safety: dict[str, dict[str, float]]) -> dict[str, AxisLimits]:
+    """Per axis the narrower of a device's limits and the safety block's (min of maxima, max of minima)."""
+    out = {}
+    for axis in set(own) | set(safety):
+        lim = own.get(axis, AxisLimits())
+        s = safety.get(axis, {})
+        out[axis] = AxisLimits(
+            min_deg=max(lim.min_deg, s.get("min_deg", lim.min_deg)),
+            max_deg=min(lim.max_deg, s.get("max_deg", lim.max_deg)),
+            max_rate_deg_s=min(lim.max_rate_deg_s, s.get("max_rate_deg_s", lim.max_rate_deg_s)),
+            max_accel_deg_s2=min(lim.max_accel_deg_s2, s.get("max_accel_deg_s2", lim.max_accel_deg_s2)),
+        )
+    return out
+
+
+def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str, bytes], None] | None = None,
+                record_event: Callable[[str, str, dict], None] | None = None,
+                factories: dict[str, Callable[[dict, DeviceContext], Any]] | None = None) -> Stand:
+    """Build every device (peers on demand, so a sensor can look at its stage whatever the file order).
+
+    ``record_bytes(device, direction, data)`` and ``record_event(device, kind, fields)`` go to the run
+    log; ``factories`` overrides device factories by device name (replay devices).
+    """
+    clock: Clock = SimClock() if spec.simulated else WallClock()
+    devices: dict[str, Any] = {}
+    building: list[str] = []
+
+    def build(name: str) -> Any:
+        if name in devices:
+            return devices[name]
+        if name not in spec.devices:
+            raise LookupError(f"stand {spec.name!r} has no device {name!r}")
+        if name in building:
+            raise ValidationFailed([spec.marks.issue(("devices", name), f"devices refer to each other in a cycle: {' -> '.join(building + [name])}")])
+        building.append(name)
+        dev = spec.devices[name]
+        ctx = DeviceContext(
+            name=name, clock=clock, stand=spec.data, base_dir=spec.path.parent,
+            record_bytes=(lambda d, b, n=name: record_bytes(n, d, b)) if record_bytes else (lambda d, b: None),
+            record_event=(lambda k, f, n=name: record_event(n, k, f)) if record_event else (lambda k, f: None),
+            peer=build, seed=seed, connection=dev.get("connection"),
+        )
+        factory = (factories or {}).get(name) or spec.kinds[name].factory
+        devices[name] = factory(dict(dev.get("settings", {})), ctx)
+        building.pop()
+        return devices[name]
+
+    try:
+        for name in spec.devices:
+            build(name)
+    except BaseException:
+        Stand(spec, clock, devices, seed).close()
+        raise
+    ordered = {n: devices[n] for n in spec.devices}
+    return Stand(spec, clock, ordered, seed)

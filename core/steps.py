@@ -1,0 +1,191 @@
+"""Core's built-in procedure step types, registered through ``metrostand_step_types`` like any plugin's.
+
+Angles are degrees, times seconds. A *point* (grid, track) is: ``point_begin``, ``move`` to the
+point, its ``do`` steps (default: ``settle`` for ``settle_s`` then ``capture`` of ``frames``),
+``point_end``. ``select_fov`` moves to the FOV's station and tags subsequent points with its id.
+"""
+from __future__ import annotations
+
+from typing import Any, Iterator
+
+from .hooks import StepType, hookimpl
+from .messages import Msg
+from .procedure import CompileContext
+
+_EXPR = {"type": "string", "pattern": r"^\s*\$\{.*\}\s*$"}
+NUM = {"anyOf": [{"type": "number"}, _EXPR]}
+INT = {"anyOf": [{"type": "integer"}, _EXPR]}
+BOOL = {"anyOf": [{"type": "boolean"}, _EXPR]}
+STEPS = {"type": "array", "items": {"type": "object", "minProperties": 1, "maxProperties": 1}, "x-steps": True}
+ANGLES = {"type": "object", "additionalProperties": NUM}
+_POINT_PROPS = {"stage": {"type": "string"}, "sensor": {"type": "string"}, "frames": INT, "settle_s": NUM,
+                "test_every": INT, "do": STEPS}
+
+
+def _obj(props: dict[str, Any], required: tuple[str, ...] = ()) -> dict[str, Any]:
+    return {"type": "object", "properties": props, "required": list(required), "additionalProperties": False}
+
+
+def wrap_deg(angle: float) -> float:
+    """Angle folded into [-180, 180) deg."""
+    return (angle + 180.0) % 360.0 - 180.0
+
+
+def fov_station(nominal: dict[str, Any]) -> dict[str, float]:
+    """Stage angles (deg) that put a zenith star on the boresight of a FOV of nominal yaw/pitch.
+
+    Under the nominal chain (outer x, middle y, inner z; conventions.md section 2-4) the star is on
+    the boresight at inner = -yaw, outer = -pitch, middle = 0.
+    """
+    return {"outer": float(-nominal["pitch_deg"]), "middle": 0.0, "inner": wrap_deg(-float(nominal["yaw_deg"]))}
+
+
+def _num(ctx: CompileContext, value: Any, what: str, kind: type = float) -> Any:
+    v = ctx.eval(value)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or (kind is int and v != int(v)):
+        raise ctx.error(f"{what}: expected {'an integer' if kind is int else 'a number'}, got {v!r}")
+    return kind(v)
+
+
+def _angles(ctx: CompileContext, values: dict[str, Any]) -> dict[str, float]:
+    return {axis: _num(ctx, v, axis) for axis, v in values.items()}
+
+
+def _points(targets: Iterator[dict[str, float]], body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    stage = ctx.device("stage", body.get("stage"))
+    test_every = _num(ctx, body.get("test_every", 0), "test_every", int)
+    do = body.get("do")
+    if do is None:
+        sensor = ctx.device("sensor", body.get("sensor"))
+        frames = _num(ctx, body.get("frames", 1), "frames", int)
+        settle = _num(ctx, body.get("settle_s", 0.0), "settle_s")
+    for target in targets:
+        seq, index, role = ctx.new_point(test_every)
+        ctx.point = seq
+        yield ctx.msg("point_begin", fov=ctx.fov, index=index, role=role)
+        yield ctx.msg("move", stage, targets=target)
+        if do is None:
+            if settle > 0:
+                yield ctx.msg("sleep", seconds=settle)
+            yield ctx.msg("capture", sensor, frames=frames)
+        else:
+            yield from ctx.compile_steps(do, ("do",))
+        yield ctx.msg("point_end")
+        ctx.point = None
+
+
+def _move(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    stage = ctx.device("stage", body.get("stage"))
+    yield ctx.msg("move", stage, targets=_angles(ctx, {k: v for k, v in body.items() if k != "stage"}))
+
+
+def _grid(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    a0, a1 = body.get("axes", ["outer", "middle"])
+    centre = {**ctx.station, **_angles(ctx, body.get("centre", {}))}
+    if a0 not in centre or a1 not in centre:
+        raise ctx.error(f"grid needs a centre for axes {a0} and {a1} (give 'centre' or select a FOV first)")
+    half, step = _num(ctx, body["half_width_deg"], "half_width_deg"), _num(ctx, body["step_deg"], "step_deg")
+    if step <= 0 or half < 0:
+        raise ctx.error(f"grid needs step_deg > 0 and half_width_deg >= 0, got {step} and {half}")
+    n = int(round(half / step))
+    offsets = [k * step for k in range(-n, n + 1)]
+
+    def zigzag() -> Iterator[dict[str, float]]:
+        for row, d0 in enumerate(offsets):
+            for d1 in (offsets if row % 2 == 0 else offsets[::-1]):
+                yield {**centre, a0: round(centre[a0] + d0, 9), a1: round(centre[a1] + d1, 9)}
+
+    yield from _points(zigzag(), body, ctx)
+
+
+def _track(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    pts = ctx.eval(body["points"])
+    yield from _points(({**ctx.station, **_angles(ctx, p)} for p in pts), body, ctx)
+
+
+def _settle(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    yield ctx.msg("sleep", seconds=_num(ctx, body["seconds"], "seconds"))
+
+
+def _capture(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    yield ctx.msg("capture", ctx.device("sensor", body.get("sensor")), frames=_num(ctx, body.get("frames", 1), "frames", int))
+
+
+def _light(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    args = {}
+    if "on" in body:
+        on = ctx.eval(body["on"])
+        if not isinstance(on, bool):
+            raise ctx.error(f"on: expected true or false, got {on!r}")
+        args["on"] = on
+    if "level" in body:
+        args["level"] = _num(ctx, body["level"], "level")
+    yield Msg("light", ctx.device("light", body.get("source")), args, ctx.label, ctx.point)
+
+
+def _select_fov(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    fov = _num(ctx, body["fov"], "fov", int)
+    try:
+        station = fov_station(ctx.stand.nominal_fov(fov))
+    except LookupError as exc:
+        raise ctx.error(str(exc)) from None
+    ctx.fov, ctx.station = fov, station
+    yield ctx.msg("fov", fov=fov)
+    yield ctx.msg("move", ctx.device("stage", body.get("stage")), targets=dict(station))
+
+
+def _loop(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    over = body["over"]
+    over = ctx.names[over] if isinstance(over, str) and over in ctx.names else ctx.eval(over)
+    if not isinstance(over, list):
+        raise ctx.error(f"over: expected a list or the name of a list parameter, got {over!r}")
+    var = body.get("as", "item")
+    saved = ctx.names.get(var, ctx)
+    for value in over:
+        ctx.names[var] = value
+        yield from ctx.compile_steps(body["steps"], ("steps",), f"[{var}={value}]")
+    if saved is ctx:
+        ctx.names.pop(var, None)
+    else:
+        ctx.names[var] = saved
+
+
+def _checkpoint(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    yield ctx.msg("checkpoint", label=ctx.eval(body.get("label", "")))
+
+
+def _analysis(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    yield ctx.msg("analysis", name=body["name"], json=ctx.eval(body.get("json")), args=ctx.eval(body.get("args", {})))
+
+
+def _report(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    yield ctx.msg("report", path=ctx.eval(body.get("path")), title=ctx.eval(body.get("title", "")))
+
+
+BUILTIN_STEPS = [
+    StepType("move", {**ANGLES, "properties": {"stage": {"type": "string"}}, "minProperties": 1}, _move,
+             "move a stage's axes to absolute angles (deg): {stage?, outer, middle, inner}"),
+    StepType("grid", _obj({**_POINT_PROPS, "axes": {"type": "array", "items": {"type": "string"}, "minItems": 2, "maxItems": 2},
+                           "centre": ANGLES, "half_width_deg": NUM, "step_deg": NUM}, ("half_width_deg", "step_deg")),
+             _grid, "zig-zag square grid of points over two axes (default outer, middle) around centre (default: the FOV station)"),
+    StepType("track", _obj({**_POINT_PROPS, "points": {"anyOf": [{"type": "array", "items": ANGLES}, _EXPR]}}, ("points",)),
+             _track, "a list of points {axis: deg}"),
+    StepType("settle", _obj({"seconds": NUM}, ("seconds",)), _settle, "wait on the stand clock (s)"),
+    StepType("capture", _obj({"sensor": {"type": "string"}, "frames": INT}), _capture, "capture n frames"),
+    StepType("light", _obj({"source": {"type": "string"}, "on": BOOL, "level": NUM}), _light, "light source on/off and level 0..1"),
+    StepType("select_fov", _obj({"fov": INT, "stage": {"type": "string"}}, ("fov",)), _select_fov,
+             "move to a FOV's station and tag subsequent points with its id"),
+    StepType("loop", _obj({"over": {"anyOf": [{"type": "array"}, {"type": "string"}]}, "as": {"type": "string"}, "steps": STEPS},
+                          ("over", "steps")), _loop, "repeat steps over a list (or a list parameter), binding 'as'"),
+    StepType("checkpoint", _obj({"label": {"type": "string"}}), _checkpoint,
+             "flush the run log and mark a resumable boundary"),
+    StepType("analysis", _obj({"name": {"type": "string"}, "json": {"type": "string"}, "args": {"type": "object"}}, ("name",)),
+             _analysis, "run a registered Analysis on the points so far; json: write its result there"),
+    StepType("report", _obj({"path": {"type": "string"}, "title": {"type": "string"}}), _report,
+             "print (and write to path) a summary of the run and its analyses"),
+]
+
+
+@hookimpl
+def metrostand_step_types() -> list[StepType]:
+    return list(BUILTIN_STEPS)

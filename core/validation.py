@@ -1,0 +1,172 @@
+"""YAML loading with line/column tracking and JSON-Schema validation with located messages.
+
+Every problem becomes an :class:`Issue` printed as ``FILE:LINE:COL: field.path: what was expected``
+(lines and columns from 1). :func:`load_yaml` keeps the mark of every key and value; schema errors
+are mapped back onto them.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Iterable
+
+import yaml
+
+PathT = tuple  # a JSON path: keys and list indices
+
+
+@dataclass(frozen=True)
+class Issue:
+    file: str
+    line: int
+    col: int
+    path: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.file}:{self.line}:{self.col}: {self.path or '(top)'}: {self.message}"
+
+
+class ValidationFailed(ValueError):
+    """One or more :class:`Issue` s; ``str()`` lists them one a line."""
+
+    def __init__(self, issues: list[Issue]):
+        self.issues = issues
+        super().__init__("\n".join(str(i) for i in issues))
+
+
+def dotted(path: Iterable[Any]) -> str:
+    """``("steps", 2, "move", "outer")`` -> ``steps[2].move.outer``."""
+    out = ""
+    for p in path:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out
+
+
+class Marks:
+    """Line/column (1-based) of every key and value of a loaded YAML document, by JSON path."""
+
+    def __init__(self, file: str):
+        self.file = file
+        self.value: dict[PathT, tuple[int, int]] = {}
+        self.key: dict[PathT, tuple[int, int]] = {}
+
+    def at(self, path: PathT, *, key: bool = False) -> tuple[int, int]:
+        """Mark of ``path`` (its key if ``key`` and known), else of its nearest known parent."""
+        path = tuple(path)
+        while True:
+            if key and path in self.key:
+                return self.key[path]
+            if path in self.value:
+                return self.value[path]
+            if not path:
+                return (1, 1)
+            path = path[:-1]
+
+    def issue(self, path: PathT, message: str, *, key: bool = False) -> Issue:
+        line, col = self.at(path, key=key)
+        return Issue(self.file, line, col, dotted(path), message)
+
+
+def _mark(node: yaml.Node) -> tuple[int, int]:
+    return node.start_mark.line + 1, node.start_mark.column + 1
+
+
+def load_yaml_text(text: str, file: str) -> tuple[Any, Marks]:
+    """Parse one YAML document; raise :class:`ValidationFailed` for syntax errors and duplicate keys."""
+    marks = Marks(file)
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None, marks
+        return _build(loader, node, (), marks), marks
+    except yaml.MarkedYAMLError as exc:
+        m = exc.problem_mark or exc.context_mark
+        line, col = (m.line + 1, m.column + 1) if m else (1, 1)
+        raise ValidationFailed([Issue(file, line, col, "", f"YAML syntax error: {exc.problem or exc}")]) from None
+    finally:
+        loader.dispose()
+
+
+def load_yaml(path: str | Path) -> tuple[Any, Marks, str]:
+    """Read and parse a YAML file; returns (data, marks, text)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ValidationFailed([Issue(str(path), 0, 0, "", f"cannot read: {exc.strerror}")]) from None
+    data, marks = load_yaml_text(text, str(path))
+    return data, marks, text
+
+
+def _build(loader: yaml.SafeLoader, node: yaml.Node, path: PathT, marks: Marks) -> Any:
+    marks.value[path] = _mark(node)
+    if isinstance(node, yaml.MappingNode):
+        loader.flatten_mapping(node)
+        out: dict[Any, Any] = {}
+        for knode, vnode in node.value:
+            key = loader.construct_object(knode, deep=True)
+            if key in out:
+                line, col = _mark(knode)
+                raise ValidationFailed([Issue(marks.file, line, col, dotted(path + (key,)), "duplicate key")])
+            marks.key[path + (key,)] = _mark(knode)
+            out[key] = _build(loader, vnode, path + (key,), marks)
+        return out
+    if isinstance(node, yaml.SequenceNode):
+        return [_build(loader, n, path + (i,), marks) for i, n in enumerate(node.value)]
+    return loader.construct_object(node, deep=True)
+
+
+# -- JSON Schema ---------------------------------------------------------------------------------
+
+def load_schema(name: str) -> dict[str, Any]:
+    """A schema of ``metrostand.schemas`` by file name (``stand.schema.json``)."""
+    return json.loads(resources.files("metrostand.schemas").joinpath(name).read_text(encoding="utf-8"))
+
+
+def _describe(err: Any) -> tuple[str, bool, tuple]:
+    """(message, point-at-key?, extra path) for one jsonschema error."""
+    v, inst, sch = err.validator, err.instance, err.schema
+    if v == "additionalProperties" and isinstance(inst, dict):
+        known = set(sch.get("properties", {}))
+        extra = [k for k in inst if k not in known]
+        allowed = ", ".join(sorted(known)) or "none"
+        return f"unknown key {extra[0]!r} (expected one of: {allowed})", True, (extra[0],)
+    if v == "required":
+        missing = err.message.split("'")[1] if "'" in err.message else err.message
+        return f"missing required field {missing!r}", False, ()
+    if v == "type":
+        want = sch.get("type")
+        want = " or ".join(want) if isinstance(want, list) else want
+        return f"expected {want}, got {type(inst).__name__} {inst!r}", False, ()
+    if v == "enum":
+        return f"expected one of {', '.join(map(repr, sch['enum']))}, got {inst!r}", False, ()
+    return err.message, False, ()
+
+
+def schema_issues(data: Any, schema: dict[str, Any], marks: Marks, base: PathT = ()) -> list[Issue]:
+    """Validate ``data`` (found at ``base`` in the file) against ``schema``; located issues, file order."""
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(schema)
+    issues = []
+    for err in validator.iter_errors(data):
+        leaf = err
+        if err.context:  # oneOf/anyOf: the best-matching branch's error
+            leaf = jsonschema.exceptions.best_match(err.context)
+        message, at_key, extra = _describe(leaf)
+        path = base + tuple(leaf.absolute_path) + extra
+        issues.append(marks.issue(path, message, key=at_key))
+    return sorted(set(issues), key=lambda i: (i.line, i.col, i.message))
+
+
+def detect_kind(data: Any) -> str:
+    """``"stand"`` or ``"procedure"`` from a loaded file's top-level keys."""
+    if isinstance(data, dict) and "devices" in data:
+        return "stand"
+    if isinstance(data, dict) and "steps" in data:
+        return "procedure"
+    return "unknown"

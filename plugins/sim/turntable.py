@@ -1,0 +1,113 @@
+"""Simulated three-axis turntable: one :class:`AxisKinematics` per axis on the stand's clock.
+
+Angles in deg, rates in deg/s. On a :class:`SimClock` waiting for a move advances the clock to the
+moment the last axis has settled, so moves and settles cost no wall time.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from metrostand.clock import Clock
+from metrostand.devices import AxisLimits, Identity
+from metrostand.hooks import DeviceContext
+from metrostand.kinematics import AxisKinematics
+from metrostand.status import DeviceError, Status, StatusTimeout
+
+AXES = ("outer", "middle", "inner")
+_AXIS_SCHEMA = {
+    "type": "object",
+    "additionalProperties": False,
+    "properties": {k: {"type": "number"} for k in
+                   ("min_deg", "max_deg", "max_rate_deg_s", "max_accel_deg_s2", "settle_s", "encoder_resolution_deg", "position_deg")},
+}
+SETTINGS_SCHEMA = {
+    "type": "object",
+    "additionalProperties": False,
+    "properties": {
+        "axes": {"type": "object", "additionalProperties": False, "properties": {a: _AXIS_SCHEMA for a in AXES}},
+        "on_target_tolerance_deg": {"type": "number", "minimum": 0},
+        "serial": {"type": "string"},
+    },
+}
+
+
+def wait_until(clock: Clock, t: float, timeout: float | None, name: str) -> None:
+    """Let ``clock`` reach time ``t`` (advance a simulated clock, sleep a wall clock)."""
+    now = clock.now()
+    if timeout is not None and t - now > timeout:
+        clock.sleep(timeout)
+        raise StatusTimeout(name, f"move not settled within {timeout} s")
+    advance = getattr(clock, "advance_to", None)
+    if advance is not None:
+        advance(t)
+    else:
+        clock.sleep(t - now)
+
+
+class SimTurntable:
+    """A :class:`metrostand.devices.RotaryStage` (and ``Checkpointable``) on simulated kinematics."""
+
+    def __init__(self, name: str, clock: Clock, settings: Mapping[str, Any]):
+        self.name = name
+        self.clock = clock
+        self.axes = AXES
+        cfg = settings.get("axes", {})
+        self.limits: dict[str, AxisLimits] = {}
+        self._kin: dict[str, AxisKinematics] = {}
+        for axis in AXES:
+            a = cfg.get(axis, {})
+            self.limits[axis] = AxisLimits(a.get("min_deg", -360.0), a.get("max_deg", 360.0),
+                                           a.get("max_rate_deg_s", 20.0), a.get("max_accel_deg_s2", 50.0))
+            self._kin[axis] = AxisKinematics(self.limits[axis].max_rate_deg_s, self.limits[axis].max_accel_deg_s2,
+                                             a.get("settle_s", 0.2), a.get("encoder_resolution_deg", 1e-5),
+                                             a.get("position_deg", 0.0))
+        self.tolerance_deg = settings.get("on_target_tolerance_deg", 1e-4)
+        self.serial = settings.get("serial", "SIM-0001")
+
+    def identify(self) -> Identity:
+        return Identity("metrostand", "sim-turntable-3ax", self.serial, "sim")
+
+    @property
+    def kinematics(self) -> dict[str, AxisKinematics]:
+        return self._kin
+
+    def move_to(self, targets: Mapping[str, float]) -> Status:
+        for axis, t in targets.items():
+            if axis not in self._kin:
+                raise DeviceError(self.name, f"no axis {axis!r} (axes: {', '.join(AXES)})")
+            if not self.limits[axis].contains(t):
+                lim = self.limits[axis]
+                raise DeviceError(self.name, f"{axis} target {t} deg outside [{lim.min_deg}, {lim.max_deg}]")
+        now = self.clock.now()
+        done_at = max((self._kin[a].command(float(t), now) for a, t in targets.items()), default=now)
+        st = Status(waiter=lambda timeout: (wait_until(self.clock, done_at, timeout, self.name), st.set_finished()))
+        return st
+
+    def position(self) -> dict[str, float]:
+        now = self.clock.now()
+        return {a: k.reported_position(now) for a, k in self._kin.items()}
+
+    def stop(self) -> None:
+        now = self.clock.now()
+        for k in self._kin.values():
+            k.stop(now)
+
+    def on_target(self) -> bool:
+        now = self.clock.now()
+        return all(k.on_target(now, self.tolerance_deg) for k in self._kin.values())
+
+    def snapshot(self) -> dict[str, Any]:
+        now = self.clock.now()
+        return {a: k.true_position(now) for a, k in self._kin.items()}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        for a, angle in state.items():
+            k = self._kin[a]
+            self._kin[a] = AxisKinematics(k.max_rate_deg_s, k.max_accel_deg_s2, k.settle_s, k.encoder_resolution_deg, angle)
+
+    def close(self) -> None:
+        self.stop()
+
+
+def make_turntable(settings: dict[str, Any], ctx: DeviceContext) -> SimTurntable:
+    return SimTurntable(ctx.name, ctx.clock, settings)
