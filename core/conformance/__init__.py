@@ -1,0 +1,21 @@
+"""Conformance kit for turntable plugins (built-in or third party).
+
+In a test module::
+
+    import pytest
+    from metrostand.conformance import Rig, TurntableConformance, recording_context
+
+    class TestMyTable(TurntableConformance):
+        @pytest.fixture
+        def rig(self):
+            ctx, events = recording_context("table")
+            emulator = MyEmulator(...); stage = my_factory({...}, ctx)
+            yield Rig(stage, emulator.faults, events, reply_timeout_s=0.2)
+            stage.close(); emulator.stop()
+
+``Rig.faults`` is a :class:`FaultInjector` (the emulators' :class:`~metrostand.transport.emulation.FaultPlan`
+is one). The kit checks identify, limits, move and query, stop mid-move, on-target and every fault kind.
+"""
+from .kit import FaultInjector, Rig, TurntableConformance, recording_context
+
+__all__ = ["FaultInjector", "Rig", "TurntableConformance", "recording_context"]

@@ -1,0 +1,195 @@
+"""The turntable conformance tests (pytest). See the package docstring for how a plugin runs them.
+
+Expected outcomes: a transient fault (no reply, late reply, corrupt frame, dropped connection) that hits
+one request is retried — the operation succeeds and a ``retry`` or ``reconnect`` event is recorded; a
+persistent fault (no reply until cleared, a protocol error, a stuck axis, an interlock trip) raises a
+:class:`~metrostand.status.DeviceError` whose message names the device, and the stage works again once
+the fault is cleared. Angles in degrees.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import pytest
+
+from ..clock import WallClock
+from ..devices import Identity, RotaryStage
+from ..hooks import DeviceContext
+from ..status import DeviceError
+from ..transport.emulation import FAULT_KINDS
+
+
+class FaultInjector(Protocol):
+    def inject(self, kind: str, count: int | None = 1, after: int = 0, **params: Any) -> None: ...
+
+    def clear(self, kind: str | None = None) -> None: ...
+
+
+@dataclass
+class Rig:
+    """A stage under test, the fault injector of its emulator and the events its context recorded."""
+
+    stage: RotaryStage
+    faults: FaultInjector
+    events: list[tuple[str, dict[str, Any]]]
+    reply_timeout_s: float = 0.2  # the driver's read timeout (late replies are injected past it)
+    supports: frozenset[str] = frozenset(FAULT_KINDS)
+    move_timeout_s: float = 20.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def recording_context(name: str = "turntable", **kw: Any) -> tuple[DeviceContext, list[tuple[str, dict[str, Any]]]]:
+    """A DeviceContext that keeps the driver's events (and raw bytes in ``ctx.raw``) in lists."""
+    events: list[tuple[str, dict[str, Any]]] = []
+    raw: list[tuple[str, bytes]] = []
+    ctx = DeviceContext(name, WallClock(), {}, Path("."), record_bytes=lambda d, b: raw.append((d, bytes(b))),
+                        record_event=lambda k, f: events.append((k, dict(f))), **kw)
+    ctx.raw = raw  # type: ignore[attr-defined]
+    return ctx, events
+
+
+def _within(lim_min: float, lim_max: float, want: float) -> float:
+    return min(max(want, lim_min), lim_max)
+
+
+class TurntableConformance:
+    """Subclass (as ``Test...``) and provide a ``rig`` fixture yielding a :class:`Rig`."""
+
+    tolerance_deg = 1e-3
+
+    # -- helpers ---------------------------------------------------------------------------------
+    @staticmethod
+    def _targets(rig: Rig, scale: float = 1.0) -> dict[str, float]:
+        out = {}
+        for i, axis in enumerate(rig.stage.axes):
+            lim = rig.stage.limits[axis]
+            out[axis] = _within(lim.min_deg, lim.max_deg, scale * (2.0 + 1.5 * i))
+        return out
+
+    def _move(self, rig: Rig, targets: dict[str, float]) -> None:
+        rig.stage.move_to(targets).wait(rig.move_timeout_s)
+
+    def _assert_at(self, rig: Rig, targets: dict[str, float]) -> None:
+        pos = rig.stage.position()
+        for axis, t in targets.items():
+            assert abs(pos[axis] - t) <= self.tolerance_deg, f"axis {axis} at {pos[axis]}, commanded {t}"
+
+    def _need(self, rig: Rig, kind: str) -> None:
+        if kind not in rig.supports:
+            pytest.skip(f"this emulator cannot inject {kind!r}")
+
+    def _recovered(self, rig: Rig, scale: float) -> None:
+        targets = self._targets(rig, scale)
+        self._move(rig, targets)
+        self._assert_at(rig, targets)
+
+    def _kinds(self, rig: Rig) -> list[str]:
+        return [k for k, _ in rig.events]
+
+    # -- identity, limits, motion ----------------------------------------------------------------
+    def test_identify(self, rig: Rig) -> None:
+        ident = rig.stage.identify()
+        assert isinstance(ident, Identity)
+        assert ident.vendor and ident.model
+
+    def test_limits_reject_before_motion(self, rig: Rig) -> None:
+        assert set(rig.stage.limits) >= set(rig.stage.axes)
+        axis = rig.stage.axes[0]
+        before = rig.stage.position()
+        with pytest.raises(DeviceError, match=axis):
+            rig.stage.move_to({axis: rig.stage.limits[axis].max_deg + 1.0})
+        assert rig.stage.position() == pytest.approx(before, abs=self.tolerance_deg)
+        with pytest.raises(DeviceError):
+            rig.stage.move_to({"no_such_axis": 0.0})
+
+    def test_move_and_query(self, rig: Rig) -> None:
+        targets = self._targets(rig)
+        status = rig.stage.move_to(targets)
+        status.wait(rig.move_timeout_s)
+        assert status.success
+        self._assert_at(rig, targets)
+        assert rig.stage.on_target()
+
+    def test_on_target_only_when_there(self, rig: Rig) -> None:
+        axis = rig.stage.axes[0]
+        lim = rig.stage.limits[axis]
+        far = _within(lim.min_deg, lim.max_deg, 60.0)
+        status = rig.stage.move_to({axis: far})
+        assert not rig.stage.on_target()
+        status.wait(rig.move_timeout_s)
+        assert rig.stage.on_target()
+
+    def test_stop_mid_move(self, rig: Rig) -> None:
+        axis = rig.stage.axes[0]
+        lim = rig.stage.limits[axis]
+        start = rig.stage.position()[axis]
+        far = _within(lim.min_deg, lim.max_deg, start + 90.0)
+        rig.stage.move_to({axis: far})
+        deadline = time.monotonic() + rig.move_timeout_s
+        while abs(rig.stage.position()[axis] - start) < 0.1 and time.monotonic() < deadline:
+            time.sleep(0.005)
+        rig.stage.stop()
+        time.sleep(0.05)
+        a = rig.stage.position()[axis]
+        time.sleep(0.05)
+        b = rig.stage.position()[axis]
+        assert abs(a - b) <= self.tolerance_deg, "axis still moving after stop()"
+        assert abs(b - far) > 1.0, "stop() did not stop the move"
+        rig.stage.stop()  # stopping a stage at rest must not raise
+
+    # -- transient faults: retried, nothing lost -------------------------------------------------
+    @pytest.mark.parametrize("kind", ["no_reply", "delayed_reply", "corrupt", "drop_connection"])
+    def test_transient_fault_is_retried(self, rig: Rig, kind: str) -> None:
+        self._need(rig, kind)
+        rig.events.clear()
+        params = {"delay_s": 1.5 * rig.reply_timeout_s} if kind == "delayed_reply" else {}
+        rig.faults.inject(kind, 1, **params)
+        targets = self._targets(rig, 0.5)
+        self._move(rig, targets)
+        self._assert_at(rig, targets)
+        assert {"retry", "reconnect"} & set(self._kinds(rig)), f"{kind}: no retry or reconnect was logged"
+        self._recovered(rig, 1.0)
+
+    # -- persistent faults: clear error, stage usable once cleared -------------------------------
+    def test_persistent_no_reply_raises(self, rig: Rig) -> None:
+        self._need(rig, "no_reply")
+        rig.faults.inject("no_reply", None)
+        with pytest.raises(DeviceError, match=rig.stage.name):
+            rig.stage.position()
+        assert "retry" in self._kinds(rig)
+        rig.faults.clear()
+        self._recovered(rig, 0.5)
+
+    def test_protocol_error_raises(self, rig: Rig) -> None:
+        self._need(rig, "protocol_error")
+        rig.faults.inject("protocol_error", 1)
+        with pytest.raises(DeviceError, match=rig.stage.name):
+            self._move(rig, self._targets(rig, 0.5))
+        rig.faults.clear()
+        self._recovered(rig, 1.0)
+
+    def test_stuck_axis_raises(self, rig: Rig) -> None:
+        self._need(rig, "stuck_axis")
+        axis = rig.stage.axes[-1]
+        rig.faults.inject("stuck_axis", axis=axis)
+        with pytest.raises(DeviceError, match=axis):
+            self._move(rig, {axis: self._targets(rig, 2.0)[axis]})
+        rig.stage.stop()
+        rig.faults.clear()
+        self._recovered(rig, 1.0)
+
+    def test_interlock_trip_raises(self, rig: Rig) -> None:
+        self._need(rig, "interlock")
+        axis = rig.stage.axes[0]
+        status = rig.stage.move_to({axis: _within(rig.stage.limits[axis].min_deg, rig.stage.limits[axis].max_deg, 60.0)})
+        rig.faults.inject("interlock")
+        with pytest.raises(DeviceError, match="interlock"):
+            status.wait(rig.move_timeout_s)
+        with pytest.raises(DeviceError, match="interlock"):
+            self._move(rig, self._targets(rig))
+        rig.stage.stop()
+        rig.faults.clear()
+        self._recovered(rig, 1.0)
