@@ -1,0 +1,92 @@
+"""Robust background map and noise of a detector frame.
+
+The frame is cut into square cells; each cell's sky level is its sigma-clipped median and its noise the
+clipped MAD (scaled to a Gaussian σ). The cell grid is median-filtered (3 × 3, against cells that a bright
+star or a glow dominates) and interpolated bicubically to full resolution. Units: ADU.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+MAD_TO_SIGMA = 1.482602218505602  # σ of a Gaussian = 1.4826 · MAD
+
+
+@dataclass(frozen=True)
+class Background:
+    """``level`` and ``noise`` maps (ADU, per pixel, shape of the frame); ``noise_rms`` their median."""
+
+    level: np.ndarray
+    noise: np.ndarray
+    cell_px: int
+
+    @property
+    def noise_rms(self) -> float:
+        return float(np.median(self.noise))
+
+
+def _middle(sorted_: np.ndarray, lo: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Median of ``sorted_[..., lo:lo+count]`` along the last axis (NaN where count is 0)."""
+    last = sorted_.shape[-1] - 1
+    a = np.take_along_axis(sorted_, np.clip(lo + (count - 1) // 2, 0, last)[..., None], -1)[..., 0]
+    b = np.take_along_axis(sorted_, np.clip(lo + count // 2, 0, last)[..., None], -1)[..., 0]
+    return np.where(count > 0, 0.5 * (a + b), np.nan)
+
+
+def _clipped_cells(cells: np.ndarray, clip: float, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sigma-clipped median and MAD-σ over the last axis (NaN = excluded).
+
+    Sorting once makes every clipped set a contiguous index range [lo, hi) of the sorted values.
+    """
+    s = np.sort(cells, axis=-1)  # NaN sort last
+    lo = np.zeros(s.shape[:-1], np.int64)
+    hi = np.isfinite(s).sum(axis=-1)
+    index = np.arange(s.shape[-1])
+    for it in range(iterations + 1):
+        med = _middle(s, lo, hi - lo)
+        dev = np.abs(s - med[..., None])
+        dev[(index < lo[..., None]) | (index >= hi[..., None]) | np.isnan(dev)] = np.inf
+        dev.sort(axis=-1)
+        sig = MAD_TO_SIGMA * _middle(dev, np.zeros_like(lo), hi - lo)
+        if it == iterations:
+            break
+        band = clip * np.maximum(sig, 1e-12)
+        with np.errstate(invalid="ignore"):
+            lo = (s < (med - band)[..., None]).sum(axis=-1)
+            hi = (s <= (med + band)[..., None]).sum(axis=-1)
+    return med, sig
+
+
+def estimate_background(data: np.ndarray, cell_px: int = 32, clip: float = 3.0, iterations: int = 3,
+                        exclude: np.ndarray | None = None) -> Background:
+    """Background level and noise maps of ``data`` (ADU); ``exclude`` marks pixels to ignore (saturated, bad).
+
+    Cells with too few valid pixels (under a quarter) take the median of their neighbours.
+    """
+    import cv2
+    from scipy.ndimage import generic_filter, median_filter
+
+    h, w = data.shape
+    ny, nx = -(-h // cell_px), -(-w // cell_px)
+    padded = np.full((ny * cell_px, nx * cell_px), np.nan)
+    padded[:h, :w] = data
+    if exclude is not None:
+        padded[:h, :w][exclude] = np.nan
+    cells = padded.reshape(ny, cell_px, nx, cell_px).transpose(0, 2, 1, 3).reshape(ny, nx, -1)
+    valid = np.isfinite(cells).sum(axis=-1)
+    level, noise = _clipped_cells(cells, clip, iterations)
+    sparse = valid < cell_px * cell_px // 4
+    if sparse.all():
+        raise ValueError("no cell has enough valid pixels for a background estimate")
+    meshes = []
+    for mesh in (level, noise):
+        mesh = np.where(sparse, np.nan, mesh)
+        if np.isnan(mesh).any():
+            fill = generic_filter(mesh, np.nanmedian, size=3, mode="nearest")
+            mesh = np.where(np.isnan(mesh), fill, mesh)
+            mesh = np.where(np.isnan(mesh), np.nanmedian(mesh), mesh)
+        mesh = median_filter(mesh, size=3, mode="nearest")
+        full = cv2.resize(mesh.astype(np.float32), (nx * cell_px, ny * cell_px), interpolation=cv2.INTER_CUBIC)
+        meshes.append(full[:h, :w].astype(np.float64))
+    return Background(meshes[0], np.maximum(meshes[1], 1e-6), cell_px)
