@@ -18,7 +18,7 @@ from typing import Any, Iterator
 import yaml
 
 from .messages import Msg
-from .validation import Issue, Marks, ValidationFailed, dotted, load_schema, load_yaml, schema_issues
+from .validation import Issue, Loader, Marks, ValidationFailed, dotted, load_schema, load_yaml, schema_issues
 
 _TYPES: dict[str, type | tuple] = {"int": int, "float": (int, float), "bool": bool, "str": str, "list": list}
 
@@ -46,7 +46,7 @@ class Parameter:
 
     def parse(self, text: str) -> Any:
         """Convert a ``--set`` value (YAML scalar or flow list syntax) and check it."""
-        value = text if self.type == "str" else yaml.safe_load(text)
+        value = text if self.type == "str" else yaml.load(text, Loader=Loader)
         if self.type == "float" and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         return self.check(value)

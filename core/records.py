@@ -71,4 +71,21 @@ def frames_from_json(d: dict[str, Any]) -> list[Frame]:
             for t, c, spots in zip(d["t_s"], d["counter"], d["spots"])]
 
 
-__all__ = ["PointRecord", "frames_to_json", "frames_from_json"]
+
+
+
+@dataclass
+class AnalysisContext:
+    """What ``Analysis.run(points, ctx)`` gets besides the points.
+
+    ``stand``: the stand file as a dict (``dataset_nominal`` is the nominal descriptor); ``params``:
+    the procedure's resolved parameters; ``out_dir``: where the analysis may write files; ``seed``:
+    the run seed; ``args``: the analysis step's ``args``.
+    """
+
+    stand: dict[str, Any]
+    params: dict[str, Any]
+    out_dir: Any
+    seed: int
+    args: dict[str, Any] = field(default_factory=dict)
+__all__ = ["PointRecord", "AnalysisContext", "frames_to_json", "frames_from_json"]

@@ -155,6 +155,12 @@ def _checkpoint(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
 
 
 def _analysis(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    from .registry import PluginError
+
+    try:
+        ctx.registry.analysis(body["name"])
+    except PluginError as exc:
+        raise ctx.error(str(exc)) from None
     yield ctx.msg("analysis", name=body["name"], json=ctx.eval(body.get("json")), args=ctx.eval(body.get("args", {})))
 
 

@@ -7,6 +7,7 @@ are mapped back onto them.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -70,6 +71,18 @@ class Marks:
         return Issue(self.file, line, col, dotted(path), message)
 
 
+class Loader(yaml.SafeLoader):
+    """SafeLoader with YAML 1.2 booleans: only true/false (``on``, ``off``, ``yes``, ``no`` stay strings)."""
+
+
+Loader.yaml_implicit_resolvers = {
+    ch: [(tag, rx) for tag, rx in rs if tag != "tag:yaml.org,2002:bool"]
+    for ch, rs in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+Loader.add_implicit_resolver("tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"),
+                             list("tTfF"))
+
+
 def _mark(node: yaml.Node) -> tuple[int, int]:
     return node.start_mark.line + 1, node.start_mark.column + 1
 
@@ -77,7 +90,7 @@ def _mark(node: yaml.Node) -> tuple[int, int]:
 def load_yaml_text(text: str, file: str) -> tuple[Any, Marks]:
     """Parse one YAML document; raise :class:`ValidationFailed` for syntax errors and duplicate keys."""
     marks = Marks(file)
-    loader = yaml.SafeLoader(text)
+    loader = Loader(text)
     try:
         node = loader.get_single_node()
         if node is None:
@@ -102,7 +115,7 @@ def load_yaml(path: str | Path) -> tuple[Any, Marks, str]:
     return data, marks, text
 
 
-def _build(loader: yaml.SafeLoader, node: yaml.Node, path: PathT, marks: Marks) -> Any:
+def _build(loader: Loader, node: yaml.Node, path: PathT, marks: Marks) -> Any:
     marks.value[path] = _mark(node)
     if isinstance(node, yaml.MappingNode):
         loader.flatten_mapping(node)

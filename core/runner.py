@@ -1,0 +1,314 @@
+"""The runner: executes a compiled message stream on a built stand, logging everything to the run log.
+
+Points (``point_begin`` .. ``point_end``) are the unit of checkpointing: at each ``point_end`` the
+point record (with every ``Checkpointable`` device's snapshot and the clock) goes to ``/run/point``
+and the log is flushed. ``resume`` skips the messages of completed points, restores the snapshots
+of the last one and continues. Ctrl-C asks pause/resume/abort at the next message boundary (abort
+when stdin is not a terminal). The teardown always runs: stages stopped, light sources off, run log
+closed.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from .devices import Checkpointable, LightSource, RotaryStage
+from .messages import Msg
+from .records import AnalysisContext, PointRecord, frames_to_json
+from .runlog import RunLog
+from .status import DeviceError
+
+
+class RunAborted(RuntimeError):
+    """The operator (or a non-interactive Ctrl-C) aborted the run; the teardown has run."""
+
+
+@dataclass
+class RunResult:
+    points: list[PointRecord]
+    analyses: dict[str, dict[str, Any]] = field(default_factory=dict)
+    reports: list[str] = field(default_factory=list)
+    status: str = "completed"  # completed | aborted | fault
+
+
+class NullLog:
+    """Stands in for :class:`RunLog` when nothing is recorded."""
+
+    def write(self, topic: str, obj: Any, t_s: float = 0.0) -> None: ...
+    def flush(self) -> None: ...
+    def close(self) -> None: ...
+
+
+class Runner:
+    """Runs messages on ``stand`` (a :class:`metrostand.stand.Stand`).
+
+    ``live`` is an optional live view (:class:`metrostand.liveview.LiveView`), ``progress`` a callable
+    ``(done, total)`` called after each point, ``ask`` the Ctrl-C prompt (returns ``p``/``r``/``a``).
+    """
+
+    def __init__(self, stand: Any, registry: Any, params: dict[str, Any], *, log: Any = None, out_dir: Path | None = None,
+                 live: Any = None, progress: Callable[[int, int], None] | None = None,
+                 ask: Callable[[str], str] | None = None):
+        self.stand = stand
+        self.registry = registry
+        self.params = params
+        self.log = log or NullLog()
+        self.out_dir = Path(out_dir or ".")
+        self.live = live
+        self.progress = progress
+        self.ask = ask
+        self.clock = stand.clock
+        self.devices = stand.devices
+        self.stages = {n: d for n, d in self.devices.items() if isinstance(d, RotaryStage)}
+        self.lights = {n: d for n, d in self.devices.items() if isinstance(d, LightSource)}
+        self._topics: dict[tuple[str, str], str] = {}
+        self._interrupted = threading.Event()
+        self.result = RunResult([])
+        self._cur: PointRecord | None = None
+        self._handlers = {"move": self._move, "sleep": self._sleep, "capture": self._capture, "light": self._light,
+                          "point_begin": self._point_begin, "point_end": self._point_end, "fov": self._fov,
+                          "checkpoint": self._checkpoint, "analysis": self._analysis, "report": self._report}
+
+    # -- logging helpers -----------------------------------------------------------------------
+    def topic(self, prefix: str, device: str, leaf: str) -> str:
+        key = (device, leaf)
+        t = self._topics.get(key)
+        if t is None:
+            t = self._topics[key] = f"/{prefix}/{device}/{leaf}"
+        return t
+
+    def event(self, event: str, **fields: Any) -> None:
+        self.log.write("/procedure/events", {"event": event, **fields}, self.clock.now())
+
+    def record_bytes(self, device: str, direction: str, data: bytes) -> None:
+        self.log.write(self.topic("transport", device, "bytes"), {"dir": direction, "hex": data.hex()}, self.clock.now())
+
+    def record_event(self, device: str, kind: str, fields: dict[str, Any]) -> None:
+        self.log.write(self.topic("device", device, "events"), {"kind": kind, "fields": fields}, self.clock.now())
+
+    # -- run -------------------------------------------------------------------------------------
+    def run(self, messages: list[Msg], *, resume_points: list[PointRecord] | None = None) -> RunResult:
+        """Execute ``messages``; with ``resume_points`` skip the points already done (and restore their state)."""
+        done = {p.seq for p in resume_points or []}
+        self.result.points = list(resume_points or [])
+        last = max(done, default=-1)
+        total = sum(1 for m in messages if m.command == "point_begin")
+        self._total = total
+        restore = self.result.points[-1].state if resume_points else None
+        old_handler = self._install_sigint()
+        self.event("run_start", points=total, resumed_after=last if done else None)
+        try:
+            for m in messages:
+                if restore is not None:
+                    if self._skip(m, last, done):
+                        if m.command == "point_end" and m.point == last:
+                            self._restore(restore)
+                            restore = None
+                        continue
+                self._handlers[m.command](m)
+                if self._interrupted.is_set():
+                    self._on_interrupt(m)
+            self.event("run_end", points=len(self.result.points))
+        except RunAborted as exc:
+            self.result.status = "aborted"
+            self.event("abort", reason=str(exc))
+            raise
+        except DeviceError as exc:
+            self.result.status = "fault"
+            self.event("fault", device=exc.device, error=str(exc))
+            raise
+        except BaseException as exc:
+            self.result.status = "fault"
+            self.event("fault", error=f"{type(exc).__name__}: {exc}")
+            raise
+        finally:
+            self.teardown()
+            if old_handler is not None:
+                signal.signal(signal.SIGINT, old_handler)
+        return self.result
+
+    def _skip(self, m: Msg, last: int, done: set[int]) -> bool:
+        """While resuming: skip completed points and what a snapshot restores (state of checkpointable devices)."""
+        if m.point is not None:
+            if m.point in done:
+                return True
+            return False
+        if m.command == "fov":
+            return False
+        if m.command in ("move", "light"):
+            return isinstance(self.devices.get(m.device), Checkpointable)
+        return True
+
+    def _restore(self, state: dict[str, Any]) -> None:
+        t = state.get("clock_s")
+        advance = getattr(self.clock, "advance_to", None)
+        if t is not None and advance is not None:
+            advance(t)
+        for name, snap in state.get("devices", {}).items():
+            self.devices[name].restore(snap)
+        self.event("resumed", t_s=self.clock.now())
+
+    def snapshot(self) -> dict[str, Any]:
+        return {"clock_s": self.clock.now(),
+                "devices": {n: d.snapshot() for n, d in self.devices.items() if isinstance(d, Checkpointable)}}
+
+    # -- interrupt --------------------------------------------------------------------------------
+    def _install_sigint(self) -> Any:
+        if threading.current_thread() is not threading.main_thread():
+            return None
+        return signal.signal(signal.SIGINT, lambda signum, frame: self._interrupted.set())
+
+    def _on_interrupt(self, m: Msg) -> None:
+        self._interrupted.clear()
+        ask = self.ask or (_ask_tty if sys.stdin is not None and sys.stdin.isatty() else None)
+        if ask is None:
+            raise RunAborted(f"interrupted at {m.where()}")
+        self.event("paused", step_path=m.step_path, point=m.point)
+        answer = ask(f"interrupted at {m.where()}: [p]ause, [r]esume or [a]bort? ")
+        while answer.startswith("p"):
+            answer = ask("paused: [r]esume or [a]bort? ")
+        if answer.startswith("a"):
+            raise RunAborted(f"aborted by the operator at {m.where()}")
+        self.event("resumed_by_operator", step_path=m.step_path, point=m.point)
+
+    def teardown(self) -> None:
+        """Stop every stage, switch every light source off, close the run log; each step runs whatever the others do."""
+        for name, st in self.stages.items():
+            try:
+                st.stop()
+                self.log.write(self.topic("stage", name, "command"), {"op": "stop", "step_path": "teardown", "point": None}, self.clock.now())
+            except Exception as exc:  # noqa: BLE001 - the teardown must reach every device
+                self.event("teardown_error", device=name, error=str(exc))
+        for name, light in self.lights.items():
+            try:
+                light.set_on(False)
+                self._log_light(name, light, {"on": False}, Msg("light", name, {}, "teardown"))
+            except Exception as exc:  # noqa: BLE001
+                self.event("teardown_error", device=name, error=str(exc))
+        self.event("teardown", status=self.result.status)
+        self.log.close()
+
+    # -- handlers ---------------------------------------------------------------------------------
+    def _move(self, m: Msg) -> None:
+        stage = self.stages[m.device]
+        targets = m.args["targets"]
+        now = self.clock.now()
+        self.log.write(self.topic("stage", m.device, "command"),
+                       {"op": "move", "targets": targets, "step_path": m.step_path, "point": m.point}, now)
+        stage.move_to(targets).wait(None)
+        if self._cur is not None:
+            self._cur.commanded_deg.update(targets)
+        if self.live is not None:
+            self.live.stage(self.clock.now(), m.device, targets)
+
+    def _sleep(self, m: Msg) -> None:
+        self.clock.sleep(m.args["seconds"])
+
+    def _read_stages(self, m: Msg) -> dict[str, float]:
+        angles: dict[str, float] = {}
+        for name, st in self.stages.items():
+            pos = st.position()
+            self.log.write(self.topic("stage", name, "state"),
+                           {"op": "position", "angles_deg": pos, "step_path": m.step_path, "point": m.point}, self.clock.now())
+            angles.update(pos)
+        return angles
+
+    def _capture(self, m: Msg) -> None:
+        angles = self._read_stages(m)
+        frames = self.devices[m.device].capture(m.args["frames"])
+        fj = frames_to_json(frames)
+        self.log.write(self.topic("sensor", m.device, "frames"),
+                       {"op": "capture", "n": m.args["frames"], "frames": fj, "step_path": m.step_path, "point": m.point},
+                       self.clock.now())
+        if self._cur is not None:
+            self._cur.angles_deg = angles
+            self._cur.frames.extend(frames)
+
+    def _log_light(self, name: str, light: Any, args: dict[str, Any], m: Msg) -> None:
+        st = light.state()
+        self.log.write(self.topic("light", name, "state"),
+                       {"op": "set", **args, "state": {"on": st.on, "level": st.level}, "step_path": m.step_path, "point": m.point},
+                       self.clock.now())
+
+    def _light(self, m: Msg) -> None:
+        light = self.lights[m.device]
+        if "level" in m.args:
+            light.set_level(m.args["level"])
+        if "on" in m.args:
+            light.set_on(m.args["on"])
+        self._log_light(m.device, light, m.args, m)
+
+    def _point_begin(self, m: Msg) -> None:
+        a = m.args
+        self._cur = PointRecord(seq=m.point, fov=a["fov"], index=a["index"], role=a["role"], angles_deg={}, step_path=m.step_path)
+
+    def _point_end(self, m: Msg) -> None:
+        p, self._cur = self._cur, None
+        p.t_end_s = self.clock.now()
+        p.state = self.snapshot()
+        self.result.points.append(p)
+        self.log.write("/run/point", p.to_json(), p.t_end_s)
+        self.log.flush()
+        if self.live is not None:
+            self.live.point(p)
+        if self.progress is not None:
+            self.progress(len(self.result.points), self._total)
+
+    def _fov(self, m: Msg) -> None:
+        self.event("fov", fov=m.args["fov"], step_path=m.step_path)
+
+    def _checkpoint(self, m: Msg) -> None:
+        self.event("checkpoint", label=m.args.get("label", ""), step_path=m.step_path, points=len(self.result.points))
+        self.log.flush()
+
+    def _analysis(self, m: Msg) -> None:
+        name = m.args["name"]
+        analysis = self.registry.analysis(name)
+        ctx = AnalysisContext(self.stand.spec.data, self.params, self.out_dir, self.stand.seed, m.args.get("args") or {})
+        self.event("analysis_start", name=name, step_path=m.step_path)
+        result = analysis.run(self.result.points, ctx)
+        self.result.analyses[name] = result
+        self.log.write(f"/analysis/{name}", result, self.clock.now())
+        if m.args.get("json"):
+            path = Path(m.args["json"])
+            path = path if path.is_absolute() else self.out_dir / path
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(result, indent=2, default=float) + "\n", encoding="utf-8")
+        if self.live is not None:
+            self.live.analysis(name, result, self.result.points)
+        self.log.flush()
+
+    def _report(self, m: Msg) -> None:
+        text = summary(self.result, m.args.get("title") or "run summary")
+        self.result.reports.append(text)
+        print(text)
+        if m.args.get("path"):
+            path = Path(m.args["path"])
+            path = path if path.is_absolute() else self.out_dir / path
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text + "\n", encoding="utf-8")
+
+
+def summary(result: RunResult, title: str) -> str:
+    """Points per FOV and role, and the scalar results of each analysis."""
+    counts: dict[tuple[Any, str], int] = {}
+    for p in result.points:
+        counts[(p.fov, p.role)] = counts.get((p.fov, p.role), 0) + 1
+    lines = [f"# {title}", f"points: {len(result.points)}"]
+    lines += [f"  FOV {fov}: {n} {role}" for (fov, role), n in sorted(counts.items(), key=lambda kv: (str(kv[0][0]), kv[0][1]))]
+    for name, res in result.analyses.items():
+        lines.append(f"analysis {name}:")
+        lines += [f"  {k}: {v}" for k, v in res.items() if isinstance(v, (int, float, str, bool))]
+    return "\n".join(lines)
+
+
+def _ask_tty(prompt: str) -> str:
+    try:
+        return input(prompt).strip().lower() or "r"
+    except EOFError:
+        return "a"

@@ -1,0 +1,137 @@
+"""One run from files to run log: load, validate, compile, check, build the stand, run (or dry-run, or resume).
+
+This is what ``metrostand run`` does; tests and the benchmark call :func:`run_procedure` directly.
+"""
+from __future__ import annotations
+
+import json
+import platform
+import random
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from .plan import LimitViolation, Plan, make_plan
+from .procedure import Procedure, compile_procedure, load_procedure
+from .runlog import RunLog, RunLogReader, copy_header
+from .runner import Runner, RunResult
+from .stand import StandSpec, build_stand, effective_limits, load_stand
+
+
+@dataclass
+class Prepared:
+    procedure: Procedure
+    stand: StandSpec
+    params: dict[str, Any]
+    messages: list
+
+
+def prepare(procedure: str | Path, stand: str | Path, registry: Any, sets: list[str] | dict[str, Any] | None = None,
+            *, procedure_text: str | None = None, stand_text: str | None = None) -> Prepared:
+    """Load and validate both files, resolve parameters and compile (raises ``ValidationFailed``)."""
+    proc = load_procedure(procedure, registry, procedure_text)
+    spec = load_stand(stand, registry, stand_text)
+    params = proc.resolve(sets)
+    messages = list(compile_procedure(proc, spec, params, registry))
+    return Prepared(proc, spec, params, messages)
+
+
+def check(prep: Prepared, stand: Any = None) -> Plan:
+    """The plan of ``prep``, with limits from the built ``stand`` if given, else from the stand file alone."""
+    spec = prep.stand
+    if stand is not None:
+        limits = {n: stand.limits(n) for n in stand.of("stage")}
+        return make_plan(prep.messages, limits, stages=stand.of("stage"), sensors=stand.of("sensor"))
+    limits = {n: effective_limits({}, spec.safety_limits(n)) for n in spec.names_of("stage")}
+    return make_plan(prep.messages, limits)
+
+
+def versions(registry: Any) -> dict[str, str]:
+    import mcap
+    import numpy
+
+    from . import __version__
+
+    out = {"metrostand": __version__, "python": platform.python_version(), "numpy": numpy.__version__,
+           "mcap": getattr(mcap, "__version__", "?")}
+    for p in registry.plugins:
+        out[f"plugin:{p.name}"] = f"{p.distribution} {p.version}"
+    return out
+
+
+def default_out(prep: Prepared) -> Path:
+    return Path("runs") / f"{Path(prep.procedure.path).stem}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+
+
+def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = None, out: str | Path | None = None,
+                  sets: list[str] | dict[str, Any] | None = None, seed: int | None = None, dry_run: bool = False,
+                  resume: str | Path | None = None, live: Any = None, progress: Callable[[int, int], None] | None = None,
+                  factories: dict[str, Any] | None = None, echo: Callable[[str], None] = print) -> tuple[RunResult | Plan, Path | None]:
+    """Run (or dry-run, or resume) a procedure on a stand; returns (result or plan, run-log path).
+
+    Out-of-limit targets raise :class:`LimitViolation` before any device is sent anything. With
+    ``resume`` the recorded seed and parameters are used and the recorded points are carried over.
+    """
+    from .registry import default_registry
+
+    registry = registry or default_registry()
+    reader = None
+    if resume is not None:
+        reader = RunLogReader(resume)
+        info = reader.run_info()
+        seed, sets = info["seed"], info["parameters"]
+        for name, given in (("procedure", procedure), ("stand", stand)):
+            if reader.attachments.get(name).decode() != Path(given).read_text(encoding="utf-8"):
+                raise ValueError(f"--resume: the {name} file {given} differs from the one recorded in {resume}")
+    seed = int(seed if seed is not None else random.SystemRandom().randrange(2**31))
+    prep = prepare(procedure, stand, registry, sets)
+    if dry_run:
+        built = build_stand(prep.stand, seed, factories=factories) if prep.stand.simulated or factories else None
+        try:
+            plan = check(prep, built)
+        finally:
+            if built is not None:
+                built.close()
+        echo(plan.describe())
+        if plan.violations:
+            raise LimitViolation(plan.violations)
+        return plan, None
+
+    out = Path(out) if out is not None else default_out(prep)
+    log: RunLog | None = None
+    runner_ref: list[Runner] = []
+    stand_obj = build_stand(prep.stand, seed, factories=factories,
+                            record_bytes=lambda d, direction, b: runner_ref[0].record_bytes(d, direction, b) if runner_ref else None,
+                            record_event=lambda d, k, f: runner_ref[0].record_event(d, k, f) if runner_ref else None)
+    try:
+        plan = check(prep, stand_obj)
+        if plan.violations:
+            raise LimitViolation(plan.violations)
+        log = RunLog(out, epoch_ns=reader.run_info()["epoch_ns"] if reader else None)
+        _write_header(log, prep, seed, registry, reader)
+        runner = Runner(stand_obj, registry, prep.params, log=log, out_dir=out.parent, live=live, progress=progress)
+        runner_ref.append(runner)
+        result = runner.run(prep.messages, resume_points=reader.points() if reader else None)
+    finally:
+        if log is not None and not log.closed:
+            log.close()
+        stand_obj.close()
+    return result, out
+
+
+def _write_header(log: RunLog, prep: Prepared, seed: int, registry: Any, reader: RunLogReader | None) -> None:
+    if reader is not None:
+        copy_header(reader, log)
+        for topic, t_ns, data in reader.prefix_through_last_point():
+            log.write_raw(topic, data, t_ns)
+        log.metadata("resume", {"from": json.dumps(str(reader.path)), "points": json.dumps(len(reader.points()))})
+        return
+    log.metadata("run", {"seed": json.dumps(seed), "parameters": json.dumps(prep.params),
+                         "procedure_name": json.dumps(prep.procedure.name), "stand_name": json.dumps(prep.stand.name),
+                         "epoch_ns": json.dumps(log.epoch_ns), "versions": json.dumps(versions(registry)),
+                         "argv": json.dumps(sys.argv)})
+    log.attach("procedure", prep.procedure.text.encode())
+    log.attach("stand", prep.stand.text.encode())
+    log.flush()
