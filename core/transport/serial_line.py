@@ -12,7 +12,7 @@ import time
 from typing import Callable, Protocol, TypeVar
 
 from ..hooks import DeviceContext
-from ..status import DeviceError
+from .retry import Transient, with_retries
 
 T = TypeVar("T")
 
@@ -57,36 +57,31 @@ class LineTransport:
         self.eol = eol
         self._open = opener or (lambda: open_serial(url, baudrate, self.timeout_s))
         self._port: Port | None = None
-        self.counters = {"retries": 0, "reconnects": 0, "timeouts": 0, "bad_replies": 0}
+        self.counters = {"reconnects": 0, "timeouts": 0, "bad_replies": 0}
 
     # -- public ----------------------------------------------------------------------------------
     def query(self, command: str, parse: Callable[[str], T]) -> T:
         """Send ``command``, read one reply line and return ``parse(line)`` (which raises BadReply if garbled)."""
-        reason = ""
-        for attempt in range(self.retries + 1):
-            if attempt:
-                self.counters["retries"] += 1
-                self.ctx.record_event("retry", {"device": self.ctx.name, "command": command, "attempt": attempt, "reason": reason})
-            try:
-                port = self._connected()
-                self._flush(port)
-                self._send(port, command.encode("ascii") + self.eol)
-                line = self._readline(port)
-            except TimeoutError:
-                self.counters["timeouts"] += 1
-                reason = f"no reply within {self.timeout_s} s"
-                self._drain()
-                continue
-            except OSError as exc:  # serial.SerialException is an OSError
-                reason = f"connection lost ({exc})"
-                self._lost()
-                continue
-            try:
-                return parse(line)
-            except BadReply as exc:
-                self.counters["bad_replies"] += 1
-                reason = f"garbled reply {line!r} ({exc})"
-        raise DeviceError(self.ctx.name, f"{command!r} failed after {self.retries + 1} attempts on {self.url}: {reason}")
+        return with_retries(self.ctx, repr(command), self.retries, lambda: self._attempt(command, parse), self.url)
+
+    def _attempt(self, command: str, parse: Callable[[str], T]) -> T:
+        try:
+            port = self._connected()
+            self._flush(port)
+            self._send(port, command.encode("ascii") + self.eol)
+            line = self._readline(port)
+        except TimeoutError:
+            self.counters["timeouts"] += 1
+            self._drain()
+            raise Transient(f"no reply within {self.timeout_s} s") from None
+        except OSError as exc:  # serial.SerialException is an OSError
+            self._lost()
+            raise Transient(f"connection lost ({exc})") from None
+        try:
+            return parse(line)
+        except BadReply as exc:
+            self.counters["bad_replies"] += 1
+            raise Transient(f"garbled reply {line!r} ({exc})") from None
 
     def close(self) -> None:
         if self._port is not None:

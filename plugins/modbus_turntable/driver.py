@@ -1,0 +1,122 @@
+"""Driver of a Modbus turntable (TCP, RTU, RTU over TCP) through pymodbus' sync clients.
+
+Targets are written as one ``write_registers`` request (both 16-bit halves of the 32-bit value);
+reads time out after ``timeout_s``; no reply, a corrupted frame and a lost connection are retried
+``retries`` times (logged), the connection re-opened when lost; a Modbus exception response is the
+device refusing and raises a :class:`DeviceError` with the exception code at once.
+"""
+from __future__ import annotations
+
+import logging
+from typing import Any, Callable, Mapping
+
+from metrostand.devices import Identity
+from metrostand.hooks import DeviceContext
+from metrostand.status import DeviceError
+from metrostand.transport.retry import Transient, with_retries
+from metrostand.transport.stage import AxisReading, PolledStage, limits_from_settings
+
+from .regmap import EXAMPLE_MAP, parse_map
+
+EXCEPTIONS = {1: "illegal function", 2: "illegal data address", 3: "illegal data value", 4: "device failure",
+              5: "acknowledge", 6: "device busy", 10: "gateway path unavailable", 11: "gateway target failed to respond"}
+
+
+def make_client(settings: Mapping[str, Any], trace: Callable[[bool, bytes], bytes]) -> Any:
+    from pymodbus import FramerType
+    from pymodbus.client import ModbusSerialClient, ModbusTcpClient
+
+    logging.getLogger("pymodbus").setLevel(logging.CRITICAL)  # the driver reports through the run log
+    kind = settings.get("transport", "tcp")
+    timeout = float(settings.get("timeout_s", 0.5))
+    if kind == "rtu":
+        return ModbusSerialClient(settings["serial_port"], framer=FramerType.RTU, baudrate=settings.get("baudrate", 115200),
+                                  timeout=timeout, retries=0, trace_packet=trace)
+    framer = FramerType.RTU if kind == "rtu_over_tcp" else FramerType.SOCKET
+    return ModbusTcpClient(settings["host"], port=int(settings.get("port", 502)), framer=framer, timeout=timeout,
+                           retries=0, reconnect_delay=0, trace_packet=trace)
+
+
+class ModbusTurntable(PolledStage):
+    def __init__(self, settings: Mapping[str, Any], ctx: DeviceContext, client: Any = None):
+        self.map = parse_map(settings.get("register_map", EXAMPLE_MAP))
+        super().__init__(ctx.name, tuple(self.map.axes), limits_from_settings(settings, tuple(self.map.axes)),
+                         tolerance_deg=settings.get("tolerance_deg", 1e-3), poll_s=settings.get("poll_s", 0.01),
+                         stall_s=settings.get("stall_s", 1.0))
+        self.ctx = ctx
+        self.retries = int(settings.get("retries", 2))
+        self.where = f"{settings.get('transport', 'tcp')} {settings.get('host') or settings.get('serial_port')}:{settings.get('port', '')}"
+        self.client = client or make_client(settings, self._trace)
+
+    def _trace(self, sending: bool, packet: bytes) -> bytes:
+        self.ctx.record_bytes("tx" if sending else "rx", packet)
+        return packet
+
+    def _call(self, what: str, method: str, *args: Any, **kw: Any) -> Any:
+        """One Modbus request with bounded retries; an exception response raises DeviceError."""
+        from pymodbus.exceptions import ConnectionException, ModbusIOException
+
+        def attempt() -> Any:
+            if not self.client.connected and not self.client.connect():
+                self.ctx.record_event("reconnect", {"device": self.name, "where": self.where})
+                raise Transient("cannot connect")
+            try:
+                result = getattr(self.client, method)(*args, device_id=self.map.device_id, **kw)
+            except ConnectionException as exc:
+                self.client.close()
+                self.ctx.record_event("reconnect", {"device": self.name, "where": self.where})
+                raise Transient(f"connection lost ({exc})") from None
+            except ModbusIOException as exc:
+                raise Transient(f"no valid reply ({exc})") from None
+            if result.isError():
+                code = getattr(result, "exception_code", None)
+                raise DeviceError(self.name, f"{what}: Modbus exception {code} ({EXCEPTIONS.get(code, 'unknown')})")
+            return result
+
+        return with_retries(self.ctx, what, self.retries, attempt, self.where)
+
+    # -- primitives ------------------------------------------------------------------------------
+    def identify(self) -> Identity:
+        info = {k: v.decode("ascii", "replace") if isinstance(v, bytes) else str(v)
+                for k, v in self._call("read device identification", "read_device_information", read_code=3).information.items()}
+        return Identity(info.get(0, ""), info.get(5, "") or info.get(1, ""), info.get(6, ""), info.get(2, ""))
+
+    def _start(self, axis: str, target_deg: float) -> None:
+        a = self.map.axes[axis]
+        self._call(f"write target of {axis}", "write_registers", a.target, self.map.to_registers(round(target_deg * a.target_scale)))
+        if a.command is not None:
+            self._call(f"start {axis}", "write_register", a.command, a.start_value)
+        else:
+            self._call(f"start {axis}", "write_coil", a.start_coil, True)
+
+    def _halt(self, axis: str) -> None:
+        a = self.map.axes[axis]
+        if a.command is not None:
+            self._call(f"stop {axis}", "write_register", a.command, a.stop_value)
+        else:
+            self._call(f"stop {axis}", "write_coil", a.stop_coil, True)
+
+    def _read_regs(self, what: str, table: str, address: int, count: int) -> list[int]:
+        method = "read_input_registers" if table == "input" else "read_holding_registers"
+        regs = self._call(what, method, address, count=count).registers
+        if len(regs) != count:
+            raise DeviceError(self.name, f"{what}: {len(regs)} registers in the reply, {count} asked for")
+        return regs
+
+    def _read(self, axis: str) -> AxisReading:
+        a = self.map.axes[axis]
+        if a.actual_table == a.status_table and a.status == a.actual + 2:  # one request for both
+            regs = self._read_regs(f"read {axis}", a.actual_table, a.actual, 3)
+            pos_regs, status = regs[:2], regs[2]
+        else:
+            pos_regs = self._read_regs(f"read position of {axis}", a.actual_table, a.actual, 2)
+            status = self._read_regs(f"read status of {axis}", a.status_table, a.status, 1)[0]
+        fault = None
+        if status >> a.fault_bit & 1:
+            fault = "interlock open" if a.interlock_bit is not None and status >> a.interlock_bit & 1 else "drive fault"
+        in_pos = bool(status >> a.in_position_bit & 1)
+        moving = bool(status >> a.moving_bit & 1)
+        return AxisReading(self.map.from_registers(pos_regs) / a.actual_scale, moving, in_pos and not moving, fault)
+
+    def close(self) -> None:
+        self.client.close()

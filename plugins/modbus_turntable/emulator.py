@@ -1,0 +1,182 @@
+"""Emulated Modbus turntable: a real pymodbus server (TCP, RTU over TCP, or RTU on a serial port/pty).
+
+The register map is the stand file's (:mod:`.regmap`); the axes move on AxisKinematics. Request faults
+are applied in the datastore action (delayed reply, Modbus exception) and in the server's packet trace
+(no reply, corrupted frame, dropped connection). pymodbus 3.16's datastore is ``SimDevice``/``SimData``.
+"""
+from __future__ import annotations
+
+import asyncio
+import threading
+from typing import Any, Mapping
+
+from metrostand.devices import AxisLimits
+from metrostand.transport.emulation import EmulatedTable, Fault
+from metrostand.transport.line_server import parse_listen
+
+from .regmap import EXAMPLE_MAP, RegisterMap, parse_map
+
+FC_READ = {1: "coils", 3: "holding", 4: "input"}
+FC_WRITE_HOLDING = {6, 16}
+FC_WRITE_COILS = {5, 15}
+
+
+class ModbusTurntableEmulator:
+    def __init__(self, settings: Mapping[str, Any] | None = None):
+        s = dict(settings or {})
+        self.map: RegisterMap = parse_map(s.get("register_map", EXAMPLE_MAP))
+        limits = {a: AxisLimits(**v) for a, v in s.get("limits", {}).items()}
+        self.table = EmulatedTable(tuple(self.map.axes), speed=s.get("speed", 1.0), limits=limits,
+                                   settle_s=s.get("settle_s", 0.2), schedule=s.get("faults", ()))
+        self.tolerance_deg = float(s.get("tolerance_deg", 1e-4))
+        self.framer = s.get("framer", "socket")  # socket (Modbus TCP) | rtu
+        self.identity = s.get("identity", {"VendorName": "Metrostand-emu", "ProductCode": "MBT3", "ModelName": "Modbus three-axis table",
+                                           "MajorMinorRevision": "1.0", "UserApplicationName": "MB0001"})
+        self.targets = {a: 0.0 for a in self.map.axes}
+        self._pending: dict[str, Fault] = {}
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self.server: Any = None
+
+    # -- datastore -------------------------------------------------------------------------------
+    def _device(self) -> Any:
+        from pymodbus.simulator import DataType, SimData, SimDevice
+
+        top = max(max(a.target, a.actual, a.status, a.command or 0) for a in self.map.axes.values()) + 2
+        coil_top = max([0] + [max(a.start_coil, a.stop_coil) for a in self.map.axes.values() if a.start_coil is not None]) + 16
+        regs = lambda n: [SimData(0, count=n, values=0, datatype=DataType.REGISTERS)]  # noqa: E731
+        bits = lambda n: [SimData(0, count=n, values=False, datatype=DataType.BITS)]  # noqa: E731
+        return SimDevice(self.map.device_id, simdata=(bits(coil_top), bits(16), regs(top), regs(top)), action=self._action)
+
+    def _identity(self) -> Any:
+        from pymodbus.pdu.device import ModbusDeviceIdentification
+
+        return ModbusDeviceIdentification(info_name=self.identity)
+
+    async def _action(self, fc: int, start: int, address: int, count: int, registers: list, values: list | None):
+        from pymodbus.constants import ExcCodes
+
+        if values is None and fc not in FC_READ:
+            return None  # the read-back of a write: same request, no new faults
+        kinds = {f.kind: f for f in self.table.faults.take()}
+        self._pending.update(kinds)
+        if "delayed_reply" in kinds:
+            await asyncio.sleep(float(kinds["delayed_reply"].params.get("delay_s", 0.5)))
+        if "protocol_error" in kinds:
+            return ExcCodes.DEVICE_FAILURE
+        if values is None:
+            self._refresh(FC_READ[fc], start, registers)
+            return None
+        span = range(address, address + len(values or []))
+        for name, a in self.map.axes.items():
+            if fc in FC_WRITE_HOLDING:
+                if a.target in span and a.target + 1 in span:
+                    i = a.target - address
+                    self.targets[name] = self.map.from_registers(list(values[i:i + 2])) / a.target_scale
+                if a.command is not None and a.command in span:
+                    cmd = values[a.command - address]
+                    refused = self._command(name, start=cmd == a.start_value, stop=cmd == a.stop_value)
+                    if refused:
+                        return refused
+            elif fc in FC_WRITE_COILS and a.start_coil is not None:
+                on = {c: v for c, v in zip(span, values)}
+                refused = self._command(name, start=bool(on.get(a.start_coil)), stop=bool(on.get(a.stop_coil)))
+                if refused:
+                    return refused
+        return None
+
+    def _command(self, axis: str, start: bool, stop: bool):
+        from pymodbus.constants import ExcCodes
+
+        if stop:
+            self.table.stop(axis)
+        elif start:
+            why = self.table.move(axis, self.targets[axis])
+            if why and "interlock" not in why:  # an open interlock shows in the status register instead
+                return ExcCodes.ILLEGAL_VALUE
+        return None
+
+    def _refresh(self, table: str, start: int, registers: list) -> None:
+        """Write the live actual positions and status words into the block being read."""
+        t = self.table
+        for name, a in self.map.axes.items():
+            if a.actual_table == table:
+                regs = self.map.to_registers(round(t.position(name) * a.actual_scale))
+                registers[a.actual - start:a.actual - start + 2] = regs
+            if a.status_table == table:
+                moving, _ = t.status(name)
+                word = (moving << a.moving_bit) | (t.in_position(name, self.tolerance_deg) << a.in_position_bit)
+                if not t.interlock_closed:
+                    word |= 1 << a.fault_bit
+                    if a.interlock_bit is not None:
+                        word |= 1 << a.interlock_bit
+                registers[a.status - start] = word
+
+    def _trace(self, sending: bool, packet: bytes) -> bytes:
+        if not sending:
+            return packet
+        kinds, self._pending = self._pending, {}
+        if "drop_connection" in kinds:
+            for conn in list(self.server.active_connections.values()):
+                conn.close()
+            return b""
+        if "no_reply" in kinds:
+            return b""
+        if "corrupt" in kinds:  # RTU: the CRC no longer matches; TCP: the MBAP length is wrong
+            b = bytearray(packet)
+            i = len(b) - 1 if self.framer == "rtu" else 5
+            b[i] ^= 0x55
+            return bytes(b)
+        return packet
+
+    # -- running ---------------------------------------------------------------------------------
+    def start(self, listen: str | None = None, serial_port: str | None = None) -> dict[str, Any]:
+        """Start the server (TCP on ``listen``, or RTU on ``serial_port``); returns the driver's connection settings."""
+        from pymodbus import FramerType
+        from pymodbus.server import ModbusSerialServer, ModbusTcpServer
+
+        framer = FramerType.RTU if self.framer == "rtu" else FramerType.SOCKET
+        ready = threading.Event()
+        host, port = parse_listen(listen)
+
+        async def run() -> None:
+            if serial_port:
+                self.server = ModbusSerialServer(self._device(), framer=framer, port=serial_port, baudrate=115200,
+                                                 trace_packet=self._trace, identity=self._identity())
+            else:
+                self.server = ModbusTcpServer(self._device(), framer=framer, address=(host, port), trace_packet=self._trace,
+                                              identity=self._identity())
+            await self.server.serve_forever(background=True)
+            ready.set()
+            while self.server.transport is not None or not ready.is_set():
+                await asyncio.sleep(0.05)
+
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_until_complete, args=(run(),), name="modbus-emu", daemon=True)
+        self._thread.start()
+        if not ready.wait(5):
+            raise RuntimeError("Modbus emulator did not start")
+        if serial_port:
+            return {"transport": "rtu", "serial_port": serial_port}
+        bound = self.server.transport.sockets[0].getsockname()[1]
+        return {"transport": "rtu_over_tcp" if self.framer == "rtu" else "tcp", "host": host, "port": bound}
+
+    def stop(self) -> None:
+        if self._loop is None or self.server is None:
+            return
+        asyncio.run_coroutine_threadsafe(self.server.shutdown(), self._loop).result(5)
+        self._thread.join(5)
+        self._loop.close()
+        self._loop = None
+
+
+def serve(listen: str | None, settings: dict[str, Any]) -> None:
+    emu = ModbusTurntableEmulator(settings)
+    conn = emu.start(listen)
+    print(f"Modbus turntable emulator at {conn} (register map: docs/hardware.md; Ctrl-C to stop)", flush=True)
+    try:
+        threading.Event().wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emu.stop()
