@@ -36,7 +36,10 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     parser = argparse.ArgumentParser(prog="metrostand", description="Metrology test-stand framework.")
     parser.add_argument("--version", action="version", version=f"metrostand {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    from .commands import CORE_COMMANDS
+
     commands: dict[str, Command] = {"plugins": Command("plugins", "list installed plugins and what they provide", _plugins_configure, _plugins_run)}
+    commands.update({c.name: c for c in CORE_COMMANDS})
     for name, cmd in default_registry().all("commands").items():
         commands[name] = cmd
     for name in sorted(commands):

@@ -80,7 +80,7 @@ def make_plan(messages: list[Msg], limits: Mapping[str, Mapping[str, AxisLimits]
     """Check and estimate ``messages``. ``limits``: stage name -> axis -> effective limits."""
     stages, sensors = stages or {}, sensors or {}
     kin = {name: kinematics_of(stages.get(name), lim) for name, lim in limits.items()}
-    pos: dict[str, dict[str, float]] = {name: dict(getattr(stages.get(name), "position", dict)()) for name in limits}
+    pos: dict[str, dict[str, float]] = {}  # start unknown (reading it would be a device command): first move free
     violations: list[Violation] = []
     steps: dict[str, StepSummary] = {}
     duration, points = 0.0, 0
@@ -99,7 +99,7 @@ def make_plan(messages: list[Msg], limits: Mapping[str, Mapping[str, AxisLimits]
                 r[0], r[1] = min(r[0], target), max(r[1], target)
                 ax = k.get(axis)
                 if ax is not None:
-                    d = abs(target - here.get(axis, 0.0))
+                    d = abs(target - here.get(axis, target))
                     if d > 0:
                         longest = max(longest, ax.move_time(d) + ax.settle_s)
                 here[axis] = target

@@ -53,7 +53,7 @@ class Runner:
 
     def __init__(self, stand: Any, registry: Any, params: dict[str, Any], *, log: Any = None, out_dir: Path | None = None,
                  live: Any = None, progress: Callable[[int, int], None] | None = None,
-                 ask: Callable[[str], str] | None = None):
+                 ask: Callable[[str], str] | None = None, on_message: Callable[[Msg | None], None] | None = None):
         self.stand = stand
         self.registry = registry
         self.params = params
@@ -62,6 +62,7 @@ class Runner:
         self.live = live
         self.progress = progress
         self.ask = ask
+        self.on_message = on_message
         self.clock = stand.clock
         self.devices = stand.devices
         self.stages = {n: d for n, d in self.devices.items() if isinstance(d, RotaryStage)}
@@ -110,6 +111,8 @@ class Runner:
                             self._restore(restore)
                             restore = None
                         continue
+                if self.on_message is not None:
+                    self.on_message(m)
                 self._handlers[m.command](m)
                 if self._interrupted.is_set():
                     self._on_interrupt(m)
@@ -178,6 +181,8 @@ class Runner:
 
     def teardown(self) -> None:
         """Stop every stage, switch every light source off, close the run log; each step runs whatever the others do."""
+        if self.on_message is not None:
+            self.on_message(None)
         for name, st in self.stages.items():
             try:
                 st.stop()

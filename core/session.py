@@ -68,7 +68,8 @@ def default_out(prep: Prepared) -> Path:
 def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = None, out: str | Path | None = None,
                   sets: list[str] | dict[str, Any] | None = None, seed: int | None = None, dry_run: bool = False,
                   resume: str | Path | None = None, live: Any = None, progress: Callable[[int, int], None] | None = None,
-                  factories: dict[str, Any] | None = None, echo: Callable[[str], None] = print) -> tuple[RunResult | Plan, Path | None]:
+                  factories: dict[str, Any] | None = None, echo: Callable[[str], None] = print,
+                  on_message: Callable[[Any], None] | None = None) -> tuple[RunResult | Plan, Path | None]:
     """Run (or dry-run, or resume) a procedure on a stand; returns (result or plan, run-log path).
 
     Out-of-limit targets raise :class:`LimitViolation` before any device is sent anything. With
@@ -110,8 +111,9 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
         if plan.violations:
             raise LimitViolation(plan.violations)
         log = RunLog(out, epoch_ns=reader.run_info()["epoch_ns"] if reader else None)
-        _write_header(log, prep, seed, registry, reader)
-        runner = Runner(stand_obj, registry, prep.params, log=log, out_dir=out.parent, live=live, progress=progress)
+        _write_header(log, prep, seed, registry, reader, stand_obj)
+        runner = Runner(stand_obj, registry, prep.params, log=log, out_dir=out.parent, live=live, progress=progress,
+                        on_message=on_message)
         runner_ref.append(runner)
         result = runner.run(prep.messages, resume_points=reader.points() if reader else None)
     finally:
@@ -121,7 +123,17 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
     return result, out
 
 
-def _write_header(log: RunLog, prep: Prepared, seed: int, registry: Any, reader: RunLogReader | None) -> None:
+def device_info(stand: Any) -> dict[str, str]:
+    """Per device: identity and, for stages, the device's own limits (JSON strings, the ``devices`` metadata)."""
+    out = {}
+    for name, dev in stand.devices.items():
+        ident = dev.identify()
+        limits = {a: vars(lim) for a, lim in getattr(dev, "limits", {}).items()}
+        out[name] = json.dumps({"identity": ident.as_dict(), "limits": limits})
+    return out
+
+
+def _write_header(log: RunLog, prep: Prepared, seed: int, registry: Any, reader: RunLogReader | None, stand: Any) -> None:
     if reader is not None:
         copy_header(reader, log)
         for topic, t_ns, data in reader.prefix_through_last_point():
@@ -132,6 +144,7 @@ def _write_header(log: RunLog, prep: Prepared, seed: int, registry: Any, reader:
                          "procedure_name": json.dumps(prep.procedure.name), "stand_name": json.dumps(prep.stand.name),
                          "epoch_ns": json.dumps(log.epoch_ns), "versions": json.dumps(versions(registry)),
                          "argv": json.dumps(sys.argv)})
+    log.metadata("devices", device_info(stand))
     log.attach("procedure", prep.procedure.text.encode())
     log.attach("stand", prep.stand.text.encode())
     log.flush()

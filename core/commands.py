@@ -1,0 +1,189 @@
+"""Core's ``metrostand`` sub-commands: validate, run, replay, recover (heavy imports inside ``run`` functions).
+
+Exit codes: 0 success, 1 invalid input, 2 a target outside the soft limits (nothing moved),
+3 aborted by the operator, 4 device fault, 5 replay divergence.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .hooks import Command
+
+
+def _err(text: str) -> None:
+    print(text, file=sys.stderr)
+
+
+# -- validate ------------------------------------------------------------------------------------
+
+def _validate_configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("files", nargs="+", metavar="FILE", help="stand or procedure YAML file(s)")
+    p.add_argument("--stand", help="for a procedure: also compile it against this stand (devices, FOVs, limits)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE", help="parameter override")
+
+
+def _validate_run(args: argparse.Namespace) -> int:
+    from .procedure import load_procedure
+    from .registry import default_registry
+    from .session import check, prepare
+    from .stand import load_stand
+    from .validation import ValidationFailed, detect_kind, load_yaml
+
+    reg = default_registry()
+    bad = 0
+    for file in args.files:
+        try:
+            data, _, _ = load_yaml(file)
+            kind = detect_kind(data)
+            if kind == "stand":
+                spec = load_stand(file, reg)
+                print(f"{file}: ok, stand {spec.name!r} with {len(spec.devices)} devices")
+            elif kind == "procedure" and args.stand:
+                prep = prepare(file, args.stand, reg, args.sets)
+                plan = check(prep)
+                for v in plan.violations:
+                    _err(str(v))
+                bad += bool(plan.violations)
+                print(f"{file}: ok, procedure {prep.procedure.name!r}: {len(prep.messages)} messages, {plan.points} points")
+            elif kind == "procedure":
+                proc = load_procedure(file, reg)
+                proc.resolve(args.sets)
+                print(f"{file}: ok, procedure {proc.name!r} with {len(proc.parameters)} parameters")
+            else:
+                _err(f"{file}:1:1: (top): expected a stand file (with 'devices') or a procedure file (with 'steps')")
+                bad += 1
+        except ValidationFailed as exc:
+            _err(str(exc))
+            bad += 1
+    return 1 if bad else 0
+
+
+# -- run -----------------------------------------------------------------------------------------
+
+def _run_configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("procedure", metavar="PROCEDURE", help="procedure YAML file")
+    p.add_argument("--stand", required=True, help="stand YAML file")
+    p.add_argument("--out", help="run log (default runs/<procedure>-<timestamp>.mcap)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE", help="parameter override (typed)")
+    p.add_argument("--dry-run", action="store_true", help="print the planned moves and duration; reject out-of-limit targets")
+    p.add_argument("--rerun", metavar="spawn|serve|save:PATH", help="live view with rerun")
+    p.add_argument("--resume", metavar="RUN.mcap", help="continue a run after its last completed point (same seed)")
+    p.add_argument("--seed", type=int, help="noise seed of simulated devices (default: random, recorded)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+class _Progress:
+    """A rich progress bar of points (done, rate, time left); used only on a terminal."""
+
+    def __init__(self) -> None:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self.bar = Progress(TextColumn("points"), BarColumn(), MofNCompleteColumn(),
+                            TextColumn("{task.fields[rate]:.1f}/s"), TimeRemainingColumn(), transient=True)
+        self.task = None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.task is None:
+            self.bar.start()
+            self.task = self.bar.add_task("points", total=total, rate=0.0)
+        t = self.bar.tasks[0]
+        self.bar.update(self.task, completed=done, rate=t.speed or 0.0)
+
+    def close(self) -> None:
+        if self.task is not None:
+            self.bar.stop()
+
+
+def _run_run(args: argparse.Namespace) -> int:
+    from .plan import LimitViolation
+    from .runner import RunAborted
+    from .session import run_procedure
+    from .status import DeviceError
+    from .validation import ValidationFailed
+
+    live = progress = None
+    try:
+        if args.rerun:
+            from .liveview import LiveView
+
+            live = LiveView(args.rerun)
+        if not args.no_progress and not args.dry_run and sys.stderr.isatty():
+            progress = _Progress()
+        out = args.out
+        if args.resume and out is None:
+            out = str(Path(args.resume).with_suffix("")) + "-resumed.mcap"
+        result, path = run_procedure(args.procedure, args.stand, out=out, sets=args.sets, seed=args.seed, dry_run=args.dry_run,
+                                     resume=args.resume, live=live, progress=progress)
+    except ValidationFailed as exc:
+        _err(str(exc))
+        return 1
+    except LimitViolation as exc:
+        _err(f"rejected before anything moved:\n{exc}")
+        return 2
+    except RunAborted as exc:
+        _err(f"aborted: {exc} (teardown done: stages stopped, light off, run log closed)")
+        return 3
+    except DeviceError as exc:
+        _err(f"device fault: {exc} (teardown done: stages stopped, light off, run log closed)")
+        return 4
+    except ValueError as exc:
+        _err(str(exc))
+        return 1
+    finally:
+        if progress is not None:
+            progress.close()
+        if live is not None:
+            live.close()
+    if path is not None:
+        print(f"run log: {path} ({len(result.points)} points)")
+    return 0
+
+
+# -- replay --------------------------------------------------------------------------------------
+
+def _replay_configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_log", metavar="RUN.mcap")
+    p.add_argument("--procedure", help="an edited procedure to replay instead of the recorded one")
+    p.add_argument("--out", help="write the replay's own run log here")
+
+
+def _replay_run(args: argparse.Namespace) -> int:
+    from .replay import replay
+
+    rep = replay(args.run_log, procedure=args.procedure, out=args.out)
+    if rep.divergence:
+        _err(rep.divergence)
+        return 5
+    for d in rep.analysis_diffs:
+        _err(d)
+    if rep.analysis_diffs:
+        return 5
+    print(f"{args.run_log}: replayed {rep.points} points, same commands, same analysis results")
+    return 0
+
+
+# -- recover -------------------------------------------------------------------------------------
+
+def _recover_configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_log", metavar="RUN.mcap")
+    p.add_argument("--out", help="the repaired file (default RUN-recovered.mcap)")
+
+
+def _recover_run(args: argparse.Namespace) -> int:
+    from .runlog import recover
+
+    out = args.out or str(Path(args.run_log).with_suffix("")) + "-recovered.mcap"
+    reader = recover(args.run_log, out)
+    state = f"truncated ({reader.error})" if reader.truncated else "complete"
+    print(f"{args.run_log}: {state}; {len(reader.points())} completed points, {len(reader.messages)} messages -> {out}")
+    return 0
+
+
+CORE_COMMANDS = [
+    Command("validate", "check stand and procedure files (errors name file, line, column and field)", _validate_configure, _validate_run),
+    Command("run", "run a procedure on a stand (or --dry-run it), writing an MCAP run log", _run_configure, _run_run),
+    Command("replay", "re-run a recorded run against its recorded responses; report the first divergence", _replay_configure, _replay_run),
+    Command("recover", "rewrite a truncated (killed) run log as a well-formed MCAP", _recover_configure, _recover_run),
+]

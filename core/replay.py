@@ -1,0 +1,274 @@
+"""Replay: re-run a recorded procedure against devices that answer with the recorded responses.
+
+The run log holds, per device and in order, every exchange the engine had with it (``/stage/<n>/command``
+moves and stops, ``/stage/<n>/state`` position reads, ``/light/<n>/state`` settings,
+``/sensor/<n>/frames`` captures). :func:`tapes_from_log` turns them into one :class:`Tape` per device;
+replay devices pop the next exchange on every call and raise :class:`Divergence` (naming the engine's
+step path and point, and the recorded ones) as soon as the engine issues something else.
+
+Seam for hardware drivers: a device is built by a *replay factory* ``(settings, ctx, tape) -> device``.
+The default factories (:data:`DEFAULT_FACTORIES`, by role) answer from the decoded exchanges. A
+hardware plugin can instead build its real driver on a transport that plays back ``tape.transport``
+(the device's recorded ``/transport/<n>/bytes``, ``(direction, bytes)`` in order: answer each write
+with the next recorded ``rx`` bytes), so that the recorded raw bytes are parsed again by the real
+driver; register such a factory in ``REPLAY_FACTORIES`` under ``"<kind>/<plugin>"``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from .devices import AxisLimits, Identity, LightState
+from .hooks import DeviceContext
+from .records import frames_from_json
+from .runlog import RunLogReader
+from .status import DeviceError, Status
+
+
+@dataclass
+class Exchange:
+    op: str
+    args: dict[str, Any]
+    response: Any
+    step_path: str
+    point: int | None
+
+    def describe(self) -> str:
+        where = f"step {self.step_path}" + ("" if self.point is None else f", point {self.point}")
+        return f"{self.op} {json.dumps(self.args, sort_keys=True)} ({where})"
+
+
+class Divergence(DeviceError):
+    """The engine issued a command that differs from the recording (or the recording has more)."""
+
+    def __init__(self, device: str, message: str, step_path: str = "", point: int | None = None):
+        super().__init__(device, message)
+        self.step_path = step_path
+        self.point = point
+
+
+@dataclass
+class Tape:
+    """The recorded exchanges of one device and a cursor; ``where()`` names the engine's current message."""
+
+    device: str
+    exchanges: list[Exchange] = field(default_factory=list)
+    transport: list[tuple[str, bytes]] = field(default_factory=list)
+    where: Callable[[], tuple[str, int | None]] = lambda: ("", None)
+    info: dict[str, Any] = field(default_factory=dict)  # identity and limits recorded in the ``devices`` metadata
+    pos: int = 0
+
+    def expect(self, op: str, args: dict[str, Any] | None = None) -> Exchange:
+        step, point = self.where()
+        here = f"step {step}" + ("" if point is None else f", point {point}")
+        got = f"{op} {json.dumps(args or {}, sort_keys=True)}"
+        if self.pos >= len(self.exchanges):
+            raise Divergence(self.device, f"first divergence at {here}: the engine issued {got}, the recording has no more commands", step, point)
+        ex = self.exchanges[self.pos]
+        if ex.op != op or (args is not None and ex.args != args):
+            raise Divergence(self.device, f"first divergence at {here}: the engine issued {got}, the recording has {ex.describe()}", step, point)
+        self.pos += 1
+        return ex
+
+    def rest(self) -> list[Exchange]:
+        return [e for e in self.exchanges[self.pos:] if e.step_path != "teardown"]
+
+
+def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
+    tapes: dict[str, Tape] = {}
+    for topic, _, data in reader.messages:
+        parts = topic.strip("/").split("/")
+        if len(parts) != 3:
+            continue
+        cls, dev, leaf = parts
+        if cls == "transport":
+            d = json.loads(data)
+            tapes.setdefault(dev, Tape(dev)).transport.append((d["dir"], bytes.fromhex(d["hex"])))
+            continue
+        if (cls, leaf) not in (("stage", "command"), ("stage", "state"), ("light", "state"), ("sensor", "frames")):
+            continue
+        d = json.loads(data)
+        op = d["op"]
+        if op == "move":
+            ex = Exchange(op, {"targets": d["targets"]}, None, d["step_path"], d["point"])
+        elif op == "position":
+            ex = Exchange(op, {}, d["angles_deg"], d["step_path"], d["point"])
+        elif op == "capture":
+            ex = Exchange(op, {"frames": d["n"]}, d["frames"], d["step_path"], d["point"])
+        elif op == "set":
+            ex = Exchange(op, {k: d[k] for k in ("on", "level") if k in d}, d["state"], d["step_path"], d["point"])
+        else:
+            ex = Exchange(op, {}, None, d.get("step_path", ""), d.get("point"))
+        tapes.setdefault(dev, Tape(dev)).exchanges.append(ex)
+    return tapes
+
+
+class ReplayStage:
+    """A RotaryStage answering from its tape, with the recorded stage's limits."""
+
+    axes = ("outer", "middle", "inner")
+
+    def __init__(self, name: str, tape: Tape):
+        self.name, self.tape = name, tape
+        self.limits = {a: AxisLimits(**lim) for a, lim in tape.info.get("limits", {}).items()}
+
+    def identify(self) -> Identity:
+        return Identity("metrostand", "replay")
+
+    def move_to(self, targets: dict[str, float]) -> Status:
+        self.tape.expect("move", {"targets": dict(targets)})
+        return Status.finished()
+
+    def position(self) -> dict[str, float]:
+        return dict(self.tape.expect("position").response)
+
+    def stop(self) -> None:
+        self.tape.expect("stop")
+
+    def on_target(self) -> bool:
+        return True
+
+    def close(self) -> None: ...
+
+
+class ReplayLight:
+    """A LightSource: the settings made since the last ``state()`` are checked against one recorded ``set``."""
+
+    def __init__(self, name: str, tape: Tape):
+        self.name, self.tape = name, tape
+        self._pending: dict[str, Any] = {}
+
+    def identify(self) -> Identity:
+        return Identity("metrostand", "replay")
+
+    def set_on(self, on: bool) -> None:
+        self._pending["on"] = on
+
+    def set_level(self, level: float) -> None:
+        self._pending["level"] = level
+
+    def state(self) -> LightState:
+        ex = self.tape.expect("set", self._pending)
+        self._pending = {}
+        return LightState(ex.response["on"], ex.response["level"])
+
+    def close(self) -> None: ...
+
+
+class ReplaySensor:
+    """A Sensor returning the recorded frames of each capture."""
+
+    def __init__(self, name: str, tape: Tape):
+        self.name, self.tape = name, tape
+
+    def identify(self) -> Identity:
+        return Identity("metrostand", "replay")
+
+    def capture(self, n_frames: int) -> list:
+        return frames_from_json(self.tape.expect("capture", {"frames": n_frames}).response)
+
+    def close(self) -> None: ...
+
+
+ReplayFactory = Callable[[dict[str, Any], DeviceContext, Tape], Any]
+DEFAULT_FACTORIES: dict[str, ReplayFactory] = {
+    "stage": lambda s, ctx, tape: ReplayStage(ctx.name, tape),
+    "light": lambda s, ctx, tape: ReplayLight(ctx.name, tape),
+    "sensor": lambda s, ctx, tape: ReplaySensor(ctx.name, tape),
+}
+REPLAY_FACTORIES: dict[str, ReplayFactory] = {}
+
+
+@dataclass
+class ReplayReport:
+    divergence: str | None
+    analysis_diffs: list[str]
+    points: int
+
+    @property
+    def ok(self) -> bool:
+        return self.divergence is None and not self.analysis_diffs
+
+
+def compare(a: Any, b: Any, path: str = "", rtol: float = 1e-9, atol: float = 1e-12) -> list[str]:
+    """Differences between two JSON-like values (numbers within rtol/atol)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = [f"{path}.{k}: only in {'recording' if k in a else 'replay'}" for k in set(a) ^ set(b)]
+        for k in sorted(set(a) & set(b), key=str):
+            out += compare(a[k], b[k], f"{path}.{k}", rtol, atol)
+        return out
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return [f"{path}: length {len(a)} recorded, {len(b)} replayed"]
+        return [d for i, (x, y) in enumerate(zip(a, b)) for d in compare(x, y, f"{path}[{i}]", rtol, atol)]
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
+        if a == b or (math.isnan(a) and math.isnan(b)) or abs(a - b) <= atol + rtol * abs(a):
+            return []
+        return [f"{path}: {a!r} recorded, {b!r} replayed"]
+    return [] if a == b else [f"{path}: {a!r} recorded, {b!r} replayed"]
+
+
+def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry: Any = None,
+           out: str | Path | None = None) -> ReplayReport:
+    """Replay ``run_log`` (optionally with an edited procedure file) and compare commands and analyses."""
+    from .registry import default_registry
+    from .runner import RunAborted
+    from .session import run_procedure
+
+    registry = registry or default_registry()
+    reader = RunLogReader(run_log)
+    info = reader.run_info()
+    tapes = tapes_from_log(reader)
+    current: dict[str, Any] = {"msg": None}
+
+    def where() -> tuple[str, int | None]:
+        m = current["msg"]
+        return (m.step_path, m.point) if m is not None else ("teardown", None)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmpd = Path(tmp)
+        stand_path = tmpd / "stand.yaml"
+        stand_path.write_bytes(reader.attachments["stand"])
+        proc_path = Path(procedure) if procedure else tmpd / "procedure.yaml"
+        if not procedure:
+            proc_path.write_bytes(reader.attachments["procedure"])
+        from .stand import load_stand
+
+        spec = load_stand(stand_path, registry)
+        factories = {}
+        for name, dev in spec.devices.items():
+            tape = tapes.setdefault(name, Tape(name))
+            tape.where = where
+            tape.info = json.loads(reader.metadata.get("devices", {}).get(name, "{}"))
+            make = REPLAY_FACTORIES.get(f"{dev['kind']}/{dev['plugin']}") or DEFAULT_FACTORIES[spec.role(name)]
+            factories[name] = lambda s, ctx, make=make, tape=tape: make(s, ctx, tape)
+        from .procedure import load_procedure
+
+        known = load_procedure(proc_path, registry).parameters
+        params = {k: v for k, v in info["parameters"].items() if k in known}
+        divergence = None
+        result = None
+        try:
+            result, _ = run_procedure(proc_path, stand_path, registry=registry, out=out or tmpd / "replay.mcap", sets=params,
+                                      seed=info["seed"], factories=factories, on_message=lambda m: current.__setitem__("msg", m))
+        except (Divergence, RunAborted) as exc:
+            divergence = str(exc)
+        if divergence is None:
+            for tape in tapes.values():
+                rest = tape.rest()
+                if rest:
+                    divergence = f"{tape.device}: first divergence: the engine finished, the recording still has {rest[0].describe()}"
+                    break
+    diffs: list[str] = []
+    if divergence is None and result is not None:
+        recorded = {t[len("/analysis/"):]: json.loads(d) for t, _, d in reader.messages if t.startswith("/analysis/")}
+        for name, res in recorded.items():
+            if name not in result.analyses:
+                diffs.append(f"analysis {name}: recorded, not re-run")
+            else:
+                diffs += [f"analysis {name}{d}" for d in compare(res, json.loads(json.dumps(result.analyses[name], default=float)))]
+    return ReplayReport(divergence, diffs, len(result.points) if result else 0)
