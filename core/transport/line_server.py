@@ -2,8 +2,8 @@
 
 The protocol logic is one callable ``handle(line, protocol_error) -> reply or None`` (no ``eol``);
 this module applies the transport faults of :mod:`~metrostand.transport.emulation`: no reply,
-delayed reply (``delay_s``), garbled line, dropped connection (TCP only; over a pty it is a no-op,
-a pty cannot be re-opened under the same name), and passes ``protocol_error`` on to ``handle``.
+delayed reply (``delay_s``), garbled line, dropped connection (TCP only; over a pty it acts as no
+reply: a pty cannot be re-opened under the same name), and passes ``protocol_error`` on to ``handle``.
 """
 from __future__ import annotations
 
@@ -74,12 +74,12 @@ class LineServer:
 
     def stop(self) -> None:
         self._stop.set()
-        for t in self._threads:
-            t.join(timeout=2)
         if self._listener is not None:
             self._listener.close()
-        for c in self._conns:
+        for c in list(self._conns):
             c.close()
+        for t in self._threads:
+            t.join(timeout=2)
         for fd in self._fds:
             try:
                 os.close(fd)

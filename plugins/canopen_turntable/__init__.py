@@ -1,0 +1,40 @@
+"""CANopen CiA 402 turntable (one drive node per axis, canopen over python-can) and its in-process emulator."""
+from __future__ import annotations
+
+from typing import Any
+
+from metrostand.hooks import DeviceContext, DeviceKind, hookimpl
+from metrostand.transport.stage import stage_settings_schema
+
+SCHEMA = stage_settings_schema({
+    "interface": {"type": "string", "description": "python-can interface: virtual, socketcan, ..."},
+    "channel": {"type": "string", "description": "python-can channel (virtual: any shared name; socketcan: can0)"},
+    "bitrate": {"type": "integer", "minimum": 10000},
+    "nodes": {"type": "object", "description": "CANopen node id of each axis' drive", "additionalProperties": False,
+              "properties": {a: {"type": "integer", "minimum": 1, "maximum": 127} for a in ("outer", "middle", "inner")}},
+    "counts_per_deg": {"type": "integer", "minimum": 1},
+}, [])
+SCHEMA["anyOf"] = [{"required": ["channel"]}, {"required": ["emulator"]}]
+
+
+def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
+    from metrostand.transport.emulation import start_requested_emulator
+
+    from .driver import CanopenTurntable
+    from .emulator import CanopenTurntableEmulator
+
+    def start(emu: dict[str, Any]):
+        keys = ("limits", "nodes", "counts_per_deg", "interface")
+        e = CanopenTurntableEmulator({k: settings[k] for k in keys if k in settings} | {"channel": settings.get("channel", f"emu-{ctx.name}")} | emu)
+        return e, e.start()
+
+    settings, emulator = start_requested_emulator(settings, ctx, start)
+    stage = CanopenTurntable(settings, ctx)
+    stage.emulator = emulator
+    return stage
+
+
+@hookimpl
+def metrostand_device_kinds() -> list[DeviceKind]:
+    return [DeviceKind("turntable", "canopen", make_turntable, SCHEMA,
+                       "CiA 402 drives (one node per axis) in profile position mode over CANopen")]

@@ -1,0 +1,169 @@
+"""Driver of a CANopen CiA 402 turntable: one drive node per axis, profile position mode, SDO access.
+
+Configuration (mode, profile velocity and acceleration, software limits) and commands go by SDO; the
+controlword/statusword state machine is walked to operation enabled; a move is a target write plus a
+rising new-set-point bit; target reached is statusword bit 10. EMCY messages are consumed as faults
+(logged, and the axis then reports the fault); a boot-up message (the drive reset its communication)
+is a lost connection: the drive is configured and enabled again before the next request. SDO aborts
+raise :class:`DeviceError` at once; SDO timeouts and malformed responses are retried.
+"""
+from __future__ import annotations
+
+import struct
+from typing import Any, Callable, Mapping, TypeVar
+
+from metrostand.devices import Identity
+from metrostand.hooks import DeviceContext
+from metrostand.status import DeviceError
+from metrostand.transport.retry import Transient, with_retries
+from metrostand.transport.stage import AxisReading, PolledStage, limits_from_settings
+
+from . import od as o
+
+T = TypeVar("T")
+
+
+def _recorder(record: Callable[[str, bytes], None]) -> Callable[[Any], None]:
+    """A python-can listener recording every received frame as ``can_id (4 bytes, big-endian) + data``."""
+    return lambda msg: record("rx", struct.pack(">I", msg.arbitration_id) + bytes(msg.data))
+
+
+class CanopenTurntable(PolledStage):
+    def __init__(self, settings: Mapping[str, Any], ctx: DeviceContext):
+        import canopen
+
+        self.node_ids = dict(settings.get("nodes", {"outer": 1, "middle": 2, "inner": 3}))
+        axes = tuple(self.node_ids)
+        super().__init__(ctx.name, axes, limits_from_settings(settings, axes), tolerance_deg=settings.get("tolerance_deg", 1e-3),
+                         poll_s=settings.get("poll_s", 0.01), stall_s=settings.get("stall_s", 1.0))
+        self.ctx = ctx
+        self.retries = int(settings.get("retries", 2))
+        self.cpd = int(settings.get("counts_per_deg", 100000))
+        self.where = f"CAN {settings.get('interface', 'virtual')}:{settings['channel']}"
+        self.network = canopen.Network()
+        self.network.NOTIFIER_CYCLE = 0.05  # prompt shutdown
+        self.network.listeners.append(_recorder(ctx.record_bytes))
+        send = self.network.send_message
+
+        def send_recorded(can_id: int, data: bytes, remote: bool = False) -> None:
+            ctx.record_bytes("tx", struct.pack(">I", can_id) + bytes(data))
+            send(can_id, data, remote)
+
+        self.network.send_message = send_recorded
+        self.network.connect(interface=settings.get("interface", "virtual"), channel=settings["channel"],
+                             **({"bitrate": settings["bitrate"]} if "bitrate" in settings else {}))
+        self.nodes: dict[str, Any] = {}
+        self.emcy: dict[str, str] = {}
+        self._configured: set[str] = set()
+        for axis, node_id in self.node_ids.items():
+            node = self.network.add_node(node_id, o.build_od(self.cpd))
+            node.sdo.RESPONSE_TIMEOUT = float(settings.get("timeout_s", 0.3))
+            node.sdo.MAX_RETRIES = 1  # retries are ours, logged
+            node.emcy.add_callback(lambda err, a=axis: self._on_emcy(a, err))
+            self.network.subscribe(0x700 + node_id, lambda cid, data, ts, a=axis: self._on_nmt(a, data))
+            self.nodes[axis] = node
+
+    # -- bus events ------------------------------------------------------------------------------
+    def _on_emcy(self, axis: str, err: Any) -> None:
+        text = o.EMCY_TEXT.get(err.code, err.get_desc() or "device specific")
+        self.ctx.record_event("emcy", {"device": self.name, "axis": axis, "code": f"0x{err.code:04X}", "text": text})
+        if err.code:
+            self.emcy[axis] = f"EMCY 0x{err.code:04X} ({text})"
+
+    def _on_nmt(self, axis: str, data: bytes) -> None:
+        if bytes(data[:1]) == b"\x00":  # boot-up: the drive forgot its configuration and state
+            self._configured.discard(axis)
+            self.ctx.record_event("reconnect", {"device": self.name, "axis": axis, "where": self.where, "reason": "boot-up"})
+
+    # -- SDO with retries ------------------------------------------------------------------------
+    def _sdo(self, axis: str, what: str, fn: Callable[[Any], T]) -> T:
+        from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
+
+        def attempt() -> T:
+            if axis not in self._configured:
+                self._configure(axis)
+            try:
+                return fn(self.nodes[axis].sdo)
+            except SdoCommunicationError as exc:
+                raise Transient(f"SDO: {exc}") from None
+            except SdoAbortedError as exc:
+                raise DeviceError(self.name, f"axis {axis}: {what}: SDO abort 0x{exc.code:08X} ({exc})") from None
+
+        return with_retries(self.ctx, f"{what} ({axis}, node {self.node_ids[axis]})", self.retries, attempt, self.where)
+
+    def _write(self, axis: str, index: int, value: int, sub: int | None = None) -> None:
+        def fn(sdo: Any) -> None:
+            var = sdo[index] if sub is None else sdo[index][sub]
+            var.raw = value
+
+        self._sdo(axis, f"write 0x{index:04X}", fn)
+
+    def _get(self, axis: str, index: int, sub: int | None = None) -> Any:
+        return self._sdo(axis, f"read 0x{index:04X}", lambda sdo: (sdo[index] if sub is None else sdo[index][sub]).raw)
+
+    def _configure(self, axis: str) -> None:
+        """Profile position mode, profile velocity/acceleration and software limits from the stand's limits."""
+        self._configured.add(axis)
+        lim = self.limits[axis]
+        try:
+            self._write(axis, 0x6060, o.PROFILE_POSITION)
+            self._write(axis, 0x6081, round(lim.max_rate_deg_s * self.cpd))
+            self._write(axis, 0x6083, round(lim.max_accel_deg_s2 * self.cpd))
+            self._write(axis, 0x607D, round(lim.min_deg * self.cpd), 1)
+            self._write(axis, 0x607D, round(lim.max_deg * self.cpd), 2)
+        except BaseException:
+            self._configured.discard(axis)
+            raise
+
+    def _enable(self, axis: str) -> int:
+        sw = self._get(axis, 0x6041)
+        if sw & o.SW_FAULT:
+            self.ctx.record_event("fault_reset", {"device": self.name, "axis": axis, "fault": self._fault_text(axis)})
+            self._write(axis, 0x6040, 0)
+            self._write(axis, 0x6040, o.CW_FAULT_RESET)
+            self.emcy.pop(axis, None)
+            sw = self._get(axis, 0x6041)
+            if sw & o.SW_FAULT:
+                raise DeviceError(self.name, f"axis {axis}: drive fault persists after reset: {self._fault_text(axis)}")
+        if not sw & o.SW_OP_ENABLED:
+            for cw in (o.CW_SHUTDOWN, o.CW_SWITCH_ON, o.CW_ENABLE):
+                self._write(axis, 0x6040, cw)
+            sw = self._get(axis, 0x6041)
+            if not sw & o.SW_OP_ENABLED:
+                raise DeviceError(self.name, f"axis {axis}: drive not operation enabled (statusword 0x{sw:04X})")
+        return sw
+
+    def _fault_text(self, axis: str) -> str:
+        if axis in self.emcy:
+            return self.emcy[axis]
+        code = self._get(axis, 0x603F)
+        return f"error code 0x{code:04X} ({o.EMCY_TEXT.get(code, 'device specific')})"
+
+    # -- primitives ------------------------------------------------------------------------------
+    def identify(self) -> Identity:
+        a = self.axes[0]
+        return Identity(f"CANopen vendor 0x{self._get(a, 0x1018, 1):08X}", str(self._get(a, 0x1008)),
+                        str(self._get(a, 0x1018, 4)), str(self._get(a, 0x100A)))
+
+    def _start(self, axis: str, target_deg: float) -> None:
+        self._enable(axis)
+        self._write(axis, 0x607A, round(target_deg * self.cpd))
+        self._write(axis, 0x6040, o.CW_ENABLE)
+        self._write(axis, 0x6040, o.CW_ENABLE | o.CW_NEW_SETPOINT | o.CW_CHANGE_IMMEDIATELY)
+
+    def _halt(self, axis: str) -> None:
+        if not self._get(axis, 0x6041) & o.SW_FAULT:
+            self._write(axis, 0x6040, o.CW_ENABLE | o.CW_HALT)
+
+    def _read(self, axis: str) -> AxisReading:
+        sw = self._get(axis, 0x6041)
+        pos = self._get(axis, 0x6064) / self.cpd
+        moving = self._get(axis, 0x606C) != 0
+        fault = f"drive fault: {self._fault_text(axis)}" if sw & o.SW_FAULT else None
+        settled = bool(sw & o.SW_TARGET_REACHED) or not sw & o.SW_OP_ENABLED  # a disabled drive holds still
+        return AxisReading(pos, moving, settled and not moving, fault)
+
+    def close(self) -> None:
+        if self.network is not None:
+            self.network.disconnect()
+            self.network = None

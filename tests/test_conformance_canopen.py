@@ -1,0 +1,51 @@
+"""The CANopen CiA 402 turntable passes the conformance kit against in-process drives on a virtual CAN bus."""
+import itertools
+
+import pytest
+
+from metrostand.conformance import Rig, TurntableConformance, recording_context
+from metrostand.plugins.canopen_turntable.driver import CanopenTurntable
+from metrostand.plugins.canopen_turntable.emulator import CanopenTurntableEmulator
+
+_channels = itertools.count()
+
+
+@pytest.fixture
+def canopen_rig():
+    channel = f"conformance-{next(_channels)}"
+    emu = CanopenTurntableEmulator({"speed": 20.0, "settle_s": 0.05, "channel": channel})
+    conn = emu.start()
+    ctx, events = recording_context("can_table")
+    stage = CanopenTurntable({**conn, "timeout_s": 0.1, "stall_s": 0.3, "poll_s": 0.002}, ctx)
+    yield Rig(stage, emu.table.faults, events, reply_timeout_s=0.1)
+    stage.close()
+    emu.stop()
+
+
+class TestCanopenConformance(TurntableConformance):
+    @pytest.fixture
+    def rig(self, canopen_rig):
+        return canopen_rig
+
+
+def test_emcy_is_a_fault(canopen_rig):
+    """protocol_error as EMCY: the drive faults, the driver logs the EMCY and the move raises naming it."""
+    from metrostand.status import DeviceError
+
+    rig = canopen_rig
+    status = rig.stage.move_to({"outer": 30.0})
+    rig.faults.inject("protocol_error", 1, emcy=True)  # hits the next poll, mid-move
+    with pytest.raises(DeviceError, match="EMCY 0x8611"):
+        status.wait(5)
+    assert any(k == "emcy" and f["code"] == "0x8611" for k, f in rig.events)
+    rig.stage.move_to({"outer": 3.0}).wait(5)  # the next move resets the fault
+    assert rig.stage.on_target()
+
+
+def test_socketcan_vcan_needs_a_kernel_interface():
+    can = pytest.importorskip("can")
+    try:
+        bus = can.Bus(interface="socketcan", channel="vcan0")
+    except Exception as exc:  # noqa: BLE001 - any failure means no vcan here
+        pytest.skip(f"socketcan vcan0 not available on this machine: {type(exc).__name__}: {exc}")
+    bus.shutdown()
