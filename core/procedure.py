@@ -75,7 +75,7 @@ class Procedure:
         issues = []
         for name, raw in items:
             p = self.parameters.get(name)
-            where = self.marks.at(("parameters",))
+            where = self.marks.at(("parameters",), key=True)
             if p is None:
                 known = ", ".join(sorted(self.parameters)) or "none"
                 issues.append(Issue(str(self.path), *where, f"--set {name}", f"unknown parameter (known: {known})"))

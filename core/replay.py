@@ -60,22 +60,25 @@ class Tape:
     transport: list[tuple[str, bytes]] = field(default_factory=list)
     where: Callable[[], tuple[str, int | None]] = lambda: ("", None)
     info: dict[str, Any] = field(default_factory=dict)  # identity and limits recorded in the ``devices`` metadata
+    first: list[Divergence] = field(default_factory=list)  # shared by a replay's tapes: the first divergence, even if caught
     pos: int = 0
 
     def expect(self, op: str, args: dict[str, Any] | None = None) -> Exchange:
         step, point = self.where()
-        here = f"step {step}" + ("" if point is None else f", point {point}")
+        here = "the teardown" if step == "teardown" else f"step {step}" + ("" if point is None else f", point {point}")
         got = f"{op} {json.dumps(args or {}, sort_keys=True)}"
-        if self.pos >= len(self.exchanges):
-            raise Divergence(self.device, f"first divergence at {here}: the engine issued {got}, the recording has no more commands", step, point)
-        ex = self.exchanges[self.pos]
-        if ex.op != op or (args is not None and ex.args != args):
-            raise Divergence(self.device, f"first divergence at {here}: the engine issued {got}, the recording has {ex.describe()}", step, point)
+        ex = self.exchanges[self.pos] if self.pos < len(self.exchanges) else None
+        if ex is None or ex.op != op or (args is not None and ex.args != args) or (step == "teardown") != (ex.step_path == "teardown"):
+            has = ex.describe() if ex else "no more commands"
+            div = Divergence(self.device, f"first divergence at {here}: the engine issued {got}, the recording has {has}", step, point)
+            if not self.first:
+                self.first.append(div)
+            raise div
         self.pos += 1
         return ex
 
     def rest(self) -> list[Exchange]:
-        return [e for e in self.exchanges[self.pos:] if e.step_path != "teardown"]
+        return self.exchanges[self.pos:]
 
 
 def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
@@ -224,6 +227,7 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
     info = reader.run_info()
     tapes = tapes_from_log(reader)
     current: dict[str, Any] = {"msg": None}
+    first: list[Divergence] = []
 
     def where() -> tuple[str, int | None]:
         m = current["msg"]
@@ -242,7 +246,7 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
         factories = {}
         for name, dev in spec.devices.items():
             tape = tapes.setdefault(name, Tape(name))
-            tape.where = where
+            tape.where, tape.first = where, first
             tape.info = json.loads(reader.metadata.get("devices", {}).get(name, "{}"))
             make = REPLAY_FACTORIES.get(f"{dev['kind']}/{dev['plugin']}") or DEFAULT_FACTORIES[spec.role(name)]
             factories[name] = lambda s, ctx, make=make, tape=tape: make(s, ctx, tape)
@@ -257,6 +261,8 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
                                       seed=info["seed"], factories=factories, on_message=lambda m: current.__setitem__("msg", m))
         except (Divergence, RunAborted) as exc:
             divergence = str(exc)
+        if first:
+            divergence = str(first[0])
         if divergence is None:
             for tape in tapes.values():
                 rest = tape.rest()

@@ -168,7 +168,7 @@ class Runner:
 
     def _on_interrupt(self, m: Msg) -> None:
         self._interrupted.clear()
-        ask = self.ask or (_ask_tty if sys.stdin is not None and sys.stdin.isatty() else None)
+        ask = self.ask or (_ask_tty if _stdin_is_tty() else None)
         if ask is None:
             raise RunAborted(f"interrupted at {m.where()}")
         self.event("paused", step_path=m.step_path, point=m.point)
@@ -317,3 +317,10 @@ def _ask_tty(prompt: str) -> str:
         return input(prompt).strip().lower() or "r"
     except EOFError:
         return "a"
+
+
+def _stdin_is_tty() -> bool:
+    try:
+        return sys.stdin is not None and sys.stdin.isatty()
+    except (AttributeError, ValueError, OSError):
+        return False

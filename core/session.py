@@ -69,7 +69,8 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
                   sets: list[str] | dict[str, Any] | None = None, seed: int | None = None, dry_run: bool = False,
                   resume: str | Path | None = None, live: Any = None, progress: Callable[[int, int], None] | None = None,
                   factories: dict[str, Any] | None = None, echo: Callable[[str], None] = print,
-                  on_message: Callable[[Any], None] | None = None) -> tuple[RunResult | Plan, Path | None]:
+                  on_message: Callable[[Any], None] | None = None,
+                  ask: Callable[[str], str] | None = None) -> tuple[RunResult | Plan, Path | None]:
     """Run (or dry-run, or resume) a procedure on a stand; returns (result or plan, run-log path).
 
     Out-of-limit targets raise :class:`LimitViolation` before any device is sent anything. With
@@ -113,7 +114,7 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
         log = RunLog(out, epoch_ns=reader.run_info()["epoch_ns"] if reader else None)
         _write_header(log, prep, seed, registry, reader, stand_obj)
         runner = Runner(stand_obj, registry, prep.params, log=log, out_dir=out.parent, live=live, progress=progress,
-                        on_message=on_message)
+                        on_message=on_message, ask=ask)
         runner_ref.append(runner)
         result = runner.run(prep.messages, resume_points=reader.points() if reader else None)
     finally:

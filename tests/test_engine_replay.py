@@ -1,0 +1,52 @@
+"""Replay: a recorded run (a committed fixture) replays without divergence; an edited procedure names its first divergent step."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+import engine_fakes
+from metrostand.registry import Registry
+from metrostand.replay import compare, replay
+from metrostand.runlog import RunLogReader
+
+FIXTURE = Path(__file__).parent / "engine_files" / "runs" / "small_grid_fake.mcap"
+
+
+@pytest.fixture(scope="module")
+def reg() -> Registry:
+    return Registry(extra_plugins=[engine_fakes])
+
+
+def test_recorded_run_replays_without_divergence(reg, tmp_path):
+    rep = replay(FIXTURE, registry=reg, out=tmp_path / "replay.mcap")
+    assert rep.divergence is None and rep.analysis_diffs == [] and rep.points == 18
+    again = RunLogReader(tmp_path / "replay.mcap")
+    def data(p):  # the measurement; the replay's clock and device snapshots are its own
+        d = p.to_json()
+        return {k: d[k] for k in ("seq", "fov", "index", "role", "angles_deg", "commanded_deg", "frames")}
+
+    assert [data(p) for p in again.points()] == [data(p) for p in RunLogReader(FIXTURE).points()]
+
+
+def test_edited_procedure_reports_the_first_divergent_step(reg, tmp_path):
+    text = RunLogReader(FIXTURE).attachments["procedure"].decode()
+    edited = tmp_path / "edited.yaml"
+    edited.write_text(text.replace('step_deg: "${step_deg}"', "step_deg: 0.25"))
+    rep = replay(FIXTURE, registry=reg, procedure=edited)
+    assert rep.divergence.startswith("turntable: first divergence at step steps[1].loop[fov=1].steps[1].grid, point 1: "
+                                     'the engine issued move {"targets": {"inner": 0.0, "middle": -0.25, "outer": 29.5}}, '
+                                     'the recording has move {"targets": {"inner": 0.0, "middle": 0.0, "outer": 29.5}}')
+
+
+def test_edited_procedure_with_fewer_commands_diverges_at_the_end(reg, tmp_path):
+    text = RunLogReader(FIXTURE).attachments["procedure"].decode()
+    edited = tmp_path / "edited.yaml"
+    edited.write_text(text.replace("  - light: {on: false}\n", ""))
+    rep = replay(FIXTURE, registry=reg, procedure=edited)
+    assert rep.divergence is not None and "first divergence at the teardown" in rep.divergence and "the recording has set {\"on\": false} (step steps[2].light)" in rep.divergence
+
+
+def test_compare_names_numeric_differences():
+    assert compare({"a": [1.0, 2.0]}, {"a": [1.0, 2.0 + 1e-12]}) == []
+    assert compare({"a": {"f": 64.4}}, {"a": {"f": 64.5}}) == [".a.f: 64.4 recorded, 64.5 replayed"]

@@ -1,0 +1,53 @@
+"""A run killed with SIGKILL: every completed point reads back; recover repairs the file; resume gives the same result."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import engine_fakes
+from metrostand.registry import Registry
+from metrostand.runlog import RunLogReader, recover
+from metrostand.session import run_procedure
+from metrostand.cli import main as cli_main
+
+HERE = Path(__file__).parent
+SETS = {"fovs": [1, 2, 3], "half_width_deg": 0.5, "step_deg": 0.5, "frames": 3}
+
+
+def _killed_run(out: Path, stop_after: int) -> None:
+    env = {**os.environ, "PYTHONPATH": str(HERE) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    child = subprocess.Popen([sys.executable, str(HERE / "engine_child.py"), str(out), str(stop_after), json.dumps(SETS)],
+                             stdout=subprocess.PIPE, text=True, env=env)
+    for line in child.stdout:
+        if int(line) == stop_after:
+            break
+    child.send_signal(signal.SIGKILL)
+    child.wait(timeout=30)
+    assert child.returncode == -signal.SIGKILL
+
+
+def test_sigkill_then_read_recover_and_resume(tmp_path, capsys):
+    reg = Registry(extra_plugins=[engine_fakes])
+    killed = tmp_path / "killed.mcap"
+    _killed_run(killed, 13)
+    log = RunLogReader(killed)
+    assert log.truncated
+    assert [p.seq for p in log.points()] == list(range(13))
+    assert all(len(p.frames) == 3 for p in log.points())
+
+    assert cli_main(["recover", str(killed), "--out", str(tmp_path / "fixed.mcap")]) == 0
+    assert "13 completed points" in capsys.readouterr().out
+    fixed = RunLogReader(tmp_path / "fixed.mcap")
+    assert not fixed.truncated and [p.to_json() for p in fixed.points()] == [p.to_json() for p in log.points()]
+
+    full, _ = run_procedure(HERE / "engine_files/small_grid.yaml", HERE / "engine_files/stand_fake_3fov.yaml", registry=reg,
+                            out=tmp_path / "full.mcap", sets=SETS, seed=11, echo=lambda s: None)
+    resumed, out = run_procedure(HERE / "engine_files/small_grid.yaml", HERE / "engine_files/stand_fake_3fov.yaml", registry=reg,
+                                 out=tmp_path / "resumed.mcap", resume=killed, echo=lambda s: None)
+    assert [p.to_json() for p in resumed.points] == [p.to_json() for p in full.points]
+    assert resumed.analyses == full.analyses
+    assert not RunLogReader(out).truncated
