@@ -50,6 +50,10 @@ class LineServer:
         self.address = ""
 
     # -- starting and stopping -------------------------------------------------------------------
+    def start(self, listen: str | None = None) -> str:
+        """``listen`` = ``pty`` for a pty, else TCP ``host:port``; returns the driver's URL or port path."""
+        return self.start_pty() if listen == "pty" else self.start_tcp(listen)
+
     def start_tcp(self, listen: str | None = None) -> str:
         """Listen on ``host:port`` (port 0: any free one); returns the driver's ``socket://`` URL."""
         host, port = parse_listen(listen)
@@ -171,3 +175,10 @@ class LineServer:
             time.sleep(float(kinds["delayed_reply"].params.get("delay_s", 0.5)))
         send(data)
         return True
+
+
+def serve_line_emulator(emulator: object, listen: str | None, title: str) -> None:
+    """Run an emulator with ``start(listen)`` and a ``server`` LineServer in the foreground."""
+    address = emulator.start(listen)  # type: ignore[attr-defined]
+    print(f"{title} at {address} (Ctrl-C to stop)", flush=True)
+    emulator.server.serve_forever()  # type: ignore[attr-defined]

@@ -1,43 +1,25 @@
 """Driver of an SCPI-style three-axis turntable controller (ACUTROL command style; dialect in docs/hardware.md).
 
-Every message ends with ``;*stb?`` so each exchange also returns the status byte; an error bit makes
-the driver read ``:syst:err?`` and raise a :class:`DeviceError` with the controller's message.
-Replies are parsed strictly (field count and number formats); a garbled reply is retried.
+Position mode and demand (``:mode N,pos;:dem:pos N,DEG``), stop by rate mode at rate 0
+(``:mode:rate N;:dem:rate N,0``), poll ``:read:pos? N;:read:stat? N``; each message carries
+``;*stb?`` (see :mod:`metrostand.transport.scpi`).
 """
 from __future__ import annotations
 
-import re
 from typing import Any, Mapping
 
 from metrostand.devices import Identity
 from metrostand.hooks import DeviceContext
-from metrostand.status import DeviceError
-from metrostand.transport.serial_line import BadReply, LineTransport
+from metrostand.transport.scpi import FLOAT, INT, ScpiLink
+from metrostand.transport.serial_line import LineTransport
 from metrostand.transport.stage import AXES, AxisReading, PolledStage, limits_from_settings
 
-from .emulator import STAT_AT_REST, STAT_INTERLOCK_OPEN, STAT_MOVING, STB_ERROR_QUEUE
-
-_INT = re.compile(r"^[0-9]{1,3}$")
-_FLOAT = re.compile(r"^[-+]?[0-9]+\.[0-9]+$")
-_ERR = re.compile(r'^([-+]?[0-9]+),"([^"]*)"$')
-_IDN = re.compile(r"^[^,;]+,[^,;]+,[^,;]*,[^,;]*$")
+from .emulator import STAT_AT_REST, STAT_INTERLOCK_OPEN, STAT_MOVING
 
 
-def _fields(line: str, patterns: tuple[re.Pattern, ...]) -> list[str]:
-    parts = line.split(";")
-    if len(parts) != len(patterns):
-        raise BadReply(f"expected {len(patterns)} fields, got {len(parts)}")
-    for p, pat in zip(parts, patterns):
-        if not pat.match(p):
-            raise BadReply(f"field {p!r} does not match {pat.pattern}")
-    return parts
-
-
-def _error(line: str) -> tuple[int, str]:
-    m = _ERR.match(line)
-    if not m:
-        raise BadReply(f"not an error-queue entry: {line!r}")
-    return int(m.group(1)), m.group(2)
+def line_transport(settings: Mapping[str, Any], ctx: DeviceContext) -> LineTransport:
+    return LineTransport(settings["url"], ctx, baudrate=settings.get("baudrate", 115200),
+                         timeout_s=settings.get("timeout_s", 0.5), retries=settings.get("retries", 2))
 
 
 class ScpiTurntable(PolledStage):
@@ -47,35 +29,26 @@ class ScpiTurntable(PolledStage):
                          tolerance_deg=settings.get("tolerance_deg", 1e-3), poll_s=settings.get("poll_s", 0.01),
                          stall_s=settings.get("stall_s", 1.0))
         self.numbers = numbers
-        self.io = transport or LineTransport(settings["url"], ctx, baudrate=settings.get("baudrate", 115200),
-                                             timeout_s=settings.get("timeout_s", 0.5), retries=settings.get("retries", 2))
-
-    def _exchange(self, command: str, patterns: tuple[re.Pattern, ...] = ()) -> list[str]:
-        """Send ``command;*stb?``; return the reply fields before the status byte, raise on an error bit."""
-        fields = self.io.query(f"{command};*stb?" if command else "*stb?", lambda line: _fields(line, patterns + (_INT,)))
-        if int(fields[-1]) & STB_ERROR_QUEUE:
-            code, msg = self.io.query(":syst:err?", _error)
-            raise DeviceError(self.name, f"controller error {code} \"{msg}\" after {command!r}")
-        return fields[:-1]
+        self.io = transport or line_transport(settings, ctx)
+        self.link = ScpiLink(self.io, self.name)
 
     def identify(self) -> Identity:
-        vendor, model, serial, firmware = self._exchange("*idn?", (_IDN,))[0].split(",")
-        return Identity(vendor, model, serial, firmware)
+        return Identity(*self.link.identify())
 
     def interlock_closed(self, axis: str) -> bool:
-        return self._exchange(f":interlock? {self.numbers[axis]}", (_INT,))[0] == "1"
+        return self.link.exchange(f":interlock? {self.numbers[axis]}", (INT,))[0] == "1"
 
     def _start(self, axis: str, target_deg: float) -> None:
         n = self.numbers[axis]
-        self._exchange(f":mode {n},pos;:dem:pos {n},{target_deg:.6f}")
+        self.link.exchange(f":mode {n},pos;:dem:pos {n},{target_deg:.6f}")
 
     def _halt(self, axis: str) -> None:
         n = self.numbers[axis]
-        self._exchange(f":mode:rate {n};:dem:rate {n},0")
+        self.link.exchange(f":mode:rate {n};:dem:rate {n},0")
 
     def _read(self, axis: str) -> AxisReading:
         n = self.numbers[axis]
-        pos, stat = self._exchange(f":read:pos? {n};:read:stat? {n}", (_FLOAT, _INT))
+        pos, stat = self.link.exchange(f":read:pos? {n};:read:stat? {n}", (FLOAT, INT))
         bits = int(stat)
         return AxisReading(float(pos), bool(bits & STAT_MOVING), bool(bits & STAT_AT_REST),
                            "interlock open" if bits & STAT_INTERLOCK_OPEN else None)

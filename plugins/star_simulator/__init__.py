@@ -1,0 +1,47 @@
+"""Serial single-star simulator (light source) and its emulator."""
+from __future__ import annotations
+
+from typing import Any
+
+from metrostand.hooks import DeviceContext, DeviceKind, Emulator, hookimpl
+
+SCHEMA = {"type": "object", "additionalProperties": False, "anyOf": [{"required": ["url"]}, {"required": ["emulator"]}],
+          "properties": {"kind": {"type": "string"}, "plugin": {"type": "string"},
+                         "url": {"type": "string", "description": "serial port, pty path or socket://host:port"},
+                         "baudrate": {"type": "integer", "minimum": 300},
+                         "timeout_s": {"type": "number", "exclusiveMinimum": 0},
+                         "retries": {"type": "integer", "minimum": 0},
+                         "emulator": {"type": "object", "description": "start the emulator in-process (listen, faults)"}}}
+
+
+def make_light(settings: dict[str, Any], ctx: DeviceContext):
+    from metrostand.transport.emulation import start_requested_emulator
+
+    from .driver import StarSimulator
+    from .emulator import StarSimulatorEmulator
+
+    def start(emu: dict[str, Any]):
+        e = StarSimulatorEmulator(emu)
+        return e, {"url": e.start(emu.get("listen"))}
+
+    settings, emulator = start_requested_emulator(settings, ctx, start)
+    light = StarSimulator(settings, ctx)
+    light.emulator = emulator
+    return light
+
+
+def _serve(listen: str | None, settings: dict[str, Any]) -> None:
+    from .emulator import serve
+
+    serve(listen, settings)
+
+
+@hookimpl
+def metrostand_device_kinds() -> list[DeviceKind]:
+    return [DeviceKind("light_source", "star_simulator", make_light, SCHEMA, "single-star simulator on a serial line")]
+
+
+@hookimpl
+def metrostand_emulators() -> list[Emulator]:
+    return [Emulator("star_simulator", "single-star simulator light source over TCP (or --listen pty)", _serve,
+                     default_listen="127.0.0.1:5026")]
