@@ -67,6 +67,7 @@ class Runner:
         self.devices = stand.devices
         self.stages = {n: d for n, d in self.devices.items() if isinstance(d, RotaryStage)}
         self.lights = {n: d for n, d in self.devices.items() if isinstance(d, LightSource)}
+        self.checkpointable = {n: d for n, d in self.devices.items() if isinstance(d, Checkpointable)}
         self._topics: dict[tuple[str, str], str] = {}
         self._interrupted = threading.Event()
         self.result = RunResult([])
@@ -144,7 +145,7 @@ class Runner:
         if m.command == "fov":
             return False
         if m.command in ("move", "light"):
-            return isinstance(self.devices.get(m.device), Checkpointable)
+            return m.device in self.checkpointable
         return True
 
     def _restore(self, state: dict[str, Any]) -> None:
@@ -157,8 +158,7 @@ class Runner:
         self.event("resumed", t_s=self.clock.now())
 
     def snapshot(self) -> dict[str, Any]:
-        return {"clock_s": self.clock.now(),
-                "devices": {n: d.snapshot() for n, d in self.devices.items() if isinstance(d, Checkpointable)}}
+        return {"clock_s": self.clock.now(), "devices": {n: d.snapshot() for n, d in self.checkpointable.items()}}
 
     # -- interrupt --------------------------------------------------------------------------------
     def _install_sigint(self) -> Any:
