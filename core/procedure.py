@@ -18,7 +18,7 @@ from typing import Any, Iterator
 import yaml
 
 from .messages import Msg
-from .validation import Issue, Loader, Marks, ValidationFailed, dotted, load_schema, load_yaml, schema_issues
+from .validation import Issue, Loader, Marks, ValidationFailed, dotted, load_validated, schema_issues
 
 _TYPES: dict[str, type | tuple] = {"int": int, "float": (int, float), "bool": bool, "str": str, "list": list}
 
@@ -98,16 +98,9 @@ def _split_set(item: str) -> tuple[str, str]:
 
 def load_procedure(path: str | Path, registry: Any, text: str | None = None) -> Procedure:
     """Load and validate a procedure file (schema, parameter defaults, step types and their bodies)."""
-    from .validation import load_yaml_text
-
     path = Path(path)
-    if text is None:
-        data, marks, text = load_yaml(path)
-    else:
-        data, marks = load_yaml_text(text, str(path))
-    issues = schema_issues(data, load_schema("procedure.schema.json"), marks)
-    if issues:
-        raise ValidationFailed(issues)
+    data, marks, text = load_validated(path, "procedure.schema.json", text)
+    issues: list[Issue] = []
     proc = Procedure(path, text, data, marks)
     for name, spec in (data.get("parameters") or {}).items():
         p = Parameter(name, spec["type"], spec["default"], spec.get("description", ""), spec.get("min"), spec.get("max"))

@@ -28,11 +28,10 @@ class Prepared:
     messages: list
 
 
-def prepare(procedure: str | Path, stand: str | Path, registry: Any, sets: list[str] | dict[str, Any] | None = None,
-            *, procedure_text: str | None = None, stand_text: str | None = None) -> Prepared:
+def prepare(procedure: str | Path, stand: str | Path, registry: Any, sets: list[str] | dict[str, Any] | None = None) -> Prepared:
     """Load and validate both files, resolve parameters and compile (raises ``ValidationFailed``)."""
-    proc = load_procedure(procedure, registry, procedure_text)
-    spec = load_stand(stand, registry, stand_text)
+    proc = load_procedure(procedure, registry)
+    spec = load_stand(stand, registry)
     params = proc.resolve(sets)
     messages = list(compile_procedure(proc, spec, params, registry))
     return Prepared(proc, spec, params, messages)

@@ -14,7 +14,7 @@ from typing import Any, Callable
 from .clock import Clock, SimClock, WallClock
 from .devices import AxisLimits
 from .hooks import DeviceContext
-from .validation import Marks, ValidationFailed, load_schema, load_yaml, load_yaml_text, schema_issues
+from .validation import Marks, ValidationFailed, load_validated, schema_issues
 
 ROLES = {"turntable": "stage", "stage": "stage", "light_source": "light", "star_sensor": "sensor", "sensor": "sensor"}
 
@@ -72,13 +72,8 @@ def load_stand(path: str | Path, registry: Any, text: str | None = None) -> Stan
     from .registry import PluginError
 
     path = Path(path)
-    if text is None:
-        data, marks, text = load_yaml(path)
-    else:
-        data, marks = load_yaml_text(text, str(path))
-    issues = schema_issues(data, load_schema("stand.schema.json"), marks)
-    if issues:
-        raise ValidationFailed(issues)
+    data, marks, text = load_validated(path, "stand.schema.json", text)
+    issues = []
     spec = StandSpec(path, text, data, marks)
     for name, dev in data["devices"].items():
         try:

@@ -183,3 +183,15 @@ def detect_kind(data: Any) -> str:
     if isinstance(data, dict) and "steps" in data:
         return "procedure"
     return "unknown"
+
+
+def load_validated(path: str | Path, schema_name: str, text: str | None = None) -> tuple[Any, Marks, str]:
+    """Read (or take ``text``), parse and validate a file against a ``metrostand.schemas`` schema."""
+    if text is None:
+        data, marks, text = load_yaml(path)
+    else:
+        data, marks = load_yaml_text(text, str(path))
+    issues = schema_issues(data, load_schema(schema_name), marks)
+    if issues:
+        raise ValidationFailed(issues)
+    return data, marks, text
