@@ -30,7 +30,7 @@ then that FOV's own), shape ``value.shape + (L,)``; ``d is None`` means identica
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar, Iterable, Sequence
+from typing import Callable, ClassVar, Iterable, Sequence
 
 import numpy as np
 
@@ -194,6 +194,8 @@ class Observations:
     sigma_px: np.ndarray | None = None
     point: np.ndarray | None = None
     test: np.ndarray | None = None
+    t0_fov: dict[int, float] | None = None
+    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self.fov = np.asarray(self.fov, int)
@@ -217,7 +219,31 @@ class Observations:
     def subset(self, mask: np.ndarray) -> Observations:
         pick = lambda a: None if a is None else a[mask]  # noqa: E731
         return Observations(self.fov[mask], self.angles_deg[mask], self.t_s[mask], pick(self.uv_px),
-                            pick(self.sigma_px), self.point[mask], self.test[mask])
+                            pick(self.sigma_px), self.point[mask], self.test[mask], self.t0_fov)
+
+    def cached(self, key: object, make: Callable[[], object]) -> object:
+        """A value derived from the (unchanging) observations, made once: Observations are not mutated in place."""
+        if key not in self._cache:
+            self._cache[key] = make()
+        return self._cache[key]
+
+    def groups(self) -> list[tuple[int, np.ndarray | slice]]:
+        """(FOV id, rows) per FOV in id order; rows a slice when the FOV's rows are contiguous."""
+        return self.cached("groups", self._groups)
+
+    def _groups(self) -> list[tuple[int, np.ndarray | slice]]:
+        out: list[tuple[int, np.ndarray | slice]] = []
+        for fid in np.unique(self.fov):
+            idx = np.flatnonzero(self.fov == fid)
+            contiguous = idx[-1] - idx[0] + 1 == len(idx)
+            out.append((int(fid), slice(int(idx[0]), int(idx[-1]) + 1) if contiguous else idx))
+        return out
+
+    def t0(self, fov_id: int, rows: np.ndarray | slice) -> float:
+        if self.t0_fov is not None and fov_id in self.t0_fov:
+            return float(self.t0_fov[fov_id])
+        t = self.t_s[rows]
+        return float(t.min()) if len(t) else 0.0
 
 
 class ParamLayout:
@@ -299,6 +325,16 @@ class StageContext:
 # --------------------------------------------------------------------------------------------------
 # The model
 # --------------------------------------------------------------------------------------------------
+def angle_basis(angles_deg: np.ndarray) -> np.ndarray:
+    """The 27 products (27, n) of (cos θ_k, −sin θ_k, 1) over inner, middle, outer axis (that index order)."""
+    theta = np.deg2rad(np.asarray(angles_deg, float)).T
+    n = theta.shape[1]
+    b = np.ones((3, 3, n))  # axis (outer, middle, inner), (cos θ, −sin θ, 1), point
+    b[:, 0] = np.cos(theta)
+    b[:, 1] = -np.sin(theta)
+    return (b[2][:, None, None] * b[1][None, :, None] * b[0][None, None, :]).reshape(27, n)
+
+
 class MultiFovModel:
     """Predicts centroids (px) of the star seen by each FOV; optionally their Jacobian."""
 
@@ -307,6 +343,8 @@ class MultiFovModel:
         self.effects: list[Effect] = list(effects)
         self.layout = ParamLayout(geometry, self.effects)
         self._hooks = {h: [e for e in self.effects if _overrides(e, h)] for h in _HOOKS}
+        per_axis = [np.stack([np.eye(3) - np.outer(a, a), rz.skew(a), np.outer(a, a)]) for a in geometry.axes]
+        self._chain_basis = np.einsum("aij,bjk,ckl->abcil", per_axis[2], per_axis[1], per_axis[0]).reshape(27, 3, 3)
 
     # -- parameter vectors ------------------------------------------------------------------------
     def vector(self, alpha: float | None = None, beta: float | None = None,
@@ -342,19 +380,110 @@ class MultiFovModel:
     # -- prediction -------------------------------------------------------------------------------
     def predict(self, p: np.ndarray, obs: Observations, jac: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
         """Centroids (n, 2) px and, with ``jac``, the Jacobian (n, 2, P) with respect to ``p``."""
-        n = len(obs)
-        uv = np.empty((n, 2))
-        J = np.zeros((n, 2, self.layout.size)) if jac else None
-        for fid in np.unique(obs.fov):
-            idx = np.nonzero(obs.fov == fid)[0]
-            cols = self.layout.local_columns(int(fid))
-            ctx = StageContext(self.layout, self.geometry, int(fid), p[cols], obs.t_s[idx],
-                               float(obs.t_s[idx].min()), jac)
-            out = self._predict_group(ctx, obs.angles_deg[idx])
-            uv[idx] = out.value
-            if jac and out.d is not None:
-                J[np.ix_(idx, [0, 1], cols)] = out.d
+        uv = np.empty((len(obs), 2))
+        J = np.zeros((len(obs), 2, self.layout.size)) if jac else None
+        for fid, rows, cols, value, d in self.blocks(p, obs, jac):
+            uv[rows] = value
+            if jac:
+                J[np.ix_(np.arange(len(obs))[rows], [0, 1], cols)] = d.transpose(2, 1, 0)
         return uv, J
+
+    _fast = True  # tests switch this off to compare the closed-form chain with the general one
+
+    def blocks(self, p: np.ndarray, obs: Observations, jac: bool = False
+               ) -> list[tuple[int, np.ndarray | slice, np.ndarray, np.ndarray, np.ndarray | None]]:
+        """Per FOV: (id, rows of ``obs``, global columns, centroids (n_f, 2), local Jacobian (L, 2, n_f) or None).
+
+        The estimator works on these blocks (each FOV's rows depend only on the globals and its own
+        parameters). Without effect hooks the base chain runs in closed form (:meth:`_base_group`);
+        with effects the general tangent chain runs, so that their hooks see every stage.
+        """
+        fast = self._fast and not any(self._hooks.values())
+        out = []
+        for fid, rows in obs.groups():
+            cols = self.layout.local_columns(fid)
+            if fast:
+                B = obs.cached(("angle_basis", fid), lambda: angle_basis(obs.angles_deg[rows]))
+                value, d = self._base_group(p[cols], B, jac)
+            else:
+                ctx = StageContext(self.layout, self.geometry, fid, p[cols], obs.t_s[rows], obs.t0(fid, rows), jac)
+                t = self._predict_group(ctx, obs.angles_deg[rows])
+                value = t.value
+                d = None
+                if jac:
+                    d = np.zeros((self.layout.n_local, 2, len(value))) if t.d is None else np.ascontiguousarray(t.d.transpose(2, 1, 0))
+            out.append((fid, rows, cols, value, d))
+        return out
+
+    def _chain_coefficients(self, p_local: np.ndarray, jac: bool) -> np.ndarray:
+        """Coefficients F (27, 3, K) with w-family = Σ_j F[j] B_j(θ) (see :meth:`_base_group`).
+
+        Rot(a, φ) = cos φ (I − aaᵀ) + sin φ [a]× + aaᵀ, so R(θ)ᵀ x = Rot(a_i,−θ_i) Rot(a_m,−θ_m) Rot(a_o,−θ_o) x
+        is linear in the 27 products of (cos θ_k, −sin θ_k, 1) over the three axes. The K columns are
+        w, then (with ``jac``) ∂w/∂ξ, ∂w/∂η, ∂w/∂yaw, ∂w/∂pitch, ∂w/∂roll.
+        """
+        g, li = self.geometry, self.layout.local_index
+        xi, eta = p_local[0], p_local[1]
+        nv = g.star_ref + xi * g.e1 + eta * g.e2
+        norm = np.linalg.norm(nv)
+        v = nv / norm
+        X = v[:, None]
+        if jac:
+            X = np.column_stack([v, (g.e1 - v * (v @ g.e1)) / norm, (g.e2 - v * (v @ g.e2)) / norm])
+        coef = self._chain_basis @ X  # (27, 3, K)
+        m, dm = rz.fov_rotation(*(p_local[li[k]] for k in ("yaw", "pitch", "roll")))
+        F = m @ coef
+        if jac:
+            F = np.concatenate([F, np.einsum("kij,ajn->aik", dm, coef[:, :, :1])], axis=2)
+        return F
+
+    def _base_group(self, p_local: np.ndarray, B: np.ndarray, jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """The base chain (no effects) for one FOV: centroids (n, 2) and local Jacobian (L, 2, n), closed form.
+
+        w and its tangents are one matrix product of the chain coefficients with the 27 angle products
+        ``B`` (:func:`angle_basis`); the camera stage is written out component-wise.
+        """
+        li = self.layout.local_index
+        n = B.shape[1]
+        F = self._chain_coefficients(p_local, jac)
+        W = (F.reshape(27, -1).T @ B).reshape(3, -1, n)  # (component, K, n)
+        f, x0, y0 = (p_local[li[k]] for k in ("f", "x0", "y0"))
+        q1, q2, p1, p2 = (p_local[li[k]] for k in DISTORTION_NAMES)
+        s_px = self.geometry.pixel_pitch_mm
+        inv3 = 1.0 / W[2, 0]
+        rx, ry = W[0, 0] * inv3, W[1, 0] * inv3
+        x, y = -f * rx, -f * ry
+        xx, yy, xy = x * x, y * y, x * y
+        r2 = xx + yy
+        radial = q1 * r2 + q2 * r2 * r2
+        uv = np.empty((n, 2))
+        uv[:, 0] = x0 + (x + x * radial + p1 * (3 * xx + yy) + 2 * p2 * xy) / s_px
+        uv[:, 1] = y0 + (y + y * radial + 2 * p1 * xy + p2 * (xx + 3 * yy)) / s_px
+        if not jac:
+            return uv, None
+        dW = W[:, 1:]
+        drx = (dW[0] - rx * dW[2]) * inv3  # (5, n): ξ, η, yaw, pitch, roll
+        dry = (dW[1] - ry * dW[2]) * inv3
+        drad = 2 * q1 + 4 * q2 * r2
+        axx = (1.0 + radial + drad * xx + 6 * p1 * x + 2 * p2 * y) / s_px  # (I + ∂g/∂x_r) / s
+        axy = (drad * xy + 2 * p1 * y + 2 * p2 * x) / s_px
+        ayy = (1.0 + radial + drad * yy + 2 * p1 * x + 6 * p2 * y) / s_px
+        d = np.zeros((self.layout.n_local, 2, n))
+        i5 = [0, 1, li["yaw"], li["pitch"], li["roll"]]
+        if i5 == [0, 1, 2, 3, 4]:
+            i5 = slice(0, 5)
+        d[i5, 0] = -f * (axx * drx + axy * dry)
+        d[i5, 1] = -f * (axy * drx + ayy * dry)
+        d[li["f"], 0] = -(axx * rx + axy * ry)
+        d[li["f"], 1] = -(axy * rx + ayy * ry)
+        d[li["x0"], 0] = 1.0
+        d[li["y0"], 1] = 1.0
+        r2s, r4s = r2 / s_px, r2 * r2 / s_px
+        d[li["q1"], 0], d[li["q1"], 1] = x * r2s, y * r2s
+        d[li["q2"], 0], d[li["q2"], 1] = x * r4s, y * r4s
+        d[li["p1"], 0], d[li["p1"], 1] = (3 * xx + yy) / s_px, 2 * xy / s_px
+        d[li["p2"], 0], d[li["p2"], 1] = 2 * xy / s_px, (xx + 3 * yy) / s_px
+        return uv, d
 
     def _apply(self, hook: str, ctx: StageContext, *args: Tangent) -> Tangent:
         t = args[-1]

@@ -1,0 +1,349 @@
+"""``multifov-dataset/1`` (conventions.md section 7): a YAML descriptor plus a CSV of frames.
+
+:func:`read_dataset` rejects, naming file, line and column: a missing column, a non-numeric or
+non-finite value, an unknown FOV id, a centroid outside the image, a point whose frames disagree on
+the turntable angles (and, beyond section 7, on the role). The CSV is parsed with numpy in one pass;
+only when something is wrong does a line-by-line scan locate it. :func:`load_any` also accepts a run
+log (``.mcap``): its point records and the stand's ``dataset_nominal`` block.
+"""
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import rotations as rz
+from .model import Geometry, Observations
+from .protocols import fov_values
+
+FORMAT = "multifov-dataset/1"
+NUMERIC = ("fov", "point", "frame", "t_s", "outer_deg", "middle_deg", "inner_deg", "u_px", "v_px")
+INTEGER = ("fov", "point", "frame")
+ANGLES = ("outer_deg", "middle_deg", "inner_deg")
+ANGLE_TOL_DEG = 1e-9
+
+
+class DatasetError(ValueError):
+    """A rejected data set: ``path``, ``line`` and ``column`` (1-based; None when not applicable), ``field``."""
+
+    def __init__(self, message: str, path: str | Path, line: int | None = None, column: int | None = None,
+                 field: str | None = None):
+        self.path, self.line, self.column, self.field, self.reason = str(path), line, column, field, message
+        loc = ":".join(str(x) for x in (self.path, line, column) if x is not None)
+        super().__init__(f"{loc}: {field + ': ' if field else ''}{message}")
+
+
+@dataclass
+class Frames:
+    """The frames table, one row per frame: ids, turntable angles (n, 3) deg, centroids (n, 2) px, test flag."""
+
+    fov: np.ndarray
+    point: np.ndarray
+    frame: np.ndarray
+    t_s: np.ndarray
+    angles_deg: np.ndarray
+    uv_px: np.ndarray
+    test: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.fov)
+
+
+@dataclass
+class Dataset:
+    """A data set: nominal descriptor (file units, deg) and its frames."""
+
+    name: str
+    pixel_pitch_mm: float
+    image_size_px: tuple[int, int]
+    fovs: list[dict[str, Any]]
+    axes: np.ndarray
+    star_nominal: dict[str, float]
+    centroid_sigma_px: float | None
+    frames: Frames
+    path: Path | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_nominal(cls, nominal: dict[str, Any], frames: Frames, name: str = "", **extra: Any) -> Dataset:
+        """From a nominal block (``sensor``, ``turntable``, ``star_simulator``, ``centroid_sigma_px``)."""
+        sensor, axes = nominal["sensor"], nominal.get("turntable", {}).get("axes")
+        ax = np.eye(3) if axes is None else np.array([axes["outer"], axes["middle"], axes["inner"]], float)
+        return cls(name, float(sensor["pixel_pitch_mm"]), tuple(int(x) for x in sensor["image_size_px"]),
+                   [dict(f) for f in sensor["fovs"]], ax, dict(nominal.get("star_simulator", {"alpha_deg": 0, "beta_deg": 90})),
+                   nominal.get("centroid_sigma_px"), frames, extra=extra)
+
+    @property
+    def fov_ids(self) -> tuple[int, ...]:
+        return tuple(int(f["id"]) for f in self.fovs)
+
+    def nominal_block(self) -> dict[str, Any]:
+        return {"sensor": {"pixel_pitch_mm": self.pixel_pitch_mm, "image_size_px": list(self.image_size_px),
+                           "fovs": self.fovs},
+                "turntable": {"axes": dict(zip(("outer", "middle", "inner"), self.axes.tolist()))},
+                "star_simulator": self.star_nominal, "centroid_sigma_px": self.centroid_sigma_px}
+
+    def geometry(self) -> Geometry:
+        star = rz.star_vector(np.deg2rad(self.star_nominal["alpha_deg"]), np.deg2rad(self.star_nominal["beta_deg"]))
+        return Geometry(self.pixel_pitch_mm, self.image_size_px, self.fov_ids, self.axes, star)
+
+    def nominal_values(self) -> dict[int, dict[str, float]]:
+        """Nominal per-FOV values in model units (rad, mm, px): the start of a fit."""
+        return {int(f["id"]): fov_values(f) for f in self.fovs}
+
+    def _point_index(self) -> tuple[np.ndarray, np.ndarray]:
+        """Unique (fov, point) order (sorted by FOV, then point) and the inverse index of every frame."""
+        fr = self.frames
+        key = fr.fov.astype(np.int64) * (int(fr.point.max(initial=0)) + 1) + fr.point
+        uniq, first, inv = np.unique(key, return_index=True, return_inverse=True)
+        return first, inv
+
+    def frame_sigma(self) -> float | None:
+        """Single-frame centroid σ (px) estimated from the scatter of frames about their point means (pooled)."""
+        first, inv = self._point_index()
+        n = np.bincount(inv)
+        dof = int(np.sum(n - 1))
+        if dof <= 0:
+            return None
+        uv = self.frames.uv_px
+        mean = np.stack([np.bincount(inv, uv[:, k]) / n for k in range(2)], 1)
+        return float(np.sqrt(np.sum((uv - mean[inv]) ** 2) / (2 * dof)))
+
+    def points(self) -> Observations:
+        """Observations averaged per point: mean centroid and time, σ/√n_frames when σ is known."""
+        fr = self.frames
+        first, inv = self._point_index()
+        n = np.bincount(inv).astype(float)
+        uv = np.stack([np.bincount(inv, fr.uv_px[:, k]) / n for k in range(2)], 1)
+        t = np.bincount(inv, fr.t_s) / n
+        sigma = None if self.centroid_sigma_px is None else self.centroid_sigma_px / np.sqrt(n)
+        t0 = {int(f): float(fr.t_s[fr.fov == f].min()) for f in np.unique(fr.fov)}
+        return Observations(fr.fov[first], fr.angles_deg[first], t, uv, sigma, fr.point[first], fr.test[first], t0)
+
+    def summary(self) -> dict[str, Any]:
+        fr = self.frames
+        first, _ = self._point_index()
+        return {"name": self.name, "path": str(self.path) if self.path else None, "frames": int(len(fr)),
+                "points": int(len(first)), "test_points": int(fr.test[first].sum()), "fovs": list(self.fov_ids),
+                "centroid_sigma_px": self.centroid_sigma_px, "frame_scatter_sigma_px": self.frame_sigma()}
+
+
+# --------------------------------------------------------------------------------------------------
+# Reading
+# --------------------------------------------------------------------------------------------------
+def read_dataset(path: str | Path) -> Dataset:
+    """Read and check a ``multifov-dataset/1`` descriptor and its CSV; :class:`DatasetError` on rejection."""
+    from metrostand.validation import ValidationFailed, load_schema, load_yaml, schema_issues
+
+    path = Path(path)
+    try:
+        data, marks, _ = load_yaml(path)
+    except ValidationFailed as exc:
+        i = exc.issues[0]
+        raise DatasetError(i.message, i.file, i.line or None, i.col or None, i.path or None) from None
+    issues = schema_issues(data, load_schema("multifov-dataset-1.schema.json"), marks)
+    if issues:
+        i = issues[0]
+        raise DatasetError(i.message, path, i.line, i.col, i.path or None)
+    ids = [int(f["id"]) for f in data["sensor"]["fovs"]]
+    for k, fid in enumerate(ids):
+        if fid in ids[:k]:
+            line, col = marks.at(("sensor", "fovs", k, "id"))
+            raise DatasetError(f"duplicate FOV id {fid}", path, line, col, f"sensor.fovs[{k}].id")
+    csv_path = (path.parent / data["observations"]).resolve()
+    frames = read_frames(csv_path, ids, tuple(data["sensor"]["image_size_px"]))
+    extra = {k: v for k, v in data.items() if k not in ("format", "name", "sensor", "turntable", "star_simulator",
+                                                         "centroid_sigma_px", "observations")}
+    ds = Dataset.from_nominal(data, frames, str(data.get("name", path.stem)), **extra)
+    ds.path = path
+    return ds
+
+
+def _line_numbers(text: str) -> np.ndarray:
+    """File line (1-based) of each data row of a CSV text (blank lines skipped, header is line 1)."""
+    lines = text.split("\n")
+    return np.array([i + 1 for i, ln in enumerate(lines[1:], 1) if ln.strip()], dtype=int)
+
+
+def _locate_bad_cell(text: str, path: Path, header: list[str], cols: Sequence[int]) -> DatasetError:
+    """Line-by-line scan for the first row with a wrong field count or a non-numeric cell."""
+    for lineno, ln in enumerate(text.split("\n")[1:], 2):
+        if not ln.strip():
+            continue
+        cells = ln.split(",")
+        if len(cells) != len(header):
+            return DatasetError(f"expected {len(header)} fields, found {len(cells)}", path, lineno, None, None)
+        for c in cols:
+            try:
+                float(cells[c])
+            except ValueError:
+                return DatasetError(f"non-numeric value {cells[c].strip()!r}", path, lineno, c + 1, header[c])
+    return DatasetError("cannot parse the table", path, None, None, None)
+
+
+def read_frames(csv_path: Path, fov_ids: Sequence[int], image_size_px: tuple[int, int]) -> Frames:
+    """Parse and check the observations CSV (conventions.md section 7)."""
+    try:
+        text = csv_path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise DatasetError(f"cannot read observations: {exc.strerror}", csv_path) from None
+    head, _, body = text.partition("\n")
+    header = [h.strip() for h in head.split(",")]
+    for name in NUMERIC:
+        if name not in header:
+            raise DatasetError(f"missing column {name!r} (header: {', '.join(header)})", csv_path, 1, None, name)
+    cols = [header.index(n) for n in NUMERIC]
+    try:
+        table = np.loadtxt(io.StringIO(body), delimiter=",", usecols=cols, ndmin=2, dtype=float, comments=None)
+    except ValueError:
+        raise _locate_bad_cell(text, csv_path, header, cols) from None
+    if table.shape[0] == 0:
+        raise DatasetError("no observations", csv_path, 2, None, None)
+    lines: np.ndarray | None = None
+
+    def reject(row: int, name: str, message: str) -> DatasetError:
+        nonlocal lines
+        if lines is None:
+            lines = _line_numbers(text)
+        return DatasetError(message, csv_path, int(lines[row]), header.index(name) + 1, name)
+
+    bad = ~np.isfinite(table)
+    if bad.any():
+        row, c = np.argwhere(bad)[0]
+        raise reject(row, NUMERIC[c], f"non-finite value {table[row, c]!r}")
+    for name in INTEGER:
+        v = table[:, NUMERIC.index(name)]
+        nonint = np.flatnonzero(v != np.round(v))
+        if len(nonint):
+            raise reject(nonint[0], name, f"expected an integer, got {v[nonint[0]]!r}")
+    fov = table[:, 0].astype(int)
+    unknown = np.flatnonzero(~np.isin(fov, np.asarray(fov_ids)))
+    if len(unknown):
+        raise reject(unknown[0], "fov", f"unknown FOV id {fov[unknown[0]]} (descriptor ids: {', '.join(map(str, fov_ids))})")
+    width, height = image_size_px
+    for name, k, size in (("u_px", 7, width), ("v_px", 8, height)):
+        out = np.flatnonzero((table[:, k] < 0) | (table[:, k] > size))
+        if len(out):
+            raise reject(out[0], name, f"centroid {table[out[0], k]!r} outside the image (0 .. {size} px)")
+    test = np.zeros(len(table), bool)
+    if "role" in header:
+        ri = header.index("role")
+        roles = np.array([ln.split(",")[ri].strip() for ln in body.split("\n") if ln.strip()])
+        wrong = np.flatnonzero((roles != "cal") & (roles != "test"))
+        if len(wrong):
+            raise reject(wrong[0], "role", f"role must be 'cal' or 'test', got {roles[wrong[0]]!r}")
+        test = roles == "test"
+    point = table[:, 1].astype(int)
+    key = fov.astype(np.int64) * (int(point.max(initial=0)) + 1) + point
+    _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    angles = table[:, 4:7]
+    diff = np.abs(angles - angles[first][inv]) > ANGLE_TOL_DEG
+    if diff.any():
+        row, c = np.argwhere(diff)[0]
+        ref = first[inv[row]]
+        if lines is None:
+            lines = _line_numbers(text)
+        raise reject(row, ANGLES[c], f"frames of point {point[row]} of FOV {fov[row]} disagree on the turntable angles: "
+                                     f"{angles[row, c]!r} here, {angles[ref, c]!r} on line {lines[ref]}")
+    mixed = np.flatnonzero(test != test[first][inv])
+    if len(mixed):
+        raise reject(mixed[0], "role", f"frames of point {point[mixed[0]]} of FOV {fov[mixed[0]]} disagree on the role")
+    return Frames(fov, point, table[:, 2].astype(int), table[:, 3], np.ascontiguousarray(angles),
+                  np.ascontiguousarray(table[:, 7:9]), test)
+
+
+# --------------------------------------------------------------------------------------------------
+# Writing, run logs
+# --------------------------------------------------------------------------------------------------
+def write_dataset(ds: Dataset, directory: str | Path, stem: str = "dataset") -> Path:
+    """Write ``<stem>.yaml`` and ``observations.csv`` into ``directory``; returns the descriptor's path."""
+    import yaml
+
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    fr = ds.frames
+    doc = {"format": FORMAT, "name": ds.name, **ds.nominal_block(), "observations": "observations.csv", **ds.extra}
+    if doc["centroid_sigma_px"] is None:
+        del doc["centroid_sigma_px"]
+    (d / f"{stem}.yaml").write_text(yaml.safe_dump(_plain(doc), sort_keys=False), encoding="utf-8")
+    num = np.column_stack([fr.t_s, fr.angles_deg, fr.uv_px])
+    body = io.StringIO()
+    np.savetxt(body, num, fmt="%.17g", delimiter=",")
+    rows = body.getvalue().split("\n")
+    role = np.where(fr.test, "test", "cal")
+    out = ["fov,point,frame,t_s,outer_deg,middle_deg,inner_deg,u_px,v_px,role"]
+    out += [f"{a},{b},{c},{r},{e}" for a, b, c, r, e in zip(fr.fov.tolist(), fr.point.tolist(), fr.frame.tolist(), rows, role)]
+    (d / "observations.csv").write_text("\n".join(out) + "\n", encoding="utf-8")
+    return d / f"{stem}.yaml"
+
+
+def _plain(x: Any) -> Any:
+    """numpy scalars and arrays to plain Python for YAML."""
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+def dataset_from_points(points: Sequence[Any], nominal: dict[str, Any], name: str = "") -> Dataset:
+    """A data set from core PointRecords (the spots of each point's own FOV) and a nominal block."""
+    cols: dict[str, list] = {k: [] for k in ("fov", "point", "frame", "t", "ang", "uv", "test")}
+    for p in points:
+        if p.fov is None:
+            continue
+        ang = [p.angles_deg[a] for a in ("outer", "middle", "inner")]
+        for j, fr in enumerate(p.frames):
+            for s in fr.spots:
+                if s.fov == p.fov:
+                    cols["fov"].append(p.fov)
+                    cols["point"].append(p.index)
+                    cols["frame"].append(j)
+                    cols["t"].append(fr.t_s)
+                    cols["ang"].append(ang)
+                    cols["uv"].append((s.u_px, s.v_px))
+                    cols["test"].append(p.role == "test")
+    if not cols["fov"]:
+        raise ValueError("the run has no star centroids in the FOVs of its points")
+    frames = Frames(np.array(cols["fov"], int), np.array(cols["point"], int), np.array(cols["frame"], int),
+                    np.array(cols["t"], float), np.array(cols["ang"], float).reshape(-1, 3),
+                    np.array(cols["uv"], float).reshape(-1, 2), np.array(cols["test"], bool))
+    return Dataset.from_nominal(nominal, frames, name)
+
+
+def dataset_from_runlog(path: str | Path) -> Dataset:
+    """A data set from a run log: its ``/run/point`` records and the stand's ``dataset_nominal`` block."""
+    import yaml
+
+    from metrostand.runlog import RunLogReader
+
+    reader = RunLogReader(path)
+    nominal = None
+    info = reader.run_info()
+    if isinstance(info.get("stand"), dict):
+        nominal = info["stand"].get("dataset_nominal")
+    for name, data in reader.attachments.items():
+        if nominal is None and name.endswith((".yaml", ".yml")):
+            doc = yaml.safe_load(data)
+            if isinstance(doc, dict) and "dataset_nominal" in doc:
+                nominal = doc["dataset_nominal"]
+    if nominal is None:
+        raise DatasetError("the run log's stand has no dataset_nominal block", path)
+    ds = dataset_from_points(reader.points(), nominal, Path(path).stem)
+    ds.path = Path(path)
+    return ds
+
+
+def load_any(path: str | Path) -> Dataset:
+    """A data set descriptor (.yaml/.yml) or a run log (.mcap)."""
+    path = Path(path)
+    if path.suffix.lower() == ".mcap":
+        return dataset_from_runlog(path)
+    return read_dataset(path)

@@ -1,0 +1,342 @@
+"""The paper's estimator (section 2.2): Levenberg–Marquardt stages with analytic Jacobians and uncertainties.
+
+:func:`fit` runs one stage on the calibration points of an :class:`Observations` (test points are kept
+out); :func:`calibrate` runs the paper's two stages (pinhole, then full model plus any catalogue
+effects) and returns a :class:`~.calibration.CalibrationResult`.
+
+Residuals are weighted by ``obs.sigma_px`` when given (then χ² is in units of the stated noise).
+The linear-loss solver is a Levenberg–Marquardt on the normal equations assembled FOV block by FOV
+block (each FOV's rows depend only on the star and that FOV's parameters), with Marquardt's diagonal
+scaling; robust losses go to ``scipy.optimize.least_squares`` (``trf``) with the same Jacobian.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Iterable, Sequence
+
+import numpy as np
+
+from .model import DISTORTION_NAMES, PINHOLE_FOV_NAMES, Effect, Geometry, MultiFovModel, Observations
+
+if TYPE_CHECKING:
+    from .calibration import CalibrationResult
+    from .dataset import Dataset
+
+RANK_TOL = 1e-9
+LAMBDA0 = 1e-8  # initial damping relative to diag(JᵀJ): nearly Gauss–Newton; raised on a failed step  # singular value of the column-normalised Jacobian, relative to the largest
+
+
+class UndeterminedParametersError(ValueError):
+    """The data cannot determine some free parameters; ``names`` lists them."""
+
+    def __init__(self, names: Sequence[str], message: str):
+        super().__init__(message)
+        self.names = list(names)
+
+
+@dataclass
+class FitResult:
+    """One LM stage. ``p`` full vector; ``cov`` (k, k) over the free parameters (σ² from residuals, n − k,
+    unless the known σ was used); ``sigma`` / ``crb_sigma`` full length (0 for fixed parameters;
+    ``crb_sigma`` None when the centroid noise is unknown); ``residuals_px`` (n, 2) measured − predicted
+    on the fitted points; ``jac`` (2n, k) the final weighted Jacobian of the free parameters (rows u, v
+    per point)."""
+
+    p: np.ndarray
+    keys: list[str]
+    free: np.ndarray
+    cov: np.ndarray
+    sigma: np.ndarray
+    crb_sigma: np.ndarray | None
+    crb_cov: np.ndarray | None
+    residuals_px: np.ndarray
+    rms_px: float
+    chi2: float
+    dof: int
+    chi2_dof: float
+    iterations: int
+    nfev: int
+    seconds: float
+    jac: np.ndarray
+    converged: bool = True
+    message: str = ""
+
+    @property
+    def free_keys(self) -> list[str]:
+        return [k for k, f in zip(self.keys, self.free) if f]
+
+    def correlation(self) -> np.ndarray:
+        s = np.sqrt(np.diag(self.cov))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return self.cov / np.outer(s, s)
+
+    def value(self, key: str) -> float:
+        return float(self.p[self.keys.index(key)])
+
+
+def free_mask(model: MultiFovModel, free: np.ndarray | Iterable[str]) -> np.ndarray:
+    """A bool mask over ``model.layout.keys`` from a mask or a list of keys (unknown keys are an error)."""
+    if isinstance(free, np.ndarray) and free.dtype == bool:
+        if free.shape != (model.layout.size,):
+            raise ValueError(f"free mask has shape {free.shape}, the model has {model.layout.size} parameters")
+        return free.copy()
+    mask = np.zeros(model.layout.size, bool)
+    for k in free:
+        if k not in model.layout.index:
+            raise KeyError(f"unknown parameter {k!r} (parameters: {', '.join(model.layout.keys)})")
+        mask[model.layout.index[k]] = True
+    return mask
+
+
+class _Problem:
+    """Weighted residuals and the block-assembled normal equations of one stage."""
+
+    def __init__(self, model: MultiFovModel, obs: Observations, free: np.ndarray):
+        self.model, self.obs, self.free = model, obs, free
+        self.w = 1.0 / obs.sigma_px if obs.sigma_px is not None else np.ones(len(obs))
+        self.fidx = np.flatnonzero(free)
+        pos = np.full(len(free), -1)
+        pos[self.fidx] = np.arange(len(self.fidx))
+        self.pos = pos
+        self.k = len(self.fidx)
+        self.nfev = 0
+
+    def residuals(self, p: np.ndarray) -> np.ndarray:
+        """Weighted residuals (n, 2), measured − predicted."""
+        self.nfev += 1
+        uv, _ = self.model.predict(p, self.obs)
+        return (self.obs.uv_px - uv) * self.w[:, None]
+
+    def normal(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
+        """Weighted residuals r (n, 2), JᵀJ (k, k), Jᵀr (k,) of the free parameters, and the blocks.
+
+        J is the Jacobian of the *predicted* centroids (so the Gauss–Newton step is +A⁻¹Jᵀr).
+        """
+        self.nfev += 1
+        A = np.zeros((self.k, self.k))
+        g = np.zeros(self.k)
+        r = np.empty((len(self.obs), 2))
+        blocks = []
+        for fid, rows, cols, value, d in self.model.blocks(p, self.obs, True):
+            w = self.w[rows]
+            rr = (self.obs.uv_px[rows] - value) * w[:, None]
+            r[rows] = rr
+            sel = self.pos[cols] >= 0
+            gi = self.pos[cols][sel]
+            if not sel.all():
+                d = d[sel]
+            d *= w  # d is the model's fresh array
+            Jl = d.reshape(len(gi), -1)  # (k_f, 2 n_f): u rows then v rows
+            A[np.ix_(gi, gi)] += Jl @ Jl.T
+            g[gi] += Jl @ rr.T.reshape(-1)
+            blocks.append((rows, gi, Jl))
+        return r, A, g, blocks
+
+    def dense_jac(self, blocks: list) -> np.ndarray:
+        """(2n, k) Jacobian, rows (u, v) per point in observation order."""
+        n = len(self.obs)
+        J = np.zeros((n, 2, self.k))
+        for rows, gi, Jl in blocks:
+            J[np.ix_(np.arange(n)[rows], [0, 1], gi)] = Jl.reshape(len(gi), 2, -1).transpose(2, 1, 0)
+        return J.reshape(2 * n, self.k)
+
+
+def _null_space_names(A: np.ndarray, keys: list[str]) -> list[str]:
+    """Names of the free parameters in the (numerical) null space of the normal matrix A, or []."""
+    d = np.sqrt(np.diag(A))
+    zero = d <= 0
+    if zero.any():
+        return [keys[i] for i in np.flatnonzero(zero)]
+    As = A / np.outer(d, d)
+    ev, V = np.linalg.eigh(As)
+    ev = np.clip(ev, 0.0, None)
+    small = np.sqrt(ev / ev[-1]) < RANK_TOL
+    if not small.any():
+        return []
+    weight = np.sum(V[:, small] ** 2, axis=1)
+    return [keys[i] for i in np.flatnonzero(weight > 0.05)]
+
+
+def _check_counts(model: MultiFovModel, obs: Observations, free: np.ndarray) -> None:
+    """Too few points: per FOV (its own free parameters) and overall."""
+    keys = model.layout.keys
+    ng = model.layout.n_global
+    counts = {fid: int(np.sum(obs.fov == fid)) for fid in model.geometry.fov_ids}
+    under = []
+    for fid, n in counts.items():
+        cols = model.layout.local_columns(fid)[ng:]
+        own = [keys[c] for c in cols if free[c]]
+        if own and 2 * n < len(own):
+            under += own
+    if under:
+        raise UndeterminedParametersError(under, f"too few points to determine {', '.join(under)} "
+                                          f"(points per FOV: {counts})")
+    k = int(free.sum())
+    if 2 * len(obs) <= k:
+        names = [keys[i] for i in np.flatnonzero(free)]
+        raise UndeterminedParametersError(names, f"too few points: {len(obs)} points give {2 * len(obs)} "
+                                          f"residuals for {k} free parameters")
+
+
+def fit(model: MultiFovModel, obs: Observations, p0: np.ndarray, free: np.ndarray | Iterable[str], *,
+        loss: str = "linear", f_scale: float | None = None, max_iter: int = 100, use_known_sigma: bool = False,
+        xtol: float = 1e-10, step_sigma_tol: float = 1e-5) -> FitResult:
+    """One LM stage on the calibration points of ``obs`` from ``p0`` with the parameters ``free``.
+
+    Raises :class:`UndeterminedParametersError` for rank deficiency (SVD of the column-normalised
+    Jacobian at the start and at the solution) and for too few points.
+    """
+    t0 = time.perf_counter()
+    mask = free_mask(model, free)
+    cal = obs.subset(~obs.test) if obs.test.any() else obs
+    if cal.uv_px is None:
+        raise ValueError("observations without centroids cannot be fitted")
+    _check_counts(model, cal, mask)
+    prob = _Problem(model, cal, mask)
+    free_keys = [model.layout.keys[i] for i in prob.fidx]
+    p = np.array(p0, float)
+    r, A, g, blocks = prob.normal(p)
+    names = _null_space_names(A, free_keys)
+    if names:
+        raise UndeterminedParametersError(names, f"the data cannot determine {', '.join(names)} "
+                                          "(rank-deficient Jacobian at the start values)")
+    if loss == "linear":
+        p, r, A, g, blocks, it, converged, msg = _lm(prob, p, r, A, g, blocks, max_iter, xtol, step_sigma_tol)
+    else:
+        p, it, converged, msg = _scipy_robust(prob, p, loss, f_scale, max_iter)
+        r, A, g, blocks = prob.normal(p)
+    names = _null_space_names(A, free_keys)
+    if names:
+        raise UndeterminedParametersError(names, f"the data cannot determine {', '.join(names)} "
+                                          "(rank-deficient Jacobian at the solution)")
+    n, k = 2 * len(cal), prob.k
+    dof = n - k
+    chi2 = float(np.sum(r * r))
+    d = np.sqrt(np.diag(A))
+    cov_unit = np.linalg.inv(A / np.outer(d, d)) / np.outer(d, d)
+    known = cal.sigma_px is not None
+    s2 = 1.0 if (use_known_sigma and known) else chi2 / dof
+    cov = cov_unit * s2
+    sigma = np.zeros(model.layout.size)
+    sigma[prob.fidx] = np.sqrt(np.diag(cov))
+    crb_sigma = crb_cov = None
+    if known:
+        crb_cov = cov_unit
+        crb_sigma = np.zeros(model.layout.size)
+        crb_sigma[prob.fidx] = np.sqrt(np.diag(cov_unit))
+    res_px = r / prob.w[:, None]
+    return FitResult(p=p, keys=list(model.layout.keys), free=mask, cov=cov, sigma=sigma, crb_sigma=crb_sigma,
+                     crb_cov=crb_cov, residuals_px=res_px, rms_px=float(np.sqrt(np.mean(res_px ** 2))),
+                     chi2=chi2, dof=dof, chi2_dof=chi2 / dof, iterations=it, nfev=prob.nfev,
+                     seconds=time.perf_counter() - t0, jac=prob.dense_jac(blocks), converged=converged, message=msg)
+
+
+def _lm(prob: _Problem, p: np.ndarray, r: np.ndarray, A: np.ndarray, g: np.ndarray, blocks: list,
+        max_iter: int, xtol: float, step_sigma_tol: float) -> tuple:
+    """Levenberg–Marquardt (Nielsen's damping update) with Marquardt scaling by diag(JᵀJ).
+
+    Starts nearly Gauss–Newton (``LAMBDA0``). Converged when a step moves no parameter by more than
+    ``step_sigma_tol`` of its current statistical σ or ``xtol`` of its typical scale (ParamSpec.scale),
+    or when a step that failed to lower the cost was already that small (the cost's rounding floor).
+    """
+    scale = prob.model.layout.scales()[prob.fidx]
+    dof = max(2 * len(prob.obs) - prob.k, 1)
+    cost = 0.5 * float(np.sum(r * r))
+    lam, nu = LAMBDA0, 2.0
+    eye = np.eye(prob.k)
+    for it in range(1, max_iter + 1):
+        dmax = np.sqrt(np.diag(A))
+        As = A / np.outer(dmax, dmax)
+        step = np.linalg.solve(As + lam * eye, g / dmax) / dmax
+        sig = np.sqrt(np.abs(np.diag(np.linalg.inv(As))) * (2.0 * cost / dof)) / dmax
+        tiny = bool(np.all(np.abs(step) <= np.maximum(step_sigma_tol * sig, xtol * scale)))
+        p_new = p.copy()
+        p_new[prob.fidx] += step
+        r_new, A_new, g_new, blocks_new = prob.normal(p_new)
+        cost_new = 0.5 * float(np.sum(r_new * r_new))
+        predicted = 0.5 * float(step @ (lam * (dmax ** 2) * step + g))
+        rho = (cost - cost_new) / predicted if predicted > 0 else -1.0
+        if rho > 0:
+            p, r, A, g, blocks, cost = p_new, r_new, A_new, g_new, blocks_new, cost_new
+            lam *= max(0.1, 1.0 - (2.0 * rho - 1.0) ** 3)
+            nu = 2.0
+            if tiny:
+                return p, r, A, g, blocks, it, True, "converged"
+        else:
+            if tiny or cost == 0.0 or np.all(np.abs(step) <= 1e3 * xtol * scale):
+                return p, r, A, g, blocks, it, True, "converged (at the cost's rounding floor)"
+            lam = max(lam * nu, 1e-6)
+            nu *= 2.0
+    return p, r, A, g, blocks, max_iter, False, f"not converged in {max_iter} iterations"
+
+
+def _scipy_robust(prob: _Problem, p: np.ndarray, loss: str, f_scale: float | None, max_iter: int) -> tuple:
+    """A robust-loss stage through scipy.optimize.least_squares (trf) with the analytic Jacobian."""
+    from scipy.optimize import least_squares
+
+    base = p.copy()
+
+    def full(x: np.ndarray) -> np.ndarray:
+        q = base.copy()
+        q[prob.fidx] = x
+        return q
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        return -prob.residuals(full(x)).reshape(-1)
+
+    def jac(x: np.ndarray) -> np.ndarray:
+        _, _, _, blocks = prob.normal(full(x))
+        return prob.dense_jac(blocks)
+
+    res = least_squares(fun, p[prob.fidx], jac=jac, method="trf", loss=loss, f_scale=f_scale or 1.0,
+                        x_scale="jac", max_nfev=max_iter * 10)
+    return full(res.x), int(res.nfev), bool(res.success), str(res.message)
+
+
+# --------------------------------------------------------------------------------------------------
+# The two stages
+# --------------------------------------------------------------------------------------------------
+def stage_keys(model: MultiFovModel, names: Iterable[str]) -> list[str]:
+    """The star keys plus ``names`` for every FOV."""
+    return ["star_xi", "star_eta"] + [model.layout.key(nm, fid) for fid in model.geometry.fov_ids for nm in names]
+
+
+def calibrate(data: Dataset | tuple, effects: Sequence[Effect] = (), *, extra_free: Iterable[str] = (),
+              fixed: Iterable[str] = (), nominal: dict[int, dict[str, float]] | None = None,
+              loss: str = "linear", f_scale: float | None = None, max_iter: int = 100,
+              use_known_sigma: bool = False) -> CalibrationResult:
+    """The paper's two stages on a :class:`Dataset` or an ``(obs, geometry[, nominal])`` tuple.
+
+    Stage 1: star direction, yaw/pitch/roll, f, x0, y0 of every FOV, from the nominal values (``nominal``
+    per FOV in model units, rad/mm/px; a data set brings its own). Stage 2: adds q1, q2, p1, p2 and every
+    parameter of ``effects`` (catalogue :class:`Effect` instances), started from stage 1, plus
+    ``extra_free`` keys, minus ``fixed`` keys. Robust ``loss`` applies to stage 2.
+    """
+    from .calibration import CalibrationResult
+
+    meta: dict[str, Any] = {}
+    if isinstance(data, tuple):
+        obs, geometry = data[0], data[1]
+        if len(data) > 2 and nominal is None:
+            nominal = data[2]
+    else:
+        obs, geometry = data.points(), data.geometry()
+        nominal = nominal or data.nominal_values()
+        meta = data.summary()
+    nominal = nominal or {}
+    m1 = MultiFovModel(geometry)
+    p0 = m1.vector(fovs=nominal)
+    fixed = set(fixed)
+    s1 = fit(m1, obs, p0, [k for k in stage_keys(m1, PINHOLE_FOV_NAMES) if k not in fixed], max_iter=max_iter,
+             use_known_sigma=use_known_sigma)
+    m2 = MultiFovModel(geometry, effects)
+    p2 = np.array([s.default for s in m2.layout.specs], float)
+    for i, k in enumerate(m2.layout.keys):
+        if k in m1.layout.index:
+            p2[i] = s1.p[m1.layout.index[k]]
+    effect_keys = [k for k in m2.layout.keys if k not in m1.layout.index]
+    keys2 = stage_keys(m2, PINHOLE_FOV_NAMES + DISTORTION_NAMES) + effect_keys + list(extra_free)
+    keys2 = [k for k in dict.fromkeys(keys2) if k not in fixed]
+    s2 = fit(m2, obs, p2, keys2, loss=loss, f_scale=f_scale, max_iter=max_iter, use_known_sigma=use_known_sigma)
+    return CalibrationResult(model=m2, obs=obs, stage1=s1, stage2=s2, nominal=nominal, meta=meta)

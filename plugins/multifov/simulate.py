@@ -1,0 +1,107 @@
+"""Simulated data: the truth model, reproducible centroid noise, and whole ``multifov-dataset/1`` data sets.
+
+Noise is a counter-based stream: the normal deviates of frame ``counter``, FOV slot ``j`` depend only on
+``(seed, counter, j)`` (SplitMix64 hashing, Box–Muller), so a run resumed at any frame reproduces an
+uninterrupted one bit for bit, whatever the batch sizes.
+"""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from .dataset import Dataset, Frames
+from .model import Effect, Geometry, MultiFovModel, Observations
+from .protocols import protocol_angles, truth_fov_values
+from . import rotations as rz
+
+_M1, _M2, _GOLD = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB), np.uint64(0x9E3779B97F4A7C15)
+
+
+def _splitmix(x: np.ndarray) -> np.ndarray:
+    x = x + _GOLD
+    x = (x ^ (x >> np.uint64(30))) * _M1
+    x = (x ^ (x >> np.uint64(27))) * _M2
+    return x ^ (x >> np.uint64(31))
+
+
+def frame_noise(seed: int, counter: np.ndarray, slot: np.ndarray) -> np.ndarray:
+    """Standard normal deviates (n, 2) for frames ``counter`` and FOV slots ``slot`` (arrays of equal length)."""
+    with np.errstate(over="ignore"):
+        base = _splitmix(np.uint64(seed & 0xFFFFFFFFFFFFFFFF) ^ _splitmix(np.asarray(counter, np.uint64) * np.uint64(64)
+                                                                          + np.asarray(slot, np.uint64)))
+        h1, h2 = _splitmix(base), _splitmix(base ^ _GOLD)
+    u1 = ((h1 >> np.uint64(11)).astype(float) + 0.5) / 2.0 ** 53
+    u2 = (h2 >> np.uint64(11)).astype(float) / 2.0 ** 53
+    r = np.sqrt(-2.0 * np.log(u1))
+    return np.column_stack([r * np.cos(2 * np.pi * u2), r * np.sin(2 * np.pi * u2)])
+
+
+def geometry_of(nominal: dict[str, Any]) -> Geometry:
+    """The Geometry of a nominal block (reference star = nominal star)."""
+    sensor = nominal["sensor"]
+    axes = nominal.get("turntable", {}).get("axes") or {"outer": [1, 0, 0], "middle": [0, 1, 0], "inner": [0, 0, 1]}
+    star = nominal.get("star_simulator", {"alpha_deg": 0.0, "beta_deg": 90.0})
+    return Geometry(float(sensor["pixel_pitch_mm"]), tuple(sensor["image_size_px"]), tuple(int(f["id"]) for f in sensor["fovs"]),
+                    np.array([axes["outer"], axes["middle"], axes["inner"]], float),
+                    rz.star_vector(np.deg2rad(star["alpha_deg"]), np.deg2rad(star["beta_deg"])))
+
+
+def truth_model(geometry: Geometry, truth: dict[str, Any], effects: Sequence[Effect] = (),
+                effect_values: dict[str, float] | None = None) -> tuple[MultiFovModel, np.ndarray]:
+    """The model and full true parameter vector of a truth dict (file units) plus effect parameters by key."""
+    model = MultiFovModel(geometry, effects)
+    fovs = truth_fov_values(truth)
+    p = model.vector(np.deg2rad(truth["alpha_deg"]), np.deg2rad(truth["beta_deg"]), fovs)
+    for k, v in (effect_values or {}).items():
+        p[model.layout.index[k]] = v
+    return model, p
+
+
+def visible(model: MultiFovModel, p: np.ndarray, obs: Observations, uv: np.ndarray) -> np.ndarray:
+    """True where the star is in front of the FOV and its centroid inside the image."""
+    w, h = model.geometry.image_size_px
+    front = np.ones(len(obs), bool)
+    star = model.star_direction(p)
+    from .calibration import table_vectors
+
+    vp = table_vectors(model, obs.angles_deg, star)
+    for fid in np.unique(obs.fov):
+        sel = obs.fov == fid
+        front[sel] = (vp[sel] @ model.fov_rotation(p, int(fid)).T)[:, 2] > 0
+    return front & (uv[:, 0] >= 0) & (uv[:, 0] <= w) & (uv[:, 1] >= 0) & (uv[:, 1] <= h)
+
+
+def simulate_dataset(nominal: dict[str, Any], truth: dict[str, Any], *, frames_per_point: int = 30, seed: int = 0,
+                     half_width_deg: float = 4.0, step_deg: float = 0.25, test_every: int = 5,
+                     sigma_px: float | None = None, effects: Sequence[Effect] = (),
+                     effect_values: dict[str, float] | None = None, fovs: list[int] | None = None,
+                     point_period_s: float = 4.0, exposure_s: float = 0.1, name: str = "simulated") -> Dataset:
+    """The paper's protocol simulated: frames of every point of every FOV's zig-zag grid.
+
+    Every ``test_every``-th point of a FOV (indices 4, 9, ... for 5) is a test point (0: none).
+    ``sigma_px`` defaults to the nominal block's ``centroid_sigma_px``.
+    """
+    geometry = geometry_of(nominal)
+    model, p = truth_model(geometry, truth, effects, effect_values)
+    fid, pidx, ang = protocol_angles(nominal, half_width_deg, step_deg, fovs)
+    sigma = nominal.get("centroid_sigma_px", 0.0) if sigma_px is None else sigma_px
+    n_pt, n_fr = len(fid), int(frames_per_point)
+    seq = np.repeat(np.arange(n_pt), n_fr)
+    frame = np.tile(np.arange(n_fr), n_pt)
+    t = seq * point_period_s + frame * exposure_s
+    fov = fid[seq]
+    t0 = {int(f): float(t[fov == f].min()) for f in np.unique(fov)}
+    obs = Observations(fov, ang[seq], t, point=pidx[seq], t0_fov=t0)
+    uv, _ = model.predict(p, obs)
+    slot = np.searchsorted(np.array(geometry.fov_ids), fov)
+    uv = uv + (sigma or 0.0) * frame_noise(seed, np.arange(len(seq)), slot)
+    keep = visible(model, p, obs, uv)
+    test = (pidx[seq] % test_every == test_every - 1) if test_every else np.zeros(len(seq), bool)
+    frames = Frames(fov[keep], pidx[seq][keep], frame[keep], t[keep], ang[seq][keep], uv[keep], test[keep])
+    nom = dict(nominal)
+    if sigma_px is not None:
+        nom["centroid_sigma_px"] = sigma_px
+    sim = {"truth": truth, "seed": seed, "frames_per_point": n_fr, "half_width_deg": half_width_deg, "step_deg": step_deg,
+           "effects": [e.describe() for e in effects], "effect_values": dict(effect_values or {})}
+    return Dataset.from_nominal(nom, frames, name, simulation=sim)
