@@ -40,6 +40,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
 
     commands: dict[str, Command] = {"plugins": Command("plugins", "list installed plugins and what they provide", _plugins_configure, _plugins_run)}
     commands.update({c.name: c for c in CORE_COMMANDS})
+    from .transport import emulate
+
+    commands["emulate"] = Command("emulate", "run a device emulator in the foreground", emulate.configure, emulate.run)
     for name, cmd in default_registry().all("commands").items():
         commands[name] = cmd
     for name in sorted(commands):

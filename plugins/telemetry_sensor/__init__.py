@@ -1,0 +1,66 @@
+"""Star sensor streaming centroid telemetry frames (UDP or serial), and its emulator."""
+from __future__ import annotations
+
+from typing import Any
+
+from metrostand.hooks import DeviceContext, DeviceKind, Emulator, hookimpl
+
+_FOV = {"type": "object", "required": ["id"], "properties": {
+    "id": {"type": "integer", "minimum": 0, "maximum": 255},
+    **{k: {"type": "number"} for k in ("yaw_deg", "pitch_deg", "roll_deg", "f_mm", "x0_px", "y0_px", "q1", "q2", "p1", "p2")}}}
+SENSOR = {"type": "object", "required": ["fovs"], "properties": {
+    "pixel_pitch_mm": {"type": "number", "exclusiveMinimum": 0},
+    "image_size_px": {"type": "array", "items": {"type": "integer", "minimum": 1}, "minItems": 2, "maxItems": 2},
+    "fovs": {"type": "array", "items": _FOV, "minItems": 1},
+    "star": {"type": "object", "properties": {"alpha_deg": {"type": "number"}, "beta_deg": {"type": "number"}}},
+    "centroid_sigma_px": {"type": "number", "minimum": 0}}}
+SCHEMA = {"type": "object", "additionalProperties": False,
+          "anyOf": [{"required": ["udp"]}, {"required": ["url"]}, {"required": ["emulator"]}],
+          "properties": {"kind": {"type": "string"}, "plugin": {"type": "string"},
+                         "udp": {"type": "string", "description": "host:port to receive datagrams on"},
+                         "url": {"type": "string", "description": "serial port, pty or socket://host:port of the stream"},
+                         "baudrate": {"type": "integer", "minimum": 300},
+                         "timeout_s": {"type": "number", "exclusiveMinimum": 0},
+                         "retries": {"type": "integer", "minimum": 0},
+                         "sensor": SENSOR,
+                         "emulator": {"type": "object", "description": "start the emulator in-process: rate_hz, faults, "
+                                      "stage (peer turntable whose emulated angles it sees), truth (sensor model)"}}}
+
+
+def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
+    from metrostand.transport.emulation import start_requested_emulator
+
+    from .driver import TelemetrySensor
+    from .emulator import TelemetryEmulator
+    from .scene import multifov_scene
+
+    def start(emu: dict[str, Any]):
+        stage = ctx.peer(emu["stage"]) if "stage" in emu else None
+        table = getattr(getattr(stage, "emulator", None), "table", None)
+        fixed = dict(emu.get("angles_deg", {}))
+        angles = table.true_angles if table is not None else (lambda: fixed)
+        e = TelemetryEmulator(multifov_scene(emu.get("truth", settings["sensor"]), angles, ctx.seed), emu)
+        return e, e.start(emu.get("listen"))
+
+    settings, emulator = start_requested_emulator(settings, ctx, start)
+    sensor = TelemetrySensor(settings, ctx)
+    sensor.emulator = emulator
+    return sensor
+
+
+def _serve(listen: str | None, settings: dict[str, Any]) -> None:
+    from .emulator import serve
+
+    serve(listen, settings)
+
+
+@hookimpl
+def metrostand_device_kinds() -> list[DeviceKind]:
+    return [DeviceKind("star_sensor", "telemetry", make_sensor, SCHEMA,
+                       "multi-FOV star sensor streaming centroid frames (sync, counter, time, centroids, CRC-16)")]
+
+
+@hookimpl
+def metrostand_emulators() -> list[Emulator]:
+    return [Emulator("telemetry_sensor", "star-sensor telemetry stream over TCP (settings: sensor, angles_deg, rate_hz)",
+                     _serve, default_listen="127.0.0.1:5030")]
