@@ -188,3 +188,23 @@ def test_resume_after_a_fault_gives_identical_points(reg, tmp_path):
 def test_point_record_round_trips_through_json():
     p = PointRecord(3, 2, 7, "test", {"outer": 1.0}, engine_fakes.FakeStarSensor.__new__(engine_fakes.FakeStarSensor) and [])
     assert PointRecord.from_json(json.loads(json.dumps(p.to_json()))) == p
+
+
+def test_drivers_record_raw_bytes_and_events(reg, tmp_path):
+    class Talking(CountingStage):
+        def __init__(self, settings, ctx):
+            super().__init__(settings, ctx)
+            self.ctx = ctx
+
+        def move_to(self, targets):
+            self.ctx.record_bytes("tx", f"MOVE {targets['outer']:.3f}\n".encode())
+            self.ctx.record_bytes("rx", b"OK\n")
+            if self.moves == 2:
+                self.ctx.record_event("retry", {"attempt": 1})
+            return super().move_to(targets)
+
+    _, out = _run(reg, tmp_path, factories={"turntable": Talking})
+    log = RunLogReader(out)
+    raw = list(log.iter_topic("/transport/turntable/bytes"))
+    assert raw[0] == {"dir": "tx", "hex": b"MOVE 30.000\n".hex()} and raw[1]["dir"] == "rx"
+    assert list(log.iter_topic("/device/turntable/events")) == [{"kind": "retry", "fields": {"attempt": 1}}]
