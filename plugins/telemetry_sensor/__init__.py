@@ -40,7 +40,7 @@ def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
         fixed = dict(emu.get("angles_deg", {}))
         angles = table.true_angles if table is not None else (lambda: fixed)
         e = TelemetryEmulator(multifov_scene(emu.get("truth", settings["sensor"]), angles, ctx.seed), emu)
-        return e, e.start(emu.get("listen"))
+        return e, e.start(emu.get("listen"), emu.get("udp_to"))
 
     settings, emulator = start_requested_emulator(settings, ctx, start)
     sensor = TelemetrySensor(settings, ctx)
