@@ -1,1 +1,44 @@
-"""The multi-FOV star sensor plugin: model, data sets, calibration (conventions.md)."""
+"""The multi-FOV star sensor plugin: model, data sets, calibration (conventions.md).
+
+Provides the device kind ``star_sensor/sim_multifov``, the analysis ``multifov_calibration`` and the
+commands ``calibrate``, ``export``, ``simulate`` and ``montecarlo``. Heavy modules load on use.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+from metrostand.hooks import Analysis, Command, DeviceKind, hookimpl
+
+
+def _make_sensor(settings: dict[str, Any], ctx: Any) -> Any:
+    from .sim_sensor import make_sensor
+
+    return make_sensor(settings, ctx)
+
+
+def _run_calibration(points: list[Any], ctx: Any) -> dict[str, Any]:
+    from .analysis import run
+
+    return run(points, ctx)
+
+
+@hookimpl
+def metrostand_device_kinds() -> list[DeviceKind]:
+    from .sim_sensor import SETTINGS_SCHEMA
+
+    return [DeviceKind("star_sensor", "sim_multifov", _make_sensor, SETTINGS_SCHEMA,
+                       "simulated multi-FOV star sensor (shared model, hidden truth and effects, reproducible noise)",
+                       simulated=True)]
+
+
+@hookimpl
+def metrostand_analyses() -> list[Analysis]:
+    return [Analysis("multifov_calibration", "calibrator", _run_calibration,
+                     "two-stage LM calibration of a multi-FOV star sensor (multifov-calibration/1)")]
+
+
+@hookimpl
+def metrostand_commands() -> list[Command]:
+    from . import commands
+
+    return commands.COMMANDS

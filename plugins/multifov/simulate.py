@@ -49,10 +49,15 @@ def geometry_of(nominal: dict[str, Any]) -> Geometry:
 
 def truth_model(geometry: Geometry, truth: dict[str, Any], effects: Sequence[Effect] = (),
                 effect_values: dict[str, float] | None = None) -> tuple[MultiFovModel, np.ndarray]:
-    """The model and full true parameter vector of a truth dict (file units) plus effect parameters by key."""
+    """The model and full true parameter vector of a truth dict (file units), the effects' own injection
+    values (``inject(layout, p)`` of catalogue effects) and ``effect_values`` by layout key."""
     model = MultiFovModel(geometry, effects)
     fovs = truth_fov_values(truth)
     p = model.vector(np.deg2rad(truth["alpha_deg"]), np.deg2rad(truth["beta_deg"]), fovs)
+    for e in effects:
+        inject = getattr(e, "inject", None)
+        if inject is not None:
+            p = inject(model.layout, p)
     for k, v in (effect_values or {}).items():
         p[model.layout.index[k]] = v
     return model, p

@@ -1,0 +1,30 @@
+"""The ``multifov_calibration`` analysis: a run's point records → the multifov-calibration/1 document.
+
+``ctx.args`` (the procedure step's ``args``) may hold ``effects`` (``[{id, ...settings}]``, fitted in
+stage 2), ``fixed`` (parameter keys held at their start values), ``loss`` and ``report`` (write the
+report's plots and summary into ``<out_dir>/calibration_report``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from .dataset import dataset_from_points
+from .estimator import calibrate
+from .sim_sensor import build_effects
+
+
+def run(points: list[Any], ctx: Any) -> dict[str, Any]:
+    nominal = (ctx.stand or {}).get("dataset_nominal")
+    if not nominal:
+        raise ValueError("multifov_calibration needs the stand's dataset_nominal block (sensor, turntable, star_simulator)")
+    args = ctx.args or {}
+    ds = dataset_from_points(points, nominal, str((ctx.stand or {}).get("name", "run")))
+    result = calibrate(ds, build_effects(args.get("effects", [])), fixed=args.get("fixed", ()),
+                       loss=args.get("loss", "linear"))
+    doc = result.to_json_dict()
+    if args.get("report") and ctx.out_dir is not None:
+        from .report import write_report
+
+        write_report(result, Path(ctx.out_dir) / "calibration_report", ds)
+    return doc

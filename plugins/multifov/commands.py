@@ -1,0 +1,185 @@
+"""``metrostand calibrate | export | simulate | montecarlo`` (imports stay inside the run functions).
+
+Options that others extend: ``simulate`` builds its keyword arguments for
+:func:`.simulate.simulate_dataset` in :func:`simulation_options` (hidden effects come from
+``--effect id:param=value,...``; track options go there too).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from metrostand.hooks import Command
+
+
+def parse_effect(text: str) -> dict[str, Any]:
+    """``id:name=value,name[fov]=value,...`` → ``{"id": id, name: value, name: {fov: value}}``; values as YAML scalars."""
+    import yaml
+
+    eid, _, rest = text.partition(":")
+    out: dict[str, Any] = {"id": eid.strip()}
+    for item in filter(None, (s.strip() for s in rest.split(","))):
+        key, eq, val = item.partition("=")
+        if not eq:
+            raise argparse.ArgumentTypeError(f"--effect {text!r}: expected name=value, got {item!r}")
+        v = yaml.safe_load(val)
+        if key.endswith("]") and "[" in key:
+            name, fov = key[:-1].split("[")
+            out.setdefault(name, {})[int(fov)] = v
+        else:
+            out[key] = v
+    return out
+
+
+def _write_json(doc: dict[str, Any], path: str) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(doc, indent=1, allow_nan=False), encoding="utf-8")
+
+
+# -- calibrate --------------------------------------------------------------------------------------
+def _calibrate_configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("data", help="data set descriptor (.yaml) or run log (.mcap)")
+    p.add_argument("--json", required=True, help="write the multifov-calibration/1 document here")
+    p.add_argument("--report", help="write PNG plots and summary.md into this directory")
+    p.add_argument("--effect", action="append", type=parse_effect, default=[], metavar="ID[:SETTING=VALUE,...]",
+                   help="also fit this catalogue effect in stage 2 (repeatable)")
+    p.add_argument("--fixed", action="append", default=[], metavar="KEY", help="hold this parameter at its start value")
+    p.add_argument("--loss", default="linear", help="stage-2 loss (linear, soft_l1, huber, cauchy, ...)")
+
+
+def _calibrate_run(args: argparse.Namespace) -> int:
+    from .dataset import DatasetError, load_any
+    from .estimator import UndeterminedParametersError, calibrate
+    from .sim_sensor import build_effects
+
+    try:
+        ds = load_any(args.data)
+        res = calibrate(ds, build_effects(args.effect), fixed=args.fixed, loss=args.loss)
+    except (DatasetError, UndeterminedParametersError, FileNotFoundError) as exc:
+        print(f"metrostand calibrate: {exc}", file=sys.stderr)
+        return 2
+    doc = res.to_json_dict()
+    _write_json(doc, args.json)
+    if args.report:
+        from .report import write_report
+
+        write_report(res, args.report, ds, doc)
+    m = doc["metrics"]
+    print(f"{ds.name}: rms {m['residual_rms_px']:.4f} px, chi2/dof {m['chi2_dof']:.3f}, "
+          f"solve {doc['solver']['solve_seconds'] * 1e3:.1f} ms -> {args.json}")
+    return 0
+
+
+# -- export -----------------------------------------------------------------------------------------
+def _export_configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run", help="run log (.mcap)")
+    p.add_argument("directory", help="write the multifov-dataset/1 data set here")
+
+
+def _export_run(args: argparse.Namespace) -> int:
+    from .dataset import DatasetError, dataset_from_runlog, write_dataset
+
+    try:
+        ds = dataset_from_runlog(args.run)
+    except (DatasetError, ValueError, FileNotFoundError) as exc:
+        print(f"metrostand export: {exc}", file=sys.stderr)
+        return 2
+    path = write_dataset(ds, args.directory)
+    print(f"{len(ds.frames)} frames of {ds.summary()['points']} points -> {path}")
+    return 0
+
+
+# -- simulate ---------------------------------------------------------------------------------------
+def _simulate_configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("directory", help="write the data set here")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--builtin", default="paper3", choices=["paper3", "dual"], help="built-in sensor (default paper3)")
+    src.add_argument("--stand", help="stand file: dataset_nominal and the sim_multifov device's truth and effects")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames", type=int, default=30, help="frames per point (default 30)")
+    p.add_argument("--half-width", type=float, default=4.0, help="grid half width, deg (default 4)")
+    p.add_argument("--step", type=float, default=0.25, help="grid step, deg (default 0.25)")
+    p.add_argument("--test-every", type=int, default=5, help="every N-th point is a test point (0: none; default 5)")
+    p.add_argument("--sigma", type=float, help="single-frame centroid noise, px (default: the nominal's)")
+    p.add_argument("--effect", action="append", type=parse_effect, default=[], metavar="ID:PARAM=VALUE,...",
+                   help="hide a catalogue effect in the simulation (repeatable)")
+    p.add_argument("--name", default=None, help="data set name")
+
+
+def simulation_options(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """(nominal block, truth, keyword arguments of simulate_dataset) from the parsed options."""
+    from . import protocols
+    from .sim_sensor import build_effects
+
+    effects = list(args.effect)
+    if args.stand:
+        import yaml
+
+        stand = yaml.safe_load(Path(args.stand).read_text(encoding="utf-8"))
+        dev = next((d for d in stand.get("devices", {}).values() if d.get("plugin") == "sim_multifov"), None)
+        settings = (dev or {}).get("settings", {})
+        nominal, truth = protocols.builtin(settings.get("builtin", "paper3"))
+        truth.update(settings.get("truth", {}))
+        nominal.update(stand.get("dataset_nominal") or {})
+        effects = settings.get("effects", []) + effects
+    else:
+        nominal, truth = protocols.builtin(args.builtin)
+    kwargs = {"frames_per_point": args.frames, "seed": args.seed, "half_width_deg": args.half_width,
+              "step_deg": args.step, "test_every": args.test_every, "sigma_px": args.sigma,
+              "effects": build_effects(effects), "name": args.name or (Path(args.stand).stem if args.stand else args.builtin)}
+    return nominal, truth, kwargs
+
+
+def _simulate_run(args: argparse.Namespace) -> int:
+    from .dataset import write_dataset
+    from .simulate import simulate_dataset
+
+    nominal, truth, kwargs = simulation_options(args)
+    ds = simulate_dataset(nominal, truth, **kwargs)
+    path = write_dataset(ds, args.directory)
+    print(f"{len(ds.frames)} frames -> {path}")
+    return 0
+
+
+# -- montecarlo -------------------------------------------------------------------------------------
+def _montecarlo_configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--builtin", default="paper3", choices=["paper3", "dual"])
+    p.add_argument("--frames", default="10,20,30,40,50", help="frame counts per point, comma-separated")
+    p.add_argument("--trials", type=int, default=20, help="trials per frame count (default 20)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--json", help="write the full summary here")
+    p.add_argument("--table", help="write the Markdown table here")
+    p.add_argument("--plot", help="write the PNG plot here")
+
+
+def _montecarlo_run(args: argparse.Namespace) -> int:
+    from . import montecarlo
+
+    t = time.perf_counter()
+    doc = montecarlo.run(args.builtin, [int(x) for x in args.frames.split(",")], args.trials, args.seed, args.workers)
+    doc["wall_seconds"] = time.perf_counter() - t
+    table = montecarlo.table_markdown(doc)
+    print(table)
+    if args.json:
+        _write_json(doc, args.json)
+    if args.table:
+        Path(args.table).write_text(table, encoding="utf-8")
+    if args.plot:
+        montecarlo.plot(doc, args.plot)
+    print(f"{sum(s['trials'] for s in doc['summary'].values())} trials in {doc['wall_seconds']:.1f} s")
+    return 0
+
+
+COMMANDS = [
+    Command("calibrate", "calibrate a multi-FOV star sensor from a data set or run log (multifov-calibration/1 JSON)",
+            _calibrate_configure, _calibrate_run),
+    Command("export", "write a run log's observations as a multifov-dataset/1 data set", _export_configure, _export_run),
+    Command("simulate", "simulate the paper's protocol into a multifov-dataset/1 data set", _simulate_configure, _simulate_run),
+    Command("montecarlo", "Monte Carlo of the calibration against frames per point (paper Figs. 6-7) with Cramér-Rao bounds",
+            _montecarlo_configure, _montecarlo_run),
+]
