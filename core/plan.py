@@ -2,7 +2,7 @@
 
 Every ``move`` target is checked against the stage's effective soft limits (its own narrowed by the
 stand's ``safety`` block); the duration is estimated with :class:`AxisKinematics` move times (the
-slowest axis of each move, plus its settle), ``sleep`` s and ``frames`` x the sensor's frame period.
+slowest axis of each move, plus its settle), ``sleep`` s and ``frames`` x the sensor's ``frame_period_s`` (or ``exposure_s``).
 """
 from __future__ import annotations
 
@@ -107,7 +107,9 @@ def make_plan(messages: list[Msg], limits: Mapping[str, Mapping[str, AxisLimits]
         elif cmd == "sleep":
             duration += m.args["seconds"]
         elif cmd == "capture":
-            duration += m.args["frames"] * getattr(sensors.get(m.device), "frame_period_s", DEFAULT_FRAME_PERIOD_S)
+            sensor = sensors.get(m.device)
+            period = getattr(sensor, "frame_period_s", None) or getattr(sensor, "exposure_s", DEFAULT_FRAME_PERIOD_S)
+            duration += m.args["frames"] * period
         elif cmd == "point_begin":
             points += 1
             steps.setdefault(m.step_path, StepSummary()).points += 1

@@ -20,6 +20,9 @@ devices:
     kind: star_sensor
     plugin: sim_multifov
     settings:
+      builtin: dual
+      pixel_pitch_mm: 0.00552
+      exposure_s: 0.1
       mounted_on: turntable
       illuminated_by: star
       centroid_sigma_px: 0.05

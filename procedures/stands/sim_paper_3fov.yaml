@@ -19,6 +19,8 @@ devices:
     kind: star_sensor
     plugin: sim_multifov
     settings:
+      builtin: paper3
+      exposure_s: 0.1
       mounted_on: turntable
       illuminated_by: star
       centroid_sigma_px: 0.05
