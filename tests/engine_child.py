@@ -1,4 +1,8 @@
-"""Child process of the SIGKILL test: runs the small grid and, after ``stop_after`` points, waits to be killed."""
+"""Child process of the SIGKILL tests: runs a procedure and, after ``stop_after`` points, waits to be killed.
+
+``real`` mode runs procedures/multi_fov_calibration.yaml on procedures/stands/sim_paper_3fov.yaml with
+the installed plugins; otherwise the small grid on the in-test fake sensor.
+"""
 from __future__ import annotations
 
 import sys
@@ -12,7 +16,16 @@ from metrostand.session import run_procedure
 FILES = Path(__file__).parent / "engine_files"
 
 
-def main(out: str, stop_after: int, sets: str) -> None:
+ROOT = Path(__file__).parent.parent
+
+
+def files(real: bool) -> tuple[Path, Path, Registry]:
+    if real:
+        return ROOT / "procedures/multi_fov_calibration.yaml", ROOT / "procedures/stands/sim_paper_3fov.yaml", Registry()
+    return FILES / "small_grid.yaml", FILES / "stand_fake_3fov.yaml", Registry(extra_plugins=[engine_fakes])
+
+
+def main(out: str, stop_after: int, sets: str, real: bool) -> None:
     import json
 
     def progress(done: int, total: int) -> None:
@@ -20,9 +33,9 @@ def main(out: str, stop_after: int, sets: str) -> None:
         if done == stop_after:
             time.sleep(600)  # the parent kills us here, between two points
 
-    run_procedure(FILES / "small_grid.yaml", FILES / "stand_fake_3fov.yaml", registry=Registry(extra_plugins=[engine_fakes]),
-                  out=out, sets=json.loads(sets), seed=11, progress=progress, echo=lambda s: None)
+    proc, stand, reg = files(real)
+    run_procedure(proc, stand, registry=reg, out=out, sets=json.loads(sets), seed=11, progress=progress, echo=lambda s: None)
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], int(sys.argv[2]), sys.argv[3])
+    main(sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4:] == ["real"])

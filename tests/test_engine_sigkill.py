@@ -8,19 +8,23 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import engine_fakes
 from metrostand.registry import Registry
 from metrostand.runlog import RunLogReader, recover
 from metrostand.session import run_procedure
 from metrostand.cli import main as cli_main
+from engine_child import files
 
 HERE = Path(__file__).parent
 SETS = {"fovs": [1, 2, 3], "half_width_deg": 0.5, "step_deg": 0.5, "frames": 3}
 
 
-def _killed_run(out: Path, stop_after: int) -> None:
+def _killed_run(out: Path, stop_after: int, sets: dict = SETS, real: bool = False) -> None:
     env = {**os.environ, "PYTHONPATH": str(HERE) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    child = subprocess.Popen([sys.executable, str(HERE / "engine_child.py"), str(out), str(stop_after), json.dumps(SETS)],
+    child = subprocess.Popen([sys.executable, str(HERE / "engine_child.py"), str(out), str(stop_after), json.dumps(sets)]
+                             + (["real"] if real else []),
                              stdout=subprocess.PIPE, text=True, env=env)
     for line in child.stdout:
         if int(line) == stop_after:
@@ -51,3 +55,27 @@ def test_sigkill_then_read_recover_and_resume(tmp_path, capsys):
     assert [p.to_json() for p in resumed.points] == [p.to_json() for p in full.points]
     assert resumed.analyses == full.analyses
     assert not RunLogReader(out).truncated
+
+
+def test_sigkilled_calibration_resumes_to_the_same_calibration(tmp_path):
+    """The real thing: sim_multifov sensor and multifov_calibration analysis, killed mid-FOV-2."""
+    proc, stand, reg = files(real=True)
+    try:
+        reg.device_kind("star_sensor", "sim_multifov"), reg.analysis("multifov_calibration")
+    except LookupError as exc:
+        pytest.skip(f"multifov plugin not available: {exc}")
+    sets = {"half_width_deg": 2.0, "step_deg": 0.5, "frames": 5}
+    killed = tmp_path / "killed.mcap"
+    _killed_run(killed, 100, sets, real=True)
+    assert [p.seq for p in RunLogReader(killed).points()] == list(range(100))
+    full, _ = run_procedure(proc, stand, registry=reg, out=tmp_path / "full" / "run.mcap", sets=sets, seed=11, echo=lambda s: None)
+    resumed, _ = run_procedure(proc, stand, registry=reg, out=tmp_path / "resumed" / "run.mcap", resume=killed, echo=lambda s: None)
+    assert [p.to_json() for p in resumed.points] == [p.to_json() for p in full.points]
+    a, b = full.analyses["multifov_calibration"], resumed.analyses["multifov_calibration"]
+    def without_timing(doc):  # the solver block holds wall-clock seconds
+        return {k: v for k, v in doc.items() if k != "solver"}
+
+    assert a["parameters"] == b["parameters"] and a["structure"] == b["structure"] and a["metrics"] == b["metrics"]
+    assert without_timing(a) == without_timing(b)
+    on_disk = [json.loads((tmp_path / d / "calibration.json").read_text()) for d in ("full", "resumed")]
+    assert without_timing(on_disk[0]) == without_timing(on_disk[1])
