@@ -17,7 +17,7 @@ from metrostand.hooks import Command
 
 
 def parse_effect(text: str) -> dict[str, Any]:
-    """``id:name=value,name[fov]=value,...`` → ``{"id": id, name: value, name: {fov: value}}``; values as YAML scalars."""
+    """``id:name=value,name[fov]=value,...`` → ``{"id": id, name: value, name: {fov: value}}``; numbers, else YAML scalars."""
     import yaml
 
     eid, _, rest = text.partition(":")
@@ -26,7 +26,10 @@ def parse_effect(text: str) -> dict[str, Any]:
         key, eq, val = item.partition("=")
         if not eq:
             raise argparse.ArgumentTypeError(f"--effect {text!r}: expected name=value, got {item!r}")
-        v = yaml.safe_load(val)
+        try:
+            v: Any = float(val)
+        except ValueError:
+            v = yaml.safe_load(val)
         if key.endswith("]") and "[" in key:
             name, fov = key[:-1].split("[")
             out.setdefault(name, {})[int(fov)] = v

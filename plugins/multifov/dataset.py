@@ -119,7 +119,7 @@ class Dataset:
         n = np.bincount(inv).astype(float)
         uv = np.stack([np.bincount(inv, fr.uv_px[:, k]) / n for k in range(2)], 1)
         t = np.bincount(inv, fr.t_s) / n
-        sigma = None if self.centroid_sigma_px is None else self.centroid_sigma_px / np.sqrt(n)
+        sigma = self.centroid_sigma_px / np.sqrt(n) if self.centroid_sigma_px else None
         t0 = {int(f): float(fr.t_s[fr.fov == f].min()) for f in np.unique(fr.fov)}
         return Observations(fr.fov[first], fr.angles_deg[first], t, uv, sigma, fr.point[first], fr.test[first], t0)
 

@@ -170,8 +170,10 @@ def _check_counts(model: MultiFovModel, obs: Observations, free: np.ndarray) -> 
         if own and 2 * n < len(own):
             under += own
     if under:
+        empty = [str(f) for f, n in counts.items() if n == 0]
+        why = f"no points in FOV {', '.join(empty)}; " if empty else ""
         raise UndeterminedParametersError(under, f"too few points to determine {', '.join(under)} "
-                                          f"(points per FOV: {counts})")
+                                          f"({why}points per FOV: {counts})")
     k = int(free.sum())
     if 2 * len(obs) <= k:
         names = [keys[i] for i in np.flatnonzero(free)]
@@ -324,7 +326,7 @@ def calibrate(data: Dataset | tuple, effects: Sequence[Effect] = (), *, extra_fr
         obs, geometry = data.points(), data.geometry()
         nominal = nominal or data.nominal_values()
         meta = data.summary()
-    nominal = nominal or {}
+    nominal = {fid: v for fid, v in (nominal or {}).items() if fid in geometry.fov_ids}
     m1 = MultiFovModel(geometry)
     p0 = m1.vector(fovs=nominal)
     fixed = set(fixed)

@@ -106,7 +106,7 @@ def simulate_dataset(nominal: dict[str, Any], truth: dict[str, Any], *, frames_p
     frames = Frames(fov[keep], pidx[seq][keep], frame[keep], t[keep], ang[seq][keep], uv[keep], test[keep])
     nom = dict(nominal)
     if sigma_px is not None:
-        nom["centroid_sigma_px"] = sigma_px
+        nom["centroid_sigma_px"] = sigma_px or None
     sim = {"truth": truth, "seed": seed, "frames_per_point": n_fr, "half_width_deg": half_width_deg, "step_deg": step_deg,
            "effects": [e.describe() for e in effects], "effect_values": dict(effect_values or {})}
     return Dataset.from_nominal(nom, frames, name, simulation=sim)
