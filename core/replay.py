@@ -197,11 +197,18 @@ class ReplayReport:
         return self.divergence is None and not self.analysis_diffs
 
 
+def _timing(key: Any) -> bool:
+    """Wall-clock timings (``seconds``, ``*_seconds``) differ between runs and are not compared."""
+    return isinstance(key, str) and (key == "seconds" or key.endswith("_seconds"))
+
+
 def compare(a: Any, b: Any, path: str = "", rtol: float = 1e-9, atol: float = 1e-12) -> list[str]:
-    """Differences between two JSON-like values (numbers within rtol/atol)."""
+    """Differences between two JSON-like values (numbers within rtol/atol; timings ignored)."""
     if isinstance(a, dict) and isinstance(b, dict):
         out = [f"{path}.{k}: only in {'recording' if k in a else 'replay'}" for k in set(a) ^ set(b)]
         for k in sorted(set(a) & set(b), key=str):
+            if _timing(k):
+                continue
             out += compare(a[k], b[k], f"{path}.{k}", rtol, atol)
         return out
     if isinstance(a, list) and isinstance(b, list):

@@ -50,3 +50,15 @@ def test_edited_procedure_with_fewer_commands_diverges_at_the_end(reg, tmp_path)
 def test_compare_names_numeric_differences():
     assert compare({"a": [1.0, 2.0]}, {"a": [1.0, 2.0 + 1e-12]}) == []
     assert compare({"a": {"f": 64.4}}, {"a": {"f": 64.5}}) == [".a.f: 64.4 recorded, 64.5 replayed"]
+    assert compare({"solver": {"seconds": 0.1, "solve_seconds": 2.0}}, {"solver": {"seconds": 0.3, "solve_seconds": 1.0}}) == []
+
+
+def test_recorded_calibration_run_replays_to_the_same_calibration():
+    """Regression fixture recorded with the sim_multifov sensor and the multifov_calibration analysis."""
+    reg = Registry()
+    try:
+        reg.analysis("multifov_calibration")
+    except LookupError as exc:
+        pytest.skip(f"multifov plugin not available: {exc}")
+    rep = replay(FIXTURE.parent / "paper3_small.mcap", registry=reg)
+    assert rep.divergence is None and rep.analysis_diffs == [] and rep.points == 147
