@@ -120,6 +120,12 @@ def test_psf_fit_ignores_saturated_pixels_and_reaches_the_bound():
     assert fit_c.ok.mean() > 0.95 and abs(np.mean(fit_c.u[fit_c.ok] - u[fit_c.ok])) < 0.02
 
 
+def test_a_frame_without_stars_gives_an_empty_table():
+    im = noisy_frame(np.zeros((64, 64)), 100.0, 5.0, None, np.random.default_rng(6))
+    table = measure(im)
+    assert len(table) == 0 and table.usable("psf").size == 0 and table.moment.u.size == 0
+
+
 def test_hot_pixels_repeat_across_frames_stars_do_not():
     rng = np.random.default_rng(4)
     shape = (120, 160)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 MAD_TO_SIGMA = 1.482602218505602  # σ of a Gaussian = 1.4826 · MAD
+QUANTISATION_SIGMA = 12**-0.5  # ADU: the noise floor of integer samples
 
 
 @dataclass(frozen=True)
@@ -89,4 +90,4 @@ def estimate_background(data: np.ndarray, cell_px: int = 32, clip: float = 3.0, 
         mesh = median_filter(mesh, size=3, mode="nearest")
         full = cv2.resize(mesh.astype(np.float32), (nx * cell_px, ny * cell_px), interpolation=cv2.INTER_CUBIC)
         meshes.append(full[:h, :w].astype(np.float64))
-    return Background(meshes[0], np.maximum(meshes[1], 1e-6), cell_px)
+    return Background(meshes[0], np.maximum(meshes[1], QUANTISATION_SIGMA), cell_px)

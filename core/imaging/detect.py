@@ -72,7 +72,7 @@ def detect(residual: np.ndarray, noise: np.ndarray, nsigma: float = 5.0, smooth_
     vv, uu = np.nonzero(lab)
     ll = lab[vv, uu]
     order = np.lexsort((residual[vv, uu], ll))
-    last = np.r_[np.flatnonzero(np.diff(ll[order])), ll.size - 1]
+    last = np.r_[np.flatnonzero(np.diff(ll[order])), ll.size - 1] if ll.size else np.zeros(0, int)
     peak_v, peak_u = vv[order][last], uu[order][last]
     peak = residual[peak_v, peak_u]
 
