@@ -76,6 +76,7 @@ class Analysis:
     kind: str  # "calibrator" | "diagnoser" | ...
     run: Callable[..., dict[str, Any]]
     description: str = ""
+    summarize: Callable[[dict[str, Any]], list[str]] | None = None  # human-readable lines of a result
 
 
 @dataclass

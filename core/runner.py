@@ -20,6 +20,7 @@ from typing import Any, Callable
 from .devices import Checkpointable, LightSource, RotaryStage
 from .messages import Msg
 from .records import AnalysisContext, PointRecord, frames_to_json
+from .registry import Registry
 from .runlog import RunLog
 from .status import DeviceError
 
@@ -289,7 +290,7 @@ class Runner:
         self.log.flush()
 
     def _report(self, m: Msg) -> None:
-        text = summary(self.result, m.args.get("title") or "run summary")
+        text = summary(self.result, m.args.get("title") or "run summary", self.registry)
         self.result.reports.append(text)
         print(text)
         if m.args.get("path"):
@@ -299,8 +300,8 @@ class Runner:
             path.write_text(text + "\n", encoding="utf-8")
 
 
-def summary(result: RunResult, title: str) -> str:
-    """Points per FOV and role, and the scalar results of each analysis."""
+def summary(result: RunResult, title: str, registry: Registry | None = None) -> str:
+    """Points per FOV and role, and each analysis' result (its own summary lines when it has them)."""
     counts: dict[tuple[Any, str], int] = {}
     for p in result.points:
         counts[(p.fov, p.role)] = counts.get((p.fov, p.role), 0) + 1
@@ -308,7 +309,11 @@ def summary(result: RunResult, title: str) -> str:
     lines += [f"  FOV {fov}: {n} {role}" for (fov, role), n in sorted(counts.items(), key=lambda kv: (str(kv[0][0]), kv[0][1]))]
     for name, res in result.analyses.items():
         lines.append(f"analysis {name}:")
-        lines += [f"  {k}: {v}" for k, v in res.items() if isinstance(v, (int, float, str, bool))]
+        summarize = registry.analysis(name).summarize if registry is not None else None
+        if summarize is not None:
+            lines += [f"  {line}" for line in summarize(res)]
+        else:
+            lines += [f"  {k}: {v}" for k, v in res.items() if isinstance(v, (int, float, str, bool))]
     return "\n".join(lines)
 
 
