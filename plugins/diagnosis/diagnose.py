@@ -28,21 +28,22 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from metrostand.plugins.multifov.model import BASE_FOV_NAMES, PINHOLE_FOV_NAMES, Effect, Geometry, MultiFovModel, Observations
+from metrostand.plugins.multifov.model import BASE_FOV_NAMES, Effect, Geometry, MultiFovModel, Observations
 
 from . import metrics, structure
-from .fitting import FitResult, UndeterminedParametersError, fit
+from metrostand.plugins.multifov.estimator import FitResult, UndeterminedParametersError, calibrate, fit
 
-STATED_PERIOD_DEG = 2.0
+STATED_PERIOD_DEG = {"outer": 2.0, "middle": 2.0, "inner": 360.0 / 7}  # inner: not commensurate with stations
 
 
 @dataclass
 class Problem:
-    """What the diagnosis works on: geometry, points (averaged, ``sigma_px`` of the mean, test flags), start."""
+    """What the diagnosis works on: geometry, points (averaged, ``sigma_px`` of the mean, test flags), and the
+    nominal per-FOV values (model units) the paper's two stages start from."""
 
     geometry: Geometry
     obs: Observations
-    p_nominal: np.ndarray
+    nominal: dict[int, dict[str, float]]
     sigma_source: str = "descriptor"  # or "frame_scatter"
     centroid_sigma_px: float | None = None
     name: str = ""
@@ -56,10 +57,11 @@ class Stage:
     model: MultiFovModel
     fit: FitResult
     obs: Observations  # the calibration points it was fitted on
+    screens_outliers: bool = False  # test points are screened with the same rule before scoring
 
     @property
     def free(self) -> list[str]:
-        return self.fit.free
+        return self.fit.free_keys
 
 
 @dataclass
@@ -102,18 +104,17 @@ def effect_keys(effects: Sequence[Effect], layout, geometry) -> list[str]:
 
 
 def fit_stage(problem: Problem, effects: list[Effect], obs: Observations, p_from: tuple[MultiFovModel, np.ndarray],
-              init: dict[str, float] | None = None, loss: str = "linear") -> Stage:
+              init: dict[str, float] | None = None, loss: str = "linear", screens_outliers: bool = False) -> Stage:
     model = MultiFovModel(problem.geometry, effects)
     p0 = transfer(*p_from, model, init)
     free = base_free(model.layout) + effect_keys(effects, model.layout, problem.geometry)
-    return Stage(effects, model, fit(model, obs, p0, free, loss=loss), obs)
+    return Stage(effects, model, fit(model, obs, p0, free, loss=loss), obs, screens_outliers)
 
 
 def fit_base(problem: Problem, obs: Observations) -> Stage:
     """The paper's two stages from the nominal values: pinhole, then the full base model."""
-    model = MultiFovModel(problem.geometry)
-    s1 = fit(model, obs, problem.p_nominal, base_free(model.layout, PINHOLE_FOV_NAMES))
-    return fit_stage(problem, [], obs, (model, s1.p))
+    res = calibrate((obs, problem.geometry, problem.nominal))
+    return Stage([], res.model, res.stage2, obs)
 
 
 def weights(obs: Observations) -> np.ndarray:
@@ -124,8 +125,22 @@ def normalised_residuals(stage: Stage) -> np.ndarray:
     return stage.fit.residuals_px.ravel() * weights(stage.obs)
 
 
+def screened(stage: Stage, test: Observations, alpha: float = 0.01) -> Observations:
+    """Test points without those the outlier rule rejects (when the stage rejects outliers)."""
+    if not stage.screens_outliers or not len(test):
+        return test
+    r = (test.uv_px - stage.model.predict(stage.fit.p, test)[0]) / test.sigma_px[:, None]
+    d = np.sum(r**2, 1) / max(1.0, stage.fit.chi2_dof)
+    return test.subset(np.log(len(test)) - 0.5 * d >= np.log(alpha))
+
+
+def test_errors(stage: Stage, test: Observations) -> tuple[dict, dict]:
+    test = screened(stage, test)
+    return metrics.angular_errors(stage.model, stage.fit.p, test) if len(test) else ({}, {})
+
+
 def summary(stage: Stage, test: Observations) -> dict[str, Any]:
-    intra, inter = metrics.angular_errors(stage.model, stage.fit.p, test) if len(test) else ({}, {})
+    intra, inter = test_errors(stage, test)
     return {"effects": [e.id for e in stage.effects], "residual_rms_px": stage.fit.rms_px, "chi2": stage.fit.chi2,
             "dof": stage.fit.dof, "chi2_dof": stage.fit.chi2_dof, "intra_fov_rad": intra, "inter_fov_rad": inter}
 
@@ -169,7 +184,8 @@ def score(problem: Problem, stage: Stage, cand: Candidate, test: Observations, a
         _score_outliers(problem, stage, cand, test, alpha)
         return
     try:
-        cs = fit_stage(problem, stage.effects + [cand.effect], stage.obs, (stage.model, stage.fit.p), cand.init)
+        cs = fit_stage(problem, stage.effects + [cand.effect], stage.obs, (stage.model, stage.fit.p), cand.init,
+                       screens_outliers=stage.screens_outliers)
     except UndeterminedParametersError as exc:
         cand.status, cand.dof = f"undetermined: {', '.join(exc.names)}", 0
         cand.log_p = 0.0
@@ -179,11 +195,11 @@ def score(problem: Problem, stage: Stage, cand: Candidate, test: Observations, a
     cand.delta_chi2 = stage.fit.chi2 - cs.fit.chi2
     stat = max(cand.delta_chi2, 0.0) / max(1.0, cs.fit.chi2_dof)
     lp = _log_sf(stat, cand.dof)
-    if cand.trials > 1:  # max of a scan over M independent periods: p = 1 − (1 − p₁)^M
-        lp = float(np.log(-np.expm1(cand.trials * np.log1p(-np.exp(lp))))) if lp < -1e-300 else 0.0
-        lp = lp if np.isfinite(lp) else float(np.log(cand.trials) + _log_sf(stat, cand.dof))
+    if cand.trials > 1:  # max of a scan over M independent periods: p = 1 − (1 − p₁)^M (≈ M p₁ when small)
+        p1 = float(np.exp(lp))
+        lp = float(np.log(-np.expm1(cand.trials * np.log1p(-p1)))) if 1e-12 < p1 < 1 else min(0.0, np.log(cand.trials) + lp)
     cand.log_p = lp
-    cand.test = metrics.angular_errors(cs.model, cs.fit.p, test) if len(test) else ({}, {})
+    cand.test = test_errors(cs, test)
 
 
 def _point_chi2(stage: Stage) -> np.ndarray:
@@ -211,10 +227,11 @@ def _score_outliers(problem: Problem, stage: Stage, cand: Candidate, test: Obser
         keep[idx] = False
         current = fit_stage(problem, stage.effects, stage.obs.subset(keep), (current.model, current.fit.p))
     cand.rejected = ~keep
+    current.screens_outliers = True
     cand.stage = current
     cand.delta_chi2 = stage.fit.chi2 - current.fit.chi2
     cand.dof = int((~keep).sum())
-    cand.test = metrics.angular_errors(current.model, current.fit.p, test) if len(test) else ({}, {})
+    cand.test = test_errors(current, test)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -248,7 +265,7 @@ def observability(problem: Problem, stage: Stage, test: Observations, factories:
             continue
         axes = ("outer", "middle", "inner") if eid == "encoder_periodic_error" else (None,)
         for axis in axes:
-            eff = factories[eid](axis=axis, period_deg=STATED_PERIOD_DEG) if axis else factories[eid]()
+            eff = factories[eid](axis=axis, period_deg=STATED_PERIOD_DEG[axis]) if axis else factories[eid]()
             row = _detectability(problem, stage, eff, stage.obs, alpha, family)
             row.update({"effect": eid, "settings": dict(eff.settings), "stated": eff.stated(),
                         "reveal_hint": eff.reveal})
@@ -483,14 +500,19 @@ def _cause(c: Candidate, stage: Stage, log_adj: float, tests: list, scans: dict)
                 "delta_chi2": c.delta_chi2}
     keys = effect_keys([c.effect], cs.model.layout, cs.model.geometry)
     for k in keys:
-        i, j = cs.model.layout.index[k], cs.free.index(k)
-        params[k.split(".", 1)[1]] = {"value": float(cs.fit.p[i]), "sigma": float(cs.fit.sigma[j]),
+        i = cs.model.layout.index[k]
+        params[k.split(".", 1)[1]] = {"value": float(cs.fit.p[i]), "sigma": float(cs.fit.sigma[i]),
                                       "unit": cs.model.layout.specs[i].unit}
     if c.effect.id == "encoder_periodic_error":
         from metrostand.plugins.effects.encoder_periodic_error import normalise
 
         a, ph = normalise(params["amplitude"]["value"], params["phase"]["value"])
         params["amplitude"]["value"], params["phase"]["value"] = a, ph
+        sig = _with_period_uncertainty(cs, c.effect)
+        for name in ("amplitude", "phase"):
+            params[name]["sigma"] = sig[f"{c.effect.id}.{name}"]
+        params["period_deg"] = {"value": float(c.effect.settings["period_deg"]), "sigma": sig["period_deg"],
+                                "unit": "deg", "setting": True}
         var = f"{c.effect.settings['axis']}_angle"
     else:
         var = EVIDENCE_VARIABLE.get(c.effect.id)
@@ -502,6 +524,27 @@ def _cause(c: Candidate, stage: Stage, log_adj: float, tests: list, scans: dict)
     return {"effect": c.effect.id, "settings": _jsonable(c.effect.settings), "parameters": params, "evidence": evidence,
             "delta_chi2": c.delta_chi2, "dof": c.dof, "p_adjusted": float(np.exp(log_adj)),
             "gain": {"residual_rms_px": [stage.fit.rms_px, cs.fit.rms_px], "chi2_dof": [stage.fit.chi2_dof, cs.fit.chi2_dof]}}
+
+
+def _with_period_uncertainty(cs: Stage, eff: Effect) -> dict[str, float]:
+    """1σ of the fitted parameters with the encoder's period (a setting found by the scan) as one more
+    unknown: the phase is referred to θ = 0, far from the swept angles, so it and the period correlate."""
+    period = float(eff.settings["period_deg"])
+    h = period * 1e-6
+    w = weights(cs.obs)
+    pred = []
+    for sgn in (1, -1):
+        e2 = type(eff)(axis=eff.settings["axis"], period_deg=period + sgn * h)
+        m2 = MultiFovModel(cs.model.geometry, [e2 if e is eff else e for e in cs.effects])
+        pred.append(m2.predict(cs.fit.p, cs.obs)[0].ravel())
+    col = (pred[0] - pred[1]) / (2 * h) * w
+    J = np.column_stack([cs.fit.jac, col])
+    norm = np.linalg.norm(J, axis=0)
+    cov = np.linalg.inv((J / norm).T @ (J / norm)) / np.outer(norm, norm) * cs.fit.chi2_dof
+    sig = np.sqrt(np.abs(np.diag(cov)))
+    out = dict(zip(cs.free, sig[:-1].tolist()))
+    out["period_deg"] = float(sig[-1])
+    return out
 
 
 def _jsonable(d: dict) -> dict:

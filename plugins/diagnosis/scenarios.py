@@ -14,6 +14,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from metrostand.plugins.multifov import protocols, rotations as rz
+from metrostand.plugins.multifov.simulate import geometry_of
 from metrostand.plugins.multifov.model import Effect, Geometry, MultiFovModel, Observations
 
 
@@ -38,30 +39,14 @@ class Scenario:
     """A simulated data set: what a diagnosis sees (geometry, nominal start, observations) and the truth."""
 
     geometry: Geometry
-    nominal: dict[str, Any]
-    p_nominal: np.ndarray
+    nominal: dict[str, Any]  # the descriptor's nominal blocks (file units)
+    nominal_values: dict[int, dict[str, float]]  # per FOV, model units: the start of a fit
     truth_model: MultiFovModel
     p_true: np.ndarray
     obs: Observations  # per point, averaged, with sigma_px of the mean
     sigma_px: float
     effects: list[Effect] = field(default_factory=list)
     frames: Observations | None = None  # per frame, when asked for
-
-
-def geometry_of(nominal: dict[str, Any]) -> Geometry:
-    """The model geometry of a descriptor's nominal blocks (sensor, turntable, star_simulator)."""
-    sensor, axes = nominal["sensor"], nominal["turntable"]["axes"]
-    star = nominal["star_simulator"]
-    return Geometry(float(sensor["pixel_pitch_mm"]), tuple(sensor["image_size_px"]),
-                    tuple(int(f["id"]) for f in sensor["fovs"]),
-                    np.array([axes["outer"], axes["middle"], axes["inner"]], float),
-                    rz.star_vector(np.deg2rad(star["alpha_deg"]), np.deg2rad(star["beta_deg"])))
-
-
-def nominal_vector(model: MultiFovModel, nominal: dict[str, Any]) -> np.ndarray:
-    """The parameter vector of the descriptor's nominal values (the start of a fit)."""
-    fovs = {int(f["id"]): protocols.fov_values(f) for f in nominal["sensor"]["fovs"]}
-    return model.vector(fovs=fovs)
 
 
 def station_centre(nominal_fov: dict[str, Any], offset_deg: float) -> tuple[float, float, float]:
@@ -156,6 +141,6 @@ def simulate(geometry_name: str = "paper3", effects: Sequence[Effect | dict[str,
     frames.uv_px, frames.sigma_px = uv, np.full(len(frames), sigma_px)
     pts.uv_px = uv.reshape(len(pts), nf, 2).mean(1)
     pts.sigma_px = np.full(len(pts), sigma_px / np.sqrt(nf))
-    base = MultiFovModel(geometry)
-    return Scenario(geometry, nominal, nominal_vector(base, nominal), model, p, pts, sigma_px, effs,
+    start = {int(f["id"]): protocols.fov_values(f) for f in nominal["sensor"]["fovs"]}
+    return Scenario(geometry, nominal, start, model, p, pts, sigma_px, effs,
                     frames if with_frames else None)

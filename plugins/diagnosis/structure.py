@@ -107,17 +107,25 @@ def period_scan(model: MultiFovModel, p: np.ndarray, obs: Observations, r: np.nd
     n_indep = max(1.0, (fmax - fmin) * span)
     freqs = np.linspace(fmin, fmax, int(np.ceil(6 * n_indep)) + 1)  # cycles per degree
     sens = axis_sensitivity(model, p, obs, axis) * w.reshape(-1, 2)
-    best = None
-    stats = np.empty(len(freqs))
-    for i, fr in enumerate(freqs):
-        x = 2 * np.pi * fr * np.rad2deg(theta)
-        X = np.column_stack([(sens * np.sin(x)[:, None]).ravel(), (sens * np.cos(x)[:, None]).ravel()])
-        Xp = X - Q @ (Q.T @ X)
-        coef, *_ = np.linalg.lstsq(Xp, r, rcond=None)
-        stats[i] = float(r @ (Xp @ coef))
-        if best is None or stats[i] > best[0]:
-            best = (stats[i], fr, coef)
-    stat, fr, (a_s, a_c) = best
+    theta_deg = np.rad2deg(theta)
+
+    def stats_at(fs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        st, co = np.empty(len(fs)), np.empty((len(fs), 2))
+        for i, fr in enumerate(fs):
+            x = 2 * np.pi * fr * theta_deg
+            X = np.column_stack([(sens * np.sin(x)[:, None]).ravel(), (sens * np.cos(x)[:, None]).ravel()])
+            Xp = X - Q @ (Q.T @ X)
+            co[i], *_ = np.linalg.lstsq(Xp, r, rcond=None)
+            st[i] = float(r @ (Xp @ co[i]))
+        return st, co
+
+    stats, _ = stats_at(freqs)
+    i = int(np.argmax(stats))
+    df = freqs[1] - freqs[0] if len(freqs) > 1 else fmin
+    fine = np.linspace(freqs[i] - df, freqs[i] + df, 81)  # refine: the phase needs the period well
+    fstats, fcoef = stats_at(fine)
+    j = int(np.argmax(fstats))
+    stat, fr, (a_s, a_c) = fstats[j], fine[j], fcoef[j]
     return {"period_deg": float(1 / fr), "statistic": float(stat), "amplitude": float(np.hypot(a_s, a_c)),
             "phase": float(np.arctan2(a_c, a_s)), "n_independent": float(n_indep),
             "periods_deg": (1 / freqs).tolist(), "scan": stats.tolist()}

@@ -17,7 +17,7 @@ from .common import CatalogueEffect, spec
 class FocalDrift(CatalogueEffect):
     id = "focal_drift"
     fov_params = (spec("kappa", "mm/s", 1e-8, "rate of change of the focal length"),)
-    typical = {"kappa": (1.5e-7, 1e-6)}
+    typical = {"kappa": (3e-7, 3e-6)}  # 1–10 µm per hour
     signed = ("kappa",)
     reveal = "a shuffled point order or revisits of early points at the end of each FOV's sweep"
 

@@ -15,7 +15,7 @@ from .common import CatalogueEffect, spec
 class RadialDistortionHighOrder(CatalogueEffect):
     id = "radial_distortion_high_order"
     fov_params = (spec("q3", "mm^-6", 1e-11, "third-order radial distortion"),)
-    typical = {"q3": (1.5e-9, 6e-9)}
+    typical = {"q3": (8e-9, 3e-8)}
     signed = ("q3",)
     reveal = "stars nearer the FOV's corners (a wider grid)"
 

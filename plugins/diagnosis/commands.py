@@ -1,0 +1,73 @@
+"""``metrostand diagnose DATASET.yaml|RUN.mcap --json OUT.json [--report DIR]`` and the analysis behind it."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+FORMAT = "multifov-diagnosis/1"
+
+
+def problem_from_dataset(ds: Any):
+    """A diagnosis :class:`~.diagnose.Problem` from a ``multifov-dataset/1`` data set.
+
+    The centroid σ comes from the descriptor, else from the scatter of the frames within each point.
+    """
+    import numpy as np
+
+    from .diagnose import Problem
+
+    sigma, source = ds.centroid_sigma_px, "descriptor"
+    if not sigma:
+        sigma, source = ds.frame_sigma(), "frame_scatter"
+    if not sigma:
+        raise ValueError(f"{ds.path or ds.name}: no centroid_sigma_px and only one frame per point: "
+                         "the noise the χ² test needs is unknown")
+    obs = ds.points()
+    n = np.bincount(ds._point_index()[1]).astype(float)
+    obs.sigma_px = sigma / np.sqrt(n)
+    return Problem(ds.geometry(), obs, ds.nominal_values(), source, float(sigma), ds.name)
+
+
+def run_diagnosis(ds: Any, report_dir: str | Path | None = None, alpha: float = 0.01) -> dict[str, Any]:
+    """Diagnose a data set; the JSON document (and the report, when asked)."""
+    from .diagnose import diagnose
+
+    d = diagnose(problem_from_dataset(ds), alpha=alpha)
+    d.result["source"] = str(ds.path) if ds.path else ds.name
+    if report_dir is not None:
+        from .report import write_report
+
+        write_report(d, Path(report_dir))
+    return d.result
+
+
+def _configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("data", help="multifov-dataset/1 descriptor (.yaml) or run log (.mcap)")
+    p.add_argument("--json", required=True, help="write the multifov-diagnosis/1 result here")
+    p.add_argument("--report", help="write plots and a Markdown summary into this folder")
+    p.add_argument("--alpha", type=float, default=0.01, help="family-wise false-alarm level per step (default 0.01)")
+
+
+def _run(args: argparse.Namespace) -> int:
+    from metrostand.plugins.multifov.dataset import load_any
+
+    result = run_diagnosis(load_any(args.data), args.report, args.alpha)
+    Path(args.json).write_text(json.dumps(result, indent=1, default=float), encoding="utf-8")
+    named = ", ".join(c["effect"] for c in result["causes"]) or "none"
+    print(f"causes: {named}; unobservable: {', '.join(result['unobservable']) or 'none'} -> {args.json}")
+    return 0
+
+
+def analysis(points: list[Any], ctx: Any) -> dict[str, Any]:
+    """The ``multifov_diagnosis`` analysis on a run's point records (``ctx.args``: ``alpha``, ``report``)."""
+    from metrostand.plugins.multifov.dataset import dataset_from_points
+
+    nominal = (ctx.stand or {}).get("dataset_nominal")
+    if not nominal:
+        raise ValueError("multifov_diagnosis needs the stand's dataset_nominal block (sensor, turntable, star_simulator)")
+    args = ctx.args or {}
+    ds = dataset_from_points(points, nominal, str((ctx.stand or {}).get("name", "run")))
+    report = Path(ctx.out_dir) / "diagnosis_report" if args.get("report") and ctx.out_dir is not None else None
+    return run_diagnosis(ds, report, float(args.get("alpha", 0.01)))

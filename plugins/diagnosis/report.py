@@ -1,0 +1,112 @@
+"""The diagnosis report: residual vectors before/after, residuals against the named variables
+(periodogram, phase plot, time), the candidates' score table, as PNG plus a Markdown summary."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def write_report(d: Any, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    res = d.result
+    figs = []
+    # residual vectors over the image, before and after
+    fovs = sorted(np.unique(d.baseline.obs.fov))
+    fig, axes = plt.subplots(2, len(fovs), figsize=(4 * len(fovs), 8), squeeze=False)
+    for row, (stage, label) in enumerate(((d.baseline, "base model"), (d.extended, "extended model"))):
+        uv = stage.obs.uv_px
+        r = stage.fit.residuals_px
+        scale = 200.0 / max(np.percentile(np.linalg.norm(d.baseline.fit.residuals_px, axis=1), 95), 1e-6)
+        for k, f in enumerate(fovs):
+            m = stage.obs.fov == f
+            ax = axes[row, k]
+            ax.quiver(uv[m, 0], uv[m, 1], r[m, 0], r[m, 1], angles="xy", scale_units="xy", scale=1 / scale, width=0.003)
+            ax.set_title(f"FOV {f}, {label}: rms {np.sqrt(np.mean(r[m] ** 2)):.4f} px")
+            ax.set_xlim(0, stage.model.geometry.image_size_px[0])
+            ax.set_ylim(stage.model.geometry.image_size_px[1], 0)
+            ax.set_aspect("equal")
+    fig.tight_layout()
+    figs.append(_save(fig, out / "residual_vectors.png"))
+    # periodograms of the residuals against each axis angle
+    if d.scans:
+        fig, axes = plt.subplots(1, len(d.scans), figsize=(5 * len(d.scans), 3.5), squeeze=False)
+        for ax, (axis, scan) in zip(axes[0], d.scans.items()):
+            ax.semilogx(scan["periods_deg"], scan["scan"])
+            ax.set_xlabel(f"period of the {axis} angle (deg)")
+            ax.set_ylabel("Δχ² (2 dof)")
+            ax.set_title(f"{axis}: best {scan['period_deg']:.3f}°")
+        fig.tight_layout()
+        figs.append(_save(fig, out / "periodogram.png"))
+    # residual against sub-pixel phase and time (base model)
+    st = d.baseline
+    r = st.fit.residuals_px
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.5))
+    pred = st.obs.uv_px - r
+    axes[0].plot(pred[:, 0] % 1.0, r[:, 0], ".", ms=2, label="u")
+    axes[0].plot(pred[:, 1] % 1.0, r[:, 1], ".", ms=2, label="v")
+    axes[0].set_xlabel("sub-pixel phase")
+    axes[0].set_ylabel("residual (px)")
+    axes[0].legend()
+    axes[1].plot(st.obs.t_s, np.linalg.norm(r, axis=1), ".", ms=2)
+    axes[1].set_xlabel("time (s)")
+    axes[1].set_ylabel("|residual| (px)")
+    centre = np.array([[st.model.fov_values(st.fit.p, f)[k] for k in ("x0", "y0")] for f in st.obs.fov])
+    dv = pred - centre
+    rad = np.linalg.norm(dv, axis=1)
+    axes[2].plot(rad, np.sum(r * dv, 1) / np.maximum(rad, 1e-9), ".", ms=2)
+    axes[2].set_xlabel("radius (px)")
+    axes[2].set_ylabel("radial residual (px)")
+    fig.tight_layout()
+    figs.append(_save(fig, out / "residual_vs_variables.png"))
+    lines = [f"# Diagnosis: {res.get('name') or res.get('source', '')}", "",
+             f"χ² test of the base model: χ²/dof = {res['chi2_test']['chi2_dof']:.4f}, p = {res['chi2_test']['p_value']:.3g} "
+             f"(σ {res['chi2_test']['sigma_px']} px from {res['chi2_test']['sigma_source']})", "",
+             "## Causes", ""]
+    for c in res["causes"] or [{"effect": "none", "parameters": {}, "evidence": "the base model explains the data"}]:
+        pars = ", ".join(f"{k} = {v['value']:.4g} ± {v['sigma']:.2g}" if v.get("sigma") is not None else f"{k} = {v['value']}"
+                         for k, v in c["parameters"].items())
+        lines.append(f"- **{c['effect']}** {pars} — {c['evidence']}")
+    lines += ["", "## Before / after", "", "| | residual rms (px) | χ²/dof | intra-FOV (rad) | inter-FOV (rad) |", "|---|---|---|---|---|"]
+    for key in ("baseline", "extended"):
+        s = res[key]
+        lines.append(f"| {key} | {s['residual_rms_px']:.4f} | {s['chi2_dof']:.4f} | {_rms(s['intra_fov_rad']):.3e} | {_rms(s['inter_fov_rad']):.3e} |")
+    lines += ["", "## Candidates", "", "| step | effect | settings | dof | Δχ² | p | p adjusted | ΔBIC | test intra | test inter |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for c in res["candidates"]:
+        sett = ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in c["settings"].items())
+        lines.append(f"| {c['step']} | {c['effect']} | {sett} | {c['dof']} | {c['delta_chi2']:.1f} | {c['p_value']:.2g} | "
+                     f"{c['p_adjusted']:.2g} | {c.get('delta_bic', float('nan')):.1f} | {_fmt(c.get('test_intra_fov_rad'))} | {_fmt(c.get('test_inter_fov_rad'))} |")
+    lines += ["", "## Not observable on this track", ""]
+    for o in res["observability"]:
+        if o["unobservable"] or o["partly_unobservable"]:
+            kind = "unobservable" if o["unobservable"] else "partly unobservable"
+            lines.append(f"- {o['effect']} {o['settings'] or ''}: {kind} (power {o['power_max']:.2f} at {o['stated']}); "
+                         f"hidden bias intra {_fmt(o['hidden_bias'].get('intra_fov_rad'))}, inter {_fmt(o['hidden_bias'].get('inter_fov_rad'))} rad; "
+                         f"revealed by: {', '.join(o.get('revealed_by', [])) or o['reveal_hint']}")
+    lines += ["", *[f"![{p.stem}]({p.name})" for p in figs], ""]
+    path = out / "diagnosis.md"
+    path.write_text("\n".join(lines), encoding="utf-8")
+    return path
+
+
+def _rms(d: dict) -> float:
+    return float(np.sqrt(np.mean(np.square(list(d.values()))))) if d else float("nan")
+
+
+def _fmt(x: Any) -> str:
+    return "–" if x is None else f"{x:.2e}"
+
+
+def _save(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

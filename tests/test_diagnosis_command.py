@@ -1,0 +1,24 @@
+"""``metrostand diagnose`` on a simulated data set file: valid multifov-diagnosis/1 JSON and a report."""
+from __future__ import annotations
+
+import json
+
+import jsonschema
+
+from metrostand.cli import main
+from metrostand.schemas import __file__ as schemas_init
+from pathlib import Path
+
+
+def test_diagnose_command_writes_schema_valid_json_and_report(tmp_path: Path) -> None:
+    assert main(["simulate", str(tmp_path / "ds"), "--step", "0.8", "--frames", "5", "--seed", "4",
+                 "--effect", "centroid_pixel_phase:amp_u=0.02,amp_v=-0.015"]) == 0
+    out = tmp_path / "out.json"
+    assert main(["diagnose", str(tmp_path / "ds" / "dataset.yaml"), "--json", str(out), "--report", str(tmp_path / "rep")]) == 0
+    doc = json.loads(out.read_text())
+    schema = json.loads((Path(schemas_init).parent / "multifov-diagnosis-1.schema.json").read_text())
+    jsonschema.validate(doc, schema)
+    assert [c["effect"] for c in doc["causes"]] == ["centroid_pixel_phase"]
+    assert doc["chi2_test"]["sigma_source"] == "descriptor"
+    for name in ("diagnosis.md", "residual_vectors.png", "periodogram.png", "residual_vs_variables.png"):
+        assert (tmp_path / "rep" / name).stat().st_size > 0
