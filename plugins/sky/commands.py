@@ -70,8 +70,43 @@ def _solve_run(args: argparse.Namespace) -> int:
     return 0 if any(f.ok for f in frames) else 1
 
 
+def _accuracy_configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("frames", nargs="+", help="real frames whose PSF width, background and noise the simulation copies")
+    p.add_argument("--flux", type=float, action="append", help="star flux in ADU (repeatable; default 200 400 1000 3000 10000)")
+    p.add_argument("--size", type=int, default=1024, help="simulated frame side in px (default 1024)")
+    p.add_argument("--gain", type=float, help="e-/ADU for shot noise (default: none, background-limited)")
+    p.add_argument("--json", help="write the rows here")
+
+
+def _accuracy_run(args: argparse.Namespace) -> int:
+    from metrostand.imaging.accuracy import centroid_accuracy, frame_statistics, markdown_table
+    from metrostand.imaging.image import ImageReadError, read_image
+    from metrostand.imaging.pipeline import measure_frames
+
+    images = []
+    for path in args.frames:
+        try:
+            images.append(read_image(path))
+        except ImageReadError as exc:
+            print(f"skipped: {exc}", file=sys.stderr)
+    if not images:
+        print("no readable frame", file=sys.stderr)
+        return 1
+    stats = frame_statistics(measure_frames(images))
+    print(f"from {len(images)} frames: PSF sigma {stats.psf_sigma_px:.3f} px, background {stats.background_adu:.0f} ADU, "
+          f"noise {stats.noise_adu:.2f} ADU, flux quantiles 10/50/90 % {', '.join(f'{q:.0f}' for q in stats.flux_quantiles_adu)} ADU")
+    rows = centroid_accuracy(stats, args.flux or [200, 400, 1000, 3000, 10000], (args.size, args.size), gain=args.gain)
+    print(markdown_table(rows))
+    if args.json:
+        _write_json({"format": "sky-centroid-accuracy/1", "statistics": vars(stats) | {"flux_quantiles_adu": list(stats.flux_quantiles_adu)},
+                     "rows": [r.as_dict() for r in rows]}, args.json)
+    return 0
+
+
 SUBCOMMANDS = {
     "solve": ("detect, plate-solve and match each frame's stars to the catalogue", _solve_configure, _solve_run),
+    "centroid-accuracy": ("measure both centroid methods on simulated frames like the given real ones",
+                          _accuracy_configure, _accuracy_run),
 }
 
 
