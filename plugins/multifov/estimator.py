@@ -138,7 +138,11 @@ class _Problem:
         n = len(self.obs)
         J = np.zeros((n, 2, self.k))
         for rows, gi, Jl in blocks:
-            J[np.ix_(np.arange(n)[rows], [0, 1], gi)] = Jl.reshape(len(gi), 2, -1).transpose(2, 1, 0)
+            block = Jl.reshape(len(gi), 2, -1).transpose(2, 1, 0)
+            if isinstance(rows, slice):
+                J[rows][:, :, gi] = block
+            else:
+                J[np.ix_(np.arange(n)[rows], [0, 1], gi)] = block
         return J.reshape(2 * n, self.k)
 
 

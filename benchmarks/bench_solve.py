@@ -1,0 +1,100 @@
+"""Two-stage solve on the paper protocol (3 FOVs × 1089 points, 30 frames averaged) against scipy baselines.
+
+Side by side in one run, medians of several runs:
+  * metrostand: ``estimator.calibrate`` (block-assembled LM, analytic closed-form Jacobian);
+  * scipy.optimize.least_squares (MINPACK ``lm``) with a finite-difference Jacobian (``2-point``) on the same
+    residuals (same model, weights, start values and free sets per stage);
+  * for reference, the same with the analytic Jacobian as a dense matrix;
+and the wall time of ``metrostand calibrate`` (start-up included) on a 3-FOV data set of 33 k frames.
+
+Run: ``.venv/bin/python benchmarks/bench_solve.py [--runs N]``.
+"""
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from metrostand.plugins.multifov import protocols
+from metrostand.plugins.multifov.dataset import write_dataset
+from metrostand.plugins.multifov.estimator import _Problem, calibrate, free_mask, stage_keys
+from metrostand.plugins.multifov.model import DISTORTION_NAMES, PINHOLE_FOV_NAMES, MultiFovModel
+from metrostand.plugins.multifov.simulate import simulate_dataset, truth_model
+
+
+def scipy_two_stage(obs, geometry, nominal, jac: str) -> tuple[np.ndarray, int]:
+    """Both stages with scipy.optimize.least_squares (method lm); ``jac`` '2-point' or 'analytic'."""
+    from scipy.optimize import least_squares
+
+    model = MultiFovModel(geometry)
+    p = model.vector(fovs=nominal)
+    nfev = 0
+    for names in (PINHOLE_FOV_NAMES, PINHOLE_FOV_NAMES + DISTORTION_NAMES):
+        mask = free_mask(model, stage_keys(model, names))
+        prob = _Problem(model, obs, mask)
+        base = p.copy()
+
+        def full(x, base=base, mask=mask):
+            q = base.copy()
+            q[mask] = x
+            return q
+
+        fun = lambda x, prob=prob: -prob.residuals(full(x)).reshape(-1)  # noqa: E731
+        jfun = (lambda x, prob=prob: prob.dense_jac(prob.normal(full(x))[3])) if jac == "analytic" else "2-point"
+        res = least_squares(fun, p[mask], jac=jfun, method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12)
+        p = full(res.x)
+        nfev += res.nfev
+    return p, nfev
+
+
+def median_time(fn, runs: int) -> tuple[float, object]:
+    out, ts = None, []
+    for _ in range(runs):
+        t = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts)), out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=15, help="runs of the fast solver (baselines: a third, at least 3)")
+    args = ap.parse_args()
+    nominal, truth = protocols.builtin("paper3")
+    ds = simulate_dataset(nominal, truth, frames_per_point=30, seed=5, test_every=0)
+    obs, geometry, nom = ds.points(), ds.geometry(), ds.nominal_values()
+    _, p_true = truth_model(geometry, truth)
+    print(f"paper protocol: {len(obs)} points ({len(ds.frames)} frames), {MultiFovModel(geometry).layout.size} parameters")
+
+    calibrate((obs, geometry, nom))  # warm-up
+    t_ours, res = median_time(lambda: calibrate((obs, geometry, nom)), args.runs)
+    sig = res.stage2.sigma[res.stage2.free]
+    print(f"metrostand calibrate (2 stages):      {t_ours * 1e3:8.1f} ms median of {args.runs}  "
+          f"(iterations {res.stage1.iterations} + {res.stage2.iterations})")
+    nb = max(3, args.runs // 3)
+    t_fd, (p_fd, nfev_fd) = median_time(lambda: scipy_two_stage(obs, geometry, nom, "2-point"), nb)
+    print(f"scipy least_squares lm, 2-point FD:   {t_fd * 1e3:8.1f} ms median of {nb}  (nfev {nfev_fd})")
+    t_an, (p_an, nfev_an) = median_time(lambda: scipy_two_stage(obs, geometry, nom, "analytic"), nb)
+    print(f"scipy least_squares lm, analytic J:   {t_an * 1e3:8.1f} ms median of {nb}  (nfev {nfev_an})")
+    print(f"speed-up vs finite differences: {t_fd / t_ours:.1f}x   vs scipy with our Jacobian: {t_an / t_ours:.1f}x")
+    f = res.stage2.free
+    print(f"agreement: max |ours - FD baseline| = {np.max(np.abs(res.p[f] - p_fd[f]) / sig):.2e} σ, "
+          f"max |ours - truth| = {np.max(np.abs(res.p[f] - p_true[f]) / sig):.2f} σ")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        small = simulate_dataset(nominal, truth, frames_per_point=10, seed=6)
+        path = write_dataset(small, tmp)
+        exe = Path(sys.executable).with_name("metrostand")
+        cmd = [str(exe), "calibrate", str(path), "--json", str(Path(tmp) / "out.json")]
+        subprocess.run(cmd, check=True, capture_output=True)  # warm the file cache
+        t_cli, _ = median_time(lambda: subprocess.run(cmd, check=True, capture_output=True), 5)
+        print(f"metrostand calibrate CLI, {len(small.frames)} frames: {t_cli:.3f} s wall median of 5 (start-up included)")
+
+
+if __name__ == "__main__":
+    main()
