@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 
 def _write_json(doc: dict[str, Any], path: str) -> None:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -103,7 +105,84 @@ def _accuracy_run(args: argparse.Namespace) -> int:
     return 0
 
 
+UNITS = {"f": "mm", "x0": "px", "y0": "px", "q1": "mm^-2", "q2": "mm^-4", "p1": "mm^-1", "p2": "mm^-1"}
+
+
+def calibration_document(frames, fit, camera) -> dict[str, Any]:
+    """``sky-calibration/1``: camera parameters with σ, per-frame attitude and errors, excluded frames."""
+    from .calibrate import attitude_angles
+
+    solved = [f for f in frames if f.ok]
+    per_frame = []
+    for k, f in enumerate(solved):
+        ra, dec, roll = attitude_angles(fit.attitudes[k])
+        r = fit.residuals[k]
+        e = fit.pair_errors_arcsec[k]
+        per_frame.append({
+            "name": f.name, "matched": int(f.source.size), "used": int(fit.kept[k].sum()),
+            "time": f.frame.time.isoformat() if f.frame and f.frame.time else None,
+            "nominal_alt_deg": f.frame.alt_deg if f.frame else None, "nominal_az_deg": f.frame.az_deg if f.frame else None,
+            "attitude": {"ra_deg": ra, "dec_deg": dec, "roll_deg": roll, "matrix": fit.attitudes[k].tolist(),
+                         "sigma_arcsec": fit.attitude_sigma_arcsec[k].tolist()},
+            "residual_rms_px": float(np.sqrt(np.mean(r**2))), "pair_rms_arcsec": float(np.sqrt(np.mean(e**2))),
+            "pairs": int(e.size)})
+    return {
+        "format": "sky-calibration/1",
+        "camera": {"pixel_pitch_mm": camera.pixel_pitch_mm, "image_size_px": list(camera.image_size_px),
+                   "parameters": {n: {"value": float(v), "sigma": float(s), "unit": UNITS.get(n, "")}
+                                  for n, v, s in zip(fit.names, fit.values, fit.sigma)},
+                   "correlation": np.nan_to_num(fit.correlation).round(4).tolist()},
+        "fit": {"sigma0_px": fit.sigma0_px, "chi2_dof": fit.chi2_dof, "dof": fit.dof, "iterations": fit.iterations,
+                "residual_rms_px": fit.residual_rms_px(), "pair_rms_arcsec": fit.pair_rms_arcsec(),
+                "stars": int(sum(int(m.sum()) for m in fit.kept)),
+                "pairs": int(sum(e.size for e in fit.pair_errors_arcsec))},
+        "frames": per_frame,
+        "excluded": [{"name": f.name, "status": f.status, "message": f.message} for f in frames if not f.ok],
+        "identification": [f.summary() | {"solution": {k: _finite(v) for k, v in f.summary()["solution"].items()}}
+                            for f in frames],
+    }
+
+
+def _calibrate_configure(p: argparse.ArgumentParser) -> None:
+    _add_identify_options(p)
+    p.add_argument("--json", required=True, help="write the sky-calibration/1 document here")
+    p.add_argument("--report", help="write PNG plots and summary.md into this directory")
+    p.add_argument("--pixel-pitch-mm", type=float, default=0.0069, help="detector pixel pitch (default 0.0069)")
+    p.add_argument("--focal-mm", type=float, default=35.0, help="nominal focal length, the fit's start (default 35)")
+
+
+def _calibrate_run(args: argparse.Namespace) -> int:
+    from .calibrate import SkyCamera, fit_sky, initial_camera
+
+    frames = _identify(args)
+    _print_table(frames)
+    solved = [f for f in frames if f.ok]
+    if not solved:
+        print("no frame solved: nothing to calibrate", file=sys.stderr)
+        return 1
+    h, w = solved[0].shape
+    odd = [f.name for f in solved if f.shape != (h, w)]
+    if odd:
+        print(f"frames differ in size from {solved[0].name}: {', '.join(odd)}", file=sys.stderr)
+        return 2
+    camera = SkyCamera(args.pixel_pitch_mm, (w, h))
+    fit = fit_sky(frames, camera, initial_camera(camera, args.focal_mm))
+    doc = calibration_document(frames, fit, camera)
+    _write_json(doc, args.json)
+    for name, p in doc["camera"]["parameters"].items():
+        print(f"{name:3s} = {p['value']:.6g} ± {p['sigma']:.2g} {p['unit']}")
+    print(f"residual rms {doc['fit']['residual_rms_px']:.3f} px, pair rms {doc['fit']['pair_rms_arcsec']:.2f} arcsec, "
+          f"sigma0 {doc['fit']['sigma0_px']:.3f} px over {doc['fit']['stars']} stars")
+    if args.report:
+        from .report import write_report
+
+        write_report(doc, fit, frames, args.report)
+    return 0
+
+
 SUBCOMMANDS = {
+    "calibrate": ("joint fit of one camera model and one attitude per frame to all matched stars",
+                  _calibrate_configure, _calibrate_run),
     "solve": ("detect, plate-solve and match each frame's stars to the catalogue", _solve_configure, _solve_run),
     "centroid-accuracy": ("measure both centroid methods on simulated frames like the given real ones",
                           _accuracy_configure, _accuracy_run),

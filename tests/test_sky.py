@@ -1,4 +1,4 @@
-"""Sky plugin, identification: the six real frames plate-solved with cedar-solve and matched to Hipparcos."""
+"""Sky plugin on the six real frames: plate solving (cedar-solve), catalogue matching, joint camera + attitude fit."""
 from __future__ import annotations
 
 import json
@@ -84,3 +84,63 @@ def test_sky_solve_command(tmp_path, capsys):
     assert ok["status"] == "ok" and ok["matched"] == len(ok["stars"]) >= 100
     assert bad["status"] == "unreadable" and "junk.png" in bad["message"]
     assert "unreadable" in capsys.readouterr().out
+
+
+# -- calibration -------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def calibrated(solved):
+    from metrostand.plugins.sky.calibrate import SkyCamera, fit_sky, initial_camera
+
+    camera = SkyCamera(0.0069, (1024, 768))
+    return camera, fit_sky(solved, camera, initial_camera(camera, 35.0))
+
+
+def test_joint_fit_of_camera_and_attitudes_on_the_real_frames(solved, calibrated):
+    from metrostand.plugins.sky.calibrate import attitude_angles
+
+    camera, fit = calibrated
+    cam = dict(zip(fit.names, zip(fit.values, fit.sigma)))
+    assert 35.2 < cam["f"][0] < 35.4 and cam["f"][1] < 0.01  # 35.289 ± 0.0017 mm
+    assert abs(cam["q1"][0]) > 4 * cam["q1"][1]  # radial distortion seen at 8σ
+    assert cam["x0"][1] > 1.0  # principal point weakly determined on the sky (trades with attitude, p1/p2)
+    assert fit.residual_rms_px() < 0.15 and fit.pair_rms_arcsec() < 8.0  # 0.108 px, 6.1 arcsec
+    assert fit.chi2_dof == pytest.approx(1.0, abs=0.02) and 0 < fit.sigma0_px < 0.1
+    assert len(fit.frames) == 6 and sum(int(k.sum()) for k in fit.kept) >= 600
+    for f, a in zip(solved, fit.attitudes):
+        ra, dec, _ = attitude_angles(a)
+        assert abs(dec - f.solution["Dec"]) < 0.1 and abs((ra - f.solution["RA"] + 180) % 360 - 180) * np.cos(np.radians(dec)) < 0.1
+
+
+def test_fit_recovers_a_known_camera_within_its_sigma(solved, calibrated):
+    """Synthetic centroids from the fitted camera and attitudes, noise as stated: the refit lands within 4σ."""
+    from dataclasses import replace
+
+    from metrostand.plugins.sky.calibrate import fit_sky, initial_camera
+
+    camera, fit = calibrated
+    rng = np.random.default_rng(0)
+    fake = []
+    for f, a in zip(solved, fit.attitudes):
+        uv = camera.project(fit.values, f.s @ a.T)[0]
+        sigma = np.full(f.u.size, 0.1)
+        uv = uv + rng.normal(0, 0.1, uv.shape)
+        fake.append(replace(f, u=uv[:, 0], v=uv[:, 1], sigma=sigma))
+    refit = fit_sky(fake, camera, initial_camera(camera, 35.0))
+    assert refit.sigma0_px < 0.02
+    pull = (refit.values - fit.values) / refit.sigma
+    assert np.all(np.abs(pull) < 4), dict(zip(refit.names, pull.round(2)))
+
+
+def test_sky_calibrate_command(tmp_path):
+    out = tmp_path / "cal.json"
+    junk = tmp_path / "junk.tiff"
+    junk.write_bytes(b"nope")
+    args = ["sky", "calibrate", *map(str, FRAMES[2:5]), str(junk), "--fov-deg", "11.4", "--json", str(out),
+            "--report", str(tmp_path / "rep")]
+    assert main(args) == 0
+    doc = json.loads(out.read_text())
+    assert doc["format"] == "sky-calibration/1" and len(doc["frames"]) == 3
+    assert doc["excluded"] == [{"name": "junk.tiff", "status": "unreadable", "message": doc["excluded"][0]["message"]}]
+    assert "junk.tiff" in doc["excluded"][0]["message"]
+    assert 35.2 < doc["camera"]["parameters"]["f"]["value"] < 35.4
+    assert {p.name for p in (tmp_path / "rep").iterdir()} == {"residuals.png", "pair_errors.png", "summary.md"}

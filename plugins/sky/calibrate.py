@@ -1,0 +1,260 @@
+"""Sky calibration: one camera model and one attitude per frame, fitted jointly to all matched stars.
+
+Model (conventions.md section 8b): ``w = A_k s`` for the catalogue direction ``s`` (ICRS) of a star in
+frame k, then section 5 unchanged — the camera stage of :class:`metrostand.plugins.multifov.model.MultiFovModel`
+(one model module for the lab and the sky; its FOV rotation angles are not used here). Free: the
+camera's ``f, x0, y0, q1, q2, p1, p2`` and three small-rotation components per frame, updated
+multiplicatively (``A_k ← Rot(δ_k) A_k``), by Levenberg–Marquardt on the weighted normal equations.
+
+Weights: ``1 / (σ_i² + σ_0²)`` per coordinate, with ``σ_i`` each centroid's uncertainty from the image
+pipeline and ``σ_0`` (px) the scatter that it does not explain (atmospheric seeing, PSF shape, catalogue),
+set so that χ²/dof = 1; the parameter σ come from the covariance at that weighting. Residuals beyond
+``clip`` normalised σ are dropped and the fit repeated. Angular-distance errors: for every pair of stars
+of a frame, the angle between their back-projected centroids minus the catalogue angle.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .identify import FrameMatches
+
+CAMERA_NAMES = ("f", "x0", "y0", "q1", "q2", "p1", "p2")
+ARCSEC = np.pi / 180 / 3600
+
+
+@dataclass
+class SkyCamera:
+    """The camera stage of the shared multi-FOV model, evaluated for directions w in the camera frame."""
+
+    pixel_pitch_mm: float
+    image_size_px: tuple[int, int]  # (width, height)
+    effects: Sequence = ()
+
+    def __post_init__(self) -> None:
+        from metrostand.plugins.multifov.model import Geometry, MultiFovModel
+
+        self.model = MultiFovModel(Geometry(self.pixel_pitch_mm, self.image_size_px, (1,)), self.effects)
+        li = self.model.layout.local_index
+        self.names = list(CAMERA_NAMES) + [k for k, _ in self.model.layout.fov_specs if "." in k]
+        self.columns = np.array([li[k] for k in self.names])
+
+    def local(self, values: np.ndarray) -> np.ndarray:
+        p = np.array([s.default for s in self.model.layout.specs[: self.model.layout.n_local]], float)
+        p[self.columns] = values
+        return p
+
+    def project(self, values: np.ndarray, w: np.ndarray, t_s: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Centroids (n, 2) px of directions ``w`` (n, 3); derivatives w.r.t. the camera values (n, 2, C) and w (n, 2, 3)."""
+        from metrostand.plugins.multifov.model import StageContext, Tangent
+
+        n = len(w)
+        t = np.zeros(n) if t_s is None else t_s
+        p_local = self.local(values)
+        layout, geom = self.model.layout, self.model.geometry
+        ctx = StageContext(layout, geom, 1, p_local, t, 0.0, True)
+        uv = self.model.camera(ctx, Tangent(w, None))
+        d_cam = uv.d[:, :, self.columns]
+        probe = StageContext(layout, geom, 1, p_local, t, 0.0, True, param_d=False, width=3)
+        d_w = self.model.camera(probe, Tangent(w, np.broadcast_to(np.eye(3), (n, 3, 3)).copy())).d
+        return uv.value, d_cam, d_w
+
+    def backproject(self, values: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        """Unit directions in the camera frame whose centroid is ``uv`` (n, 2) px."""
+        p = self.model.vector(fovs={1: dict(zip(self.names, values))})
+        return self.model.backproject(p, 1, uv)
+
+
+def _rot(delta: np.ndarray) -> np.ndarray:
+    """Active rotation by the rotation vector ``delta`` (rad)."""
+    from metrostand.plugins.multifov.rotations import rot
+
+    angle = float(np.linalg.norm(delta))
+    return np.eye(3) if angle == 0 else rot(delta / angle, angle)
+
+
+def _kabsch(w: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Rotation A minimising Σ|w − A s|² (proper, det +1)."""
+    u, _, vt = np.linalg.svd(w.T @ s)
+    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    return u @ d @ vt
+
+
+def attitude_angles(a: np.ndarray) -> tuple[float, float, float]:
+    """(RA, Dec, roll) in degrees of the boresight (+z of the camera) and of the camera's +v... axis.
+
+    RA/Dec: direction of ``A^T e_z``; roll: angle from celestial north to the camera's −y axis (image
+    "up", towards v = 0) measured towards east, in degrees.
+    """
+    z = a[2]
+    ra = float(np.degrees(np.arctan2(z[1], z[0])) % 360)
+    dec = float(np.degrees(np.arcsin(np.clip(z[2], -1, 1))))
+    north = np.array([0.0, 0.0, 1.0]) - z * z[2]
+    north /= np.linalg.norm(north)
+    east = np.cross(north, z)
+    up = -a[1]
+    roll = float(np.degrees(np.arctan2(up @ east, up @ north)))
+    return ra, dec, roll
+
+
+@dataclass
+class SkyFit:
+    """Result of :func:`fit_sky`. Camera values/σ in the units of conventions.md section 5."""
+
+    names: list[str]
+    values: np.ndarray
+    sigma: np.ndarray
+    correlation: np.ndarray
+    frames: list[str]
+    attitudes: list[np.ndarray]
+    attitude_sigma_arcsec: list[np.ndarray]  # σ of the three small rotations (about the camera axes)
+    residuals: list[np.ndarray]  # (n_k, 2) px, kept stars
+    kept: list[np.ndarray]  # bool per match of each frame
+    sigma0_px: float
+    chi2_dof: float
+    dof: int
+    iterations: int
+    pair_errors_arcsec: list[np.ndarray] = field(default_factory=list)
+
+    def camera(self) -> dict[str, float]:
+        return dict(zip(self.names, self.values.tolist()))
+
+    def residual_rms_px(self) -> float:
+        r = np.concatenate(self.residuals)
+        return float(np.sqrt(np.mean(np.sum(r**2, axis=1)) / 2))
+
+    def pair_rms_arcsec(self) -> float:
+        e = np.concatenate(self.pair_errors_arcsec)
+        return float(np.sqrt(np.mean(e**2))) if e.size else float("nan")
+
+
+def initial_camera(camera: SkyCamera, focal_mm: float) -> np.ndarray:
+    w, h = camera.image_size_px
+    values = np.zeros(len(camera.names))
+    values[:3] = focal_mm, (w - 1) / 2, (h - 1) / 2
+    return values
+
+
+def fit_sky(frames: Sequence[FrameMatches], camera: SkyCamera, start: np.ndarray, *, clip: float = 5.0,
+            max_iter: int = 50, free: Sequence[str] | None = None) -> SkyFit:
+    """Joint fit over the solved ``frames`` (each needs ≥ 3 matches). ``free``: camera names to fit (default all)."""
+    frames = [f for f in frames if f.ok]
+    if not frames:
+        raise ValueError("no solved frame to calibrate on")
+    free_mask = np.array([free is None or n in free for n in camera.names])
+    values = np.asarray(start, float).copy()
+    # start attitudes: Kabsch on pinhole back-projections
+    attitudes = []
+    for f in frames:
+        w0 = camera.backproject(values, np.column_stack([f.u, f.v]))
+        attitudes.append(_kabsch(w0, f.s))
+    keep = [np.ones(f.u.size, bool) for f in frames]
+    sigma0 = 0.0
+    c = int(free_mask.sum())
+    n_par = c + 3 * len(frames)
+    iterations = 0
+    from metrostand.plugins.multifov.rotations import skew
+
+    def assemble(values: np.ndarray, attitudes: list[np.ndarray]) -> tuple:
+        """Normal equations (scaled later), gradient, χ² and residuals at the current weighting."""
+        A = np.zeros((n_par, n_par))
+        g = np.zeros(n_par)
+        chi2 = 0.0
+        res_all = []
+        for k, f in enumerate(frames):
+            m = keep[k]
+            w = f.s[m] @ attitudes[k].T
+            uv, d_cam, d_w = camera.project(values, w)
+            r = np.column_stack([f.u[m], f.v[m]]) - uv
+            wt = 1.0 / (f.sigma[m] ** 2 + sigma0**2)
+            d_att = -np.einsum("nij,njk->nik", d_w, skew(w))  # w(δ) = Rot(δ) w ≈ w − [w]× δ
+            cols = np.r_[np.arange(c), c + 3 * k + np.arange(3)]
+            jk = np.concatenate([d_cam[:, :, free_mask], d_att], axis=2)  # (n, 2, c + 3)
+            jw = jk * wt[:, None, None]
+            A[np.ix_(cols, cols)] += np.einsum("nip,niq->pq", jw, jk)
+            g[cols] += np.einsum("nip,ni->p", jw, r)
+            chi2 += float(np.sum(wt[:, None] * r**2))
+            res_all.append(r)
+        return A, g, chi2, res_all
+
+    for _round in range(6):
+        lam = 1e-3
+        A, g, chi2, res_all = assemble(values, attitudes)
+        for it in range(max_iter):
+            iterations += 1
+            d = np.sqrt(np.maximum(np.diag(A), 1e-300))
+            As = A / np.outer(d, d)
+            step = np.linalg.solve(As + lam * np.eye(n_par), g / d) / d
+            v_try = values.copy()
+            v_try[free_mask] += step[:c]
+            a_try = [_rot(step[c + 3 * k: c + 3 * k + 3]) @ a for k, a in enumerate(attitudes)]
+            A2, g2, chi2_try, res_try = assemble(v_try, a_try)
+            if chi2_try <= chi2:
+                converged = chi2 - chi2_try < 1e-10 * max(chi2, 1.0)
+                values, attitudes, A, g, chi2, res_all = v_try, a_try, A2, g2, chi2_try, res_try
+                lam = max(lam / 10, 1e-12)
+                if converged:
+                    break
+            else:
+                lam *= 10
+                if lam > 1e8:
+                    break
+        n_obs = 2 * sum(int(m.sum()) for m in keep)
+        dof = n_obs - n_par
+        # σ0 so that χ²/dof = 1 (solve by bisection on the fixed residuals)
+        r2 = np.concatenate([np.sum(r**2, axis=1) for r in res_all])
+        s2 = np.concatenate([f.sigma[keep[k]] ** 2 for k, f in enumerate(frames)])
+
+        def chi2_of(s0: float) -> float:
+            return float(np.sum(r2 / (s2 + s0**2))) / dof
+
+        lo, hi = 0.0, 10.0
+        if chi2_of(0.0) <= 1.0:
+            new_sigma0 = 0.0
+        else:
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if chi2_of(mid) > 1.0 else (lo, mid)
+            new_sigma0 = 0.5 * (lo + hi)
+        # outliers at the new weighting
+        changed = abs(new_sigma0 - sigma0) > 1e-3 * max(new_sigma0, 1e-6)
+        sigma0 = new_sigma0
+        for k, f in enumerate(frames):
+            w = f.s @ attitudes[k].T
+            uv = camera.project(values, w)[0]
+            norm = np.hypot(*(np.column_stack([f.u, f.v]) - uv).T) / np.sqrt(f.sigma**2 + sigma0**2)
+            new_keep = norm < clip * np.sqrt(2)
+            changed |= bool(np.any(new_keep != keep[k]))
+            keep[k] = new_keep
+        if not changed:
+            break
+    A, g, chi2, res_all = assemble(values, attitudes)
+    d = np.sqrt(np.maximum(np.diag(A), 1e-300))
+    cov = np.linalg.pinv(A / np.outer(d, d), rcond=1e-12) / np.outer(d, d)  # scaled: parameters differ by 1e10
+    sig = np.sqrt(np.maximum(np.diag(cov), 0))
+    sigma = np.zeros(len(camera.names))
+    sigma[free_mask] = sig[:c]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov[:c, :c] / np.outer(sig[:c], sig[:c])
+    fit = SkyFit(list(camera.names), values, sigma, corr, [f.name for f in frames], attitudes,
+                 [sig[c + 3 * k: c + 3 * k + 3] / ARCSEC for k in range(len(frames))], res_all, keep,
+                 sigma0, chi2 / dof, dof, iterations)
+    fit.pair_errors_arcsec = pair_errors(fit, frames, camera)
+    return fit
+
+
+def pair_errors(fit: SkyFit, frames: Sequence[FrameMatches], camera: SkyCamera) -> list[np.ndarray]:
+    """Per frame: for all pairs a < b of kept stars, back-projected angle minus catalogue angle (arcsec)."""
+    out = []
+    for k, f in enumerate([f for f in frames if f.ok]):
+        m = fit.kept[k]
+        w = camera.backproject(fit.values, np.column_stack([f.u[m], f.v[m]]))
+        s = f.s[m]
+        i, j = np.triu_indices(int(m.sum()), 1)
+        measured = np.arccos(np.clip(np.sum(w[i] * w[j], axis=1), -1, 1))
+        truth = np.arccos(np.clip(np.sum(s[i] * s[j], axis=1), -1, 1))
+        out.append((measured - truth) / ARCSEC)
+    return out
