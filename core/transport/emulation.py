@@ -133,6 +133,7 @@ class EmulatedTable:
                                        encoder_resolution_deg) for a in self.names}
         self.interlock_closed = True
         self.stuck: set[str] = set()
+        self.stop_requests: list[str] = []  # axes, in the order the driver asked to stop them
         self.lock = threading.RLock()
         self.faults = FaultPlan(schedule, on_state=self._on_state)
 
@@ -163,9 +164,18 @@ class EmulatedTable:
             self.axes[axis].command(target_deg, self.now())
             return None
 
-    def stop(self, axis: str) -> None:
+    def stop(self, axis: str, commanded: bool = True) -> None:
+        """Stop an axis where it is; ``commanded`` stops (the driver asked) are kept in ``stop_requests``."""
         with self.lock:
+            if commanded:
+                self.stop_requests.append(axis)
             self.axes[axis].stop(self.now())
+
+    def still(self) -> bool:
+        """No axis is moving."""
+        with self.lock:
+            now = self.now()
+            return not any(k.moving(now) for k in self.axes.values())
 
     def position(self, axis: str) -> float:
         with self.lock:

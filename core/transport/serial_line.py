@@ -8,6 +8,7 @@ device, the command and what happened.
 """
 from __future__ import annotations
 
+import struct
 import time
 from typing import Callable, Protocol, TypeVar
 
@@ -36,6 +37,20 @@ class Port(Protocol):
     def reset_input_buffer(self) -> None: ...
 
     def close(self) -> None: ...
+
+
+def waiting(port: Port) -> int:
+    """Bytes ready to read. pyserial's ``socket://`` port only tells 0 or 1 (it selects); ask the socket."""
+    sock = getattr(port, "_socket", None)
+    if sock is not None:
+        import fcntl
+        import termios
+
+        try:
+            return max(port.in_waiting, struct.unpack("i", fcntl.ioctl(sock.fileno(), termios.FIONREAD, b"\0\0\0\0"))[0])
+        except OSError:
+            pass
+    return port.in_waiting
 
 
 def open_serial(url: str, baudrate: int, timeout_s: float) -> Port:
@@ -108,7 +123,7 @@ class LineTransport:
 
     def _flush(self, port: Port) -> None:
         """Discard stale input (a late reply to an earlier command), recording it."""
-        n = port.in_waiting
+        n = waiting(port)
         if n:
             self.ctx.record_bytes("rx", port.read(n))
         port.reset_input_buffer()
@@ -121,7 +136,7 @@ class LineTransport:
         deadline = time.monotonic() + self.timeout_s
         try:
             while time.monotonic() < deadline:
-                data = port.read(max(1, port.in_waiting))
+                data = port.read(max(1, waiting(port)))
                 if data:
                     self.ctx.record_bytes("rx", data)
                     if data.endswith(self.eol):
@@ -133,7 +148,7 @@ class LineTransport:
         buf = bytearray()
         deadline = time.monotonic() + self.timeout_s
         while True:
-            chunk = port.read(max(1, port.in_waiting))
+            chunk = port.read(max(1, waiting(port)))
             if chunk:
                 self.ctx.record_bytes("rx", chunk)
                 buf += chunk

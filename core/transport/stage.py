@@ -98,9 +98,16 @@ class PolledStage:
         return {a: self._read(a).position_deg for a in self.axes}
 
     def stop(self) -> None:
+        """Halt every axis, even when halting one of them fails (then the first error is raised)."""
+        first: DeviceError | None = None
         for a in self.axes:
-            self._halt(a)
+            try:
+                self._halt(a)
+            except DeviceError as exc:
+                first = first or exc
         self._targets.clear()
+        if first is not None:
+            raise first
 
     def on_target(self) -> bool:
         for a in self.axes:

@@ -1,6 +1,7 @@
 """CANopen CiA 402 turntable (one drive node per axis, canopen over python-can) and its in-process emulator."""
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, hookimpl
@@ -17,6 +18,9 @@ SCHEMA = stage_settings_schema({
 SCHEMA["anyOf"] = [{"required": ["channel"]}, {"required": ["emulator"]}]
 
 
+_buses = itertools.count()  # each in-process emulator on its own virtual bus
+
+
 def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
     from metrostand.transport.emulation import start_requested_emulator
 
@@ -25,7 +29,7 @@ def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
 
     def start(emu: dict[str, Any]):
         keys = ("limits", "nodes", "counts_per_deg", "interface")
-        e = CanopenTurntableEmulator({k: settings[k] for k in keys if k in settings} | {"channel": settings.get("channel", f"emu-{ctx.name}")} | emu)
+        e = CanopenTurntableEmulator({k: settings[k] for k in keys if k in settings} | {"channel": settings.get("channel", f"emu-{ctx.name}-{next(_buses)}")} | emu)
         return e, e.start()
 
     settings, emulator = start_requested_emulator(settings, ctx, start)

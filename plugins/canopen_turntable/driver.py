@@ -10,6 +10,7 @@ raise :class:`DeviceError` at once; SDO timeouts and malformed responses are ret
 from __future__ import annotations
 
 import struct
+from collections import deque
 from typing import Any, Callable, Mapping, TypeVar
 
 from metrostand.devices import Identity
@@ -23,13 +24,36 @@ from . import od as o
 T = TypeVar("T")
 
 
-def _recorder(record: Callable[[str, bytes], None]) -> Callable[[Any], None]:
-    """A python-can listener recording every received frame as ``can_id (4 bytes, big-endian) + data``."""
-    return lambda msg: record("rx", struct.pack(">I", msg.arbitration_id) + bytes(msg.data))
+class Relay:
+    """Raw frames and events from python-can's receive thread, handed to the run log from the caller's thread.
+
+    The run log is not thread safe: the bus thread only queues (``rx`` frames as ``can_id`` 4 bytes
+    big-endian + data, EMCY and boot-up events); :meth:`flush` records them in arrival order.
+    """
+
+    def __init__(self, ctx: DeviceContext):
+        self.ctx = ctx
+        self._queue: deque[tuple[str, Any, Any]] = deque()
+
+    def __call__(self, msg: Any) -> None:  # a python-can listener (a callable is one)
+        self._queue.append(("rx", struct.pack(">I", msg.arbitration_id) + bytes(msg.data), None))
+
+    def event(self, kind: str, fields: dict[str, Any]) -> None:
+        self._queue.append(("event", kind, fields))
+
+    def flush(self) -> None:
+        while self._queue:
+            what, a, b = self._queue.popleft()
+            if what == "rx":
+                self.ctx.record_bytes("rx", a)
+            else:
+                self.ctx.record_event(a, b)
 
 
 class CanopenTurntable(PolledStage):
-    def __init__(self, settings: Mapping[str, Any], ctx: DeviceContext):
+    """``network``: an already set-up ``canopen.Network`` (replay plays recorded frames through one)."""
+
+    def __init__(self, settings: Mapping[str, Any], ctx: DeviceContext, network: Any = None):
         import canopen
 
         self.node_ids = dict(settings.get("nodes", {"outer": 1, "middle": 2, "inner": 3}))
@@ -39,22 +63,26 @@ class CanopenTurntable(PolledStage):
         self.ctx = ctx
         self.retries = int(settings.get("retries", 2))
         self.cpd = int(settings.get("counts_per_deg", 100000))
-        self.where = f"CAN {settings.get('interface', 'virtual')}:{settings['channel']}"
-        self.network = canopen.Network()
+        self.where = f"CAN {settings.get('interface', 'virtual')}:{settings.get('channel', '')}"
+        self.relay = Relay(ctx)
+        self.network = network or canopen.Network()
         self.network.NOTIFIER_CYCLE = 0.05  # prompt shutdown
-        self.network.listeners.append(_recorder(ctx.record_bytes))
+        self.network.listeners.append(self.relay)
         send = self.network.send_message
 
         def send_recorded(can_id: int, data: bytes, remote: bool = False) -> None:
+            self.relay.flush()
             ctx.record_bytes("tx", struct.pack(">I", can_id) + bytes(data))
             send(can_id, data, remote)
 
         self.network.send_message = send_recorded
-        self.network.connect(interface=settings.get("interface", "virtual"), channel=settings["channel"],
-                             **({"bitrate": settings["bitrate"]} if "bitrate" in settings else {}))
+        if network is None:
+            self.network.connect(interface=settings.get("interface", "virtual"), channel=settings["channel"],
+                                 **({"bitrate": settings["bitrate"]} if "bitrate" in settings else {}))
         self.nodes: dict[str, Any] = {}
         self.emcy: dict[str, str] = {}
         self._configured: set[str] = set()
+        self._rebooted: set[str] = set()  # axes whose drive reset its communication since the last read
         for axis, node_id in self.node_ids.items():
             node = self.network.add_node(node_id, o.build_od(self.cpd))
             node.sdo.RESPONSE_TIMEOUT = float(settings.get("timeout_s", 0.3))
@@ -66,21 +94,22 @@ class CanopenTurntable(PolledStage):
     # -- bus events ------------------------------------------------------------------------------
     def _on_emcy(self, axis: str, err: Any) -> None:
         text = o.EMCY_TEXT.get(err.code, err.get_desc() or "device specific")
-        self.ctx.record_event("emcy", {"device": self.name, "axis": axis, "code": f"0x{err.code:04X}", "text": text})
+        self.relay.event("emcy", {"device": self.name, "axis": axis, "code": f"0x{err.code:04X}", "text": text})
         if err.code:
             self.emcy[axis] = f"EMCY 0x{err.code:04X} ({text})"
 
     def _on_nmt(self, axis: str, data: bytes) -> None:
         if bytes(data[:1]) == b"\x00":  # boot-up: the drive forgot its configuration and state
             self._configured.discard(axis)
-            self.ctx.record_event("reconnect", {"device": self.name, "axis": axis, "where": self.where, "reason": "boot-up"})
+            self._rebooted.add(axis)
+            self.relay.event("reconnect", {"device": self.name, "axis": axis, "where": self.where, "reason": "boot-up"})
 
     # -- SDO with retries ------------------------------------------------------------------------
-    def _sdo(self, axis: str, what: str, fn: Callable[[Any], T]) -> T:
+    def _sdo(self, axis: str, what: str, fn: Callable[[Any], T], configure: bool = True) -> T:
         from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
         def attempt() -> T:
-            if axis not in self._configured:
+            if configure and axis not in self._configured:
                 self._configure(axis)
             try:
                 return fn(self.nodes[axis].sdo)
@@ -88,6 +117,8 @@ class CanopenTurntable(PolledStage):
                 raise Transient(f"SDO: {exc}") from None
             except SdoAbortedError as exc:
                 raise DeviceError(self.name, f"axis {axis}: {what}: SDO abort 0x{exc.code:08X} ({exc})") from None
+            finally:
+                self.relay.flush()
 
         return with_retries(self.ctx, f"{what} ({axis}, node {self.node_ids[axis]})", self.retries, attempt, self.where)
 
@@ -98,8 +129,8 @@ class CanopenTurntable(PolledStage):
 
         self._sdo(axis, f"write 0x{index:04X}", fn)
 
-    def _get(self, axis: str, index: int, sub: int | None = None) -> Any:
-        return self._sdo(axis, f"read 0x{index:04X}", lambda sdo: (sdo[index] if sub is None else sdo[index][sub]).raw)
+    def _get(self, axis: str, index: int, sub: int | None = None, configure: bool = True) -> Any:
+        return self._sdo(axis, f"read 0x{index:04X}", lambda sdo: (sdo[index] if sub is None else sdo[index][sub]).raw, configure)
 
     def _configure(self, axis: str) -> None:
         """Profile position mode, profile velocity/acceleration and software limits from the stand's limits."""
@@ -141,9 +172,10 @@ class CanopenTurntable(PolledStage):
 
     # -- primitives ------------------------------------------------------------------------------
     def identify(self) -> Identity:
+        """From the first drive's identity objects (no configuration: that comes with the first command)."""
         a = self.axes[0]
-        return Identity(f"CANopen vendor 0x{self._get(a, 0x1018, 1):08X}", str(self._get(a, 0x1008)),
-                        str(self._get(a, 0x1018, 4)), str(self._get(a, 0x100A)))
+        get = lambda index, sub=None: self._get(a, index, sub, configure=False)  # noqa: E731
+        return Identity(f"CANopen vendor 0x{get(0x1018, 1):08X}", str(get(0x1008)), str(get(0x1018, 4)), str(get(0x100A)))
 
     def _start(self, axis: str, target_deg: float) -> None:
         self._enable(axis)
@@ -152,10 +184,15 @@ class CanopenTurntable(PolledStage):
         self._write(axis, 0x6040, o.CW_ENABLE | o.CW_NEW_SETPOINT | o.CW_CHANGE_IMMEDIATELY)
 
     def _halt(self, axis: str) -> None:
-        if not self._get(axis, 0x6041) & o.SW_FAULT:
-            self._write(axis, 0x6040, o.CW_ENABLE | o.CW_HALT)
+        """Halt (sent whatever the drive's state: a faulted or disabled drive holds still anyway)."""
+        self._write(axis, 0x6040, o.CW_ENABLE | o.CW_HALT)
 
     def _read(self, axis: str) -> AxisReading:
+        if axis in self._rebooted:  # the drive forgot a move in progress: command it again
+            self._rebooted.discard(axis)
+            if axis in self._targets:
+                self.relay.event("recommand", {"device": self.name, "axis": axis, "target_deg": self._targets[axis]})
+                self._start(axis, self._targets[axis])
         sw = self._get(axis, 0x6041)
         pos = self._get(axis, 0x6064) / self.cpd
         moving = self._get(axis, 0x606C) != 0

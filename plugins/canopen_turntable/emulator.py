@@ -69,6 +69,8 @@ class Drive:
     def controlword(self, cw: int) -> None:
         rising = cw & ~self.cw
         self.cw = cw
+        if cw & o.CW_HALT and self.state != "enabled":  # a halt to a drive that holds still anyway
+            self.table.stop_requests.append(self.axis)
         if self.state == "fault":
             if rising & o.CW_FAULT_RESET and self.table.interlock_closed:
                 self.state, self.error_code = "switch_on_disabled", 0
@@ -84,7 +86,7 @@ class Drive:
         elif low == 0x0F and self.state in ("switched_on", "enabled"):
             self.state = "enabled"
         if self.state != "enabled":
-            self.table.stop(self.axis)
+            self.table.stop(self.axis, commanded=False)
             return
         if self.mode != o.PROFILE_POSITION:
             return
@@ -99,12 +101,12 @@ class Drive:
 
     def fault(self, code: int) -> None:
         self.state, self.error_code = "fault", code
-        self.table.stop(self.axis)
+        self.table.stop(self.axis, commanded=False)
         self.node.emcy.send(code, register=0x01)
 
     def reset_communication(self) -> None:
         self.state, self.mode, self.cw = "switch_on_disabled", 0, 0
-        self.table.stop(self.axis)
+        self.table.stop(self.axis, commanded=False)
         self.node.network.send_message(0x700 + self.node.id, b"\x00")  # boot-up
 
 

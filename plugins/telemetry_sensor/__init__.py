@@ -23,8 +23,9 @@ SCHEMA = {"type": "object", "additionalProperties": False,
                          "timeout_s": {"type": "number", "exclusiveMinimum": 0},
                          "retries": {"type": "integer", "minimum": 0},
                          "sensor": SENSOR,
-                         "emulator": {"type": "object", "description": "start the emulator in-process: rate_hz, faults, "
-                                      "stage (peer turntable whose emulated angles it sees), truth (sensor model)"}}}
+                         "emulator": {"type": "object", "description": "start the emulator in-process: rate_hz, faults, stage (peer "
+                                      "turntable whose emulated angles it sees), light (peer star simulator: dark when off), "
+                                      "builtin, truth, centroid_sigma_px, fov_ids (the hidden truth, as star_sensor/sim_multifov)"}}}
 
 
 def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
@@ -39,7 +40,10 @@ def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
         table = getattr(getattr(stage, "emulator", None), "table", None)
         fixed = dict(emu.get("angles_deg", {}))
         angles = table.true_angles if table is not None else (lambda: fixed)
-        e = TelemetryEmulator(multifov_scene(emu.get("truth", settings["sensor"]), angles, ctx.seed), emu)
+        light = getattr(ctx.peer(emu["light"]), "emulator", None) if "light" in emu else None
+        lit = (lambda: light.on and light.level > 0) if light is not None else (lambda: True)
+        truth = emu if {"truth", "builtin"} & set(emu) or "sensor" not in settings else settings["sensor"]
+        e = TelemetryEmulator(multifov_scene(truth, angles, ctx.seed, lit), emu)
         return e, e.start(emu.get("listen"), emu.get("udp_to"))
 
     settings, emulator = start_requested_emulator(settings, ctx, start)

@@ -15,7 +15,7 @@ from metrostand.hooks import DeviceContext
 from metrostand.status import DeviceError
 from metrostand.transport.line_server import parse_listen
 from metrostand.transport.retry import Transient, with_retries
-from metrostand.transport.serial_line import open_serial
+from metrostand.transport.serial_line import open_serial, waiting
 
 from .frame import decode, reader
 
@@ -58,7 +58,7 @@ class TelemetrySensor:
                 return b""
         if self._port is None:
             self._port = open_serial(self.url, self.baudrate, self.timeout_s)
-        return self._port.read(max(1, self._port.in_waiting))
+        return self._port.read(max(1, waiting(self._port)))
 
     def _flush(self) -> None:
         if self._sock is not None:

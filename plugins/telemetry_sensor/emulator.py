@@ -1,7 +1,7 @@
 """Emulated star sensor streaming telemetry frames (:mod:`.frame`) over UDP or a TCP stream.
 
-``scene(t_s) -> list[Spot]`` is injected (:func:`.scene.multifov_scene` sees the star through the
-multi-FOV model). Faults per frame: ``no_reply`` drops it (a counter gap), ``corrupt`` flips a byte
+``scene(t_s, counter) -> list[Spot]`` is injected (:func:`.scene.multifov_scene` sees the star through
+the multi-FOV model, with noise keyed on the frame counter). Faults per frame: ``no_reply`` drops it (a counter gap), ``corrupt`` flips a byte
 (bad CRC), ``delayed_reply`` pauses the stream for ``delay_s``, ``drop_connection`` closes the TCP client.
 """
 from __future__ import annotations
@@ -81,7 +81,7 @@ class TelemetryEmulator:
             if delay > 0:
                 time.sleep(delay)
             t = time.monotonic() - self._t0
-            data = encode(self.counter, t, self.scene(t))
+            data = encode(self.counter, t, self.scene(t, self.counter))
             self.counter += 1
             kinds = {f.kind: f for f in self.faults.take()}
             if "no_reply" in kinds:
@@ -111,7 +111,7 @@ def serve(listen: str | None, settings: dict[str, Any]) -> None:
     from .scene import multifov_scene
 
     angles = dict(settings.get("angles_deg", {}))
-    emu = TelemetryEmulator(multifov_scene(settings["sensor"], lambda: angles), settings)
+    emu = TelemetryEmulator(multifov_scene(settings.get("sensor", settings), lambda: angles), settings)
     conn = emu.start(listen, settings.get("udp_to"))
     print(f"star-sensor telemetry emulator streaming {conn} at {emu.rate_hz} Hz (Ctrl-C to stop)", flush=True)
     try:

@@ -1,57 +1,80 @@
-"""What the emulated star sensor sees: one injected callable ``scene(t_s) -> list[Spot]``.
+"""What the emulated star sensor sees: one injected callable ``scene(t_s, counter) -> list[Spot]``.
 
-:func:`multifov_scene` builds it from the multi-FOV model (``metrostand.plugins.multifov.model``): the
-star seen through each FOV at the table's current true angles (from ``angles()``, deg), with Gaussian
-centroid noise; a FOV whose image does not contain the star reports nothing.
+:func:`multifov_scene` builds it from the multi-FOV model exactly as the simulated sensor
+(``star_sensor/sim_multifov``) does: the same truth settings (``builtin``, ``truth``, ``fov_ids``,
+``pixel_pitch_mm``, ``image_size_px``, ``centroid_sigma_px``), the same truth model, and the same
+counter-based noise: the centroid noise of frame ``counter`` in FOV slot ``j`` depends only on
+``(seed, counter, j)``. The star is seen at the table's current true angles (``angles()``, deg) while
+``lit()`` says the star simulator shines; a FOV whose image does not hold the star reports nothing.
 """
 from __future__ import annotations
 
-import math
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from metrostand.devices import Spot
 
-Scene = Callable[[float], list[Spot]]
+Scene = Callable[[float, int], list[Spot]]
 
 
-def multifov_scene(settings: Mapping[str, Any], angles: Callable[[], Mapping[str, float]], seed: int | None = None) -> Scene:
-    """``settings``: pixel_pitch_mm, image_size_px, fovs (list of {id, yaw_deg, pitch_deg, roll_deg, f_mm,
-    x0_px, y0_px, q1, q2, p1, p2}), star {alpha_deg, beta_deg}, centroid_sigma_px."""
-    from metrostand.plugins.multifov import rotations as rz
-    from metrostand.plugins.multifov.model import Geometry, MultiFovModel, Observations
+def scene_truth(settings: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(nominal block, truth) of scene settings: sim_multifov's keys, or a telemetry ``sensor`` block
+    (its ``fovs`` and ``star`` are then the truth)."""
+    from metrostand.plugins.multifov.protocols import builtin
 
-    fovs = list(settings["fovs"])
-    size = tuple(settings.get("image_size_px", (2048, 2048)))
-    geo = Geometry(float(settings.get("pixel_pitch_mm", 0.0055)), size, tuple(f["id"] for f in fovs))
-    model = MultiFovModel(geo)
-    rad = math.radians
-    values = {f["id"]: {"yaw": rad(f.get("yaw_deg", 0.0)), "pitch": rad(f.get("pitch_deg", 0.0)), "roll": rad(f.get("roll_deg", 0.0)),
-                        "f": f.get("f_mm", 64.4), "x0": f.get("x0_px", size[0] / 2), "y0": f.get("y0_px", size[1] / 2),
-                        **{k: f[k] for k in ("q1", "q2", "p1", "p2") if k in f}} for f in fovs}
-    star = settings.get("star", {"alpha_deg": 0.0, "beta_deg": 90.0})
-    p = model.vector(rad(star["alpha_deg"]), rad(star["beta_deg"]), values)
-    sigma = float(settings.get("centroid_sigma_px", 0.05))
-    rng = np.random.default_rng(seed)
-    ids = np.array(geo.fov_ids)
-    boresight = {fid: model.fov_rotation(p, fid)[2] for fid in geo.fov_ids}  # +z of S_i in P
-    v_star = model.star_direction(p)
+    nominal, truth = builtin(settings.get("builtin", "paper3"))
+    if "fovs" in settings:
+        star = settings.get("star", {"alpha_deg": 0.0, "beta_deg": 90.0})
+        truth = {"alpha_deg": star["alpha_deg"], "beta_deg": star["beta_deg"], "fovs": list(settings["fovs"])}
+    truth.update(settings.get("truth", {}))
+    ids = settings.get("fov_ids", [f["id"] for f in truth["fovs"]])
+    sensor = nominal["sensor"]
+    sensor["pixel_pitch_mm"] = settings.get("pixel_pitch_mm", sensor["pixel_pitch_mm"])
+    sensor["image_size_px"] = settings.get("image_size_px", sensor["image_size_px"])
+    sensor["fovs"] = [{"id": i} for i in ids]
+    truth["fovs"] = [f for f in truth["fovs"] if f["id"] in ids]
+    nominal["centroid_sigma_px"] = settings.get("centroid_sigma_px", nominal["centroid_sigma_px"])
+    return nominal, truth
 
-    def scene(t_s: float) -> list[Spot]:
+
+def multifov_scene(settings: Mapping[str, Any], angles: Callable[[], Mapping[str, float]], seed: int | None = None,
+                   lit: Callable[[], bool] = lambda: True) -> Scene:
+    from metrostand.plugins.multifov.model import Observations
+    from metrostand.plugins.multifov.simulate import frame_noise, geometry_of, truth_model, visible
+
+    nominal, truth = scene_truth(settings)
+    if "fovs" in settings:  # a telemetry sensor block: the FOV angles are the model's own (no install error)
+        from metrostand.plugins.multifov.model import MultiFovModel
+        from metrostand.plugins.multifov.protocols import fov_values
+
+        model = MultiFovModel(geometry_of(nominal))
+        w, h = nominal["sensor"]["image_size_px"]
+        p = model.vector(np.radians(truth["alpha_deg"]), np.radians(truth["beta_deg"]),
+                         {int(f["id"]): {"x0": w / 2, "y0": h / 2, **fov_values(f)} for f in truth["fovs"]})
+    else:
+        model, p = truth_model(geometry_of(nominal), truth)
+    sigma = float(nominal["centroid_sigma_px"])
+    seed = int(settings.get("seed", seed or 0))
+    fov = np.array([f["id"] for f in nominal["sensor"]["fovs"]])
+    slots = np.arange(len(fov))
+    cache: dict[tuple, tuple[Any, np.ndarray]] = {}
+
+    def clean(theta: tuple[float, float, float]) -> tuple[Any, np.ndarray]:
+        """Observations and noiseless centroids at ``theta`` (the table rests for many frames: cached)."""
+        if theta not in cache:
+            cache.clear()
+            obs = Observations(fov, np.tile(np.array(theta), (len(fov), 1)), np.zeros(len(fov)))
+            cache[theta] = (obs, model.predict(p, obs)[0])
+        return cache[theta]
+
+    def scene(t_s: float, counter: int) -> list[Spot]:
+        if not lit():
+            return []
         a = angles()
-        theta = np.array([a.get("outer", 0.0), a.get("middle", 0.0), a.get("inner", 0.0)])
-        obs = Observations(ids, np.tile(theta, (len(ids), 1)), np.full(len(ids), t_s))
-        uv, _ = model.predict(p, obs)
-        uv = uv + rng.normal(0.0, sigma, uv.shape)
-        t = np.radians(theta)
-        R = rz.rot(geo.axes[0], t[0]) @ rz.rot(geo.axes[1], t[1]) @ rz.rot(geo.axes[2], t[2])
-        v_p = R.T @ v_star
-        out = []
-        for fid, (u, v) in zip(ids, uv):
-            if boresight[int(fid)] @ v_p > 0 and 0 <= u < size[0] and 0 <= v < size[1]:
-                out.append(Spot(int(fid), float(u), float(v), sigma_px=sigma, flux=1.0))
-        return out
+        obs, uv0 = clean((a.get("outer", 0.0), a.get("middle", 0.0), a.get("inner", 0.0)))
+        uv = uv0 + sigma * frame_noise(seed, np.full(len(fov), counter), slots)
+        seen = visible(model, p, obs, uv)
+        return [Spot(int(fov[j]), float(uv[j, 0]), float(uv[j, 1]), sigma_px=sigma, flux=1.0) for j in np.flatnonzero(seen)]
 
     return scene
-
