@@ -199,5 +199,5 @@ def table_markdown(doc: dict[str, Any]) -> str:
     lines += ["", f"Sky: {sky['frames']} frames × {sky['stars_per_fov']} stars per FOV, centroid σ {sky['centroid_sigma_px']:g} px, "
               f"catalogue {sky['catalogue_mas']:g} mas; {atm}.",
               f"Lab: ±{lab['half_width_deg']:g}° grid, step {lab['step_deg']:g}°, {lab['frames_per_point']} frames per point, "
-              f"every {lab['test_every']}th point a test point."]
+              f"test points: every {lab['test_every']}-th point."]
     return "\n".join(lines) + "\n"
