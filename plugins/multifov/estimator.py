@@ -257,6 +257,10 @@ def _lm(prob: _Problem, p: np.ndarray, r: np.ndarray, A: np.ndarray, g: np.ndarr
         step = np.linalg.solve(As + lam * eye, g / dmax) / dmax
         sig = np.sqrt(np.abs(np.diag(np.linalg.inv(As))) * (2.0 * cost / dof)) / dmax
         tiny = bool(np.all(np.abs(step) <= np.maximum(step_sigma_tol * sig, xtol * scale)))
+        if tiny and lam <= LAMBDA0:
+            # an undamped step this small changes nothing that matters: p is the solution, and r, A, g
+            # (hence σ and the covariance) belong exactly to it
+            return p, r, A, g, blocks, it, True, "converged"
         p_new = p.copy()
         p_new[prob.fidx] += step
         r_new, A_new, g_new, blocks_new = prob.normal(p_new)
@@ -272,6 +276,19 @@ def _lm(prob: _Problem, p: np.ndarray, r: np.ndarray, A: np.ndarray, g: np.ndarr
         else:
             if tiny or cost == 0.0 or np.all(np.abs(step) <= 1e3 * xtol * scale):
                 return p, r, A, g, blocks, it, True, "converged (at the cost's rounding floor)"
+            if lam <= 10.0 * LAMBDA0:
+                # Watchdog: a Gauss–Newton step that overshoots along a curved valley (stage 2 leaving the
+                # pinhole optimum) usually lands in the basin of the minimum; look one step further
+                # before damping, and keep both steps if that one is below the current cost.
+                d2 = np.sqrt(np.diag(A_new))
+                step2 = np.linalg.solve(A_new / np.outer(d2, d2) + lam * eye, g_new / d2) / d2
+                p_two = p_new.copy()
+                p_two[prob.fidx] += step2
+                r2, A2, g2, blocks2 = prob.normal(p_two)
+                cost2 = 0.5 * float(np.sum(r2 * r2))
+                if cost2 < cost:
+                    p, r, A, g, blocks, cost = p_two, r2, A2, g2, blocks2, cost2
+                    continue
             lam = max(lam * nu, 1e-6)
             nu *= 2.0
     return p, r, A, g, blocks, max_iter, False, f"not converged in {max_iter} iterations"
