@@ -104,7 +104,9 @@ def period_scan(model: MultiFovModel, p: np.ndarray, obs: Observations, r: np.nd
     span, step = max(spans), min(steps)
     pmin, pmax = 2.2 * step, 1.5 * span
     fmin, fmax = 1 / pmax, 1 / pmin
-    n_indep = max(1.0, (fmax - fmin) * span)
+    # independent periods over the band, doubled: the maximum of a finely sampled scan behaves like
+    # about twice the Fourier count (measured false-alarm rate in benchmarks/bench_diagnose.py)
+    n_indep = max(1.0, 2.0 * (fmax - fmin) * span)
     freqs = np.linspace(fmin, fmax, int(np.ceil(6 * n_indep)) + 1)  # cycles per degree
     sens = axis_sensitivity(model, p, obs, axis) * w.reshape(-1, 2)
     theta_deg = np.rad2deg(theta)
