@@ -31,10 +31,16 @@ def metrostand_device_kinds() -> list[DeviceKind]:
                        simulated=True)]
 
 
+def _summarize(doc: dict[str, Any]) -> list[str]:
+    from .report import summary_markdown
+
+    return summary_markdown(doc).splitlines()[2:]  # without the title line
+
+
 @hookimpl
 def metrostand_analyses() -> list[Analysis]:
     return [Analysis("multifov_calibration", "calibrator", _run_calibration,
-                     "two-stage LM calibration of a multi-FOV star sensor (multifov-calibration/1)")]
+                     "two-stage LM calibration of a multi-FOV star sensor (multifov-calibration/1)", _summarize)]
 
 
 @hookimpl
