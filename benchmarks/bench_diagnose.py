@@ -49,6 +49,8 @@ def _clean(args: tuple[str, int, float]) -> tuple[str, int, list[str]]:
 
 def false_alarms(seeds: int, step: float) -> None:
     jobs = [(g, s, step) for s in range(seeds // 2) for g in ("paper3", "dual")]
+    if not jobs:
+        return
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=os.cpu_count()) as pool:
         out = list(pool.map(_clean, jobs))
