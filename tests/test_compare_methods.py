@@ -72,6 +72,7 @@ def test_command_runs_end_to_end_with_documented_json(tmp_path, capsys) -> None:
     assert "single FOV" in printed and "between FOVs" in printed and "59.34 %" in printed
     doc = json.loads(out.read_text())
     assert doc["format"] == FORMAT
+    assert doc["wall_seconds"] > 0 and set(doc["summary"]["r0_true_arcsec"]) == {"mean", "std"}
     assert doc["config"]["geometry"] == "dual" and doc["config"]["trials"] == 2 and doc["config"]["seed"] == 3
     assert set(doc["paper"]) >= {"turntable", "conventional", "reduction_pct"}
     for ref in REFERENCES:
