@@ -54,7 +54,13 @@ def test_compare_names_numeric_differences():
 
 
 def test_recorded_calibration_run_replays_to_the_same_calibration():
-    """Regression fixture recorded with the sim_multifov sensor and the multifov_calibration analysis."""
+    """Regression fixture recorded with the sim_multifov sensor and the multifov_calibration analysis.
+
+    A deliberate change of the estimator's numerics shows up here; after reviewing the differences,
+    re-record with ``metrostand run procedures/multi_fov_calibration.yaml --stand
+    procedures/stands/sim_paper_3fov.yaml --out tests/engine_files/runs/paper3_small.mcap --seed 21
+    --set half_width_deg=1.5 --set step_deg=0.5 --set frames=3``.
+    """
     reg = Registry()
     try:
         reg.analysis("multifov_calibration")
