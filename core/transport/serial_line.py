@@ -8,6 +8,7 @@ device, the command and what happened.
 """
 from __future__ import annotations
 
+import socket
 import struct
 import time
 from typing import Callable, Protocol, TypeVar
@@ -51,6 +52,20 @@ def waiting(port: Port) -> int:
         except OSError:
             pass
     return port.in_waiting
+
+
+def close_port(port: Port) -> None:
+    """Close a port; a ``socket://`` one without pyserial's 0.3 s pause "for quick reconnects" (the server needs none)."""
+    sock = getattr(port, "_socket", None)
+    if sock is None:
+        port.close()
+        return
+    try:
+        sock.shutdown(socket.SHUT_RDWR)
+    except OSError:
+        pass
+    sock.close()
+    port._socket, port.is_open = None, False  # type: ignore[attr-defined]
 
 
 def open_serial(url: str, baudrate: int, timeout_s: float) -> Port:
@@ -101,7 +116,7 @@ class LineTransport:
     def close(self) -> None:
         if self._port is not None:
             try:
-                self._port.close()
+                close_port(self._port)
             finally:
                 self._port = None
 

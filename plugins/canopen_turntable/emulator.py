@@ -2,9 +2,9 @@
 
 Each drive runs the CiA 402 state machine (controlword 0x6040 / statusword 0x6041) in profile
 position mode; a rising new-set-point bit starts a move to 0x607A on AxisKinematics; target reached
-is statusword bit 10. Faults act on the SDO channel (no reply, late reply, a malformed response, an
-SDO abort or an EMCY for ``protocol_error``, a communication reset with boot-up for
-``drop_connection``) and on the drive (stuck axis; an open interlock is a drive fault with EMCY 0xFF10).
+is statusword bit 10. Faults act on the SDO channel (no reply: the request is acted on, the response
+lost; late reply, a malformed response, an SDO abort or an EMCY for ``protocol_error``, a communication
+reset with boot-up for ``drop_connection``) and on the drive (stuck axis; an open interlock is a drive fault with EMCY 0xFF10).
 """
 from __future__ import annotations
 
@@ -124,6 +124,7 @@ class CanopenTurntableEmulator:
         self.table.faults.on_state = lambda f, active: (table_state(f, active), self._on_state(f, active))
         self.drives: dict[str, Drive] = {}
         self.network: Any = None
+        self._mute = False  # responses are dropped while set (no_reply)
 
     def _on_state(self, fault: Fault, active: bool) -> None:
         if fault.kind == "interlock" and active:
@@ -137,7 +138,12 @@ class CanopenTurntableEmulator:
             for d in self.drives.values():
                 d.reset_communication()
             return
-        if "no_reply" in kinds:
+        if "no_reply" in kinds:  # the drive acts on the request, its response is lost
+            self._mute = True
+            try:
+                node.sdo.on_request(can_id, data, timestamp)
+            finally:
+                self._mute = False
             return
         if "protocol_error" in kinds:
             if kinds["protocol_error"].params.get("emcy"):
@@ -162,6 +168,8 @@ class CanopenTurntableEmulator:
         self.network = canopen.Network()
         self.network.NOTIFIER_CYCLE = 0.05  # prompt shutdown
         self.network.connect(interface=self.interface, channel=self.channel, receive_own_messages=False)
+        send = self.network.send_message
+        self.network.send_message = lambda can_id, data, remote=False: None if self._mute else send(can_id, data, remote)
         for axis, node_id in self.nodes.items():
             node = canopen.LocalNode(node_id, o.build_od(self.cpd, serial=node_id))
             self.network.add_node(node)

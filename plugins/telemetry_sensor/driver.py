@@ -15,7 +15,7 @@ from metrostand.hooks import DeviceContext
 from metrostand.status import DeviceError
 from metrostand.transport.line_server import parse_listen
 from metrostand.transport.retry import Transient, with_retries
-from metrostand.transport.serial_line import open_serial, waiting
+from metrostand.transport.serial_line import close_port, open_serial, waiting
 
 from .frame import decode, reader
 
@@ -80,7 +80,7 @@ class TelemetrySensor:
             data = self._receive()
         except OSError as exc:
             if self._port is not None:
-                self._port.close()
+                close_port(self._port)
                 self._port = None
             self.ctx.record_event("reconnect", {"device": self.name, "url": self.url, "reason": str(exc)})
             raise Transient(f"stream lost ({exc})") from None
@@ -115,4 +115,4 @@ class TelemetrySensor:
         if self._sock is not None:
             self._sock.close()
         if self._port is not None:
-            self._port.close()
+            close_port(self._port)

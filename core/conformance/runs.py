@@ -1,0 +1,68 @@
+"""Run-level checks of a stand whose devices start their own emulators (``emulator:`` settings).
+
+:func:`run_emulated` runs a procedure through the engine exactly as ``metrostand run`` does, but keeps
+the built drivers, so a test reaches each device's emulator afterwards (its table, fault plan, lamp
+state) and can inject faults on command at the start of given points. A device fault does not raise:
+it is returned in :attr:`EmulatedRun.error` (the engine's teardown has run by then).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from ..status import DeviceError
+
+Action = Callable[[dict[str, Any]], None]
+
+
+@dataclass
+class EmulatedRun:
+    devices: dict[str, Any]  # the built drivers by device name; ``.emulator`` is each one's emulator
+    path: Path
+    result: Any = None  # RunResult when the run completed
+    error: DeviceError | None = None
+    fired: list[int] = field(default_factory=list)  # points whose actions ran
+
+    def emulator(self, device: str) -> Any:
+        return self.devices[device].emulator
+
+    def faults(self, device: str) -> Any:
+        """The fault plan of a device's emulator (a turntable's is its table's)."""
+        emu = self.emulator(device)
+        return emu.table.faults if hasattr(emu, "table") else emu.faults
+
+
+def run_emulated(procedure: str | Path, stand: str | Path, out: str | Path, *, sets: dict[str, Any] | None = None,
+                 seed: int | None = 0, at_point: dict[int, Action] | None = None, resume: str | Path | None = None,
+                 registry: Any = None) -> EmulatedRun:
+    """Run ``procedure`` on ``stand``; ``at_point[k](devices)`` runs as point ``k`` begins (fault injection)."""
+    from ..registry import default_registry
+    from ..session import run_procedure
+    from ..stand import load_stand
+
+    registry = registry or default_registry()
+    spec = load_stand(stand, registry)
+    devices: dict[str, Any] = {}
+
+    def keep(name: str, factory: Callable) -> Callable:
+        def make(settings: dict[str, Any], ctx: Any) -> Any:
+            devices[name] = factory(settings, ctx)
+            return devices[name]
+        return make
+
+    factories = {name: keep(name, kind.factory) for name, kind in spec.kinds.items()}
+    actions = dict(at_point or {})
+    run = EmulatedRun(devices, Path(out))
+
+    def on_message(m: Any) -> None:
+        if m is not None and m.command == "point_begin" and m.point in actions:
+            run.fired.append(m.point)
+            actions.pop(m.point)(devices)
+
+    try:
+        run.result, _ = run_procedure(procedure, stand, registry=registry, out=out, sets=sets, seed=seed, resume=resume,
+                                      factories=factories, on_message=on_message, echo=lambda s: None)
+    except DeviceError as exc:
+        run.error = exc
+    return run

@@ -1,0 +1,101 @@
+"""Transient faults in a whole run over the emulated stands: retried, logged as device events, nothing lost.
+
+Each fault (no reply once, a delayed reply, a corrupted frame, one dropped connection) is armed by
+schedule in the stand file's ``emulator:`` settings (turntables, star simulator) or, for the sensor's
+free-running stream, on command just after a capture flushed its input (so that it hits the capture).
+The run must finish with every point and every frame in the MCAP log.
+"""
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from metrostand.conformance.runs import run_emulated
+from metrostand.runlog import RunLogReader
+
+STANDS = Path(__file__).resolve().parents[1] / "procedures" / "stands"
+TRANSIENT = ["no_reply", "delayed_reply", "corrupt", "drop_connection"]
+FRAMES = 4
+GRID = f"""name: fault_grid
+parameters: {{}}
+steps:
+  - light: {{on: true, level: 1.0}}
+  - select_fov: {{fov: 1}}
+  - grid: {{half_width_deg: 0.5, step_deg: 0.5, frames: {FRAMES}, settle_s: 0.0, test_every: 0}}
+  - light: {{on: false}}
+"""
+POINTS = 9
+
+
+def _files(tmp_path, stand, device=None, schedule=()):
+    """The grid procedure and a copy of ``emu_<stand>.yaml`` with ``schedule`` in ``device``'s emulator settings."""
+    proc = tmp_path / "grid.yaml"
+    proc.write_text(GRID)
+    data = yaml.safe_load((STANDS / f"emu_{stand}.yaml").read_text())
+    if device:
+        data["devices"][device]["settings"]["emulator"]["faults"] = list(schedule)
+    path = tmp_path / f"emu_{stand}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return proc, path
+
+
+def _params(kind):
+    return {"delay_s": 0.35} if kind == "delayed_reply" else {}  # the stands' reply timeout is 0.2 s
+
+
+def assert_complete(run, device, kind):
+    assert run.error is None, run.error
+    reader = RunLogReader(run.path)
+    assert not reader.truncated
+    points = reader.points()
+    assert [p.seq for p in points] == list(range(POINTS))
+    for p in points:
+        assert len(p.frames) == FRAMES and all(any(s.fov == 1 for s in f.spots) for f in p.frames), p.seq
+        assert set(p.angles_deg) == {"outer", "middle", "inner"}
+    assert [k for k, _ in run.faults(device).log] == [kind], "the fault did not fire exactly once"
+    events = [e["kind"] for e in reader.iter_topic(f"/device/{device}/events")]
+    return events
+
+
+@pytest.mark.parametrize("kind", TRANSIENT)
+@pytest.mark.parametrize("stand", ["serial", "modbus", "canopen"])
+def test_turntable_transient_fault_is_retried(stand, kind, tmp_path):
+    proc, path = _files(tmp_path, stand, "turntable", [{"kind": kind, "after": 40, **_params(kind)}])
+    run = run_emulated(proc, path, tmp_path / "run.mcap")
+    events = assert_complete(run, "turntable", kind)
+    assert {"retry", "reconnect"} & set(events), events
+
+
+@pytest.mark.parametrize("kind", TRANSIENT)
+def test_light_source_transient_fault_is_retried(kind, tmp_path):
+    proc, path = _files(tmp_path, "serial", "star", [{"kind": kind, "after": 1, **_params(kind)}])
+    run = run_emulated(proc, path, tmp_path / "run.mcap")
+    events = assert_complete(run, "star", kind)
+    assert {"retry", "reconnect"} & set(events), events
+    assert run.emulator("star").on is False
+
+
+def _after_flush(kind):
+    """An action arming ``kind`` on the sensor's stream right after the point's capture has flushed its input."""
+    def action(devices):
+        sensor = devices["sensor"]
+        flush = sensor._flush
+
+        def flush_then_fault():
+            flush()
+            sensor._flush = flush
+            sensor.emulator.faults.inject(kind, 1, after=1, **_params(kind))
+        sensor._flush = flush_then_fault
+    return action
+
+
+@pytest.mark.parametrize("kind,event", [("no_reply", "dropped_frames"), ("delayed_reply", "retry"),
+                                        ("corrupt", "corrupted_frames"), ("drop_connection", "reconnect")])
+def test_sensor_stream_transient_fault_loses_no_point(kind, event, tmp_path):
+    proc, path = _files(tmp_path, "serial")
+    run = run_emulated(proc, path, tmp_path / "run.mcap", at_point={4: _after_flush(kind)})
+    events = assert_complete(run, "sensor", kind)
+    assert event in events, events
+    frames = [json.loads(d) for t, _, d in RunLogReader(run.path).messages if t == "/sensor/sensor/frames"]
+    assert [len(f["frames"]["counter"]) for f in frames] == [FRAMES] * POINTS
