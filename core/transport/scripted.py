@@ -7,7 +7,7 @@ driver's real code.
 """
 from __future__ import annotations
 
-from typing import Iterable
+from typing import Callable, Iterable
 
 
 class ScriptMismatch(AssertionError):
@@ -17,8 +17,9 @@ class ScriptMismatch(AssertionError):
 class ScriptedPort:
     timeout: float | None = 0.0
 
-    def __init__(self, dialogue: Iterable[tuple[bytes, bytes]]):
+    def __init__(self, dialogue: Iterable[tuple[bytes, bytes]], mismatch: Callable[[str], Exception] = ScriptMismatch):
         self.dialogue = list(dialogue)
+        self.mismatch = mismatch  # builds the exception raised when the driver writes something else (replay: a Divergence)
         self.step = 0
         self._tx = b""
         self._rx = bytearray()
@@ -37,7 +38,7 @@ class ScriptedPort:
         while self.step < len(self.dialogue):
             want, reply = self.dialogue[self.step]
             if not want.startswith(self._tx[: len(want)]) or not self._tx.startswith(want[: len(self._tx)]):
-                raise ScriptMismatch(f"step {self.step}: driver wrote {self._tx!r}, script expects {want!r}")
+                raise self.mismatch(f"step {self.step}: driver wrote {self._tx!r}, script expects {want!r}")
             if len(self._tx) < len(want):
                 break
             self._tx = self._tx[len(want):]
@@ -45,7 +46,7 @@ class ScriptedPort:
             self.step += 1
         else:
             if self._tx:
-                raise ScriptMismatch(f"driver wrote {self._tx!r} after the end of the script")
+                raise self.mismatch(f"driver wrote {self._tx!r} after the end of the script")
         return len(data)
 
     def read(self, size: int = 1) -> bytes:
@@ -71,4 +72,16 @@ def dialogue_from_records(records: Iterable[tuple[str, bytes]]) -> list[tuple[by
                 out.append((data, b""))
         elif out:
             out[-1] = (out[-1][0], out[-1][1] + data)
+    return out
+
+
+def packet_dialogue(records: Iterable[tuple[str, bytes]]) -> list[tuple[bytes, list[bytes]]]:
+    """(direction, data) records of a packet transport (Modbus frames, CAN frames) -> one (packet written,
+    packets received after it) pair per packet written; what arrived before the first write is dropped."""
+    out: list[tuple[bytes, list[bytes]]] = []
+    for direction, data in records:
+        if direction == "tx":
+            out.append((data, []))
+        elif out:
+            out[-1][1].append(data)
     return out

@@ -5,6 +5,7 @@ import itertools
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, hookimpl
+from metrostand.replay import REPLAY_FACTORIES
 from metrostand.transport.stage import stage_settings_schema
 
 SCHEMA = stage_settings_schema({
@@ -38,7 +39,21 @@ def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
     return stage
 
 
+def replay_turntable(settings: dict[str, Any], ctx: DeviceContext, tape: Any):
+    """The driver and canopen's SDO client re-parsing the run log's recorded CAN frames (``metrostand replay``)."""
+    from metrostand.transport.replaying import ReplayedStage, offline
+
+    from .driver import CanopenTurntable
+    from .replay import scripted_network
+
+    network = scripted_network(tape)
+    return ReplayedStage(CanopenTurntable(offline(settings), ctx, network=network), tape, lambda: network.done)
+
+
 @hookimpl
 def metrostand_device_kinds() -> list[DeviceKind]:
     return [DeviceKind("turntable", "canopen", make_turntable, SCHEMA,
                        "CiA 402 drives (one node per axis) in profile position mode over CANopen")]
+
+
+REPLAY_FACTORIES["turntable/canopen"] = replay_turntable

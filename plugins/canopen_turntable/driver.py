@@ -65,7 +65,7 @@ class CanopenTurntable(PolledStage):
         self.cpd = int(settings.get("counts_per_deg", 100000))
         self.where = f"CAN {settings.get('interface', 'virtual')}:{settings.get('channel', '')}"
         self.relay = Relay(ctx)
-        self.network = network or canopen.Network()
+        self.network = canopen.Network() if network is None else network
         self.network.NOTIFIER_CYCLE = 0.05  # prompt shutdown
         self.network.listeners.append(self.relay)
         send = self.network.send_message

@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, Emulator, hookimpl
+from metrostand.replay import REPLAY_FACTORIES
 from metrostand.transport.stage import stage_settings_schema
 
 from .regmap import SCHEMA as MAP_SCHEMA
@@ -34,6 +35,17 @@ def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
     return stage
 
 
+def replay_turntable(settings: dict[str, Any], ctx: DeviceContext, tape: Any):
+    """The driver and pymodbus' framer re-parsing the run log's recorded frames (``metrostand replay``)."""
+    from metrostand.transport.replaying import ReplayedStage, offline
+
+    from .driver import ModbusTurntable
+    from .replay import scripted_client
+
+    stage = ModbusTurntable(offline(settings), ctx, connect=lambda s, trace: scripted_client(s, tape, trace))
+    return ReplayedStage(stage, tape, lambda: stage.client.done)
+
+
 def _serve(listen: str | None, settings: dict[str, Any]) -> None:
     from .emulator import serve
 
@@ -50,3 +62,6 @@ def metrostand_device_kinds() -> list[DeviceKind]:
 def metrostand_emulators() -> list[Emulator]:
     return [Emulator("modbus_turntable", "Modbus turntable (pymodbus server, example register map)", _serve,
                      default_listen="127.0.0.1:5020")]
+
+
+REPLAY_FACTORIES["turntable/modbus"] = replay_turntable

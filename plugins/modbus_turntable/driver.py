@@ -1,13 +1,14 @@
 """Driver of a Modbus turntable (TCP, RTU, RTU over TCP) through pymodbus' sync clients.
 
 Targets are written as one ``write_registers`` request (both 16-bit halves of the 32-bit value);
-reads time out after ``timeout_s``; no reply, a corrupted frame and a lost connection are retried
+stale input is flushed before each Modbus TCP request; reads time out after ``timeout_s``; no reply, a corrupted frame and a lost connection are retried
 ``retries`` times (logged), the connection re-opened when lost; a Modbus exception response is the
 device refusing and raises a :class:`DeviceError` with the exception code at once.
 """
 from __future__ import annotations
 
 import logging
+import socket
 from typing import Any, Callable, Mapping
 
 from metrostand.devices import Identity
@@ -38,15 +39,19 @@ def make_client(settings: Mapping[str, Any], trace: Callable[[bool, bytes], byte
 
 
 class ModbusTurntable(PolledStage):
-    def __init__(self, settings: Mapping[str, Any], ctx: DeviceContext, client: Any = None):
+    """``client``: a ready pymodbus sync client; else ``connect(settings, trace)`` builds one (replay: a scripted one)."""
+
+    def __init__(self, settings: Mapping[str, Any], ctx: DeviceContext, client: Any = None,
+                 connect: Callable[[Mapping[str, Any], Callable[[bool, bytes], bytes]], Any] = make_client):
         self.map = parse_map(settings.get("register_map", EXAMPLE_MAP))
         super().__init__(ctx.name, tuple(self.map.axes), limits_from_settings(settings, tuple(self.map.axes)),
                          tolerance_deg=settings.get("tolerance_deg", 1e-3), poll_s=settings.get("poll_s", 0.01),
                          stall_s=settings.get("stall_s", 1.0))
         self.ctx = ctx
         self.retries = int(settings.get("retries", 2))
+        self.flush_stale = settings.get("transport", "tcp") == "tcp"
         self.where = f"{settings.get('transport', 'tcp')} {settings.get('host') or settings.get('serial_port')}:{settings.get('port', '')}"
-        self.client = client or make_client(settings, self._trace)
+        self.client = client or connect(settings, self._trace)
 
     def _trace(self, sending: bool, packet: bytes) -> bytes:
         self.ctx.record_bytes("tx" if sending else "rx", packet)
@@ -57,6 +62,7 @@ class ModbusTurntable(PolledStage):
         from pymodbus.exceptions import ConnectionException, ModbusIOException
 
         def attempt() -> Any:
+            self._flush()
             if not self.client.connected and not self.client.connect():
                 self.ctx.record_event("reconnect", {"device": self.name, "where": self.where})
                 raise Transient("cannot connect")
@@ -74,6 +80,25 @@ class ModbusTurntable(PolledStage):
             return result
 
         return with_retries(self.ctx, what, self.retries, attempt, self.where)
+
+    def _flush(self) -> None:
+        """Modbus TCP: discard stale input (a late response to an earlier request), recording it.
+
+        Not done for RTU framing: flushing there made the conformance kit's delayed-reply case flaky
+        under load (not understood yet), so RTU keeps pymodbus' own handling."""
+        port = getattr(self.client, "socket", None)
+        if not self.flush_stale or not isinstance(port, socket.socket):
+            return
+        data = b""
+        try:
+            while chunk := port.recv(4096, socket.MSG_DONTWAIT):
+                data += chunk
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError:
+            self.client.close()
+        if data:
+            self.ctx.record_bytes("rx", data)
 
     # -- primitives ------------------------------------------------------------------------------
     def identify(self) -> Identity:

@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, Emulator, hookimpl
+from metrostand.replay import REPLAY_FACTORIES
 from metrostand.transport.stage import stage_settings_schema
 
 SCHEMA = stage_settings_schema({
@@ -32,6 +33,16 @@ def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
     return stage
 
 
+def replay_turntable(settings: dict[str, Any], ctx: DeviceContext, tape: Any):
+    """The driver re-parsing the run log's recorded bytes (``metrostand replay``)."""
+    from metrostand.transport.replaying import ReplayedStage, offline, scripted_line
+
+    from .driver import ScpiTurntable
+
+    io, port = scripted_line(settings, ctx, tape)
+    return ReplayedStage(ScpiTurntable(offline(settings), ctx, transport=io), tape, lambda: port.done)
+
+
 def _serve(listen: str | None, settings: dict[str, Any]) -> None:
     from .emulator import serve
 
@@ -48,3 +59,6 @@ def metrostand_device_kinds() -> list[DeviceKind]:
 def metrostand_emulators() -> list[Emulator]:
     return [Emulator("scpi_turntable", "SCPI three-axis turntable controller over TCP (or --listen pty)", _serve,
                      default_listen="127.0.0.1:5025")]
+
+
+REPLAY_FACTORIES["turntable/scpi"] = replay_turntable

@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, Emulator, hookimpl
+from metrostand.replay import REPLAY_FACTORIES
 
 SCHEMA = {"type": "object", "additionalProperties": False, "anyOf": [{"required": ["url"]}, {"required": ["emulator"]}],
           "properties": {"kind": {"type": "string"}, "plugin": {"type": "string"},
@@ -30,6 +31,16 @@ def make_light(settings: dict[str, Any], ctx: DeviceContext):
     return light
 
 
+def replay_light(settings: dict[str, Any], ctx: DeviceContext, tape: Any):
+    """The driver re-parsing the run log's recorded bytes (``metrostand replay``)."""
+    from metrostand.transport.replaying import ReplayedLight, offline, scripted_line
+
+    from .driver import StarSimulator
+
+    io, port = scripted_line(settings, ctx, tape)
+    return ReplayedLight(StarSimulator(offline(settings), ctx, transport=io), tape, lambda: port.done)
+
+
 def _serve(listen: str | None, settings: dict[str, Any]) -> None:
     from .emulator import serve
 
@@ -45,3 +56,6 @@ def metrostand_device_kinds() -> list[DeviceKind]:
 def metrostand_emulators() -> list[Emulator]:
     return [Emulator("star_simulator", "single-star simulator light source over TCP (or --listen pty)", _serve,
                      default_listen="127.0.0.1:5026")]
+
+
+REPLAY_FACTORIES["light_source/star_simulator"] = replay_light

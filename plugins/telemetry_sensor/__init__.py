@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, Emulator, hookimpl
+from metrostand.replay import REPLAY_FACTORIES
 
 _FOV = {"type": "object", "required": ["id"], "properties": {
     "id": {"type": "integer", "minimum": 0, "maximum": 255},
@@ -52,6 +53,17 @@ def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
     return sensor
 
 
+def replay_sensor(settings: dict[str, Any], ctx: DeviceContext, tape: Any):
+    """The real frame parser fed the run log's recorded bytes, one recorded read at a time (``metrostand replay``)."""
+    from metrostand.transport.replaying import ChunkPort, ReplayedSensor, offline
+
+    from .driver import TelemetrySensor
+
+    sensor = TelemetrySensor({**{k: v for k, v in offline(settings).items() if k != "udp"}, "url": "replay"}, ctx)
+    sensor._port = port = ChunkPort(tape)
+    return ReplayedSensor(sensor, tape, lambda: port.done)
+
+
 def _serve(listen: str | None, settings: dict[str, Any]) -> None:
     from .emulator import serve
 
@@ -68,3 +80,6 @@ def metrostand_device_kinds() -> list[DeviceKind]:
 def metrostand_emulators() -> list[Emulator]:
     return [Emulator("telemetry_sensor", "star-sensor telemetry stream over TCP (settings: sensor, angles_deg, rate_hz)",
                      _serve, default_listen="127.0.0.1:5030")]
+
+
+REPLAY_FACTORIES["star_sensor/telemetry"] = replay_sensor

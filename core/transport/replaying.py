@@ -1,0 +1,152 @@
+"""Replay of hardware drivers: the real driver code re-parses the raw bytes a run log recorded.
+
+A hardware plugin's replay factory ``(settings, ctx, tape)`` (registered in
+``metrostand.replay.REPLAY_FACTORIES``) builds its real driver on a transport that plays back
+``tape.transport`` and wraps it here: the engine's calls are checked against the recorded exchanges
+(as the default replay devices check them), and what the driver parses out of the recorded bytes
+must equal what the run recorded (angles, lamp state, frames). Any difference, or the driver writing
+other bytes than the recording holds, is a :class:`~metrostand.replay.Divergence` naming the step and
+point. Identity is the recorded one: the run identified its devices before its log took bytes.
+"""
+from __future__ import annotations
+
+import json
+from typing import Any, Callable, Mapping
+
+from ..devices import Identity, LightState
+
+
+def divergence(tape: Any, what: str) -> Exception:
+    """A Divergence at the engine's current step (kept as the replay's first, if it is)."""
+    from ..replay import Divergence
+
+    step, point = tape.where()
+    here = "the teardown" if step == "teardown" else f"step {step}" + ("" if point is None else f", point {point}")
+    div = Divergence(tape.device, f"first divergence at {here}: {what}", step, point)
+    if not tape.first:
+        tape.first.append(div)
+    return div
+
+
+def offline(settings: Mapping[str, Any]) -> dict[str, Any]:
+    """A device's settings without its ``emulator`` (a replay starts none)."""
+    return {k: v for k, v in settings.items() if k != "emulator"}
+
+
+class _Replayed:
+    def __init__(self, driver: Any, tape: Any, finished: Callable[[], bool] = lambda: True):
+        self.driver, self.tape, self.name = driver, tape, tape.device
+        self._finished = finished
+
+    def identify(self) -> Identity:
+        return Identity(**self.tape.info.get("identity", {"vendor": "replay", "model": self.name}))
+
+    def _same(self, what: str, recorded: Any, parsed: Any) -> None:
+        from ..replay import compare
+
+        diffs = compare(recorded, parsed, rtol=0.0, atol=0.0)
+        if diffs:
+            raise divergence(self.tape, f"the driver parsed {what} differently from the recorded bytes: {'; '.join(diffs[:3])}")
+
+    def close(self) -> None:
+        self.driver.close()
+        if not self._finished():
+            divergence(self.tape, "the engine finished, the recorded transport bytes are not all read")
+
+
+class ReplayedStage(_Replayed):
+    @property
+    def axes(self) -> tuple[str, ...]:
+        return self.driver.axes
+
+    @property
+    def limits(self) -> dict[str, Any]:
+        return self.driver.limits
+
+    def move_to(self, targets: Mapping[str, float]) -> Any:
+        self.tape.expect("move", {"targets": dict(targets)})
+        return self.driver.move_to(targets)
+
+    def position(self) -> dict[str, float]:
+        ex = self.tape.expect("position")
+        got = self.driver.position()
+        self._same("the position", ex.response, got)
+        return got
+
+    def stop(self) -> None:
+        self.tape.expect("stop")
+        self.driver.stop()
+
+    def on_target(self) -> bool:
+        return self.driver.on_target()
+
+
+class ReplayedLight(_Replayed):
+    def __init__(self, driver: Any, tape: Any, finished: Callable[[], bool] = lambda: True):
+        super().__init__(driver, tape, finished)
+        self._pending: dict[str, Any] = {}
+
+    def set_on(self, on: bool) -> None:
+        self._pending["on"] = on
+        self.driver.set_on(on)
+
+    def set_level(self, level: float) -> None:
+        self._pending["level"] = level
+        self.driver.set_level(level)
+
+    def state(self) -> LightState:
+        ex = self.tape.expect("set", self._pending)
+        self._pending = {}
+        st = self.driver.state()
+        self._same("the lamp state", ex.response, {"on": st.on, "level": st.level})
+        return st
+
+
+class ReplayedSensor(_Replayed):
+    def capture(self, n_frames: int) -> list:
+        from ..records import frames_to_json
+
+        ex = self.tape.expect("capture", {"frames": n_frames})
+        frames = self.driver.capture(n_frames)
+        self._same("the frames", ex.response, json.loads(json.dumps(frames_to_json(frames))))
+        return frames
+
+
+class ChunkPort:
+    """A read-only port handing out the recorded ``rx`` chunks one per read (a byte stream's replay)."""
+
+    timeout = 0.0
+    in_waiting = 0
+
+    def __init__(self, tape: Any):
+        self.tape = tape
+        self.chunks = [data for direction, data in tape.transport if direction == "rx"]
+        self.pos = 0
+
+    @property
+    def done(self) -> bool:
+        return self.pos == len(self.chunks)
+
+    def read(self, size: int = 1) -> bytes:
+        if self.done:
+            raise divergence(self.tape, "the driver reads more bytes than the recording holds")
+        self.pos += 1
+        return self.chunks[self.pos - 1]
+
+    def write(self, data: bytes) -> int:
+        raise divergence(self.tape, f"the driver wrote {data!r} to a stream the recording only read")
+
+    def reset_input_buffer(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+def scripted_line(settings: Mapping[str, Any], ctx: Any, tape: Any) -> tuple[Any, Any]:
+    """A LineTransport answering each recorded command with its recorded reply; returns (transport, port)."""
+    from .scripted import ScriptedPort, dialogue_from_records
+    from .serial_line import LineTransport
+
+    port = ScriptedPort(dialogue_from_records(tape.transport), mismatch=lambda what: divergence(tape, what))
+    io = LineTransport("replay", ctx, timeout_s=settings.get("timeout_s", 0.5), retries=settings.get("retries", 2),
+                       opener=lambda: port)
+    return io, port
