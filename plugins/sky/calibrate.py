@@ -1,16 +1,18 @@
 """Sky calibration: one camera model and one attitude per frame, fitted jointly to all matched stars.
 
-Model (conventions.md section 8b): ``w = A_k s`` for the catalogue direction ``s`` (ICRS) of a star in
-frame k, then section 5 unchanged — the camera stage of :class:`metrostand.plugins.multifov.model.MultiFovModel`
+Model (conventions.md section 8b): ``w = A_k s'`` for the catalogue direction ``s`` (ICRS) of a star in
+frame k, ``s'`` = ``s`` with the sky effects applied (:mod:`.effects`; none in the base model), then section
+5 unchanged — the camera stage of :class:`metrostand.plugins.multifov.model.MultiFovModel`
 (one model module for the lab and the sky; its FOV rotation angles are not used here). Free: the
-camera's ``f, x0, y0, q1, q2, p1, p2`` and three small-rotation components per frame, updated
+camera's ``f, x0, y0, q1, q2, p1, p2`` (plus the parameters of camera-stage effects and of sky effects) and three small-rotation components per frame, updated
 multiplicatively (``A_k ← Rot(δ_k) A_k``), by Levenberg–Marquardt on the weighted normal equations.
 
 Weights: ``1 / (σ_i² + σ_0²)`` per coordinate, with ``σ_i`` each centroid's uncertainty from the image
 pipeline and ``σ_0`` (px) the scatter that it does not explain (atmospheric seeing, PSF shape, catalogue),
 set so that χ²/dof = 1; the parameter σ come from the covariance at that weighting. Residuals beyond
 ``clip`` normalised σ are dropped and the fit repeated. Angular-distance errors: for every pair of stars
-of a frame, the angle between their back-projected centroids minus the catalogue angle.
+of a frame, the angle between their back-projected centroids minus the angle between their apparent
+catalogue directions (the pair angles do not depend on the attitude).
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .effects import SkyEffect, apparent
 from .identify import FrameMatches
 
 CAMERA_NAMES = ("f", "x0", "y0", "q1", "q2", "p1", "p2")
@@ -27,7 +30,11 @@ ARCSEC = np.pi / 180 / 3600
 
 @dataclass
 class SkyCamera:
-    """The camera stage of the shared multi-FOV model, evaluated for directions w in the camera frame."""
+    """The camera stage of the shared multi-FOV model, evaluated for directions w in the camera frame.
+
+    ``effects``: catalogue effects with camera-stage hooks (focal, distortion, image, measure), fitted
+    through the model's own hooks; their parameters follow the base names (``<effect>.<name>``).
+    """
 
     pixel_pitch_mm: float
     image_size_px: tuple[int, int]  # (width, height)
@@ -37,9 +44,9 @@ class SkyCamera:
         from metrostand.plugins.multifov.model import Geometry, MultiFovModel
 
         self.model = MultiFovModel(Geometry(self.pixel_pitch_mm, self.image_size_px, (1,)), self.effects)
-        li = self.model.layout.local_index
-        self.names = list(CAMERA_NAMES) + [k for k, _ in self.model.layout.fov_specs if "." in k]
-        self.columns = np.array([li[k] for k in self.names])
+        layout = self.model.layout
+        self.names = list(CAMERA_NAMES) + [k for k, _ in layout.global_specs + layout.fov_specs if "." in k]
+        self.columns = np.array([layout.local_index[k] for k in self.names])
 
     def local(self, values: np.ndarray) -> np.ndarray:
         p = np.array([s.default for s in self.model.layout.specs[: self.model.layout.n_local]], float)
@@ -55,16 +62,19 @@ class SkyCamera:
         t = np.zeros(n) if t_s is None else t_s
         p_local = self.local(values)
         layout, geom = self.model.layout, self.model.geometry
-        ctx = StageContext(layout, geom, 1, p_local, t, 0.0, True)
-        uv = self.model.camera(ctx, Tangent(w, None))
-        d_cam = uv.d[:, :, self.columns]
-        probe = StageContext(layout, geom, 1, p_local, t, 0.0, True, param_d=False, width=3)
-        d_w = self.model.camera(probe, Tangent(w, np.broadcast_to(np.eye(3), (n, 3, 3)).copy())).d
-        return uv.value, d_cam, d_w
+        width = layout.n_local + 3  # one pass: the local parameters' columns, then w's three
+        ctx = StageContext(layout, geom, 1, p_local, t, 0.0, True, width=width)
+        dw = np.zeros((n, 3, width))
+        dw[:, :, layout.n_local:] = np.eye(3)
+        uv = self.model.camera(ctx, Tangent(w, dw))
+        return uv.value, uv.d[:, :, self.columns], uv.d[:, :, layout.n_local:]
 
     def backproject(self, values: np.ndarray, uv: np.ndarray) -> np.ndarray:
         """Unit directions in the camera frame whose centroid is ``uv`` (n, 2) px."""
-        p = self.model.vector(fovs={1: dict(zip(self.names, values))})
+        index = self.model.layout.index
+        p = self.model.vector()
+        for name, v in zip(self.names, values):
+            p[index[name] if name in index else index[f"{name}[1]"]] = v
         return self.model.backproject(p, 1, uv)
 
 
@@ -102,7 +112,10 @@ def attitude_angles(a: np.ndarray) -> tuple[float, float, float]:
 
 @dataclass
 class SkyFit:
-    """Result of :func:`fit_sky`. Camera values/σ in the units of conventions.md section 5."""
+    """Result of :func:`fit_sky`. Values/σ of the model (camera, then sky effects) in the units of
+    conventions.md sections 5 and 8b; ``jac`` (2n, P) and ``weighted_residuals`` (2n,) are the fit's
+    weighted Jacobian (model free values, then three rotation components per frame) and residuals at the
+    solution, rows star by star (u, v), frames in order."""
 
     names: list[str]
     values: np.ndarray
@@ -117,6 +130,11 @@ class SkyFit:
     chi2_dof: float
     dof: int
     iterations: int
+    chi2: float = 0.0
+    free: list[str] = field(default_factory=list)
+    jac: np.ndarray | None = None
+    weighted_residuals: np.ndarray | None = None
+    sky: Sequence[SkyEffect] = ()
     pair_errors_arcsec: list[np.ndarray] = field(default_factory=list)
 
     def camera(self) -> dict[str, float]:
@@ -131,53 +149,79 @@ class SkyFit:
         return float(np.sqrt(np.mean(e**2))) if e.size else float("nan")
 
 
-def initial_camera(camera: SkyCamera, focal_mm: float) -> np.ndarray:
+def initial_camera(camera: SkyCamera, focal_mm: float, sky: Sequence[SkyEffect] = ()) -> np.ndarray:
     w, h = camera.image_size_px
-    values = np.zeros(len(camera.names))
+    values = np.zeros(len(camera.names) + len(sky))
     values[:3] = focal_mm, (w - 1) / 2, (h - 1) / 2
     return values
 
 
-def fit_sky(frames: Sequence[FrameMatches], camera: SkyCamera, start: np.ndarray, *, clip: float = 5.0,
-            max_iter: int = 50, free: Sequence[str] | None = None) -> SkyFit:
-    """Joint fit over the solved ``frames`` (each needs ≥ 3 matches). ``free``: camera names to fit (default all)."""
+def apparent_directions(frame: FrameMatches, sky: Sequence[SkyEffect], theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Catalogue directions of a frame's matches with the sky effects at ``theta``, and ∂/∂θ (n, 3, S)."""
+    return apparent(frame.s, [e.fields[frame.name] for e in sky], theta)
+
+
+def fit_sky(frames: Sequence[FrameMatches], camera: SkyCamera, start: np.ndarray, *, sky: Sequence[SkyEffect] = (),
+            clip: float = 5.0, max_iter: int = 50, free: Sequence[str] | None = None, sigma0: float | None = None,
+            keep: Sequence[np.ndarray] | None = None) -> SkyFit:
+    """Joint fit over the solved ``frames`` (each needs ≥ 3 matches).
+
+    ``start``: camera values then one value per sky effect; ``free``: names to fit (default all; ``[]``
+    fits the attitudes only). ``sigma0`` (px) fixed instead of set for χ²/dof = 1; ``keep`` (per frame)
+    fixed instead of clipped at ``clip`` σ.
+    """
     frames = [f for f in frames if f.ok]
     if not frames:
         raise ValueError("no solved frame to calibrate on")
-    free_mask = np.array([free is None or n in free for n in camera.names])
+    names = list(camera.names) + [e.key for e in sky]
+    n_cam = len(camera.names)
+    free_mask = np.array([free is None or n in free for n in names])
     values = np.asarray(start, float).copy()
-    # start attitudes: Kabsch on pinhole back-projections
+    if len(values) != len(names):
+        raise ValueError(f"start has {len(values)} values, the model {len(names)} ({', '.join(names)})")
+    # start attitudes: Kabsch on back-projections
     attitudes = []
     for f in frames:
-        w0 = camera.backproject(values, np.column_stack([f.u, f.v]))
-        attitudes.append(_kabsch(w0, f.s))
-    keep = [np.ones(f.u.size, bool) for f in frames]
-    sigma0 = 0.0
+        w0 = camera.backproject(values[:n_cam], np.column_stack([f.u, f.v]))
+        attitudes.append(_kabsch(w0, apparent_directions(f, sky, values[n_cam:])[0]))
+    fixed_keep = keep is not None
+    keep = [np.asarray(k, bool).copy() for k in keep] if fixed_keep else [np.ones(f.u.size, bool) for f in frames]
+    fixed_sigma0 = sigma0 is not None
+    sigma0 = float(sigma0) if fixed_sigma0 else 0.0
     c = int(free_mask.sum())
     n_par = c + 3 * len(frames)
     iterations = 0
     from metrostand.plugins.multifov.rotations import skew
 
-    def assemble(values: np.ndarray, attitudes: list[np.ndarray]) -> tuple:
+    def assemble(values: np.ndarray, attitudes: list[np.ndarray], rows: bool = False) -> tuple:
         """Normal equations (scaled later), gradient, χ² and residuals at the current weighting."""
         A = np.zeros((n_par, n_par))
         g = np.zeros(n_par)
         chi2 = 0.0
-        res_all = []
+        res_all, jrows, rrows = [], [], []
         for k, f in enumerate(frames):
             m = keep[k]
-            w = f.s[m] @ attitudes[k].T
-            uv, d_cam, d_w = camera.project(values, w)
+            s, ds = apparent_directions(f, sky, values[n_cam:])
+            w = s[m] @ attitudes[k].T
+            uv, d_cam, d_w = camera.project(values[:n_cam], w)
             r = np.column_stack([f.u[m], f.v[m]]) - uv
             wt = 1.0 / (f.sigma[m] ** 2 + sigma0**2)
             d_att = -np.einsum("nij,njk->nik", d_w, skew(w))  # w(δ) = Rot(δ) w ≈ w − [w]× δ
+            d_sky = np.einsum("nij,jk,nkl->nil", d_w, attitudes[k], ds[m])
             cols = np.r_[np.arange(c), c + 3 * k + np.arange(3)]
-            jk = np.concatenate([d_cam[:, :, free_mask], d_att], axis=2)  # (n, 2, c + 3)
+            jk = np.concatenate([np.concatenate([d_cam, d_sky], axis=2)[:, :, free_mask], d_att], axis=2)  # (n, 2, c + 3)
             jw = jk * wt[:, None, None]
             A[np.ix_(cols, cols)] += np.einsum("nip,niq->pq", jw, jk)
             g[cols] += np.einsum("nip,ni->p", jw, r)
             chi2 += float(np.sum(wt[:, None] * r**2))
             res_all.append(r)
+            if rows:
+                full = np.zeros((m.sum(), 2, n_par))
+                full[:, :, cols] = jk * np.sqrt(wt)[:, None, None]
+                jrows.append(full.reshape(-1, n_par))
+                rrows.append((r * np.sqrt(wt)[:, None]).ravel())
+        if rows:
+            return A, g, chi2, res_all, np.concatenate(jrows), np.concatenate(rrows)
         return A, g, chi2, res_all
 
     for _round in range(6):
@@ -193,7 +237,7 @@ def fit_sky(frames: Sequence[FrameMatches], camera: SkyCamera, start: np.ndarray
             a_try = [_rot(step[c + 3 * k: c + 3 * k + 3]) @ a for k, a in enumerate(attitudes)]
             A2, g2, chi2_try, res_try = assemble(v_try, a_try)
             if chi2_try <= chi2:
-                converged = chi2 - chi2_try < 1e-10 * max(chi2, 1.0)
+                converged = chi2 - chi2_try < 1e-8 * max(chi2, 1.0)
                 values, attitudes, A, g, chi2, res_all = v_try, a_try, A2, g2, chi2_try, res_try
                 lam = max(lam / 10, 1e-12)
                 if converged:
@@ -204,55 +248,60 @@ def fit_sky(frames: Sequence[FrameMatches], camera: SkyCamera, start: np.ndarray
                     break
         n_obs = 2 * sum(int(m.sum()) for m in keep)
         dof = n_obs - n_par
-        # σ0 so that χ²/dof = 1 (solve by bisection on the fixed residuals)
-        r2 = np.concatenate([np.sum(r**2, axis=1) for r in res_all])
-        s2 = np.concatenate([f.sigma[keep[k]] ** 2 for k, f in enumerate(frames)])
-
-        def chi2_of(s0: float) -> float:
-            return float(np.sum(r2 / (s2 + s0**2))) / dof
-
-        lo, hi = 0.0, 10.0
-        if chi2_of(0.0) <= 1.0:
-            new_sigma0 = 0.0
-        else:
-            for _ in range(60):
-                mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if chi2_of(mid) > 1.0 else (lo, mid)
-            new_sigma0 = 0.5 * (lo + hi)
-        # outliers at the new weighting
-        changed = abs(new_sigma0 - sigma0) > 1e-3 * max(new_sigma0, 1e-6)
-        sigma0 = new_sigma0
-        for k, f in enumerate(frames):
-            w = f.s @ attitudes[k].T
-            uv = camera.project(values, w)[0]
-            norm = np.hypot(*(np.column_stack([f.u, f.v]) - uv).T) / np.sqrt(f.sigma**2 + sigma0**2)
-            new_keep = norm < clip * np.sqrt(2)
-            changed |= bool(np.any(new_keep != keep[k]))
-            keep[k] = new_keep
+        changed = False
+        if not fixed_sigma0:  # σ0 so that χ²/dof = 1 (bisection on the fixed residuals)
+            new_sigma0 = _sigma0_for_unit_chi2(np.concatenate([np.sum(r**2, axis=1) for r in res_all]),
+                                               np.concatenate([f.sigma[keep[k]] ** 2 for k, f in enumerate(frames)]), dof)
+            changed = abs(new_sigma0 - sigma0) > 1e-3 * max(new_sigma0, 1e-6)
+            sigma0 = new_sigma0
+        if not fixed_keep:  # outliers at the new weighting
+            for k, f in enumerate(frames):
+                w = apparent_directions(f, sky, values[n_cam:])[0] @ attitudes[k].T
+                uv = camera.project(values[:n_cam], w)[0]
+                norm = np.hypot(*(np.column_stack([f.u, f.v]) - uv).T) / np.sqrt(f.sigma**2 + sigma0**2)
+                new_keep = norm < clip * np.sqrt(2)
+                changed |= bool(np.any(new_keep != keep[k]))
+                keep[k] = new_keep
         if not changed:
             break
-    A, g, chi2, res_all = assemble(values, attitudes)
+    A, g, chi2, res_all, jac, wres = assemble(values, attitudes, rows=True)
     d = np.sqrt(np.maximum(np.diag(A), 1e-300))
     cov = np.linalg.pinv(A / np.outer(d, d), rcond=1e-12) / np.outer(d, d)  # scaled: parameters differ by 1e10
     sig = np.sqrt(np.maximum(np.diag(cov), 0))
-    sigma = np.zeros(len(camera.names))
+    sigma = np.zeros(len(names))
     sigma[free_mask] = sig[:c]
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov[:c, :c] / np.outer(sig[:c], sig[:c])
-    fit = SkyFit(list(camera.names), values, sigma, corr, [f.name for f in frames], attitudes,
+    fit = SkyFit(names, values, sigma, corr, [f.name for f in frames], attitudes,
                  [sig[c + 3 * k: c + 3 * k + 3] / ARCSEC for k in range(len(frames))], res_all, keep,
-                 sigma0, chi2 / dof, dof, iterations)
+                 sigma0, chi2 / dof, dof, iterations, chi2, [n for n, m in zip(names, free_mask) if m], jac, wres, list(sky))
     fit.pair_errors_arcsec = pair_errors(fit, frames, camera)
     return fit
 
 
+def _sigma0_for_unit_chi2(r2: np.ndarray, s2: np.ndarray, dof: int) -> float:
+    """σ0 (px) with Σ r² / (σ² + σ0²) = dof (0 when the centroid σ alone already give χ²/dof ≤ 1)."""
+    def chi2_of(s0: float) -> float:
+        return float(np.sum(r2 / (s2 + s0**2))) / dof
+
+    if chi2_of(0.0) <= 1.0:
+        return 0.0
+    lo, hi = 0.0, 10.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if chi2_of(mid) > 1.0 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
 def pair_errors(fit: SkyFit, frames: Sequence[FrameMatches], camera: SkyCamera) -> list[np.ndarray]:
-    """Per frame: for all pairs a < b of kept stars, back-projected angle minus catalogue angle (arcsec)."""
+    """Per frame: for all pairs a < b of kept stars, back-projected angle minus the angle between their
+    apparent catalogue directions (the fit's sky effects applied), arcsec."""
     out = []
+    n_cam = len(camera.names)
     for k, f in enumerate([f for f in frames if f.ok]):
         m = fit.kept[k]
-        w = camera.backproject(fit.values, np.column_stack([f.u[m], f.v[m]]))
-        s = f.s[m]
+        w = camera.backproject(fit.values[:n_cam], np.column_stack([f.u[m], f.v[m]]))
+        s = apparent_directions(f, fit.sky, fit.values[n_cam:])[0][m]
         i, j = np.triu_indices(int(m.sum()), 1)
         measured = np.arccos(np.clip(np.sum(w[i] * w[j], axis=1), -1, 1))
         truth = np.arccos(np.clip(np.sum(s[i] * s[j], axis=1), -1, 1))

@@ -1,0 +1,372 @@
+"""The diagnosis of issue 5 on sky frames: what the base camera model misses, which catalogue and sky
+effects explain it, what they gain on frames left out of the fit, and which effects these frames cannot see.
+
+Statistics, as the turntable diagnosis (:mod:`metrostand.plugins.diagnosis.diagnose`) and with its
+functions (χ² tail ``_log_sf``, structure projections ``structure.projector`` / ``structure.explained``):
+
+- the base fit (:func:`.calibrate.fit_sky`) sets σ0, the scatter the centroid σ do not explain; the χ²
+  test is against the centroid σ alone; the candidates are fitted on top at that fixed weighting and on
+  the base fit's stars (kept set fixed), so their χ² are comparable;
+- evidence of a candidate: likelihood ratio Δχ² on its number of parameters, divided by its χ²/dof when
+  that exceeds 1; Bonferroni over the candidates of the step; forward selection while adjusted p < α;
+- a significant candidate is named only if it also lowers the held-out pair error: leave-one-frame-out
+  cross-validation (fit on the other frames; the held-out frame's attitude re-solved with the model fixed;
+  RMS of its star-pair angular-distance errors, pooled over the splits);
+- observability of each effect not named: its signature at the stated magnitude, with the final model's
+  parameters (camera, sky, attitudes) projected out, gives the noncentrality and the power of the step's
+  test; below 50 % it is listed as unobservable, with the pair-angle bias that absorbing it hides.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .calibrate import ARCSEC, SkyCamera, SkyFit, apparent_directions, fit_sky
+from .effects import SkyEffect, apparent
+
+CAMERA_EFFECT_IDS = ("centroid_pixel_phase", "detector_tilt", "radial_distortion_high_order")
+EVIDENCE_VARIABLE = {"centroid_pixel_phase": "subpixel_phase", "detector_tilt": "image_position",
+                     "radial_distortion_high_order": "radius", "atmospheric_refraction": "atmospheric_refraction",
+                     "stellar_aberration": "stellar_aberration", "proper_motion": "proper_motion"}
+
+
+@dataclass
+class SkyStage:
+    """A model (camera-stage effects, sky effects) fitted to frames."""
+
+    camera: SkyCamera
+    sky: list[SkyEffect]
+    fit: SkyFit
+
+    @property
+    def effects(self) -> list[str]:
+        return [e.id for e in self.camera.effects] + [e.id for e in self.sky]
+
+
+def fit_stage(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tuple[int, int], camera_effects: Sequence[Any],
+              sky: Sequence[SkyEffect], start: SkyFit, **options: Any) -> SkyStage:
+    """Fit a model from the values of ``start`` (by name; new parameters start at 0)."""
+    camera = SkyCamera(pixel_pitch_mm, image_size_px, list(camera_effects))
+    names = list(camera.names) + [e.key for e in sky]
+    known = dict(zip(start.names, start.values))
+    values = np.array([known.get(n, 0.0) for n in names])
+    return SkyStage(camera, list(sky), fit_sky(frames, camera, values, sky=sky, **options))
+
+
+def evaluate_frame(stage: SkyStage, frame: Any, sigma0: float) -> SkyFit:
+    """A frame's attitude solved with the model held fixed (5σ clipping at ``sigma0``); its pair errors."""
+    return fit_sky([frame], stage.camera, stage.fit.values, sky=stage.sky, free=[], sigma0=sigma0)
+
+
+def cross_validate(frames: Sequence[Any], make: Callable[[Sequence[Any]], SkyStage]) -> dict[str, Any]:
+    """Leave-one-frame-out: ``make(train)`` fits a model; each held-out frame is evaluated with it fixed."""
+    rows, pooled = [], []
+    for k, held in enumerate(frames):
+        stage = make([f for j, f in enumerate(frames) if j != k])
+        ev = evaluate_frame(stage, held, stage.fit.sigma0_px)
+        e = np.concatenate(ev.pair_errors_arcsec)
+        pooled.append(e)
+        rows.append({"held_out": held.name, "pair_rms_arcsec": float(np.sqrt(np.mean(e**2))), "pairs": int(e.size),
+                     "residual_rms_px": ev.residual_rms_px(), "stars": int(ev.kept[0].sum())})
+    e = np.concatenate(pooled)
+    return {"splits": rows, "pair_rms_arcsec": float(np.sqrt(np.mean(e**2))), "pairs": int(e.size)}
+
+
+# -- signatures, structure, observability ------------------------------------------------------------------
+def _row_weights(fit: SkyFit, frames: Sequence[Any]) -> np.ndarray:
+    return np.concatenate([np.repeat(1 / np.sqrt(f.sigma[m] ** 2 + fit.sigma0_px**2), 2) for f, m in zip(frames, fit.kept)])
+
+
+def predict(stage: SkyStage, frames: Sequence[Any], values: np.ndarray) -> np.ndarray:
+    """Centroids (2n,) of the stage's kept stars at model ``values`` (attitudes as fitted), rows as the fit's."""
+    n_cam = len(stage.camera.names)
+    out = []
+    for f, a, m in zip(frames, stage.fit.attitudes, stage.fit.kept):
+        w = apparent_directions(f, stage.sky, values[n_cam:])[0][m] @ a.T
+        out.append(stage.camera.project(values[:n_cam], w)[0].ravel())
+    return np.concatenate(out)
+
+
+def signature(stage: SkyStage, frames: Sequence[Any], camera_effect: Any | None, sky: SkyEffect | None) -> tuple[np.ndarray, dict]:
+    """Centroid shifts (2n, k) px of one more effect at its stated magnitude (per parameter), and those magnitudes."""
+    cam_eff = list(stage.camera.effects) + ([camera_effect] if camera_effect is not None else [])
+    sky_eff = stage.sky + ([sky] if sky is not None else [])
+    ext = SkyStage(SkyCamera(stage.camera.pixel_pitch_mm, stage.camera.image_size_px, cam_eff), sky_eff, stage.fit)
+    names = list(ext.camera.names) + [e.key for e in sky_eff]
+    known = dict(zip(stage.fit.names, stage.fit.values))
+    base = np.array([known.get(n, 0.0) for n in names])
+    if sky is not None:
+        stated = {sky.key: sky.stated}
+    else:
+        mags = camera_effect.stated()
+        stated = {k: mags[k.split(".", 1)[1]] for k in names if k.startswith(camera_effect.id + ".")}
+    cols = []
+    for key, mag in stated.items():
+        i = names.index(key)
+        hi, lo = base.copy(), base.copy()
+        hi[i], lo[i] = base[i] + 1e-3 * mag, base[i] - 1e-3 * mag
+        cols.append((predict(ext, frames, hi) - predict(ext, frames, lo)) / 2e-3)
+    return np.column_stack(cols), stated
+
+
+def _interleave(cu: np.ndarray, cv: np.ndarray) -> np.ndarray:
+    X = np.zeros((2 * len(cu), cu.shape[1] + cv.shape[1]))
+    X[0::2, :cu.shape[1]], X[1::2, cu.shape[1]:] = cu, cv
+    return X
+
+
+def residual_tests(stage: SkyStage, frames: Sequence[Any], sky_candidates: Sequence[SkyEffect]) -> list[dict]:
+    """Residual structure of a fit against image position, radius, sub-pixel phase, magnitude and the sky
+    effects' own fields, its Jacobian projected out (``structure.explained``)."""
+    from metrostand.plugins.diagnosis import structure
+    from metrostand.plugins.diagnosis.diagnose import _log_sf
+
+    fit = stage.fit
+    r, Q, w = fit.weighted_residuals, structure.projector(fit.jac), _row_weights(fit, frames)
+    # the basis on the predicted positions: on the measured ones its linear part would hold the residuals
+    uv = np.concatenate([np.column_stack([f.u[m], f.v[m]]) - r_ for f, m, r_ in zip(frames, fit.kept, fit.residuals)])
+    mag = np.concatenate([f.mag[m] for f, m in zip(frames, fit.kept)])
+    size = np.asarray(stage.camera.image_size_px, float)
+    z = 2 * uv / size - 1
+    poly = np.column_stack([z[:, 0] ** i * z[:, 1] ** j for i in range(5) for j in range(5 - i) if i + j >= 1])
+    cam = fit.camera()
+    d = uv - np.array([cam["x0"], cam["y0"]])
+    rad = np.linalg.norm(d, axis=1)
+    powers = np.column_stack([(rad / rad.max()) ** k for k in range(1, 8)])
+    ph = 2 * np.pi * (uv % 1.0)
+    tests = {"image_position": _interleave(poly, poly), "radius": structure._radial(d / rad[:, None], powers),
+             "subpixel_phase": _interleave(np.column_stack([np.sin(ph[:, 0]), np.cos(ph[:, 0])]),
+                                           np.column_stack([np.sin(ph[:, 1]), np.cos(ph[:, 1])])),
+             "magnitude": _interleave(structure._legendre(mag, 3), structure._legendre(mag, 3))}
+    for e in sky_candidates:
+        tests[e.id] = signature(stage, frames, None, e)[0]
+    scale = max(1.0, fit.chi2_dof)
+    out = []
+    for name, X in tests.items():
+        stat, dof, _ = structure.explained(r, X * w[:, None], Q)
+        out.append({"variable": name, "statistic": stat / scale, "dof": dof, "p_value": float(np.exp(_log_sf(stat / scale, dof)))})
+    return out
+
+
+def detectability(stage: SkyStage, frames: Sequence[Any], cols_px: np.ndarray, alpha: float, family: int) -> dict[str, Any]:
+    """Power of the selection test for a signature (2n, k) px against the stage's free parameters."""
+    from scipy.stats import chi2, ncx2
+
+    from metrostand.plugins.diagnosis import structure
+
+    w = _row_weights(stage.fit, frames)
+    Q = structure.projector(stage.fit.jac)
+    cols = cols_px * w[:, None]
+    W = cols - Q @ (Q.T @ cols)
+    s = np.linalg.svd(W, compute_uv=False)
+    k = W.shape[1]
+    crit = chi2.isf(alpha / max(family, 1), k)
+    lam_max, lam_min = float(s.max() ** 2), float(s.min() ** 2)
+    pmax, pmin = (float(ncx2.sf(crit, k, max(lam, 1e-12))) for lam in (lam_max, lam_min))
+    unabsorbed = W / w[:, None]
+    return {"dof": k, "noncentrality_max": lam_max, "noncentrality_min": lam_min, "power_max": pmax, "power_min": pmin,
+            "visible_fraction": float(np.linalg.norm(W) / max(np.linalg.norm(cols), 1e-300)),
+            "signature_rms_px": float(np.sqrt(np.mean(cols_px**2))), "unabsorbed_rms_px": float(np.sqrt(np.mean(unabsorbed**2))),
+            "unobservable": pmax < 0.5, "partly_unobservable": pmin < 0.5 <= pmax}
+
+
+def hidden_bias(stage: SkyStage, frames: Sequence[Any], camera_effect: Any | None, sky: SkyEffect | None) -> dict[str, float]:
+    """Pair-angle error (arcsec) left when the stage's model absorbs the effect at its stated magnitude:
+    noise-free centroids with the effect, the model refitted, angles against the true apparent directions."""
+    cols, stated = signature(stage, frames, camera_effect, sky)
+    shifted = predict(stage, frames, stage.fit.values) + cols.sum(axis=1)
+    fake, i = [], 0
+    for f, m in zip(frames, stage.fit.kept):
+        n = int(m.sum())
+        uv = shifted[i: i + 2 * n].reshape(-1, 2)
+        i += 2 * n
+        fake.append(replace(f, u=uv[:, 0], v=uv[:, 1], sigma=f.sigma[m], s=f.s[m], ids=f.ids[m], mag=f.mag[m]))
+    sky_fields = [replace(e, fields={f.name: e.fields[f.name][m] for f, m in zip(frames, stage.fit.kept)}) for e in stage.sky]
+    camera = stage.camera
+    refit = fit_sky(fake, camera, stage.fit.values, sky=sky_fields, sigma0=stage.fit.sigma0_px)
+    n_cam = len(camera.names)
+    errs = []
+    for k, f in enumerate(fake):
+        truth = apparent_directions(f, sky_fields, refit.values[n_cam:])[0]
+        if sky is not None:
+            truth = apparent(truth, [sky.fields[f.name][stage.fit.kept[k]]], np.array([sky.stated]))[0]
+        w = camera.backproject(refit.values[:n_cam], np.column_stack([f.u, f.v]))
+        a, b = np.triu_indices(len(w), 1)
+        errs.append((np.arccos(np.clip(np.sum(w[a] * w[b], 1), -1, 1)) - np.arccos(np.clip(np.sum(truth[a] * truth[b], 1), -1, 1))) / ARCSEC)
+    e = np.concatenate(errs)
+    return {"pair_rms_arcsec": float(np.sqrt(np.mean(e**2))), "residual_rms_px": refit.residual_rms_px()}
+
+
+# -- the diagnosis -----------------------------------------------------------------------------------------
+@dataclass
+class SkyDiagnosis:
+    result: dict[str, Any]
+    baseline: SkyStage
+    extended: SkyStage
+    cv: dict[str, dict] = field(default_factory=dict)
+
+
+def _summary(stage: SkyStage, cv: dict | None) -> dict[str, Any]:
+    fit = stage.fit
+    out = {"effects": stage.effects, "residual_rms_px": fit.residual_rms_px(), "chi2": fit.chi2, "dof": fit.dof,
+           "chi2_dof": fit.chi2_dof, "sigma0_px": fit.sigma0_px, "pair_rms_arcsec": fit.pair_rms_arcsec(),
+           "intra_fov_rad": {}, "inter_fov_rad": {},
+           "parameters": {n: {"value": float(v), "sigma": float(s)} for n, v, s in zip(fit.names, fit.values, fit.sigma)}}
+    if cv is not None:
+        out["heldout_pair_rms_arcsec"] = cv["pair_rms_arcsec"]
+        out["intra_fov_rad"] = {"1": cv["pair_rms_arcsec"] * ARCSEC}  # one FOV: its held-out pair error
+    return out
+
+
+def _candidate_row(step: int, eid: str, stage: SkyStage | None, current: SkyStage, dof: int, log_p: float,
+                   log_adj: float, status: str) -> dict[str, Any]:
+    row = {"step": step, "effect": eid, "settings": {}, "status": status, "dof": dof, "trials": 1.0,
+           "delta_chi2": current.fit.chi2 - stage.fit.chi2 if stage else 0.0,
+           "p_value": float(np.exp(log_p)), "log10_p": log_p / np.log(10), "p_adjusted": float(np.exp(log_adj))}
+    if stage is not None:
+        n = 2 * sum(int(m.sum()) for m in stage.fit.kept)
+        row.update(delta_aic=row["delta_chi2"] - 2 * dof, delta_bic=row["delta_chi2"] - dof * np.log(n), chi2_dof=stage.fit.chi2_dof,
+                   pair_rms_arcsec=stage.fit.pair_rms_arcsec(),
+                   parameters={k: {"value": float(v), "sigma": float(s)} for k, v, s in zip(stage.fit.names, stage.fit.values, stage.fit.sigma)
+                               if k.startswith(eid + ".")})
+    return row
+
+
+def diagnose_sky(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tuple[int, int], base: SkyFit,
+                 sky_candidates: Sequence[SkyEffect], *, alpha: float = 0.01, max_effects: int = 6,
+                 not_built: dict[str, str] | None = None) -> SkyDiagnosis:
+    """Forward selection over the camera-stage catalogue effects and the sky effects on solved ``frames``."""
+    from scipy.stats import chi2 as chi2_dist
+
+    from metrostand.plugins.diagnosis.diagnose import _log_sf, _registry_effects
+
+    frames = [f for f in frames if f.ok]
+    factories = _registry_effects()
+    camera_ids = [e for e in CAMERA_EFFECT_IDS if e in factories]
+    base_stage = SkyStage(SkyCamera(pixel_pitch_mm, image_size_px), [], base)
+    sigma0, keep = base.sigma0_px, base.kept
+    geometry = (pixel_pitch_mm, image_size_px)
+
+    def make(cam_ids: Sequence[str], sky: Sequence[SkyEffect], start: SkyFit, **opt: Any) -> Callable:
+        return lambda fr: fit_stage(fr, *geometry, [factories[e]() for e in cam_ids], sky, start, **opt)
+
+    # χ² of the base model against the centroid σ alone
+    r2 = np.concatenate([np.sum(r**2, 1) for r in base.residuals])
+    s2 = np.concatenate([f.sigma[m] ** 2 for f, m in zip(frames, keep)])
+    chi2_raw = float(np.sum(r2 / s2))
+    chi2_test = {"chi2": chi2_raw, "dof": base.dof, "chi2_dof": chi2_raw / base.dof,
+                 "p_value": float(chi2_dist.sf(chi2_raw, base.dof)), "sigma_px": float(np.median(np.sqrt(s2))),
+                 "sigma_source": "image_pipeline", "sigma0_px": sigma0}
+    chi2_test["consistent"] = chi2_test["p_value"] > alpha
+    tests = residual_tests(base_stage, frames, sky_candidates)
+
+    cv_base = cross_validate(frames, make([], [], base))
+    stage, cam_ids, sky_in, cv_cur = base_stage, [], [], cv_base
+    table, causes, chain = [], [], [{"effects": [], **cv_base}]
+    by_sky = {e.id: e for e in sky_candidates}
+    family = 1
+    for step in range(1, max_effects + 1):
+        remaining = [e for e in camera_ids if e not in cam_ids] + [e for e in by_sky if e not in {s.id for s in sky_in}]
+        if not remaining:
+            break
+        family = len(remaining)
+        scored = []
+        for eid in remaining:
+            c_ids = cam_ids + [eid] if eid in factories and eid in camera_ids else cam_ids
+            s_in = sky_in + [by_sky[eid]] if eid in by_sky else sky_in
+            cs = fit_stage(frames, *geometry, [factories[e]() for e in c_ids], s_in, stage.fit, sigma0=sigma0, keep=keep)
+            dof = len(cs.fit.free) - len(stage.fit.free)
+            stat = max(stage.fit.chi2 - cs.fit.chi2, 0.0) / max(1.0, cs.fit.chi2_dof)
+            lp = _log_sf(stat, dof)
+            scored.append([eid, cs, c_ids, s_in, dof, lp, min(0.0, lp + np.log(family)), "fitted"])
+        chosen = None
+        for row in sorted(scored, key=lambda x: x[6]):
+            eid, cs, c_ids, s_in, dof, lp, la, _ = row
+            if not la < np.log(alpha):
+                break
+            cv = cross_validate(frames, make(c_ids, s_in, cs.fit))
+            row.append(cv)
+            if cv["pair_rms_arcsec"] < cv_cur["pair_rms_arcsec"]:
+                row[7] = "selected"
+                chosen = row
+                break
+            row[7] = "significant, not confirmed by cross-validation"
+        for eid, cs, c_ids, s_in, dof, lp, la, status, *cv in scored:
+            r = _candidate_row(step, eid, cs, stage, dof, lp, la, status)
+            if cv:
+                r["heldout_pair_rms_arcsec"] = [cv_cur["pair_rms_arcsec"], cv[0]["pair_rms_arcsec"]]
+            table.append(r)
+        if chosen is None:
+            break
+        eid, cs, c_ids, s_in, dof, lp, la, _, cv = chosen
+        causes.append(_cause(eid, cs, stage, dof, la, tests, cv_cur, cv))
+        chain.append({"effects": cs.effects, **cv})
+        stage, cam_ids, sky_in, cv_cur = cs, c_ids, s_in, cv
+    for eid, why in (not_built or {}).items():
+        table.append({"step": 1, "effect": eid, "settings": {}, "status": f"not fitted: {why}", "dof": 0, "delta_chi2": 0.0,
+                      "p_value": 1.0, "p_adjusted": 1.0})
+    # the extended model as a normal calibration (σ0 and clipping of its own)
+    extended = stage if stage is base_stage else fit_stage(frames, *geometry, stage.camera.effects, stage.sky, stage.fit)
+    observ = []
+    for eid in [e for e in camera_ids if e not in cam_ids] + [e for e in by_sky if e not in {s.id for s in sky_in}]:
+        cam_eff = factories[eid]() if eid in camera_ids else None
+        sky_eff = by_sky.get(eid)
+        cols, stated = signature(extended, frames, cam_eff, sky_eff)
+        row = {"effect": eid, "settings": {}, "stated": {k.split(".", 1)[1]: v for k, v in stated.items()},
+               **detectability(extended, frames, cols, alpha, family),
+               "hidden_bias": hidden_bias(extended, frames, cam_eff, sky_eff),
+               "reveal_hint": sky_eff.reveal if sky_eff else cam_eff.reveal}
+        observ.append(row)
+    result = {
+        "chi2_test": chi2_test, "residual_tests": tests,
+        "baseline": _summary(base_stage, cv_base), "extended": _summary(extended, cv_cur),
+        "causes": causes, "candidates": table, "observability": observ,
+        "unobservable": sorted({o["effect"] for o in observ if o["unobservable"]}),
+        "absorption": absorption(base_stage, frames, sky_candidates, alpha, family),
+        "cross_validation": {"method": "leave one frame out: fit on the others, the held-out frame's attitude re-solved with the model fixed",
+                             "baseline": cv_base, "extended": cv_cur, "chain": chain},
+        "selection": {"alpha": alpha, "test": "likelihood ratio (Δχ² / max(1, χ²/dof)) at the base fit's weighting, Bonferroni over "
+                      "the candidates of each step; named only if the held-out pair error drops", "family_size_last_step": family},
+    }
+    return SkyDiagnosis(result, base_stage, extended, {"baseline": cv_base, "extended": cv_cur})
+
+
+def absorption(base: SkyStage, frames: Sequence[Any], sky: Sequence[SkyEffect], alpha: float, family: int) -> list[dict]:
+    """How much of each sky effect's signature (stated magnitude) the attitudes alone, and the attitudes with
+    the camera, absorb (rms px before and after projection)."""
+    out = []
+    n_cam = len(base.fit.free) - 3 * len(frames)
+    att_only = replace(base.fit, jac=base.fit.jac[:, n_cam:])
+    for e in sky:
+        cols = signature(base, frames, None, e)[0]
+        a = detectability(replace(base, fit=att_only), frames, cols, alpha, family)
+        b = detectability(base, frames, cols, alpha, family)
+        out.append({"effect": e.id, "stated": {e.param: e.stated}, "signature_rms_px": a["signature_rms_px"],
+                    "after_attitudes_rms_px": a["unabsorbed_rms_px"], "after_attitudes_and_camera_rms_px": b["unabsorbed_rms_px"],
+                    "power_max": b["power_max"]})
+    return out
+
+
+def _cause(eid: str, cs: SkyStage, prev: SkyStage, dof: int, log_adj: float, tests: list[dict], cv0: dict, cv1: dict) -> dict:
+    fit = cs.fit
+    params = {}
+    units = {n: s.unit for n, s in zip(cs.camera.model.layout.keys, cs.camera.model.layout.specs)}
+    units.update({e.key: e.unit for e in cs.sky})
+    for k, v, s in zip(fit.names, fit.values, fit.sigma):
+        if k.startswith(eid + "."):
+            params[k.split(".", 1)[1]] = {"value": float(v), "sigma": float(s), "unit": units.get(k, units.get(f"{k}[1]", ""))}
+    d = prev.fit.chi2 - fit.chi2
+    evidence = (f"Δχ² = {d:.1f} on {dof} dof, adjusted p = {np.exp(log_adj):.2g} (log10 {log_adj / np.log(10):.1f}); "
+                f"held-out pair rms {cv0['pair_rms_arcsec']:.3f} → {cv1['pair_rms_arcsec']:.3f} arcsec")
+    match = [t for t in tests if t["variable"] == EVIDENCE_VARIABLE.get(eid)]
+    if match:
+        evidence += f"; base-model residuals vs {match[0]['variable']}: p = {match[0]['p_value']:.2g}"
+    return {"effect": eid, "settings": {}, "parameters": params, "evidence": evidence, "delta_chi2": d, "dof": dof,
+            "p_adjusted": float(np.exp(log_adj)),
+            "gain": {"residual_rms_px": [prev.fit.residual_rms_px(), fit.residual_rms_px()],
+                     "chi2_dof": [prev.fit.chi2_dof, fit.chi2_dof],
+                     "heldout_pair_rms_arcsec": [cv0["pair_rms_arcsec"], cv1["pair_rms_arcsec"]],
+                     "heldout_splits_improved": int(sum(b["pair_rms_arcsec"] < a["pair_rms_arcsec"]
+                                                        for a, b in zip(cv0["splits"], cv1["splits"])))}}
