@@ -1,4 +1,4 @@
-"""``metrostand sky solve`` (and the sub-commands that follow it); imports stay inside the run functions."""
+"""``metrostand sky solve|calibrate|evaluate|centroid-accuracy``; imports stay inside the run functions."""
 from __future__ import annotations
 
 import argparse
@@ -149,10 +149,11 @@ def _calibrate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report", help="write PNG plots and summary.md into this directory")
     p.add_argument("--pixel-pitch-mm", type=float, default=0.0069, help="detector pixel pitch (default 0.0069)")
     p.add_argument("--focal-mm", type=float, default=35.0, help="nominal focal length, the fit's start (default 35)")
+    p.add_argument("--alpha", type=float, default=0.01, help="family-wise significance of the effect selection (default 0.01)")
 
 
 def _calibrate_run(args: argparse.Namespace) -> int:
-    from .calibrate import SkyCamera, fit_sky, initial_camera
+    from .workflow import calibrate_and_diagnose, model_document
 
     frames = _identify(args)
     _print_table(frames)
@@ -165,24 +166,68 @@ def _calibrate_run(args: argparse.Namespace) -> int:
     if odd:
         print(f"frames differ in size from {solved[0].name}: {', '.join(odd)}", file=sys.stderr)
         return 2
-    camera = SkyCamera(args.pixel_pitch_mm, (w, h))
-    fit = fit_sky(frames, camera, initial_camera(camera, args.focal_mm))
-    doc = calibration_document(frames, fit, camera)
+    base, camera, site, diag = calibrate_and_diagnose(frames, args.pixel_pitch_mm, (w, h), args.focal_mm, args.alpha)
+    doc = calibration_document(frames, base, camera)
+    doc.update(diag.result)
+    doc["site"] = site.to_json() if site else None
+    doc["models"] = {"baseline": model_document(diag.baseline), "extended": model_document(diag.extended)}
+    doc["diagnosis_format"] = "multifov-diagnosis/1"
     _write_json(doc, args.json)
     for name, p in doc["camera"]["parameters"].items():
         print(f"{name:3s} = {p['value']:.6g} ± {p['sigma']:.2g} {p['unit']}")
     print(f"residual rms {doc['fit']['residual_rms_px']:.3f} px, pair rms {doc['fit']['pair_rms_arcsec']:.2f} arcsec, "
           f"sigma0 {doc['fit']['sigma0_px']:.3f} px over {doc['fit']['stars']} stars")
+    for c in doc["causes"]:
+        pars = ", ".join(f"{k} = {v['value']:.4g} ± {v['sigma']:.2g} {v['unit']}" for k, v in c["parameters"].items())
+        print(f"cause: {c['effect']} ({pars}); {c['evidence']}")
+    print(f"held-out pair rms (leave one frame out): base {doc['baseline']['heldout_pair_rms_arcsec']:.3f}, "
+          f"extended {doc['extended']['heldout_pair_rms_arcsec']:.3f} arcsec; unobservable: {', '.join(doc['unobservable']) or 'none'}")
     if args.report:
         from .report import write_report
 
-        write_report(doc, fit, frames, args.report)
+        write_report(doc, base, frames, args.report, diag)
+    return 0
+
+
+def _evaluate_configure(p: argparse.ArgumentParser) -> None:
+    _add_identify_options(p)
+    p.add_argument("--model", required=True, help="OUT.json of 'sky calibrate'")
+    p.add_argument("--json", required=True, help="write the sky-evaluation/1 document here")
+
+
+def _evaluate_run(args: argparse.Namespace) -> int:
+    from .workflow import evaluate
+
+    try:
+        model = json.loads(Path(args.model).read_text(encoding="utf-8"))
+        model["models"]
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"{args.model}: not a sky calibration with models ({exc})", file=sys.stderr)
+        return 2
+    frames = _identify(args)
+    _print_table(frames)
+    if not any(f.ok for f in frames):
+        print("no frame solved: nothing to evaluate", file=sys.stderr)
+        return 1
+    model["source"] = str(args.model)
+    try:
+        doc = evaluate(frames, model)
+    except ValueError as exc:
+        print(f"{args.model}: {exc}", file=sys.stderr)
+        return 2
+    _write_json(doc, args.json)
+    for r in doc["frames"]:
+        print(f"{r['name']:46s} pair rms base {r['baseline']['pair_rms_arcsec']:.3f}, extended {r['extended']['pair_rms_arcsec']:.3f} arcsec")
+    print(f"overall: base {doc['baseline']['pair_rms_arcsec']:.3f}, extended {doc['extended']['pair_rms_arcsec']:.3f} arcsec "
+          f"over {doc['baseline']['pairs']} pairs")
     return 0
 
 
 SUBCOMMANDS = {
-    "calibrate": ("joint fit of one camera model and one attitude per frame to all matched stars",
+    "calibrate": ("joint fit of one camera model and one attitude per frame to all matched stars, and its diagnosis",
                   _calibrate_configure, _calibrate_run),
+    "evaluate": ("pair angular-distance errors of new frames with a calibrated model held fixed",
+                 _evaluate_configure, _evaluate_run),
     "solve": ("detect, plate-solve and match each frame's stars to the catalogue", _solve_configure, _solve_run),
     "centroid-accuracy": ("measure both centroid methods on simulated frames like the given real ones",
                           _accuracy_configure, _accuracy_run),
