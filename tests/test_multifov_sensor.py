@@ -9,6 +9,7 @@ import pytest
 from metrostand.clock import SimClock
 from metrostand.devices import StarSensor
 from metrostand.plugins.multifov import protocols
+from metrostand.plugins.multifov.track import TrackOptions, plan
 from metrostand.plugins.multifov.sim_sensor import SimMultiFovSensor
 from metrostand.plugins.sim.light import SimStarSimulator
 from metrostand.plugins.sim.turntable import SimTurntable
@@ -74,9 +75,9 @@ def test_hidden_effect_is_built_through_the_registry():
 
 
 def _points(sensor, stage, nominal, step=1.0, frames=2):
-    fid, pidx, ang = protocols.protocol_angles(nominal, step_deg=step)
+    tr = plan(nominal, TrackOptions(step_deg=step))
     points = []
-    for seq, (f, i, a) in enumerate(zip(fid, pidx, ang)):
+    for seq, (f, i, a) in enumerate(zip(tr.fov, tr.point, tr.angles_deg)):
         _go(stage, a)
         points.append(PointRecord(seq, int(f), int(i), "test" if i % 5 == 4 else "cal",
                                   dict(zip(("outer", "middle", "inner"), stage.position().values())),

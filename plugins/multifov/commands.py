@@ -2,7 +2,7 @@
 
 Options that others extend: ``simulate`` builds its keyword arguments for
 :func:`.simulate.simulate_dataset` in :func:`simulation_options` (hidden effects come from
-``--effect id:param=value,...``; track options go there too).
+``--effect id:param=value,...``, the track from the :class:`.track.TrackOptions` options).
 """
 from __future__ import annotations
 
@@ -107,6 +107,11 @@ def _simulate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--half-width", type=float, default=4.0, help="grid half width, deg (default 4)")
     p.add_argument("--step", type=float, default=0.25, help="grid step, deg (default 0.25)")
     p.add_argument("--test-every", type=int, default=5, help="every N-th point is a test point (0: none; default 5)")
+    p.add_argument("--inner-stations", type=int, default=1, metavar="K",
+                   help="inner-axis stations per FOV, 360/K deg apart, each with the whole grid (default 1)")
+    p.add_argument("--order", default="zigzag", choices=["zigzag", "shuffled"], help="point order within a FOV")
+    p.add_argument("--revisits", type=int, default=0, metavar="N",
+                   help="N points of each FOV measured again at the end of its sweep (default 0)")
     p.add_argument("--sigma", type=float, help="single-frame centroid noise, px (default: the nominal's)")
     p.add_argument("--effect", action="append", type=parse_effect, default=[], metavar="ID:PARAM=VALUE,...",
                    help="hide a catalogue effect in the simulation (repeatable)")
@@ -117,6 +122,7 @@ def simulation_options(args: argparse.Namespace) -> tuple[dict[str, Any], dict[s
     """(nominal block, truth, keyword arguments of simulate_dataset) from the parsed options."""
     from . import protocols
     from .sim_sensor import build_effects
+    from .track import TrackOptions
 
     effects = list(args.effect)
     if args.stand:
@@ -131,9 +137,10 @@ def simulation_options(args: argparse.Namespace) -> tuple[dict[str, Any], dict[s
         effects = settings.get("effects", []) + effects
     else:
         nominal, truth = protocols.builtin(args.builtin)
-    kwargs = {"frames_per_point": args.frames, "seed": args.seed, "half_width_deg": args.half_width,
-              "step_deg": args.step, "test_every": args.test_every, "sigma_px": args.sigma,
-              "effects": build_effects(effects), "name": args.name or (Path(args.stand).stem if args.stand else args.builtin)}
+    track = TrackOptions(half_width_deg=args.half_width, step_deg=args.step, inner_stations=args.inner_stations,
+                         order=args.order, revisits=args.revisits, test_every=args.test_every, frames_per_point=args.frames)
+    kwargs = {"track": track, "seed": args.seed, "sigma_px": args.sigma, "effects": build_effects(effects),
+              "name": args.name or (Path(args.stand).stem if args.stand else args.builtin)}
     return nominal, truth, kwargs
 
 

@@ -100,36 +100,3 @@ def truth_fov_values(truth: dict[str, Any]) -> dict[int, dict[str, float]]:
         vals["yaw"], vals["pitch"], vals["roll"] = rz.zxz_angles(m, nom)
         out[int(entry["id"])] = vals
     return out
-
-
-def zigzag_grid(half_width_deg: float = 4.0, step_deg: float = 0.25) -> np.ndarray:
-    """Offsets (n, 2) deg (outer, middle) of a square grid swept row by row, alternating direction."""
-    k = int(round(2 * half_width_deg / step_deg)) + 1
-    ticks = np.linspace(-half_width_deg, half_width_deg, k)
-    rows = [np.column_stack([np.full(k, a), ticks if i % 2 == 0 else ticks[::-1]]) for i, a in enumerate(ticks)]
-    return np.concatenate(rows)
-
-
-def track_centre(nominal_fov: dict[str, Any]) -> tuple[float, float, float]:
-    """Turntable angles (deg) that put a FOV's nominal boresight on a star at the zenith (nominal chain).
-
-    The inner axis turns the FOV's azimuth onto the outer axis' plane (θ_i = −yaw), the outer axis
-    tilts the boresight up to the zenith (θ_o = −pitch).
-    """
-    return -float(nominal_fov.get("pitch_deg", 0.0)), 0.0, -float(nominal_fov.get("yaw_deg", 0.0))
-
-
-def protocol_angles(nominal: dict[str, Any], half_width_deg: float = 4.0, step_deg: float = 0.25,
-                    fovs: list[int] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The paper's track: per FOV a zig-zag grid about its track centre. Returns fov ids, point index, angles (deg)."""
-    grid = zigzag_grid(half_width_deg, step_deg)
-    fid, pidx, ang = [], [], []
-    for f in nominal["sensor"]["fovs"]:
-        if fovs is not None and int(f["id"]) not in fovs:
-            continue
-        o, m, i = track_centre(f)
-        a = np.column_stack([o + grid[:, 0], m + grid[:, 1], np.full(len(grid), i)])
-        fid.append(np.full(len(grid), int(f["id"])))
-        pidx.append(np.arange(len(grid)))
-        ang.append(a)
-    return np.concatenate(fid), np.concatenate(pidx), np.concatenate(ang)

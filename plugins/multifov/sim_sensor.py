@@ -7,14 +7,14 @@ one. Angles in settings are degrees (file units); see :mod:`.protocols` for the 
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
 from metrostand.devices import Frame, Identity, Spot
 from metrostand.hooks import DeviceContext
 
-from .model import Observations
+from .model import Effect, Observations
 from .protocols import builtin
 from .simulate import frame_noise, geometry_of, truth_model, visible
 
@@ -43,15 +43,17 @@ SETTINGS_SCHEMA: dict[str, Any] = {
 }
 
 
-def build_effects(entries: list[dict[str, Any]], registry: Any = None) -> list[Any]:
-    """Catalogue effects from ``[{id, ...params}]`` through the registry's model extensions."""
-    if not entries:
-        return []
+def build_effects(entries: Sequence[dict[str, Any] | Effect], registry: Any = None) -> list[Effect]:
+    """Catalogue effects from ``[{id, ...settings and values}]`` through the registry's model extensions
+    (:class:`Effect` objects pass through)."""
+    if all(isinstance(e, Effect) for e in entries):
+        return list(entries)  # type: ignore[arg-type]
     if registry is None:
         from metrostand.registry import default_registry
 
         registry = default_registry()
-    return [registry.model_extension(e["id"]).factory(**{k: v for k, v in e.items() if k != "id"}) for e in entries]
+    return [e if isinstance(e, Effect) else registry.model_extension(e["id"]).factory(**{k: v for k, v in e.items() if k != "id"})
+            for e in entries]
 
 
 class SimMultiFovSensor:

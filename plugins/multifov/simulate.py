@@ -6,13 +6,15 @@ uninterrupted one bit for bit, whatever the batch sizes.
 """
 from __future__ import annotations
 
+from dataclasses import asdict, replace
 from typing import Any, Sequence
 
 import numpy as np
 
 from .dataset import Dataset, Frames
 from .model import Effect, Geometry, MultiFovModel, Observations
-from .protocols import protocol_angles, truth_fov_values
+from .protocols import truth_fov_values
+from .track import TrackOptions, plan
 from . import rotations as rz
 
 _M1, _M2, _GOLD = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB), np.uint64(0x9E3779B97F4A7C15)
@@ -77,36 +79,43 @@ def visible(model: MultiFovModel, p: np.ndarray, obs: Observations, uv: np.ndarr
     return front & (uv[:, 0] >= 0) & (uv[:, 0] <= w) & (uv[:, 1] >= 0) & (uv[:, 1] <= h)
 
 
-def simulate_dataset(nominal: dict[str, Any], truth: dict[str, Any], *, frames_per_point: int = 30, seed: int = 0,
-                     half_width_deg: float = 4.0, step_deg: float = 0.25, test_every: int = 5,
+def simulate_dataset(nominal: dict[str, Any], truth: dict[str, Any], track: TrackOptions | None = None, *, seed: int = 0,
                      sigma_px: float | None = None, effects: Sequence[Effect] = (),
-                     effect_values: dict[str, float] | None = None, fovs: list[int] | None = None,
-                     point_period_s: float = 4.0, exposure_s: float = 0.1, name: str = "simulated") -> Dataset:
-    """The paper's protocol simulated: frames of every point of every FOV's zig-zag grid.
+                     effect_values: dict[str, float] | None = None, name: str = "simulated",
+                     **track_fields: Any) -> Dataset:
+    """Frames of every point of a :mod:`.track` (default: the paper's protocol) seen by the truth model.
 
-    Every ``test_every``-th point of a FOV (indices 4, 9, ... for 5) is a test point (0: none).
-    ``sigma_px`` defaults to the nominal block's ``centroid_sigma_px``.
+    ``track_fields`` override fields of ``track`` (``frames_per_point=10, step_deg=1.0, fovs=(1, 2)`` ...).
+    Centroid noise: ``sigma_px`` (default the nominal block's ``centroid_sigma_px``) times
+    :func:`frame_noise` of (seed, frame counter, FOV slot); frames whose star leaves the image are dropped.
     """
+    opt = replace(track or TrackOptions(), **track_fields)
     geometry = geometry_of(nominal)
     model, p = truth_model(geometry, truth, effects, effect_values)
-    fid, pidx, ang = protocol_angles(nominal, half_width_deg, step_deg, fovs)
+    tr = plan(nominal, opt, seed)
+    obs = tr.frames()
+    n_fr = opt.frames_per_point
     sigma = nominal.get("centroid_sigma_px", 0.0) if sigma_px is None else sigma_px
-    n_pt, n_fr = len(fid), int(frames_per_point)
-    seq = np.repeat(np.arange(n_pt), n_fr)
-    frame = np.tile(np.arange(n_fr), n_pt)
-    t = seq * point_period_s + frame * exposure_s
-    fov = fid[seq]
-    t0 = {int(f): float(t[fov == f].min()) for f in np.unique(fov)}
-    obs = Observations(fov, ang[seq], t, point=pidx[seq], t0_fov=t0)
     uv, _ = model.predict(p, obs)
-    slot = np.searchsorted(np.array(geometry.fov_ids), fov)
-    uv = uv + (sigma or 0.0) * frame_noise(seed, np.arange(len(seq)), slot)
+    slot = np.searchsorted(np.array(geometry.fov_ids), obs.fov)
+    uv = uv + (sigma or 0.0) * frame_noise(seed, np.arange(len(obs)), slot)
     keep = visible(model, p, obs, uv)
-    test = (pidx[seq] % test_every == test_every - 1) if test_every else np.zeros(len(seq), bool)
-    frames = Frames(fov[keep], pidx[seq][keep], frame[keep], t[keep], ang[seq][keep], uv[keep], test[keep])
+    frame = np.tile(np.arange(n_fr), len(tr.fov))
+    frames = Frames(obs.fov[keep], obs.point[keep], frame[keep], obs.t_s[keep], obs.angles_deg[keep], uv[keep], obs.test[keep])
     nom = dict(nominal)
     if sigma_px is not None:
         nom["centroid_sigma_px"] = sigma_px or None
-    sim = {"truth": truth, "seed": seed, "frames_per_point": n_fr, "half_width_deg": half_width_deg, "step_deg": step_deg,
+    sim = {"truth": truth, "seed": seed, "track": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(opt).items()},
            "effects": [e.describe() for e in effects], "effect_values": dict(effect_values or {})}
     return Dataset.from_nominal(nom, frames, name, simulation=sim)
+
+
+def dataset_truth(ds: Dataset) -> tuple[MultiFovModel, np.ndarray] | None:
+    """The truth model and parameters of a simulated data set (its ``simulation`` block), else None."""
+    from .sim_sensor import build_effects
+
+    sim = ds.extra.get("simulation") or {}
+    if "truth" not in sim:
+        return None
+    effects = build_effects([{"id": e["id"], **e.get("settings", {}), **e.get("values", {})} for e in sim.get("effects", [])])
+    return truth_model(ds.geometry(), sim["truth"], effects, sim.get("effect_values"))
