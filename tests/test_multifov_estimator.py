@@ -101,3 +101,21 @@ def test_json_document_validates_against_the_schema():
     assert all(v < 1e-5 for v in doc["metrics"]["intra_fov_rad"].values())
     c = np.array(doc["correlation"]["matrix"])
     assert np.allclose(np.diag(c), 1.0) and np.allclose(c, c.T)
+
+
+def test_simulate_track_options_and_truth_referenced_metrics(tmp_path):
+    import jsonschema
+
+    from metrostand.cli import main
+    from metrostand.plugins.multifov.dataset import read_dataset
+
+    assert main(["simulate", str(tmp_path / "ds"), "--builtin", "dual", "--step", "1", "--frames", "2", "--seed", "3",
+                 "--inner-stations", "2", "--order", "shuffled", "--revisits", "3"]) == 0
+    ds = read_dataset(tmp_path / "ds" / "dataset.yaml")
+    pts = ds.points()
+    assert len(pts) == 2 * (2 * 81 + 3) and len(np.unique(np.round(pts.angles_deg[pts.fov == 1, 2], 6))) == 2
+    assert main(["calibrate", str(tmp_path / "ds" / "dataset.yaml"), "--json", str(tmp_path / "out.json")]) == 0
+    doc = json.loads((tmp_path / "out.json").read_text())
+    jsonschema.Draft202012Validator(load_schema("multifov-calibration-1.schema.json")).validate(doc)
+    truth = doc["metrics"]["truth_reference"]
+    assert set(truth["inter_fov_rad"]) == {"1-2"} and 0 < truth["intra_fov_rad"]["1"] < 1e-4

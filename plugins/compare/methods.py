@@ -7,7 +7,7 @@ One trial, for one simulated sensor (a built-in truth of the multifov plugin):
     its rotation and star direction discarded: only f, x0, y0, q1, q2, p1, p2 are kept), then the
     structure M_{S_k}^{S_1} fitted to simulated sky frames (:mod:`.sky_sim`) with those intrinsics held.
 
-Both are scored by section 6 (:func:`angular_distance_errors`) on the same turntable test points, with
+Both are scored by section 6 (:func:`~metrostand.plugins.multifov.metrics.angular_distance_errors`) on the same turntable test points, with
 their own parameter vector of the one model: for (b) FOV 1's lab rotation and star direction, every
 FOV's lab intrinsics, and M_P^{S_k} = (M_{S_k}^{S_1})ᵀ M_P^{S_1} from the sky for k ≥ 2. "Single FOV" is
 the mean of the intra-FOV errors over FOVs, "between FOVs" the mean of the inter-FOV errors over pairs.
@@ -57,22 +57,20 @@ class CompareConfig:
 REFERENCES = ("true_star", "own_star")
 
 
-def _errors(model: Any, p: np.ndarray, test: Any) -> dict[str, Any]:
+def _errors(model: Any, p: np.ndarray, test: Any, reference: Any = None) -> dict[str, Any]:
     """Section-6 errors on the test points, per FOV / pair and their means (rad)."""
-    from metrostand.plugins.multifov.calibration import angular_distance_errors
+    from metrostand.plugins.multifov.metrics import angular_distance_errors
 
-    m = angular_distance_errors(model, p, test)
+    m = angular_distance_errors(model, p, test, reference)
     return {"intra_fov_rad": m["intra_fov_rad"], "inter_fov_rad": m["inter_fov_rad"],
             "intra_mean_rad": float(np.mean(list(m["intra_fov_rad"].values()))),
             "inter_mean_rad": float(np.mean(list(m["inter_fov_rad"].values())))}
 
 
-def _scores(model: Any, p: np.ndarray, test: Any, true_star: np.ndarray) -> dict[str, Any]:
-    """Errors with the reference angles from the true star direction (the same for both methods) and from
-    the method's own fitted one (section 6 as written); only the reference uses the star direction."""
-    q = p.copy()
-    q[[model.layout.index["star_xi"], model.layout.index["star_eta"]]] = true_star
-    return {"true_star": _errors(model, q, test), "own_star": _errors(model, p, test)}
+def _scores(model: Any, p: np.ndarray, test: Any, truth: tuple[Any, np.ndarray]) -> dict[str, Any]:
+    """Errors with the reference angles from the truth (the true star direction, the same for both methods)
+    and from the method's own fitted model (section 6 as written)."""
+    return {"true_star": _errors(model, p, test, truth), "own_star": _errors(model, p, test)}
 
 
 def trial(args: tuple[CompareConfig, int]) -> dict[str, Any]:
@@ -93,7 +91,6 @@ def trial(args: tuple[CompareConfig, int]) -> dict[str, Any]:
     test = obs.subset(obs.test)
     tt = calibrate(ds)
     true = truth_model(tt.model.geometry, truth)  # (model, p): the sensor the sky sees
-    star = true[1][[true[0].layout.index["star_xi"], true[0].layout.index["star_eta"]]]
     # (b) step 1: one single-FOV lab calibration per FOV
     model, lay = tt.model, tt.model.layout
     p_conv = tt.p.copy()
@@ -117,7 +114,7 @@ def trial(args: tuple[CompareConfig, int]) -> dict[str, Any]:
     return {"trial": t, "test_points": int(len(test)), "sky_stars": int(len(sky.frame)), "atmosphere": sky.conditions,
             "sky_fit": {"rms_px": sky_fit.rms_px, "chi2_dof": sky_fit.chi2_dof, "iterations": sky_fit.iterations,
                         "converged": sky_fit.converged},
-            "turntable": _scores(model, tt.p, test, star), "conventional": _scores(model, p_conv, test, star)}
+            "turntable": _scores(model, tt.p, test, true), "conventional": _scores(model, p_conv, test, true)}
 
 
 def _stats(x: list[float]) -> dict[str, float]:

@@ -30,8 +30,9 @@ import numpy as np
 
 from metrostand.plugins.multifov.model import BASE_FOV_NAMES, Effect, Geometry, MultiFovModel, Observations
 
-from . import metrics, structure
+from . import structure
 from metrostand.plugins.multifov.estimator import FitResult, UndeterminedParametersError, calibrate, fit
+from metrostand.plugins.multifov.metrics import angular_distance_errors
 
 STATED_PERIOD_DEG = {"outer": 2.0, "middle": 2.0, "inner": 360.0 / 7}  # inner: not commensurate with stations
 
@@ -136,7 +137,10 @@ def screened(stage: Stage, test: Observations, alpha: float = 0.01) -> Observati
 
 def test_errors(stage: Stage, test: Observations) -> tuple[dict, dict]:
     test = screened(stage, test)
-    return metrics.angular_errors(stage.model, stage.fit.p, test) if len(test) else ({}, {})
+    if not len(test):
+        return {}, {}
+    m = angular_distance_errors(stage.model, stage.fit.p, test)
+    return m["intra_fov_rad"], m["inter_fov_rad"]
 
 
 def summary(stage: Stage, test: Observations) -> dict[str, Any]:
@@ -327,8 +331,9 @@ def _hidden_bias(problem: Problem, stage: Stage, eff: Effect, test: Observations
     if len(test):
         t = test.subset(np.ones(len(test), bool))
         t.uv_px = model.predict(p_true, test)[0]
-        intra, inter = metrics.angular_errors(stage.model, p_b, t, ref_model=(model, p_true))
-        out["intra_fov_rad"], out["inter_fov_rad"] = max(intra.values(), default=0.0), max(inter.values(), default=0.0)
+        m = angular_distance_errors(stage.model, p_b, t, reference=(model, p_true))
+        out["intra_fov_rad"] = max(m["intra_fov_rad"].values(), default=0.0)
+        out["inter_fov_rad"] = max(m["inter_fov_rad"].values(), default=0.0)
     return out
 
 

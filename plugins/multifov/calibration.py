@@ -12,6 +12,7 @@ import numpy as np
 
 from . import rotations as rz
 from .estimator import FitResult
+from .metrics import Reference, angular_distance_errors
 from .model import BASE_FOV_PARAMS, MultiFovModel, Observations
 
 FORMAT = "multifov-calibration/1"
@@ -54,39 +55,6 @@ def _propagate(fn: Any, p: np.ndarray, idx: list[int], cov_full: np.ndarray | No
     return np.sqrt(np.clip(np.diag(G @ C @ G.T), 0.0, None))
 
 
-def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Angles (rad) between rows of unit vectors, stable for small angles."""
-    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
-
-
-def angular_distance_errors(model: MultiFovModel, p: np.ndarray, obs: Observations) -> dict[str, Any]:
-    """Section 6 on the given points: intra-FOV RMS per FOV and inter-FOV RMS per pair (rad).
-
-    Estimated directions: back-projected centroids taken to P with each FOV's M_P^{S_i} (this is
-    the structure model for pairs in different FOVs). Reference: v_P = R(θ)ᵀ v̂ from the reported
-    turntable angles and the fitted star direction.
-    """
-    star = model.star_direction(p)
-    dirs, refs, ids = {}, {}, list(dict.fromkeys(int(f) for f in np.unique(obs.fov)))
-    for fid in ids:
-        sel = obs.fov == fid
-        w = model.backproject(p, fid, obs.uv_px[sel], obs.t_s[sel])
-        dirs[fid] = w @ model.fov_rotation(p, fid)
-        refs[fid] = table_vectors(model, obs.angles_deg[sel], star)
-    intra, inter = {}, {}
-    for a_i, j in enumerate(ids):
-        ia, ib = np.triu_indices(len(dirs[j]), 1)
-        if len(ia):
-            err = _angle(dirs[j][ia], dirs[j][ib]) - _angle(refs[j][ia], refs[j][ib])
-            intra[str(j)] = float(np.sqrt(np.mean(err ** 2)))
-        for k in ids[a_i + 1:]:
-            ia, ib = np.meshgrid(np.arange(len(dirs[j])), np.arange(len(dirs[k])), indexing="ij")
-            ia, ib = ia.ravel(), ib.ravel()
-            err = _angle(dirs[j][ia], dirs[k][ib]) - _angle(refs[j][ia], refs[k][ib])
-            inter[f"{j}-{k}"] = float(np.sqrt(np.mean(err ** 2)))
-    return {"intra_fov_rad": intra, "inter_fov_rad": inter, "points": int(len(obs))}
-
-
 def table_vectors(model: MultiFovModel, angles_deg: np.ndarray, star: np.ndarray) -> np.ndarray:
     """v_P = R(θ)ᵀ v (n, 3) with the nominal turntable chain of the geometry."""
     x = np.broadcast_to(star, (len(angles_deg), 3)).copy()
@@ -106,6 +74,7 @@ class CalibrationResult:
     stage2: FitResult
     nominal: dict[int, dict[str, float]]
     meta: dict[str, Any] = field(default_factory=dict)
+    truth: Reference | None = None  # (model, p) of a simulated data set's hidden truth
 
     @property
     def p(self) -> np.ndarray:
@@ -164,13 +133,14 @@ class CalibrationResult:
             out[f"{k}->{ids[0]}"] = entry
         return out
 
-    def metrics(self, test_obs: Observations | None = None) -> dict[str, Any]:
-        """Section-6 metrics on ``test_obs`` (default: the test points of the calibration data)."""
+    def metrics(self, test_obs: Observations | None = None, reference: Reference | np.ndarray | None = None) -> dict[str, Any]:
+        """Section-6 metrics on ``test_obs`` (default: the test points of the calibration data); ``reference``
+        as in :func:`.metrics.angular_distance_errors` (default: the fitted model, section 6 as written)."""
         if test_obs is None:
             test_obs = self.obs.subset(self.obs.test)
         if len(test_obs) == 0:
             return {"intra_fov_rad": {}, "inter_fov_rad": {}, "points": 0}
-        return angular_distance_errors(self.model, self.p, test_obs)
+        return angular_distance_errors(self.model, self.p, test_obs, reference)
 
     def parameters(self) -> dict[str, Any]:
         fit, lay = self.stage2, self.model.layout
@@ -201,6 +171,10 @@ class CalibrationResult:
         """The ``multifov-calibration/1`` document (schemas/multifov-calibration-1.schema.json)."""
         s1, s2 = self.stage1, self.stage2
         m = self.metrics()
+        truth_ref = {}
+        if self.truth is not None and m["points"]:
+            mt = self.metrics(reference=self.truth)
+            truth_ref = {"truth_reference": {"intra_fov_rad": mt["intra_fov_rad"], "inter_fov_rad": mt["inter_fov_rad"]}}
         return {
             "format": FORMAT,
             "dataset": self.meta,
@@ -209,7 +183,7 @@ class CalibrationResult:
             "metrics": {"residual_rms_px": s2.rms_px, "chi2_dof": s2.chi2_dof, "chi2": s2.chi2, "dof": s2.dof,
                         "chi2_units": "sigma" if self.obs.sigma_px is not None else "px^2",
                         "intra_fov_rad": m["intra_fov_rad"], "inter_fov_rad": m["inter_fov_rad"],
-                        "test_points": m["points"], "cal_points": int(np.sum(~self.obs.test))},
+                        "test_points": m["points"], "cal_points": int(np.sum(~self.obs.test)), **truth_ref},
             "solver": {"method": "levenberg-marquardt, analytic Jacobian",
                        "stages": [_stage_json("pinhole", s1), _stage_json("full", s2)],
                        "solve_seconds": s1.seconds + s2.seconds},

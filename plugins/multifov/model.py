@@ -609,17 +609,22 @@ class MultiFovModel:
 
     # -- back-projection (section 6) ---------------------------------------------------------------
     def backproject(self, p: np.ndarray, fov_id: int, uv_px: np.ndarray, t_s: np.ndarray | None = None,
-                    iterations: int = 8) -> np.ndarray:
+                    t0_s: float | None = None, iterations: int = 8) -> np.ndarray:
         """Unit directions w (n, 3) in S_i whose predicted centroid is ``uv_px``: the camera stage inverted.
 
+        ``t_s`` frame times (s) and ``t0_s`` the FOV's first-frame time (s) of the whole data set, for
+        time-dependent camera effects (``focal_drift``); give ``t0_s`` (``Observations.t0(fov, rows)``)
+        whenever ``t_s`` is a subset of the data, else the earliest time passed is taken.
         Newton's method on (w_1/w_3, w_2/w_3), with the camera stage's own derivative; converges to
         machine precision in a few steps for any distortion a star sensor has.
         """
         uv_px = np.asarray(uv_px, float).reshape(-1, 2)
         n = len(uv_px)
         t = np.zeros(n) if t_s is None else np.asarray(t_s, float)
+        if t0_s is None:
+            t0_s = float(t.min()) if n else 0.0
         cols = self.layout.local_columns(fov_id)
-        ctx = StageContext(self.layout, self.geometry, fov_id, p[cols], t, float(t.min()) if n else 0.0, False)
+        ctx = StageContext(self.layout, self.geometry, fov_id, p[cols], t, float(t0_s), False)
         li, s = self.layout.local_index, self.geometry.pixel_pitch_mm
         f = ctx.p_local[li["f"]]
         pp = np.array([ctx.p_local[li["x0"]], ctx.p_local[li["y0"]]])
