@@ -143,4 +143,12 @@ def test_sky_calibrate_command(tmp_path):
     assert doc["excluded"] == [{"name": "junk.tiff", "status": "unreadable", "message": doc["excluded"][0]["message"]}]
     assert "junk.tiff" in doc["excluded"][0]["message"]
     assert 35.2 < doc["camera"]["parameters"]["f"]["value"] < 35.4
-    assert {p.name for p in (tmp_path / "rep").iterdir()} == {"residuals.png", "pair_errors.png", "summary.md"}
+    assert {"residuals.png", "pair_errors.png", "residuals_before_after.png", "summary.md"} <= {p.name for p in (tmp_path / "rep").iterdir()}
+    assert {"baseline", "extended", "causes", "candidates", "unobservable"} <= set(doc) and doc["site"]["frames"] == 3
+    # sky evaluate: a frame with the calibrated models held fixed
+    ev = tmp_path / "eval.json"
+    assert main(["sky", "evaluate", str(FRAMES[0]), "--fov-deg", "11.4", "--model", str(out), "--json", str(ev)]) == 0
+    e = json.loads(ev.read_text())
+    assert e["format"] == "sky-evaluation/1" and e["baseline"]["pairs"] > 1000
+    assert set(e["baseline"]["per_frame"]) == set(e["extended"]["per_frame"]) == {FRAMES[0].name}
+    assert main(["sky", "evaluate", str(FRAMES[0]), "--model", str(junk), "--json", str(ev)]) == 2

@@ -153,7 +153,7 @@ def _calibrate_configure(p: argparse.ArgumentParser) -> None:
 
 
 def _calibrate_run(args: argparse.Namespace) -> int:
-    from .workflow import calibrate_and_diagnose, model_document
+    from .workflow import calibrate_and_diagnose, output_document
 
     frames = _identify(args)
     _print_table(frames)
@@ -167,11 +167,7 @@ def _calibrate_run(args: argparse.Namespace) -> int:
         print(f"frames differ in size from {solved[0].name}: {', '.join(odd)}", file=sys.stderr)
         return 2
     base, camera, site, diag = calibrate_and_diagnose(frames, args.pixel_pitch_mm, (w, h), args.focal_mm, args.alpha)
-    doc = calibration_document(frames, base, camera)
-    doc.update(diag.result)
-    doc["site"] = site.to_json() if site else None
-    doc["models"] = {"baseline": model_document(diag.baseline), "extended": model_document(diag.extended)}
-    doc["diagnosis_format"] = "multifov-diagnosis/1"
+    doc = output_document(frames, base, camera, site, diag)
     _write_json(doc, args.json)
     for name, p in doc["camera"]["parameters"].items():
         print(f"{name:3s} = {p['value']:.6g} ± {p['sigma']:.2g} {p['unit']}")

@@ -62,6 +62,19 @@ def model_document(stage) -> dict[str, Any]:
             "values": dict(zip(stage.fit.names, map(float, stage.fit.values))), "sigma0_px": stage.fit.sigma0_px}
 
 
+def output_document(frames: Sequence[Any], base: SkyFit, camera: SkyCamera, site: SiteFit | None, diag) -> dict[str, Any]:
+    """OUT.json of ``sky calibrate``: ``sky-calibration/1`` with the ``multifov-diagnosis/1`` fields, the zenith
+    estimate and both models."""
+    from .commands import calibration_document
+
+    doc = calibration_document(frames, base, camera)
+    doc.update(diag.result)
+    doc["diagnosis_format"] = "multifov-diagnosis/1"
+    doc["site"] = site.to_json() if site else None
+    doc["models"] = {"baseline": model_document(diag.baseline), "extended": model_document(diag.extended)}
+    return doc
+
+
 def evaluate(frames: Sequence[Any], doc: dict[str, Any]) -> dict[str, Any]:
     """``sky-evaluation/1``: each solved frame's attitude re-solved with each model of ``doc`` fixed; pair errors."""
     from metrostand.plugins.diagnosis.diagnose import _registry_effects
