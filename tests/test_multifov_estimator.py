@@ -119,3 +119,12 @@ def test_simulate_track_options_and_truth_referenced_metrics(tmp_path):
     jsonschema.Draft202012Validator(load_schema("multifov-calibration-1.schema.json")).validate(doc)
     truth = doc["metrics"]["truth_reference"]
     assert set(truth["inter_fov_rad"]) == {"1-2"} and 0 < truth["intra_fov_rad"]["1"] < 1e-4
+
+
+def test_nearly_degenerate_candidate_is_named_not_given_nan_sigma():
+    from metrostand.plugins.effects.axis_nonorthogonality import AxisNonorthogonality
+
+    ds, _ = _small(2)  # one inner-axis angle per FOV: eps_mi is absorbed by the FOV rotations
+    with pytest.raises(UndeterminedParametersError) as e:
+        calibrate(ds, [AxisNonorthogonality()])
+    assert "axis_nonorthogonality.eps_mi" in e.value.names and "relative singular value" in str(e.value)

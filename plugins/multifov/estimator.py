@@ -23,8 +23,9 @@ if TYPE_CHECKING:
     from .calibration import CalibrationResult
     from .dataset import Dataset
 
-RANK_TOL = 1e-9
-LAMBDA0 = 1e-8  # initial damping relative to diag(JᵀJ): nearly Gauss–Newton; raised on a failed step  # singular value of the column-normalised Jacobian, relative to the largest
+RANK_TOL = 1e-6  # smallest singular value of the column-normalised Jacobian, relative to the largest, that
+# still determines its direction: below it (JᵀJ condition > 1e12) the covariance has no correct digits
+LAMBDA0 = 1e-8  # initial damping relative to diag(JᵀJ): nearly Gauss–Newton; raised on a failed step
 
 
 class UndeterminedParametersError(ValueError):
@@ -146,20 +147,30 @@ class _Problem:
         return J.reshape(2 * n, self.k)
 
 
-def _null_space_names(A: np.ndarray, keys: list[str]) -> list[str]:
-    """Names of the free parameters in the (numerical) null space of the normal matrix A, or []."""
+def _check_rank(A: np.ndarray, keys: list[str], where: str) -> np.ndarray:
+    """(JᵀJ)⁻¹ from the normal matrix A, by the eigen-decomposition of its column-normalised form.
+
+    Raises :class:`UndeterminedParametersError` naming the free parameters of the (numerically) null
+    directions: relative singular values of the column-normalised Jacobian below ``RANK_TOL``. The
+    inverse is then positive definite, so every σ is finite.
+    """
     d = np.sqrt(np.diag(A))
     zero = d <= 0
     if zero.any():
-        return [keys[i] for i in np.flatnonzero(zero)]
-    As = A / np.outer(d, d)
-    ev, V = np.linalg.eigh(As)
-    ev = np.clip(ev, 0.0, None)
-    small = np.sqrt(ev / ev[-1]) < RANK_TOL
-    if not small.any():
-        return []
-    weight = np.sum(V[:, small] ** 2, axis=1)
-    return [keys[i] for i in np.flatnonzero(weight > 0.05)]
+        names = [keys[i] for i in np.flatnonzero(zero)]
+        raise UndeterminedParametersError(names, f"the data cannot determine {', '.join(names)} "
+                                          f"(no sensitivity to them at {where})")
+    ev, V = np.linalg.eigh(A / np.outer(d, d))
+    ratio = np.sqrt(np.clip(ev, 0.0, None) / ev[-1])
+    small = ratio < RANK_TOL
+    if small.any():
+        weight = np.sum(V[:, small] ** 2, axis=1)
+        names = [keys[i] for i in np.flatnonzero(weight > 0.05)]
+        raise UndeterminedParametersError(names, f"the data cannot determine {', '.join(names)} "
+                                          f"(rank-deficient Jacobian at {where}: relative singular value "
+                                          f"{ratio[0]:.1e} < {RANK_TOL:g}; these parameters move together "
+                                          "without changing the prediction)")
+    return (V / ev) @ V.T / np.outer(d, d)
 
 
 def _check_counts(model: MultiFovModel, obs: Observations, free: np.ndarray) -> None:
@@ -203,24 +214,16 @@ def fit(model: MultiFovModel, obs: Observations, p0: np.ndarray, free: np.ndarra
     free_keys = [model.layout.keys[i] for i in prob.fidx]
     p = np.array(p0, float)
     r, A, g, blocks = prob.normal(p)
-    names = _null_space_names(A, free_keys)
-    if names:
-        raise UndeterminedParametersError(names, f"the data cannot determine {', '.join(names)} "
-                                          "(rank-deficient Jacobian at the start values)")
+    _check_rank(A, free_keys, "the start values")
     if loss == "linear":
         p, r, A, g, blocks, it, converged, msg = _lm(prob, p, r, A, g, blocks, max_iter, xtol, step_sigma_tol)
     else:
         p, it, converged, msg = _scipy_robust(prob, p, loss, f_scale, max_iter)
         r, A, g, blocks = prob.normal(p)
-    names = _null_space_names(A, free_keys)
-    if names:
-        raise UndeterminedParametersError(names, f"the data cannot determine {', '.join(names)} "
-                                          "(rank-deficient Jacobian at the solution)")
+    cov_unit = _check_rank(A, free_keys, "the solution")
     n, k = 2 * len(cal), prob.k
     dof = n - k
     chi2 = float(np.sum(r * r))
-    d = np.sqrt(np.diag(A))
-    cov_unit = np.linalg.inv(A / np.outer(d, d)) / np.outer(d, d)
     known = cal.sigma_px is not None
     s2 = 1.0 if (use_known_sigma and known) else chi2 / dof
     cov = cov_unit * s2
