@@ -11,6 +11,7 @@ from metrostand.cli import main
 from metrostand.plugins.compare.atmosphere import ARCSEC, refract, refraction_constant
 from metrostand.plugins.compare.methods import FORMAT, REFERENCES, CompareConfig, LabProtocol, run
 from metrostand.plugins.compare.sky_model import SkyStructureModel
+from metrostand.plugins.multifov.estimator import EstimatorGroups, EstimatorLayout, EstimatorModel
 from metrostand.plugins.compare.sky_sim import SkyErrors, fit_structure, simulate_sky
 from metrostand.plugins.multifov import protocols
 from metrostand.plugins.multifov.simulate import geometry_of, truth_model
@@ -42,6 +43,9 @@ def test_sky_model_jacobian_matches_finite_differences() -> None:
     sky = simulate_sky(model, p, SkyErrors(frames=2, stars_per_fov=5), np.random.default_rng(3))
     sm = SkyStructureModel(model, p, model.fov_rotation(p, 1), sky.start, sky.frame, sky.fov, sky.s_pred)
     obs = sm.observations()
+    # the estimator's declared model interface (estimator.EstimatorModel), for both models it fits
+    for m in (sm, model):
+        assert isinstance(m, EstimatorModel) and isinstance(m.layout, EstimatorLayout) and isinstance(m.geometry, EstimatorGroups)
     q = sm.vector({k: start[k] for k in (2, 3)}) + 1e-3 * np.random.default_rng(4).standard_normal(sm.layout.size)
     for j, rows, cols, value, d in sm.blocks(q, obs, jac=True):
         for c_local, c in enumerate(cols):

@@ -11,8 +11,9 @@ with ``E(a) = A_x(a_x) A_y(a_y) A_z(a_z)`` small corrections to a start attitude
 ``M_P^{S_k} = A_z(roll_k) A_x(pitch_k) A_z(yaw_k)`` (section 4) for k ≥ 2, ``M_P^{S_1}`` held fixed
 (the gauge: only M_{S_k}^{S_1} = M_P^{S_1} (M_P^{S_k})ᵀ is seen by the sky).
 
-:class:`SkyStructureModel` exposes the block interface of :class:`MultiFovModel` (``layout``,
-``geometry.fov_ids``, ``blocks``, ``predict``) with the *frames* as groups, so the project's estimator
+:class:`SkyStructureModel` implements the estimator's model protocol
+(:class:`~metrostand.plugins.multifov.estimator.EstimatorModel`: ``layout``, ``geometry.fov_ids``,
+``blocks``, ``predict``) with the *frames* as groups, so the project's estimator
 (:func:`~metrostand.plugins.multifov.estimator.fit`: LM, covariance, rank check) fits it unchanged.
 """
 from __future__ import annotations

@@ -158,5 +158,5 @@ def fit_structure(camera: MultiFovModel, p_camera: np.ndarray, sky: SkyData, sig
     ids = camera.geometry.fov_ids
     model = SkyStructureModel(camera, p_camera, camera.fov_rotation(p_camera, ids[0]), sky.start, sky.frame, sky.fov, sky.s_pred)
     obs = model.observations(sky.uv_px, sigma_px)
-    res = fit(model, obs, model.vector(start_structure), np.ones(model.layout.size, bool))  # type: ignore[arg-type]
+    res = fit(model, obs, model.vector(start_structure), np.ones(model.layout.size, bool))
     return model, res

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
@@ -26,6 +26,65 @@ if TYPE_CHECKING:
 RANK_TOL = 1e-6  # smallest singular value of the column-normalised Jacobian, relative to the largest, that
 # still determines its direction: below it (JᵀJ condition > 1e12) the covariance has no correct digits
 LAMBDA0 = 1e-8  # initial damping relative to diag(JᵀJ): nearly Gauss–Newton; raised on a failed step
+
+
+Block = tuple[int, "np.ndarray | slice", np.ndarray, np.ndarray, "np.ndarray | None"]
+
+
+@runtime_checkable
+class EstimatorLayout(Protocol):
+    """The parameter vector as the estimator sees it: global parameters first, then per group.
+
+    ``keys`` names every parameter, ``index`` maps a key to its position, ``n_global`` counts the
+    parameters every group depends on; ``local_columns(group)`` gives the positions of a group's local
+    vector (the globals, then its own), ``scales()`` each parameter's typical size (convergence test).
+    """
+
+    @property
+    def keys(self) -> list[str]: ...
+
+    @property
+    def index(self) -> dict[str, int]: ...
+
+    @property
+    def n_global(self) -> int: ...
+
+    @property
+    def size(self) -> int: ...
+
+    def local_columns(self, group: int) -> np.ndarray: ...
+
+    def scales(self) -> np.ndarray: ...
+
+
+@runtime_checkable
+class EstimatorGroups(Protocol):
+    """The groups of rows (FOVs for the turntable model, sky frames for compare's sky model)."""
+
+    @property
+    def fov_ids(self) -> tuple[int, ...]: ...
+
+
+@runtime_checkable
+class EstimatorModel(Protocol):
+    """What :func:`fit` needs of a model: implemented by :class:`~.model.MultiFovModel` and by
+    :class:`metrostand.plugins.compare.sky_model.SkyStructureModel`.
+
+    ``blocks(p, obs, jac)`` gives per group ``(group id, rows of obs, global columns of its local
+    vector, predicted centroids (n_g, 2) px, local Jacobian (L, 2, n_g) or None)``, the rows of a group
+    depending only on the globals and the group's own parameters (a fresh Jacobian array: the
+    estimator scales it in place); ``predict(p, obs)`` the centroids (n, 2) px of all rows.
+    """
+
+    @property
+    def layout(self) -> EstimatorLayout: ...
+
+    @property
+    def geometry(self) -> EstimatorGroups: ...
+
+    def blocks(self, p: np.ndarray, obs: Observations, jac: bool = False) -> list[Block]: ...
+
+    def predict(self, p: np.ndarray, obs: Observations, jac: bool = False) -> tuple[np.ndarray, np.ndarray | None]: ...
 
 
 class UndeterminedParametersError(ValueError):
@@ -76,7 +135,7 @@ class FitResult:
         return float(self.p[self.keys.index(key)])
 
 
-def free_mask(model: MultiFovModel, free: np.ndarray | Iterable[str]) -> np.ndarray:
+def free_mask(model: EstimatorModel, free: np.ndarray | Iterable[str]) -> np.ndarray:
     """A bool mask over ``model.layout.keys`` from a mask or a list of keys (unknown keys are an error)."""
     if isinstance(free, np.ndarray) and free.dtype == bool:
         if free.shape != (model.layout.size,):
@@ -93,7 +152,7 @@ def free_mask(model: MultiFovModel, free: np.ndarray | Iterable[str]) -> np.ndar
 class _Problem:
     """Weighted residuals and the block-assembled normal equations of one stage."""
 
-    def __init__(self, model: MultiFovModel, obs: Observations, free: np.ndarray):
+    def __init__(self, model: EstimatorModel, obs: Observations, free: np.ndarray):
         self.model, self.obs, self.free = model, obs, free
         self.w = 1.0 / obs.sigma_px if obs.sigma_px is not None else np.ones(len(obs))
         self.fidx = np.flatnonzero(free)
@@ -173,7 +232,7 @@ def _check_rank(A: np.ndarray, keys: list[str], where: str) -> np.ndarray:
     return (V / ev) @ V.T / np.outer(d, d)
 
 
-def _check_counts(model: MultiFovModel, obs: Observations, free: np.ndarray) -> None:
+def _check_counts(model: EstimatorModel, obs: Observations, free: np.ndarray) -> None:
     """Too few points: per FOV (its own free parameters) and overall."""
     keys = model.layout.keys
     ng = model.layout.n_global
@@ -196,10 +255,11 @@ def _check_counts(model: MultiFovModel, obs: Observations, free: np.ndarray) -> 
                                           f"residuals for {k} free parameters")
 
 
-def fit(model: MultiFovModel, obs: Observations, p0: np.ndarray, free: np.ndarray | Iterable[str], *,
+def fit(model: EstimatorModel, obs: Observations, p0: np.ndarray, free: np.ndarray | Iterable[str], *,
         loss: str = "linear", f_scale: float | None = None, max_iter: int = 100, use_known_sigma: bool = False,
         xtol: float = 1e-10, step_sigma_tol: float = 1e-5) -> FitResult:
-    """One LM stage on the calibration points of ``obs`` from ``p0`` with the parameters ``free``.
+    """One LM stage of any :class:`EstimatorModel` on the calibration points of ``obs`` from ``p0`` with the
+    parameters ``free``.
 
     Raises :class:`UndeterminedParametersError` for rank deficiency (SVD of the column-normalised
     Jacobian at the start and at the solution) and for too few points.
