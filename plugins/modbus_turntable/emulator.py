@@ -1,13 +1,14 @@
 """Emulated Modbus turntable: a real pymodbus server (TCP, RTU over TCP, or RTU on a serial port/pty).
 
 The register map is the stand file's (:mod:`.regmap`); the axes move on AxisKinematics. Request faults
-are applied in the datastore action (delayed reply, Modbus exception) and in the server's packet trace
-(no reply, corrupted frame, dropped connection). pymodbus 3.16's datastore is ``SimDevice``/``SimData``.
+are applied in the datastore action (Modbus exception; RTU: delayed reply) and in the server's packet
+trace (no reply, corrupted frame, dropped connection; TCP: delayed reply). pymodbus 3.16's datastore is ``SimDevice``/``SimData``.
 """
 from __future__ import annotations
 
 import asyncio
 import threading
+import time
 from typing import Any, Mapping
 
 from metrostand.devices import AxisLimits
@@ -60,7 +61,7 @@ class ModbusTurntableEmulator:
             return None  # the read-back of a write: same request, no new faults
         kinds = {f.kind: f for f in self.table.faults.take()}
         self._pending.update(kinds)
-        if "delayed_reply" in kinds:
+        if "delayed_reply" in kinds and self.framer == "rtu":  # RTU (no transaction ids): the late answer in order
             await asyncio.sleep(float(kinds["delayed_reply"].params.get("delay_s", 0.5)))
         if "protocol_error" in kinds:
             return ExcCodes.DEVICE_FAILURE
@@ -122,6 +123,10 @@ class ModbusTurntableEmulator:
             return b""
         if "no_reply" in kinds:
             return b""
+        if "delayed_reply" in kinds and self.framer != "rtu":
+            # Modbus TCP: the device is slow and serves nothing else meanwhile (pymodbus' server, left to run
+            # requests concurrently, answers the late request with the next request's transaction id)
+            time.sleep(float(kinds["delayed_reply"].params.get("delay_s", 0.5)))
         if "corrupt" in kinds:  # RTU: the CRC no longer matches; TCP: the MBAP length is wrong
             b = bytearray(packet)
             i = len(b) - 1 if self.framer == "rtu" else 5
