@@ -131,5 +131,6 @@ def test_montecarlo_summary_small():
 
     doc = montecarlo.run("dual", frames=(5,), trials=3, workers=1, track={"step_deg": 2.0})
     s = doc["summary"]["5"]
-    assert s["trials"] == 3 and set(s["kinds"]) == {"f", "q1", "structure"}
+    assert s["trials"] == 3 and set(s["kinds"]) == {"f", "q1", "structure", "structure_vector"}
+    assert s["section6_rad"]["truth"]["inter"] > 0 and s["section6_rad"]["own"]["intra"] > 0
     assert "| 5 |" in montecarlo.table_markdown(doc)

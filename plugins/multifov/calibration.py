@@ -114,7 +114,8 @@ class CalibrationResult:
         return out
 
     def structure(self) -> dict[str, dict[str, Any]]:
-        """M_{S_k}^{S_1} for k = 2..N with z-x-z angles (deg) and their σ (deg)."""
+        """M_{S_k}^{S_1} for k = 2..N with z-x-z angles (deg, rad) and their σ (rad), and the σ of its
+        small-angle error vector about FOV 1's axes (rad; free of the z-x-z sequence's 1/sin(pitch))."""
         ids = self.model.geometry.fov_ids
         out = {}
         li = self.model.layout.index
@@ -130,6 +131,12 @@ class CalibrationResult:
             for label, crb in (("euler_sigma_rad", False), ("euler_cramer_rao_rad", True)):
                 s = _propagate(fn, self.p, idx, self._full_cov(crb))
                 entry[label] = None if s is None else dict(zip(("yaw", "pitch", "roll"), s.tolist()))
+            # sequence-independent: δ with M(q) ≈ (I + [δ]×) M(p̂), about FOV 1's x, y, z (z: its boresight)
+            vec = lambda q, k=k, m=m: rz.rotation_vector(  # noqa: E731
+                self.model.fov_rotation(q, ids[0]) @ self.model.fov_rotation(q, k).T @ m.T)
+            for label, crb in (("small_angle_sigma_rad", False), ("small_angle_cramer_rao_rad", True)):
+                s = _propagate(vec, self.p, idx, self._full_cov(crb))
+                entry[label] = None if s is None else dict(zip(("x", "y", "z"), s.tolist()))
             out[f"{k}->{ids[0]}"] = entry
         return out
 

@@ -110,6 +110,15 @@ def zxz_angles(m: np.ndarray, nominal: tuple[float, float, float] = (0.0, 0.0, 0
     return float(yaw), float(pitch), float(roll)
 
 
+def rotation_vector(r: np.ndarray) -> np.ndarray:
+    """The rotation vector δ (rad, axis × angle) of a rotation matrix: r = Rot(δ/|δ|, |δ|), r ≈ I + [δ]× when small."""
+    r = np.asarray(r, float)
+    s = 0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])  # sin θ · axis
+    sin, cos = float(np.linalg.norm(s)), 0.5 * (float(np.trace(r)) - 1.0)
+    angle = np.arctan2(sin, cos)
+    return s * (angle / sin if sin > 1e-300 else 1.0)
+
+
 def star_vector(alpha: float, beta: float) -> np.ndarray:
     """v = [cos α cos β, sin α cos β, sin β] (conventions.md eq. 5)."""
     return np.array([np.cos(alpha) * np.cos(beta), np.sin(alpha) * np.cos(beta), np.sin(beta)])
