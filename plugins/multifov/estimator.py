@@ -161,6 +161,7 @@ class _Problem:
         self.pos = pos
         self.k = len(self.fidx)
         self.nfev = 0
+        self._placements: dict[int, tuple] = {}
 
     def residuals(self, p: np.ndarray) -> np.ndarray:
         """Weighted residuals (n, 2), measured − predicted."""
@@ -169,7 +170,8 @@ class _Problem:
         return (self.obs.uv_px - uv) * self.w[:, None]
 
     def normal(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
-        """Weighted residuals r (n, 2), JᵀJ (k, k), Jᵀr (k,) of the free parameters, and the blocks.
+        """Weighted residuals r (n, 2), JᵀJ (k, k), Jᵀr (k,) of the free parameters, and the blocks
+        ``(rows, free positions, weighted local Jacobian (k_f, 2, n_f))``.
 
         J is the Jacobian of the *predicted* centroids (so the Gauss–Newton step is +A⁻¹Jᵀr).
         """
@@ -182,23 +184,31 @@ class _Problem:
             w = self.w[rows]
             rr = (self.obs.uv_px[rows] - value) * w[:, None]
             r[rows] = rr
+            sel, gi, ix = self._placement(fid, cols)
+            if sel is not None:
+                d = d[sel]
+            d *= w  # d is the model's fresh array (or a view of one)
+            du, dv = d[:, 0], d[:, 1]  # (k_f, n_f) each: BLAS-ready views, no copy
+            A[ix] += du @ du.T + dv @ dv.T
+            g[gi] += du @ rr[:, 0] + dv @ rr[:, 1]
+            blocks.append((rows, gi, d))
+        return r, A, g, blocks
+
+    def _placement(self, fid: int, cols: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, tuple]:
+        """For a block's global columns: the free ones among them (None: all), their positions, and the
+        index of their sub-matrix of A (cached: they do not change within a stage)."""
+        if fid not in self._placements:
             sel = self.pos[cols] >= 0
             gi = self.pos[cols][sel]
-            if not sel.all():
-                d = d[sel]
-            d *= w  # d is the model's fresh array
-            Jl = d.reshape(len(gi), -1)  # (k_f, 2 n_f): u rows then v rows
-            A[np.ix_(gi, gi)] += Jl @ Jl.T
-            g[gi] += Jl @ rr.T.reshape(-1)
-            blocks.append((rows, gi, Jl))
-        return r, A, g, blocks
+            self._placements[fid] = (None if sel.all() else sel, gi, np.ix_(gi, gi))
+        return self._placements[fid]
 
     def dense_jac(self, blocks: list) -> np.ndarray:
         """(2n, k) Jacobian, rows (u, v) per point in observation order."""
         n = len(self.obs)
         J = np.zeros((n, 2, self.k))
-        for rows, gi, Jl in blocks:
-            block = Jl.reshape(len(gi), 2, -1).transpose(2, 1, 0)
+        for rows, gi, d in blocks:
+            block = d.transpose(2, 1, 0)
             if isinstance(rows, slice):
                 J[rows][:, :, gi] = block
             else:

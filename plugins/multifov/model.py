@@ -395,95 +395,119 @@ class MultiFovModel:
         """Per FOV: (id, rows of ``obs``, global columns, centroids (n_f, 2), local Jacobian (L, 2, n_f) or None).
 
         The estimator works on these blocks (each FOV's rows depend only on the globals and its own
-        parameters). Without effect hooks the base chain runs in closed form (:meth:`_base_group`);
-        with effects the general tangent chain runs, so that their hooks see every stage.
+        parameters). Without effect hooks the base chain runs in closed form for all FOVs at once
+        (:meth:`_base_blocks`; the Jacobians are then views of one array); with effects the general
+        tangent chain runs, so that their hooks see every stage.
         """
-        fast = self._fast and not any(self._hooks.values())
+        if self._fast and not any(self._hooks.values()):
+            return self._base_blocks(p, obs, jac)
         out = []
         for fid, rows in obs.groups():
             cols = self.layout.local_columns(fid)
-            if fast:
-                B = obs.cached(("angle_basis", fid), lambda: angle_basis(obs.angles_deg[rows]))
-                value, d = self._base_group(p[cols], B, jac)
-            else:
-                ctx = StageContext(self.layout, self.geometry, fid, p[cols], obs.t_s[rows], obs.t0(fid, rows), jac)
-                t = self._predict_group(ctx, obs.angles_deg[rows])
-                value = t.value
-                d = None
-                if jac:
-                    d = np.zeros((self.layout.n_local, 2, len(value))) if t.d is None else np.ascontiguousarray(t.d.transpose(2, 1, 0))
-            out.append((fid, rows, cols, value, d))
+            ctx = StageContext(self.layout, self.geometry, fid, p[cols], obs.t_s[rows], obs.t0(fid, rows), jac)
+            t = self._predict_group(ctx, obs.angles_deg[rows])
+            d = None
+            if jac:
+                d = np.zeros((self.layout.n_local, 2, len(t.value))) if t.d is None else np.ascontiguousarray(t.d.transpose(2, 1, 0))
+            out.append((fid, rows, cols, t.value, d))
         return out
 
-    def _chain_coefficients(self, p_local: np.ndarray, jac: bool) -> np.ndarray:
-        """Coefficients F (27, 3, K) with w-family = Σ_j F[j] B_j(θ) (see :meth:`_base_group`).
+    def _base_setup(self, obs: Observations) -> tuple:
+        """What :meth:`_base_blocks` derives from the observations once: groups, their angle products,
+        row offsets in FOV order, local columns per FOV and all of them flattened."""
+        groups = obs.groups()
+        Bs = [angle_basis(obs.angles_deg[rows]) for _, rows in groups]
+        off = np.concatenate([[0], np.cumsum([B.shape[1] for B in Bs])]).astype(int)
+        cols = [self.layout.local_columns(fid) for fid, _ in groups]
+        return groups, Bs, off, cols, np.concatenate(cols)
+
+    def _star_coefficients(self, p: np.ndarray, jac: bool) -> np.ndarray:
+        """Coefficients (27, 3, K) of R(θ)ᵀ applied to the star and (with ``jac``) its ξ, η tangents (K = 3, else 1).
 
         Rot(a, φ) = cos φ (I − aaᵀ) + sin φ [a]× + aaᵀ, so R(θ)ᵀ x = Rot(a_i,−θ_i) Rot(a_m,−θ_m) Rot(a_o,−θ_o) x
-        is linear in the 27 products of (cos θ_k, −sin θ_k, 1) over the three axes. The K columns are
-        w, then (with ``jac``) ∂w/∂ξ, ∂w/∂η, ∂w/∂yaw, ∂w/∂pitch, ∂w/∂roll.
+        is linear in the 27 products of (cos θ_k, −sin θ_k, 1) over the three axes (:func:`angle_basis`).
+        The star is a global parameter: the coefficients are shared by all FOVs.
         """
-        g, li = self.geometry, self.layout.local_index
-        xi, eta = p_local[0], p_local[1]
-        nv = g.star_ref + xi * g.e1 + eta * g.e2
-        norm = np.linalg.norm(nv)
+        g, idx = self.geometry, self.layout.index
+        nv = g.star_ref + p[idx["star_xi"]] * g.e1 + p[idx["star_eta"]] * g.e2
+        norm = np.sqrt(nv @ nv)
         v = nv / norm
-        X = v[:, None]
-        if jac:
-            X = np.column_stack([v, (g.e1 - v * (v @ g.e1)) / norm, (g.e2 - v * (v @ g.e2)) / norm])
-        coef = self._chain_basis @ X  # (27, 3, K)
-        m, dm = rz.fov_rotation(*(p_local[li[k]] for k in ("yaw", "pitch", "roll")))
-        F = m @ coef
-        if jac:
-            F = np.concatenate([F, np.einsum("kij,ajn->aik", dm, coef[:, :, :1])], axis=2)
-        return F
+        X = np.column_stack([v, (g.e1 - v * (v @ g.e1)) / norm, (g.e2 - v * (v @ g.e2)) / norm]) if jac else v[:, None]
+        return self._chain_basis @ X
 
-    def _base_group(self, p_local: np.ndarray, B: np.ndarray, jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        """The base chain (no effects) for one FOV: centroids (n, 2) and local Jacobian (L, 2, n), closed form.
+    def _base_blocks(self, p: np.ndarray, obs: Observations, jac: bool) -> list:
+        """The base chain (no effects) of every FOV in one pass over all rows, closed form.
 
-        w and its tangents are one matrix product of the chain coefficients with the 27 angle products
-        ``B`` (:func:`angle_basis`); the camera stage is written out component-wise.
+        Per FOV, w and its tangents (ξ, η, yaw, pitch, roll) are one matrix product of the chain
+        coefficients with the cached angle products; the camera stage then runs element-wise once over
+        the rows of all FOVs with per-row intrinsics. Returns :meth:`blocks`' list; the centroids and
+        Jacobians are views of one (N, 2) and one (L, 2, N) array (the rows in FOV order).
         """
-        li = self.layout.local_index
-        n = B.shape[1]
-        F = self._chain_coefficients(p_local, jac)
-        W = (F.reshape(27, -1).T @ B).reshape(3, -1, n)  # (component, K, n)
-        f, x0, y0 = (p_local[li[k]] for k in ("f", "x0", "y0"))
-        q1, q2, p1, p2 = (p_local[li[k]] for k in DISTORTION_NAMES)
+        lay, li = self.layout, self.layout.local_index
+        groups, Bs, off, cols, flat = obs.cached(("base_setup", lay.n_global, lay.n_fov, self.geometry.fov_ids),
+                                                 lambda: self._base_setup(obs))
+        N, K = int(off[-1]), 6 if jac else 1
+        P = p[flat].reshape(len(groups), lay.n_local)  # local parameter vectors, one row per FOV
+        coef = self._star_coefficients(p, jac)  # (27, 3, 3 or 1)
+        rots = rz.fov_rotations(P[:, [li["yaw"], li["pitch"], li["roll"]]])  # (G, 4, 3, 3)
+        if jac:  # w, then its tangents ξ, η (through the star) and yaw, pitch, roll (through M_P^{S_i})
+            Y = np.matmul(rots[:, :, None], coef[None, None])  # (G, 4, 27, 3, 3)
+            F = np.concatenate([Y[:, 0], Y[:, 1:, :, :, 0].transpose(0, 2, 3, 1)], axis=3)
+        else:
+            F = np.matmul(rots[:, :1], coef[None])  # (G, 27, 3, 1)
+        W2 = np.empty((3 * K, N))  # rows: component-major (w1, w2, w3) × (value, then 5 tangents)
+        for k, B in enumerate(Bs):
+            np.matmul(F[k].reshape(27, 3 * K).T, B, out=W2[:, off[k]:off[k + 1]])
+        W = W2.reshape(3, K, N)
+        f, x0, y0, q1, q2, p1, p2 = np.repeat(P[:, [li[k] for k in ("f", "x0", "y0") + DISTORTION_NAMES]].T,
+                                              np.diff(off), axis=1)
         s_px = self.geometry.pixel_pitch_mm
         inv3 = 1.0 / W[2, 0]
         rx, ry = W[0, 0] * inv3, W[1, 0] * inv3
         x, y = -f * rx, -f * ry
         xx, yy, xy = x * x, y * y, x * y
         r2 = xx + yy
-        radial = q1 * r2 + q2 * r2 * r2
-        uv = np.empty((n, 2))
-        uv[:, 0] = x0 + (x + x * radial + p1 * (3 * xx + yy) + 2 * p2 * xy) / s_px
-        uv[:, 1] = y0 + (y + y * radial + 2 * p1 * xy + p2 * (xx + 3 * yy)) / s_px
-        if not jac:
-            return uv, None
-        dW = W[:, 1:]
-        drx = (dW[0] - rx * dW[2]) * inv3  # (5, n): ξ, η, yaw, pitch, roll
-        dry = (dW[1] - ry * dW[2]) * inv3
-        drad = 2 * q1 + 4 * q2 * r2
-        axx = (1.0 + radial + drad * xx + 6 * p1 * x + 2 * p2 * y) / s_px  # (I + ∂g/∂x_r) / s
-        axy = (drad * xy + 2 * p1 * y + 2 * p2 * x) / s_px
-        ayy = (1.0 + radial + drad * yy + 2 * p1 * x + 6 * p2 * y) / s_px
-        d = np.zeros((self.layout.n_local, 2, n))
-        i5 = [0, 1, li["yaw"], li["pitch"], li["roll"]]
-        if i5 == [0, 1, 2, 3, 4]:
-            i5 = slice(0, 5)
-        d[i5, 0] = -f * (axx * drx + axy * dry)
-        d[i5, 1] = -f * (axy * drx + ayy * dry)
-        d[li["f"], 0] = -(axx * rx + axy * ry)
-        d[li["f"], 1] = -(axy * rx + ayy * ry)
-        d[li["x0"], 0] = 1.0
-        d[li["y0"], 1] = 1.0
-        r2s, r4s = r2 / s_px, r2 * r2 / s_px
-        d[li["q1"], 0], d[li["q1"], 1] = x * r2s, y * r2s
-        d[li["q2"], 0], d[li["q2"], 1] = x * r4s, y * r4s
-        d[li["p1"], 0], d[li["p1"], 1] = (3 * xx + yy) / s_px, 2 * xy / s_px
-        d[li["p2"], 0], d[li["p2"], 1] = 2 * xy / s_px, (xx + 3 * yy) / s_px
-        return uv, d
+        radial = r2 * (q1 + q2 * r2)
+        tx, ty = 3 * xx + yy, xx + 3 * yy  # tangential shapes
+        uv = np.empty((N, 2))
+        uv[:, 0] = x0 + (x * (1.0 + radial) + p1 * tx + 2 * p2 * xy) / s_px
+        uv[:, 1] = y0 + (y * (1.0 + radial) + 2 * p1 * xy + p2 * ty) / s_px
+        d = None
+        if jac:
+            drad = 2 * q1 + 4 * q2 * r2
+            base = (1.0 + radial) / s_px
+            drad_s, p1_s, p2_s = drad / s_px, p1 / s_px, p2 / s_px
+            axx = base + drad_s * xx + 6 * p1_s * x + 2 * p2_s * y  # (I + ∂g/∂x_r) / s
+            axy = drad_s * xy + 2 * p1_s * y + 2 * p2_s * x
+            ayy = base + drad_s * yy + 2 * p1_s * x + 6 * p2_s * y
+            d = np.empty((lay.n_local, 2, N))
+            if lay.n_local > len(BASE_FOV_NAMES) + 2:
+                d[len(BASE_FOV_NAMES) + 2:] = 0.0  # parameters of effects without hooks
+            # ∂x_r = −f ∂(w1/w3): C[u or v, c] is the coefficient of the tangent of w_c
+            fi = -f * inv3
+            C = np.empty((2, 3, N))
+            np.multiply(fi, axx, out=C[0, 0])
+            np.multiply(fi, axy, out=C[0, 1])
+            C[1, 0] = C[0, 1]
+            np.multiply(fi, ayy, out=C[1, 1])
+            C[:, 2] = -(C[:, 0] * rx + C[:, 1] * ry)
+            i5 = [0, 1, li["yaw"], li["pitch"], li["roll"]]
+            if i5 == [0, 1, 2, 3, 4]:
+                np.einsum("ckn,vcn->kvn", W[:, 1:], C, out=d[:5])
+            else:
+                d[i5] = np.einsum("ckn,vcn->kvn", W[:, 1:], C)
+            d[li["f"], 0] = -(axx * rx + axy * ry)
+            d[li["f"], 1] = -(axy * rx + ayy * ry)
+            d[li["x0"], 0], d[li["x0"], 1] = 1.0, 0.0
+            d[li["y0"], 0], d[li["y0"], 1] = 0.0, 1.0
+            r2s = r2 / s_px
+            r4s = r2s * r2
+            d[li["q1"], 0], d[li["q1"], 1] = x * r2s, y * r2s
+            d[li["q2"], 0], d[li["q2"], 1] = x * r4s, y * r4s
+            d[li["p1"], 0], d[li["p1"], 1] = tx / s_px, 2 * xy / s_px
+            d[li["p2"], 0], d[li["p2"], 1] = d[li["p1"], 1], ty / s_px
+        return [(fid, rows, cols[k], uv[off[k]:off[k + 1]], None if d is None else d[:, :, off[k]:off[k + 1]])
+                for k, (fid, rows) in enumerate(groups)]
 
     def _apply(self, hook: str, ctx: StageContext, *args: Tangent) -> Tangent:
         t = args[-1]

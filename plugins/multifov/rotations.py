@@ -83,6 +83,26 @@ def fov_rotation(yaw: float, pitch: float, roll: float) -> tuple[np.ndarray, np.
     return m, d
 
 
+# A_z(θ) = cos θ·C_z + sin θ·S_z + O_z (likewise A_x): coefficient bases, index (cos, sin, 1)
+_BASIS_Z = np.array([np.diag([1.0, 1.0, 0.0]), [[0.0, 1, 0], [-1, 0, 0], [0, 0, 0]], np.diag([0.0, 0.0, 1.0])])
+_BASIS_X = np.array([np.diag([0.0, 1.0, 1.0]), [[0.0, 0, 0], [0, 0, 1], [0, -1, 0]], np.diag([1.0, 0.0, 0.0])])
+_BASIS_ZXZ = np.stack([_BASIS_Z, _BASIS_X, _BASIS_Z])  # (yaw, pitch, roll), (cos, sin, 1), 3, 3
+
+
+def fov_rotations(angles: np.ndarray) -> np.ndarray:
+    """:func:`fov_rotation` of G angle triples (G, 3) (yaw, pitch, roll) at once: (G, 4, 3, 3), the
+    matrices M_P^{S_i} then their derivatives with respect to yaw, pitch, roll."""
+    angles = np.asarray(angles, float)
+    c, s = np.cos(angles), np.sin(angles)
+    one, zero = np.ones_like(c), np.zeros_like(c)
+    coef = np.stack([np.stack([c, s, one], -1), np.stack([-s, c, zero], -1)], -2)  # (G, 3, value/derivative, 3)
+    mats = np.einsum("gavk,akij->gavij", coef, _BASIS_ZXZ)  # (G, angle, value/derivative, 3, 3)
+    y, p, r = mats[:, 0], mats[:, 1], mats[:, 2]
+    rp = r[:, 0] @ p[:, 0]
+    py = p[:, 0] @ y[:, 0]
+    return np.stack([rp @ y[:, 0], rp @ y[:, 1], r[:, 0] @ p[:, 1] @ y[:, 0], r[:, 1] @ py], 1)
+
+
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
