@@ -1,7 +1,7 @@
 """Persistent faults in a whole run over the emulated stands: a clean abort, then ``--resume`` finishes the run.
 
-Each fault is armed on command in the device's emulator as point 4 begins (the stand files are the
-repository's own, so the resumed run uses the very stand the faulted one recorded). The run must stop
+Each fault is armed on command in the device's emulator as point 4 begins, on a copy of the
+repository's stand file with 0.2 s reply timeouts; the resumed run uses that same file, as ``--resume`` requires. The run must stop
 with a DeviceError naming the device (an EMCY is armed to arrive during the point's move: one that
 arrives while the table rests is reset, logged, by the next move); on the emulator side every axis was asked to stop and stands
 still, and the star simulator is off; the run log is closed and holds every completed point; a resumed
@@ -17,9 +17,8 @@ from metrostand.conformance.runs import run_emulated
 from metrostand.runlog import RunLogReader
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_hw_run_transient import FRAMES, GRID, POINTS  # noqa: E402
+from test_hw_run_transient import FRAMES, POINTS, _files  # noqa: E402
 
-STANDS = Path(__file__).resolve().parents[1] / "procedures" / "stands"
 AT = 4
 CASES = [  # stand, device, fault kind, inject params, what the error says
     ("serial", "turntable", "no_reply", {"count": None}, "failed after 3 attempts"),
@@ -50,15 +49,14 @@ def _inject(device, kind, params):
 
 
 def faulted_run(tmp_path, stand, device, kind, params):
-    proc = tmp_path / "grid.yaml"
-    proc.write_text(GRID)
-    run = run_emulated(proc, STANDS / f"emu_{stand}.yaml", tmp_path / "run.mcap", at_point={AT: _inject(device, kind, params)})
-    return proc, run
+    proc, path = _files(tmp_path, stand)
+    run = run_emulated(proc, path, tmp_path / "run.mcap", at_point={AT: _inject(device, kind, params)})
+    return proc, path, run
 
 
 @pytest.mark.parametrize("stand,device,kind,params,says", CASES, ids=[f"{c[0]}-{c[1]}-{c[2]}{'-emcy' if 'emcy' in c[3] else ''}" for c in CASES])
 def test_persistent_fault_aborts_cleanly_and_resume_finishes(stand, device, kind, params, says, tmp_path):
-    proc, run = faulted_run(tmp_path, stand, device, kind, params)
+    proc, stand_file, run = faulted_run(tmp_path, stand, device, kind, params)
     assert run.fired == [AT]
     assert run.error is not None, "the run did not fail"
     assert run.error.device == device and says in str(run.error), str(run.error)
@@ -75,7 +73,7 @@ def test_persistent_fault_aborts_cleanly_and_resume_finishes(stand, device, kind
     events = [e["event"] for e in reader.iter_topic("/procedure/events")]
     assert "fault" in events and events[-1] == "teardown"
 
-    resumed = run_emulated(proc, STANDS / f"emu_{stand}.yaml", tmp_path / "resumed.mcap", resume=run.path)
+    resumed = run_emulated(proc, stand_file, tmp_path / "resumed.mcap", resume=run.path)
     assert resumed.error is None, resumed.error
     points = RunLogReader(tmp_path / "resumed.mcap").points()
     assert [p.seq for p in points] == list(range(POINTS))
@@ -84,9 +82,9 @@ def test_persistent_fault_aborts_cleanly_and_resume_finishes(stand, device, kind
 
 def test_cli_resume_finishes_a_faulted_run(tmp_path):
     """``metrostand run ... --resume RUN.mcap`` on the run an interlock trip aborted."""
-    proc, run = faulted_run(tmp_path, "serial", "turntable", "interlock", {})
+    proc, stand_file, run = faulted_run(tmp_path, "serial", "turntable", "interlock", {})
     assert run.error is not None
-    out = subprocess.run([sys.executable, "-m", "metrostand.cli", "run", str(proc), "--stand", str(STANDS / "emu_serial.yaml"),
+    out = subprocess.run([sys.executable, "-m", "metrostand.cli", "run", str(proc), "--stand", str(stand_file),
                           "--resume", str(run.path), "--out", str(tmp_path / "cli.mcap"), "--no-progress"],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr

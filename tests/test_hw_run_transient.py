@@ -1,7 +1,7 @@
 """Transient faults in a whole run over the emulated stands: retried, logged as device events, nothing lost.
 
 Each fault (no reply once, a delayed reply, a corrupted frame, one dropped connection) is armed by
-schedule in the stand file's ``emulator:`` settings (turntables, star simulator) or, for the sensor's
+schedule in the ``emulator:`` settings of a copy of the stand file (reply timeouts cut to 0.2 s) (turntables, star simulator) or, for the sensor's
 free-running stream, on command just after a capture flushed its input (so that it hits the capture).
 The run must finish with every point and every frame in the MCAP log.
 """
@@ -26,13 +26,17 @@ steps:
   - light: {{on: false}}
 """
 POINTS = 9
+TIMEOUT_S = 0.2
 
 
 def _files(tmp_path, stand, device=None, schedule=()):
-    """The grid procedure and a copy of ``emu_<stand>.yaml`` with ``schedule`` in ``device``'s emulator settings."""
+    """The grid procedure and a copy of ``emu_<stand>.yaml`` with the reply timeouts cut to 0.2 s (faults are
+    quicker to show) and ``schedule`` in ``device``'s emulator settings."""
     proc = tmp_path / "grid.yaml"
     proc.write_text(GRID)
     data = yaml.safe_load((STANDS / f"emu_{stand}.yaml").read_text())
+    for dev in data["devices"].values():
+        dev["settings"]["timeout_s"] = TIMEOUT_S
     if device:
         data["devices"][device]["settings"]["emulator"]["faults"] = list(schedule)
     path = tmp_path / f"emu_{stand}.yaml"
@@ -41,7 +45,7 @@ def _files(tmp_path, stand, device=None, schedule=()):
 
 
 def _params(kind):
-    return {"delay_s": 0.35} if kind == "delayed_reply" else {}  # the stands' reply timeout is 0.2 s
+    return {"delay_s": 1.75 * TIMEOUT_S} if kind == "delayed_reply" else {}
 
 
 def assert_complete(run, device, kind):

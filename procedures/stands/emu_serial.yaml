@@ -16,7 +16,7 @@ devices:
         outer: {min_deg: -90, max_deg: 90, max_rate_deg_s: 20, max_accel_deg_s2: 50}
         middle: {min_deg: -90, max_deg: 90, max_rate_deg_s: 20, max_accel_deg_s2: 50}
         inner: {min_deg: -360, max_deg: 360, max_rate_deg_s: 30, max_accel_deg_s2: 60}
-      timeout_s: 0.2
+      timeout_s: 1.0                # loopback answers in a millisecond; 1 s rides out the host pausing the emulator threads
       retries: 2
       poll_s: 0.002
       stall_s: 0.5
@@ -25,14 +25,14 @@ devices:
     kind: light_source
     plugin: star_simulator
     settings:
-      timeout_s: 0.2
+      timeout_s: 1.0                # loopback answers in a millisecond; 1 s rides out the host pausing the emulator threads
       retries: 2
       emulator: {}
   sensor:
     kind: star_sensor
     plugin: telemetry
     settings:
-      timeout_s: 0.2
+      timeout_s: 1.0                # loopback answers in a millisecond; 1 s rides out the host pausing the emulator threads
       retries: 2
       emulator:
         stage: turntable
