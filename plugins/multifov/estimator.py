@@ -12,8 +12,9 @@ scaling; robust losses go to ``scipy.optimize.least_squares`` (``trf``) with the
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Iterable, Protocol, Sequence, runtime_checkable
+from dataclasses import dataclass, field
+from functools import cached_property, partial
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
@@ -25,6 +26,7 @@ if TYPE_CHECKING:
 
 RANK_TOL = 1e-6  # smallest singular value of the column-normalised Jacobian, relative to the largest, that
 # still determines its direction: below it (JᵀJ condition > 1e12) the covariance has no correct digits
+STAGE1_STEP_SIGMA_TOL = 1e-2  # stage 1 only starts stage 2: converged when no step exceeds 1 % of its σ
 LAMBDA0 = 1e-8  # initial damping relative to diag(JᵀJ): nearly Gauss–Newton; raised on a failed step
 
 
@@ -72,8 +74,8 @@ class EstimatorModel(Protocol):
 
     ``blocks(p, obs, jac)`` gives per group ``(group id, rows of obs, global columns of its local
     vector, predicted centroids (n_g, 2) px, local Jacobian (L, 2, n_g) or None)``, the rows of a group
-    depending only on the globals and the group's own parameters (a fresh Jacobian array: the
-    estimator scales it in place); ``predict(p, obs)`` the centroids (n, 2) px of all rows.
+    depending only on the globals and the group's own parameters (the estimator does not write to
+    the Jacobian); ``predict(p, obs)`` the centroids (n, 2) px of all rows.
     """
 
     @property
@@ -118,9 +120,14 @@ class FitResult:
     iterations: int
     nfev: int
     seconds: float
-    jac: np.ndarray
+    jac_fn: Callable[[], np.ndarray] = field(repr=False)
     converged: bool = True
     message: str = ""
+
+    @cached_property
+    def jac(self) -> np.ndarray:
+        """(2n, k) the final weighted Jacobian of the free parameters, made on first use."""
+        return self.jac_fn()
 
     @property
     def free_keys(self) -> list[str]:
@@ -185,12 +192,10 @@ class _Problem:
             rr = (self.obs.uv_px[rows] - value) * w[:, None]
             r[rows] = rr
             sel, gi, ix = self._placement(fid, cols)
-            if sel is not None:
-                d = d[sel]
-            d *= w  # d is the model's fresh array (or a view of one)
-            du, dv = d[:, 0], d[:, 1]  # (k_f, n_f) each: BLAS-ready views, no copy
-            A[ix] += du @ du.T + dv @ dv.T
-            g[gi] += du @ rr[:, 0] + dv @ rr[:, 1]
+            d = (d if sel is None else d[sel]) * w  # contiguous (k_f, 2, n_f), whatever the model's layout
+            Jl = d.reshape(len(gi), -1)  # (k_f, 2 n_f): u rows then v rows
+            A[ix] += Jl @ Jl.T
+            g[gi] += Jl @ rr.T.reshape(-1)
             blocks.append((rows, gi, d))
         return r, A, g, blocks
 
@@ -308,7 +313,7 @@ def fit(model: EstimatorModel, obs: Observations, p0: np.ndarray, free: np.ndarr
     return FitResult(p=p, keys=list(model.layout.keys), free=mask, cov=cov, sigma=sigma, crb_sigma=crb_sigma,
                      crb_cov=crb_cov, residuals_px=res_px, rms_px=float(np.sqrt(np.mean(res_px ** 2))),
                      chi2=chi2, dof=dof, chi2_dof=chi2 / dof, iterations=it, nfev=prob.nfev,
-                     seconds=time.perf_counter() - t0, jac=prob.dense_jac(blocks), converged=converged, message=msg)
+                     seconds=time.perf_counter() - t0, jac_fn=partial(prob.dense_jac, blocks), converged=converged, message=msg)
 
 
 def _lm(prob: _Problem, p: np.ndarray, r: np.ndarray, A: np.ndarray, g: np.ndarray, blocks: list,
@@ -430,8 +435,8 @@ def calibrate(data: Dataset | tuple, effects: Sequence[Effect] = (), *, extra_fr
     p0 = m1.vector(fovs=nominal)
     fixed = set(fixed)
     s1 = fit(m1, obs, p0, [k for k in stage_keys(m1, PINHOLE_FOV_NAMES) if k not in fixed], max_iter=max_iter,
-             use_known_sigma=use_known_sigma)
-    m2 = MultiFovModel(geometry, effects)
+             use_known_sigma=use_known_sigma, step_sigma_tol=STAGE1_STEP_SIGMA_TOL)
+    m2 = MultiFovModel(geometry, effects) if effects else m1  # one model: stage 2 starts at stage 1's last evaluation
     p2 = np.array([s.default for s in m2.layout.specs], float)
     for i, k in enumerate(m2.layout.keys):
         if k in m1.layout.index:

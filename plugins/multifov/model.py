@@ -30,6 +30,7 @@ then that FOV's own), shape ``value.shape + (L,)``; ``d is None`` means identica
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Callable, ClassVar, Iterable, Sequence
 
 import numpy as np
@@ -335,6 +336,16 @@ def angle_basis(angles_deg: np.ndarray) -> np.ndarray:
     return (b[2][:, None, None] * b[1][None, :, None] * b[0][None, None, :]).reshape(27, n)
 
 
+@lru_cache(maxsize=64)
+def chain_basis(axes: tuple[tuple[float, ...], ...]) -> np.ndarray:
+    """(27, 3, 3) matrices with R(θ)ᵀ = Σ_j basis[j] · (product j of (cos θ_k, −sin θ_k, 1)) (:func:`angle_basis`)
+    for the axes (rows a_o, a_m, a_i); read-only, shared between models of one geometry."""
+    per_axis = [np.stack([np.eye(3) - np.outer(a, a), rz.skew(np.asarray(a)), np.outer(a, a)]) for a in np.asarray(axes)]
+    out = np.einsum("aij,bjk,ckl->abcil", per_axis[2], per_axis[1], per_axis[0]).reshape(27, 3, 3)
+    out.flags.writeable = False
+    return out
+
+
 class MultiFovModel:
     """Predicts centroids (px) of the star seen by each FOV; optionally their Jacobian."""
 
@@ -343,8 +354,7 @@ class MultiFovModel:
         self.effects: list[Effect] = list(effects)
         self.layout = ParamLayout(geometry, self.effects)
         self._hooks = {h: [e for e in self.effects if _overrides(e, h)] for h in _HOOKS}
-        per_axis = [np.stack([np.eye(3) - np.outer(a, a), rz.skew(a), np.outer(a, a)]) for a in geometry.axes]
-        self._chain_basis = np.einsum("aij,bjk,ckl->abcil", per_axis[2], per_axis[1], per_axis[0]).reshape(27, 3, 3)
+        self._chain_basis = chain_basis(tuple(map(tuple, geometry.axes)))
 
     # -- parameter vectors ------------------------------------------------------------------------
     def vector(self, alpha: float | None = None, beta: float | None = None,
@@ -389,6 +399,7 @@ class MultiFovModel:
         return uv, J
 
     _fast = True  # tests switch this off to compare the closed-form chain with the general one
+    _last: tuple | None = None  # (observations, (jac, p bytes), blocks) of the last closed-form evaluation
 
     def blocks(self, p: np.ndarray, obs: Observations, jac: bool = False
                ) -> list[tuple[int, np.ndarray | slice, np.ndarray, np.ndarray, np.ndarray | None]]:
@@ -396,11 +407,16 @@ class MultiFovModel:
 
         The estimator works on these blocks (each FOV's rows depend only on the globals and its own
         parameters). Without effect hooks the base chain runs in closed form for all FOVs at once
-        (:meth:`_base_blocks`; the Jacobians are then views of one array); with effects the general
-        tangent chain runs, so that their hooks see every stage.
+        (:meth:`_base_blocks`; the Jacobians are then views of one array, and a repeated call with the
+        same observations and parameters returns the same arrays: treat them as read-only); with
+        effects the general tangent chain runs, so that their hooks see every stage.
         """
         if self._fast and not any(self._hooks.values()):
-            return self._base_blocks(p, obs, jac)
+            # the last evaluation is kept: a fit's next stage starts where the previous one ended
+            key = (jac, np.asarray(p, float).tobytes())
+            if self._last is None or self._last[0] is not obs or self._last[1] != key:
+                self._last = (obs, key, self._base_blocks(p, obs, jac))
+            return self._last[2]
         out = []
         for fid, rows in obs.groups():
             cols = self.layout.local_columns(fid)
@@ -459,53 +475,57 @@ class MultiFovModel:
         for k, B in enumerate(Bs):
             np.matmul(F[k].reshape(27, 3 * K).T, B, out=W2[:, off[k]:off[k + 1]])
         W = W2.reshape(3, K, N)
-        f, x0, y0, q1, q2, p1, p2 = np.repeat(P[:, [li[k] for k in ("f", "x0", "y0") + DISTORTION_NAMES]].T,
-                                              np.diff(off), axis=1)
-        s_px = self.geometry.pixel_pitch_mm
-        inv3 = 1.0 / W[2, 0]
-        rx, ry = W[0, 0] * inv3, W[1, 0] * inv3
-        x, y = -f * rx, -f * ry
-        xx, yy, xy = x * x, y * y, x * y
+        # per-row intrinsics and the combinations the camera stage needs (S = 1/s): one repeat for all
+        f_, x0_, y0_, q1_, q2_, p1_, p2_ = P[:, [li[k] for k in ("f", "x0", "y0") + DISTORTION_NAMES]].T
+        S = 1.0 / self.geometry.pixel_pitch_mm
+        f, x0, y0, q1, q2, a1, a2, b1, b2, c1, c2 = np.repeat(np.stack(
+            [f_, x0_, y0_, q1_, q2_, S * p1_, S * p2_, 2 * S * p1_, 2 * S * p2_, 2 * S * q1_, 4 * S * q2_]), np.diff(off), axis=1)
+        ratio = W[:2, 0] / W[2, 0]  # (w1/w3, w2/w3)
+        xy_r = -f * ratio  # (x_r, y_r) mm
+        x, y = xy_r
+        sq = xy_r * xy_r
+        xx, yy = sq
+        xy = x * y
         r2 = xx + yy
-        radial = r2 * (q1 + q2 * r2)
+        radial1 = 1.0 + r2 * (q1 + q2 * r2)
         tx, ty = 3 * xx + yy, xx + 3 * yy  # tangential shapes
         uv = np.empty((N, 2))
-        uv[:, 0] = x0 + (x * (1.0 + radial) + p1 * tx + 2 * p2 * xy) / s_px
-        uv[:, 1] = y0 + (y * (1.0 + radial) + 2 * p1 * xy + p2 * ty) / s_px
+        uv[:, 0] = x0 + S * x * radial1 + a1 * tx + b2 * xy
+        uv[:, 1] = y0 + S * y * radial1 + b1 * xy + a2 * ty
         d = None
         if jac:
-            drad = 2 * q1 + 4 * q2 * r2
-            base = (1.0 + radial) / s_px
-            drad_s, p1_s, p2_s = drad / s_px, p1 / s_px, p2 / s_px
-            axx = base + drad_s * xx + 6 * p1_s * x + 2 * p2_s * y  # (I + ∂g/∂x_r) / s
-            axy = drad_s * xy + 2 * p1_s * y + 2 * p2_s * x
-            ayy = base + drad_s * yy + 2 * p1_s * x + 6 * p2_s * y
+            base = S * radial1
+            drad = c1 + c2 * r2  # (2 q1 + 4 q2 r²) / s
+            axy = drad * xy + b1 * y + b2 * x  # (I + ∂g/∂x_r) / s: symmetric 2 × 2 per row
+            axx = base + drad * xx + 3 * b1 * x + b2 * y
+            ayy = base + drad * yy + b1 * x + 3 * b2 * y
             d = np.empty((lay.n_local, 2, N))
             if lay.n_local > len(BASE_FOV_NAMES) + 2:
                 d[len(BASE_FOV_NAMES) + 2:] = 0.0  # parameters of effects without hooks
             # ∂x_r = −f ∂(w1/w3): C[u or v, c] is the coefficient of the tangent of w_c
-            fi = -f * inv3
+            fi = -f / W[2, 0]
             C = np.empty((2, 3, N))
             np.multiply(fi, axx, out=C[0, 0])
             np.multiply(fi, axy, out=C[0, 1])
             C[1, 0] = C[0, 1]
             np.multiply(fi, ayy, out=C[1, 1])
-            C[:, 2] = -(C[:, 0] * rx + C[:, 1] * ry)
+            C[:, 2] = -(C[:, 0] * ratio[0] + C[:, 1] * ratio[1])
             i5 = [0, 1, li["yaw"], li["pitch"], li["roll"]]
             if i5 == [0, 1, 2, 3, 4]:
                 np.einsum("ckn,vcn->kvn", W[:, 1:], C, out=d[:5])
             else:
                 d[i5] = np.einsum("ckn,vcn->kvn", W[:, 1:], C)
-            d[li["f"], 0] = -(axx * rx + axy * ry)
-            d[li["f"], 1] = -(axy * rx + ayy * ry)
-            d[li["x0"], 0], d[li["x0"], 1] = 1.0, 0.0
-            d[li["y0"], 0], d[li["y0"], 1] = 0.0, 1.0
-            r2s = r2 / s_px
-            r4s = r2s * r2
-            d[li["q1"], 0], d[li["q1"], 1] = x * r2s, y * r2s
-            d[li["q2"], 0], d[li["q2"], 1] = x * r4s, y * r4s
-            d[li["p1"], 0], d[li["p1"], 1] = tx / s_px, 2 * xy / s_px
-            d[li["p2"], 0], d[li["p2"], 1] = d[li["p1"], 1], ty / s_px
+            d[li["f"], 0] = -(axx * ratio[0] + axy * ratio[1])
+            d[li["f"], 1] = -(axy * ratio[0] + ayy * ratio[1])
+            d[li["x0"]] = ((1.0,), (0.0,))
+            d[li["y0"]] = ((0.0,), (1.0,))
+            r2s = S * r2
+            np.multiply(xy_r, r2s, out=d[li["q1"]])
+            np.multiply(d[li["q1"]], r2, out=d[li["q2"]])
+            np.multiply(tx, S, out=d[li["p1"], 0])
+            np.multiply(xy, 2 * S, out=d[li["p1"], 1])
+            d[li["p2"], 0] = d[li["p1"], 1]
+            np.multiply(ty, S, out=d[li["p2"], 1])
         return [(fid, rows, cols[k], uv[off[k]:off[k + 1]], None if d is None else d[:, :, off[k]:off[k + 1]])
                 for k, (fid, rows) in enumerate(groups)]
 
