@@ -1,17 +1,19 @@
 """Two-stage solve on the paper protocol (3 FOVs × 1089 points, 30 frames averaged) against scipy baselines.
 
-Side by side in one run, medians of several runs:
+Side by side in one run, medians of several runs taken in alternation (all three see the same machine
+load; wall and CPU time, and the load average before and after):
   * metrostand: ``estimator.calibrate`` (block-assembled LM, analytic closed-form Jacobian);
   * scipy.optimize.least_squares (MINPACK ``lm``) with a finite-difference Jacobian (``2-point``) on the same
     residuals (same model, weights, start values and free sets per stage);
   * for reference, the same with the analytic Jacobian as a dense matrix;
 and the wall time of ``metrostand calibrate`` (start-up included) on a 3-FOV data set of 33 k frames.
 
-Run: ``.venv/bin/python benchmarks/bench_solve.py [--runs N]``.
+Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_solve.py [--rounds N]``.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -61,27 +63,49 @@ def median_time(fn, runs: int) -> tuple[float, object]:
     return float(np.median(ts)), out
 
 
+def interleaved(fns: dict, rounds: int, per_round: dict) -> dict:
+    """Wall and CPU times of several functions run in alternation (so that all see the same machine load):
+    per name, (median wall s, median CPU s, last result)."""
+    wall: dict = {k: [] for k in fns}
+    cpu: dict = {k: [] for k in fns}
+    last: dict = {}
+    for _ in range(rounds):
+        for k, fn in fns.items():
+            for _ in range(per_round.get(k, 1)):
+                t, c = time.perf_counter(), time.process_time()
+                last[k] = fn()
+                wall[k].append(time.perf_counter() - t)
+                cpu[k].append(time.process_time() - c)
+    return {k: (float(np.median(wall[k])), float(np.median(cpu[k])), last[k]) for k in fns}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=15, help="runs of the fast solver (baselines: a third, at least 3)")
+    ap.add_argument("--rounds", type=int, default=7, help="rounds of (5 fast solves, each baseline once)")
     args = ap.parse_args()
     nominal, truth = protocols.builtin("paper3")
     ds = simulate_dataset(nominal, truth, frames_per_point=30, seed=5, test_every=0)
     obs, geometry, nom = ds.points(), ds.geometry(), ds.nominal_values()
     _, p_true = truth_model(geometry, truth)
     print(f"paper protocol: {len(obs)} points ({len(ds.frames)} frames), {MultiFovModel(geometry).layout.size} parameters")
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
     calibrate((obs, geometry, nom))  # warm-up
-    t_ours, res = median_time(lambda: calibrate((obs, geometry, nom)), args.runs)
+    t = interleaved({"ours": lambda: calibrate((obs, geometry, nom)),
+                     "fd": lambda: scipy_two_stage(obs, geometry, nom, "2-point"),
+                     "analytic": lambda: scipy_two_stage(obs, geometry, nom, "analytic")},
+                    args.rounds, {"ours": 5})
+    (w_ours, c_ours, res), (w_fd, c_fd, (p_fd, nfev_fd)), (w_an, c_an, (_, nfev_an)) = t["ours"], t["fd"], t["analytic"]
+    n_ours, n_b = 5 * args.rounds, args.rounds
+    print(f"metrostand calibrate (2 stages):      {w_ours * 1e3:8.1f} ms wall, {c_ours * 1e3:6.1f} ms CPU, medians of {n_ours}  "
+          f"(iterations {res.stage1.iterations} + {res.stage2.iterations}, normal-equation evaluations "
+          f"{res.stage1.nfev} + {res.stage2.nfev})")
+    print(f"scipy least_squares lm, 2-point FD:   {w_fd * 1e3:8.1f} ms wall, {c_fd * 1e3:6.1f} ms CPU, medians of {n_b}  (nfev {nfev_fd})")
+    print(f"scipy least_squares lm, analytic J:   {w_an * 1e3:8.1f} ms wall, {c_an * 1e3:6.1f} ms CPU, medians of {n_b}  (nfev {nfev_an})")
+    print(f"speed-up vs finite differences: {w_fd / w_ours:.1f}x wall ({c_fd / c_ours:.1f}x CPU)   "
+          f"vs scipy with our Jacobian: {w_an / w_ours:.1f}x wall ({c_an / c_ours:.1f}x CPU)")
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     sig = res.stage2.sigma[res.stage2.free]
-    print(f"metrostand calibrate (2 stages):      {t_ours * 1e3:8.1f} ms median of {args.runs}  "
-          f"(iterations {res.stage1.iterations} + {res.stage2.iterations})")
-    nb = max(3, args.runs // 3)
-    t_fd, (p_fd, nfev_fd) = median_time(lambda: scipy_two_stage(obs, geometry, nom, "2-point"), nb)
-    print(f"scipy least_squares lm, 2-point FD:   {t_fd * 1e3:8.1f} ms median of {nb}  (nfev {nfev_fd})")
-    t_an, (p_an, nfev_an) = median_time(lambda: scipy_two_stage(obs, geometry, nom, "analytic"), nb)
-    print(f"scipy least_squares lm, analytic J:   {t_an * 1e3:8.1f} ms median of {nb}  (nfev {nfev_an})")
-    print(f"speed-up vs finite differences: {t_fd / t_ours:.1f}x   vs scipy with our Jacobian: {t_an / t_ours:.1f}x")
     f = res.stage2.free
     print(f"agreement: max |ours - FD baseline| = {np.max(np.abs(res.p[f] - p_fd[f]) / sig):.2e} σ, "
           f"max |ours - truth| = {np.max(np.abs(res.p[f] - p_true[f]) / sig):.2f} σ")
