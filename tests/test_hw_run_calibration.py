@@ -4,8 +4,10 @@ The emulated stands start their own emulators (``procedures/stands/emu_*.yaml``)
 the same truth as ``sim_paper_3fov.yaml`` and draws centroid noise from the same (seed, frame counter)
 stream, but which counters a capture gets depends on the stream's timing, so the two runs see
 independent noise draws of the same law: every parameter must agree within 4 combined σ (32 parameters:
-at 3σ about one comparison in twelve would fail by chance alone). The grid is the paper's made smaller
-(±1° in 0.5° steps, 5 frames a point, 75 points); the full protocol is timed outside the test suite.
+at 3σ about one comparison in twelve would fail by chance alone). The grid is the paper's ±4° with 2°
+steps instead of 0.25° (5 frames a point, 75 points): a narrower grid leaves the principal points so
+poorly determined (σ 20–50 px) that the linearised σ no longer describes the fit. The full protocol
+is timed outside the test suite.
 """
 import json
 import math
@@ -21,7 +23,7 @@ from metrostand.session import run_procedure
 ROOT = Path(__file__).resolve().parents[1]
 PROCEDURE = ROOT / "procedures" / "multi_fov_calibration.yaml"
 STANDS = ROOT / "procedures" / "stands"
-SMALL = {"half_width_deg": 1.0, "step_deg": 0.5, "frames": 5, "settle_s": 0.025}
+SMALL = {"half_width_deg": 4.0, "step_deg": 2.0, "frames": 5, "settle_s": 0.025}
 SEED = 11
 Z_MAX = 4.0
 GRID_ONLY = """name: grid_only
