@@ -27,8 +27,3 @@ class TestAcmeConformance(TurntableConformance):
         stage = default_registry().device_kind("turntable", "acme").factory({"model": "AT-500", "range_deg": 120.0}, ctx)
         yield Rig(stage, NoFaults(), events, supports=frozenset(), move_timeout_s=15.0)
         stage.close()
-
-    @pytest.mark.xfail(raises=KeyError, strict=True,
-                       reason="ACME's move_to raises KeyError, not DeviceError, for an unknown axis (reported to the vendor fixture's owner)")
-    def test_limits_reject_before_motion(self, rig):
-        super().test_limits_reject_before_motion(rig)

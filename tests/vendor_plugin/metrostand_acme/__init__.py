@@ -30,6 +30,8 @@ class AcmeTurntable:
     def move_to(self, targets: dict[str, float]) -> Status:
         now = self.clock.now()
         for axis, t in targets.items():
+            if axis not in self.limits:
+                raise DeviceError(self.name, f"no axis {axis!r} (axes: {', '.join(self.axes)})")
             if not self.limits[axis].contains(t):
                 raise DeviceError(self.name, f"{axis} {t} out of range")
         done = max(self._kin[a].command(t, now) for a, t in targets.items())
