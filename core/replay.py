@@ -197,6 +197,12 @@ class ReplayReport:
         return self.divergence is None and not self.analysis_diffs
 
 
+ANALYSIS_RTOL = 1e-5
+"""Relative tolerance of re-run analysis results. Commands are compared exactly; a fitted covariance
+of a poorly conditioned problem (the small regression grid: condition number ~1e10) changes by up to
+~2e-6 relative with the BLAS thread count alone, so exact agreement would test the BLAS build."""
+
+
 def _timing(key: Any) -> bool:
     """Wall-clock timings (``seconds``, ``*_seconds``) differ between runs and are not compared."""
     return isinstance(key, str) and (key == "seconds" or key.endswith("_seconds"))
@@ -283,5 +289,6 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
             if name not in result.analyses:
                 diffs.append(f"analysis {name}: recorded, not re-run")
             else:
-                diffs += [f"analysis {name}{d}" for d in compare(res, json.loads(json.dumps(result.analyses[name], default=float)))]
+                diffs += [f"analysis {name}{d}" for d in compare(res, json.loads(json.dumps(result.analyses[name], default=float)),
+                                                                   rtol=ANALYSIS_RTOL)]
     return ReplayReport(divergence, diffs, len(result.points) if result else 0)

@@ -1,0 +1,10 @@
+"""Test-session settings.
+
+pytest-xdist runs one worker per core; OpenBLAS would start its own thread per core in each worker and
+its spinning threads then fight over the two cores (the sky diagnosis fixture took 169 s in the suite
+against 10 s alone). One BLAS thread per worker process; set before numpy is first imported.
+"""
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
