@@ -99,6 +99,7 @@ class Stand:
     clock: Clock
     devices: dict[str, Any]
     seed: int
+    contexts: list[DeviceContext] = field(default_factory=list)
 
     def of(self, role: str) -> dict[str, Any]:
         return {n: d for n, d in self.devices.items() if self.spec.role(n) == role}
@@ -108,10 +109,19 @@ class Stand:
         return effective_limits(getattr(self.devices[stage], "limits", {}), self.spec.safety_limits(stage))
 
     def close(self) -> None:
-        for dev in reversed(list(self.devices.values())):
-            close = getattr(dev, "close", None)
-            if close:
-                close()
+        """Close every device, then run what their factories registered (``DeviceContext.on_close``:
+        emulators they started). Every step runs even when an earlier one fails; the first failure is
+        raised at the end."""
+        steps = [dev.close for dev in reversed(list(self.devices.values())) if getattr(dev, "close", None)]
+        steps += [cb for ctx in reversed(self.contexts) for cb in reversed(ctx.on_close)]
+        first: BaseException | None = None
+        for step in steps:
+            try:
+                step()
+            except Exception as exc:  # noqa: BLE001 - teardown goes on
+                first = first or exc
+        if first is not None:
+            raise first
 
 
 def effective_limits(own: dict[str, AxisLimits], safety: dict[str, dict[str, float]]) -> dict[str, AxisLimits]:
@@ -139,6 +149,7 @@ def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str,
     """
     clock: Clock = SimClock() if spec.simulated else WallClock()
     devices: dict[str, Any] = {}
+    contexts: list[DeviceContext] = []
     building: list[str] = []
 
     def build(name: str) -> Any:
@@ -156,6 +167,7 @@ def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str,
             record_event=(lambda k, f, n=name: record_event(n, k, f)) if record_event else (lambda k, f: None),
             peer=build, seed=seed, connection=dev.get("connection"),
         )
+        contexts.append(ctx)
         factory = (factories or {}).get(name) or spec.kinds[name].factory
         devices[name] = factory(dict(dev.get("settings", {})), ctx)
         building.pop()
@@ -165,7 +177,7 @@ def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str,
         for name in spec.devices:
             build(name)
     except BaseException:
-        Stand(spec, clock, devices, seed).close()
+        Stand(spec, clock, devices, seed, contexts).close()
         raise
     ordered = {n: devices[n] for n in spec.devices}
-    return Stand(spec, clock, ordered, seed)
+    return Stand(spec, clock, ordered, seed, contexts)
