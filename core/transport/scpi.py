@@ -14,6 +14,7 @@ import re
 
 from ..status import DeviceError
 from .emulation import FaultPlan
+from .line_server import LineServer
 from .serial_line import BadReply, LineTransport
 
 STB_ERROR_QUEUE = 4  # status byte bit 2: error/event queue not empty
@@ -60,12 +61,21 @@ class ScpiLink:
 
 
 class ScpiInstrument:
-    """Emulator base: subclasses implement ``command(head, arg)`` for their own headers."""
+    """Emulator base: subclasses implement ``command(head, arg)`` for their own headers; served as lines
+    over TCP or a pty by a :class:`LineServer` with the instrument's fault plan."""
 
-    def __init__(self, idn: str, faults: FaultPlan):
+    def __init__(self, idn: str, faults: FaultPlan, name: str = "scpi-emu"):
         self.idn = idn
         self.faults = faults
         self.errors: list[str] = []
+        self.server = LineServer(self.handle, faults, name=name)
+
+    def start(self, listen: str | None = None) -> str:
+        """Serve over TCP (``listen`` = host:port) or a pty (``listen`` = ``pty``); returns the driver's URL."""
+        return self.server.start(listen)
+
+    def stop(self) -> None:
+        self.server.stop()
 
     def error(self, code: int, text: str) -> None:
         self.errors.append(f'{code},"{text}"')

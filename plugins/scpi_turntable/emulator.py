@@ -9,7 +9,7 @@ from typing import Any, Mapping
 
 from metrostand.devices import AxisLimits
 from metrostand.transport.emulation import EmulatedTable
-from metrostand.transport.line_server import LineServer, serve_line_emulator
+from metrostand.transport.line_server import serve_line_emulator
 from metrostand.transport.scpi import ScpiInstrument
 
 STAT_MOVING, STAT_AT_REST, STAT_INTERLOCK_OPEN = 1, 2, 4
@@ -23,10 +23,9 @@ class ScpiTurntableEmulator(ScpiInstrument):
         limits = {a: AxisLimits(**v) for a, v in s.get("limits", {}).items()}
         self.table = EmulatedTable(speed=s.get("speed", 1.0), limits=limits, settle_s=s.get("settle_s", 0.2),
                                    schedule=s.get("faults", ()))
-        super().__init__(s.get("idn", "Acutronic-emu,ACT3000-EMU,SN0001,1.0"), self.table.faults)
+        super().__init__(s.get("idn", "Acutronic-emu,ACT3000-EMU,SN0001,1.0"), self.table.faults, "scpi-emu")
         self.number = {i + 1: a for i, a in enumerate(self.table.names)}
         self.mode = {a: "pos" for a in self.table.names}
-        self.server = LineServer(self.handle, self.table.faults, name="scpi-emu")
 
     def command(self, head: str, arg: str) -> str | None:
         t = self.table
@@ -61,13 +60,6 @@ class ScpiTurntableEmulator(ScpiInstrument):
         else:
             return super().command(head, arg)
         return None
-
-    def start(self, listen: str | None = None) -> str:
-        """Serve over TCP (``listen`` = host:port) or a pty (``listen`` = ``pty``); returns the driver's URL."""
-        return self.server.start(listen)
-
-    def stop(self) -> None:
-        self.server.stop()
 
 
 def serve(listen: str | None, settings: dict[str, Any]) -> None:

@@ -4,17 +4,16 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 from metrostand.transport.emulation import FaultPlan
-from metrostand.transport.line_server import LineServer, serve_line_emulator
+from metrostand.transport.line_server import serve_line_emulator
 from metrostand.transport.scpi import ScpiInstrument
 
 
 class StarSimulatorEmulator(ScpiInstrument):
     def __init__(self, settings: Mapping[str, Any] | None = None):
         s = dict(settings or {})
-        super().__init__(s.get("idn", "Metrostand-emu,STARSIM-1,SS0001,1.0"), FaultPlan(s.get("faults", ())))
+        super().__init__(s.get("idn", "Metrostand-emu,STARSIM-1,SS0001,1.0"), FaultPlan(s.get("faults", ())), "starsim-emu")
         self.on = False
         self.level = 0.0
-        self.server = LineServer(self.handle, self.faults, name="starsim-emu")
 
     def command(self, head: str, arg: str) -> str | None:
         if head == ":outp":
@@ -34,12 +33,6 @@ class StarSimulatorEmulator(ScpiInstrument):
         else:
             return super().command(head, arg)
         return None
-
-    def start(self, listen: str | None = None) -> str:
-        return self.server.start(listen)
-
-    def stop(self) -> None:
-        self.server.stop()
 
 
 def serve(listen: str | None, settings: dict[str, Any]) -> None:
