@@ -325,15 +325,9 @@ def dataset_from_runlog(path: str | Path) -> Dataset:
     from metrostand.runlog import RunLogReader
 
     reader = RunLogReader(path)
-    nominal = None
-    info = reader.run_info()
-    if isinstance(info.get("stand"), dict):
-        nominal = info["stand"].get("dataset_nominal")
-    for name, data in reader.attachments.items():
-        if nominal is None and name.endswith((".yaml", ".yml")):
-            doc = yaml.safe_load(data)
-            if isinstance(doc, dict) and "dataset_nominal" in doc:
-                nominal = doc["dataset_nominal"]
+    stand = reader.attachments.get("stand")  # the stand file, attached by the engine (core/session.py)
+    doc = yaml.safe_load(stand) if stand is not None else None
+    nominal = doc.get("dataset_nominal") if isinstance(doc, dict) else None
     if nominal is None:
         raise DatasetError("the run log's stand has no dataset_nominal block", path)
     ds = dataset_from_points(reader.points(), nominal, Path(path).stem)
