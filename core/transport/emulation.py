@@ -213,3 +213,14 @@ def start_requested_emulator(settings: Mapping[str, Any], ctx: Any, start: Calla
     ctx.on_close.append(emulator.stop)
     ctx.record_event("emulator", {"device": ctx.name, **{k: str(v) for k, v in connection.items()}})
     return {**settings, **connection}, emulator
+
+
+def serve_until_interrupted(stop: Callable[[], None], banner: str) -> None:
+    """Foreground part of ``metrostand emulate``: print ``banner``, wait for Ctrl-C, then ``stop()``."""
+    print(f"{banner} (Ctrl-C to stop)", flush=True)
+    try:
+        threading.Event().wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        stop()

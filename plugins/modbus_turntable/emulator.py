@@ -12,7 +12,7 @@ import time
 from typing import Any, Mapping
 
 from metrostand.devices import AxisLimits
-from metrostand.transport.emulation import EmulatedTable, Fault
+from metrostand.transport.emulation import EmulatedTable, Fault, serve_until_interrupted
 from metrostand.transport.line_server import parse_listen
 
 from .regmap import EXAMPLE_MAP, RegisterMap, parse_map
@@ -178,10 +178,4 @@ class ModbusTurntableEmulator:
 def serve(listen: str | None, settings: dict[str, Any]) -> None:
     emu = ModbusTurntableEmulator(settings)
     conn = emu.start(listen)
-    print(f"Modbus turntable emulator at {conn} (register map: docs/hardware.md; Ctrl-C to stop)", flush=True)
-    try:
-        threading.Event().wait()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emu.stop()
+    serve_until_interrupted(emu.stop, f"Modbus turntable emulator at {conn} (register map: docs/hardware.md)")

@@ -11,7 +11,7 @@ import threading
 import time
 from typing import Any, Mapping
 
-from metrostand.transport.emulation import FaultPlan
+from metrostand.transport.emulation import FaultPlan, serve_until_interrupted
 from metrostand.transport.line_server import parse_listen
 
 from .frame import encode
@@ -113,10 +113,4 @@ def serve(listen: str | None, settings: dict[str, Any]) -> None:
     angles = dict(settings.get("angles_deg", {}))
     emu = TelemetryEmulator(multifov_scene(settings.get("sensor", settings), lambda: angles), settings)
     conn = emu.start(listen, settings.get("udp_to"))
-    print(f"star-sensor telemetry emulator streaming {conn} at {emu.rate_hz} Hz (Ctrl-C to stop)", flush=True)
-    try:
-        threading.Event().wait()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emu.stop()
+    serve_until_interrupted(emu.stop, f"star-sensor telemetry emulator streaming {conn} at {emu.rate_hz} Hz")
