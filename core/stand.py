@@ -176,8 +176,33 @@ def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str,
     try:
         for name in spec.devices:
             build(name)
+        check_safety_rates(spec, devices)
     except BaseException:
         Stand(spec, clock, devices, seed, contexts).close()
         raise
     ordered = {n: devices[n] for n in spec.devices}
     return Stand(spec, clock, ordered, seed, contexts)
+
+
+def check_safety_rates(spec: StandSpec, devices: dict[str, Any]) -> None:
+    """Reject a stage whose own rate or acceleration limit exceeds the stand's safety block.
+
+    Position limits are enforced on every target before anything moves (the plan check); a rate is
+    the device's own setting, so a stage configured faster than the stand allows is refused here,
+    before the run, rather than silently driven at its own rate.
+    """
+    issues = []
+    for name, dev in devices.items():
+        own = getattr(dev, "limits", None) or {}
+        for axis, lim in spec.safety_limits(name).items():
+            if axis not in own:
+                continue
+            for key, unit in (("max_rate_deg_s", "deg/s"), ("max_accel_deg_s2", "deg/s²")):
+                allowed, configured = lim.get(key), getattr(own[axis], key)
+                if allowed is not None and configured > allowed:
+                    issues.append(spec.marks.issue(
+                        ("safety", name, axis, key),
+                        f"stage {name!r} axis {axis} is configured for {configured:g} {unit}, above this safety "
+                        f"limit of {allowed:g} {unit}: lower the device's own setting"))
+    if issues:
+        raise ValidationFailed(issues)
