@@ -30,7 +30,8 @@ from metrostand.plugins.multifov.simulate import simulate_dataset, truth_model
 
 
 def scipy_two_stage(obs, geometry, nominal, jac: str) -> tuple[np.ndarray, int]:
-    """Both stages with scipy.optimize.least_squares (method lm); ``jac`` '2-point' or 'analytic'."""
+    """Both stages with scipy.optimize.least_squares (method lm); ``jac`` '2-point' or 'analytic'.
+    Returns the parameters and the number of model evaluations (finite-difference ones included)."""
     from scipy.optimize import least_squares
 
     model = MultiFovModel(geometry)
@@ -50,7 +51,7 @@ def scipy_two_stage(obs, geometry, nominal, jac: str) -> tuple[np.ndarray, int]:
         jfun = (lambda x, prob=prob: prob.dense_jac(prob.normal(full(x))[3])) if jac == "analytic" else "2-point"
         res = least_squares(fun, p[mask], jac=jfun, method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12)
         p = full(res.x)
-        nfev += res.nfev
+        nfev += prob.nfev
     return p, nfev
 
 
@@ -98,10 +99,10 @@ def main() -> None:
     (w_ours, c_ours, res), (w_fd, c_fd, (p_fd, nfev_fd)), (w_an, c_an, (_, nfev_an)) = t["ours"], t["fd"], t["analytic"]
     n_ours, n_b = 5 * args.rounds, args.rounds
     print(f"metrostand calibrate (2 stages):      {w_ours * 1e3:8.1f} ms wall, {c_ours * 1e3:6.1f} ms CPU, medians of {n_ours}  "
-          f"(iterations {res.stage1.iterations} + {res.stage2.iterations}, normal-equation evaluations "
-          f"{res.stage1.nfev} + {res.stage2.nfev})")
-    print(f"scipy least_squares lm, 2-point FD:   {w_fd * 1e3:8.1f} ms wall, {c_fd * 1e3:6.1f} ms CPU, medians of {n_b}  (nfev {nfev_fd})")
-    print(f"scipy least_squares lm, analytic J:   {w_an * 1e3:8.1f} ms wall, {c_an * 1e3:6.1f} ms CPU, medians of {n_b}  (nfev {nfev_an})")
+          f"(iterations {res.stage1.iterations} + {res.stage2.iterations}, model evaluations {res.stage1.nfev} + "
+          f"{res.stage2.nfev}, {res.stage1.njev} + {res.stage2.njev} of them with the Jacobian)")
+    print(f"scipy least_squares lm, 2-point FD:   {w_fd * 1e3:8.1f} ms wall, {c_fd * 1e3:6.1f} ms CPU, medians of {n_b}  ({nfev_fd} model evaluations, finite differences included)")
+    print(f"scipy least_squares lm, analytic J:   {w_an * 1e3:8.1f} ms wall, {c_an * 1e3:6.1f} ms CPU, medians of {n_b}  ({nfev_an} model evaluations)")
     print(f"speed-up vs finite differences: {w_fd / w_ours:.1f}x wall ({c_fd / c_ours:.1f}x CPU)   "
           f"vs scipy with our Jacobian: {w_an / w_ours:.1f}x wall ({c_an / c_ours:.1f}x CPU)")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")

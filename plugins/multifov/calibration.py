@@ -201,5 +201,5 @@ class CalibrationResult:
 
 
 def _stage_json(name: str, f: FitResult) -> dict[str, Any]:
-    return {"name": name, "iterations": f.iterations, "nfev": f.nfev, "seconds": f.seconds, "converged": f.converged,
+    return {"name": name, "iterations": f.iterations, "nfev": f.nfev, "njev": f.njev, "seconds": f.seconds, "converged": f.converged,
             "message": f.message, "rms_px": f.rms_px, "chi2_dof": f.chi2_dof, "free": f.free_keys}

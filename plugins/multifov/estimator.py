@@ -17,6 +17,7 @@ from functools import cached_property, partial
 from typing import TYPE_CHECKING, Any, Callable, Iterable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .model import DISTORTION_NAMES, PINHOLE_FOV_NAMES, Effect, Geometry, MultiFovModel, Observations
 
@@ -28,6 +29,9 @@ RANK_TOL = 1e-6  # smallest singular value of the column-normalised Jacobian, re
 # still determines its direction: below it (JᵀJ condition > 1e12) the covariance has no correct digits
 STAGE1_STEP_SIGMA_TOL = 1e-2  # stage 1 only starts stage 2: converged when no step exceeds 1 % of its σ
 LAMBDA0 = 1e-8  # initial damping relative to diag(JᵀJ): nearly Gauss–Newton; raised on a failed step
+ACCEL_GAIN = 1e-2  # a step predicted to lower the cost by more than this share gets the geodesic acceleration
+ACCEL_H = 0.1  # its finite-difference step, as a fraction of the step (Transtrum & Sethna 2012)
+ACCEL_MAX = 0.75  # the correction is dropped when |acceleration| exceeds this share of |step| (scaled norms)
 
 
 Block = tuple[int, "np.ndarray | slice", np.ndarray, np.ndarray, "np.ndarray | None"]
@@ -102,8 +106,8 @@ class FitResult:
     """One LM stage. ``p`` full vector; ``cov`` (k, k) over the free parameters (σ² from residuals, n − k,
     unless the known σ was used); ``sigma`` / ``crb_sigma`` full length (0 for fixed parameters;
     ``crb_sigma`` None when the centroid noise is unknown); ``residuals_px`` (n, 2) measured − predicted
-    on the fitted points; ``jac`` (2n, k) the final weighted Jacobian of the free parameters (rows u, v
-    per point)."""
+    on the fitted points; ``nfev`` model evaluations, ``njev`` of them with the Jacobian; ``jac`` (2n, k)
+    the final weighted Jacobian of the free parameters (rows u, v per point)."""
 
     p: np.ndarray
     keys: list[str]
@@ -119,6 +123,7 @@ class FitResult:
     chi2_dof: float
     iterations: int
     nfev: int
+    njev: int
     seconds: float
     jac_fn: Callable[[], np.ndarray] = field(repr=False)
     converged: bool = True
@@ -167,7 +172,8 @@ class _Problem:
         pos[self.fidx] = np.arange(len(self.fidx))
         self.pos = pos
         self.k = len(self.fidx)
-        self.nfev = 0
+        self.nfev = 0  # model evaluations (residuals only, or with the Jacobian)
+        self.njev = 0  # of them with the Jacobian
         self._placements: dict[int, tuple] = {}
 
     def residuals(self, p: np.ndarray) -> np.ndarray:
@@ -183,6 +189,7 @@ class _Problem:
         J is the Jacobian of the *predicted* centroids (so the Gauss–Newton step is +A⁻¹Jᵀr).
         """
         self.nfev += 1
+        self.njev += 1
         A = np.zeros((self.k, self.k))
         g = np.zeros(self.k)
         r = np.empty((len(self.obs), 2))
@@ -208,6 +215,13 @@ class _Problem:
             self._placements[fid] = (None if sel.all() else sel, gi, np.ix_(gi, gi))
         return self._placements[fid]
 
+    def jtv(self, blocks: list, y: np.ndarray) -> np.ndarray:
+        """Jᵀ·y (k,) of the weighted Jacobian in ``blocks`` with rows ``y`` (n, 2)."""
+        out = np.zeros(self.k)
+        for rows, gi, d in blocks:
+            out[gi] += d.reshape(len(gi), -1) @ y[rows].T.reshape(-1)
+        return out
+
     def dense_jac(self, blocks: list) -> np.ndarray:
         """(2n, k) Jacobian, rows (u, v) per point in observation order."""
         n = len(self.obs)
@@ -222,7 +236,7 @@ class _Problem:
 
 
 def _check_rank(A: np.ndarray, keys: list[str], where: str) -> np.ndarray:
-    """(JᵀJ)⁻¹ from the normal matrix A, by the eigen-decomposition of its column-normalised form.
+    """(JᵀJ)⁻¹ from the normal matrix A, through the eigenvalues of its column-normalised form.
 
     Raises :class:`UndeterminedParametersError` naming the free parameters of the (numerically) null
     directions: relative singular values of the column-normalised Jacobian below ``RANK_TOL``. The
@@ -234,7 +248,13 @@ def _check_rank(A: np.ndarray, keys: list[str], where: str) -> np.ndarray:
         names = [keys[i] for i in np.flatnonzero(zero)]
         raise UndeterminedParametersError(names, f"the data cannot determine {', '.join(names)} "
                                           f"(no sensitivity to them at {where})")
-    ev, V = np.linalg.eigh(A / np.outer(d, d))
+    An = A / np.outer(d, d)
+    ev = np.linalg.eigvalsh(An)
+    if np.sqrt(max(ev[0], 0.0) / ev[-1]) >= RANK_TOL:
+        inv = _inv_spd(An)
+        if inv is not None:
+            return inv / np.outer(d, d)
+    ev, V = np.linalg.eigh(An)  # the null directions, or an inverse that Cholesky could not give
     ratio = np.sqrt(np.clip(ev, 0.0, None) / ev[-1])
     small = ratio < RANK_TOL
     if small.any():
@@ -245,6 +265,18 @@ def _check_rank(A: np.ndarray, keys: list[str], where: str) -> np.ndarray:
                                           f"{ratio[0]:.1e} < {RANK_TOL:g}; these parameters move together "
                                           "without changing the prediction)")
     return (V / ev) @ V.T / np.outer(d, d)
+
+
+def _inv_spd(M: np.ndarray) -> np.ndarray | None:
+    """The inverse of a symmetric positive-definite matrix by its Cholesky factor (LAPACK potrf/potri);
+    None when the factorisation fails (not numerically positive definite)."""
+    c, info = lapack.dpotrf(M, lower=False)
+    if info:
+        return None
+    inv, info = lapack.dpotri(c, lower=False)
+    if info:
+        return None
+    return np.triu(inv) + np.triu(inv, 1).T
 
 
 def _check_counts(model: EstimatorModel, obs: Observations, free: np.ndarray) -> None:
@@ -272,7 +304,7 @@ def _check_counts(model: EstimatorModel, obs: Observations, free: np.ndarray) ->
 
 def fit(model: EstimatorModel, obs: Observations, p0: np.ndarray, free: np.ndarray | Iterable[str], *,
         loss: str = "linear", f_scale: float | None = None, max_iter: int = 100, use_known_sigma: bool = False,
-        xtol: float = 1e-10, step_sigma_tol: float = 1e-5) -> FitResult:
+        xtol: float = 1e-10, step_sigma_tol: float = 1e-3) -> FitResult:
     """One LM stage of any :class:`EstimatorModel` on the calibration points of ``obs`` from ``p0`` with the
     parameters ``free``.
 
@@ -312,7 +344,7 @@ def fit(model: EstimatorModel, obs: Observations, p0: np.ndarray, free: np.ndarr
     res_px = r / prob.w[:, None]
     return FitResult(p=p, keys=list(model.layout.keys), free=mask, cov=cov, sigma=sigma, crb_sigma=crb_sigma,
                      crb_cov=crb_cov, residuals_px=res_px, rms_px=float(np.sqrt(np.mean(res_px ** 2))),
-                     chi2=chi2, dof=dof, chi2_dof=chi2 / dof, iterations=it, nfev=prob.nfev,
+                     chi2=chi2, dof=dof, chi2_dof=chi2 / dof, iterations=it, nfev=prob.nfev, njev=prob.njev,
                      seconds=time.perf_counter() - t0, jac_fn=partial(prob.dense_jac, blocks), converged=converged, message=msg)
 
 
@@ -332,18 +364,21 @@ def _lm(prob: _Problem, p: np.ndarray, r: np.ndarray, A: np.ndarray, g: np.ndarr
     for it in range(1, max_iter + 1):
         dmax = np.sqrt(np.diag(A))
         As = A / np.outer(dmax, dmax)
-        step = np.linalg.solve(As + lam * eye, g / dmax) / dmax
-        sig = np.sqrt(np.abs(np.diag(np.linalg.inv(As))) * (2.0 * cost / dof)) / dmax
+        step = _solve_spd(As + lam * eye, g / dmax) / dmax
+        sig = np.sqrt(_diag_inv_spd(As) * (2.0 * cost / dof)) / dmax
         tiny = bool(np.all(np.abs(step) <= np.maximum(step_sigma_tol * sig, xtol * scale)))
         if tiny and lam <= LAMBDA0:
             # an undamped step this small changes nothing that matters: p is the solution, and r, A, g
             # (hence σ and the covariance) belong exactly to it
             return p, r, A, g, blocks, it, True, "converged"
+        predicted = 0.5 * float(step @ (lam * (dmax ** 2) * step + g))
+        total = step
+        if not tiny and predicted > ACCEL_GAIN * cost:
+            total = step + _acceleration(prob, p, r, A, blocks, step, As + lam * eye, dmax)
         p_new = p.copy()
-        p_new[prob.fidx] += step
+        p_new[prob.fidx] += total
         r_new, A_new, g_new, blocks_new = prob.normal(p_new)
         cost_new = 0.5 * float(np.sum(r_new * r_new))
-        predicted = 0.5 * float(step @ (lam * (dmax ** 2) * step + g))
         rho = (cost - cost_new) / predicted if predicted > 0 else -1.0
         if rho > 0:
             p, r, A, g, blocks, cost = p_new, r_new, A_new, g_new, blocks_new, cost_new
@@ -359,7 +394,7 @@ def _lm(prob: _Problem, p: np.ndarray, r: np.ndarray, A: np.ndarray, g: np.ndarr
                 # pinhole optimum) usually lands in the basin of the minimum; look one step further
                 # before damping, and keep both steps if that one is below the current cost.
                 d2 = np.sqrt(np.diag(A_new))
-                step2 = np.linalg.solve(A_new / np.outer(d2, d2) + lam * eye, g_new / d2) / d2
+                step2 = _solve_spd(A_new / np.outer(d2, d2) + lam * eye, g_new / d2) / d2
                 p_two = p_new.copy()
                 p_two[prob.fidx] += step2
                 r2, A2, g2, blocks2 = prob.normal(p_two)
@@ -370,6 +405,44 @@ def _lm(prob: _Problem, p: np.ndarray, r: np.ndarray, A: np.ndarray, g: np.ndarr
             lam = max(lam * nu, 1e-6)
             nu *= 2.0
     return p, r, A, g, blocks, max_iter, False, f"not converged in {max_iter} iterations"
+
+
+def _diag_inv_spd(M: np.ndarray) -> np.ndarray:
+    """diag(M⁻¹) of a symmetric positive-definite M = RᵀR: the row sums of squares of R⁻¹ (LAPACK potrf,
+    trtri); from the pseudo-inverse if M is not numerically positive definite."""
+    c, info = lapack.dpotrf(M, lower=False)
+    if info == 0:
+        r_inv, info = lapack.dtrtri(c, lower=False)
+        if info == 0:
+            return np.einsum("ij,ij->i", r_inv, r_inv)
+    return np.abs(np.diag(np.linalg.pinv(M)))
+
+
+def _solve_spd(M: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """M⁻¹b for the damped, scaled normal matrix: Cholesky (LAPACK posv), least squares if M is not
+    numerically positive definite."""
+    _, x, info = lapack.dposv(M, b, lower=False)
+    return x if info == 0 else np.linalg.lstsq(M, b, rcond=None)[0]
+
+
+def _acceleration(prob: _Problem, p: np.ndarray, r: np.ndarray, A: np.ndarray, blocks: list, step: np.ndarray,
+                  M: np.ndarray, dmax: np.ndarray) -> np.ndarray:
+    """The geodesic-acceleration correction ½·a to the LM ``step`` (Transtrum & Sethna 2012).
+
+    a solves the damped normal equations (scaled matrix ``M``, scales ``dmax``) for the second directional
+    derivative of the prediction along the step, taken by a finite difference over ``ACCEL_H`` of the step:
+    Jᵀ·y'' = (2/h)·(Jᵀ(r − r_h)/h − JᵀJ·step), with r_h the weighted residuals at p + h·step (one
+    evaluation without Jacobian). Zero when |a| > ``ACCEL_MAX``·|step| (scaled norms), where the
+    second-order model does not hold.
+    """
+    q = p.copy()
+    q[prob.fidx] += ACCEL_H * step
+    r_h = prob.residuals(q)  # measured − predicted: the prediction moved by r − r_h
+    jt_second = (2.0 / ACCEL_H) * (prob.jtv(blocks, r - r_h) / ACCEL_H - A @ step)
+    a = -_solve_spd(M, jt_second / dmax) / dmax
+    if np.linalg.norm(a * dmax) > ACCEL_MAX * np.linalg.norm(step * dmax):
+        return np.zeros_like(step)
+    return 0.5 * a
 
 
 def _scipy_robust(prob: _Problem, p: np.ndarray, loss: str, f_scale: float | None, max_iter: int) -> tuple:

@@ -5,6 +5,8 @@ passive (frame) rotation about axis k. All angles in radians.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _EYE = np.eye(3)
@@ -77,30 +79,34 @@ def dA_z(theta: float) -> np.ndarray:
 
 def fov_rotation(yaw: float, pitch: float, roll: float) -> tuple[np.ndarray, np.ndarray]:
     """M_P^{S_i} = A_z(roll) A_x(pitch) A_z(yaw) and its derivatives (3, 3, 3): d/d(yaw, pitch, roll)."""
-    az_r, ax_p, az_y = A_z(roll), A_x(pitch), A_z(yaw)
-    m = az_r @ ax_p @ az_y
-    d = np.stack([az_r @ ax_p @ dA_z(yaw), az_r @ dA_x(pitch) @ az_y, dA_z(roll) @ ax_p @ az_y])
-    return m, d
-
-
-# A_z(θ) = cos θ·C_z + sin θ·S_z + O_z (likewise A_x): coefficient bases, index (cos, sin, 1)
-_BASIS_Z = np.array([np.diag([1.0, 1.0, 0.0]), [[0.0, 1, 0], [-1, 0, 0], [0, 0, 0]], np.diag([0.0, 0.0, 1.0])])
-_BASIS_X = np.array([np.diag([0.0, 1.0, 1.0]), [[0.0, 0, 0], [0, 0, 1], [0, -1, 0]], np.diag([1.0, 0.0, 0.0])])
-_BASIS_ZXZ = np.stack([_BASIS_Z, _BASIS_X, _BASIS_Z])  # (yaw, pitch, roll), (cos, sin, 1), 3, 3
+    out = fov_rotations(np.array([[yaw, pitch, roll]], float))[0]
+    return out[0], out[1:]
 
 
 def fov_rotations(angles: np.ndarray) -> np.ndarray:
     """:func:`fov_rotation` of G angle triples (G, 3) (yaw, pitch, roll) at once: (G, 4, 3, 3), the
-    matrices M_P^{S_i} then their derivatives with respect to yaw, pitch, roll."""
-    angles = np.asarray(angles, float)
-    c, s = np.cos(angles), np.sin(angles)
-    one, zero = np.ones_like(c), np.zeros_like(c)
-    coef = np.stack([np.stack([c, s, one], -1), np.stack([-s, c, zero], -1)], -2)  # (G, 3, value/derivative, 3)
-    mats = np.einsum("gavk,akij->gavij", coef, _BASIS_ZXZ)  # (G, angle, value/derivative, 3, 3)
-    y, p, r = mats[:, 0], mats[:, 1], mats[:, 2]
-    rp = r[:, 0] @ p[:, 0]
-    py = p[:, 0] @ y[:, 0]
-    return np.stack([rp @ y[:, 0], rp @ y[:, 1], r[:, 0] @ p[:, 1] @ y[:, 0], r[:, 1] @ py], 1)
+    matrices M_P^{S_i} then their derivatives with respect to yaw, pitch, roll.
+
+    Closed form in scalars: G is the number of FOVs, and for a few 3 × 3 matrices float arithmetic is
+    faster than numpy's per-call cost (this runs at every model evaluation).
+    """
+    out = []
+    for yaw, pitch, roll in np.asarray(angles, float).tolist():
+        cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
+        cr, sr = math.cos(roll), math.sin(roll)
+        x = ((cy, sy, 0.0), (-cp * sy, cp * cy, sp), (sp * sy, -sp * cy, cp))  # A_x(pitch) A_z(yaw)
+        x_yaw = ((-sy, cy, 0.0), (-cp * cy, -cp * sy, 0.0), (sp * cy, sp * sy, 0.0))  # A_x(pitch) A_z'(yaw)
+        x_pitch = ((0.0, 0.0, 0.0), (sp * sy, -sp * cy, cp), (cp * sy, -cp * cy, -sp))  # A_x'(pitch) A_z(yaw)
+        out.append((_z_times(cr, sr, x), _z_times(cr, sr, x_yaw), _z_times(cr, sr, x_pitch), _z_times(-sr, cr, x, False)))
+    return np.array(out)
+
+
+def _z_times(c: float, s: float, m: tuple, keep_z: bool = True) -> tuple:
+    """Rows of [[c, s, 0], [−s, c, 0], [0, 0, keep_z]] · m: A_z(θ)·m for (c, s) = (cos θ, sin θ), and
+    A_z'(θ)·m for (c, s) = (−sin θ, cos θ) without the z row."""
+    (a0, a1, a2), (b0, b1, b2), last = m
+    return ((c * a0 + s * b0, c * a1 + s * b1, c * a2 + s * b2), (c * b0 - s * a0, c * b1 - s * a1, c * b2 - s * a2),
+            last if keep_z else (0.0, 0.0, 0.0))
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
