@@ -1,6 +1,8 @@
 """Star sensor receiving centroid telemetry frames over UDP or a serial stream (pyserial URL, pty, port).
 
-``capture(n)`` discards what arrived before the call, then returns the next ``n`` good frames; frames
+``capture(n)`` discards what arrived before the call and the ``discard_first`` frames after it (default 1:
+its exposure, or its rendering by an emulator, may have begun before the call, i.e. while the table was
+still moving), then returns the next ``n`` good frames; frames
 with a bad CRC are counted as corrupted, gaps in the frame counter as dropped (both in ``counters``,
 on every frame's ``meta`` and logged through ``record_event``); every received byte is recorded raw.
 A read that brings no frame within ``timeout_s`` is retried; the stream is re-opened when lost.
@@ -32,6 +34,7 @@ class TelemetrySensor:
         self.pixel_pitch_mm = float(sensor.get("pixel_pitch_mm", settings.get("pixel_pitch_mm", 0.0055)))
         self.timeout_s = float(settings.get("timeout_s", 0.5))
         self.retries = int(settings.get("retries", 2))
+        self.discard_first = int(settings.get("discard_first", 1))
         self.udp = settings.get("udp")
         self.url = settings.get("url")
         self.baudrate = int(settings.get("baudrate", 921600))
@@ -107,9 +110,9 @@ class TelemetrySensor:
     def capture(self, n_frames: int) -> list[Frame]:
         self._flush()
         out: list[Frame] = []
-        while len(out) < n_frames:
+        while len(out) < n_frames + self.discard_first:
             out += with_retries(self.ctx, "receive telemetry", self.retries, self._next_batch, self.udp or self.url or "")
-        return out[:n_frames]
+        return out[self.discard_first:self.discard_first + n_frames]
 
     def close(self) -> None:
         if self._sock is not None:
