@@ -14,11 +14,12 @@ the mean of the intra-FOV errors over FOVs, "between FOVs" the mean of the inter
 """
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+
+from metrostand.parallel import map_trials
 
 from .sky_sim import SkyErrors
 
@@ -145,11 +146,7 @@ def _summary(results: list[dict[str, Any]], ref: str) -> dict[str, Any]:
 def run(cfg: CompareConfig, workers: int | None = None) -> dict[str, Any]:
     """All trials (in parallel unless ``workers`` is 1) and the ``metrostand-compare-methods/1`` document."""
     jobs = [(cfg, t) for t in range(cfg.trials)]
-    if workers == 1 or cfg.trials == 1:
-        results = [trial(j) for j in jobs]
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            results = list(pool.map(trial, jobs))
+    results = map_trials(trial, jobs, workers)
     summary: dict[str, Any] = {ref: _summary(results, ref) for ref in REFERENCES}
     summary["r0_true_arcsec"] = _stats([r["atmosphere"]["r0_true_arcsec"] for r in results])
     return {"format": FORMAT, "config": cfg.to_dict(), "paper": PAPER_TABLE3, "summary": summary, "trials": results}

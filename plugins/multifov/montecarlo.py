@@ -11,10 +11,11 @@ structure) with errors normalised by their CRB.
 """
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Sequence
 
 import numpy as np
+
+from metrostand.parallel import map_trials
 
 PAPER_BOUNDS = {"f": 1e-4, "q1": 1.5e-7, "structure": 4e-5}  # mm, mm^-2, rad (conventions.md section 9)
 
@@ -67,11 +68,7 @@ def run(name: str = "paper3", frames: Sequence[int] = (10, 20, 30, 40, 50), tria
         workers: int | None = None, track: dict[str, Any] | None = None) -> dict[str, Any]:
     """All trials (in parallel on local cores) and their summary."""
     jobs = [(name, int(nf), seed * 1_000_003 + 1000 * int(nf) + t, dict(track or {})) for nf in frames for t in range(trials)]
-    if workers == 1:
-        results = [trial(j) for j in jobs]
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            results = list(pool.map(trial, jobs, chunksize=max(1, len(jobs) // (4 * (workers or 2)))))
+    results = map_trials(trial, jobs, workers)
     by_frames: dict[int, list[dict[str, Any]]] = {}
     for job, r in zip(jobs, results):
         by_frames.setdefault(job[1], []).append(r)

@@ -1,0 +1,29 @@
+"""Trials in parallel on the local cores: one process per core, one BLAS thread per process.
+
+Each trial is a small dense problem (32 × 32 normal equations, 10⁴-row products); OpenBLAS's own
+threads only compete with the other worker processes for the same cores.
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from typing import Callable, Sequence, TypeVar
+
+J = TypeVar("J")
+R = TypeVar("R")
+
+
+def _one_blas_thread() -> None:
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)
+
+
+def map_trials(fn: Callable[[J], R], jobs: Sequence[J], workers: int | None = None) -> list[R]:
+    """``[fn(j) for j in jobs]`` in order; in ``workers`` processes (None: all cores), in this process
+    when ``workers`` is 1 or there is a single job."""
+    if workers == 1 or len(jobs) <= 1:
+        return [fn(j) for j in jobs]
+    n = workers or os.cpu_count() or 1
+    with ProcessPoolExecutor(max_workers=n, initializer=_one_blas_thread) as pool:
+        return list(pool.map(fn, jobs, chunksize=max(1, len(jobs) // (4 * n))))
