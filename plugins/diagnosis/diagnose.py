@@ -79,7 +79,7 @@ class Candidate:
     rejected: np.ndarray | None = None
 
 
-def _registry_effects() -> dict[str, Any]:
+def registry_effects() -> dict[str, Any]:
     from metrostand.registry import default_registry
 
     return {k: v.factory for k, v in default_registry().all("model_extensions").items()}
@@ -176,7 +176,7 @@ def candidates(problem: Problem, stage: Stage, factories: dict[str, Any]) -> tup
     return out, scans
 
 
-def _log_sf(stat: float, dof: int) -> float:
+def log_sf(stat: float, dof: int) -> float:
     from scipy.stats import chi2
 
     return float(chi2.logsf(stat, dof)) if dof else 0.0
@@ -198,7 +198,7 @@ def score(problem: Problem, stage: Stage, cand: Candidate, test: Observations, a
     cand.dof = len(cs.free) - len(stage.free)
     cand.delta_chi2 = stage.fit.chi2 - cs.fit.chi2
     stat = max(cand.delta_chi2, 0.0) / max(1.0, cs.fit.chi2_dof)
-    lp = _log_sf(stat, cand.dof)
+    lp = log_sf(stat, cand.dof)
     if cand.trials > 1:  # max of a scan over M independent periods: p = 1 − (1 − p₁)^M (≈ M p₁ when small)
         p1 = float(np.exp(lp))
         lp = float(np.log(-np.expm1(cand.trials * np.log1p(-p1)))) if 1e-12 < p1 < 1 else min(0.0, np.log(cand.trials) + lp)
@@ -416,7 +416,7 @@ def diagnose(problem: Problem, *, alpha: float = 0.01, max_effects: int = 6, eff
     from scipy.stats import chi2 as chi2_dist
 
     t_start = time.perf_counter()
-    factories = _registry_effects()
+    factories = registry_effects()
     if effects is not None:
         factories = {k: v for k, v in factories.items() if k in effects}
     cal, test = problem.obs.subset(~problem.obs.test), problem.obs.subset(problem.obs.test)

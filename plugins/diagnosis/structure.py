@@ -65,7 +65,8 @@ def _per_fov(obs: Observations, cols: np.ndarray) -> np.ndarray:
     return np.concatenate([cols * (obs.fov == f)[:, None] for f in np.unique(obs.fov)], 1)
 
 
-def _legendre(x: np.ndarray, degree: int) -> np.ndarray:
+def legendre(x: np.ndarray, degree: int) -> np.ndarray:
+    """Columns (n, degree): Legendre polynomials 1..degree of x mapped onto [−1, 1]."""
     span = np.ptp(x) or 1.0
     z = 2 * (x - x.min()) / span - 1
     return np.polynomial.legendre.legvander(z, degree)[:, 1:]
@@ -159,7 +160,7 @@ def residual_tests(model: MultiFovModel, p: np.ndarray, obs: Observations, r: np
     rad = np.linalg.norm(d, axis=1)
     unit = d / np.maximum(rad, 1e-9)[:, None]
     powers = np.column_stack([(rad / rad.max()) ** k for k in range(1, 8)])
-    X = np.column_stack([_radial(unit, (obs.fov == f)[:, None] * powers) for f in np.unique(obs.fov)])
+    X = np.column_stack([radial(unit, (obs.fov == f)[:, None] * powers) for f in np.unique(obs.fov)])
     add("radius", X, {"basis": "radial component, powers 1..7 of the radius, per FOV"})
     ph = 2 * np.pi * (uv % 1.0)
     add("subpixel_phase", _blocks(obs, np.column_stack([np.sin(ph[:, 0]), np.cos(ph[:, 0])]),
@@ -174,7 +175,7 @@ def residual_tests(model: MultiFovModel, p: np.ndarray, obs: Observations, r: np
         out.append(StructureTest(f"{axis}_angle", stat, 2, scan_p_value(stat, 2, scan["n_independent"]),
                                  {"period_deg": scan["period_deg"], "n_independent": scan["n_independent"],
                                   "periods_deg": scan["periods_deg"], "scan": scan["scan"]}))
-    tl = _legendre(obs.t_s, 3)
+    tl = legendre(obs.t_s, 3)
     add("time", _blocks(obs, _per_fov(obs, tl)), {"basis": "Legendre polynomials 1..3 of time per FOV, u and v"})
     order = np.lexsort((obs.t_s, obs.fov))
     rr = r.reshape(-1, 2)[order]
@@ -188,7 +189,7 @@ def residual_tests(model: MultiFovModel, p: np.ndarray, obs: Observations, r: np
     return out
 
 
-def _radial(unit: np.ndarray, m: np.ndarray) -> np.ndarray:
+def radial(unit: np.ndarray, m: np.ndarray) -> np.ndarray:
     """Columns (2n, k): the radial unit vector times each column of m."""
     X = np.zeros((2 * len(unit), m.shape[1]))
     X[0::2] = unit[:, :1] * m

@@ -2,7 +2,7 @@
 effects explain it, what they gain on frames left out of the fit, and which effects these frames cannot see.
 
 Statistics, as the turntable diagnosis (:mod:`metrostand.plugins.diagnosis.diagnose`) and with its
-functions (χ² tail ``_log_sf``, structure projections ``structure.projector`` / ``structure.explained``):
+functions (χ² tail ``log_sf``, structure projections ``structure.projector`` / ``structure.explained``):
 
 - the base fit (:func:`.calibrate.fit_sky`) sets σ0, the scatter the centroid σ do not explain; the χ²
   test is against the centroid σ alone; the candidates are fitted on top at that fixed weighting and on
@@ -121,7 +121,7 @@ def residual_tests(stage: SkyStage, frames: Sequence[Any], sky_candidates: Seque
     """Residual structure of a fit against image position, radius, sub-pixel phase, magnitude and the sky
     effects' own fields, its Jacobian projected out (``structure.explained``)."""
     from metrostand.plugins.diagnosis import structure
-    from metrostand.plugins.diagnosis.diagnose import _log_sf
+    from metrostand.plugins.diagnosis.diagnose import log_sf
 
     fit = stage.fit
     r, Q, w = fit.weighted_residuals, structure.projector(fit.jac), _row_weights(fit, frames)
@@ -136,17 +136,17 @@ def residual_tests(stage: SkyStage, frames: Sequence[Any], sky_candidates: Seque
     rad = np.linalg.norm(d, axis=1)
     powers = np.column_stack([(rad / rad.max()) ** k for k in range(1, 8)])
     ph = 2 * np.pi * (uv % 1.0)
-    tests = {"image_position": _interleave(poly, poly), "radius": structure._radial(d / rad[:, None], powers),
+    tests = {"image_position": _interleave(poly, poly), "radius": structure.radial(d / rad[:, None], powers),
              "subpixel_phase": _interleave(np.column_stack([np.sin(ph[:, 0]), np.cos(ph[:, 0])]),
                                            np.column_stack([np.sin(ph[:, 1]), np.cos(ph[:, 1])])),
-             "magnitude": _interleave(structure._legendre(mag, 3), structure._legendre(mag, 3))}
+             "magnitude": _interleave(structure.legendre(mag, 3), structure.legendre(mag, 3))}
     for e in sky_candidates:
         tests[e.id] = signature(stage, frames, None, e)[0]
     scale = max(1.0, fit.chi2_dof)
     out = []
     for name, X in tests.items():
         stat, dof, _ = structure.explained(r, X * w[:, None], Q)
-        out.append({"variable": name, "statistic": stat / scale, "dof": dof, "p_value": float(np.exp(_log_sf(stat / scale, dof)))})
+        out.append({"variable": name, "statistic": stat / scale, "dof": dof, "p_value": float(np.exp(log_sf(stat / scale, dof)))})
     return out
 
 
@@ -240,10 +240,10 @@ def diagnose_sky(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tu
     """Forward selection over the camera-stage catalogue effects and the sky effects on solved ``frames``."""
     from scipy.stats import chi2 as chi2_dist
 
-    from metrostand.plugins.diagnosis.diagnose import _log_sf, _registry_effects
+    from metrostand.plugins.diagnosis.diagnose import log_sf, registry_effects
 
     frames = [f for f in frames if f.ok]
-    factories = _registry_effects()
+    factories = registry_effects()
     camera_ids = [e for e in CAMERA_EFFECT_IDS if e in factories]
     base_stage = SkyStage(SkyCamera(pixel_pitch_mm, image_size_px), [], base)
     sigma0, keep = base.sigma0_px, base.kept
@@ -279,7 +279,7 @@ def diagnose_sky(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tu
             cs = fit_stage(frames, *geometry, [factories[e]() for e in c_ids], s_in, stage.fit, sigma0=sigma0, keep=keep)
             dof = len(cs.fit.free) - len(stage.fit.free)
             stat = max(stage.fit.chi2 - cs.fit.chi2, 0.0) / max(1.0, cs.fit.chi2_dof)
-            lp = _log_sf(stat, dof)
+            lp = log_sf(stat, dof)
             scored.append([eid, cs, c_ids, s_in, dof, lp, min(0.0, lp + np.log(family)), "fitted"])
         chosen = None
         for row in sorted(scored, key=lambda x: x[6]):

@@ -77,11 +77,11 @@ def output_document(frames: Sequence[Any], base: SkyFit, camera: SkyCamera, site
 
 def evaluate(frames: Sequence[Any], doc: dict[str, Any]) -> dict[str, Any]:
     """``sky-evaluation/1``: each solved frame's attitude re-solved with each model of ``doc`` fixed; pair errors."""
-    from metrostand.plugins.diagnosis.diagnose import _registry_effects
+    from metrostand.plugins.diagnosis.diagnose import registry_effects
 
     from .catalog import default_catalog
 
-    factories = _registry_effects()
+    factories = registry_effects()
     solved = [f for f in frames if f.ok]
     cam_doc = doc["camera"]
     site = SiteFit.from_json(doc["site"]) if doc.get("site") else None
