@@ -14,7 +14,7 @@ from typing import Any, Callable
 from .clock import Clock, SimClock, WallClock
 from .devices import AxisLimits
 from .hooks import DeviceContext
-from .validation import Marks, ValidationFailed, load_validated, schema_issues
+from .validation import Marks, ValidationFailed, load_schema, load_yaml, load_yaml_text, schema_issues
 
 ROLES = {"turntable": "stage", "stage": "stage", "light_source": "light", "star_sensor": "sensor", "sensor": "sensor"}
 
@@ -68,26 +68,39 @@ class StandSpec:
 
 
 def load_stand(path: str | Path, registry: Any, text: str | None = None) -> StandSpec:
-    """Load and validate a stand file: schema, plugin names, each device's settings against its plugin's schema."""
+    """Load and validate a stand file: schema, plugin names, each device's settings against its plugin's schema.
+
+    Every problem is reported at once: a device whose entry breaks the file schema still has its plugin
+    looked up and its settings checked, as far as its ``kind`` and ``plugin`` are strings.
+    """
     from .registry import PluginError
 
     path = Path(path)
-    data, marks, text = load_validated(path, "stand.schema.json", text)
-    issues = []
+    if text is None:
+        data, marks, text = load_yaml(path)
+    else:
+        data, marks = load_yaml_text(text, str(path))
+    issues = schema_issues(data, load_schema("stand.schema.json"), marks)
     spec = StandSpec(path, text, data, marks)
-    for name, dev in data["devices"].items():
+    devices = data.get("devices") if isinstance(data, dict) else None
+    for name, dev in (devices.items() if isinstance(devices, dict) else ()):
+        if not (isinstance(dev, dict) and isinstance(dev.get("kind"), str) and isinstance(dev.get("plugin"), str)):
+            continue  # the file schema has said what is wrong with it
         try:
             kind = registry.device_kind(dev["kind"], dev["plugin"])
         except PluginError as exc:
             issues.append(marks.issue(("devices", name, "plugin"), str(exc)))
             continue
         spec.kinds[name] = kind
-        issues += schema_issues(dev.get("settings", {}), kind.settings_schema, marks, ("devices", name, "settings"))
-    for stage in data.get("safety") or {}:
-        if stage not in data["devices"]:
-            issues.append(marks.issue(("safety", stage), f"unknown device {stage!r} (devices: {', '.join(data['devices'])})", key=True))
+        if isinstance(dev.get("settings", {}), dict):
+            issues += schema_issues(dev.get("settings", {}), kind.settings_schema, marks, ("devices", name, "settings"))
+    safety = data.get("safety") if isinstance(data, dict) else None
+    for stage in (safety if isinstance(safety, dict) else {}):
+        if not isinstance(devices, dict) or stage not in devices:
+            known = ", ".join(devices) if isinstance(devices, dict) else "none"
+            issues.append(marks.issue(("safety", stage), f"unknown device {stage!r} (devices: {known})", key=True))
     if issues:
-        raise ValidationFailed(issues)
+        raise ValidationFailed(sorted(set(issues), key=lambda i: (i.line, i.col, i.message)))
     return spec
 
 

@@ -124,3 +124,13 @@ def test_validate_command_reports_and_accepts(tmp_path):
     assert r.returncode == 1
     assert f"{bad}:1:7: name: expected string" in r.stderr
     assert "small_grid.yaml: ok, procedure 'small_grid'" in r.stdout
+
+
+def test_schema_error_and_unknown_plugin_are_reported_together(tmp_path, reg):
+    """A misspelt key elsewhere in the file does not hide an unknown plugin (nor the reverse)."""
+    text = STAND.replace("plugin: fake_star", "plugin: no_such_plugin")
+    text = text.replace("    plugin: sim\n    settings:", "    plugin: sim\n    setings: {}\n    settings:", 1)
+    msg = _fail(load_stand, tmp_path / "s.yaml", text, reg)
+    assert f"s.yaml:{_line_of(text, 'setings')}:5: devices.turntable.setings: unknown key 'setings'" in msg
+    assert f"s.yaml:{_line_of(text, 'no_such_plugin')}:13: devices.sensor.plugin: unknown device plugin 'star_sensor/no_such_plugin'" in msg
+    assert msg.index("setings") < msg.index("no_such_plugin")  # in file order
