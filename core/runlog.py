@@ -7,7 +7,8 @@ parameters, software versions and the wall-clock epoch of the stand clock; attac
 stand and procedure files. Log times are ``epoch + stand clock`` in ns.
 
 The writer finishes a chunk and flushes the file after every completed point, so a run killed with
-SIGKILL leaves every completed point on disk; :class:`RunLogReader` reads such a truncated file up to
+SIGKILL leaves every completed point on disk; with ``durable`` (stands on the wall clock: real or
+emulated hardware) it also fsyncs then, so that a power cut does too; :class:`RunLogReader` reads such a truncated file up to
 the truncation (``truncated`` tells), and :func:`recover` rewrites it as a well-formed MCAP.
 """
 from __future__ import annotations
@@ -55,12 +56,13 @@ _dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=True).encode
 class RunLog:
     """Writes the MCAP run log. ``write(topic, obj, t_s)`` with ``t_s`` in seconds of the stand clock."""
 
-    def __init__(self, path: str | Path, epoch_ns: int | None = None):
+    def __init__(self, path: str | Path, epoch_ns: int | None = None, durable: bool = False):
         from mcap.writer import CompressionType, Writer
 
         from . import __version__
 
         self.path = Path(path)
+        self.durable = durable
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
         self._w = Writer(self._file, chunk_size=1 << 20, compression=CompressionType.ZSTD)
@@ -98,8 +100,12 @@ class RunLog:
         self._w.add_attachment(self.epoch_ns, self.epoch_ns, name, media_type, data)
 
     def flush(self) -> None:
-        """Finish the chunk in progress and hand everything to the OS (survives SIGKILL of this process)."""
+        """Finish the chunk in progress and hand everything to the OS (survives SIGKILL of this process);
+        when ``durable``, also to the disk (survives a power cut)."""
         self._w.flush()
+        if self.durable:
+            self._file.flush()
+            os.fsync(self._file.fileno())
 
     def close(self) -> None:
         if self.closed:

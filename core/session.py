@@ -110,7 +110,10 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
         plan = check(prep, stand_obj)
         if plan.violations:
             raise LimitViolation(plan.violations)
-        log = RunLog(out, epoch_ns=reader.run_info()["epoch_ns"] if reader else None)
+        # hardware time is expensive: a run on the wall clock syncs every point to disk (≈ ms against a
+        # settle of seconds); a simulated stand only flushes (SIGKILL-safe), at 1.5 ms a point
+        log = RunLog(out, epoch_ns=reader.run_info()["epoch_ns"] if reader else None,
+                     durable=not prep.stand.simulated)
         _write_header(log, prep, seed, registry, reader, stand_obj)
         runner = Runner(stand_obj, registry, prep.params, log=log, out_dir=out.parent, live=live, progress=progress,
                         on_message=on_message, ask=ask)

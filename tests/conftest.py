@@ -8,3 +8,16 @@ import os
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+
+
+import pytest  # noqa: E402  (after the thread settings above)
+
+
+@pytest.fixture
+def fsyncs(monkeypatch) -> list:
+    """The file descriptors the run log fsyncs during the test, in order (the real fsync still runs)."""
+    import metrostand.runlog as runlog_mod
+
+    calls, real = [], runlog_mod.os.fsync
+    monkeypatch.setattr(runlog_mod.os, "fsync", lambda fd: (calls.append(fd), real(fd))[1])
+    return calls

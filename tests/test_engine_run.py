@@ -74,9 +74,10 @@ def test_compiled_grid_is_a_zigzag_around_the_fov_station(reg):
     assert begins[9].step_path == "steps[1].loop[fov=2].steps[1].grid"
 
 
-def test_run_records_points_log_and_teardown(reg, tmp_path):
+def test_run_records_points_log_and_teardown(reg, tmp_path, fsyncs):
     result, out = _run(reg, tmp_path)
     assert len(result.points) == 18 and result.status == "completed"
+    assert len(fsyncs) == 1  # a simulated stand's log is flushed per point, synced to disk at the close
     p = result.points[4]
     assert (p.fov, p.index, p.role) == (1, 4, "test")
     assert p.angles_deg == pytest.approx(p.commanded_deg, abs=1e-5)

@@ -103,3 +103,12 @@ def test_emulated_sensor_noise_is_the_seeded_counter_stream(tmp_path):
                 assert np.allclose(got[2], want[2], rtol=0, atol=1e-9), (fr.counter, got, want)
                 checked += 1
     assert checked == 9 * 3
+
+
+def test_hardware_run_log_is_synced_to_disk_after_every_point(tmp_path, fsyncs):
+    """On the wall clock (real or emulated hardware) a power cut keeps every completed point."""
+    procedure = tmp_path / "grid.yaml"
+    procedure.write_text(GRID_ONLY)
+    run = run_emulated(procedure, STANDS / "emu_serial.yaml", tmp_path / "run.mcap", sets={"fovs": [2]}, seed=SEED)
+    assert run.error is None, run.error
+    assert len(run.result.points) == 9 and len(fsyncs) >= 9 + 1  # every point, and the close
