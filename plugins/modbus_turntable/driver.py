@@ -2,19 +2,22 @@
 
 Targets are written as one ``write_registers`` request (both 16-bit halves of the 32-bit value);
 stale input is flushed before each Modbus TCP request; reads time out after ``timeout_s``; no reply, a corrupted frame and a lost connection are retried
-``retries`` times (logged), the connection re-opened when lost; a Modbus exception response is the
+``retries`` times (logged), the connection re-opened when lost; with RTU framing a retry waits out a late
+reply first; a Modbus exception response is the
 device refusing and raises a :class:`DeviceError` with the exception code at once.
 """
 from __future__ import annotations
 
 import logging
 import socket
+import time
 from typing import Any, Callable, Mapping
 
 from metrostand.devices import Identity
 from metrostand.hooks import DeviceContext
 from metrostand.status import DeviceError
 from metrostand.transport.retry import Transient, with_retries
+from metrostand.transport.serial_line import waiting
 from metrostand.transport.stage import AxisReading, PolledStage, limits_from_settings
 
 from .regmap import EXAMPLE_MAP, parse_map
@@ -49,7 +52,7 @@ class ModbusTurntable(PolledStage):
                          stall_s=settings.get("stall_s", 1.0))
         self.ctx = ctx
         self.retries = int(settings.get("retries", 2))
-        self.flush_stale = settings.get("transport", "tcp") == "tcp"
+        self.rtu = settings.get("transport", "tcp") != "tcp"
         self.where = f"{settings.get('transport', 'tcp')} {settings.get('host') or settings.get('serial_port')}:{settings.get('port', '')}"
         self.client = client or connect(settings, self._trace)
 
@@ -62,7 +65,8 @@ class ModbusTurntable(PolledStage):
         from pymodbus.exceptions import ConnectionException, ModbusIOException
 
         def attempt() -> Any:
-            self._flush()
+            if not self.rtu:
+                self._flush()
             if not self.client.connected and not self.client.connect():
                 self.ctx.record_event("reconnect", {"device": self.name, "where": self.where})
                 raise Transient("cannot connect")
@@ -73,6 +77,8 @@ class ModbusTurntable(PolledStage):
                 self.ctx.record_event("reconnect", {"device": self.name, "where": self.where})
                 raise Transient(f"connection lost ({exc})") from None
             except ModbusIOException as exc:
+                if self.rtu:
+                    self._outwait_late_reply()
                 raise Transient(f"no valid reply ({exc})") from None
             if result.isError():
                 code = getattr(result, "exception_code", None)
@@ -81,18 +87,25 @@ class ModbusTurntable(PolledStage):
 
         return with_retries(self.ctx, what, self.retries, attempt, self.where)
 
-    def _flush(self) -> None:
-        """Modbus TCP: discard stale input (a late response to an earlier request), recording it.
+    def _outwait_late_reply(self) -> None:
+        """RTU framing, after no valid reply: wait one more reply timeout, then discard what came meanwhile.
 
-        Not done for RTU framing: flushing there made the conformance kit's delayed-reply case flaky
-        under load (not understood yet), so RTU keeps pymodbus' own handling."""
+        An RTU reply carries no transaction id: the late answer to the abandoned request, arriving while
+        the retry or the next request waits, passed for its answer (another axis' position). Flushing
+        before each request did not help: the late answer comes after the retry went out."""
+        time.sleep(self.client.comm_params.timeout_connect)
+        self._flush()
+
+    def _flush(self) -> None:
+        """Discard stale input (a late response to an earlier request), recording it."""
         port = getattr(self.client, "socket", None)
-        if not self.flush_stale or not isinstance(port, socket.socket):
-            return
         data = b""
         try:
-            while chunk := port.recv(4096, socket.MSG_DONTWAIT):
-                data += chunk
+            if isinstance(port, socket.socket):
+                while chunk := port.recv(4096, socket.MSG_DONTWAIT):
+                    data += chunk
+            elif hasattr(port, "in_waiting"):  # a pyserial port
+                data = port.read(waiting(port))
         except (BlockingIOError, InterruptedError):
             pass
         except OSError:
