@@ -2,7 +2,8 @@
 
 The register map is the stand file's (:mod:`.regmap`); the axes move on AxisKinematics. Request faults
 are applied in the datastore action (Modbus exception; RTU: delayed reply) and in the server's packet
-trace (no reply, corrupted frame, dropped connection; TCP: delayed reply). pymodbus 3.16's datastore is ``SimDevice``/``SimData``.
+trace (no reply, corrupted frame, dropped connection; TCP: delayed reply). On a serial port a dropped
+connection is a lost answer: there is no connection, and the port stays open. pymodbus 3.16's datastore is ``SimDevice``/``SimData``.
 """
 from __future__ import annotations
 
@@ -38,6 +39,7 @@ class ModbusTurntableEmulator:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self.server: Any = None
+        self.serial_port: str | None = None  # set by start: RTU on this serial port
 
     # -- datastore -------------------------------------------------------------------------------
     def _device(self) -> Any:
@@ -118,8 +120,9 @@ class ModbusTurntableEmulator:
             return packet
         kinds, self._pending = self._pending, {}
         if "drop_connection" in kinds:
-            for conn in list(self.server.active_connections.values()):
-                conn.close()
+            if self.serial_port is None:  # on a serial port only the answer is lost (a closed port stays closed)
+                for conn in list(self.server.active_connections.values()):
+                    conn.close()
             return b""
         if "no_reply" in kinds:
             return b""
@@ -141,6 +144,7 @@ class ModbusTurntableEmulator:
         from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 
         framer = FramerType.RTU if self.framer == "rtu" else FramerType.SOCKET
+        self.serial_port = serial_port
         ready = threading.Event()
         host, port = parse_listen(listen)
 
