@@ -12,6 +12,11 @@ hardware plugin can instead build its real driver on a transport that plays back
 (the device's recorded ``/transport/<n>/bytes``, ``(direction, bytes)`` in order: answer each write
 with the next recorded ``rx`` bytes), so that the recorded raw bytes are parsed again by the real
 driver; register such a factory in ``REPLAY_FACTORIES`` under ``"<kind>/<plugin>"``.
+
+A replay runs on a simulated clock: the runner's settles and the drivers' status polling advance it
+without waiting (the recorded answers decide when a move is done), so a hardware recording replays in
+CPU time. What a driver decides from wall time between polls (an axis stuck for ``stall_s``, a move
+timeout) is therefore not reproduced: the replay of a run that ended in such a fault diverges there.
 """
 from __future__ import annotations
 
@@ -22,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from .clock import SimClock
 from .devices import AxisLimits, Identity, LightState
 from .hooks import DeviceContext
 from .records import frames_from_json
@@ -270,8 +276,11 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
         divergence = None
         result = None
         try:
+            # on a simulated clock: settles and the drivers' polling cost no wall time (the recorded
+            # answers decide when a move is done)
             result, _ = run_procedure(proc_path, stand_path, registry=registry, out=out or tmpd / "replay.mcap", sets=params,
-                                      seed=info["seed"], factories=factories, on_message=lambda m: current.__setitem__("msg", m))
+                                      seed=info["seed"], factories=factories, on_message=lambda m: current.__setitem__("msg", m),
+                                      clock=SimClock())
         except (Divergence, RunAborted) as exc:
             divergence = str(exc)
         if first:

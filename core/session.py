@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from .clock import Clock
 from .plan import LimitViolation, Plan, make_plan
 from .procedure import Procedure, compile_procedure, load_procedure
 from .runlog import RunLog, RunLogReader, copy_header
@@ -69,11 +70,12 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
                   resume: str | Path | None = None, live: Any = None, progress: Callable[[int, int], None] | None = None,
                   factories: dict[str, Any] | None = None, echo: Callable[[str], None] = print,
                   on_message: Callable[[Any], None] | None = None,
-                  ask: Callable[[str], str] | None = None) -> tuple[RunResult | Plan, Path | None]:
+                  ask: Callable[[str], str] | None = None, clock: Clock | None = None) -> tuple[RunResult | Plan, Path | None]:
     """Run (or dry-run, or resume) a procedure on a stand; returns (result or plan, run-log path).
 
     Out-of-limit targets raise :class:`LimitViolation` before any device is sent anything. With
     ``resume`` the recorded seed and parameters are used and the recorded points are carried over.
+    ``clock`` replaces the stand's own (a replay runs hardware recordings on a simulated clock).
     """
     from .registry import default_registry
 
@@ -103,7 +105,7 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
     out = Path(out) if out is not None else default_out(prep)
     log: RunLog | None = None
     runner_ref: list[Runner] = []
-    stand_obj = build_stand(prep.stand, seed, factories=factories,
+    stand_obj = build_stand(prep.stand, seed, factories=factories, clock=clock,
                             record_bytes=lambda d, direction, b: runner_ref[0].record_bytes(d, direction, b) if runner_ref else None,
                             record_event=lambda d, k, f: runner_ref[0].record_event(d, k, f) if runner_ref else None)
     try:

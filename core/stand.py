@@ -154,13 +154,14 @@ def effective_limits(own: dict[str, AxisLimits], safety: dict[str, dict[str, flo
 
 def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str, bytes], None] | None = None,
                 record_event: Callable[[str, str, dict], None] | None = None,
-                factories: dict[str, Callable[[dict, DeviceContext], Any]] | None = None) -> Stand:
+                factories: dict[str, Callable[[dict, DeviceContext], Any]] | None = None, clock: Clock | None = None) -> Stand:
     """Build every device (peers on demand, so a sensor can look at its stage whatever the file order).
 
     ``record_bytes(device, direction, data)`` and ``record_event(device, kind, fields)`` go to the run
-    log; ``factories`` overrides device factories by device name (replay devices).
+    log; ``factories`` overrides device factories by device name (replay devices); ``clock`` the stand's
+    clock (default: simulated for an all-simulated stand, else wall time; a replay passes a simulated one).
     """
-    clock: Clock = SimClock() if spec.simulated else WallClock()
+    clock = clock or (SimClock() if spec.simulated else WallClock())
     devices: dict[str, Any] = {}
     contexts: list[DeviceContext] = []
     building: list[str] = []

@@ -4,14 +4,16 @@ A protocol driver implements three primitives per axis — start a move, read th
 gets :class:`~metrostand.devices.RotaryStage`: soft-limit checks before anything is sent, a move
 status that polls the axes until each reports its target within ``tolerance_deg`` and at rest, stuck
 detection (an axis at rest off target for ``stall_s``), faults reported by the device raised as
-:class:`DeviceError` naming device and axis. Angles in degrees, times in wall seconds.
+:class:`DeviceError` naming device and axis. Angles in degrees, times in seconds of the device's clock
+(the stand's: wall time on hardware; a replay runs the recorded bytes on a simulated clock, so that its
+polling costs no wall time).
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from ..clock import Clock, WallClock
 from ..devices import AxisLimits, Identity
 from ..status import DeviceError, Status, StatusTimeout
 
@@ -54,8 +56,9 @@ class PolledStage:
     """Base of the hardware turntable drivers; subclasses implement ``_start``, ``_read``, ``_halt``, ``identify``."""
 
     def __init__(self, name: str, axes: tuple[str, ...], limits: Mapping[str, AxisLimits], *,
-                 tolerance_deg: float = 1e-3, poll_s: float = 0.01, stall_s: float = 1.0):
+                 tolerance_deg: float = 1e-3, poll_s: float = 0.01, stall_s: float = 1.0, clock: Clock | None = None):
         self.name = name
+        self.clock = clock or WallClock()
         self.axes = tuple(axes)
         self.limits = dict(limits)
         self.tolerance_deg = float(tolerance_deg)
@@ -118,12 +121,12 @@ class PolledStage:
         return True
 
     def _await(self, status: Status, targets: dict[str, float], timeout: float | None) -> None:
-        start = time.monotonic()
+        start = self.clock.now()
         off_since: dict[str, float] = {}
         pending = dict(targets)
         try:
             while pending:
-                now = time.monotonic()
+                now = self.clock.now()
                 for axis in list(pending):
                     r = self._read(axis)
                     if r.fault:
@@ -141,7 +144,7 @@ class PolledStage:
                     break
                 if timeout is not None and now - start > timeout:
                     raise StatusTimeout(self.name, f"move of {', '.join(pending)} not on target within {timeout} s")
-                time.sleep(self.poll_s)
+                self.clock.sleep(self.poll_s)
         except StatusTimeout:
             raise
         except DeviceError as exc:

@@ -59,7 +59,7 @@ class CanopenTurntable(PolledStage):
         self.node_ids = dict(settings.get("nodes", {"outer": 1, "middle": 2, "inner": 3}))
         axes = tuple(self.node_ids)
         super().__init__(ctx.name, axes, limits_from_settings(settings, axes), tolerance_deg=settings.get("tolerance_deg", 1e-3),
-                         poll_s=settings.get("poll_s", 0.01), stall_s=settings.get("stall_s", 1.0))
+                         poll_s=settings.get("poll_s", 0.01), stall_s=settings.get("stall_s", 1.0), clock=ctx.clock)
         self.ctx = ctx
         self.retries = int(settings.get("retries", 2))
         self.cpd = int(settings.get("counts_per_deg", 100000))

@@ -27,7 +27,7 @@ class ScpiTurntable(PolledStage):
         numbers = dict(settings.get("axes", {"outer": 1, "middle": 2, "inner": 3}))
         super().__init__(ctx.name, tuple(a for a in AXES if a in numbers), limits_from_settings(settings, AXES),
                          tolerance_deg=settings.get("tolerance_deg", 1e-3), poll_s=settings.get("poll_s", 0.01),
-                         stall_s=settings.get("stall_s", 1.0))
+                         stall_s=settings.get("stall_s", 1.0), clock=ctx.clock)
         self.numbers = numbers
         self.io = transport or line_transport(settings, ctx)
         self.link = ScpiLink(self.io, self.name)
