@@ -49,7 +49,7 @@ class ModbusTurntable(PolledStage):
         self.map = parse_map(settings.get("register_map", EXAMPLE_MAP))
         super().__init__(ctx.name, tuple(self.map.axes), limits_from_settings(settings, tuple(self.map.axes)),
                          tolerance_deg=settings.get("tolerance_deg", 1e-3), poll_s=settings.get("poll_s", 0.01),
-                         stall_s=settings.get("stall_s", 1.0))
+                         stall_s=settings.get("stall_s", 1.0), clock=ctx.clock)
         self.ctx = ctx
         self.retries = int(settings.get("retries", 2))
         self.rtu = settings.get("transport", "tcp") != "tcp"
