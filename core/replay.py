@@ -64,6 +64,9 @@ class Tape:
     device: str
     exchanges: list[Exchange] = field(default_factory=list)
     transport: list[tuple[str, bytes]] = field(default_factory=list)
+    # positions in ``transport`` where the driver gave up waiting for a reply (a "no reply" retry event):
+    # what arrived before such a position came after the driver's read timeout
+    timeouts: list[int] = field(default_factory=list)
     where: Callable[[], tuple[str, int | None]] = lambda: ("", None)
     info: dict[str, Any] = field(default_factory=dict)  # identity and limits recorded in the ``devices`` metadata
     first: list[Divergence] = field(default_factory=list)  # shared by a replay's tapes: the first divergence, even if caught
@@ -97,6 +100,12 @@ def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
         if cls == "transport":
             d = json.loads(data)
             tapes.setdefault(dev, Tape(dev)).transport.append((d["dir"], bytes.fromhex(d["hex"])))
+            continue
+        if (cls, leaf) == ("device", "events"):
+            d = json.loads(data)
+            if d["kind"] == "retry" and str(d["fields"].get("reason", "")).startswith("no reply"):
+                tape = tapes.setdefault(dev, Tape(dev))
+                tape.timeouts.append(len(tape.transport))
             continue
         if (cls, leaf) not in (("stage", "command"), ("stage", "state"), ("light", "state"), ("sensor", "frames")):
             continue

@@ -3,7 +3,8 @@
 Each fault (no reply once, a delayed reply, a corrupted frame, one dropped connection) is armed by
 schedule in the ``emulator:`` settings of a copy of the stand file (reply timeouts cut to 0.2 s) (turntables, star simulator) or, for the sensor's
 free-running stream, on command just after a capture flushed its input (so that it hits the capture).
-The run must finish with every point and every frame in the MCAP log.
+The run must finish with every point and every frame in the MCAP log, and the recording must replay
+through the drivers without divergence (a late reply arrives late again).
 """
 import json
 from pathlib import Path
@@ -12,6 +13,7 @@ import pytest
 import yaml
 
 from metrostand.conformance.runs import run_emulated
+from metrostand.replay import replay
 from metrostand.runlog import RunLogReader
 
 STANDS = Path(__file__).resolve().parents[1] / "procedures" / "stands"
@@ -58,6 +60,8 @@ def assert_complete(run, device, kind):
         assert len(p.frames) == FRAMES and all(any(s.fov == 1 for s in f.spots) for f in p.frames), p.seq
         assert set(p.angles_deg) == {"outer", "middle", "inner"}
     assert [k for k, _ in run.faults(device).log] == [kind], "the fault did not fire exactly once"
+    rep = replay(run.path)
+    assert rep.divergence is None and rep.analysis_diffs == [] and rep.points == POINTS, rep
     events = [e["kind"] for e in reader.iter_topic(f"/device/{device}/events")]
     return events
 

@@ -146,7 +146,10 @@ def scripted_line(settings: Mapping[str, Any], ctx: Any, tape: Any) -> tuple[Any
     from .scripted import ScriptedPort, dialogue_from_records
     from .serial_line import LineTransport
 
-    port = ScriptedPort(dialogue_from_records(tape.transport), mismatch=lambda what: divergence(tape, what))
-    io = LineTransport("replay", ctx, timeout_s=settings.get("timeout_s", 0.5), retries=settings.get("retries", 2),
-                       opener=lambda: port)
+    timeout_s = settings.get("timeout_s", 0.5)
+    # an answer that came after a recorded read timeout arrives again mid-way through the driver's wait
+    # for it after its own timeout (LineTransport drains for one more timeout)
+    port = ScriptedPort(dialogue_from_records(tape.transport, tape.timeouts), mismatch=lambda what: divergence(tape, what),
+                        late_after_s=1.5 * timeout_s)
+    io = LineTransport("replay", ctx, timeout_s=timeout_s, retries=settings.get("retries", 2), opener=lambda: port)
     return io, port

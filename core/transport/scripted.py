@@ -7,7 +7,10 @@ driver's real code.
 """
 from __future__ import annotations
 
-from typing import Callable, Iterable
+import time
+from typing import Callable, Iterable, Sequence
+
+Entry = tuple[bytes, bytes] | tuple[bytes, bytes, bool]  # (written, answered[, answered only after a timeout])
 
 
 class ScriptMismatch(AssertionError):
@@ -15,18 +18,31 @@ class ScriptMismatch(AssertionError):
 
 
 class ScriptedPort:
+    """``dialogue`` entries ``(written, answer)`` or ``(written, answer, late)``: a late answer arrives
+    ``late_after_s`` (wall seconds) after its request, so that the driver's read times out first, as it
+    did in the recorded run."""
+
     timeout: float | None = 0.0
 
-    def __init__(self, dialogue: Iterable[tuple[bytes, bytes]], mismatch: Callable[[str], Exception] = ScriptMismatch):
+    def __init__(self, dialogue: Iterable[Entry], mismatch: Callable[[str], Exception] = ScriptMismatch,
+                 late_after_s: float = 0.0):
         self.dialogue = list(dialogue)
         self.mismatch = mismatch  # builds the exception raised when the driver writes something else (replay: a Divergence)
+        self.late_after_s = late_after_s
         self.step = 0
         self._tx = b""
         self._rx = bytearray()
+        self._late: list[tuple[float, bytes]] = []  # (due, answer)
         self.closed = False
+
+    def _arrived(self) -> None:
+        now = time.monotonic()
+        while self._late and self._late[0][0] <= now:
+            self._rx += self._late.pop(0)[1]
 
     @property
     def in_waiting(self) -> int:
+        self._arrived()
         return len(self._rx)
 
     @property
@@ -36,13 +52,16 @@ class ScriptedPort:
     def write(self, data: bytes) -> int:
         self._tx += data
         while self.step < len(self.dialogue):
-            want, reply = self.dialogue[self.step]
+            want, reply, *late = self.dialogue[self.step]
             if not want.startswith(self._tx[: len(want)]) or not self._tx.startswith(want[: len(self._tx)]):
                 raise self.mismatch(f"step {self.step}: driver wrote {self._tx!r}, script expects {want!r}")
             if len(self._tx) < len(want):
                 break
             self._tx = self._tx[len(want):]
-            self._rx += reply
+            if late and late[0]:
+                self._late.append((time.monotonic() + self.late_after_s, reply))
+            else:
+                self._rx += reply
             self.step += 1
         else:
             if self._tx:
@@ -50,6 +69,7 @@ class ScriptedPort:
         return len(data)
 
     def read(self, size: int = 1) -> bytes:
+        self._arrived()
         out = bytes(self._rx[:size])
         del self._rx[:size]
         return out
@@ -61,18 +81,28 @@ class ScriptedPort:
         self.closed = True
 
 
-def dialogue_from_records(records: Iterable[tuple[str, bytes]]) -> list[tuple[bytes, bytes]]:
-    """(direction, data) records of a run log -> (bytes written, bytes answered) pairs."""
-    out: list[tuple[bytes, bytes]] = []
-    for direction, data in records:
+def dialogue_from_records(records: Iterable[tuple[str, bytes]], timeouts: Sequence[int] = ()) -> list[Entry]:
+    """(direction, data) records of a run log -> (bytes written, bytes answered, late) entries.
+
+    ``timeouts``: record counts at which the driver gave up waiting (replay's ``Tape.timeouts``); the
+    answer to the write before such a point arrived after the driver's read had timed out (late), and
+    the next write starts a new entry (a retry, not the rest of the same request).
+    """
+    ends = set(timeouts)
+    out: list[list] = []
+    closed = False  # the last entry ended at a timeout
+    for i, (direction, data) in enumerate(records):
         if direction == "tx":
-            if out and not out[-1][1]:
-                out[-1] = (out[-1][0] + data, b"")
+            if out and not out[-1][1] and not closed:
+                out[-1][0] += data
             else:
-                out.append((data, b""))
+                out.append([data, b"", False])
+            closed = False
         elif out:
-            out[-1] = (out[-1][0], out[-1][1] + data)
-    return out
+            out[-1][1] += data
+        if i + 1 in ends and out:
+            out[-1][2] = closed = True
+    return [tuple(e) for e in out]
 
 
 def packet_dialogue(records: Iterable[tuple[str, bytes]]) -> list[tuple[bytes, list[bytes]]]:
