@@ -159,14 +159,14 @@ def plot(doc: dict[str, Any], path: str) -> None:
             mae = [doc["summary"][str(f)]["quantities"][q]["mean_abs"] for f in frames]
             crb = [doc["summary"][str(f)]["quantities"][q]["crb"] * np.sqrt(2 / np.pi) for f in frames]
             line, = ax.plot(frames, mae, "o-", label=q)
-            ax.plot(frames, crb, "--", color=line.get_color(), lw=1)
+            ax.plot(frames, crb, "_--", color=line.get_color(), lw=1, ms=14)  # a bar: visible with one frame count too
         bound = doc["bounds"]["structure" if "->" in g else g]
         ax.axhline(bound, color="k", lw=0.8, ls=":", label="paper's bound")
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("frames per point")
         ax.set_yscale("log")
         ax.legend(fontsize=7)
-    fig.suptitle("Monte Carlo: mean |error| (solid) and Cramér–Rao √(2/π)σ (dashed)", fontsize=10)
+    fig.suptitle("Monte Carlo: mean |error| (dots) and the Cramér–Rao floor √(2/π)σ (bars, dashed)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
