@@ -1,5 +1,7 @@
 """Modbus RTU on real serial ports: the emulator's pymodbus serial server opens one end of a pty pair, the
-driver's pyserial client the other; the register map and limits of procedures/stands/emu_modbus.yaml."""
+driver's pyserial client the other; the register map and limits of procedures/stands/emu_modbus.yaml.
+A stand file starts the emulator on a serial line itself: on its own pty pair (``listen: pty``,
+procedures/stands/emu_modbus_rtu.yaml) or on a given port (``serial_port``, the driver on the line's other end)."""
 import struct
 import threading
 from pathlib import Path
@@ -8,19 +10,41 @@ import pytest
 import yaml
 
 from metrostand.conformance import Rig, TurntableConformance, recording_context
+from metrostand.conformance.runs import run_emulated
 from metrostand.plugins.modbus_turntable.driver import ModbusTurntable
 from metrostand.plugins.modbus_turntable.emulator import ModbusTurntableEmulator
+from metrostand.plugins.modbus_turntable.pty_pair import PtyPair
+from metrostand.registry import default_registry
+from metrostand.replay import replay
+from metrostand.runlog import RunLogReader
+from metrostand.stand import load_stand
 from metrostand.transport.emulation import FAULT_KINDS
-from pty_pair import PtyPair
+from metrostand.validation import ValidationFailed
 
-STAND = Path(__file__).parents[1] / "procedures" / "stands" / "emu_modbus.yaml"
+STANDS = Path(__file__).parents[1] / "procedures" / "stands"
+STAND = STANDS / "emu_modbus.yaml"
+RTU_STAND = STANDS / "emu_modbus_rtu.yaml"
 TABLE = yaml.safe_load(STAND.read_text())["devices"]["turntable"]["settings"]
 MAP, LIMITS = TABLE["register_map"], TABLE["limits"]
+GRID = """name: rtu_grid
+parameters: {}
+steps:
+  - light: {on: true, level: 1.0}
+  - select_fov: {fov: 1}
+  - grid: {half_width_deg: 0.5, step_deg: 0.5, frames: 3, settle_s: 0.0, test_every: 0}
+  - light: {on: false}
+"""
 
 
 @pytest.fixture
-def rtu_rig():
+def no_threads_left():
     before = set(threading.enumerate())
+    yield
+    assert set(threading.enumerate()) <= before, "threads left running"
+
+
+@pytest.fixture
+def rtu_rig(no_threads_left):
     with PtyPair() as line:
         emu = ModbusTurntableEmulator({"speed": 20.0, "settle_s": 0.05, "framer": "rtu", "register_map": MAP, "limits": LIMITS})
         conn = emu.start(serial_port=line.a)
@@ -32,7 +56,6 @@ def rtu_rig():
         yield Rig(stage, emu.table.faults, events, reply_timeout_s=0.15, supports=supports, extra={"ctx": ctx, "line": line})
         stage.close()
         emu.stop()
-    assert set(threading.enumerate()) <= before, "threads left running"
 
 
 class TestModbusRtuOnPtys(TurntableConformance):
@@ -73,3 +96,78 @@ def test_late_reply_does_not_pass_for_the_next_axis(rtu_rig) -> None:
     assert stage.position() == pytest.approx(targets, abs=1e-5)
     assert stage.position() == pytest.approx(targets, abs=1e-5)
     assert [f["command"] for k, f in rtu_rig.events if k == "retry"] == ["read outer"]
+
+
+def _grid_run(tmp_path, stand):
+    """The 9-point grid on ``stand``: complete, the turntable's RTU frames in the run log, and replayable."""
+    procedure = tmp_path / "grid.yaml"
+    procedure.write_text(GRID)
+    run = run_emulated(procedure, stand, tmp_path / "run.mcap")
+    assert run.error is None, run.error
+    assert [p.seq for p in RunLogReader(run.path).points()] == list(range(9))
+    assert any(True for _ in RunLogReader(run.path).iter_topic("/transport/turntable/bytes")), "no turntable bytes logged"
+    rep = replay(run.path)
+    assert rep.divergence is None and rep.points == 9, rep
+    return run
+
+
+def test_stand_emulates_rtu_on_its_own_pty_pair(tmp_path, no_threads_left) -> None:
+    """``emulator: {listen: pty}``: the emulator serves RTU on one end of its pty pair, the driver gets the other."""
+    run = _grid_run(tmp_path, RTU_STAND)
+    emu, stage = run.emulator("turntable"), run.devices["turntable"]
+    assert emu.framer == "rtu" and emu.serial_port.startswith("/dev/")
+    assert stage.rtu and stage.client.comm_params.host.startswith("/dev/")
+    assert stage.client.comm_params.host != emu.serial_port  # the driver is on the pair's other end
+
+
+def test_stand_emulates_rtu_on_a_given_serial_line(tmp_path, no_threads_left) -> None:
+    """``emulator: {serial_port: A}`` and ``serial_port: B``: the emulator on one end of a line, the driver on the other."""
+    data = yaml.safe_load(RTU_STAND.read_text())
+    table = data["devices"]["turntable"]["settings"]
+    with PtyPair() as line:
+        table["emulator"] = {**table["emulator"], "serial_port": line.a}
+        del table["emulator"]["listen"]
+        table["serial_port"] = line.b
+        stand = tmp_path / "emu_modbus_line.yaml"
+        stand.write_text(yaml.safe_dump(data, sort_keys=False))
+        run = _grid_run(tmp_path, stand)
+        assert run.emulator("turntable").serial_port == line.a
+        assert run.devices["turntable"].client.comm_params.host == line.b
+        assert line.dropped == 0
+
+
+DRIVER_PORT = ("      transport: rtu ", "      serial_port: /dev/metrostand-other\n      transport: rtu ")
+
+
+def test_emulator_port_that_does_not_open_is_a_device_fault(tmp_path, no_threads_left) -> None:
+    text = RTU_STAND.read_text().replace("listen: pty,", "serial_port: /dev/metrostand-none,")
+    stand = tmp_path / "emu.yaml"
+    stand.write_text(text.replace(*DRIVER_PORT, 1))
+    procedure = tmp_path / "grid.yaml"
+    procedure.write_text(GRID)
+    run = run_emulated(procedure, stand, tmp_path / "run.mcap")
+    assert run.error is not None and run.error.device == "turntable"
+    assert "cannot serve RTU on /dev/metrostand-none" in str(run.error)
+
+
+@pytest.mark.parametrize("edit, field, at, message", [  # at: the text on the reported line
+    (("transport: rtu ", "transport: tcp "), "transport", "transport: tcp", "expected one of 'rtu', got 'tcp'"),
+    (("listen: pty,", "listen: pty, framer: socket,"), "emulator.framer", "framer: socket", "expected one of 'rtu', got 'socket'"),
+    (("listen: pty,", "serial_port: /dev/ttyS0,"), "", "transport: rtu", "missing required field 'serial_port'"),
+    (DRIVER_PORT, "emulator.listen", "listen: pty", "'pty' should not be valid"),
+    (("listen: pty,", "listen: ptty,"), "emulator.listen", "listen: ptty", "'ptty' does not match"),
+    (("listen: pty,", "listen: pty, faults: [{kind: no_replie}],"), "emulator.faults[0].kind", "no_replie", "got 'no_replie'"),
+    (("listen: pty,", "listen: pty, baud: 9600,"), "emulator.baud", "baud: 9600", "unknown key 'baud'"),
+])
+def test_bad_serial_emulator_settings_name_file_line_and_field(tmp_path, edit, field, at, message) -> None:
+    text = RTU_STAND.read_text()
+    assert edit[0] in text
+    text = text.replace(*edit, 1)
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ValidationFailed) as err:
+        load_stand(path, default_registry())
+    (issue,) = err.value.issues
+    line = text[:text.index(at)].count("\n") + 1
+    assert (issue.file, issue.path, issue.line) == (str(path), "devices.turntable.settings" + (f".{field}" if field else ""), line)
+    assert message in issue.message, issue

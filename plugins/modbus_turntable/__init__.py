@@ -5,21 +5,53 @@ from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, Emulator, hookimpl
 from metrostand.replay import REPLAY_FACTORIES
+from metrostand.transport.emulation import FAULT_KINDS
 from metrostand.transport.stage import stage_settings_schema
 
 from .regmap import SCHEMA as MAP_SCHEMA
 
+BAUDRATE = {"type": "integer", "minimum": 300}
 SCHEMA = stage_settings_schema({
     "transport": {"enum": ["tcp", "rtu", "rtu_over_tcp"]},
     "host": {"type": "string"}, "port": {"type": "integer", "minimum": 1, "maximum": 65535},
-    "serial_port": {"type": "string", "description": "RTU: serial port, pty or pyserial URL"},
-    "baudrate": {"type": "integer", "minimum": 300},
+    "serial_port": {"type": "string", "description": "RTU: serial port, pty or pyserial URL (the driver's end of the line)"},
+    "baudrate": BAUDRATE,
     "register_map": MAP_SCHEMA,
 }, [])
 SCHEMA["anyOf"] = [{"required": ["host"]}, {"required": ["serial_port"]}, {"required": ["emulator"]}]
+SCHEMA["properties"]["emulator"] = {
+    "type": "object", "additionalProperties": False,
+    "description": "start the emulator in-process: TCP on `listen` (host:port, default any free port), RTU on its own "
+                   "pty pair (`listen: pty`, the driver gets the other end) or RTU on `serial_port` (the driver opens "
+                   "the stand's `serial_port`, the other end of that line)",
+    "properties": {
+        "listen": {"type": "string", "pattern": r"^(pty|([^:/\s]*:)?[0-9]{1,5})$", "description": "host:port, or pty"},
+        "serial_port": {"type": "string", "description": "the emulator's end of a serial line (a null-modem pair)"},
+        "baudrate": BAUDRATE,
+        "framer": {"enum": ["socket", "rtu"], "description": "TCP: socket (Modbus TCP) or rtu (RTU over TCP)"},
+        "speed": {"type": "number", "exclusiveMinimum": 0, "description": "times faster than wall time"},
+        "settle_s": {"type": "number", "minimum": 0}, "tolerance_deg": {"type": "number", "exclusiveMinimum": 0},
+        "identity": {"type": "object", "additionalProperties": {"type": "string"}},
+        "faults": {"type": "array", "items": {"type": "object", "required": ["kind"], "properties": {
+            "kind": {"enum": list(FAULT_KINDS)}, "count": {"type": ["integer", "null"], "minimum": 1},
+            "after": {"type": "integer", "minimum": 0}}}},
+        "register_map": MAP_SCHEMA, "limits": SCHEMA["properties"]["limits"],
+    },
+}
+_ON_SERIAL = {"anyOf": [{"required": ["serial_port"]}, {"required": ["listen"], "properties": {"listen": {"const": "pty"}}}]}
+SCHEMA["allOf"] = [
+    {"if": {"required": ["emulator"], "properties": {"emulator": _ON_SERIAL}},  # an emulator on a serial line speaks RTU
+     "then": {"required": ["transport"], "properties": {"transport": {"enum": ["rtu"]},
+                                                        "emulator": {"properties": {"framer": {"enum": ["rtu"]}}}}}},
+    {"if": {"required": ["emulator"], "properties": {"emulator": {"required": ["serial_port"]}}},  # the driver's end
+     "then": {"required": ["serial_port"]}},
+    {"if": {"required": ["emulator", "serial_port"]},  # the driver's end is given: no pty pair to hand it one
+     "then": {"properties": {"emulator": {"properties": {"listen": {"not": {"const": "pty"}}}}}}},
+]
 
 
 def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
+    from metrostand.status import DeviceError
     from metrostand.transport.emulation import start_requested_emulator
 
     from .driver import ModbusTurntable
@@ -27,7 +59,10 @@ def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
 
     def start(emu: dict[str, Any]):
         e = ModbusTurntableEmulator({k: settings[k] for k in ("limits", "register_map") if k in settings} | emu)
-        return e, e.start(emu.get("listen"))
+        try:
+            return e, e.start(emu.get("listen"), emu.get("serial_port"))
+        except RuntimeError as exc:  # a port that does not open, a TCP port in use
+            raise DeviceError(ctx.name, str(exc)) from None
 
     settings, emulator = start_requested_emulator(settings, ctx, start)
     stage = ModbusTurntable(settings, ctx)
@@ -60,7 +95,8 @@ def metrostand_device_kinds() -> list[DeviceKind]:
 
 @hookimpl
 def metrostand_emulators() -> list[Emulator]:
-    return [Emulator("modbus_turntable", "Modbus turntable (pymodbus server, example register map)", _serve,
+    return [Emulator("modbus_turntable", "Modbus turntable (pymodbus server, example register map; --listen pty: RTU "
+                     "on a pty pair; settings serial_port: RTU on that port)", _serve,
                      default_listen="127.0.0.1:5020")]
 
 

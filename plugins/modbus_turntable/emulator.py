@@ -1,4 +1,4 @@
-"""Emulated Modbus turntable: a real pymodbus server (TCP, RTU over TCP, or RTU on a serial port/pty).
+"""Emulated Modbus turntable: a real pymodbus server (TCP, RTU over TCP, or RTU on a serial port or its own pty pair).
 
 The register map is the stand file's (:mod:`.regmap`); the axes move on AxisKinematics. Request faults
 are applied in the datastore action (Modbus exception; RTU: delayed reply) and in the server's packet
@@ -31,7 +31,8 @@ class ModbusTurntableEmulator:
         self.table = EmulatedTable(tuple(self.map.axes), speed=s.get("speed", 1.0), limits=limits,
                                    settle_s=s.get("settle_s", 0.2), schedule=s.get("faults", ()))
         self.tolerance_deg = float(s.get("tolerance_deg", 1e-4))
-        self.framer = s.get("framer", "socket")  # socket (Modbus TCP) | rtu
+        self.framer: str | None = s.get("framer")  # socket (Modbus TCP) | rtu; default: rtu on a serial line, else socket
+        self.baudrate = int(s.get("baudrate", 115200))
         self.identity = s.get("identity", {"VendorName": "Metrostand-emu", "ProductCode": "MBT3", "ModelName": "Modbus three-axis table",
                                            "MajorMinorRevision": "1.0", "UserApplicationName": "MB0001"})
         self.targets = {a: 0.0 for a in self.map.axes}
@@ -40,6 +41,7 @@ class ModbusTurntableEmulator:
         self._thread: threading.Thread | None = None
         self.server: Any = None
         self.serial_port: str | None = None  # set by start: RTU on this serial port
+        self._line: Any = None  # the pty pair it made for ``listen: pty``
 
     # -- datastore -------------------------------------------------------------------------------
     def _device(self) -> Any:
@@ -139,47 +141,76 @@ class ModbusTurntableEmulator:
 
     # -- running ---------------------------------------------------------------------------------
     def start(self, listen: str | None = None, serial_port: str | None = None) -> dict[str, Any]:
-        """Start the server (TCP on ``listen``, or RTU on ``serial_port``); returns the driver's connection settings."""
+        """Start the server: RTU on ``serial_port``, RTU on one end of its own pty pair (``listen`` = ``pty``), else
+        TCP on ``listen`` (host:port). Returns the driver's connection settings: on a pty pair the other end's path;
+        on ``serial_port`` only the transport (the driver's end of that line is the stand's)."""
         from pymodbus import FramerType
         from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 
+        serial = bool(serial_port) or listen == "pty"
+        if serial and self.framer not in (None, "rtu"):
+            raise ValueError(f"Modbus on a serial line is RTU: framer {self.framer!r} is for TCP")
+        self.framer = self.framer or ("rtu" if serial else "socket")
         framer = FramerType.RTU if self.framer == "rtu" else FramerType.SOCKET
+        if listen == "pty" and not serial_port:
+            from .pty_pair import PtyPair
+
+            self._line = PtyPair("modbus-emu-pty").start()
+            serial_port = self._line.a
         self.serial_port = serial_port
         ready = threading.Event()
-        host, port = parse_listen(listen)
+        failed: list[Exception] = []
+        host, port = parse_listen(None if serial else listen)
 
         async def run() -> None:
             if serial_port:
-                self.server = ModbusSerialServer(self._device(), framer=framer, port=serial_port, baudrate=115200,
+                self.server = ModbusSerialServer(self._device(), framer=framer, port=serial_port, baudrate=self.baudrate,
                                                  trace_packet=self._trace, identity=self._identity())
             else:
                 self.server = ModbusTcpServer(self._device(), framer=framer, address=(host, port), trace_packet=self._trace,
                                               identity=self._identity())
-            await self.server.serve_forever(background=True)
-            ready.set()
-            while self.server.transport is not None or not ready.is_set():
+            try:
+                await self.server.serve_forever(background=True)
+            except Exception as exc:  # noqa: BLE001 - reported by start
+                failed.append(exc)
+                return
+            finally:
+                ready.set()
+            while self.server.transport is not None:
                 await asyncio.sleep(0.05)
 
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_until_complete, args=(run(),), name="modbus-emu", daemon=True)
         self._thread.start()
-        if not ready.wait(5):
-            raise RuntimeError("Modbus emulator did not start")
+        if not ready.wait(5) or failed:
+            if failed:
+                self._thread.join(5)  # run() has returned: nothing to shut down
+            self.stop()
+            where = f"RTU on {serial_port}" if serial_port else f"TCP on {host}:{port}"
+            raise RuntimeError(f"Modbus emulator cannot serve {where}: {failed[0] if failed else 'no start within 5 s'}")
+        if self._line is not None:
+            return {"transport": "rtu", "serial_port": self._line.b}
         if serial_port:
-            return {"transport": "rtu", "serial_port": serial_port}
+            return {"transport": "rtu"}
         bound = self.server.transport.sockets[0].getsockname()[1]
         return {"transport": "rtu_over_tcp" if self.framer == "rtu" else "tcp", "host": host, "port": bound}
 
     def stop(self) -> None:
-        if self._loop is None or self.server is None:
-            return
-        asyncio.run_coroutine_threadsafe(self.server.shutdown(), self._loop).result(5)
-        self._thread.join(5)
-        self._loop.close()
-        self._loop = None
+        if self._loop is not None:
+            if self.server is not None and self._thread.is_alive():
+                asyncio.run_coroutine_threadsafe(self.server.shutdown(), self._loop).result(5)
+            self._thread.join(5)
+            self._loop.close()
+            self._loop = None
+        if self._line is not None:
+            self._line.stop()
+            self._line = None
 
 
 def serve(listen: str | None, settings: dict[str, Any]) -> None:
+    """``metrostand emulate modbus_turntable``: TCP on ``listen``, RTU on a pty pair (``--listen pty``) or on the
+    settings' ``serial_port`` (which wins over ``listen``)."""
     emu = ModbusTurntableEmulator(settings)
-    conn = emu.start(listen)
-    serve_until_interrupted(emu.stop, f"Modbus turntable emulator at {conn} (register map: docs/hardware.md)")
+    conn = emu.start(listen, settings.get("serial_port"))
+    where = f" serving RTU on {emu.serial_port}" if emu.serial_port else ""
+    serve_until_interrupted(emu.stop, f"Modbus turntable emulator{where}, driver settings {conn} (register map: docs/hardware.md)")

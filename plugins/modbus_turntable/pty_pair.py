@@ -5,6 +5,8 @@ untouched. The pair keeps its own slave descriptors open, so either end can be c
 (a pty's master reads EIO once no slave is open). Like a wire, the relay does not buffer: bytes that
 do not fit the receiving tty's input queue (nobody reading) are dropped and counted in ``dropped``, so
 the relay never blocks. :meth:`PtyPair.stop` wakes the relay through a pipe, joins it and closes every descriptor.
+The emulator serves Modbus RTU on one end when asked for ``listen: pty`` (the driver opens the other);
+the RTU tests bridge the emulator and the driver through one.
 """
 from __future__ import annotations
 
@@ -61,7 +63,8 @@ class PtyPair:
         if self._thread is not None:
             os.write(self._wake[1], b"x")
             self._thread.join(timeout=2)
-            assert not self._thread.is_alive(), "pty relay did not stop"
+            if self._thread.is_alive():
+                raise RuntimeError("pty relay did not stop")
             self._thread = None
         for fd in self._fds:
             os.close(fd)

@@ -1,0 +1,90 @@
+name: emu_modbus_rtu
+description: >
+  The paper's three-FOV calibration stand over emulated hardware that this file starts itself: a Modbus
+  RTU three-axis turntable on a serial line (a real pymodbus serial server on one end of a pty pair the
+  emulator makes, the driver's pyserial port on the other; the documented example register map), a
+  serial star simulator and a telemetry star sensor streaming centroid frames. The emulated table
+  moves with the simulated stand's kinematics, 20 times faster than wall time; the emulated sensor sees
+  the star through the multi-FOV model at the table's true angles with the hidden truth of
+  sim_paper_3fov.yaml and the same counter-keyed centroid noise. Nothing else needs to run.
+devices:
+  turntable:
+    kind: turntable
+    plugin: modbus
+    settings:
+      transport: rtu                # the emulator hands the driver its end of the pty pair as serial_port
+      register_map:               # the documented example map (docs/hardware.md): 0-based, big word order
+        device_id: 1
+        base: 0
+        word_order: big
+        axes:
+          outer:
+            target: {address: 100, scale: 100000}
+            actual: {address: 100, scale: 100000, table: input}
+            command: {address: 102, start: 1, stop: 2}
+            status: {address: 102, table: input, moving: 0, in_position: 1, fault: 2, interlock: 3}
+          middle:
+            target: {address: 200, scale: 100000}
+            actual: {address: 200, scale: 100000, table: input}
+            command: {address: 202, start: 1, stop: 2}
+            status: {address: 202, table: input, moving: 0, in_position: 1, fault: 2, interlock: 3}
+          inner:
+            target: {address: 300, scale: 100000}
+            actual: {address: 300, scale: 100000, table: input}
+            command: {address: 302, start: 1, stop: 2}
+            status: {address: 302, table: input, moving: 0, in_position: 1, fault: 2, interlock: 3}
+      limits:
+        outer: {min_deg: -90, max_deg: 90, max_rate_deg_s: 20, max_accel_deg_s2: 50}
+        middle: {min_deg: -90, max_deg: 90, max_rate_deg_s: 20, max_accel_deg_s2: 50}
+        inner: {min_deg: -360, max_deg: 360, max_rate_deg_s: 30, max_accel_deg_s2: 60}
+      timeout_s: 1.0                # loopback answers in a millisecond; 1 s rides out the host pausing the emulator threads
+      retries: 2
+      poll_s: 0.002
+      stall_s: 0.5
+      emulator: {listen: pty, speed: 20, settle_s: 0.2}
+  star:
+    kind: light_source
+    plugin: star_simulator
+    settings:
+      timeout_s: 1.0                # loopback answers in a millisecond; 1 s rides out the host pausing the emulator threads
+      retries: 2
+      emulator: {}
+  sensor:
+    kind: star_sensor
+    plugin: telemetry
+    settings:
+      timeout_s: 1.0                # loopback answers in a millisecond; 1 s rides out the host pausing the emulator threads
+      retries: 2
+      emulator:
+        stage: turntable
+        light: star
+        rate_hz: 1000
+        builtin: paper3
+        centroid_sigma_px: 0.05
+        truth:                      # the hidden truth of sim_paper_3fov.yaml (Table 1, FOV3's q2 read as 1.96e-7)
+          alpha_deg: 73.2
+          beta_deg: 89.7
+          phi_x_deg: 0.16
+          phi_y_deg: -0.12
+          phi_z_deg: 0.17
+          fovs:
+            - {id: 1, f_mm: 64.43, x0_px: 1014, y0_px: 1005, q1: -1.35e-5, q2: 2.15e-7, p1: 3.85e-5, p2: 1.10e-5, yaw_deg: 0.24, pitch_deg: -29.95, roll_deg: 0.03}
+            - {id: 2, f_mm: 64.38, x0_px: 1035, y0_px: 999, q1: -1.56e-5, q2: 2.07e-7, p1: -2.15e-5, p2: 8.84e-6, yaw_deg: 119.86, pitch_deg: -30.13, roll_deg: 0.08}
+            - {id: 3, f_mm: 64.51, x0_px: 997, y0_px: 1015, q1: -1.43e-5, q2: 1.96e-7, p1: 9.37e-6, p2: 1.39e-5, yaw_deg: 240.11, pitch_deg: -30.01, roll_deg: -0.17}
+safety:
+  turntable:
+    outer: {min_deg: -60, max_deg: 60, max_rate_deg_s: 20}
+    middle: {min_deg: -60, max_deg: 60, max_rate_deg_s: 20}
+    inner: {min_deg: -200, max_deg: 200, max_rate_deg_s: 30}
+dataset_nominal:
+  sensor:
+    pixel_pitch_mm: 0.0055
+    image_size_px: [2048, 2048]
+    fovs:                         # design values: 10 deg FOV on 2048 x 5.5 um -> f = 64.4 mm
+      - {id: 1, f_mm: 64.4, x0_px: 1024, y0_px: 1024, yaw_deg: 0, pitch_deg: -30, roll_deg: 0}
+      - {id: 2, f_mm: 64.4, x0_px: 1024, y0_px: 1024, yaw_deg: 120, pitch_deg: -30, roll_deg: 0}
+      - {id: 3, f_mm: 64.4, x0_px: 1024, y0_px: 1024, yaw_deg: 240, pitch_deg: -30, roll_deg: 0}
+  turntable:
+    axes: {outer: [1, 0, 0], middle: [0, 1, 0], inner: [0, 0, 1]}
+  star_simulator: {alpha_deg: 0, beta_deg: 90}
+  centroid_sigma_px: 0.05
