@@ -12,8 +12,8 @@ Statistics (all on the calibration points; test points only score the result):
   the largest per-point χ² against the Bonferroni bound over the points.
 - multiple testing: at each forward step the p-values are Bonferroni-adjusted over the candidates
   tried (family size K, an encoder axis counting once: its scan is already corrected), and the best
-  candidate is added while its adjusted p < α (default 0.01). Under the base model the first step
-  controls the family-wise false-alarm rate at α.
+  candidate is added while its adjusted p < α (default 0.01; :func:`.selection.forward_select`). Under the
+  base model the first step controls the family-wise false-alarm rate at α.
 - observability: for every effect not named, the part of its signature at a stated magnitude (its
   ``stated()``) that the current model's parameters cannot absorb gives the noncentrality λ of the
   selection test, hence the power to detect it; below 50 % power it is listed as unobservable, with
@@ -31,6 +31,7 @@ import numpy as np
 from metrostand.plugins.multifov.model import BASE_FOV_NAMES, Effect, Geometry, MultiFovModel, Observations
 
 from . import structure
+from .selection import Scored, forward_select
 from metrostand.plugins.multifov.estimator import FitResult, UndeterminedParametersError, calibrate, fit
 from metrostand.plugins.multifov.metrics import angular_distance_errors
 
@@ -427,25 +428,19 @@ def diagnose(problem: Problem, *, alpha: float = 0.01, max_effects: int = 6, eff
                  "sigma_px": problem.centroid_sigma_px, "sigma_source": problem.sigma_source}
     chi2_test["consistent"] = chi2_test["p_value"] > alpha
     tests = structure.residual_tests(base.model, base.fit.p, cal, r, base.fit.jac, weights(cal), max(1.0, base.fit.chi2_dof))
-    stage, table, causes, scans0 = base, [], [], None
-    family = 1
-    for step in range(1, max_effects + 1):
-        cands, scans = candidates(problem, stage, factories)
-        scans0 = scans0 if scans0 is not None else scans
-        if not cands:
-            break
-        family = len(cands)
+    scans: list[dict[str, dict]] = []  # the encoder period scans of each step
+
+    def fitted(stage: Stage) -> list[Candidate]:
+        cands, step_scans = candidates(problem, stage, factories)
+        scans.append(step_scans)
         for c in cands:
             score(problem, stage, c, test, alpha)
-        log_adj = [min(0.0, c.log_p + np.log(family)) for c in cands]
-        for c, la in zip(cands, log_adj):
-            table.append(_candidate_row(step, c, la, stage, len(cal)))
-        best = int(np.argmin(log_adj))
-        if not log_adj[best] < np.log(alpha) or cands[best].stage is None:
-            break
-        chosen = cands[best]
-        causes.append(_cause(chosen, stage, log_adj[best], tests, scans))
-        stage = chosen.stage
+        return cands
+
+    sel = forward_select(base, fitted, lambda stage, c: c.stage, alpha=alpha, max_steps=max_effects)
+    stage, family = sel.model, sel.family
+    table = [_candidate_row(s, len(cal)) for s in sel.table]
+    causes = [_cause(s, tests) for s in sel.chosen]
     result = {
         "format": "multifov-diagnosis/1",
         "name": problem.name,
@@ -463,15 +458,16 @@ def diagnose(problem: Problem, *, alpha: float = 0.01, max_effects: int = 6, eff
     result["observability"] = obs_rows
     result["unobservable"] = sorted({r_["effect"] for r_ in obs_rows if r_["unobservable"]})
     result["solver"] = {"seconds": time.perf_counter() - t_start}
-    return Diagnosis(result, base, stage, scans0 or {}, test)
+    return Diagnosis(result, base, stage, scans[0] if scans else {}, test)
 
 
 def _mean(d: dict) -> float | None:
     return float(np.sqrt(np.mean(np.square(list(d.values()))))) if d else None
 
 
-def _candidate_row(step: int, c: Candidate, log_adj: float, stage: Stage, n: int) -> dict[str, Any]:
-    row: dict[str, Any] = {"step": step, "effect": c.effect.id, "settings": _jsonable(c.effect.settings),
+def _candidate_row(s: Scored[Stage, Candidate], n: int) -> dict[str, Any]:
+    c, log_adj = s.candidate, s.log_p_adjusted
+    row: dict[str, Any] = {"step": s.step, "effect": c.effect.id, "settings": _jsonable(c.effect.settings),
                            "status": c.status, "dof": c.dof, "delta_chi2": c.delta_chi2,
                            "p_value": float(np.exp(c.log_p)), "log10_p": c.log_p / np.log(10),
                            "p_adjusted": float(np.exp(log_adj)), "trials": c.trials}
@@ -491,7 +487,8 @@ EVIDENCE_VARIABLE = {
 }
 
 
-def _cause(c: Candidate, stage: Stage, log_adj: float, tests: list, scans: dict) -> dict[str, Any]:
+def _cause(s: Scored[Stage, Candidate], tests: list) -> dict[str, Any]:
+    c, stage, log_adj = s.candidate, s.current, s.log_p_adjusted
     cs = c.stage
     params: dict[str, Any] = {}
     if c.effect.id == "outliers":

@@ -1,0 +1,79 @@
+"""Forward selection of model extensions: which physical cause explains what the model misses.
+
+Each step fits every candidate on top of the current model and tests it against that model (the caller's
+test, e.g. a likelihood ratio). The p-values are Bonferroni-adjusted over the step's family of K candidates,
+``ln p_adj = min(0, ln p + ln K)``; the candidates are tried in order of adjusted p while it is below α, and
+the first one ``take`` accepts (at once, or once confirmed, e.g. on held-out data) extends the model for the
+next step. The selection stops when a step has no candidate, none is accepted, or after ``max_steps``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Generic, Protocol, Sequence, TypeVar
+
+import numpy as np
+
+
+class Tested(Protocol):
+    """A candidate fitted on top of the current model, with the natural log of its test's p-value."""
+
+    @property
+    def log_p(self) -> float: ...
+
+
+M = TypeVar("M")  # a fitted model, in whatever form the caller holds it
+C = TypeVar("C", bound=Tested)
+
+
+@dataclass
+class Scored(Generic[M, C]):
+    """One candidate of one step: the model it was fitted on, its adjusted ln p, and what became of it."""
+
+    step: int
+    current: M
+    candidate: C
+    log_p_adjusted: float
+    verdict: str = ""  # "selected"; "not confirmed": significant but refused by ``take``; "": not tried
+
+
+@dataclass
+class Selection(Generic[M, C]):
+    """The result: final model, every scored candidate (steps in order, candidates as built), the chosen chain."""
+
+    model: M
+    table: list[Scored[M, C]]
+    chosen: list[Scored[M, C]]
+    family: int  # candidates in the last step that had any (1 when none had)
+
+
+def forward_select(start: M, candidates: Callable[[M], Sequence[C]], take: Callable[[M, C], M | None], *,
+                   alpha: float, max_steps: int) -> Selection[M, C]:
+    """Forward selection from ``start``.
+
+    ``candidates(model)``: the step's candidates, each already fitted on top of ``model`` and tested;
+    ``take(model, candidate)``: the model extended by a significant candidate, or None to refuse it.
+    """
+    model: M = start
+    table: list[Scored[M, C]] = []
+    chosen: list[Scored[M, C]] = []
+    family = 1
+    for step in range(1, max_steps + 1):
+        cands = candidates(model)
+        if not cands:
+            break
+        family = len(cands)
+        scored = [Scored(step, model, c, min(0.0, c.log_p + np.log(family))) for c in cands]
+        table += scored
+        extended: M | None = None
+        for s in sorted(scored, key=lambda s: s.log_p_adjusted):  # stable: ties in the order built
+            if not s.log_p_adjusted < np.log(alpha):
+                break
+            extended = take(model, s.candidate)
+            s.verdict = "not confirmed" if extended is None else "selected"
+            if extended is not None:
+                chosen.append(s)
+                break
+        if extended is None:
+            break
+        model = extended
+    return Selection(model, table, chosen, family)
