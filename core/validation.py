@@ -143,6 +143,8 @@ def load_schema(name: str) -> dict[str, Any]:
 def _describe(err: Any) -> tuple[str, bool, tuple]:
     """(message, point-at-key?, extra path) for one jsonschema error."""
     v, inst, sch = err.validator, err.instance, err.schema
+    if isinstance(sch, dict) and "errorMessage" in sch:  # a schema's own wording (ajv-errors' keyword)
+        return str(sch["errorMessage"]), False, ()
     if v == "additionalProperties" and isinstance(inst, dict):
         known = set(sch.get("properties", {}))
         extra = [k for k in inst if k not in known]

@@ -154,7 +154,7 @@ def test_emulator_port_that_does_not_open_is_a_device_fault(tmp_path, no_threads
     (("transport: rtu ", "transport: tcp "), "transport", "transport: tcp", "expected one of 'rtu', got 'tcp'"),
     (("listen: pty,", "listen: pty, framer: socket,"), "emulator.framer", "framer: socket", "expected one of 'rtu', got 'socket'"),
     (("listen: pty,", "serial_port: /dev/ttyS0,"), "", "transport: rtu", "missing required field 'serial_port'"),
-    (DRIVER_PORT, "emulator.listen", "listen: pty", "'pty' should not be valid"),
+    (DRIVER_PORT, "emulator.listen", "listen: pty", "already names the driver's serial_port"),
     (("listen: pty,", "listen: ptty,"), "emulator.listen", "listen: ptty", "'ptty' does not match"),
     (("listen: pty,", "listen: pty, faults: [{kind: no_replie}],"), "emulator.faults[0].kind", "no_replie", "got 'no_replie'"),
     (("listen: pty,", "listen: pty, baud: 9600,"), "emulator.baud", "baud: 9600", "unknown key 'baud'"),

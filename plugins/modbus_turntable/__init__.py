@@ -46,7 +46,10 @@ SCHEMA["allOf"] = [
     {"if": {"required": ["emulator"], "properties": {"emulator": {"required": ["serial_port"]}}},  # the driver's end
      "then": {"required": ["serial_port"]}},
     {"if": {"required": ["emulator", "serial_port"]},  # the driver's end is given: no pty pair to hand it one
-     "then": {"properties": {"emulator": {"properties": {"listen": {"not": {"const": "pty"}}}}}}},
+     "then": {"properties": {"emulator": {"properties": {"listen": {
+         "not": {"const": "pty"},
+         "errorMessage": "'pty' makes a pty pair and hands the driver its far end, but this stand already names the "
+                         "driver's serial_port: give the emulator its own serial_port instead"}}}}}},
 ]
 
 
