@@ -2,7 +2,8 @@
 effects explain it, what they gain on frames left out of the fit, and which effects these frames cannot see.
 
 Statistics, as the turntable diagnosis (:mod:`metrostand.plugins.diagnosis.diagnose`) and with its
-functions (χ² tail ``log_sf``, structure projections ``structure.projector`` / ``structure.explained``):
+functions (χ² tail ``log_sf``, structure projections ``structure.projector`` / ``structure.explained``, the
+forward selection ``selection.forward_select``):
 
 - the base fit (:func:`.calibrate.fit_sky`) sets σ0, the scatter the centroid σ do not explain; the χ²
   test is against the centroid σ alone; the candidates are fitted on top at that fixed weighting and on
@@ -22,6 +23,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
+
+from metrostand.plugins.diagnosis.selection import Scored, forward_select
 
 from .calibrate import ARCSEC, SkyCamera, SkyFit, apparent_directions, fit_sky
 from .effects import SkyEffect, apparent
@@ -43,6 +46,21 @@ class SkyStage:
     @property
     def effects(self) -> list[str]:
         return [e.id for e in self.camera.effects] + [e.id for e in self.sky]
+
+
+@dataclass
+class SkyModel:
+    """A model of the forward selection: its fitted stage and effects, the effect it adds to the model it
+    extends ('' for the base), its test against that model (ln p on ``dof`` parameters), and its
+    leave-one-frame-out result once asked."""
+
+    stage: SkyStage
+    camera_ids: list[str]
+    sky: list[SkyEffect]
+    effect: str = ""
+    dof: int = 0
+    log_p: float = 0.0
+    cv: dict[str, Any] | None = None
 
 
 def fit_stage(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tuple[int, int], camera_effects: Sequence[Any],
@@ -220,17 +238,22 @@ def _summary(stage: SkyStage, cv: dict | None) -> dict[str, Any]:
     return out
 
 
-def _candidate_row(step: int, eid: str, stage: SkyStage | None, current: SkyStage, dof: int, log_p: float,
-                   log_adj: float, status: str) -> dict[str, Any]:
-    row = {"step": step, "effect": eid, "settings": {}, "status": status, "dof": dof, "trials": 1.0,
-           "delta_chi2": current.fit.chi2 - stage.fit.chi2 if stage else 0.0,
-           "p_value": float(np.exp(log_p)), "log10_p": log_p / np.log(10), "p_adjusted": float(np.exp(log_adj))}
-    if stage is not None:
-        n = 2 * sum(int(m.sum()) for m in stage.fit.kept)
-        row.update(delta_aic=row["delta_chi2"] - 2 * dof, delta_bic=row["delta_chi2"] - dof * np.log(n), chi2_dof=stage.fit.chi2_dof,
-                   pair_rms_arcsec=stage.fit.pair_rms_arcsec(),
-                   parameters={k: {"value": float(v), "sigma": float(s)} for k, v, s in zip(stage.fit.names, stage.fit.values, stage.fit.sigma)
-                               if k.startswith(eid + ".")})
+STATUS = {"selected": "selected", "not confirmed": "significant, not confirmed by cross-validation"}
+
+
+def _candidate_row(s: Scored[SkyModel, SkyModel]) -> dict[str, Any]:
+    c, current = s.candidate, s.current
+    fit, log_p, dof = c.stage.fit, c.log_p, c.dof
+    row = {"step": s.step, "effect": c.effect, "settings": {}, "status": STATUS.get(s.verdict, "fitted"), "dof": dof,
+           "trials": 1.0, "delta_chi2": current.stage.fit.chi2 - fit.chi2, "p_value": float(np.exp(log_p)),
+           "log10_p": log_p / np.log(10), "p_adjusted": float(np.exp(s.log_p_adjusted))}
+    n = 2 * sum(int(m.sum()) for m in fit.kept)
+    row.update(delta_aic=row["delta_chi2"] - 2 * dof, delta_bic=row["delta_chi2"] - dof * np.log(n), chi2_dof=fit.chi2_dof,
+               pair_rms_arcsec=fit.pair_rms_arcsec(),
+               parameters={k: {"value": float(v), "sigma": float(sg)} for k, v, sg in zip(fit.names, fit.values, fit.sigma)
+                           if k.startswith(c.effect + ".")})
+    if c.cv is not None:
+        row["heldout_pair_rms_arcsec"] = [current.cv["pair_rms_arcsec"], c.cv["pair_rms_arcsec"]]
     return row
 
 
@@ -262,55 +285,39 @@ def diagnose_sky(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tu
     chi2_test["consistent"] = chi2_test["p_value"] > alpha
     tests = residual_tests(base_stage, frames, sky_candidates)
 
-    cv_base = cross_validate(frames, make([], [], base))
-    stage, cam_ids, sky_in, cv_cur = base_stage, [], [], cv_base
-    table, causes, chain = [], [], [{"effects": [], **cv_base}]
     by_sky = {e.id: e for e in sky_candidates}
-    family = 1
-    for step in range(1, max_effects + 1):
-        remaining = [e for e in camera_ids if e not in cam_ids] + [e for e in by_sky if e not in {s.id for s in sky_in}]
-        if not remaining:
-            break
-        family = len(remaining)
-        scored = []
-        for eid in remaining:
-            c_ids = cam_ids + [eid] if eid in factories and eid in camera_ids else cam_ids
-            s_in = sky_in + [by_sky[eid]] if eid in by_sky else sky_in
-            cs = fit_stage(frames, *geometry, [factories[e]() for e in c_ids], s_in, stage.fit, sigma0=sigma0, keep=keep)
-            dof = len(cs.fit.free) - len(stage.fit.free)
-            stat = max(stage.fit.chi2 - cs.fit.chi2, 0.0) / max(1.0, cs.fit.chi2_dof)
-            lp = log_sf(stat, dof)
-            scored.append([eid, cs, c_ids, s_in, dof, lp, min(0.0, lp + np.log(family)), "fitted"])
-        chosen = None
-        for row in sorted(scored, key=lambda x: x[6]):
-            eid, cs, c_ids, s_in, dof, lp, la, _ = row
-            if not la < np.log(alpha):
-                break
-            cv = cross_validate(frames, make(c_ids, s_in, cs.fit))
-            row.append(cv)
-            if cv["pair_rms_arcsec"] < cv_cur["pair_rms_arcsec"]:
-                row[7] = "selected"
-                chosen = row
-                break
-            row[7] = "significant, not confirmed by cross-validation"
-        for eid, cs, c_ids, s_in, dof, lp, la, status, *cv in scored:
-            r = _candidate_row(step, eid, cs, stage, dof, lp, la, status)
-            if cv:
-                r["heldout_pair_rms_arcsec"] = [cv_cur["pair_rms_arcsec"], cv[0]["pair_rms_arcsec"]]
-            table.append(r)
-        if chosen is None:
-            break
-        eid, cs, c_ids, s_in, dof, lp, la, _, cv = chosen
-        causes.append(_cause(eid, cs, stage, dof, la, tests, cv_cur, cv))
-        chain.append({"effects": cs.effects, **cv})
-        stage, cam_ids, sky_in, cv_cur = cs, c_ids, s_in, cv
+
+    def remaining(m: SkyModel) -> list[str]:
+        return [e for e in camera_ids if e not in m.camera_ids] + [e for e in by_sky if e not in {s.id for s in m.sky}]
+
+    def fitted(current: SkyModel) -> list[SkyModel]:
+        out = []
+        for eid in remaining(current):
+            c_ids = current.camera_ids + [eid] if eid in camera_ids else current.camera_ids
+            s_in = current.sky + [by_sky[eid]] if eid in by_sky else current.sky
+            cs = fit_stage(frames, *geometry, [factories[e]() for e in c_ids], s_in, current.stage.fit, sigma0=sigma0, keep=keep)
+            dof = len(cs.fit.free) - len(current.stage.fit.free)
+            stat = max(current.stage.fit.chi2 - cs.fit.chi2, 0.0) / max(1.0, cs.fit.chi2_dof)
+            out.append(SkyModel(cs, c_ids, s_in, eid, dof, log_sf(stat, dof)))
+        return out
+
+    def confirmed(current: SkyModel, c: SkyModel) -> SkyModel | None:
+        c.cv = cross_validate(frames, make(c.camera_ids, c.sky, c.stage.fit))
+        return c if c.cv["pair_rms_arcsec"] < current.cv["pair_rms_arcsec"] else None
+
+    cv_base = cross_validate(frames, make([], [], base))
+    sel = forward_select(SkyModel(base_stage, [], [], cv=cv_base), fitted, confirmed, alpha=alpha, max_steps=max_effects)
+    stage, cv_cur, family = sel.model.stage, sel.model.cv, sel.family
+    table = [_candidate_row(s) for s in sel.table]
+    causes = [_cause(s, tests) for s in sel.chosen]
+    chain = [{"effects": [], **cv_base}] + [{"effects": s.candidate.stage.effects, **s.candidate.cv} for s in sel.chosen]
     for eid, why in (not_built or {}).items():
         table.append({"step": 1, "effect": eid, "settings": {}, "status": f"not fitted: {why}", "dof": 0, "delta_chi2": 0.0,
                       "p_value": 1.0, "p_adjusted": 1.0})
     # the extended model as a normal calibration (σ0 and clipping of its own)
     extended = stage if stage is base_stage else fit_stage(frames, *geometry, stage.camera.effects, stage.sky, stage.fit)
     observ = []
-    for eid in [e for e in camera_ids if e not in cam_ids] + [e for e in by_sky if e not in {s.id for s in sky_in}]:
+    for eid in remaining(sel.model):
         cam_eff = factories[eid]() if eid in camera_ids else None
         sky_eff = by_sky.get(eid)
         cols, stated = signature(extended, frames, cam_eff, sky_eff)
@@ -349,7 +356,9 @@ def absorption(base: SkyStage, frames: Sequence[Any], sky: Sequence[SkyEffect], 
     return out
 
 
-def _cause(eid: str, cs: SkyStage, prev: SkyStage, dof: int, log_adj: float, tests: list[dict], cv0: dict, cv1: dict) -> dict:
+def _cause(chosen: Scored[SkyModel, SkyModel], tests: list[dict]) -> dict:
+    c, log_adj = chosen.candidate, chosen.log_p_adjusted
+    eid, cs, prev, dof, cv0, cv1 = c.effect, c.stage, chosen.current.stage, c.dof, chosen.current.cv, c.cv
     fit = cs.fit
     params = {}
     units = {n: s.unit for n, s in zip(cs.camera.model.layout.keys, cs.camera.model.layout.specs)}
