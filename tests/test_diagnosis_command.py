@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import jsonschema
+import pytest
 
 from metrostand.cli import main
 from metrostand.schemas import __file__ as schemas_init
-from pathlib import Path
 
 
 def test_diagnose_command_writes_schema_valid_json_and_report(tmp_path: Path) -> None:
@@ -22,3 +23,11 @@ def test_diagnose_command_writes_schema_valid_json_and_report(tmp_path: Path) ->
     assert doc["chi2_test"]["sigma_source"] == "descriptor"
     for name in ("diagnosis.md", "residual_vectors.png", "periodogram.png", "residual_vs_variables.png"):
         assert (tmp_path / "rep" / name).stat().st_size > 0
+
+
+@pytest.mark.parametrize("alpha", ["2", "0", "-0.1", "often"])
+def test_alpha_outside_zero_one_is_refused_with_its_reason(alpha: str, capsys) -> None:
+    with pytest.raises(SystemExit) as err:
+        main(["diagnose", "any.yaml", "--alpha", alpha])
+    assert err.value.code == 2
+    assert "argument --alpha: the significance level must be" in capsys.readouterr().err

@@ -6,6 +6,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from metrostand.plugins.diagnosis.selection import alpha_argument
+
 FORMAT = "multifov-diagnosis/1"
 
 
@@ -47,7 +49,7 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", help="multifov-dataset/1 descriptor (.yaml) or run log (.mcap)")
     p.add_argument("--json", required=True, help="write the multifov-diagnosis/1 result here")
     p.add_argument("--report", help="write plots and a Markdown summary into this folder")
-    p.add_argument("--alpha", type=float, default=0.01, help="family-wise false-alarm level per step (default 0.01)")
+    p.add_argument("--alpha", type=alpha_argument, default=0.01, help="family-wise false-alarm level per step (default 0.01)")
 
 
 def _run(args: argparse.Namespace) -> int:

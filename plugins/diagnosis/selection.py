@@ -8,10 +8,11 @@ next step. The selection stops when a step has no candidate, none is accepted, o
 """
 from __future__ import annotations
 
+import argparse
+import math
 from dataclasses import dataclass
 from typing import Callable, Generic, Protocol, Sequence, TypeVar
 
-import numpy as np
 
 
 class Tested(Protocol):
@@ -48,11 +49,12 @@ class Selection(Generic[M, C]):
 
 def forward_select(start: M, candidates: Callable[[M], Sequence[C]], take: Callable[[M, C], M | None], *,
                    alpha: float, max_steps: int) -> Selection[M, C]:
-    """Forward selection from ``start``.
+    """Forward selection from ``start`` at family-wise level ``alpha`` per step (0 < alpha < 1).
 
     ``candidates(model)``: the step's candidates, each already fitted on top of ``model`` and tested;
     ``take(model, candidate)``: the model extended by a significant candidate, or None to refuse it.
     """
+    significance_level(alpha)
     model: M = start
     table: list[Scored[M, C]] = []
     chosen: list[Scored[M, C]] = []
@@ -62,11 +64,11 @@ def forward_select(start: M, candidates: Callable[[M], Sequence[C]], take: Calla
         if not cands:
             break
         family = len(cands)
-        scored = [Scored(step, model, c, min(0.0, c.log_p + np.log(family))) for c in cands]
+        scored = [Scored(step, model, c, min(0.0, c.log_p + math.log(family))) for c in cands]
         table += scored
         extended: M | None = None
         for s in sorted(scored, key=lambda s: s.log_p_adjusted):  # stable: ties in the order built
-            if not s.log_p_adjusted < np.log(alpha):
+            if not s.log_p_adjusted < math.log(alpha):
                 break
             extended = take(model, s.candidate)
             s.verdict = "not confirmed" if extended is None else "selected"
@@ -77,3 +79,22 @@ def forward_select(start: M, candidates: Callable[[M], Sequence[C]], take: Calla
             break
         model = extended
     return Selection(model, table, chosen, family)
+
+
+def significance_level(alpha: float | str) -> float:
+    """``alpha`` as a float in (0, 1), else ValueError."""
+    try:
+        a = float(alpha)
+    except (TypeError, ValueError):
+        raise ValueError(f"the significance level must be a number between 0 and 1, got {alpha!r}") from None
+    if not 0.0 < a < 1.0:
+        raise ValueError(f"the significance level must be between 0 and 1 (exclusive), got {a:g}")
+    return a
+
+
+def alpha_argument(text: str) -> float:
+    """``argparse`` type of an ``--alpha`` option: :func:`significance_level` with its message shown."""
+    try:
+        return significance_level(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None

@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from metrostand.plugins.diagnosis.selection import alpha_argument
+
 
 def _write_json(doc: dict[str, Any], path: str) -> None:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -149,7 +151,7 @@ def _calibrate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report", help="write PNG plots and summary.md into this directory")
     p.add_argument("--pixel-pitch-mm", type=float, default=0.0069, help="detector pixel pitch (default 0.0069)")
     p.add_argument("--focal-mm", type=float, default=35.0, help="nominal focal length, the fit's start (default 35)")
-    p.add_argument("--alpha", type=float, default=0.01, help="family-wise significance of the effect selection (default 0.01)")
+    p.add_argument("--alpha", type=alpha_argument, default=0.01, help="family-wise significance of the effect selection (default 0.01)")
 
 
 def _calibrate_run(args: argparse.Namespace) -> int:
