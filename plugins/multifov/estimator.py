@@ -167,6 +167,9 @@ class _Problem:
     def __init__(self, model: EstimatorModel, obs: Observations, free: np.ndarray):
         self.model, self.obs, self.free = model, obs, free
         self.w = 1.0 / obs.sigma_px if obs.sigma_px is not None else np.ones(len(obs))
+        # one weight for every point (the usual case: the same σ and frame count everywhere): the normal
+        # equations then take the model's Jacobian as it is, scaled once, instead of a weighted copy
+        self.w0 = float(self.w[0]) if len(self.w) and np.all(self.w == self.w[0]) else None
         self.fidx = np.flatnonzero(free)
         pos = np.full(len(free), -1)
         pos[self.fidx] = np.arange(len(self.fidx))
@@ -184,7 +187,9 @@ class _Problem:
 
     def normal(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
         """Weighted residuals r (n, 2), JᵀJ (k, k), Jᵀr (k,) of the free parameters, and the blocks
-        ``(rows, free positions, weighted local Jacobian (k_f, 2, n_f))``.
+        ``(rows, free positions, local Jacobian (k_f, 2, n_f), its weight)``: the weighted Jacobian is the
+        local one times the weight, a scalar (:attr:`w0`) or per point (then the local one is weighted already
+        and the weight is 1).
 
         J is the Jacobian of the *predicted* centroids (so the Gauss–Newton step is +A⁻¹Jᵀr).
         """
@@ -199,11 +204,18 @@ class _Problem:
             rr = (self.obs.uv_px[rows] - value) * w[:, None]
             r[rows] = rr
             sel, gi, ix = self._placement(fid, cols)
-            d = (d if sel is None else d[sel]) * w  # contiguous (k_f, 2, n_f), whatever the model's layout
-            Jl = d.reshape(len(gi), -1)  # (k_f, 2 n_f): u rows then v rows
-            A[ix] += Jl @ Jl.T
-            g[gi] += Jl @ rr.T.reshape(-1)
-            blocks.append((rows, gi, d))
+            d = d if sel is None else d[sel]
+            if self.w0 is None:
+                d, scale = d * w, 1.0  # contiguous (k_f, 2, n_f), whatever the model's layout
+                Jl = d.reshape(len(gi), -1)  # (k_f, 2 n_f): u rows then v rows
+                A[ix] += Jl @ Jl.T
+                g[gi] += Jl @ rr.T.reshape(-1)
+            else:  # u and v rows as the model laid them out (row-strided views: no copy)
+                scale = self.w0
+                du, dv = d[:, 0], d[:, 1]
+                A[ix] += scale * scale * (du @ du.T + dv @ dv.T)
+                g[gi] += scale * (du @ rr[:, 0] + dv @ rr[:, 1])
+            blocks.append((rows, gi, d, scale))
         return r, A, g, blocks
 
     def _placement(self, fid: int, cols: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, tuple]:
@@ -218,16 +230,16 @@ class _Problem:
     def jtv(self, blocks: list, y: np.ndarray) -> np.ndarray:
         """Jᵀ·y (k,) of the weighted Jacobian in ``blocks`` with rows ``y`` (n, 2)."""
         out = np.zeros(self.k)
-        for rows, gi, d in blocks:
-            out[gi] += d.reshape(len(gi), -1) @ y[rows].T.reshape(-1)
+        for rows, gi, d, scale in blocks:
+            out[gi] += scale * (d[:, 0] @ y[rows, 0] + d[:, 1] @ y[rows, 1])
         return out
 
     def dense_jac(self, blocks: list) -> np.ndarray:
         """(2n, k) Jacobian, rows (u, v) per point in observation order."""
         n = len(self.obs)
         J = np.zeros((n, 2, self.k))
-        for rows, gi, d in blocks:
-            block = d.transpose(2, 1, 0)
+        for rows, gi, d, scale in blocks:
+            block = scale * d.transpose(2, 1, 0)
             if isinstance(rows, slice):
                 J[rows][:, :, gi] = block
             else:
