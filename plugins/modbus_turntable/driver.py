@@ -52,8 +52,9 @@ class ModbusTurntable(PolledStage):
                          stall_s=settings.get("stall_s", 1.0), clock=ctx.clock)
         self.ctx = ctx
         self.retries = int(settings.get("retries", 2))
-        self.rtu = settings.get("transport", "tcp") != "tcp"
-        self.where = f"{settings.get('transport', 'tcp')} {settings.get('host') or settings.get('serial_port')}:{settings.get('port', '')}"
+        kind = settings.get("transport", "tcp")
+        self.rtu = kind != "tcp"
+        self.where = f"{kind} {settings.get('serial_port')}" if kind == "rtu" else f"{kind} {settings.get('host')}:{settings.get('port', '')}"
         self.client = client or connect(settings, self._trace)
 
     def _trace(self, sending: bool, packet: bytes) -> bytes:
