@@ -116,8 +116,10 @@ def main() -> None:
         path = write_dataset(small, tmp)
         exe = Path(sys.executable).with_name("metrostand")
         cmd = [str(exe), "calibrate", str(path), "--json", str(Path(tmp) / "out.json")]
-        subprocess.run(cmd, check=True, capture_output=True)  # warm the file cache
-        t_cli, _ = median_time(lambda: subprocess.run(cmd, check=True, capture_output=True), 5)
+        # the user's environment, not this benchmark's one-BLAS-thread setting (the CLI sets its own default)
+        env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+        subprocess.run(cmd, check=True, capture_output=True, env=env)  # warm the file cache
+        t_cli, _ = median_time(lambda: subprocess.run(cmd, check=True, capture_output=True, env=env), 5)
         print(f"metrostand calibrate CLI, {len(small.frames)} frames: {t_cli:.3f} s wall median of 5 (start-up included)")
 
 

@@ -33,3 +33,15 @@ def test_run_dry_run_replay_recover(tmp_path):
     rec = ms("recover", str(out))
     assert rec.returncode == 0 and "complete; 3 completed points" in rec.stdout
     assert (tmp_path / "run-recovered.mcap").exists()
+
+
+def test_cli_runs_one_blas_thread_unless_told_otherwise():
+    """Small dense problems only: OpenBLAS's threads made one 33 k-frame calibration 180 ms instead of 6 ms."""
+    import os
+
+    code = "import metrostand.cli, numpy, threadpoolctl; print(threadpoolctl.threadpool_info()[0]['num_threads'])"
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    default = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    told = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env={**env, "OPENBLAS_NUM_THREADS": "2"})
+    assert default.stdout.strip() == "1", default.stderr
+    assert told.stdout.strip() == "2", told.stderr
