@@ -128,3 +128,16 @@ def test_nearly_degenerate_candidate_is_named_not_given_nan_sigma():
     with pytest.raises(UndeterminedParametersError) as e:
         calibrate(ds, [AxisNonorthogonality()])
     assert "axis_nonorthogonality.eps_mi" in e.value.names and "relative singular value" in str(e.value)
+
+
+def test_linearity_check_flags_a_grid_too_small_for_its_sigma():
+    """On the paper's grid the cost at ±1σ along the covariance's axes is close to quadratic; on a ±2° dual-FOV
+    grid of 3-frame points (where one parameter was once 6σ from the truth) it is not, and the check says so."""
+    nominal, truth = protocols.builtin("paper3")
+    good = calibrate(simulate_dataset(nominal, truth, frames_per_point=5, step_deg=0.5, seed=3)).linearity()
+    assert good["reliable"] and 0.8 < good["delta_chi2_at_1sigma"][0] <= good["delta_chi2_at_1sigma"][1] < 1.2, good
+    nominal, truth = protocols.builtin("dual")
+    bad = calibrate(simulate_dataset(nominal, truth, frames_per_point=3, half_width_deg=2.0, step_deg=0.5, seed=26)).linearity()
+    assert not bad["reliable"] and bad["max_deviation"] > 1.0, bad
+    assert len(bad["worst_direction"]) == 3
+

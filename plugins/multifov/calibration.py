@@ -16,6 +16,7 @@ from .metrics import Reference, angular_distance_errors
 from .model import BASE_FOV_PARAMS, MultiFovModel, Observations
 
 FORMAT = "multifov-calibration/1"
+LINEARITY_TOL = 0.25  # |Δχ²/s² − 1| at ±1σ above which the linearised σ are flagged as unreliable (σ off by ≳ 12 %)
 
 
 def star_angles_with_jacobian(model: MultiFovModel, p: np.ndarray) -> tuple[float, float, np.ndarray]:
@@ -149,6 +150,38 @@ class CalibrationResult:
             return {"intra_fov_rad": {}, "inter_fov_rad": {}, "points": 0}
         return angular_distance_errors(self.model, self.p, test_obs, reference)
 
+    def linearity(self) -> dict[str, Any]:
+        """How far the linearised σ can be trusted: the cost at ±1σ along each principal axis of the
+        stage-2 covariance, as Δχ²/s² (s² = χ²/dof, the variance factor of the σ). It is exactly 1 for a
+        model linear in its parameters; a value a means that the σ along that axis is off by about
+        1/√a − 1. ``worst_direction``: the loadings (in σ of each parameter) of the axis that deviates most.
+        Costs two evaluations without Jacobian per free parameter."""
+        fit = self.stage2
+        cal = self.obs.subset(~self.obs.test) if self.obs.test.any() else self.obs
+        w = 1.0 / cal.sigma_px if cal.sigma_px is not None else np.ones(len(cal))
+        s2 = fit.chi2 / fit.dof
+        idx = np.flatnonzero(fit.free)
+        sig = fit.sigma[idx]
+        # principal axes of the correlation matrix (the covariance in σ units: its eigenvectors do not
+        # depend on the parameters' units, whose scales span 10⁻⁷ mm⁻⁴ to 10³ px)
+        ev, V = np.linalg.eigh(fit.cov / np.outer(sig, sig))
+        axes = V * np.sqrt(np.clip(ev, 0.0, None))  # columns: ±1σ along each axis, in σ of each parameter
+        ratios = np.empty((len(ev), 2))
+        for i in range(len(ev)):
+            for j, sign in enumerate((1.0, -1.0)):
+                q = fit.p.copy()
+                q[idx] += sign * sig * axes[:, i]
+                r = (cal.uv_px - self.model.predict(q, cal)[0]) * w[:, None]
+                ratios[i, j] = (float(np.sum(r * r)) - fit.chi2) / s2
+        dev = np.abs(ratios - 1.0).max(axis=1)
+        worst = int(np.argmax(dev))
+        loading = axes[:, worst]
+        top = np.argsort(-np.abs(loading))[:3]
+        keys = fit.free_keys
+        return {"delta_chi2_at_1sigma": [float(ratios.min()), float(ratios.max())], "max_deviation": float(dev[worst]),
+                "reliable": bool(dev[worst] <= LINEARITY_TOL), "tolerance": LINEARITY_TOL,
+                "worst_direction": {keys[t]: float(loading[t]) for t in top}}
+
     def parameters(self) -> dict[str, Any]:
         fit, lay = self.stage2, self.model.layout
         units = {s.name: s.unit for s in BASE_FOV_PARAMS}
@@ -190,7 +223,8 @@ class CalibrationResult:
             "metrics": {"residual_rms_px": s2.rms_px, "chi2_dof": s2.chi2_dof, "chi2": s2.chi2, "dof": s2.dof,
                         "chi2_units": "sigma" if self.obs.sigma_px is not None else "px^2",
                         "intra_fov_rad": m["intra_fov_rad"], "inter_fov_rad": m["inter_fov_rad"],
-                        "test_points": m["points"], "cal_points": int(np.sum(~self.obs.test)), **truth_ref},
+                        "test_points": m["points"], "cal_points": int(np.sum(~self.obs.test)), **truth_ref,
+                        "linearity": self.linearity()},
             "solver": {"method": "levenberg-marquardt, analytic Jacobian",
                        "stages": [_stage_json("pinhole", s1), _stage_json("full", s2)],
                        "solve_seconds": s1.seconds + s2.seconds},

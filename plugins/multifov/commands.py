@@ -74,6 +74,10 @@ def _calibrate_run(args: argparse.Namespace) -> int:
     m = doc["metrics"]
     print(f"{ds.name}: rms {m['residual_rms_px']:.4f} px, chi2/dof {m['chi2_dof']:.3f}, "
           f"solve {doc['solver']['solve_seconds'] * 1e3:.1f} ms -> {args.json}")
+    if not m["linearity"]["reliable"]:
+        from .report import linearity_line
+
+        print(f"metrostand calibrate: warning: {linearity_line(m['linearity'])[2:]}", file=sys.stderr)
     return 0
 
 

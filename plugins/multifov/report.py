@@ -83,6 +83,17 @@ def _save(fig: Any, path: Path, plt: Any) -> Path:
     return path
 
 
+def linearity_line(lin: dict[str, Any]) -> str:
+    """One line on how far the linearised σ hold (``metrics.linearity``), a warning when they do not."""
+    lo, hi = lin["delta_chi2_at_1sigma"]
+    text = f"Δχ²/s² at ±1σ along the covariance's axes {lo:.3f}–{hi:.3f} (1 for a linear model)"
+    if lin["reliable"]:
+        return f"- linearised σ: reliable, {text}"
+    worst = ", ".join(f"{k} {v:+.2f}σ" for k, v in lin["worst_direction"].items())
+    return (f"- **linearised σ NOT reliable**: {text}; worst along {worst}. The data determine these "
+            "parameters too weakly for the covariance to describe their errors (widen the grid, add points).")
+
+
 def summary_markdown(doc: dict[str, Any]) -> str:
     """A short Markdown summary of a multifov-calibration/1 document."""
     p, m = doc["parameters"], doc["metrics"]
@@ -93,7 +104,8 @@ def summary_markdown(doc: dict[str, Any]) -> str:
              f"- star α = {p['alpha']['value']:.6f} ± {p['alpha']['sigma']:.2e} rad, "
              f"β = {p['beta']['value']:.6f} ± {p['beta']['sigma']:.2e} rad",
              f"- solver: {', '.join(str(s['name']) + ' ' + str(s['iterations']) + ' it' for s in doc['solver']['stages'])}, "
-             f"{doc['solver']['solve_seconds'] * 1e3:.1f} ms", "",
+             f"{doc['solver']['solve_seconds'] * 1e3:.1f} ms",
+             linearity_line(m["linearity"]), "",
              "| FOV | " + " | ".join(f"{k} ({u})" for k, u in units.items()) + " | q1 | q2 | p1 | p2 |",
              "| --- |" + " --- |" * 10]
     for fid, e in p["fovs"].items():
