@@ -141,3 +141,29 @@ def test_linearity_check_flags_a_grid_too_small_for_its_sigma():
     assert not bad["reliable"] and bad["max_deviation"] > 1.0, bad
     assert len(bad["worst_direction"]) == 3
 
+
+def test_the_fit_runs_on_one_blas_thread_whatever_the_caller_set():
+    """The estimator's products are small: more BLAS threads only add wake-up cost (20x on a 3-FOV solve)."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from metrostand.plugins.multifov.model import MultiFovModel
+
+    seen = []
+
+    class Watched(MultiFovModel):
+        def blocks(self, p, obs, jac=False):
+            seen.append({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+            return super().blocks(p, obs, jac)
+
+    nominal, truth = protocols.builtin("dual")
+    ds = simulate_dataset(nominal, truth, frames_per_point=1, step_deg=2.0, seed=1)
+    obs, geometry, nom = ds.points(), ds.geometry(), ds.nominal_values()
+    model = Watched(geometry)
+    from metrostand.plugins.multifov.estimator import fit, stage_keys
+    from metrostand.plugins.multifov.model import PINHOLE_FOV_NAMES
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        fit(model, obs, model.vector(fovs=nom), stage_keys(model, PINHOLE_FOV_NAMES))
+        after = {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+    assert seen and all(s == {1} for s in seen), seen
+    assert after == {2}  # the caller's setting is back

@@ -321,8 +321,31 @@ def fit(model: EstimatorModel, obs: Observations, p0: np.ndarray, free: np.ndarr
     parameters ``free``.
 
     Raises :class:`UndeterminedParametersError` for rank deficiency (SVD of the column-normalised
-    Jacobian at the start and at the solution) and for too few points.
+    Jacobian at the start and at the solution) and for too few points. Runs with one BLAS thread
+    (:func:`one_blas_thread`).
     """
+    with one_blas_thread():
+        return _fit(model, obs, p0, free, loss=loss, f_scale=f_scale, max_iter=max_iter, use_known_sigma=use_known_sigma,
+                    xtol=xtol, step_sigma_tol=step_sigma_tol)
+
+
+_BLAS_CONTROLLER: Any = None
+
+
+def one_blas_thread() -> Any:
+    """A context with BLAS limited to one thread. The estimator's products are small (k ≤ a few dozen
+    columns): OpenBLAS's threads, woken for each, made a 3-FOV solve 20× slower (128–181 ms instead of
+    6–8 ms). The threadpoolctl controller is made once per process (the context then costs ≈ 10 µs)."""
+    global _BLAS_CONTROLLER
+    if _BLAS_CONTROLLER is None:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS_CONTROLLER = ThreadpoolController()
+    return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
+
+
+def _fit(model: EstimatorModel, obs: Observations, p0: np.ndarray, free: np.ndarray | Iterable[str], *, loss: str,
+         f_scale: float | None, max_iter: int, use_known_sigma: bool, xtol: float, step_sigma_tol: float) -> FitResult:
     t0 = time.perf_counter()
     mask = free_mask(model, free)
     cal = obs.subset(~obs.test) if obs.test.any() else obs
