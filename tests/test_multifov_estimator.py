@@ -162,8 +162,13 @@ def test_the_fit_runs_on_one_blas_thread_whatever_the_caller_set():
     from metrostand.plugins.multifov.estimator import fit, stage_keys
     from metrostand.plugins.multifov.model import PINHOLE_FOV_NAMES
 
+    def threads() -> dict[str, int]:  # per BLAS library (OpenCV brings an OpenBLAS of its own, fixed at 1)
+        return {i["filepath"]: i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
     with threadpool_limits(limits=2, user_api="blas"):
+        before = threads()
         fit(model, obs, model.vector(fovs=nom), stage_keys(model, PINHOLE_FOV_NAMES))
-        after = {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+        after = threads()
+    assert 2 in before.values()
     assert seen and all(s == {1} for s in seen), seen
-    assert after == {2}  # the caller's setting is back
+    assert after == before  # the caller's setting is back
