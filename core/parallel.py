@@ -14,8 +14,12 @@ R = TypeVar("R")
 
 
 def _one_blas_thread() -> None:
+    """Worker initializer: the BLAS libraries loaded already (inherited from the parent) are limited now,
+    those the trials load later read the environment."""
     from threadpoolctl import threadpool_limits
 
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
     threadpool_limits(limits=1)
 
 
