@@ -64,7 +64,8 @@ class Tape:
     device: str
     exchanges: list[Exchange] = field(default_factory=list)
     transport: list[tuple[str, bytes]] = field(default_factory=list)
-    # positions in ``transport`` where the driver gave up waiting for a reply (a "no reply" retry event):
+    # positions in ``transport`` where the driver gave up waiting for a reply (a "no reply" or, Modbus,
+    # "no valid reply" retry event):
     # what arrived before such a position came after the driver's read timeout
     timeouts: list[int] = field(default_factory=list)
     where: Callable[[], tuple[str, int | None]] = lambda: ("", None)
@@ -103,7 +104,7 @@ def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
             continue
         if (cls, leaf) == ("device", "events"):
             d = json.loads(data)
-            if d["kind"] == "retry" and str(d["fields"].get("reason", "")).startswith("no reply"):
+            if d["kind"] == "retry" and str(d["fields"].get("reason", "")).startswith(("no reply", "no valid reply")):
                 tape = tapes.setdefault(dev, Tape(dev))
                 tape.timeouts.append(len(tape.transport))
             continue

@@ -67,7 +67,7 @@ def assert_complete(run, device, kind):
 
 
 @pytest.mark.parametrize("kind", TRANSIENT)
-@pytest.mark.parametrize("stand", ["serial", "modbus", "canopen"])
+@pytest.mark.parametrize("stand", ["serial", "modbus", "modbus_rtu", "canopen"])
 def test_turntable_transient_fault_is_retried(stand, kind, tmp_path):
     proc, path = _files(tmp_path, stand, "turntable", [{"kind": kind, "after": 40, **_params(kind)}])
     run = run_emulated(proc, path, tmp_path / "run.mcap")

@@ -105,13 +105,18 @@ def dialogue_from_records(records: Iterable[tuple[str, bytes]], timeouts: Sequen
     return [tuple(e) for e in out]
 
 
-def packet_dialogue(records: Iterable[tuple[str, bytes]]) -> list[tuple[bytes, list[bytes]]]:
+def packet_dialogue(records: Iterable[tuple[str, bytes]], timeouts: Sequence[int] = ()) -> list[tuple[bytes, list[bytes], bool]]:
     """(direction, data) records of a packet transport (Modbus frames, CAN frames) -> one (packet written,
-    packets received after it) pair per packet written; what arrived before the first write is dropped."""
-    out: list[tuple[bytes, list[bytes]]] = []
-    for direction, data in records:
+    packets received after it, late) entry per packet written; what arrived before the first write is
+    dropped. ``late`` (``timeouts`` as in :func:`dialogue_from_records`): the driver gave up waiting for
+    that answer, so a replay must not deliver it in time."""
+    ends = set(timeouts)
+    out: list[tuple[bytes, list[bytes], bool]] = []
+    for i, (direction, data) in enumerate(records):
         if direction == "tx":
-            out.append((data, []))
+            out.append((data, [], False))
         elif out:
             out[-1][1].append(data)
+        if i + 1 in ends and out:
+            out[-1] = (out[-1][0], out[-1][1], True)
     return out

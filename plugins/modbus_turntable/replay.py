@@ -18,7 +18,7 @@ def scripted_client(settings: dict[str, Any], tape: Any, trace: Callable[[bool, 
     from metrostand.transport.scripted import packet_dialogue
 
     tcp = settings.get("transport", "tcp") == "tcp"
-    dialogue = packet_dialogue(tape.transport)
+    dialogue = packet_dialogue(tape.transport, tape.timeouts)
 
     class ScriptedClient(ModbusTcpClient):
         """A sync client (framer: the recorded run's) that sends to and receives from the recording."""
@@ -46,8 +46,11 @@ def scripted_client(settings: dict[str, Any], tape: Any, trace: Callable[[bool, 
             if request != want:
                 raise divergence(tape, f"the driver sent the Modbus frame {request.hex()}, the recording has "
                                        f"{want.hex() if want else 'no more frames'}")
-            replies = dialogue[self.step][1]
-            self._rx = replies[-1] if replies and all(replies[-1].startswith(r) for r in replies) else b"".join(replies)
+            _, replies, late = dialogue[self.step]
+            if late:  # the run's driver timed out on this request: no answer in time now either
+                self._rx = b""
+            else:
+                self._rx = replies[-1] if replies and all(replies[-1].startswith(r) for r in replies) else b"".join(replies)
             self.step += 1
             return len(request)
 
