@@ -205,16 +205,10 @@ class _Problem:
             r[rows] = rr
             sel, gi, ix = self._placement(fid, cols)
             d = d if sel is None else d[sel]
-            if self.w0 is None:
-                d, scale = d * w, 1.0  # contiguous (k_f, 2, n_f), whatever the model's layout
-                Jl = d.reshape(len(gi), -1)  # (k_f, 2 n_f): u rows then v rows
-                A[ix] += Jl @ Jl.T
-                g[gi] += Jl @ rr.T.reshape(-1)
-            else:  # u and v rows as the model laid them out (row-strided views: no copy)
-                scale = self.w0
-                du, dv = d[:, 0], d[:, 1]
-                A[ix] += scale * scale * (du @ du.T + dv @ dv.T)
-                g[gi] += scale * (du @ rr[:, 0] + dv @ rr[:, 1])
+            d, scale = (d * w, 1.0) if self.w0 is None else (d, self.w0)
+            du, dv = d[:, 0], d[:, 1]  # u and v rows as laid out (row-strided views of the model's array)
+            A[ix] += scale * scale * (du @ du.T + dv @ dv.T)
+            g[gi] += scale * (du @ rr[:, 0] + dv @ rr[:, 1])
             blocks.append((rows, gi, d, scale))
         return r, A, g, blocks
 
@@ -348,7 +342,7 @@ def _fit(model: EstimatorModel, obs: Observations, p0: np.ndarray, free: np.ndar
          f_scale: float | None, max_iter: int, use_known_sigma: bool, xtol: float, step_sigma_tol: float) -> FitResult:
     t0 = time.perf_counter()
     mask = free_mask(model, free)
-    cal = obs.subset(~obs.test) if obs.test.any() else obs
+    cal = obs.calibration_points()
     if cal.uv_px is None:
         raise ValueError("observations without centroids cannot be fitted")
     _check_counts(model, cal, mask)
