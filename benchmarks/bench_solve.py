@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from metrostand.parallel import BLAS_THREAD_VARS
 from metrostand.plugins.multifov import protocols
 from metrostand.plugins.multifov.dataset import write_dataset
 from metrostand.plugins.multifov.estimator import _Problem, calibrate, free_mask, stage_keys
@@ -117,7 +118,7 @@ def main() -> None:
         exe = Path(sys.executable).with_name("metrostand")
         cmd = [str(exe), "calibrate", str(path), "--json", str(Path(tmp) / "out.json")]
         # the user's environment, not this benchmark's one-BLAS-thread setting (the CLI sets its own default)
-        env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+        env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
         subprocess.run(cmd, check=True, capture_output=True, env=env)  # warm the file cache
         t_cli, _ = median_time(lambda: subprocess.run(cmd, check=True, capture_output=True, env=env), 5)
         print(f"metrostand calibrate CLI, {len(small.frames)} frames: {t_cli:.3f} s wall median of 5 (start-up included)")

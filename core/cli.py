@@ -4,14 +4,13 @@ Heavy imports stay inside the commands, so ``metrostand --help`` answers fast.
 """
 from __future__ import annotations
 
-import os
+from .parallel import one_blas_thread_by_default
 
 # One BLAS thread unless the user says otherwise, set before numpy loads: every dense problem here is
 # small (32 x 32 normal equations, 10^4-row products), where OpenBLAS's threads cost more than they give
 # (waking them between calls made one calibration of 33 k frames take 180 ms instead of 6 ms), and
 # parallel work (Monte Carlo, compare-methods) runs in processes.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+one_blas_thread_by_default()
 
 import argparse  # noqa: E402
 import sys  # noqa: E402

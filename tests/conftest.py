@@ -4,10 +4,9 @@ pytest-xdist runs one worker per core; OpenBLAS would start its own thread per c
 its spinning threads then fight over the two cores (the sky diagnosis fixture took 169 s in the suite
 against 10 s alone). One BLAS thread per worker process; set before numpy is first imported.
 """
-import os
+from metrostand.parallel import one_blas_thread_by_default
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+one_blas_thread_by_default()
 
 
 import pytest  # noqa: E402  (after the thread settings above)

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from metrostand.parallel import BLAS_THREAD_VARS
+
 FILES = Path(__file__).parent / "engine_files"
 STAND, PROC = FILES / "stand_sim_nosensor.yaml", FILES / "track_only.yaml"
 
@@ -40,7 +42,7 @@ def test_cli_runs_one_blas_thread_unless_told_otherwise():
     import os
 
     code = "import metrostand.cli, numpy, threadpoolctl; print(threadpoolctl.threadpool_info()[0]['num_threads'])"
-    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
     default = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     told = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env={**env, "OPENBLAS_NUM_THREADS": "2"})
     assert default.stdout.strip() == "1", default.stderr

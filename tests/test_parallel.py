@@ -5,6 +5,8 @@ import os
 import subprocess
 import sys
 
+from metrostand.parallel import BLAS_THREAD_VARS
+
 SCRIPT = """
 from metrostand.parallel import map_trials
 
@@ -21,7 +23,7 @@ if __name__ == "__main__":
 def test_workers_use_one_blas_thread_also_for_libraries_they_load(tmp_path):
     script = tmp_path / "trials.py"
     script.write_text(SCRIPT)
-    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
     run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env, timeout=120)
     assert run.returncode == 0, run.stderr
     assert run.stdout.strip() == "[[1], [1], [1], [1]]", run.stdout
