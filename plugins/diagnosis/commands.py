@@ -64,12 +64,9 @@ def _run(args: argparse.Namespace) -> int:
 
 def analysis(points: list[Any], ctx: Any) -> dict[str, Any]:
     """The ``multifov_diagnosis`` analysis on a run's point records (``ctx.args``: ``alpha``, ``report``)."""
-    from metrostand.plugins.multifov.dataset import dataset_from_points
+    from metrostand.plugins.multifov.dataset import dataset_from_run
 
-    nominal = (ctx.stand or {}).get("dataset_nominal")
-    if not nominal:
-        raise ValueError("multifov_diagnosis needs the stand's dataset_nominal block (sensor, turntable, star_simulator)")
     args = ctx.args or {}
-    ds = dataset_from_points(points, nominal, str((ctx.stand or {}).get("name", "run")))
+    ds = dataset_from_run(points, ctx, "multifov_diagnosis")
     report = Path(ctx.out_dir) / "diagnosis_report" if args.get("report") and ctx.out_dir is not None else None
     return run_diagnosis(ds, report, float(args.get("alpha", 0.01)))

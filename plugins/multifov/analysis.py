@@ -9,17 +9,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from .dataset import dataset_from_points
+from .dataset import dataset_from_run
 from .estimator import calibrate
 from .sim_sensor import build_effects
 
 
 def run(points: list[Any], ctx: Any) -> dict[str, Any]:
-    nominal = (ctx.stand or {}).get("dataset_nominal")
-    if not nominal:
-        raise ValueError("multifov_calibration needs the stand's dataset_nominal block (sensor, turntable, star_simulator)")
     args = ctx.args or {}
-    ds = dataset_from_points(points, nominal, str((ctx.stand or {}).get("name", "run")))
+    ds = dataset_from_run(points, ctx, "multifov_calibration")
     result = calibrate(ds, build_effects(args.get("effects", [])), fixed=args.get("fixed", ()),
                        loss=args.get("loss", "linear"))
     doc = result.to_json_dict()

@@ -318,6 +318,15 @@ def dataset_from_points(points: Sequence[Any], nominal: dict[str, Any], name: st
     return Dataset.from_nominal(nominal, frames, name)
 
 
+def dataset_from_run(points: Sequence[Any], ctx: Any, analysis: str) -> Dataset:
+    """A data set from an analysis step's point records and its stand's ``dataset_nominal`` block
+    (``ctx``: the :class:`~metrostand.hooks.AnalysisContext`; ``analysis`` names the step in the error)."""
+    nominal = (ctx.stand or {}).get("dataset_nominal")
+    if not nominal:
+        raise ValueError(f"{analysis} needs the stand's dataset_nominal block (sensor, turntable, star_simulator)")
+    return dataset_from_points(points, nominal, str((ctx.stand or {}).get("name", "run")))
+
+
 def dataset_from_runlog(path: str | Path) -> Dataset:
     """A data set from a run log: its ``/run/point`` records and the stand's ``dataset_nominal`` block."""
     import yaml
