@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from metrostand.parallel import map_trials
+from metrostand.plugins.multifov.track import TrackOptions
 
 from .sky_sim import SkyErrors
 
@@ -35,12 +36,12 @@ INTRINSICS = ("f", "x0", "y0", "q1", "q2", "p1", "p2")
 
 @dataclass(frozen=True)
 class LabProtocol:
-    """The turntable protocol of both methods (the paper's by default)."""
+    """The turntable protocol of both methods (the paper's by default: the simulation track's defaults)."""
 
-    frames_per_point: int = 30
-    half_width_deg: float = 4.0
-    step_deg: float = 0.25
-    test_every: int = 5
+    frames_per_point: int = TrackOptions.frames_per_point
+    half_width_deg: float = TrackOptions.half_width_deg
+    step_deg: float = TrackOptions.step_deg
+    test_every: int = TrackOptions.test_every
 
 
 @dataclass(frozen=True)
