@@ -157,7 +157,7 @@ class CalibrationResult:
         1/√a − 1. ``worst_direction``: the loadings (in σ of each parameter) of the axis that deviates most.
         Costs two evaluations without Jacobian per free parameter."""
         fit = self.stage2
-        cal = self.obs.subset(~self.obs.test) if self.obs.test.any() else self.obs
+        cal = self.obs.calibration_points()
         w = 1.0 / cal.sigma_px if cal.sigma_px is not None else np.ones(len(cal))
         s2 = fit.chi2 / fit.dof
         idx = np.flatnonzero(fit.free)

@@ -222,6 +222,10 @@ class Observations:
         return Observations(self.fov[mask], self.angles_deg[mask], self.t_s[mask], pick(self.uv_px),
                             pick(self.sigma_px), self.point[mask], self.test[mask], self.t0_fov)
 
+    def calibration_points(self) -> Observations:
+        """The rows a fit uses: all but the test points (itself when there are none)."""
+        return self.subset(~self.test) if self.test.any() else self
+
     def cached(self, key: object, make: Callable[[], object]) -> object:
         """A value derived from the (unchanging) observations, made once: Observations are not mutated in place."""
         if key not in self._cache:
