@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from typing import Callable, Generic, Protocol, Sequence, TypeVar
 
 
-
 class Tested(Protocol):
     """A candidate fitted on top of the current model, with the natural log of its test's p-value."""
 
