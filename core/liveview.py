@@ -26,7 +26,8 @@ class LiveView:
         if target == "spawn":
             self.rec.spawn()
         elif target == "serve":
-            self.rec.serve_web(open_browser=False)
+            # rerun >= 0.24: a gRPC server for the data plus the web viewer pointed at it
+            rr.serve_web_viewer(open_browser=False, connect_to=self.rec.serve_grpc())
         elif target.startswith("save:"):
             self.rec.save(target[5:])
         elif target == "memory":

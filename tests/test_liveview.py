@@ -13,7 +13,7 @@ FILES = Path(__file__).parent / "engine_files"
 
 
 def test_run_logs_entities_to_rerun(tmp_path):
-    rr = pytest.importorskip("rerun")
+    pytest.importorskip("rerun")
     from metrostand.liveview import LiveView
 
     live = LiveView("memory")
@@ -23,7 +23,8 @@ def test_run_logs_entities_to_rerun(tmp_path):
     live.close()
     rrd = tmp_path / "live.rrd"
     rrd.write_bytes(live.memory.drain_as_bytes())
-    recording = rr.dataframe.load_recording(str(rrd))
-    entities = {c.entity_path for c in recording.schema().component_columns()}
+    from rerun.chunk import RrdReader  # the locked rerun's reader (rerun.dataframe went in 0.46)
+
+    entities = {chunk.entity_path for chunk in RrdReader(str(rrd)).stream()}
     assert {"/stage/turntable/outer/commanded", "/stage/reported/middle", "/sensor/fov1/spot", "/sensor/fov2/spot",
             "/sensor/fov1/image", "/analysis/mean_spots/fov1/residuals", "/analysis/mean_spots/residual_px"} <= entities
