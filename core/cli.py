@@ -66,7 +66,13 @@ def main(argv: list[str] | None = None) -> int:
     if not args.command:
         parser.print_help()
         return 0
-    return int(commands[args.command].run(args) or 0)
+    from .errors import UserError
+
+    try:
+        return int(commands[args.command].run(args) or 0)
+    except UserError as e:
+        print(f"metrostand {args.command}: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
