@@ -123,10 +123,10 @@ def _run_run(args: argparse.Namespace) -> int:
         _err(f"rejected before anything moved:\n{exc}")
         return 2
     except RunAborted as exc:
-        _err(f"aborted: {exc} (teardown done: stages stopped, light off, run log closed)")
+        _err(f"aborted: {exc} ({_teardown_line(exc)})")
         return 3
     except DeviceError as exc:
-        _err(f"device fault: {exc} (teardown done: stages stopped, light off, run log closed)")
+        _err(f"device fault: {exc} ({_teardown_line(exc)})")
         return 4
     except ValueError as exc:
         _err(str(exc))
@@ -138,7 +138,16 @@ def _run_run(args: argparse.Namespace) -> int:
             live.close()
     if path is not None:
         print(f"run log: {path} ({len(result.points)} points)")
+        if result.teardown is not None and not result.teardown.ok:
+            _err(result.teardown.line())
+            return 4
     return 0
+
+
+def _teardown_line(exc: BaseException) -> str:
+    """What the teardown did, as the runner reported it (an error before the run began had none to do)."""
+    report = getattr(exc, "teardown", None)
+    return report.line() if report is not None else "before the run began: nothing was moved or switched on"
 
 
 # -- replay --------------------------------------------------------------------------------------

@@ -26,7 +26,28 @@ from .status import DeviceError
 
 
 class RunAborted(RuntimeError):
-    """The operator (or a non-interactive Ctrl-C) aborted the run; the teardown has run."""
+    """The operator (or a non-interactive Ctrl-C) aborted the run; the teardown has run (``teardown``: its report)."""
+
+    teardown: "TeardownReport | None" = None
+
+
+@dataclass
+class TeardownReport:
+    """What the teardown did: each action that succeeded (``done``) and each that failed, with its error."""
+
+    done: list[str] = field(default_factory=list)  # "turntable stopped", "star off", "run log closed"
+    failed: list[str] = field(default_factory=list)  # "turntable not stopped (turntable: stop outer failed ...)"
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+    def line(self) -> str:
+        """One line for the operator; a failure first, since it may leave a stage moving or a light on."""
+        done = ", ".join(self.done) or "nothing"
+        if self.ok:
+            return f"teardown done: {done}"
+        return f"teardown FAILED: {'; '.join(self.failed)} — check those devices by hand; done: {done}"
 
 
 @dataclass
@@ -35,6 +56,7 @@ class RunResult:
     analyses: dict[str, dict[str, Any]] = field(default_factory=dict)
     reports: list[str] = field(default_factory=list)
     status: str = "completed"  # completed | aborted | fault
+    teardown: TeardownReport | None = None
 
 
 class NullLog:
@@ -105,6 +127,7 @@ class Runner:
         restore = self.result.points[-1].state if resume_points else None
         old_handler = self._install_sigint()
         self.event("run_start", points=total, resumed_after=last if done else None)
+        failure: BaseException | None = None
         try:
             for m in messages:
                 if restore is not None:
@@ -120,11 +143,11 @@ class Runner:
                     self._on_interrupt(m)
             self.event("run_end", points=len(self.result.points))
         except RunAborted as exc:
-            self.result.status = "aborted"
+            self.result.status, failure = "aborted", exc
             self.event("abort", reason=str(exc))
             raise
         except DeviceError as exc:
-            self.result.status = "fault"
+            self.result.status, failure = "fault", exc
             self.event("fault", device=exc.device, error=str(exc))
             raise
         except BaseException as exc:
@@ -132,7 +155,9 @@ class Runner:
             self.event("fault", error=f"{type(exc).__name__}: {exc}")
             raise
         finally:
-            self.teardown()
+            self.result.teardown = self.teardown()
+            if failure is not None:  # the CLI reports the teardown with the error that ended the run
+                failure.teardown = self.result.teardown  # type: ignore[attr-defined]
             if old_handler is not None:
                 signal.signal(signal.SIGINT, old_handler)
         return self.result
@@ -180,24 +205,35 @@ class Runner:
             raise RunAborted(f"aborted by the operator at {m.where()}")
         self.event("resumed_by_operator", step_path=m.step_path, point=m.point)
 
-    def teardown(self) -> None:
-        """Stop every stage, switch every light source off, close the run log; each step runs whatever the others do."""
+    def teardown(self) -> TeardownReport:
+        """Stop every stage, switch every light source off, close the run log; each step runs whatever the
+        others do. Returns which steps succeeded and which failed (also the ``teardown`` event's fields)."""
+        report = TeardownReport()
         if self.on_message is not None:
             self.on_message(None)
         for name, st in self.stages.items():
             try:
                 st.stop()
                 self.log.write(self.topic("stage", name, "command"), {"op": "stop", "step_path": "teardown", "point": None}, self.clock.now())
+                report.done.append(f"{name} stopped")
             except Exception as exc:  # noqa: BLE001 - the teardown must reach every device
                 self.event("teardown_error", device=name, error=str(exc))
+                report.failed.append(f"{name} not stopped ({exc})")
         for name, light in self.lights.items():
             try:
                 light.set_on(False)
                 self._log_light(name, light, {"on": False}, Msg("light", name, {}, "teardown"))
+                report.done.append(f"{name} off")
             except Exception as exc:  # noqa: BLE001
                 self.event("teardown_error", device=name, error=str(exc))
-        self.event("teardown", status=self.result.status)
-        self.log.close()
+                report.failed.append(f"{name} not switched off ({exc})")
+        self.event("teardown", status=self.result.status, done=list(report.done), failed=list(report.failed))
+        try:
+            self.log.close()
+            report.done.append("run log closed")
+        except Exception as exc:  # noqa: BLE001 - reported with the rest
+            report.failed.append(f"run log not closed ({exc})")
+        return report
 
     # -- handlers ---------------------------------------------------------------------------------
     def _move(self, m: Msg) -> None:

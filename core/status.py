@@ -8,6 +8,8 @@ from typing import Callable
 class DeviceError(RuntimeError):
     """A device failed in a way the caller must handle (the engine then runs the teardown)."""
 
+    teardown = None  # the run's TeardownReport when this error ended a run (set by the runner)
+
     def __init__(self, device: str, message: str):
         super().__init__(f"{device}: {message}")
         self.device = device

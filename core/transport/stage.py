@@ -101,16 +101,20 @@ class PolledStage:
         return {a: self._read(a).position_deg for a in self.axes}
 
     def stop(self) -> None:
-        """Halt every axis, even when halting one of them fails (then the first error is raised)."""
-        first: DeviceError | None = None
+        """Halt every axis, even when halting one of them fails; then raise naming the axes not halted and the
+        first error."""
+        failed: dict[str, DeviceError] = {}
         for a in self.axes:
             try:
                 self._halt(a)
             except DeviceError as exc:
-                first = first or exc
+                failed[a] = exc
         self._targets.clear()
-        if first is not None:
-            raise first
+        if failed:
+            halted = [a for a in self.axes if a not in failed]
+            first = str(next(iter(failed.values()))).removeprefix(f"{self.name}: ")
+            raise DeviceError(self.name, f"axes not halted: {', '.join(failed)}"
+                              f"{' (halted: ' + ', '.join(halted) + ')' if halted else ''}; {first}")
 
     def on_target(self) -> bool:
         for a in self.axes:

@@ -106,6 +106,7 @@ class CanopenTurntable(PolledStage):
 
     # -- SDO with retries ------------------------------------------------------------------------
     def _sdo(self, axis: str, what: str, fn: Callable[[Any], T], configure: bool = True) -> T:
+        import can
         from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
         def attempt() -> T:
@@ -115,6 +116,8 @@ class CanopenTurntable(PolledStage):
                 return fn(self.nodes[axis].sdo)
             except SdoCommunicationError as exc:
                 raise Transient(f"SDO: {exc}") from None
+            except (can.CanError, OSError) as exc:  # the bus interface's (a SocketCAN send failing, an adapter gone)
+                raise Transient(f"CAN interface: {type(exc).__name__}: {exc}") from None
             except SdoAbortedError as exc:
                 raise DeviceError(self.name, f"axis {axis}: {what}: SDO abort 0x{exc.code:08X} ({exc})") from None
             finally:

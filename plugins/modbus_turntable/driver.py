@@ -1,8 +1,9 @@
 """Driver of a Modbus turntable (TCP, RTU, RTU over TCP) through pymodbus' sync clients.
 
 Targets are written as one ``write_registers`` request (both 16-bit halves of the 32-bit value);
-stale input is flushed before each Modbus TCP request; reads time out after ``timeout_s``; no reply, a corrupted frame and a lost connection are retried
-``retries`` times (logged), the connection re-opened when lost; with RTU framing a retry waits out a late
+stale input is flushed before each Modbus TCP request; reads time out after ``timeout_s``; no reply, a corrupted frame and a lost connection (pymodbus' ConnectionException
+or the operating system's: reset, refused, broken pipe, a serial line gone) are retried ``retries`` times (logged),
+the connection re-opened when lost (also when the controller closed it between requests); with RTU framing a retry waits out a late
 reply first; a Modbus exception response is the
 device refusing and raises a :class:`DeviceError` with the exception code at once.
 """
@@ -73,10 +74,9 @@ class ModbusTurntable(PolledStage):
                 raise Transient("cannot connect")
             try:
                 result = getattr(self.client, method)(*args, device_id=self.map.device_id, **kw)
-            except ConnectionException as exc:
-                self.client.close()
-                self.ctx.record_event("reconnect", {"device": self.name, "where": self.where})
-                raise Transient(f"connection lost ({exc})") from None
+            except (ConnectionException, OSError) as exc:  # pymodbus' own, or the OS's: reset, broken pipe, a serial line gone
+                self._lost()
+                raise Transient(f"connection lost ({type(exc).__name__}: {exc})") from None
             except ModbusIOException as exc:
                 if self.rtu:
                     self._outwait_late_reply()
@@ -88,6 +88,11 @@ class ModbusTurntable(PolledStage):
 
         return with_retries(self.ctx, what, self.retries, attempt, self.where)
 
+    def _lost(self) -> None:
+        """Close the connection; the next attempt opens it again (a power-cycled controller answers a new one)."""
+        self.client.close()
+        self.ctx.record_event("reconnect", {"device": self.name, "where": self.where})
+
     def _outwait_late_reply(self) -> None:
         """RTU framing, after no valid reply: wait one more reply timeout, then discard what came meanwhile.
 
@@ -98,19 +103,21 @@ class ModbusTurntable(PolledStage):
         self._flush()
 
     def _flush(self) -> None:
-        """Discard stale input (a late response to an earlier request), recording it."""
+        """Discard stale input (a late response to an earlier request), recording it; a connection the
+        controller closed or reset meanwhile is closed here, so that the request goes out on a new one."""
         port = getattr(self.client, "socket", None)
         data = b""
         try:
             if isinstance(port, socket.socket):
                 while chunk := port.recv(4096, socket.MSG_DONTWAIT):
                     data += chunk
+                self._lost()  # recv returned b"": the peer closed the connection
             elif hasattr(port, "in_waiting"):  # a pyserial port
                 data = port.read(waiting(port))
         except (BlockingIOError, InterruptedError):
             pass
         except OSError:
-            self.client.close()
+            self._lost()
         if data:
             self.ctx.record_bytes("rx", data)
 

@@ -74,18 +74,24 @@ class TelemetrySensor:
             finally:
                 self._sock.settimeout(self.timeout_s)
         elif self._port is not None:
-            self._port.reset_input_buffer()
+            try:
+                self._port.reset_input_buffer()
+            except OSError as exc:  # reset or closed while idle: the next read opens the stream again
+                self._lost(exc)
         self.reader.reset()
         self._last = None
+
+    def _lost(self, exc: OSError) -> None:
+        if self._port is not None:
+            close_port(self._port)
+            self._port = None
+        self.ctx.record_event("reconnect", {"device": self.name, "url": self.url, "reason": str(exc)})
 
     def _next_batch(self) -> list[Frame]:
         try:
             data = self._receive()
         except OSError as exc:
-            if self._port is not None:
-                close_port(self._port)
-                self._port = None
-            self.ctx.record_event("reconnect", {"device": self.name, "url": self.url, "reason": str(exc)})
+            self._lost(exc)
             raise Transient(f"stream lost ({exc})") from None
         if not data:
             raise Transient(f"no frame within {self.timeout_s} s")
