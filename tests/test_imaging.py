@@ -1,4 +1,4 @@
-"""Image pipeline (metrostand.imaging) on synthetic frames with a known truth and on the real sky frames."""
+"""Image pipeline (metrostand.plugins.imaging) on synthetic frames with a known truth and on the real sky frames."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,13 +6,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from metrostand.imaging.background import estimate_background
-from metrostand.imaging.centroid import crlb_sigma, pixel_integrated_gaussian, psf_fit
-from metrostand.imaging.detect import detect
-from metrostand.imaging.hotpixels import hot_pixel_mask
-from metrostand.imaging.image import ImageReadError, from_array, read_image
-from metrostand.imaging.pipeline import measure, measure_frames
-from metrostand.imaging.simulate import noisy_frame, render_stars
+from metrostand.plugins.imaging.background import estimate_background
+from metrostand.plugins.imaging.centroid import crlb_sigma, pixel_integrated_gaussian, psf_fit
+from metrostand.plugins.imaging.detect import detect
+from metrostand.plugins.imaging.hotpixels import hot_pixel_mask
+from metrostand.plugins.imaging.image import ImageReadError, from_array, read_image
+from metrostand.plugins.imaging.pipeline import measure, measure_frames
+from metrostand.plugins.imaging.simulate import noisy_frame, render_stars
 
 SKY = Path(__file__).parent / "data" / "sky"
 FRAMES = sorted(SKY.glob("*.tiff"))

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from metrostand.imaging.accuracy import centroid_accuracy, frame_statistics, phase_fit
-from metrostand.imaging.image import read_image
-from metrostand.imaging.pipeline import measure_frames
+from metrostand.plugins.imaging.accuracy import centroid_accuracy, frame_statistics, phase_fit
+from metrostand.plugins.imaging.image import read_image
+from metrostand.plugins.imaging.pipeline import measure_frames
 
 FRAMES = sorted((Path(__file__).parent / "data" / "sky").glob("*.tiff"))
 

@@ -1,7 +1,7 @@
 """The ``sky`` plugin: real star-field frames to matched catalogue stars and a sky calibration.
 
 Provides the command ``metrostand sky`` with sub-commands (``solve``: detect, plate-solve and match
-frames). The image pipeline itself is in core (``metrostand.imaging``); heavy modules load on use.
+frames). The image pipeline is the library plugin ``metrostand.plugins.imaging``; heavy modules load on use.
 """
 from __future__ import annotations
 

@@ -25,7 +25,7 @@ def _add_identify_options(p: argparse.ArgumentParser) -> None:
 
 
 def _identify(args: argparse.Namespace):
-    from metrostand.imaging.pipeline import PipelineConfig
+    from metrostand.plugins.imaging.pipeline import PipelineConfig
 
     from .identify import IdentifyConfig, identify_frames
 
@@ -83,9 +83,9 @@ def _accuracy_configure(p: argparse.ArgumentParser) -> None:
 
 
 def _accuracy_run(args: argparse.Namespace) -> int:
-    from metrostand.imaging.accuracy import centroid_accuracy, frame_statistics, markdown_table
-    from metrostand.imaging.image import ImageReadError, read_image
-    from metrostand.imaging.pipeline import measure_frames
+    from metrostand.plugins.imaging.accuracy import centroid_accuracy, frame_statistics, markdown_table
+    from metrostand.plugins.imaging.image import ImageReadError, read_image
+    from metrostand.plugins.imaging.pipeline import measure_frames
 
     images = []
     for path in args.frames:

@@ -1,6 +1,6 @@
 """Identification of the stars of sky frames: plate solve (cedar-solve / tetra3), then catalogue matching.
 
-Per frame: the image pipeline (``metrostand.imaging``) measures the sources; the brightest usable ones
+Per frame: the image pipeline (``metrostand.plugins.imaging``) measures the sources; the brightest usable ones
 go to tetra3's ``solve_from_centroids``; its solution (boresight, roll, field of view) and matched stars
 start a *plate model* — pixel position as a linear function of the catalogue star's gnomonic standard
 coordinates (ξ, η) about the boresight, affine plus two cubic radial terms per axis — that maps every
@@ -25,8 +25,8 @@ from typing import Sequence
 
 import numpy as np
 
-from metrostand.imaging.image import Image, ImageReadError, read_image
-from metrostand.imaging.pipeline import PipelineConfig, StarTable, measure_frames
+from metrostand.plugins.imaging.image import Image, ImageReadError, read_image
+from metrostand.plugins.imaging.pipeline import PipelineConfig, StarTable, measure_frames
 
 from .catalog import Catalog, default_catalog, solver
 from .names import FrameName, parse_frame_name

@@ -1,5 +1,8 @@
 """Image pipeline for camera-type sensors (real star cameras, a simulated sensor's image mode).
 
+A library plugin: it registers no hooks; sensor plugins that read images (``sky`` today) import it as
+``metrostand.plugins.imaging``. It lives outside core so that core holds no image, star or pixel concept.
+
 Modules, in pipeline order (all work in pixels, origin at the *centre* of the top-left pixel, u along
 columns, v along rows — OpenCV's convention):
 
