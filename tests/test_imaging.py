@@ -1,7 +1,6 @@
 """Image pipeline (metrostand.plugins.imaging) on synthetic frames with a known truth and on the real sky frames."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,12 +12,13 @@ from metrostand.plugins.imaging.hotpixels import hot_pixel_mask
 from metrostand.plugins.imaging.image import ImageReadError, from_array, read_image
 from metrostand.plugins.imaging.pipeline import measure, measure_frames
 from metrostand.plugins.imaging.simulate import noisy_frame, render_stars
+from shared_data import SKY_FRAMES, needs_sky_frames
 
-SKY = Path(__file__).parent / "data" / "sky"
-FRAMES = sorted(SKY.glob("*.tiff"))
+FRAMES = SKY_FRAMES
 
 
 # -- reading -------------------------------------------------------------------------------------
+@needs_sky_frames
 def test_real_frame_is_12_bit_in_16_bit_words():
     im = read_image(FRAMES[1])
     assert im.shape == (768, 1024) and im.bits == 12 and im.saturation == 4095
@@ -155,6 +155,7 @@ def real_tables():
     return measure_frames([read_image(p) for p in FRAMES])
 
 
+@needs_sky_frames
 def test_real_frames_give_sharp_stars_and_hot_pixels(real_tables):
     for t in real_tables:
         ok = t.usable("psf")

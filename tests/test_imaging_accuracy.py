@@ -4,7 +4,6 @@ measured on the real frames), with the pixel-phase bias (S-curve). Bounds come f
 smaller frames here (~900 stars per flux)."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,8 +11,9 @@ import pytest
 from metrostand.plugins.imaging.accuracy import centroid_accuracy, frame_statistics, phase_fit
 from metrostand.plugins.imaging.image import read_image
 from metrostand.plugins.imaging.pipeline import measure_frames
+from shared_data import SKY_FRAMES, needs_sky_frames
 
-FRAMES = sorted((Path(__file__).parent / "data" / "sky").glob("*.tiff"))
+FRAMES = SKY_FRAMES
 
 
 @pytest.fixture(scope="module")
@@ -23,6 +23,7 @@ def study():
     return stats, {(r.method, r.flux_adu): r for r in rows}
 
 
+@needs_sky_frames
 def test_real_frames_are_undersampled_and_background_limited(study):
     stats, _ = study
     assert 0.5 < stats.psf_sigma_px < 0.7  # FWHM ≈ 1.4 px
@@ -30,6 +31,7 @@ def test_real_frames_are_undersampled_and_background_limited(study):
     assert 100 < stats.flux_quantiles_adu[1] < 400  # the median star is faint: SNR ≈ 5–10
 
 
+@needs_sky_frames
 def test_psf_fit_reaches_the_cramer_rao_bound_without_phase_bias(study):
     _, rows = study
     for flux in (200, 1000, 3000):
@@ -41,6 +43,7 @@ def test_psf_fit_reaches_the_cramer_rao_bound_without_phase_bias(study):
         assert abs(r.bias_px) < 0.01
 
 
+@needs_sky_frames
 def test_moment_centroid_is_noisier_and_shows_a_small_s_curve(study):
     _, rows = study
     limits = {200: 0.30, 1000: 0.13, 3000: 0.06}  # measured 0.236, 0.104, 0.045 px

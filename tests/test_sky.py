@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 from datetime import datetime
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,9 +10,9 @@ import pytest
 from metrostand.cli import main
 from metrostand.plugins.sky.identify import identify_frames, match_sources
 from metrostand.plugins.sky.names import parse_frame_name
+from shared_data import SKY_FRAMES, needs_sky_frames
 
-SKY = Path(__file__).parent / "data" / "sky"
-FRAMES = sorted(SKY.glob("*.tiff"))
+FRAMES = SKY_FRAMES
 
 
 @pytest.fixture(scope="module")
@@ -21,6 +20,7 @@ def solved():
     return identify_frames(FRAMES)
 
 
+@needs_sky_frames
 def test_every_real_frame_solves_and_matches_many_stars(solved):
     assert [f.status for f in solved] == ["ok"] * 6
     for f in solved:
@@ -35,6 +35,7 @@ def test_every_real_frame_solves_and_matches_many_stars(solved):
         assert {s["radius_px"] for s in f.schedule} == {10.0, 5.0, 3.0, 1.0}  # wide first, then shrink
 
 
+@needs_sky_frames
 def test_pixel_distances_follow_catalogue_angles(solved):
     """Star pairs: image distance / angle is the plate scale, the same in every frame (35 mm, 6.9 µm)."""
     scales = []
@@ -48,6 +49,7 @@ def test_pixel_distances_follow_catalogue_angles(solved):
     assert np.ptp(focal_mm) < 0.05 and 34.5 < focal_mm.mean() < 35.5
 
 
+@needs_sky_frames
 def test_names_give_time_and_nominal_pointing():
     n = parse_frame_name(FRAMES[0])
     assert n.time == datetime(2019, 7, 29, 20, 47, 26) and n.alt_deg == 40 and n.az_deg == -135
@@ -62,6 +64,7 @@ def test_matching_safeguards():
     assert why == {0: "ambiguous", 2: "not_mutual", 3: "no_catalogue_star"}
 
 
+@needs_sky_frames
 def test_bad_frames_are_reported_by_name_and_the_rest_goes_on(tmp_path):
     junk = tmp_path / "junk.tiff"
     junk.write_bytes(b"not an image")
@@ -73,6 +76,7 @@ def test_bad_frames_are_reported_by_name_and_the_rest_goes_on(tmp_path):
     assert frames[0].source.size >= 60
 
 
+@needs_sky_frames
 def test_sky_solve_command(tmp_path, capsys):
     out = tmp_path / "id.json"
     junk = tmp_path / "junk.png"
@@ -95,6 +99,7 @@ def calibrated(solved):
     return camera, fit_sky(solved, camera, initial_camera(camera, 35.0))
 
 
+@needs_sky_frames
 def test_joint_fit_of_camera_and_attitudes_on_the_real_frames(solved, calibrated):
     from metrostand.plugins.sky.calibrate import attitude_angles
 
@@ -111,6 +116,7 @@ def test_joint_fit_of_camera_and_attitudes_on_the_real_frames(solved, calibrated
         assert abs(dec - f.solution["Dec"]) < 0.1 and abs((ra - f.solution["RA"] + 180) % 360 - 180) * np.cos(np.radians(dec)) < 0.1
 
 
+@needs_sky_frames
 def test_fit_recovers_a_known_camera_within_its_sigma(solved, calibrated):
     """Synthetic centroids from the fitted camera and attitudes, noise as stated: the refit lands within 4σ."""
     from dataclasses import replace
@@ -131,6 +137,7 @@ def test_fit_recovers_a_known_camera_within_its_sigma(solved, calibrated):
     assert np.all(np.abs(pull) < 4), dict(zip(refit.names, pull.round(2)))
 
 
+@needs_sky_frames
 def test_sky_calibrate_command(tmp_path):
     out = tmp_path / "cal.json"
     junk = tmp_path / "junk.tiff"

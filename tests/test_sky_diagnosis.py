@@ -13,9 +13,9 @@ import pytest
 from metrostand.plugins.sky.calibrate import ARCSEC
 from metrostand.plugins.sky.effects import apparent, hip2_directions
 from metrostand.plugins.sky.ephemeris import earth_barycentric_velocity
+from shared_data import SKY_FRAMES, needs_sky_frames
 
-SKY = Path(__file__).parent / "data" / "sky"
-FRAMES = sorted(SKY.glob("*.tiff"))
+FRAMES = SKY_FRAMES
 SCHEMA = Path(__file__).parents[1] / "schemas" / "multifov-diagnosis-1.schema.json"
 
 
@@ -29,6 +29,7 @@ def run():
     return frames, diag, output_document(frames, base, camera, site, diag)
 
 
+@needs_sky_frames
 def test_base_model_fails_chi2_and_its_residuals_follow_subpixel_phase(run):
     _, _, doc = run
     assert [f["matched"] for f in doc["frames"]] == [67, 70, 154, 64, 151, 118]
@@ -40,6 +41,7 @@ def test_base_model_fails_chi2_and_its_residuals_follow_subpixel_phase(run):
     assert tests["magnitude"]["p_value"] > 0.01 and tests["radius"]["p_value"] > 0.01
 
 
+@needs_sky_frames
 def test_named_effects_are_significant_with_parameters_and_gain_on_held_out_frames(run):
     _, _, doc = run
     causes = {c["effect"]: c for c in doc["causes"]}
@@ -60,6 +62,7 @@ def test_named_effects_are_significant_with_parameters_and_gain_on_held_out_fram
             assert abs(s["value"] - 1) < 3 * s["sigma"], eid
 
 
+@needs_sky_frames
 def test_leave_one_frame_out_extended_model_wins_in_most_splits(run):
     _, _, doc = run
     cv = doc["cross_validation"]
@@ -73,6 +76,7 @@ def test_leave_one_frame_out_extended_model_wins_in_most_splits(run):
     assert doc["baseline"]["intra_fov_rad"]["1"] == pytest.approx(cv["baseline"]["pair_rms_arcsec"] * ARCSEC)
 
 
+@needs_sky_frames
 def test_effects_the_frames_cannot_see_are_listed_not_named(run):
     _, _, doc = run
     named = {c["effect"] for c in doc["causes"]}
@@ -87,6 +91,7 @@ def test_effects_the_frames_cannot_see_are_listed_not_named(run):
     assert ab["signature_rms_px"] > 0.2 and ab["after_attitudes_and_camera_rms_px"] < 0.1 * ab["signature_rms_px"]
 
 
+@needs_sky_frames
 def test_zenith_from_the_nominal_pointing(run):
     _, _, doc = run
     site = doc["site"]
@@ -95,6 +100,7 @@ def test_zenith_from_the_nominal_pointing(run):
     assert abs(site["mount_alt_offset_deg"]) < 3
 
 
+@needs_sky_frames
 def test_out_json_carries_the_diagnosis_fields_of_the_schema(run, tmp_path):
     import jsonschema
 
@@ -107,6 +113,7 @@ def test_out_json_carries_the_diagnosis_fields_of_the_schema(run, tmp_path):
         {c["effect"] for c in loaded["causes"]}
 
 
+@needs_sky_frames
 def test_evaluate_with_the_camera_fixed(run):
     from metrostand.plugins.sky.workflow import evaluate
 
