@@ -2,7 +2,8 @@
 
 Each fault (no reply once, a delayed reply, a corrupted frame, one dropped connection) is armed by
 schedule in the ``emulator:`` settings of a copy of the stand file (reply timeouts cut to 0.2 s) (turntables, star simulator) or, for the sensor's
-free-running stream, on command just after a capture flushed its input (so that it hits the capture).
+free-running stream, on command just after a capture asked the sensor to number its frames (so that it hits the
+capture).
 The run must finish with every point and every frame in the MCAP log, and the recording must replay
 through the drivers without divergence (a late reply arrives late again).
 """
@@ -84,17 +85,19 @@ def test_light_source_transient_fault_is_retried(kind, tmp_path):
     assert run.emulator("star").on is False
 
 
-def _after_flush(kind):
-    """An action arming ``kind`` on the sensor's stream right after the point's capture has flushed its input."""
+def _after_request(kind):
+    """An action arming ``kind`` on the sensor's stream right after the point's capture has asked the sensor to
+    number its next frames (the frames before that request are not the capture's)."""
     def action(devices):
         sensor = devices["sensor"]
-        flush = sensor._flush
+        request = sensor._number_frames
 
-        def flush_then_fault():
-            flush()
-            sensor._flush = flush
-            sensor.emulator.faults.inject(kind, 1, after=1, **_params(kind))
-        sensor._flush = flush_then_fault
+        def request_then_fault():
+            mark = request()
+            sensor._number_frames = request
+            sensor.emulator.faults.inject(kind, 1, after=2, **_params(kind))
+            return mark
+        sensor._number_frames = request_then_fault
     return action
 
 
@@ -102,7 +105,7 @@ def _after_flush(kind):
                                         ("corrupt", "corrupted_frames"), ("drop_connection", "reconnect")])
 def test_sensor_stream_transient_fault_loses_no_point(kind, event, tmp_path):
     proc, path = _files(tmp_path, "serial")
-    run = run_emulated(proc, path, tmp_path / "run.mcap", at_point={4: _after_flush(kind)})
+    run = run_emulated(proc, path, tmp_path / "run.mcap", at_point={4: _after_request(kind)})
     events = assert_complete(run, "sensor", kind)
     assert event in events, events
     frames = [json.loads(d) for t, _, d in RunLogReader(run.path).messages if t == "/sensor/sensor/frames"]

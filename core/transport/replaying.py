@@ -113,7 +113,8 @@ class ReplayedSensor(_Replayed):
 
 
 class ChunkPort:
-    """A read-only port handing out the recorded ``rx`` chunks one per read (a byte stream's replay)."""
+    """A port handing out the recorded ``rx`` chunks one per read (a byte stream's replay); what the driver
+    writes must be the recorded ``tx``, in order."""
 
     timeout = 0.0
     in_waiting = 0
@@ -121,6 +122,7 @@ class ChunkPort:
     def __init__(self, tape: Any):
         self.tape = tape
         self.chunks = [data for direction, data in tape.transport if direction == "rx"]
+        self.sent = [data for direction, data in tape.transport if direction == "tx"]
         self.pos = 0
 
     @property
@@ -134,7 +136,11 @@ class ChunkPort:
         return self.chunks[self.pos - 1]
 
     def write(self, data: bytes) -> int:
-        raise divergence(self.tape, f"the driver wrote {data!r} to a stream the recording only read")
+        if not self.sent or self.sent[0] != data:
+            expected = f"{self.sent[0]!r}" if self.sent else "nothing more"
+            raise divergence(self.tape, f"the driver wrote {data!r} to the stream, the recording {expected}")
+        self.sent.pop(0)
+        return len(data)
 
     def reset_input_buffer(self) -> None: ...
 

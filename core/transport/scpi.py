@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import re
 
-from ..status import DeviceError
 from .emulation import FaultPlan
 from .line_server import LineServer
 from .serial_line import BadReply, LineTransport
+from .stage import Refused
 
 STB_ERROR_QUEUE = 4  # status byte bit 2: error/event queue not empty
+DATA_OUT_OF_RANGE = -222  # SCPI error: a value beyond what the instrument accepts (a target beyond a travel limit)
 INT = re.compile(r"^[0-9]{1,3}$")
 FLOAT = re.compile(r"^[-+]?[0-9]+\.[0-9]+$")
 IDN = re.compile(r"^[^,;]+,[^,;]+,[^,;]*,[^,;]*$")
@@ -53,7 +54,7 @@ class ScpiLink:
         got = self.io.query(f"{command};*stb?", lambda line: fields(line, patterns + (INT,)))
         if int(got[-1]) & STB_ERROR_QUEUE:
             code, msg = self.io.query(":syst:err?", _error)
-            raise DeviceError(self.name, f"instrument error {code} \"{msg}\" after {command!r}")
+            raise Refused(self.name, f"instrument error {code} \"{msg}\" after {command!r}", code)
         return got[:-1]
 
     def identify(self) -> list[str]:

@@ -28,6 +28,21 @@ class AxisReading:
     fault: str | None = None  # what the device reports as wrong (interlock open, drive fault ...)
 
 
+class Refused(DeviceError):
+    """The controller refused a request (a Modbus exception response, an SDO abort); ``code`` is its own code."""
+
+    def __init__(self, device: str, message: str, code: int):
+        super().__init__(device, message)
+        self.code = code
+
+
+def beyond_limit(name: str, axis: str, target_deg: float, limit: tuple[float, float] | None, refusal: str) -> DeviceError:
+    """The controller refused ``target_deg`` as out of its range: say so, with its limit (deg) where it reports one."""
+    where = f"the controller's limit [{limit[0]:g}, {limit[1]:g}]" if limit else "the controller's own limit (it does not report it)"
+    return DeviceError(name, f"target {target_deg:g}° on axis {axis} is beyond {where}: the controller refused it ({refusal}); "
+                             f"narrow this stand's limits of {axis} to the controller's")
+
+
 def limits_from_settings(settings: Mapping[str, Any], axes: tuple[str, ...]) -> dict[str, AxisLimits]:
     given = settings.get("limits", {})
     return {a: AxisLimits(**given.get(a, {})) for a in axes}

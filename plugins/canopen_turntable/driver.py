@@ -5,7 +5,8 @@ controlword/statusword state machine is walked to operation enabled; a move is a
 rising new-set-point bit; target reached is statusword bit 10. EMCY messages are consumed as faults
 (logged, and the axis then reports the fault); a boot-up message (the drive reset its communication)
 is a lost connection: the drive is configured and enabled again before the next request. SDO aborts
-raise :class:`DeviceError` at once; SDO timeouts and malformed responses are retried.
+raise :class:`DeviceError` at once (a target out of the drive's range names its limits 0x607D); SDO timeouts,
+malformed responses and errors of the bus interface are retried.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from metrostand.devices import Identity
 from metrostand.hooks import DeviceContext
 from metrostand.status import DeviceError
 from metrostand.transport.retry import Transient, with_retries
-from metrostand.transport.stage import AxisReading, PolledStage, limits_from_settings
+from metrostand.transport.stage import AxisReading, PolledStage, Refused, beyond_limit, limits_from_settings
 
 from . import od as o
 
@@ -119,7 +120,7 @@ class CanopenTurntable(PolledStage):
             except (can.CanError, OSError) as exc:  # the bus interface's (a SocketCAN send failing, an adapter gone)
                 raise Transient(f"CAN interface: {type(exc).__name__}: {exc}") from None
             except SdoAbortedError as exc:
-                raise DeviceError(self.name, f"axis {axis}: {what}: SDO abort 0x{exc.code:08X} ({exc})") from None
+                raise Refused(self.name, f"axis {axis}: {what}: SDO abort 0x{exc.code:08X} ({exc})", exc.code) from None
             finally:
                 self.relay.flush()
 
@@ -182,9 +183,15 @@ class CanopenTurntable(PolledStage):
 
     def _start(self, axis: str, target_deg: float) -> None:
         self._enable(axis)
-        self._write(axis, 0x607A, round(target_deg * self.cpd))
-        self._write(axis, 0x6040, o.CW_ENABLE)
-        self._write(axis, 0x6040, o.CW_ENABLE | o.CW_NEW_SETPOINT | o.CW_CHANGE_IMMEDIATELY)
+        try:
+            self._write(axis, 0x607A, round(target_deg * self.cpd))
+            self._write(axis, 0x6040, o.CW_ENABLE)
+            self._write(axis, 0x6040, o.CW_ENABLE | o.CW_NEW_SETPOINT | o.CW_CHANGE_IMMEDIATELY)
+        except Refused as exc:  # value range exceeded: the drive's software position limits (0x607D) say which
+            if exc.code not in o.ABORTS_VALUE_RANGE:
+                raise
+            limit = (self._get(axis, 0x607D, 1) / self.cpd, self._get(axis, 0x607D, 2) / self.cpd)
+            raise beyond_limit(self.name, axis, target_deg, limit, str(exc).removeprefix(f"{self.name}: ")) from None
 
     def _halt(self, axis: str) -> None:
         """Halt (sent whatever the drive's state: a faulted or disabled drive holds still anyway)."""

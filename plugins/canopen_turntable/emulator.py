@@ -18,7 +18,7 @@ from metrostand.transport.emulation import EmulatedTable, Fault
 from . import od as o
 
 ABORT_CANNOT_TRANSFER = 0x08000020
-ABORT_VALUE_RANGE = 0x06090030
+ABORT_VALUE_RANGE = o.ABORTS_VALUE_RANGE[0]
 
 
 class Drive:
@@ -31,6 +31,7 @@ class Drive:
         self.cw = 0
         self.target = 0
         self.error_code = 0
+        self.soft_limits: dict[int, int] = {}  # 0x607D sub 1 (min) and 2 (max) as written, counts
         node.add_read_callback(self.on_read)
         node.add_write_callback(self.on_write)
 
@@ -46,6 +47,12 @@ class Drive:
             return self.mode
         if index == 0x603F:
             return self.error_code
+        if index == 0x607D and subindex in (1, 2):  # the written software limits, within the drive's own travel
+            lim = t.limits[self.axis]
+            written = self.soft_limits.get(subindex)
+            if subindex == 1:
+                return max(round(lim.min_deg * self.cpd), written if written is not None else -2**31)
+            return min(round(lim.max_deg * self.cpd), written if written is not None else 2**31 - 1)
         return None
 
     def statusword(self) -> int:
@@ -63,6 +70,8 @@ class Drive:
             self.mode = struct.unpack("<b", data)[0]
         elif index == 0x607A:
             self.target = struct.unpack("<i", data)[0]
+        elif index == 0x607D:
+            self.soft_limits[subindex] = struct.unpack("<i", data)[0]
         elif index == 0x6040:
             self.controlword(struct.unpack("<H", data)[0])
 

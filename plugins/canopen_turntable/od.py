@@ -21,6 +21,7 @@ SW_TARGET_REACHED, SW_SETPOINT_ACK = 0x0400, 0x1000
 CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE, CW_FAULT_RESET = 0x0006, 0x0007, 0x000F, 0x0080
 CW_NEW_SETPOINT, CW_CHANGE_IMMEDIATELY, CW_HALT = 0x0010, 0x0020, 0x0100
 PROFILE_POSITION = 1
+ABORTS_VALUE_RANGE = (0x06090030, 0x06090031, 0x06090032)  # SDO aborts: value range exceeded / too high / too low
 
 
 def _var(name: str, index: int, sub: int, kind: int, access: str = "rw", default=None) -> ODVariable:

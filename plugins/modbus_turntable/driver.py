@@ -19,10 +19,11 @@ from metrostand.hooks import DeviceContext
 from metrostand.status import DeviceError
 from metrostand.transport.retry import Transient, with_retries
 from metrostand.transport.serial_line import waiting
-from metrostand.transport.stage import AxisReading, PolledStage, limits_from_settings
+from metrostand.transport.stage import AxisReading, PolledStage, Refused, beyond_limit, limits_from_settings
 
 from .regmap import EXAMPLE_MAP, parse_map
 
+ILLEGAL_DATA_VALUE = 3  # the answer of a controller to a target out of its range (Modbus has no way to tell the range)
 EXCEPTIONS = {1: "illegal function", 2: "illegal data address", 3: "illegal data value", 4: "device failure",
               5: "acknowledge", 6: "device busy", 10: "gateway path unavailable", 11: "gateway target failed to respond"}
 
@@ -83,7 +84,7 @@ class ModbusTurntable(PolledStage):
                 raise Transient(f"no valid reply ({exc})") from None
             if result.isError():
                 code = getattr(result, "exception_code", None)
-                raise DeviceError(self.name, f"{what}: Modbus exception {code} ({EXCEPTIONS.get(code, 'unknown')})")
+                raise Refused(self.name, f"{what}: Modbus exception {code} ({EXCEPTIONS.get(code, 'unknown')})", code)
             return result
 
         return with_retries(self.ctx, what, self.retries, attempt, self.where)
@@ -129,11 +130,16 @@ class ModbusTurntable(PolledStage):
 
     def _start(self, axis: str, target_deg: float) -> None:
         a = self.map.axes[axis]
-        self._call(f"write target of {axis}", "write_registers", a.target, self.map.to_registers(round(target_deg * a.target_scale)))
-        if a.command is not None:
-            self._call(f"start {axis}", "write_register", a.command, a.start_value)
-        else:
-            self._call(f"start {axis}", "write_coil", a.start_coil, True)
+        try:
+            self._call(f"write target of {axis}", "write_registers", a.target, self.map.to_registers(round(target_deg * a.target_scale)))
+            if a.command is not None:
+                self._call(f"start {axis}", "write_register", a.command, a.start_value)
+            else:
+                self._call(f"start {axis}", "write_coil", a.start_coil, True)
+        except Refused as exc:  # illegal data value for a target or its start: out of the controller's range
+            if exc.code != ILLEGAL_DATA_VALUE:
+                raise
+            raise beyond_limit(self.name, axis, target_deg, None, str(exc).removeprefix(f"{self.name}: ")) from None
 
     def _halt(self, axis: str) -> None:
         a = self.map.axes[axis]

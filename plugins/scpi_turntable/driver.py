@@ -2,7 +2,8 @@
 
 Position mode and demand (``:mode N,pos;:dem:pos N,DEG``), stop by rate mode at rate 0
 (``:mode:rate N;:dem:rate N,0``), poll ``:read:pos? N;:read:stat? N``; each message carries
-``;*stb?`` (see :mod:`metrostand.transport.scpi`).
+``;*stb?`` (see :mod:`metrostand.transport.scpi`). A demand refused as data out of range (-222) whose
+target lies outside the controller's travel limits (``:lim:pos? N``) is reported as that limit.
 """
 from __future__ import annotations
 
@@ -10,9 +11,10 @@ from typing import Any, Mapping
 
 from metrostand.devices import Identity
 from metrostand.hooks import DeviceContext
-from metrostand.transport.scpi import FLOAT, INT, ScpiLink
+from metrostand.status import DeviceError
+from metrostand.transport.scpi import DATA_OUT_OF_RANGE, FLOAT, INT, ScpiLink
 from metrostand.transport.serial_line import LineTransport
-from metrostand.transport.stage import AXES, AxisReading, PolledStage, limits_from_settings
+from metrostand.transport.stage import AXES, AxisReading, PolledStage, Refused, beyond_limit, limits_from_settings
 
 from .emulator import STAT_AT_REST, STAT_INTERLOCK_OPEN, STAT_MOVING
 
@@ -40,7 +42,21 @@ class ScpiTurntable(PolledStage):
 
     def _start(self, axis: str, target_deg: float) -> None:
         n = self.numbers[axis]
-        self.link.exchange(f":mode {n},pos;:dem:pos {n},{target_deg:.6f}")
+        try:
+            self.link.exchange(f":mode {n},pos;:dem:pos {n},{target_deg:.6f}")
+        except Refused as exc:  # data out of range: the controller's travel limits say whether it is a limit
+            limit = self._travel_limit(n) if exc.code == DATA_OUT_OF_RANGE else None
+            if limit is not None and not limit[0] <= target_deg <= limit[1]:
+                raise beyond_limit(self.name, axis, target_deg, limit, str(exc).removeprefix(f"{self.name}: ")) from None
+            raise
+
+    def _travel_limit(self, n: int) -> tuple[float, float] | None:
+        """The controller's position limits of axis ``n`` (deg), or None when it does not tell (``:lim:pos?`` unknown)."""
+        try:
+            low, high = self.link.exchange(f":lim:pos? {n}", (FLOAT, FLOAT))
+        except DeviceError:
+            return None
+        return float(low), float(high)
 
     def _halt(self, axis: str) -> None:
         n = self.numbers[axis]

@@ -43,7 +43,9 @@ class ScpiTurntableEmulator(ScpiInstrument):
             self.mode[axis] = "rate"
         elif head == ":dem:pos":
             why = "axis not in position mode" if self.mode[axis] != "pos" else t.move(axis, float(value))
-            if why:
+            if why and why.startswith("target"):  # beyond the travel limits
+                self.error(-222, f"Data out of range; {why}")
+            elif why:
                 self.error(-221, f"Settings conflict; {why}")
         elif head == ":dem:rate":
             if self.mode[axis] != "rate" or float(value) != 0.0:
@@ -55,6 +57,9 @@ class ScpiTurntableEmulator(ScpiInstrument):
         elif head == ":read:stat?":
             moving, at_rest = t.status(axis)
             return str(STAT_MOVING * moving | STAT_AT_REST * at_rest | STAT_INTERLOCK_OPEN * (not t.interlock_closed))
+        elif head == ":lim:pos?":
+            lim = t.limits[axis]
+            return f"{lim.min_deg:.6f};{lim.max_deg:.6f}"
         elif head == ":interlock?":
             return "1" if t.interlock_closed else "0"
         else:

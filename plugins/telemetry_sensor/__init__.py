@@ -23,6 +23,8 @@ SCHEMA = {"type": "object", "additionalProperties": False,
                          "baudrate": {"type": "integer", "minimum": 300},
                          "timeout_s": {"type": "number", "exclusiveMinimum": 0},
                          "retries": {"type": "integer", "minimum": 0},
+                         "sync": {"type": "boolean", "description": "each capture asks the sensor to number its frames "
+                                  "(a byte stream only; default: on with an in-process emulator, which supports it)"},
                          "sensor": SENSOR,
                          "emulator": {"type": "object", "description": "start the emulator in-process: rate_hz, faults, stage (peer "
                                       "turntable whose emulated angles it sees), light (peer star simulator: dark when off), "
@@ -48,7 +50,7 @@ def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
         return e, e.start(emu.get("listen"), emu.get("udp_to"))
 
     settings, emulator = start_requested_emulator(settings, ctx, start)
-    sensor = TelemetrySensor(settings, ctx)
+    sensor = TelemetrySensor({"sync": True, **settings} if emulator is not None else settings, ctx)
     sensor.emulator = emulator
     return sensor
 
@@ -59,7 +61,8 @@ def replay_sensor(settings: dict[str, Any], ctx: DeviceContext, tape: Any):
 
     from .driver import TelemetrySensor
 
-    sensor = TelemetrySensor({**{k: v for k, v in offline(settings).items() if k != "udp"}, "url": "replay"}, ctx)
+    sync = settings.get("sync", "emulator" in settings) and not settings.get("udp")  # as the recorded driver did
+    sensor = TelemetrySensor({**{k: v for k, v in offline(settings).items() if k != "udp"}, "url": "replay", "sync": sync}, ctx)
     sensor._port = port = ChunkPort(tape)
     return ReplayedSensor(sensor, tape, lambda: port.done)
 

@@ -6,6 +6,9 @@ still moving), then returns the next ``n`` good frames; frames
 with a bad CRC are counted as corrupted, gaps in the frame counter as dropped (both in ``counters``,
 on every frame's ``meta`` and logged through ``record_event``); every received byte is recorded raw.
 A read that brings no frame within ``timeout_s`` is retried; the stream is re-opened when lost.
+With ``sync`` (a byte stream only; the emulator supports it) each capture first asks the sensor to number its
+next frame (docs/hardware.md): a capture's frames are then numbered by their place in the run, not by when the
+capture began, and an emulated sensor's noise, keyed on that number, reproduces with the seed.
 """
 from __future__ import annotations
 
@@ -19,7 +22,9 @@ from metrostand.transport.line_server import parse_listen
 from metrostand.transport.retry import Transient, with_retries
 from metrostand.transport.serial_line import close_port, open_serial, waiting
 
-from .frame import decode, reader
+from .frame import decode, reader, set_counter
+
+MARK = 0x80000000  # the counter's top bit (the emulator's noise ignores it: scene.INDEX_MASK)
 
 
 class TelemetrySensor:
@@ -37,6 +42,10 @@ class TelemetrySensor:
         self.discard_first = int(settings.get("discard_first", 1))
         self.udp = settings.get("udp")
         self.url = settings.get("url")
+        self.sync = bool(settings.get("sync", False)) and not self.udp
+        self.taken = 0  # frames received by captures (incl. the discarded first ones): the next capture's first number
+        self.captures = 0
+        self._awaiting: int | None = None  # the top bit of the frames the current capture asked to be numbered
         self.baudrate = int(settings.get("baudrate", 921600))
         self.reader = reader()
         self.counters = {"frames": 0, "dropped": 0, "corrupted": 0}
@@ -102,7 +111,14 @@ class TelemetrySensor:
             n = self.reader.corrupted - before
             self.counters["corrupted"] += n
             self.ctx.record_event("corrupted_frames", {"device": self.name, "count": n})
+        kept = []
         for f in frames:
+            if self._awaiting is not None:  # sent before the capture's numbering request: the top bit tells
+                if f.counter & MARK != self._awaiting:
+                    continue
+                self._last = ((self._awaiting | self.taken) - 1) & 0xFFFFFFFF  # a lost first frame is a gap too
+                self._awaiting = None
+            kept.append(f)
             if self._last is not None:
                 gap = (f.counter - self._last - 1) & 0xFFFFFFFF
                 if gap:
@@ -111,14 +127,32 @@ class TelemetrySensor:
             self._last = f.counter
             self.counters["frames"] += 1
             f.meta.update(dropped=self.counters["dropped"], corrupted=self.counters["corrupted"])
-        return frames
+        return kept
 
     def capture(self, n_frames: int) -> list[Frame]:
         self._flush()
+        self._awaiting = self._number_frames() if self.sync else None
         out: list[Frame] = []
         while len(out) < n_frames + self.discard_first:
             out += with_retries(self.ctx, "receive telemetry", self.retries, self._next_batch, self.udp or self.url or "")
+        self.taken += n_frames + self.discard_first
         return out[self.discard_first:self.discard_first + n_frames]
+
+    def _number_frames(self) -> int:
+        """Ask the sensor to number the next frame ``taken`` (frames of earlier captures), its top bit flipped
+        from the last capture's, so that the frames still in flight from before are told apart; returns the bit."""
+        mark = MARK if self.captures % 2 == 0 else 0  # the free-running numbering starts with the bit clear
+        self.captures += 1
+        request = set_counter(mark | self.taken)
+        self.ctx.record_bytes("tx", request)
+        try:
+            if self._port is None:
+                self._port = open_serial(self.url, self.baudrate, self.timeout_s)
+            self._port.write(request)
+        except OSError as exc:
+            self._lost(exc)
+            raise DeviceError(self.name, f"cannot ask {self.url} to number its frames: {exc}") from None
+        return mark
 
     def close(self) -> None:
         if self._sock is not None:

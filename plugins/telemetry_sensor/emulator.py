@@ -1,7 +1,8 @@
 """Emulated star sensor streaming telemetry frames (:mod:`.frame`) over UDP or a TCP stream.
 
 ``scene(t_s, counter) -> list[Spot]`` is injected (:func:`.scene.multifov_scene` sees the star through
-the multi-FOV model, with noise keyed on the frame counter). Faults per frame: ``no_reply`` drops it (a counter gap), ``corrupt`` flips a byte
+the multi-FOV model, with noise keyed on the frame counter). A client's counter request (:func:`.frame.set_counter`)
+numbers the next frame, so that a capture's frames, and so their noise, do not depend on the stream's timing. Faults per frame: ``no_reply`` drops it (a counter gap), ``corrupt`` flips a byte
 (bad CRC), ``delayed_reply`` pauses the stream for ``delay_s``, ``drop_connection`` closes the TCP client.
 """
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any, Mapping
 from metrostand.transport.emulation import FaultPlan, serve_until_interrupted
 from metrostand.transport.line_server import parse_listen
 
-from .frame import encode
+from .frame import counter_requests, encode
 from .scene import Scene
 
 
@@ -80,6 +81,7 @@ class TelemetryEmulator:
             delay = next_t - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
+            self._read_requests()
             t = time.monotonic() - self._t0
             data = encode(self.counter, t, self.scene(t, self.counter))
             self.counter += 1
@@ -92,6 +94,19 @@ class TelemetryEmulator:
                 time.sleep(float(kinds["delayed_reply"].params.get("delay_s", 0.5)))
                 next_t = time.monotonic()
             self._send(data, drop="drop_connection" in kinds)
+
+    def _read_requests(self) -> None:
+        """Counter requests from the stream's clients: the next frame gets the last number asked for."""
+        for c in list(self._clients):
+            try:
+                data = c.recv(4096, socket.MSG_DONTWAIT)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except OSError:
+                data = b""
+            asked = counter_requests(data)
+            if asked:
+                self.counter = asked[-1]
 
     def _send(self, data: bytes, drop: bool) -> None:
         if self._udp_target is not None:

@@ -8,6 +8,10 @@
     8       8     timestamp, uint64 little-endian, microseconds of the sensor clock
     16      21·n  per star: fov id uint8, u float64, v float64 (px), flux float32 (little-endian)
     16+21n  2     CRC-16/CCITT-FALSE over bytes 0 .. 15+21n, big-endian
+
+Counter request (driver to sensor, on a byte stream): ``0xEB 0x91`` + uint32 little-endian N: the next
+frame is numbered N (what a capture asks for, so that the numbering of its frames does not depend on
+when it began).
 """
 from __future__ import annotations
 
@@ -20,6 +24,24 @@ SYNC = b"\xeb\x90"
 VERSION = 1
 _HEAD = struct.Struct("<BBIQ")
 _STAR = struct.Struct("<Bddf")
+
+
+SET_COUNTER = b"\xeb\x91"
+_COUNTER = struct.Struct("<I")
+SET_COUNTER_SIZE = len(SET_COUNTER) + _COUNTER.size
+
+
+def set_counter(n: int) -> bytes:
+    return SET_COUNTER + _COUNTER.pack(n & 0xFFFFFFFF)
+
+
+def counter_requests(data: bytes) -> list[int]:
+    """The counters asked for in ``data`` (whole requests; the emulator reads them as they come)."""
+    out, i = [], data.find(SET_COUNTER)
+    while 0 <= i <= len(data) - SET_COUNTER_SIZE:
+        out.append(_COUNTER.unpack_from(data, i + len(SET_COUNTER))[0])
+        i = data.find(SET_COUNTER, i + SET_COUNTER_SIZE)
+    return out
 
 
 def encode(counter: int, t_s: float, spots: list[Spot]) -> bytes:

@@ -4,7 +4,8 @@
 (``star_sensor/sim_multifov``) does: the same truth settings (``builtin``, ``truth``, ``fov_ids``,
 ``pixel_pitch_mm``, ``image_size_px``, ``centroid_sigma_px``), the same truth model, and the same
 counter-based noise: the centroid noise of frame ``counter`` in FOV slot ``j`` depends only on
-``(seed, counter, j)``. The star is seen at the table's current true angles (``angles()``, deg) while
+``(seed, counter & INDEX_MASK, j)``; a driver that numbers its captures' frames (``sync``) makes that the
+seed and the frame's index in the run, whatever the timing. The star is seen at the table's current true angles (``angles()``, deg) while
 ``lit()`` says the star simulator shines; a FOV whose image does not hold the star reports nothing.
 """
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 from metrostand.devices import Spot
 
 Scene = Callable[[float, int], list[Spot]]
+INDEX_MASK = 0x7FFFFFFF  # the frame index in a counter; the top bit tells a capture's frames from the ones before
 
 
 def scene_truth(settings: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -73,7 +75,7 @@ def multifov_scene(settings: Mapping[str, Any], angles: Callable[[], Mapping[str
             return []
         a = angles()
         obs, uv0 = clean((a.get("outer", 0.0), a.get("middle", 0.0), a.get("inner", 0.0)))
-        uv = uv0 + sigma * frame_noise(seed, np.full(len(fov), counter), slots)
+        uv = uv0 + sigma * frame_noise(seed, np.full(len(fov), counter & INDEX_MASK), slots)
         seen = visible(model, p, obs, uv)
         return [Spot(int(fov[j]), float(uv[j, 0]), float(uv[j, 1]), sigma_px=sigma, flux=1.0) for j in np.flatnonzero(seen)]
 
