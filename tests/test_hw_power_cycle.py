@@ -27,7 +27,7 @@ from metrostand.plugins.modbus_turntable.emulator import ModbusTurntableEmulator
 from metrostand.runlog import RunLogReader
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_hw_run_transient import FRAMES, GRID, POINTS, STANDS, TIMEOUT_S  # noqa: E402
+from test_hw_run_transient import FRAMES, GRID, POINTS, STANDS  # noqa: E402
 
 AT = 4
 
@@ -62,10 +62,9 @@ class Controller:
 
 
 def _stand(tmp_path: Path, port: int) -> Path:
-    """emu_modbus.yaml with the turntable on the external controller (the sensor then sees fixed angles)."""
+    """emu_modbus.yaml with the turntable on the external controller (the sensor then sees fixed angles); its 1 s
+    reply timeouts kept (a freshly started controller on a loaded host may take a while to answer)."""
     data = yaml.safe_load((STANDS / "emu_modbus.yaml").read_text())
-    for dev in data["devices"].values():
-        dev["settings"]["timeout_s"] = TIMEOUT_S
     table = data["devices"]["turntable"]["settings"]
     del table["emulator"]
     table.update(host="127.0.0.1", port=port)

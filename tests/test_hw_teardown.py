@@ -10,14 +10,30 @@ import subprocess
 import sys
 from pathlib import Path
 
+import yaml
+
 from metrostand.runlog import RunLogReader
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_hw_run_transient import POINTS, _files  # noqa: E402
+from test_hw_run_transient import GRID, POINTS, STANDS  # noqa: E402
+
+
+def _stand(tmp_path):
+    """emu_serial.yaml whose table dies after its 40th request; its reply timeout cut to 0.2 s (a quicker teardown),
+    the other devices' left at 1 s (a loaded host must not fail them first)."""
+    data = yaml.safe_load((STANDS / "emu_serial.yaml").read_text())
+    table = data["devices"]["turntable"]["settings"]
+    table["timeout_s"] = 0.2
+    table["emulator"]["faults"] = [{"kind": "no_reply", "count": None, "after": 40}]
+    path = tmp_path / "stand.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    proc = tmp_path / "grid.yaml"
+    proc.write_text(GRID)
+    return proc, path
 
 
 def test_dead_device_teardown_is_reported_as_failed(tmp_path):
-    proc, stand = _files(tmp_path, "serial", "turntable", [{"kind": "no_reply", "count": None, "after": 40}])
+    proc, stand = _stand(tmp_path)
     out = subprocess.run([sys.executable, "-m", "metrostand.cli", "run", str(proc), "--stand", str(stand),
                           "--out", str(tmp_path / "run.mcap"), "--seed", "1", "--no-progress"],
                          capture_output=True, text=True, timeout=120)
