@@ -29,12 +29,17 @@ class Identity:
 
 @dataclass(frozen=True)
 class AxisLimits:
-    """Soft limits of one stage axis: position range (deg), rate and acceleration limits."""
+    """Soft limits of one stage axis: position range (deg), rate and acceleration limits.
+
+    ``continuous``: the axis may turn without end during a rate segment (slip rings); only the stand's
+    ``safety`` block can say so. Moves are checked against the position range whatever it says.
+    """
 
     min_deg: float = -360.0
     max_deg: float = 360.0
     max_rate_deg_s: float = 20.0
     max_accel_deg_s2: float = 50.0
+    continuous: bool = False
 
     def contains(self, angle_deg: float) -> bool:
         return self.min_deg <= angle_deg <= self.max_deg
@@ -67,6 +72,27 @@ class RotaryStage(Device, Protocol):
 
     def on_target(self) -> bool:
         """True when every axis is at its last commanded target and at rest."""
+
+
+@runtime_checkable
+class RateStage(RotaryStage, Protocol):
+    """Optional capability of a stage: spin axes at a constant commanded rate (a rate table).
+
+    Rates in deg/s, signed (positive: increasing angle). :meth:`RotaryStage.stop` also stops spinning
+    axes (the teardown relies on it). Limits are checked by the engine's plan before anything moves;
+    the stage refuses a rate above its own ``max_rate_deg_s`` before sending anything.
+    """
+
+    rate_axes: tuple[str, ...]  # the axes that can run at a commanded rate
+
+    def start_rate(self, rates: Mapping[str, float]) -> Status:
+        """Ramp the named axes to ``rates`` (deg/s); the status finishes once each axis runs at its rate."""
+
+    def rate(self) -> dict[str, float]:
+        """Actual rate of every axis (deg/s), as the device measures it."""
+
+    def stop_rate(self, axes: Sequence[str]) -> Status:
+        """Ramp the named axes down to rest; the status finishes once they are at rest."""
 
 
 @dataclass(frozen=True)

@@ -2,12 +2,50 @@
 
 One axis moves on a trapezoidal (or triangular) velocity profile limited by ``max_rate_deg_s`` and
 ``max_accel_deg_s2``, then needs ``settle_s`` before it counts as at rest; the reported angle is the
-true angle quantised to the encoder resolution. Times are seconds of whatever clock drives the axis.
+true angle quantised to the encoder resolution. In rate mode (:meth:`AxisKinematics.command_rate`) the
+axis ramps at ``max_accel_deg_s2`` from its present rate to the commanded one and holds it; a rate of 0
+brings it to rest on a ramp. Times are seconds of whatever clock drives the axis.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class RateRamp:
+    """From ``t0`` (angle ``p0``, rate ``v0``) a constant-acceleration ramp to rate ``v1``, then ``v1`` held."""
+
+    t0: float
+    p0: float
+    v0: float
+    v1: float
+    accel: float
+
+    @property
+    def ramp_s(self) -> float:
+        return abs(self.v1 - self.v0) / self.accel
+
+    @property
+    def t_end(self) -> float:
+        """End of the ramp: from then on the axis runs at ``v1``."""
+        return self.t0 + self.ramp_s
+
+    def velocity(self, now: float) -> float:
+        if now >= self.t_end:  # (not ``tau >= ramp_s``: a clock advanced to ``t_end`` is exactly there)
+            return self.v1
+        return self.v0 + math.copysign(self.accel, self.v1 - self.v0) * max(now - self.t0, 0.0)
+
+    def position(self, now: float) -> float:
+        tau = max(now - self.t0, 0.0)
+        if now < self.t_end:
+            return self.p0 + self.v0 * tau + 0.5 * math.copysign(self.accel, self.v1 - self.v0) * tau * tau
+        return self.p0 + 0.5 * (self.v0 + self.v1) * self.ramp_s + self.v1 * (tau - self.ramp_s)
+
+
+def ramp_distance(v0: float, v1: float, accel: float) -> float:
+    """Signed angle (deg) covered while ramping from rate ``v0`` to ``v1`` (deg/s) at ``accel`` (deg/s²)."""
+    return 0.5 * (v0 + v1) * abs(v1 - v0) / accel
 
 
 @dataclass
@@ -24,11 +62,13 @@ class AxisKinematics:
         self._t0 = 0.0
         self._duration = 0.0
         self._stuck = False
+        self._rate: RateRamp | None = None  # set in rate mode
 
     # -- commands --------------------------------------------------------------------------------
     def command(self, target_deg: float, now: float) -> float:
         """Start a move to ``target_deg`` at time ``now``; returns the time at which it will be settled."""
         self._start = self.true_position(now)
+        self._rate = None
         self._target = float(target_deg)
         self._t0 = now
         self._duration = self.move_time(abs(self._target - self._start))
@@ -40,6 +80,24 @@ class AxisKinematics:
         self._start = self._target = here
         self._t0 = now
         self._duration = 0.0
+        self._rate = None
+
+    def command_rate(self, rate_deg_s: float, now: float) -> float:
+        """Rate mode: ramp from the present rate to ``rate_deg_s`` (deg/s); returns the time the ramp ends.
+
+        A stuck axis ignores it. With rate 0 the axis comes to rest on the ramp (then ``settle_s``).
+        """
+        if self._stuck:
+            return now
+        ramp = RateRamp(now, self.true_position(now), self.velocity(now), float(rate_deg_s), self.max_accel_deg_s2)
+        self._start, self._t0, self._duration, self._rate = ramp.p0, now, 0.0, ramp
+        self._target = ramp.position(ramp.t_end) if ramp.v1 == 0.0 else ramp.p0
+        return ramp.t_end
+
+    @property
+    def commanded_rate_deg_s(self) -> float | None:
+        """The rate commanded in rate mode (deg/s), ``None`` in position mode."""
+        return None if self._rate is None else self._rate.v1
 
     def set_stuck(self, stuck: bool, now: float) -> None:
         """Fault injection: a stuck axis holds its present angle and ignores further motion."""
@@ -60,12 +118,30 @@ class AxisKinematics:
         return 2.0 * v / a + (distance_deg - d_ramp) / v
 
     def settled_at(self) -> float:
+        if self._rate is not None:
+            return math.inf if self._rate.v1 != 0.0 else self._rate.t_end + (self.settle_s if self._rate.ramp_s > 0 else 0.0)
         return self._t0 + self._duration + (self.settle_s if self._duration > 0 else 0.0)
+
+    def velocity(self, now: float) -> float:
+        """True rate (deg/s) at time ``now``."""
+        if self._stuck:
+            return 0.0
+        if self._rate is not None:
+            return self._rate.velocity(now)
+        tau = now - self._t0
+        if tau <= 0 or tau >= self._duration:
+            return 0.0
+        v, a = self.max_rate_deg_s, self.max_accel_deg_s2
+        t_acc = min(v / a, self._duration / 2.0)
+        speed = a * min(tau, t_acc, self._duration - tau)
+        return math.copysign(speed, self._target - self._start)
 
     def true_position(self, now: float) -> float:
         """True angle (deg) at time ``now``."""
         if self._stuck:
             return self._start
+        if self._rate is not None:
+            return self._rate.position(now)
         tau = now - self._t0
         if tau >= self._duration or self._duration == 0.0:
             return self._target
@@ -92,6 +168,8 @@ class AxisKinematics:
         return round(p / q) * q if q > 0 else p
 
     def moving(self, now: float) -> bool:
+        if self._rate is not None:
+            return not self._stuck and (self._rate.v1 != 0.0 or now < self._rate.t_end)
         return not self._stuck and now < self._t0 + self._duration
 
     def at_rest(self, now: float) -> bool:

@@ -12,6 +12,9 @@ command         device   args
 =============== ======== ==========================================================================
 ``move``        stage    ``targets`` {axis: deg}; waits until on target
 ``sleep``       --       ``seconds`` on the stand clock (settle)
+``rate_start``  stage    ``rates`` {axis: deg/s}; ramps, waits until each axis runs at its rate
+``rate_hold``   stage    ``seconds``: waits until the stage has run that long at its rates
+``rate_stop``   stage    ``axes`` [axis]; ramps them down, waits until at rest
 ``capture``     sensor   ``frames``; the stage angles are read just before
 ``light``       light    ``on`` (bool) and/or ``level`` (0..1)
 ``point_begin`` --       ``fov``, ``index``, ``role``
@@ -41,4 +44,4 @@ class Msg:
         return f"step {self.step_path}" + ("" if self.point is None else f", point {self.point}")
 
 
-DEVICE_COMMANDS = frozenset({"move", "capture", "light"})
+DEVICE_COMMANDS = frozenset({"move", "capture", "light", "rate_start", "rate_stop"})

@@ -1,7 +1,7 @@
 """Replay: re-run a recorded procedure against devices that answer with the recorded responses.
 
 The run log holds, per device and in order, every exchange the engine had with it (``/stage/<n>/command``
-moves and stops, ``/stage/<n>/state`` position reads, ``/light/<n>/state`` settings,
+moves, rate starts and rate stops, stops, ``/stage/<n>/state`` position and rate reads, ``/light/<n>/state`` settings,
 ``/sensor/<n>/frames`` captures). :func:`tapes_from_log` turns them into one :class:`Tape` per device;
 replay devices pop the next exchange on every call and raise :class:`Divergence` (naming the engine's
 step path and point, and the recorded ones) as soon as the engine issues something else.
@@ -116,6 +116,12 @@ def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
             ex = Exchange(op, {"targets": d["targets"]}, None, d["step_path"], d["point"])
         elif op == "position":
             ex = Exchange(op, {}, d["angles_deg"], d["step_path"], d["point"])
+        elif op == "rate_start":
+            ex = Exchange(op, {"rates": d["rates"]}, None, d["step_path"], d["point"])
+        elif op == "rate":
+            ex = Exchange(op, {}, d["rates_deg_s"], d["step_path"], d["point"])
+        elif op == "rate_stop":
+            ex = Exchange(op, {"axes": d["axes"]}, None, d["step_path"], d["point"])
         elif op == "capture":
             ex = Exchange(op, {"frames": d["n"]}, d["frames"], d["step_path"], d["point"])
         elif op == "set":
@@ -127,9 +133,9 @@ def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
 
 
 class ReplayStage:
-    """A RotaryStage answering from its tape, with the recorded stage's limits."""
+    """A RotaryStage (and RateStage) answering from its tape, with the recorded stage's limits."""
 
-    axes = ("outer", "middle", "inner")
+    axes = rate_axes = ("outer", "middle", "inner")
 
     def __init__(self, name: str, tape: Tape):
         self.name, self.tape = name, tape
@@ -150,6 +156,17 @@ class ReplayStage:
 
     def on_target(self) -> bool:
         return True
+
+    def start_rate(self, rates: dict[str, float]) -> Status:
+        self.tape.expect("rate_start", {"rates": dict(rates)})
+        return Status.finished()
+
+    def rate(self) -> dict[str, float]:
+        return dict(self.tape.expect("rate").response)
+
+    def stop_rate(self, axes: list[str]) -> Status:
+        self.tape.expect("rate_stop", {"axes": list(axes)})
+        return Status.finished()
 
     def close(self) -> None: ...
 

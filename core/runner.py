@@ -4,8 +4,8 @@ Points (``point_begin`` .. ``point_end``) are the unit of checkpointing: at each
 point record (with every ``Checkpointable`` device's snapshot and the clock) goes to ``/run/point``
 and the log is flushed. ``resume`` skips the messages of completed points, restores the snapshots
 of the last one and continues. Ctrl-C asks pause/resume/abort at the next message boundary (abort
-when stdin is not a terminal). The teardown always runs: stages stopped, light sources off, run log
-closed.
+when stdin is not a terminal). The teardown always runs: stages stopped (spinning axes of a rate
+segment included), light sources off, run log closed.
 """
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from .devices import Checkpointable, LightSource, RotaryStage
+from .devices import Checkpointable, LightSource, RateStage, RotaryStage
 from .messages import Msg
 from .records import AnalysisContext, PointRecord, frames_to_json
 from .registry import Registry
@@ -73,7 +73,9 @@ class Runner:
         self._interrupted = threading.Event()
         self.result = RunResult([])
         self._cur: PointRecord | None = None
+        self._at_rate: dict[str, float] = {}  # stage -> clock time its last rate_start reached the rates
         self._handlers = {"move": self._move, "sleep": self._sleep, "capture": self._capture, "light": self._light,
+                          "rate_start": self._rate_start, "rate_hold": self._rate_hold, "rate_stop": self._rate_stop,
                           "point_begin": self._point_begin, "point_end": self._point_end, "fov": self._fov,
                           "checkpoint": self._checkpoint, "analysis": self._analysis, "report": self._report}
 
@@ -181,7 +183,8 @@ class Runner:
         self.event("resumed_by_operator", step_path=m.step_path, point=m.point)
 
     def teardown(self) -> None:
-        """Stop every stage, switch every light source off, close the run log; each step runs whatever the others do."""
+        """Stop every stage (``stop()`` halts spinning axes too), switch every light source off, close the run log;
+        each step runs whatever the others do."""
         if self.on_message is not None:
             self.on_message(None)
         for name, st in self.stages.items():
@@ -214,6 +217,38 @@ class Runner:
 
     def _sleep(self, m: Msg) -> None:
         self.clock.sleep(m.args["seconds"])
+
+    def _rate_stage(self, m: Msg) -> Any:
+        stage = self.stages[m.device]
+        if not isinstance(stage, RateStage):  # the plan refuses this before anything moves
+            raise DeviceError(m.device, f"{m.where()}: this stage has no rate mode")
+        return stage
+
+    def _rate_start(self, m: Msg) -> None:
+        """Ramp to the rates and wait until each axis runs at its rate; the rates it then reports are logged."""
+        stage = self._rate_stage(m)
+        rates = m.args["rates"]
+        self.log.write(self.topic("stage", m.device, "command"),
+                       {"op": "rate_start", "rates": rates, "step_path": m.step_path, "point": m.point}, self.clock.now())
+        stage.start_rate(rates).wait(None)
+        self._at_rate[m.device] = self.clock.now()
+        actual = stage.rate()
+        self.log.write(self.topic("stage", m.device, "state"),
+                       {"op": "rate", "rates_deg_s": actual, "step_path": m.step_path, "point": m.point}, self.clock.now())
+
+    def _rate_hold(self, m: Msg) -> None:
+        """Wait until the stage has run ``seconds`` at its rates (nothing if its captures took longer)."""
+        left = self._at_rate.get(m.device, self.clock.now()) + m.args["seconds"] - self.clock.now()
+        if left > 0:
+            self.clock.sleep(left)
+
+    def _rate_stop(self, m: Msg) -> None:
+        stage = self._rate_stage(m)
+        axes = m.args["axes"]
+        self.log.write(self.topic("stage", m.device, "command"),
+                       {"op": "rate_stop", "axes": axes, "step_path": m.step_path, "point": m.point}, self.clock.now())
+        stage.stop_rate(axes).wait(None)
+        self._at_rate.pop(m.device, None)
 
     def _read_stages(self, m: Msg) -> dict[str, float]:
         angles: dict[str, float] = {}

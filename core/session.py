@@ -43,9 +43,9 @@ def check(prep: Prepared, stand: Any = None) -> Plan:
     spec = prep.stand
     if stand is not None:
         limits = {n: stand.limits(n) for n in stand.of("stage")}
-        return make_plan(prep.messages, limits, stages=stand.of("stage"), sensors=stand.of("sensor"))
+        return make_plan(prep.messages, limits, stages=stand.of("stage"), sensors=stand.of("sensor"), marks=prep.procedure.marks)
     limits = {n: effective_limits({}, spec.safety_limits(n)) for n in spec.names_of("stage")}
-    return make_plan(prep.messages, limits)
+    return make_plan(prep.messages, limits, marks=prep.procedure.marks)
 
 
 def versions(registry: Any) -> dict[str, str]:

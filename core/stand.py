@@ -138,7 +138,8 @@ class Stand:
 
 
 def effective_limits(own: dict[str, AxisLimits], safety: dict[str, dict[str, float]]) -> dict[str, AxisLimits]:
-    """Per axis the narrower of a device's limits and the safety block's (min of maxima, max of minima)."""
+    """Per axis the narrower of a device's limits and the safety block's (min of maxima, max of minima); an axis is
+    ``continuous`` (no position limits in rate segments) only if the safety block says so."""
     out = {}
     for axis in set(own) | set(safety):
         lim = own.get(axis, AxisLimits())
@@ -148,6 +149,7 @@ def effective_limits(own: dict[str, AxisLimits], safety: dict[str, dict[str, flo
             max_deg=min(lim.max_deg, s.get("max_deg", lim.max_deg)),
             max_rate_deg_s=min(lim.max_rate_deg_s, s.get("max_rate_deg_s", lim.max_rate_deg_s)),
             max_accel_deg_s2=min(lim.max_accel_deg_s2, s.get("max_accel_deg_s2", lim.max_accel_deg_s2)),
+            continuous=bool(s.get("continuous", False)),
         )
     return out
 

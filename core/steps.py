@@ -3,6 +3,9 @@
 Angles are degrees, times seconds. A *point* (grid, track) is: ``point_begin``, ``move`` to the
 point, its ``do`` steps (default: ``settle`` for ``settle_s`` then ``capture`` of ``frames``),
 ``point_end``. ``select_fov`` moves to the FOV's station and tags subsequent points with its id.
+A ``rate`` segment (rates in deg/s) is ``rate_start`` (ramp up), its captures, ``rate_hold`` until the
+axes have run ``duration_s`` at their rates, ``rate_stop`` (ramp down to rest); with a capture (or
+``do`` steps) it is one point.
 """
 from __future__ import annotations
 
@@ -18,6 +21,7 @@ INT = {"anyOf": [{"type": "integer"}, _EXPR]}
 BOOL = {"anyOf": [{"type": "boolean"}, _EXPR]}
 STEPS = {"type": "array", "items": {"type": "object", "minProperties": 1, "maxProperties": 1}, "x-steps": True}
 ANGLES = {"type": "object", "additionalProperties": NUM}
+CAPTURE = {"type": "object", "properties": {"sensor": {"type": "string"}, "frames": INT}, "additionalProperties": False}
 _POINT_PROPS = {"stage": {"type": "string"}, "sensor": {"type": "string"}, "frames": INT, "settle_s": NUM,
                 "test_every": INT, "do": STEPS}
 
@@ -111,6 +115,41 @@ def _capture(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
     yield ctx.msg("capture", ctx.device("sensor", body.get("sensor")), frames=_num(ctx, body.get("frames", 1), "frames", int))
 
 
+def _rate(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+    stage = ctx.device("stage", body.get("stage"))
+    rates = {axis: _num(ctx, v, f"axes.{axis}") for axis, v in body["axes"].items()}
+    if ("duration_s" in body) == ("angle_deg" in body):
+        raise ctx.error("a rate segment needs exactly one of duration_s (s at the constant rate) or angle_deg "
+                        "(deg the fastest axis turns at its constant rate)")
+    fastest = max(abs(r) for r in rates.values())
+    if "duration_s" in body:
+        seconds = _num(ctx, body["duration_s"], "duration_s")
+    elif fastest == 0.0:
+        raise ctx.error("angle_deg needs a rate other than 0 on some axis")
+    else:
+        seconds = abs(_num(ctx, body["angle_deg"], "angle_deg")) / fastest
+    settle = _num(ctx, body.get("settle_s", 0.0), "settle_s")
+    if seconds < 0 or settle < 0:
+        raise ctx.error(f"duration_s and settle_s must not be negative, got {seconds} and {settle}")
+    point = "capture" in body or "do" in body
+    if point:
+        seq, index, role = ctx.new_point(0)
+        ctx.point = seq
+        yield ctx.msg("point_begin", fov=ctx.fov, index=index, role=role)
+    yield ctx.msg("rate_start", stage, rates=rates)
+    if settle > 0:
+        yield ctx.msg("sleep", seconds=settle)
+    if "capture" in body:
+        yield from ctx.registry.step_type("capture").compile(body["capture"], ctx)
+    if "do" in body:
+        yield from ctx.compile_steps(body["do"], ("do",))
+    yield ctx.msg("rate_hold", stage, seconds=seconds)
+    yield ctx.msg("rate_stop", stage, axes=list(rates))
+    if point:
+        yield ctx.msg("point_end")
+        ctx.point = None
+
+
 def _light(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
     args = {}
     if "on" in body:
@@ -177,7 +216,11 @@ BUILTIN_STEPS = [
     StepType("track", _obj({**_POINT_PROPS, "points": {"anyOf": [{"type": "array", "items": ANGLES}, _EXPR]}}, ("points",)),
              _track, "a list of points {axis: deg}"),
     StepType("settle", _obj({"seconds": NUM}, ("seconds",)), _settle, "wait on the stand clock (s)"),
-    StepType("capture", _obj({"sensor": {"type": "string"}, "frames": INT}), _capture, "capture n frames"),
+    StepType("capture", CAPTURE, _capture, "capture n frames"),
+    StepType("rate", _obj({"stage": {"type": "string"}, "axes": {**ANGLES, "minProperties": 1}, "duration_s": NUM, "angle_deg": NUM,
+                           "settle_s": NUM, "capture": CAPTURE, "do": STEPS}, ("axes",)), _rate,
+             "rate segment: spin axes at constant rates {axis: deg/s} for duration_s (or angle_deg of the fastest axis) "
+             "at the rate, capturing during it (capture, do), then ramp down to rest"),
     StepType("light", _obj({"source": {"type": "string"}, "on": BOOL, "level": NUM}), _light, "light source on/off and level 0..1"),
     StepType("select_fov", _obj({"fov": INT, "stage": {"type": "string"}}, ("fov",)), _select_fov,
              "move to a FOV's station and tag subsequent points with its id"),

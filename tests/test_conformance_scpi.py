@@ -8,14 +8,15 @@ from metrostand.plugins.scpi_turntable.emulator import ScpiTurntableEmulator
 
 @pytest.fixture(params=["tcp", "pty"])
 def scpi_rig(request):
-    emu = ScpiTurntableEmulator({"speed": 20.0, "settle_s": 0.05})
+    emu = ScpiTurntableEmulator({"speed": 20.0, "settle_s": 0.05, "rate_noise_deg_s": 0.002})
     url = emu.start("pty" if request.param == "pty" else None)
     ctx, events = recording_context("scpi_table")
     stage = ScpiTurntable({"url": url, "timeout_s": 0.15, "stall_s": 0.3, "poll_s": 0.002}, ctx)
     supports = {"no_reply", "delayed_reply", "corrupt", "protocol_error", "stuck_axis", "interlock"}
     if request.param == "tcp":
         supports.add("drop_connection")  # a pty cannot drop and come back under the same name
-    yield Rig(stage, emu.table.faults, events, reply_timeout_s=0.15, supports=frozenset(supports))
+    yield Rig(stage, emu.table.faults, events, reply_timeout_s=0.15, supports=frozenset(supports),
+              rate_accuracy_deg_s=emu.rate_accuracy_deg_s)
     stage.close()
     emu.stop()
 

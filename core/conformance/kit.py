@@ -4,7 +4,10 @@ Expected outcomes: a transient fault (no reply, late reply, corrupt frame, dropp
 one request is retried — the operation succeeds and a ``retry`` or ``reconnect`` event is recorded; a
 persistent fault (no reply until cleared, a protocol error, a stuck axis, an interlock trip) raises a
 :class:`~metrostand.status.DeviceError` whose message names the device, and the stage works again once
-the fault is cleared. Angles in degrees.
+the fault is cleared. A stage with a rate mode (:class:`~metrostand.devices.RateStage`) also runs the rate
+tests: each axis reads back its commanded rate within ``Rig.rate_accuracy_deg_s`` (the emulator's stated
+accuracy), a rate above the limit is refused before anything moves, ``stop()`` stops spinning axes.
+Angles in degrees, rates in deg/s.
 """
 from __future__ import annotations
 
@@ -16,7 +19,7 @@ from typing import Any, Protocol
 import pytest
 
 from ..clock import WallClock
-from ..devices import Identity, RotaryStage
+from ..devices import Identity, RateStage, RotaryStage
 from ..hooks import DeviceContext
 from ..status import DeviceError
 from ..transport.emulation import FAULT_KINDS
@@ -38,6 +41,7 @@ class Rig:
     reply_timeout_s: float = 0.2  # the driver's read timeout (late replies are injected past it)
     supports: frozenset[str] = frozenset(FAULT_KINDS)
     move_timeout_s: float = 20.0
+    rate_accuracy_deg_s: float = 0.0  # the emulator's stated accuracy of a rate read back at constant rate
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -193,3 +197,50 @@ class TurntableConformance:
         rig.stage.stop()
         rig.faults.clear()
         self._recovered(rig, 1.0)
+
+    # -- rate mode (RateStage) -------------------------------------------------------------------
+    @staticmethod
+    def _rate_stage(rig: Rig) -> RateStage:
+        if not isinstance(rig.stage, RateStage) or not rig.stage.rate_axes:
+            pytest.skip("this stage has no rate mode (metrostand.devices.RateStage)")
+        return rig.stage
+
+    def _until_at_rest(self, rig: Rig, stage: RateStage) -> dict[str, float]:
+        deadline = time.monotonic() + rig.move_timeout_s
+        rates = stage.rate()
+        while any(abs(r) > rig.rate_accuracy_deg_s for r in rates.values()) and time.monotonic() < deadline:
+            time.sleep(0.01)
+            rates = stage.rate()
+        return rates
+
+    def test_rate_accuracy(self, rig: Rig) -> None:
+        stage = self._rate_stage(rig)
+        for i, axis in enumerate(stage.rate_axes):
+            want = (-1.0) ** i * 0.25 * stage.limits[axis].max_rate_deg_s
+            stage.start_rate({axis: want}).wait(rig.move_timeout_s)
+            for _ in range(5):
+                got = stage.rate()
+                assert abs(got[axis] - want) <= rig.rate_accuracy_deg_s, f"axis {axis} at {got[axis]} deg/s, commanded {want}"
+                assert all(abs(v) <= rig.rate_accuracy_deg_s for a, v in got.items() if a != axis), f"other axes move: {got}"
+            stage.stop_rate([axis]).wait(rig.move_timeout_s)
+            assert abs(stage.rate()[axis]) <= rig.rate_accuracy_deg_s
+
+    def test_rate_above_limit_is_refused_before_motion(self, rig: Rig) -> None:
+        stage = self._rate_stage(rig)
+        axis = stage.rate_axes[0]
+        before = stage.position()
+        with pytest.raises(DeviceError, match=axis):
+            stage.start_rate({axis: 1.5 * stage.limits[axis].max_rate_deg_s})
+        assert all(abs(v) <= rig.rate_accuracy_deg_s for v in stage.rate().values())
+        assert stage.position() == pytest.approx(before, abs=self.tolerance_deg)
+
+    def test_stop_stops_spinning_axes(self, rig: Rig) -> None:
+        stage = self._rate_stage(rig)
+        stage.start_rate({a: 0.2 * stage.limits[a].max_rate_deg_s for a in stage.rate_axes}).wait(rig.move_timeout_s)
+        stage.stop()  # what the engine's teardown calls
+        rates = self._until_at_rest(rig, stage)
+        assert all(abs(v) <= rig.rate_accuracy_deg_s for v in rates.values()), f"still spinning after stop(): {rates}"
+        a = stage.position()
+        time.sleep(0.05)
+        assert stage.position() == pytest.approx(a, abs=self.tolerance_deg)
+        stage.stop()  # stopping a stage at rest must not raise

@@ -121,11 +121,21 @@ class EmulatedTable:
     """The mechanics behind an emulated turntable: named axes on AxisKinematics, limits, interlock.
 
     Angles in degrees, times in seconds of ``clock`` (a :class:`ScaledClock` by default). Thread safe.
+    Rate mode: an axis ramps at its ``max_accel_deg_s2`` to the commanded rate and holds it exactly; the
+    rate it reports is that true rate plus uniform noise within ±``rate_noise_deg_s`` (seeded by
+    ``rate_noise_seed``), so its stated accuracy is :attr:`rate_accuracy_deg_s` (each emulator adds the
+    resolution of its own rate encoding). A commanded stop ramps a spinning axis down to rest; an
+    interlock trip stops it at once.
     """
 
     def __init__(self, axes: Iterable[str] = ("outer", "middle", "inner"), *, speed: float = 1.0,
                  limits: Mapping[str, AxisLimits] | None = None, settle_s: float = 0.2,
-                 encoder_resolution_deg: float = 1e-5, schedule: Iterable[Mapping[str, Any]] = ()):
+                 encoder_resolution_deg: float = 1e-5, schedule: Iterable[Mapping[str, Any]] = (),
+                 rate_noise_deg_s: float = 0.0, rate_noise_seed: int = 0):
+        import random
+
+        self.rate_accuracy_deg_s = self.rate_noise_deg_s = float(rate_noise_deg_s)
+        self._rng = random.Random(rate_noise_seed)
         self.clock = ScaledClock(speed)
         self.names = tuple(axes)
         self.limits = {a: (limits or {}).get(a, AxisLimits()) for a in self.names}
@@ -134,6 +144,7 @@ class EmulatedTable:
         self.interlock_closed = True
         self.stuck: set[str] = set()
         self.stop_requests: list[str] = []  # axes, in the order the driver asked to stop them
+        self.motion_requests: list[tuple[str, str, float]] = []  # ("move", axis, deg) / ("rate", axis, deg/s), as asked
         self.lock = threading.RLock()
         self.faults = FaultPlan(schedule, on_state=self._on_state)
 
@@ -157,6 +168,7 @@ class EmulatedTable:
     def move(self, axis: str, target_deg: float) -> str | None:
         """Start a move; returns why it is refused (interlock open, outside limits) or ``None``."""
         with self.lock:
+            self.motion_requests.append(("move", axis, target_deg))
             if not self.interlock_closed:
                 return "interlock open"
             if not self.limits[axis].contains(target_deg):
@@ -165,11 +177,39 @@ class EmulatedTable:
             return None
 
     def stop(self, axis: str, commanded: bool = True) -> None:
-        """Stop an axis where it is; ``commanded`` stops (the driver asked) are kept in ``stop_requests``."""
+        """Stop an axis where it is (a spinning one on its ramp); ``commanded`` stops (the driver asked) are kept
+        in ``stop_requests``."""
         with self.lock:
             if commanded:
                 self.stop_requests.append(axis)
-            self.axes[axis].stop(self.now())
+            k = self.axes[axis]
+            if k.commanded_rate_deg_s is not None and k.moving(self.now()):
+                k.command_rate(0.0, self.now())
+            else:
+                k.stop(self.now())
+
+    def spin(self, axis: str, rate_deg_s: float) -> str | None:
+        """Rate mode: ramp to ``rate_deg_s`` (deg/s); returns why it is refused (interlock open, above the limit) or ``None``."""
+        with self.lock:
+            self.motion_requests.append(("rate", axis, rate_deg_s))
+            if not self.interlock_closed:
+                return "interlock open"
+            if abs(rate_deg_s) > self.limits[axis].max_rate_deg_s:
+                return f"rate {rate_deg_s} above {self.limits[axis].max_rate_deg_s} deg/s"
+            self.axes[axis].command_rate(rate_deg_s, self.now())
+            return None
+
+    def rate(self, axis: str) -> float:
+        """Measured rate (deg/s): the true rate plus the rate noise (none at rest)."""
+        with self.lock:
+            k = self.axes[axis]
+            v = k.velocity(self.now())
+            return v + self._rng.uniform(-self.rate_noise_deg_s, self.rate_noise_deg_s) if v != 0.0 else 0.0
+
+    def commanded_rates(self) -> dict[str, float | None]:
+        """Per axis the rate commanded in rate mode (deg/s), ``None`` in position mode: what tests read."""
+        with self.lock:
+            return {a: k.commanded_rate_deg_s for a, k in self.axes.items()}
 
     def still(self) -> bool:
         """No axis is moving."""

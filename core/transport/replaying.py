@@ -80,6 +80,24 @@ class ReplayedStage(_Replayed):
     def on_target(self) -> bool:
         return self.driver.on_target()
 
+    @property
+    def rate_axes(self) -> tuple[str, ...]:
+        return getattr(self.driver, "rate_axes", ())
+
+    def start_rate(self, rates: Mapping[str, float]) -> Any:
+        self.tape.expect("rate_start", {"rates": dict(rates)})
+        return self.driver.start_rate(rates)
+
+    def rate(self) -> dict[str, float]:
+        ex = self.tape.expect("rate")
+        got = self.driver.rate()
+        self._same("the rates", ex.response, got)
+        return got
+
+    def stop_rate(self, axes: list[str]) -> Any:
+        self.tape.expect("rate_stop", {"axes": list(axes)})
+        return self.driver.stop_rate(axes)
+
 
 class ReplayedLight(_Replayed):
     def __init__(self, driver: Any, tape: Any, finished: Callable[[], bool] = lambda: True):

@@ -7,11 +7,19 @@ detection (an axis at rest off target for ``stall_s``), faults reported by the d
 :class:`DeviceError` naming device and axis. Angles in degrees, times in seconds of the device's clock
 (the stand's: wall time on hardware; a replay runs the recorded bytes on a simulated clock, so that its
 polling costs no wall time).
+
+A driver whose device has a rate mode derives from :class:`PolledRateStage` and implements two more
+primitives — command a rate, read the actual rate — to get :class:`~metrostand.devices.RateStage`:
+rates above the axis' ``max_rate_deg_s`` refused before anything is sent, a status that polls until
+each axis runs within ``rate_tolerance_deg_s`` of its rate, and a rate stop (the ``_halt`` primitive,
+which stops an axis in either mode) that polls until the axes are at rest. An axis that has not reached
+its rate (or rest) ``stall_s`` after its ramp should have ended (``|Δrate| / max_accel_deg_s2``) is a
+:class:`DeviceError` naming it.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from ..clock import Clock, WallClock
 from ..devices import AxisLimits, Identity
@@ -45,6 +53,8 @@ def stage_settings_schema(properties: dict[str, Any], required: list[str]) -> di
         "tolerance_deg": {"type": "number", "exclusiveMinimum": 0, "description": "on-target tolerance (deg)"},
         "poll_s": {"type": "number", "exclusiveMinimum": 0, "description": "status poll period during a move (s)"},
         "stall_s": {"type": "number", "exclusiveMinimum": 0, "description": "at rest off target this long = stuck (s)"},
+        "rate_tolerance_deg_s": {"type": "number", "exclusiveMinimum": 0,
+                                 "description": "an axis runs at its commanded rate within this (deg/s)"},
         "timeout_s": {"type": "number", "exclusiveMinimum": 0, "description": "reply timeout of every read (s)"},
         "retries": {"type": "integer", "minimum": 0, "description": "retries of a transient fault"},
         "emulator": {"type": "object", "description": "start this device's emulator in-process (speed, faults, ...)"},
@@ -121,29 +131,39 @@ class PolledStage:
         return True
 
     def _await(self, status: Status, targets: dict[str, float], timeout: float | None) -> None:
-        start = self.clock.now()
         off_since: dict[str, float] = {}
-        pending = dict(targets)
+
+        def arrived(axis: str, target: float, now: float, elapsed: float) -> bool:
+            r = self._read(axis)
+            if r.fault:
+                raise DeviceError(self.name, f"axis {axis}: {r.fault} (at {r.position_deg:.6f} deg, target {target} deg)")
+            off = abs(r.position_deg - target) > self.tolerance_deg
+            if r.at_rest and not off:
+                return True
+            if not r.moving and off:
+                t0 = off_since.setdefault(axis, now)
+                if now - t0 > self.stall_s:
+                    raise DeviceError(self.name, f"axis {axis} stuck at {r.position_deg:.6f} deg (target {target} deg, at rest for {now - t0:.2f} s)")
+            else:
+                off_since.pop(axis, None)
+            return False
+
+        self._poll(status, dict(targets), arrived, "move of {} not on target", timeout)
+
+    def _poll(self, status: Status, pending: dict[str, float], done: Any, what: str, timeout: float | None) -> None:
+        """Poll ``done(axis, goal, now, elapsed)`` for each pending axis every ``poll_s`` until all are done; a
+        DeviceError it raises fails ``status``; past ``timeout`` raise StatusTimeout (``what`` names the axes)."""
+        start = self.clock.now()
         try:
             while pending:
                 now = self.clock.now()
                 for axis in list(pending):
-                    r = self._read(axis)
-                    if r.fault:
-                        raise DeviceError(self.name, f"axis {axis}: {r.fault} (at {r.position_deg:.6f} deg, target {pending[axis]} deg)")
-                    off = abs(r.position_deg - pending[axis]) > self.tolerance_deg
-                    if r.at_rest and not off:
+                    if done(axis, pending[axis], now, now - start):
                         del pending[axis]
-                    elif not r.moving and off:
-                        t0 = off_since.setdefault(axis, now)
-                        if now - t0 > self.stall_s:
-                            raise DeviceError(self.name, f"axis {axis} stuck at {r.position_deg:.6f} deg (target {pending[axis]} deg, at rest for {now - t0:.2f} s)")
-                    else:
-                        off_since.pop(axis, None)
                 if not pending:
                     break
                 if timeout is not None and now - start > timeout:
-                    raise StatusTimeout(self.name, f"move of {', '.join(pending)} not on target within {timeout} s")
+                    raise StatusTimeout(self.name, f"{what.format(', '.join(pending))} within {timeout} s")
                 self.clock.sleep(self.poll_s)
         except StatusTimeout:
             raise
@@ -151,3 +171,65 @@ class PolledStage:
             status.set_exception(exc)
             return
         status.set_finished()
+
+
+class PolledRateStage(PolledStage):
+    """A :class:`PolledStage` with a rate mode; subclasses also implement ``_start_rate`` and ``_read_rate``.
+
+    ``rate_axes``: the axes with a rate mode (default all). ``_halt`` must stop an axis in rate mode too
+    (the teardown's ``stop()`` relies on it).
+    """
+
+    def __init__(self, *args: Any, rate_tolerance_deg_s: float = 0.01, rate_axes: Sequence[str] | None = None, **kw: Any):
+        super().__init__(*args, **kw)
+        self.rate_tolerance_deg_s = float(rate_tolerance_deg_s)
+        self.rate_axes = tuple(self.axes if rate_axes is None else rate_axes)
+
+    # -- protocol primitives (per axis) ----------------------------------------------------------
+    def _start_rate(self, axis: str, rate_deg_s: float) -> None:
+        raise NotImplementedError
+
+    def _read_rate(self, axis: str) -> float:
+        raise NotImplementedError
+
+    # -- RateStage -------------------------------------------------------------------------------
+    def start_rate(self, rates: Mapping[str, float]) -> Status:
+        for axis, rate in rates.items():
+            if axis not in self.rate_axes:
+                raise DeviceError(self.name, f"axis {axis!r} has no rate mode (rate axes: {', '.join(self.rate_axes) or 'none'})")
+            lim = self.limits[axis]
+            if abs(float(rate)) > lim.max_rate_deg_s:
+                raise DeviceError(self.name, f"axis {axis}: rate {rate} deg/s above its limit of {lim.max_rate_deg_s} deg/s")
+        before = {a: self._read_rate(a) for a in rates}
+        for axis, rate in rates.items():
+            self._targets.pop(axis, None)
+            self._start_rate(axis, float(rate))
+        goal = {a: float(r) for a, r in rates.items()}
+        status = Status(waiter=lambda timeout: self._await_rate(status, goal, before, timeout))
+        return status
+
+    def rate(self) -> dict[str, float]:
+        return {a: self._read_rate(a) for a in self.axes}
+
+    def stop_rate(self, axes: Sequence[str]) -> Status:
+        before = {a: self._read_rate(a) for a in axes}
+        for axis in axes:
+            self._halt(axis)
+        status = Status(waiter=lambda timeout: self._await_rate(status, {a: 0.0 for a in axes}, before, timeout))
+        return status
+
+    def _await_rate(self, status: Status, goal: dict[str, float], before: dict[str, float], timeout: float | None) -> None:
+        """Poll until each axis of ``goal`` runs at its rate (at rest for rate 0), within its ramp time plus ``stall_s``."""
+        def at_rate(axis: str, rate: float, now: float, elapsed: float) -> bool:
+            r = self._read(axis)
+            if r.fault:
+                raise DeviceError(self.name, f"axis {axis}: {r.fault} (at {r.position_deg:.6f} deg, rate {rate} deg/s commanded)")
+            v = self._read_rate(axis)
+            if abs(v - rate) <= self.rate_tolerance_deg_s and (rate != 0.0 or not r.moving):
+                return True
+            late = elapsed - abs(rate - before[axis]) / self.limits[axis].max_accel_deg_s2
+            if late > self.stall_s:
+                raise DeviceError(self.name, f"axis {axis} at {v:.6f} deg/s, commanded {rate} deg/s, {late:.2f} s after its ramp should have ended")
+            return False
+
+        self._poll(status, dict(goal), at_rate, "{} not at the commanded rate", timeout)

@@ -2,6 +2,11 @@
 
 Serves over TCP (``socket://``) or a pty through :class:`~metrostand.transport.line_server.LineServer`;
 the axes move on :class:`~metrostand.kinematics.AxisKinematics` (run ``speed`` times faster than wall time).
+
+Rate mode (``:mode:rate N;:dem:rate N,R``): the axis ramps to R deg/s and holds it; ``:read:rate? N``
+reports the true rate plus the table's uniform noise (``rate_noise_deg_s``, default 0) with 6 decimals:
+stated accuracy ``rate_accuracy_deg_s`` = ±(``rate_noise_deg_s`` + 5e-7) deg/s. A rate above the axis'
+``max_rate_deg_s`` is refused with ``-222``, any rate while the interlock is open with ``-221``.
 """
 from __future__ import annotations
 
@@ -22,7 +27,8 @@ class ScpiTurntableEmulator(ScpiInstrument):
         s = dict(settings or {})
         limits = {a: AxisLimits(**v) for a, v in s.get("limits", {}).items()}
         self.table = EmulatedTable(speed=s.get("speed", 1.0), limits=limits, settle_s=s.get("settle_s", 0.2),
-                                   schedule=s.get("faults", ()))
+                                   schedule=s.get("faults", ()), rate_noise_deg_s=s.get("rate_noise_deg_s", 0.0))
+        self.rate_accuracy_deg_s = self.table.rate_accuracy_deg_s + 5e-7  # the reply's 6 decimals
         super().__init__(s.get("idn", "Acutronic-emu,ACT3000-EMU,SN0001,1.0"), self.table.faults, "scpi-emu")
         self.number = {i + 1: a for i, a in enumerate(self.table.names)}
         self.mode = {a: "pos" for a in self.table.names}
@@ -46,10 +52,15 @@ class ScpiTurntableEmulator(ScpiInstrument):
             if why:
                 self.error(-221, f"Settings conflict; {why}")
         elif head == ":dem:rate":
-            if self.mode[axis] != "rate" or float(value) != 0.0:
-                self.error(-221, "Settings conflict; only rate 0 (stop) in rate mode")
-            else:
+            rate = float(value)
+            if self.mode[axis] != "rate":
+                self.error(-221, "Settings conflict; axis not in rate mode")
+            elif rate == 0.0:
                 t.stop(axis)
+            elif why := t.spin(axis, rate):
+                self.error(-221 if "interlock" in why else -222, f"{'Settings conflict' if 'interlock' in why else 'Data out of range'}; {why}")
+        elif head == ":read:rate?":
+            return f"{t.rate(axis):.6f}"
         elif head == ":read:pos?":
             return f"{t.position(axis):.6f}"
         elif head == ":read:stat?":

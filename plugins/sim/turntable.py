@@ -1,11 +1,14 @@
 """Simulated three-axis turntable: one :class:`AxisKinematics` per axis on the stand's clock.
 
 Angles in deg, rates in deg/s. On a :class:`SimClock` waiting for a move advances the clock to the
-moment the last axis has settled, so moves and settles cost no wall time.
+moment the last axis has settled, so moves and settles cost no wall time. It is a
+:class:`~metrostand.devices.RateStage` on every axis: a rate ramps at the axis' ``max_accel_deg_s2``
+(trapezoidal: ramp, constant rate, ramp down to rest on a rate stop); the rate it reports is the
+kinematics' true rate (exact: stated accuracy 0 deg/s).
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from metrostand.clock import Clock
 from metrostand.devices import AxisLimits, Identity
@@ -86,6 +89,32 @@ class SimTurntable:
     def position(self) -> dict[str, float]:
         now = self.clock.now()
         return {a: k.reported_position(now) for a, k in self._kin.items()}
+
+    # -- RateStage -------------------------------------------------------------------------------
+    rate_axes = AXES
+
+    def start_rate(self, rates: Mapping[str, float]) -> Status:
+        for axis, r in rates.items():
+            if axis not in self._kin:
+                raise DeviceError(self.name, f"no axis {axis!r} (axes: {', '.join(AXES)})")
+            if abs(r) > self.limits[axis].max_rate_deg_s:
+                raise DeviceError(self.name, f"{axis} rate {r} deg/s above its limit of {self.limits[axis].max_rate_deg_s} deg/s")
+        now = self.clock.now()
+        at_rate = max((self._kin[a].command_rate(float(r), now) for a, r in rates.items()), default=now)
+        st = Status(waiter=lambda timeout: (wait_until(self.clock, at_rate, timeout, self.name), st.set_finished()))
+        return st
+
+    def rate(self) -> dict[str, float]:
+        now = self.clock.now()
+        return {a: k.velocity(now) for a, k in self._kin.items()}
+
+    def stop_rate(self, axes: Sequence[str]) -> Status:
+        now = self.clock.now()
+        for a in axes:
+            self._kin[a].command_rate(0.0, now)
+        at_rest = max((self._kin[a].settled_at() for a in axes), default=now)
+        st = Status(waiter=lambda timeout: (wait_until(self.clock, at_rest, timeout, self.name), st.set_finished()))
+        return st
 
     def stop(self) -> None:
         now = self.clock.now()
