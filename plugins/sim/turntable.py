@@ -74,17 +74,23 @@ class SimTurntable:
     def kinematics(self) -> dict[str, AxisKinematics]:
         return self._kin
 
+    def _until(self, t: float) -> Status:
+        """A status that finishes at time ``t`` of the stand clock."""
+        st = Status(waiter=lambda timeout: (wait_until(self.clock, t, timeout, self.name), st.set_finished()))
+        return st
+
+    def _axis(self, axis: str) -> AxisLimits:
+        if axis not in self._kin:
+            raise DeviceError(self.name, f"no axis {axis!r} (axes: {', '.join(AXES)})")
+        return self.limits[axis]
+
     def move_to(self, targets: Mapping[str, float]) -> Status:
         for axis, t in targets.items():
-            if axis not in self._kin:
-                raise DeviceError(self.name, f"no axis {axis!r} (axes: {', '.join(AXES)})")
-            if not self.limits[axis].contains(t):
-                lim = self.limits[axis]
+            lim = self._axis(axis)
+            if not lim.contains(t):
                 raise DeviceError(self.name, f"{axis} target {t} deg outside [{lim.min_deg}, {lim.max_deg}]")
         now = self.clock.now()
-        done_at = max((self._kin[a].command(float(t), now) for a, t in targets.items()), default=now)
-        st = Status(waiter=lambda timeout: (wait_until(self.clock, done_at, timeout, self.name), st.set_finished()))
-        return st
+        return self._until(max((self._kin[a].command(float(t), now) for a, t in targets.items()), default=now))
 
     def position(self) -> dict[str, float]:
         now = self.clock.now()
@@ -95,14 +101,10 @@ class SimTurntable:
 
     def start_rate(self, rates: Mapping[str, float]) -> Status:
         for axis, r in rates.items():
-            if axis not in self._kin:
-                raise DeviceError(self.name, f"no axis {axis!r} (axes: {', '.join(AXES)})")
-            if abs(r) > self.limits[axis].max_rate_deg_s:
+            if abs(r) > self._axis(axis).max_rate_deg_s:
                 raise DeviceError(self.name, f"{axis} rate {r} deg/s above its limit of {self.limits[axis].max_rate_deg_s} deg/s")
         now = self.clock.now()
-        at_rate = max((self._kin[a].command_rate(float(r), now) for a, r in rates.items()), default=now)
-        st = Status(waiter=lambda timeout: (wait_until(self.clock, at_rate, timeout, self.name), st.set_finished()))
-        return st
+        return self._until(max((self._kin[a].command_rate(float(r), now) for a, r in rates.items()), default=now))
 
     def rate(self) -> dict[str, float]:
         now = self.clock.now()
@@ -111,10 +113,9 @@ class SimTurntable:
     def stop_rate(self, axes: Sequence[str]) -> Status:
         now = self.clock.now()
         for a in axes:
+            self._axis(a)
             self._kin[a].command_rate(0.0, now)
-        at_rest = max((self._kin[a].settled_at() for a in axes), default=now)
-        st = Status(waiter=lambda timeout: (wait_until(self.clock, at_rest, timeout, self.name), st.set_finished()))
-        return st
+        return self._until(max((self._kin[a].settled_at() for a in axes), default=now))
 
     def stop(self) -> None:
         now = self.clock.now()
