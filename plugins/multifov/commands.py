@@ -44,6 +44,7 @@ def _write_json(doc: dict[str, Any], path: str) -> None:
 
 
 # -- calibrate --------------------------------------------------------------------------------------
+SUSPECT_STATUS = 3  # calibrate's exit status when the result is written but fails its checks (.checks); 2: bad input
 def _calibrate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", help="data set descriptor (.yaml) or run log (.mcap)")
     p.add_argument("--json", required=True, help="write the multifov-calibration/1 document here")
@@ -65,12 +66,18 @@ def _calibrate_run(args: argparse.Namespace) -> int:
     except (DatasetError, UndeterminedParametersError, FileNotFoundError) as exc:
         print(f"metrostand calibrate: {exc}", file=sys.stderr)
         return 2
+    from .checks import check, headline
+
     doc = res.to_json_dict()
+    doc["checks"] = check(res, ds)
     _write_json(doc, args.json)
     if args.report:
         from .report import write_report
 
         write_report(res, args.report, ds, doc)
+    flagged = headline(doc["checks"], args.data)
+    if flagged:
+        print(f"metrostand calibrate: {flagged}")
     m = doc["metrics"]
     print(f"{ds.name}: rms {m['residual_rms_px']:.4f} px, chi2/dof {m['chi2_dof']:.3f}, "
           f"solve {doc['solver']['solve_seconds'] * 1e3:.1f} ms -> {args.json}")
@@ -78,7 +85,7 @@ def _calibrate_run(args: argparse.Namespace) -> int:
         from .report import linearity_line
 
         print(f"metrostand calibrate: warning: {linearity_line(m['linearity'])[2:]}", file=sys.stderr)
-    return 0
+    return SUSPECT_STATUS if flagged else 0
 
 
 # -- export -----------------------------------------------------------------------------------------

@@ -2,8 +2,9 @@
 
 :func:`read_dataset` rejects, naming file, line and column: a missing column, a non-numeric or
 non-finite value, an unknown FOV id, a centroid outside the image, a point whose frames disagree on
-the turntable angles (and, beyond section 7, on the role). The CSV is parsed with numpy in one pass;
-only when something is wrong does a line-by-line scan locate it. :func:`load_any` also accepts a run
+the turntable angles (and, beyond section 7, on the role), and a row repeating another's (fov, point,
+frame). The CSV is parsed with numpy in one pass; only when something is wrong does a line-by-line
+scan locate it. :func:`load_any` also accepts a run
 log (``.mcap``): its point records and the stand's ``dataset_nominal`` block.
 """
 from __future__ import annotations
@@ -24,6 +25,7 @@ NUMERIC = ("fov", "point", "frame", "t_s", "outer_deg", "middle_deg", "inner_deg
 INTEGER = ("fov", "point", "frame")
 ANGLES = ("outer_deg", "middle_deg", "inner_deg")
 ANGLE_TOL_DEG = 1e-9
+DUPLICATES_NAMED = 5  # duplicated rows named in the rejection (their count is always given)
 
 
 class DatasetError(ValueError):
@@ -65,6 +67,7 @@ class Dataset:
     centroid_sigma_px: float | None
     frames: Frames
     path: Path | None = None
+    observations: Path | None = None  # the observations CSV the frames were read from, in its row order
     extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -123,6 +126,13 @@ class Dataset:
         t0 = {int(f): float(fr.t_s[fr.fov == f].min()) for f in np.unique(fr.fov)}
         return Observations(fr.fov[first], fr.angles_deg[first], t, uv, sigma, fr.point[first], fr.test[first], t0)
 
+    def csv_lines(self, rows: Sequence[int] | np.ndarray) -> list[int | None]:
+        """File lines (1-based) of frame ``rows`` in the observations CSV (None when not read from one)."""
+        if self.observations is None:
+            return [None] * len(rows)
+        lines = _line_numbers(self.observations.read_text(encoding="utf-8"))
+        return [int(lines[i]) for i in rows]
+
     def summary(self) -> dict[str, Any]:
         fr = self.frames
         first, _ = self._point_index()
@@ -158,7 +168,7 @@ def read_dataset(path: str | Path) -> Dataset:
     extra = {k: v for k, v in data.items() if k not in ("format", "name", "sensor", "turntable", "star_simulator",
                                                          "centroid_sigma_px", "observations")}
     ds = Dataset.from_nominal(data, frames, str(data.get("name", path.stem)), **extra)
-    ds.path = path
+    ds.path, ds.observations = path, csv_path
     return ds
 
 
@@ -239,6 +249,16 @@ def read_frames(csv_path: Path, fov_ids: Sequence[int], image_size_px: tuple[int
     point = table[:, 1].astype(int)
     key = fov.astype(np.int64) * (int(point.max(initial=0)) + 1) + point
     _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    frame = table[:, 2].astype(int)
+    _, once, again = np.unique(key * (int(frame.max(initial=0)) + 1) + frame, return_index=True, return_inverse=True)
+    dup = np.flatnonzero(once[again] != np.arange(len(table)))  # rows repeating an earlier (fov, point, frame)
+    if len(dup):
+        lines = _line_numbers(text)
+        named = ", ".join(f"{lines[r]} (= {lines[once[again[r]]]})" for r in dup[:DUPLICATES_NAMED])
+        more = f" and {len(dup) - DUPLICATES_NAMED} more" if len(dup) > DUPLICATES_NAMED else ""
+        r = dup[0]
+        raise reject(r, "frame", f"frame {frame[r]} of point {point[r]} of FOV {fov[r]} appears twice: {len(dup)} duplicated "
+                                 f"row{'s' * (len(dup) > 1)}, lines {named}{more} (fov, point, frame must be unique)")
     angles = table[:, 4:7]
     diff = np.abs(angles - angles[first][inv]) > ANGLE_TOL_DEG
     if diff.any():
@@ -251,7 +271,7 @@ def read_frames(csv_path: Path, fov_ids: Sequence[int], image_size_px: tuple[int
     mixed = np.flatnonzero(test != test[first][inv])
     if len(mixed):
         raise reject(mixed[0], "role", f"frames of point {point[mixed[0]]} of FOV {fov[mixed[0]]} disagree on the role")
-    return Frames(fov, point, table[:, 2].astype(int), table[:, 3], np.ascontiguousarray(angles),
+    return Frames(fov, point, frame, table[:, 3], np.ascontiguousarray(angles),
                   np.ascontiguousarray(table[:, 7:9]), test)
 
 

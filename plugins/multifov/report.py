@@ -98,16 +98,22 @@ def summary_markdown(doc: dict[str, Any]) -> str:
     """A short Markdown summary of a multifov-calibration/1 document."""
     p, m = doc["parameters"], doc["metrics"]
     units = {"yaw": "rad", "pitch": "rad", "roll": "rad", "f": "mm", "x0": "px", "y0": "px"}
-    lines = [f"# Calibration summary: {doc['dataset'].get('name', '')}", "",
-             f"- residual RMS {m['residual_rms_px']:.4f} px, χ²/dof {m['chi2_dof']:.3f} ({m['chi2_units']}), "
-             f"{m['cal_points']} calibration and {m['test_points']} test points",
-             f"- star α = {p['alpha']['value']:.6f} ± {p['alpha']['sigma']:.2e} rad, "
-             f"β = {p['beta']['value']:.6f} ± {p['beta']['sigma']:.2e} rad",
-             f"- solver: {', '.join(str(s['name']) + ' ' + str(s['iterations']) + ' it' for s in doc['solver']['stages'])}, "
-             f"{doc['solver']['solve_seconds'] * 1e3:.1f} ms",
-             linearity_line(m["linearity"]), "",
-             "| FOV | " + " | ".join(f"{k} ({u})" for k, u in units.items()) + " | q1 | q2 | p1 | p2 |",
-             "| --- |" + " --- |" * 10]
+    lines = [f"# Calibration summary: {doc['dataset'].get('name', '')}", ""]
+    if "checks" in doc:  # added by ``metrostand calibrate`` (.checks)
+        from .checks import headline, passed_line
+
+        flagged = headline(doc["checks"], doc["dataset"].get("path") or "DATASET")
+        lines += [f"**{flagged}**" if flagged else f"- checks passed: {passed_line(doc['checks'])}", ""]
+    lines += [
+        f"- residual RMS {m['residual_rms_px']:.4f} px, χ²/dof {m['chi2_dof']:.3f} ({m['chi2_units']}), "
+        f"{m['cal_points']} calibration and {m['test_points']} test points",
+        f"- star α = {p['alpha']['value']:.6f} ± {p['alpha']['sigma']:.2e} rad, "
+        f"β = {p['beta']['value']:.6f} ± {p['beta']['sigma']:.2e} rad",
+        f"- solver: {', '.join(str(s['name']) + ' ' + str(s['iterations']) + ' it' for s in doc['solver']['stages'])}, "
+        f"{doc['solver']['solve_seconds'] * 1e3:.1f} ms",
+        linearity_line(m["linearity"]), "",
+        "| FOV | " + " | ".join(f"{k} ({u})" for k, u in units.items()) + " | q1 | q2 | p1 | p2 |",
+        "| --- |" + " --- |" * 10]
     for fid, e in p["fovs"].items():
         lines.append(f"| {fid} | " + " | ".join(f"{e[k]['value']:.6g} ± {e[k]['sigma']:.2g}" for k in list(units) + ["q1", "q2", "p1", "p2"]) + " |")
     lines += ["", "| structure | yaw (deg) | pitch (deg) | roll (deg) | σ (rad) |", "| --- | --- | --- | --- | --- |"]

@@ -1,0 +1,139 @@
+"""Sanity checks of a calibration: is χ²/dof inside its band, does any frame stand out as a gross outlier.
+
+Both checks are built to flag clean data (the model right, Gaussian centroid noise of the stated σ)
+at most once in a thousand data sets, so that a flag means "look at the data", not "noise":
+
+- **χ²/dof band**: the central 99.9 % interval of χ²(dof)/dof for the stage-2 fit's dof. χ² is in units
+  of the stated centroid σ (descriptor ``centroid_sigma_px``, divided by √frames per point); without a
+  stated σ, in units of the frames' own scatter about their point means (pooled); with neither (one
+  frame per point, no σ) the check cannot be made and says so. Above the band: the model misses
+  something (an unmodelled effect, an outlier, swapped or wrong columns); below it: the stated σ is
+  too large.
+- **gross outliers**: every frame's residual (its centroid minus the fitted model's prediction for its
+  point, u and v separately) in units of the single-frame spread, the larger of the stated (or
+  scatter) σ and the residuals' own robust spread (1.4826 × median |residual|), so that a smooth model
+  error that widens all residuals is the χ² check's finding and only frames that stand out from the
+  rest are outliers. The threshold ``t`` is Bonferroni's for 0.1 % over all 2 × frames values of a
+  Gaussian: ``P(|z| > t) = 0.001 / (2 n_frames)``; 5.1σ for 1215 frames, 5.8σ for 98 010.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .calibration import CalibrationResult
+    from .dataset import Dataset
+
+FALSE_ALARM = 1e-3  # probability that clean data fail a check (each check), see the module docstring
+MAD_TO_SIGMA = 1.4826  # σ of a Gaussian per median absolute deviation
+LISTED = 20  # frames with the largest residuals written into the document (worst first); the count of outliers is complete
+NAMED = 3  # outlier frames named in the first line of the output
+
+
+def chi2_band(dof: int, prob: float = 1.0 - FALSE_ALARM) -> tuple[float, float]:
+    """Central ``prob`` interval of χ²(dof)/dof."""
+    from scipy.stats import chi2
+
+    lo, hi = chi2.ppf([(1.0 - prob) / 2, (1.0 + prob) / 2], dof)
+    return float(lo / dof), float(hi / dof)
+
+
+def outlier_threshold(n_frames: int) -> float:
+    """|z| beyond which any of 2 × n_frames Gaussian values lies with probability :data:`FALSE_ALARM`."""
+    from scipy.stats import norm
+
+    return float(norm.isf(FALSE_ALARM / (2 * 2 * max(n_frames, 1))))
+
+
+def _chi2_check(res: CalibrationResult, ds: Dataset, n_per_point: np.ndarray) -> dict[str, Any]:
+    fit = res.stage2
+    if res.obs.sigma_px is not None:
+        chi2, source = fit.chi2, "stated centroid_sigma_px"
+    else:
+        s = ds.frame_sigma()
+        if s is None or s <= 0:
+            return {"checked": False, "ok": True,
+                    "reason": "no stated centroid_sigma_px and one frame per point: nothing to compare χ² with"}
+        cal = ~res.obs.test if res.obs.test.any() else np.ones(len(res.obs), bool)  # the rows the fit used
+        r = fit.residuals_px
+        chi2 = float(np.sum(r * r * (n_per_point[cal] / s**2)[:, None]))
+        source = f"frame scatter {s:.4g} px (no stated centroid_sigma_px)"
+    lo, hi = chi2_band(fit.dof)
+    value = chi2 / fit.dof
+    return {"checked": True, "ok": bool(lo <= value <= hi), "chi2_dof": value, "band": [lo, hi], "dof": fit.dof,
+            "probability": 1.0 - FALSE_ALARM, "sigma_from": source}
+
+
+def _outlier_check(res: CalibrationResult, ds: Dataset, inv: np.ndarray) -> dict[str, Any]:
+    fr = ds.frames
+    pred, _ = res.model.predict(res.p, res.obs)
+    r = fr.uv_px - pred[inv]  # (n_frames, 2) px
+    stated = ds.centroid_sigma_px or ds.frame_sigma() or 0.0
+    robust = MAD_TO_SIGMA * float(np.median(np.abs(r)))
+    spread = max(stated, robust)
+    t = outlier_threshold(len(fr))
+    z = np.abs(r).max(axis=1) / spread if spread > 0 else np.zeros(len(fr))
+    worst = np.argsort(-z, kind="stable")[:LISTED]
+    rows = ds.csv_lines(worst)
+    frames = [{"fov": int(fr.fov[i]), "point": int(fr.point[i]), "frame": int(fr.frame[i]),
+               "role": "test" if fr.test[i] else "cal", "du_px": float(r[i, 0]), "dv_px": float(r[i, 1]),
+               "z": float(z[i]), **({"line": int(ln)} if ln is not None else {})} for i, ln in zip(worst, rows)]
+    count = int(np.sum(z > t))
+    return {"ok": not count, "count": count, "threshold_sigma": t, "spread_px": spread,
+            "spread_from": "robust spread of the residuals" if robust > stated else "stated or scatter σ",
+            "frames": frames}
+
+
+def check(res: CalibrationResult, ds: Dataset) -> dict[str, Any]:
+    """The ``checks`` block of a calibration document: ``ok``, ``chi2`` and ``outliers`` (see the module docstring)."""
+    first, inv = ds._point_index()
+    n = np.bincount(inv).astype(float)
+    out = {"chi2": _chi2_check(res, ds, n), "outliers": _outlier_check(res, ds, inv)}
+    return {"ok": out["chi2"]["ok"] and out["outliers"]["ok"], **out,
+            "observations": str(ds.observations) if ds.observations else None}
+
+
+def _num(x: float) -> str:
+    return f"{x:.3f}" if x < 1000 else f"{x:.0f}"
+
+
+def _where(f: dict[str, Any], csv: str | None) -> str:
+    at = f" ({Path(csv).name} line {f['line']})" if csv and "line" in f else ""
+    return f"FOV {f['fov']} point {f['point']} frame {f['frame']}{at} {np.hypot(f['du_px'], f['dv_px']):.3g} px = {f['z']:.1f}σ"
+
+
+def headline(checks: dict[str, Any], data: str | Path) -> str | None:
+    """The first line of ``calibrate``'s output for a flagged result (None when both checks pass):
+    what is off, the rows to look at (frames, with their line in the observations CSV) and the
+    ``diagnose`` command to run on ``data``."""
+    if checks["ok"]:
+        return None
+    csv = checks.get("observations")
+    parts = []
+    c = checks["chi2"]
+    if not c["ok"]:
+        lo, hi = c["band"]
+        side = ("above: the model does not describe the data (an unmodelled effect, outliers, wrong columns?)"
+                if c["chi2_dof"] > hi else "below: the stated centroid σ is too large")
+        parts.append(f"χ²/dof {_num(c['chi2_dof'])} outside its 99.9 % band {lo:.3f}–{hi:.3f} (dof {c['dof']}), {side}")
+    o = checks["outliers"]
+    named = "; ".join(_where(f, csv) for f in o["frames"][:min(NAMED, o["count"] or NAMED)])
+    if not o["ok"]:
+        more = f"; {o['count'] - NAMED} more (the worst {LISTED} in the JSON's checks.outliers)" if o["count"] > NAMED else ""
+        parts.append(f"{o['count']} frame{'s' * (o['count'] > 1)} beyond {o['threshold_sigma']:.1f}σ "
+                     f"(σ {o['spread_px']:.3g} px): {named}{more}")
+    else:
+        parts.append(f"largest residuals: {named}")
+    return (f"SUSPECT RESULT: {'; '.join(parts)} — check those rows, then run "
+            f"`metrostand diagnose {data} --json DIAGNOSIS.json`")
+
+
+def passed_line(checks: dict[str, Any]) -> str:
+    """What the checks found when they pass (for the report)."""
+    c, o = checks["chi2"], checks["outliers"]
+    chi2 = (f"χ²/dof {_num(c['chi2_dof'])} inside its 99.9 % band {c['band'][0]:.3f}–{c['band'][1]:.3f} (dof {c['dof']})"
+            if c["checked"] else f"χ²/dof not checked ({c['reason']})")
+    return f"{chi2}; no frame beyond {o['threshold_sigma']:.1f}σ (σ {o['spread_px']:.3g} px)"
