@@ -2,8 +2,8 @@
 
 The emulated stands start their own emulators (``procedures/stands/emu_*.yaml``). Their star sensor hides
 the same truth as ``sim_paper_3fov.yaml`` and draws centroid noise from the same (seed, frame counter)
-stream, but which counters a capture gets depends on the stream's timing, so the two runs see
-independent noise draws of the same law: every parameter must agree within 4 combined σ (32 parameters:
+stream, but its captures number their frames differently (the first frame of each capture, discarded,
+takes a number too), so the two runs see independent noise draws of the same law: every parameter must agree within 4 combined σ (32 parameters:
 at 3σ about one comparison in twelve would fail by chance alone). The grid is the paper's ±4° with 2°
 steps instead of 0.25° (5 frames a point, 75 points): a narrower grid leaves the principal points so
 poorly determined (σ 20–50 px) that the linearised σ no longer describes the fit. The full protocol

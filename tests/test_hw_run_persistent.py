@@ -1,7 +1,8 @@
 """Persistent faults in a whole run over the emulated stands: a clean abort, then ``--resume`` finishes the run.
 
 Each fault is armed on command in the device's emulator as point 4 begins, on a copy of the
-repository's stand file with 0.2 s reply timeouts; the resumed run uses that same file, as ``--resume`` requires. The run must stop
+repository's stand file (a device that stops answering has its reply timeout cut to 0.2 s, so that its
+attempts and the teardown's run out quicker); the resumed run uses that same file, as ``--resume`` requires. The run must stop
 with a DeviceError naming the device (an EMCY is armed to arrive during the point's move: one that
 arrives while the table rests is reset, logged, by the next move); on the emulator side every axis was asked to stop and stands
 still, and the star simulator is off; the run log is closed and holds every completed point; a resumed
@@ -49,7 +50,7 @@ def _inject(device, kind, params):
 
 
 def faulted_run(tmp_path, stand, device, kind, params):
-    proc, path = _files(tmp_path, stand)
+    proc, path = _files(tmp_path, stand, quick=(device,) if kind == "no_reply" else ())
     run = run_emulated(proc, path, tmp_path / "run.mcap", at_point={AT: _inject(device, kind, params)})
     return proc, path, run
 

@@ -1,7 +1,7 @@
 """Transient faults in a whole run over the emulated stands: retried, logged as device events, nothing lost.
 
 Each fault (no reply once, a delayed reply, a corrupted frame, one dropped connection) is armed by
-schedule in the ``emulator:`` settings of a copy of the stand file (reply timeouts cut to 0.2 s) (turntables, star simulator) or, for the sensor's
+schedule in the ``emulator:`` settings of a copy of the stand file (turntables, star simulator) or, for the sensor's
 free-running stream, on command just after a capture asked the sensor to number its frames (so that it hits the
 capture).
 The run must finish with every point and every frame in the MCAP log, and the recording must replay
@@ -29,17 +29,25 @@ steps:
   - light: {{on: false}}
 """
 POINTS = 9
-TIMEOUT_S = 0.2
+# The stands' own reply timeout (1 s) is kept: the emulators' threads share the interpreter with the driver and
+# a 1 kHz telemetry stream, and on a loaded host their answers came 0.3-0.5 s late; with the 0.2 s these tests
+# once cut to, three late answers in a row after the injected fault exhausted the retries
+# ([modbus_rtu-corrupt] failed about once in ten under a parallel suite; RTU passes each exchange through a
+# pty relay thread as well).
+TIMEOUT_S = 1.0
+QUICK_TIMEOUT_S = 0.2  # for a device that fails for good (its every attempt times out): the fault shows quicker
 
 
-def _files(tmp_path, stand, device=None, schedule=()):
-    """The grid procedure and a copy of ``emu_<stand>.yaml`` with the reply timeouts cut to 0.2 s (faults are
-    quicker to show) and ``schedule`` in ``device``'s emulator settings."""
+def _files(tmp_path, stand, device=None, schedule=(), quick=()):
+    """The grid procedure and a copy of ``emu_<stand>.yaml`` with ``schedule`` in ``device``'s emulator settings
+    and the reply timeouts of the devices in ``quick`` cut to 0.2 s."""
     proc = tmp_path / "grid.yaml"
     proc.write_text(GRID)
     data = yaml.safe_load((STANDS / f"emu_{stand}.yaml").read_text())
-    for dev in data["devices"].values():
-        dev["settings"]["timeout_s"] = TIMEOUT_S
+    for name, dev in data["devices"].items():
+        assert dev["settings"]["timeout_s"] == TIMEOUT_S, (stand, name)
+        if name in quick:
+            dev["settings"]["timeout_s"] = QUICK_TIMEOUT_S
     if device:
         data["devices"][device]["settings"]["emulator"]["faults"] = list(schedule)
     path = tmp_path / f"emu_{stand}.yaml"
