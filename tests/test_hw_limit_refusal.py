@@ -83,3 +83,4 @@ def test_a_refusal_that_is_not_a_limit_keeps_the_controllers_words():
         stage.close()
         emu.stop()
     assert "interlock open" in str(err.value) and "limit" not in str(err.value), str(err.value)
+

@@ -43,6 +43,25 @@ def make_client(settings: Mapping[str, Any], trace: Callable[[bool, bytes], byte
                            retries=0, reconnect_delay=0, trace_packet=trace)
 
 
+FUNCTION = {"read_holding_registers": 3, "read_input_registers": 4, "write_coil": 5, "write_register": 6,
+            "write_registers": 16, "read_device_information": 0x2B}
+
+
+def _not_the_answer(result: Any, method: str, args: tuple, kw: dict) -> str:
+    """Why an RTU reply cannot answer this request (another function code, register count or address), or "".
+
+    RTU replies carry no transaction id: a reply later than the driver waited for comes back as the answer
+    of the next request. What the reply tells is checked; two reads of the same length stay indistinguishable."""
+    want = FUNCTION.get(method)
+    if want is not None and result.function_code != want:
+        return f"function code {result.function_code}, asked {want}"
+    if method.startswith("read_") and "count" in kw and len(result.registers) != kw["count"]:
+        return f"{len(result.registers)} registers, asked {kw['count']}"
+    if method.startswith("write_") and result.address != args[0]:
+        return f"address {result.address}, asked {args[0]}"
+    return ""
+
+
 class ModbusTurntable(PolledStage):
     """``client``: a ready pymodbus sync client; else ``connect(settings, trace)`` builds one (replay: a scripted one)."""
 
@@ -85,6 +104,9 @@ class ModbusTurntable(PolledStage):
             if result.isError():
                 code = getattr(result, "exception_code", None)
                 raise Refused(self.name, f"{what}: Modbus exception {code} ({EXCEPTIONS.get(code, 'unknown')})", code)
+            if self.rtu and (why := _not_the_answer(result, method, args, kw)):
+                self._outwait_late_reply()
+                raise Transient(f"a late reply to an earlier request ({why})")
             return result
 
         return with_retries(self.ctx, what, self.retries, attempt, self.where)
