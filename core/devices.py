@@ -2,15 +2,14 @@
 
 Every implementation (simulated, emulated, real hardware, replay) satisfies one of these; the engine
 knows nothing else about a device. Units: stage angles in degrees (the stand and procedure files use
-degrees), rates in deg/s, times in seconds of the device's clock, centroids in pixels.
+degrees), rates in deg/s, times in seconds of the device's clock; a sensor's units are in its ``describe()``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Mapping, Protocol, Sequence, runtime_checkable
+from dataclasses import dataclass
+from typing import Any, Mapping, Protocol, runtime_checkable
 
-import numpy as np
-
+from .readings import Channel, Reading
 from .status import Status
 
 
@@ -87,41 +86,15 @@ class LightSource(Device, Protocol):
     def state(self) -> LightState: ...
 
 
-@dataclass
-class Spot:
-    """One star centroid in one FOV's image (pixels); ``sigma_px`` when the sensor knows it."""
-
-    fov: int
-    u_px: float
-    v_px: float
-    sigma_px: float | None = None
-    flux: float | None = None
-
-
-@dataclass
-class Frame:
-    """One exposure of a sensor: its time (s, device clock), frame counter, centroids, optional image."""
-
-    t_s: float
-    counter: int
-    spots: list[Spot] = field(default_factory=list)
-    image: np.ndarray | None = None
-    meta: dict[str, Any] = field(default_factory=dict)
-
-
 @runtime_checkable
 class Sensor(Device, Protocol):
-    def capture(self, n_frames: int) -> list[Frame]:
-        """Take ``n_frames`` consecutive frames and return them with their timestamps."""
+    """Any sensor: ``describe()`` says what its readings hold, ``capture(n)`` takes ``n`` samples."""
 
+    def describe(self) -> list[Channel]:
+        """Its channels (name, unit, shape, dtype), the same for every capture."""
 
-@runtime_checkable
-class StarSensor(Sensor, Protocol):
-    """A (multi-FOV) star sensor: frames carry star centroids tagged with their FOV id."""
-
-    fov_ids: Sequence[int]
-    image_size_px: tuple[int, int]
-    pixel_pitch_mm: float
+    def capture(self, n_frames: int) -> list[Reading]:
+        """Take ``n_frames`` consecutive samples (frames) and return them as timestamped blocks."""
 
 
 @runtime_checkable

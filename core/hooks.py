@@ -108,6 +108,17 @@ class Emulator:
     default_listen: str | None = None
 
 
+@dataclass
+class LiveRenderer:
+    """Plugin entities of the live view: ``make()`` returns an object with optional ``point(view, record)`` and
+    ``analysis(view, name, result, points)`` methods (``view``: :class:`metrostand.liveview.LiveView`, whose ``rec``
+    is the rerun recording stream and ``rr`` the rerun module)."""
+
+    name: str
+    make: Callable[[], Any]
+    description: str = ""
+
+
 class Specs:
     @hookspec
     def metrostand_device_kinds(self) -> list[DeviceKind]:
@@ -132,3 +143,7 @@ class Specs:
     @hookspec
     def metrostand_emulators(self) -> list[Emulator]:
         """Device emulators."""
+
+    @hookspec
+    def metrostand_live_renderers(self) -> list[LiveRenderer]:
+        """Plugin entities of the live view."""

@@ -1,23 +1,32 @@
 """Live view of a run with rerun-sdk (imported lazily; off unless ``--rerun`` asks for it).
 
-Entities, on the ``stand_time`` timeline (seconds of the stand clock) and the ``point`` sequence:
+Entities, on the ``stand_time`` timeline (seconds of the stand clock) and the ``point`` sequence,
+made from the sensors' descriptions whatever the sensor:
 
-- ``stage/<device>/<axis>``: commanded and reported stage angles (deg), scalars;
-- ``sensor/fov<id>/spot``: the point's mean star centroid on FOV ``id``'s image plane (px), points2d;
-- ``sensor/fov<id>/image``: the FOV's image frame (a box of the detector size);
-- ``analysis/<name>/fov<id>/residuals``: per-point residual arrows (px, scaled by ``residual_scale``)
-  at the point's centroid, and ``analysis/<name>/residual_px`` their magnitude per point, once an
-  analysis returns ``point_residuals: [{seq, fov, du_px, dv_px}, ...]``.
+- ``stage/<device>/<axis>/commanded`` and ``stage/reported/<axis>``: stage angles (deg), scalars;
+- ``sensor/<device>/<channel>[/<column>]``: every sample of a fixed-shape channel of at most
+  :data:`MAX_SCALARS` values, scalars at the sample times (column names from the description, else
+  the flat index);
+- ``sensor/<device>/<channel>/rows``: the row count per sample of a ragged channel.
+
+Plugins add their own entities through ``metrostand_live_renderers`` (a star sensor plugin draws its
+centroids on each FOV's image plane and an analysis' residuals): each renderer object gets
+``point(view, record)`` and ``analysis(view, name, result, points)`` calls where it defines them.
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Sequence
+
+import numpy as np
+
+MAX_SCALARS = 16
+"""Channels with more values per sample (images, spectra) are not plotted as scalars."""
 
 
 class LiveView:
     """Sends a run to rerun. ``target``: ``spawn``, ``serve``, ``save:PATH`` or ``memory`` (tests)."""
 
-    def __init__(self, target: str, image_size_px: tuple[int, int] = (2048, 2048), residual_scale: float = 1000.0):
+    def __init__(self, target: str):
         import rerun as rr
 
         self.rr = rr
@@ -34,49 +43,55 @@ class LiveView:
             self.memory = self.rec.memory_recording()
         else:
             raise ValueError(f"--rerun: expected spawn, serve or save:PATH, got {target!r}")
-        self.image_size_px = image_size_px
-        self.residual_scale = residual_scale
-        self._fovs: set[Any] = set()
-        self._uv: dict[int, tuple[Any, Any]] = {}
+        self.renderers: list[Any] = []
 
-    def _time(self, t_s: float, seq: int | None = None) -> None:
+    def bind(self, registry: Any) -> None:
+        """Make the renderers the registry's plugins provide (the runner calls this once)."""
+        self.renderers = [r.make() for r in registry.all("live_renderers").values()]
+
+    def time(self, t_s: float, seq: int | None = None) -> None:
         self.rec.set_time("stand_time", duration=t_s)
         if seq is not None:
             self.rec.set_time("point", sequence=seq)
 
     def stage(self, t_s: float, device: str, targets: dict[str, float]) -> None:
-        self._time(t_s)
+        self.time(t_s)
         for axis, angle in targets.items():
             self.rec.log(f"stage/{device}/{axis}/commanded", self.rr.Scalars(angle))
 
-    def point(self, p: Any) -> None:
+    def readings(self, t_s: float, device: str, channels: Sequence[Any], readings: Sequence[Any]) -> None:
+        """One capture: its samples as scalar series, from the channels' descriptions."""
         rr = self.rr
-        self._time(p.t_end_s, p.seq)
+        if not readings:
+            return
+        times = rr.TimeColumn("stand_time", duration=np.concatenate([r.t_s for r in readings]))
+        for c in channels:
+            base = f"sensor/{device}/{c.name}"
+            if c.ragged:
+                rows = np.array([len(a) for r in readings for a in r.values[c.name]], dtype=np.float64)
+                self.rec.send_columns(f"{base}/rows", indexes=[times], columns=rr.Scalars.columns(scalars=rows))
+                continue
+            size = int(np.prod(c.shape, dtype=np.int64))
+            if size > MAX_SCALARS or not np.issubdtype(np.dtype(c.dtype), np.number):
+                continue
+            values = np.concatenate([r.values[c.name] for r in readings]).reshape(-1, size).astype(np.float64)
+            names = list(c.columns) if c.columns and len(c.shape) == 1 else [str(k) for k in range(size)]
+            for k in range(size):
+                path = base if size == 1 and not c.shape else f"{base}/{names[k]}"
+                self.rec.send_columns(path, indexes=[times], columns=rr.Scalars.columns(scalars=values[:, k]))
+
+    def point(self, p: Any) -> None:
+        self.time(p.t_end_s, p.seq)
         for axis, angle in p.angles_deg.items():
-            self.rec.log(f"stage/reported/{axis}", rr.Scalars(angle))
-        uv = p.uv()
-        if p.fov not in self._fovs:
-            self._fovs.add(p.fov)
-            w, h = self.image_size_px
-            self.rec.log(f"sensor/fov{p.fov}/image", rr.Boxes2D(mins=[0, 0], sizes=[w, h]), static=True)
-        if len(uv):
-            mean = uv.mean(axis=0)
-            self._uv[p.seq] = (mean[0], mean[1])
-            self.rec.log(f"sensor/fov{p.fov}/spot", rr.Points2D([mean], radii=4.0, labels=[f"{p.role} {p.index}"]))
+            self.rec.log(f"stage/reported/{axis}", self.rr.Scalars(angle))
+        for r in self.renderers:
+            if hasattr(r, "point"):
+                r.point(self, p)
 
     def analysis(self, name: str, result: dict[str, Any], points: list[Any]) -> None:
-        rr = self.rr
-        res = result.get("point_residuals") or []
-        by_fov: dict[Any, list[dict[str, Any]]] = {}
-        for r in res:
-            by_fov.setdefault(r["fov"], []).append(r)
-        for fov, rows in by_fov.items():
-            origins = [self._uv.get(r["seq"], (0.0, 0.0)) for r in rows]
-            vectors = [(r["du_px"] * self.residual_scale, r["dv_px"] * self.residual_scale) for r in rows]
-            self.rec.log(f"analysis/{name}/fov{fov}/residuals", rr.Arrows2D(vectors=vectors, origins=origins), static=True)
-        for r in res:
-            self.rec.set_time("point", sequence=r["seq"])
-            self.rec.log(f"analysis/{name}/residual_px", rr.Scalars((r["du_px"] ** 2 + r["dv_px"] ** 2) ** 0.5))
+        for r in self.renderers:
+            if hasattr(r, "analysis"):
+                r.analysis(self, name, result, points)
 
     def close(self) -> None:
         self.rec.flush()

@@ -14,7 +14,7 @@ command         device   args
 ``sleep``       --       ``seconds`` on the stand clock (settle)
 ``capture``     sensor   ``frames``; the stage angles are read just before
 ``light``       light    ``on`` (bool) and/or ``level`` (0..1)
-``point_begin`` --       ``fov``, ``index``, ``role``
+``point_begin`` --       ``tags``: the point's free tags (``index``, ``role``, and plugins' own)
 ``point_end``   --       --
 ``fov``         --       ``fov``: subsequent points are tagged with this FOV id
 ``checkpoint``  --       ``label``

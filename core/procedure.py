@@ -8,6 +8,7 @@ and any body property whose schema carries ``"x-steps": true`` holds nested step
 from __future__ import annotations
 
 import ast
+import json
 import math
 import operator
 import re
@@ -206,8 +207,8 @@ class CompileContext:
     """State of a compilation: what step types' ``compile(body, ctx)`` may use.
 
     ``stand`` is the stand's spec (:class:`metrostand.stand.StandSpec`), ``params`` the resolved
-    parameters, ``names`` parameters plus loop variables, ``fov`` the FOV id subsequent points are
-    tagged with, ``station`` that FOV's station {axis: deg}.
+    parameters, ``names`` parameters plus loop variables, ``tags`` the tags subsequent points get (steps
+    of plugins set them), ``station`` the stage position {axis: deg} point patterns centre on by default.
     """
 
     registry: Any
@@ -215,13 +216,13 @@ class CompileContext:
     params: dict[str, Any]
     marks: Marks
     names: dict[str, Any] = field(default_factory=dict)
-    fov: int | None = None
+    tags: dict[str, Any] = field(default_factory=dict)
     station: dict[str, float] = field(default_factory=dict)
     path: tuple = ()
     label: str = ""
     point: int | None = None
     seq: int = 0
-    fov_index: dict[Any, int] = field(default_factory=dict)
+    group_index: dict[str, int] = field(default_factory=dict)
 
     def eval(self, value: Any) -> Any:
         try:
@@ -243,13 +244,15 @@ class CompileContext:
         except LookupError as exc:
             raise self.error(str(exc)) from None
 
-    def new_point(self, test_every: int) -> tuple[int, int, str]:
-        """(seq, index within FOV, role) of the next point; every ``test_every``-th point is ``test``."""
+    def new_point(self, test_every: int) -> tuple[int, dict[str, Any]]:
+        """(seq, tags) of the next point: the current tags plus ``index`` (its number among the points with the
+        same tags) and ``role`` (every ``test_every``-th of them ``test``, else ``cal``)."""
         seq, self.seq = self.seq, self.seq + 1
-        index = self.fov_index.get(self.fov, 0)
-        self.fov_index[self.fov] = index + 1
+        group = json.dumps(self.tags, sort_keys=True, default=str)
+        index = self.group_index.get(group, 0)
+        self.group_index[group] = index + 1
         role = "test" if test_every and index % test_every == test_every - 1 else "cal"
-        return seq, index, role
+        return seq, {**self.tags, "index": index, "role": role}
 
     def compile_steps(self, steps: list[dict[str, Any]], key: tuple, label: str = "") -> Iterator[Msg]:
         """Compile nested ``steps`` found at JSON path ``self.path + key`` (``label`` adds e.g. ``[fov=2]``)."""

@@ -46,6 +46,7 @@ _HOOKS = {
     "model_extensions": "metrostand_model_extensions",
     "commands": "metrostand_commands",
     "emulators": "metrostand_emulators",
+    "live_renderers": "metrostand_live_renderers",
 }
 
 

@@ -2,7 +2,7 @@
 
 The run log holds, per device and in order, every exchange the engine had with it (``/stage/<n>/command``
 moves and stops, ``/stage/<n>/state`` position reads, ``/light/<n>/state`` settings,
-``/sensor/<n>/frames`` captures). :func:`tapes_from_log` turns them into one :class:`Tape` per device;
+``/sensor/<n>/readings`` captures, or ``/sensor/<n>/frames`` in logs written before generic readings). :func:`tapes_from_log` turns them into one :class:`Tape` per device;
 replay devices pop the next exchange on every call and raise :class:`Divergence` (naming the engine's
 step path and point, and the recorded ones) as soon as the engine issues something else.
 
@@ -30,7 +30,7 @@ from typing import Any, Callable
 from .clock import SimClock
 from .devices import AxisLimits, Identity, LightState
 from .hooks import DeviceContext
-from .records import frames_from_json
+from .readings import Channel, decode_capture, legacy_readings
 from .runlog import RunLogReader
 from .status import DeviceError, Status
 
@@ -70,6 +70,7 @@ class Tape:
     timeouts: list[int] = field(default_factory=list)
     where: Callable[[], tuple[str, int | None]] = lambda: ("", None)
     info: dict[str, Any] = field(default_factory=dict)  # identity and limits recorded in the ``devices`` metadata
+    channels: list[Channel] = field(default_factory=list)  # a sensor's recorded describe()
     first: list[Divergence] = field(default_factory=list)  # shared by a replay's tapes: the first divergence, even if caught
     pos: int = 0
 
@@ -93,6 +94,7 @@ class Tape:
 
 def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
     tapes: dict[str, Tape] = {}
+    legacy: dict[str, list[Exchange]] = {}
     for topic, _, data in reader.messages:
         parts = topic.strip("/").split("/")
         if len(parts) != 3:
@@ -108,6 +110,12 @@ def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
                 tape = tapes.setdefault(dev, Tape(dev))
                 tape.timeouts.append(len(tape.transport))
             continue
+        if (cls, leaf) == ("sensor", "readings"):
+            head, channels, readings = decode_capture(data)
+            tape = tapes.setdefault(dev, Tape(dev))
+            tape.channels = channels
+            tape.exchanges.append(Exchange("capture", {"frames": head["n"]}, readings, head["step_path"], head["point"]))
+            continue
         if (cls, leaf) not in (("stage", "command"), ("stage", "state"), ("light", "state"), ("sensor", "frames")):
             continue
         d = json.loads(data)
@@ -116,13 +124,18 @@ def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
             ex = Exchange(op, {"targets": d["targets"]}, None, d["step_path"], d["point"])
         elif op == "position":
             ex = Exchange(op, {}, d["angles_deg"], d["step_path"], d["point"])
-        elif op == "capture":
+        elif op == "capture":  # a log written before generic readings: JSON frames, converted below
             ex = Exchange(op, {"frames": d["n"]}, d["frames"], d["step_path"], d["point"])
+            legacy.setdefault(dev, []).append(ex)
         elif op == "set":
             ex = Exchange(op, {k: d[k] for k in ("on", "level") if k in d}, d["state"], d["step_path"], d["point"])
         else:
             ex = Exchange(op, {}, None, d.get("step_path", ""), d.get("point"))
         tapes.setdefault(dev, Tape(dev)).exchanges.append(ex)
+    for dev, exchanges in legacy.items():
+        tapes[dev].channels, converted = legacy_readings(ex.response for ex in exchanges)
+        for ex, readings in zip(exchanges, converted):
+            ex.response = readings
     return tapes
 
 
@@ -179,7 +192,7 @@ class ReplayLight:
 
 
 class ReplaySensor:
-    """A Sensor returning the recorded frames of each capture."""
+    """A Sensor with the recorded description, returning the recorded readings of each capture."""
 
     def __init__(self, name: str, tape: Tape):
         self.name, self.tape = name, tape
@@ -187,8 +200,11 @@ class ReplaySensor:
     def identify(self) -> Identity:
         return Identity("metrostand", "replay")
 
+    def describe(self) -> list[Channel]:
+        return list(self.tape.channels)
+
     def capture(self, n_frames: int) -> list:
-        return frames_from_json(self.tape.expect("capture", {"frames": n_frames}).response)
+        return self.tape.expect("capture", {"frames": n_frames}).response
 
     def close(self) -> None: ...
 

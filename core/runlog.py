@@ -1,8 +1,13 @@
 """The run log: one MCAP file per run, JSON-schema channels readable in Foxglove.
 
 Channels (topics): ``/procedure/events``, ``/stage/<name>/command``, ``/stage/<name>/state``,
-``/light/<name>/state``, ``/sensor/<name>/frames``, ``/transport/<device>/bytes``,
-``/device/<name>/events``, ``/analysis/<name>``, ``/run/point``. Metadata ``run`` holds the seed,
+``/light/<name>/state``, ``/sensor/<name>/readings``, ``/transport/<device>/bytes``,
+``/device/<name>/events``, ``/analysis/<name>``, ``/run/point``. All are JSON but the sensors'
+``readings``: one binary message per capture, message encoding ``metrostand.readings/1``, laid out as
+:mod:`metrostand.readings` says (docs/runlog.md: reading them with the ``mcap`` library). A point's
+readings are the captures whose header names its ``point``; logs written before generic readings
+have ``/sensor/<name>/frames`` (JSON) and point records with their frames, and read the same.
+Metadata ``run`` holds the seed,
 parameters, software versions and the wall-clock epoch of the stand clock; attachments hold the
 stand and procedure files. Log times are ``epoch + stand clock`` in ns.
 
@@ -19,6 +24,7 @@ import time
 from pathlib import Path
 from typing import Any, Iterator
 
+from .readings import MESSAGE_ENCODING, Reading, decode_capture, decode_header, legacy_readings
 from .records import PointRecord
 
 _LOOSE = {"type": "object"}
@@ -28,18 +34,19 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                                                                  "step_path": {"type": "string"}, "point": {"type": ["integer", "null"]}}},
     "metrostand.StageState": {"type": "object", "properties": {"angles_deg": _LOOSE, "on_target": {"type": "boolean"}}},
     "metrostand.LightState": {"type": "object", "properties": {"on": {"type": "boolean"}, "level": {"type": "number"}}},
-    "metrostand.Frames": {"type": "object", "properties": {"n": {"type": "integer"}, "frames": {
-        "type": "object", "properties": {"t_s": {"type": "array"}, "counter": {"type": "array"}, "spots": {"type": "array"}}}}},
+    "metrostand.Readings": {"description": "binary, metrostand.readings/1: uint32 LE header length, JSON header "
+                            "{op, n, step_path, point, channels, blocks}, then per block little-endian arrays (metrostand.readings)",
+                            "type": "object", "properties": {"op": {"const": "capture"}, "n": {"type": "integer"},
+                                                             "channels": {"type": "array"}, "blocks": {"type": "array"}}},
     "metrostand.TransportBytes": {"type": "object", "properties": {"dir": {"enum": ["tx", "rx"]}, "hex": {"type": "string"}}},
     "metrostand.DeviceEvent": {"type": "object", "properties": {"kind": {"type": "string"}, "fields": _LOOSE}},
     "metrostand.Analysis": _LOOSE,
-    "metrostand.Point": {"type": "object", "properties": {"seq": {"type": "integer"}, "fov": {"type": ["integer", "null"]},
-                                                          "index": {"type": "integer"}, "role": {"enum": ["cal", "test"]}}},
+    "metrostand.Point": {"type": "object", "properties": {"seq": {"type": "integer"}, "tags": _LOOSE, "angles_deg": _LOOSE}},
 }
 
 
 _BY_KIND = {("stage", "command"): "metrostand.StageCommand", ("stage", "state"): "metrostand.StageState",
-            ("light", "state"): "metrostand.LightState", ("sensor", "frames"): "metrostand.Frames",
+            ("light", "state"): "metrostand.LightState", ("sensor", "readings"): "metrostand.Readings",
             ("transport", "bytes"): "metrostand.TransportBytes", ("device", "events"): "metrostand.DeviceEvent",
             ("procedure", "events"): "metrostand.Event", ("run", "point"): "metrostand.Point"}
 
@@ -48,6 +55,9 @@ def schema_for(topic: str) -> str:
     """The schema name of a topic (``/analysis/<name>`` and unknown topics: a loose object)."""
     parts = topic.strip("/").split("/")
     return _BY_KIND.get((parts[0], parts[-1]), "metrostand.Analysis")
+
+
+_ENCODING = {"metrostand.Readings": MESSAGE_ENCODING}
 
 
 _dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=True).encode
@@ -80,13 +90,17 @@ class RunLog:
             sid = self._schemas.get(name)
             if sid is None:
                 sid = self._schemas[name] = self._w.register_schema(name, "jsonschema", json.dumps(SCHEMAS[name]).encode())
-            cid = self._channels[topic] = self._w.register_channel(topic, "json", sid)
+            cid = self._channels[topic] = self._w.register_channel(topic, _ENCODING.get(name, "json"), sid)
         return cid
 
     def write(self, topic: str, obj: Any, t_s: float = 0.0) -> None:
         ns = self.epoch_ns + int(t_s * 1e9)
         self._seq += 1
         self._w.add_message(self._channel(topic), ns, _dumps(obj).encode(), ns, self._seq)
+
+    def write_bytes(self, topic: str, data: bytes, t_s: float = 0.0) -> None:
+        """An already encoded message (a sensor's readings) at ``t_s`` of the stand clock."""
+        self.write_raw(topic, data, self.epoch_ns + int(t_s * 1e9))
 
     def write_raw(self, topic: str, data: bytes, log_time_ns: int) -> None:
         """Copy an already encoded message (resume, recover)."""
@@ -160,8 +174,30 @@ class RunLogReader:
         return list(dict.fromkeys(t for t, _, _ in self.messages))
 
     def points(self) -> list[PointRecord]:
-        """Every completed point, in run order."""
-        return [PointRecord.from_json(d) for d in self.iter_topic("/run/point")]
+        """Every completed point, in run order, with its readings (the captures made during it)."""
+        by_point: dict[int, list[Reading]] = {}
+        legacy: dict[int, list[dict[str, Any]]] = {}
+        for topic, _, data in self.messages:
+            if topic == "/run/point":
+                continue
+            parts = topic.strip("/").split("/")
+            if parts[0] != "sensor" or len(parts) != 3 or parts[2] != "readings":
+                continue
+            if decode_header(data).get("point") is None:
+                continue
+            head, _, readings = decode_capture(data)
+            for r in readings:
+                r.device = parts[1]
+            by_point.setdefault(head["point"], []).extend(readings)
+        records = list(self.iter_topic("/run/point"))
+        for d in records:
+            if "frames" in d:  # written before generic readings: the point record holds its frames
+                legacy[d["seq"]] = [d["frames"]]
+        if legacy:
+            _, converted = legacy_readings(b for blocks in legacy.values() for b in blocks)
+            for seq, readings in zip(legacy, converted):
+                by_point[seq] = readings
+        return [PointRecord.from_json(d, by_point.get(d["seq"])) for d in records]
 
     def run_info(self) -> dict[str, Any]:
         """The ``run`` metadata, JSON values decoded (seed, parameters, versions, epoch)."""

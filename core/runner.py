@@ -19,7 +19,8 @@ from typing import Any, Callable
 
 from .devices import Checkpointable, LightSource, RotaryStage
 from .messages import Msg
-from .records import AnalysisContext, PointRecord, frames_to_json
+from .readings import Channel, conform, encode_capture
+from .records import AnalysisContext, PointRecord
 from .registry import Registry
 from .runlog import RunLog
 from .status import DeviceError
@@ -41,6 +42,7 @@ class NullLog:
     """Stands in for :class:`RunLog` when nothing is recorded."""
 
     def write(self, topic: str, obj: Any, t_s: float = 0.0) -> None: ...
+    def write_bytes(self, topic: str, data: bytes, t_s: float = 0.0) -> None: ...
     def flush(self) -> None: ...
     def close(self) -> None: ...
 
@@ -61,6 +63,8 @@ class Runner:
         self.log = log or NullLog()
         self.out_dir = Path(out_dir or ".")
         self.live = live
+        if live is not None:
+            live.bind(registry)
         self.progress = progress
         self.ask = ask
         self.on_message = on_message
@@ -70,6 +74,7 @@ class Runner:
         self.lights = {n: d for n, d in self.devices.items() if isinstance(d, LightSource)}
         self.checkpointable = {n: d for n, d in self.devices.items() if isinstance(d, Checkpointable)}
         self._topics: dict[tuple[str, str], str] = {}
+        self._channels: dict[str, list[Channel]] = {}
         self._interrupted = threading.Event()
         self.result = RunResult([])
         self._cur: PointRecord | None = None
@@ -224,16 +229,27 @@ class Runner:
             angles.update(pos)
         return angles
 
+    def describe(self, device: str) -> list[Channel]:
+        """The sensor's channels (asked once per run)."""
+        channels = self._channels.get(device)
+        if channels is None:
+            channels = self._channels[device] = list(self.devices[device].describe())
+        return channels
+
     def _capture(self, m: Msg) -> None:
         angles = self._read_stages(m)
-        frames = self.devices[m.device].capture(m.args["frames"])
-        fj = frames_to_json(frames)
-        self.log.write(self.topic("sensor", m.device, "frames"),
-                       {"op": "capture", "n": m.args["frames"], "frames": fj, "step_path": m.step_path, "point": m.point},
-                       self.clock.now())
+        channels = self.describe(m.device)
+        try:
+            readings = [conform(r, channels, m.device) for r in self.devices[m.device].capture(m.args["frames"])]
+        except ValueError as exc:
+            raise DeviceError(m.device, str(exc)) from None
+        head = {"op": "capture", "n": m.args["frames"], "step_path": m.step_path, "point": m.point}
+        self.log.write_bytes(self.topic("sensor", m.device, "readings"), encode_capture(channels, readings, head), self.clock.now())
         if self._cur is not None:
             self._cur.angles_deg = angles
-            self._cur.frames.extend(frames)
+            self._cur.readings.extend(readings)
+        if self.live is not None:
+            self.live.readings(self.clock.now(), m.device, channels, readings)
 
     def _log_light(self, name: str, light: Any, args: dict[str, Any], m: Msg) -> None:
         st = light.state()
@@ -250,8 +266,7 @@ class Runner:
         self._log_light(m.device, light, m.args, m)
 
     def _point_begin(self, m: Msg) -> None:
-        a = m.args
-        self._cur = PointRecord(seq=m.point, fov=a["fov"], index=a["index"], role=a["role"], angles_deg={}, step_path=m.step_path)
+        self._cur = PointRecord(seq=m.point, tags=dict(m.args["tags"]), angles_deg={}, step_path=m.step_path)
 
     def _point_end(self, m: Msg) -> None:
         p, self._cur = self._cur, None
@@ -301,12 +316,13 @@ class Runner:
 
 
 def summary(result: RunResult, title: str, registry: Registry | None = None) -> str:
-    """Points per FOV and role, and each analysis' result (its own summary lines when it has them)."""
-    counts: dict[tuple[Any, str], int] = {}
+    """Points per tags (``index`` aside) and role, and each analysis' result (its own summary lines when it has them)."""
+    counts: dict[tuple[str, str], int] = {}
     for p in result.points:
-        counts[(p.fov, p.role)] = counts.get((p.fov, p.role), 0) + 1
+        group = ", ".join(f"{k} {v}" for k, v in p.tags.items() if k not in ("index", "role")) or "untagged"
+        counts[(group, p.role)] = counts.get((group, p.role), 0) + 1
     lines = [f"# {title}", f"points: {len(result.points)}"]
-    lines += [f"  FOV {fov}: {n} {role}" for (fov, role), n in sorted(counts.items(), key=lambda kv: (str(kv[0][0]), kv[0][1]))]
+    lines += [f"  {group}: {n} {role}" for (group, role), n in sorted(counts.items())]
     for name, res in result.analyses.items():
         lines.append(f"analysis {name}:")
         summarize = registry.analysis(name).summarize if registry is not None else None

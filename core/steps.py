@@ -60,9 +60,9 @@ def _points(targets: Iterator[dict[str, float]], body: dict[str, Any], ctx: Comp
         frames = _num(ctx, body.get("frames", 1), "frames", int)
         settle = _num(ctx, body.get("settle_s", 0.0), "settle_s")
     for target in targets:
-        seq, index, role = ctx.new_point(test_every)
+        seq, tags = ctx.new_point(test_every)
         ctx.point = seq
-        yield ctx.msg("point_begin", fov=ctx.fov, index=index, role=role)
+        yield ctx.msg("point_begin", tags=tags)
         yield ctx.msg("move", stage, targets=target)
         if do is None:
             if settle > 0:
@@ -129,7 +129,7 @@ def _select_fov(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
         station = fov_station(ctx.stand.nominal_fov(fov))
     except LookupError as exc:
         raise ctx.error(str(exc)) from None
-    ctx.fov, ctx.station = fov, station
+    ctx.tags, ctx.station = {**ctx.tags, "fov": fov}, station
     yield ctx.msg("fov", fov=fov)
     yield ctx.msg("move", ctx.device("stage", body.get("stage")), targets=dict(station))
 

@@ -9,8 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from metrostand.devices import Frame, Identity, Spot
+from metrostand.devices import Identity
 from metrostand.hooks import Analysis, DeviceContext, DeviceKind, hookimpl
+from metrostand.plugins.multifov.spots import SPOTS, Spot, StarFrame, fov_of, frames_of, point_uv, to_reading
 
 
 def _rot(axis: int, deg: float) -> np.ndarray:
@@ -46,7 +47,10 @@ class FakeStarSensor:
     def identify(self) -> Identity:
         return Identity("test", "fake-star-sensor")
 
-    def capture(self, n_frames: int) -> list[Frame]:
+    def describe(self) -> list:
+        return [SPOTS]
+
+    def capture(self, n_frames: int) -> list:
         self.captures += 1
         ang = self.stage.position()
         R = _rot(0, ang["outer"]) @ _rot(1, ang["middle"]) @ _rot(2, ang["inner"])
@@ -65,10 +69,10 @@ class FakeStarSensor:
                 if 0 <= u < 2048 and 0 <= v < 2048:
                     du, dv = rng.normal(0.0, self.sigma, 2)
                     spots.append(Spot(f["id"], float(u + du), float(v + dv)))
-            frames.append(Frame(self.clock.now(), self.counter, spots))
+            frames.append(StarFrame(self.clock.now(), self.counter, spots))
             self.counter += 1
             self.clock.sleep(self.frame_period_s)
-        return frames
+        return [to_reading(frames)]
 
     def snapshot(self) -> dict[str, Any]:
         return {"counter": self.counter}
@@ -85,13 +89,18 @@ SETTINGS_SCHEMA = {"type": "object", "required": ["mounted_on", "fovs"], "proper
     "beta_deg": {"type": "number"}, "sigma_px": {"type": "number"}, "fovs": {"type": "array"}}, "additionalProperties": False}
 
 
+def measured(p: Any) -> dict[str, Any]:
+    """A point record's JSON form plus its star frames (to compare the points of two runs, readings included)."""
+    return {**p.to_json(), "frames": frames_of(p.readings)}
+
+
 def mean_spots(points: list, ctx: Any) -> dict[str, Any]:
     """A stand-in analysis: the mean centroid of each FOV's cal points, plus per-point residuals."""
     out: dict[str, Any] = {"n_points": len(points), "seed": ctx.seed, "fovs": {}}
-    for fov in sorted({p.fov for p in points}):
-        uv = np.concatenate([p.uv() for p in points if p.fov == fov and p.role == "cal"])
+    for fov in sorted({fov_of(p) for p in points}):
+        uv = np.concatenate([point_uv(p) for p in points if fov_of(p) == fov and p.role == "cal"])
         out["fovs"][str(fov)] = {"mean_u_px": float(uv[:, 0].mean()), "mean_v_px": float(uv[:, 1].mean())}
-    out["point_residuals"] = [{"seq": p.seq, "fov": p.fov, "du_px": 0.01, "dv_px": -0.01} for p in points[:5]]
+    out["point_residuals"] = [{"seq": p.seq, "fov": fov_of(p), "du_px": 0.01, "dv_px": -0.01} for p in points[:5]]
     return out
 
 

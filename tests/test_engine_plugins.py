@@ -10,6 +10,8 @@ import pytest
 
 import engine_fakes
 from metrostand.hooks import StepType, hookimpl
+from metrostand.plugins.multifov.spots import point_uv
+from metrostand.readings import decode_capture
 from metrostand.registry import Registry
 from metrostand.session import run_procedure
 
@@ -35,7 +37,7 @@ def test_vendor_turntable_runs_a_procedure(tmp_path):
     ).replace("    unused:\n", "    description: |\n").replace("        outer: {", "        o: {").replace("        middle: {", "        m: {").replace("        inner: {", "        i: {"))
     result, out = run_procedure(HERE / "engine_files/small_grid.yaml", stand, registry=reg, out=tmp_path / "run.mcap",
                                 sets={"fovs": [1], "half_width_deg": 0.5, "step_deg": 0.5, "frames": 1}, seed=1, echo=lambda s: None)
-    assert len(result.points) == 9 and result.points[0].uv().shape == (1, 2)
+    assert len(result.points) == 9 and point_uv(result.points[0]).shape == (1, 2)
     from metrostand.runlog import RunLogReader
     assert '"vendor": "ACME"' in RunLogReader(out).metadata["devices"]["turntable"]
 
@@ -82,5 +84,5 @@ def test_a_plugin_adds_a_step_type(tmp_path):
     proc.write_text("name: dwell\nsteps:\n  - dwell: {times: 3, seconds: 2.5}\n  - capture: {frames: 1}\n")
     result, out = run_procedure(proc, HERE / "engine_files/stand_fake_3fov.yaml", registry=reg, out=tmp_path / "r.mcap", seed=1)
     from metrostand.runlog import RunLogReader
-    frames = list(RunLogReader(out).iter_topic("/sensor/sensor/frames"))
-    assert frames[0]["frames"]["t_s"] == [7.5]
+    captures = [decode_capture(d)[2] for t, _, d in RunLogReader(out).messages if t == "/sensor/sensor/readings"]
+    assert captures[0][0].t_s.tolist() == [7.5]

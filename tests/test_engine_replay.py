@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 import engine_fakes
+from metrostand.plugins.multifov.spots import frames_of
 from metrostand.registry import Registry
 from metrostand.replay import compare, replay
 from metrostand.runlog import RunLogReader
@@ -24,7 +25,7 @@ def test_recorded_run_replays_without_divergence(reg, tmp_path):
     again = RunLogReader(tmp_path / "replay.mcap")
     def data(p):  # the measurement; the replay's clock and device snapshots are its own
         d = p.to_json()
-        return {k: d[k] for k in ("seq", "fov", "index", "role", "angles_deg", "commanded_deg", "frames")}
+        return {**{k: d[k] for k in ("seq", "tags", "angles_deg", "commanded_deg")}, "frames": frames_of(p.readings)}
 
     assert [data(p) for p in again.points()] == [data(p) for p in RunLogReader(FIXTURE).points()]
 
@@ -68,3 +69,40 @@ def test_recorded_calibration_run_replays_to_the_same_calibration():
         pytest.skip(f"multifov plugin not available: {exc}")
     rep = replay(FIXTURE.parent / "paper3_small.mcap", registry=reg)
     assert rep.divergence is None and rep.analysis_diffs == [] and rep.points == 147
+
+
+@pytest.mark.parametrize("fixture", sorted((FIXTURE.parent).glob("*.mcap")), ids=lambda p: p.name)
+def test_logs_written_before_generic_readings_load_as_their_json_says(fixture):
+    """Every committed fixture predates binary readings: its points' readings are its JSON frames, value for value."""
+    reader = RunLogReader(fixture)
+    raw = list(reader.iter_topic("/run/point"))
+    assert raw and all("frames" in d for d in raw)
+    for d, p in zip(raw, reader.points(), strict=True):
+        assert p.tags == {k: d[k] for k in ("fov", "index", "role")}
+        (r,) = p.readings
+        assert r.t_s.tolist() == d["frames"]["t_s"] and r.counter.tolist() == d["frames"]["counter"]
+        got = [[[x for x in row if x == x] for row in a.tolist()] for a in r.values["spots"]]  # NaN pads dropped
+        assert got == d["frames"]["spots"]
+
+
+def test_replayed_calibration_is_bit_identical_to_the_recorded_runs(tmp_path):
+    """The calibration from the old fixture's points and from its replay's new-format log agree exactly."""
+    import yaml
+
+    from metrostand.records import AnalysisContext
+
+    reg = Registry()
+    try:
+        analysis = reg.analysis("multifov_calibration")
+    except LookupError as exc:
+        pytest.skip(f"multifov plugin not available: {exc}")
+    fixture = FIXTURE.parent / "paper3_small.mcap"
+    rep = replay(fixture, registry=reg, out=tmp_path / "replay.mcap")
+    assert rep.divergence is None and rep.analysis_diffs == []
+    docs = []
+    for path in (fixture, tmp_path / "replay.mcap"):
+        reader = RunLogReader(path)
+        info = reader.run_info()
+        ctx = AnalysisContext(yaml.safe_load(reader.attachments["stand"]), info["parameters"], tmp_path, info["seed"], {})
+        docs.append(analysis.run(reader.points(), ctx))
+    assert compare(docs[0], docs[1], rtol=0.0, atol=0.0) == []

@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 
 import engine_fakes
+from engine_fakes import measured
+from metrostand.plugins.multifov.spots import frames_of, point_uv
 from metrostand.plan import LimitViolation
 from metrostand.procedure import compile_procedure, load_procedure
 from metrostand.records import PointRecord
@@ -69,8 +71,8 @@ def test_compiled_grid_is_a_zigzag_around_the_fov_station(reg):
                     (30.5, -0.5), (30.5, 0.0), (30.5, 0.5)]
     assert moves[10].args["targets"] == {"outer": 30.0, "middle": 0.0, "inner": -120.0}
     begins = [m for m in msgs if m.command == "point_begin"]
-    assert [b.args["role"] for b in begins[:10]] == ["cal"] * 4 + ["test"] + ["cal"] * 4 + ["cal"]
-    assert [b.args["index"] for b in begins[8:11]] == [8, 0, 1] and begins[9].args["fov"] == 2
+    assert [b.args["tags"]["role"] for b in begins[:10]] == ["cal"] * 4 + ["test"] + ["cal"] * 4 + ["cal"]
+    assert [b.args["tags"]["index"] for b in begins[8:11]] == [8, 0, 1] and begins[9].args["tags"]["fov"] == 2
     assert begins[9].step_path == "steps[1].loop[fov=2].steps[1].grid"
 
 
@@ -79,16 +81,17 @@ def test_run_records_points_log_and_teardown(reg, tmp_path, fsyncs):
     assert len(result.points) == 18 and result.status == "completed"
     assert len(fsyncs) == 1  # a simulated stand's log is flushed per point, synced to disk at the close
     p = result.points[4]
-    assert (p.fov, p.index, p.role) == (1, 4, "test")
+    assert p.tags == {"fov": 1, "index": 4, "role": "test"} and (p.index, p.role) == (4, "test")
     assert p.angles_deg == pytest.approx(p.commanded_deg, abs=1e-5)
-    assert p.uv().shape == (2, 2) and p.frames[1].t_s > p.frames[0].t_s
+    frames = frames_of(p.readings)
+    assert point_uv(p).shape == (2, 2) and frames[1].t_s > frames[0].t_s
     res = json.loads((tmp_path / "result.json").read_text())
     assert res == result.analyses["mean_spots"] and set(res["fovs"]) == {"1", "2"}
     log = RunLogReader(out)
     assert not log.truncated
     assert {"/procedure/events", "/stage/turntable/command", "/stage/turntable/state", "/light/star/state",
-            "/sensor/sensor/frames", "/run/point", "/analysis/mean_spots"} <= set(log.topics())
-    assert [q.to_json() for q in log.points()] == [q.to_json() for q in result.points]
+            "/sensor/sensor/readings", "/run/point", "/analysis/mean_spots"} <= set(log.topics())
+    assert [measured(q) for q in log.points()] == [measured(q) for q in result.points]
     assert log.run_info()["seed"] == 7 and log.run_info()["parameters"]["frames"] == 2
     assert log.attachments["procedure"] == PROC.read_bytes() and log.attachments["stand"] == STAND.read_bytes()
     events = [e["event"] for e in log.iter_topic("/procedure/events")]
@@ -181,14 +184,21 @@ def test_resume_after_a_fault_gives_identical_points(reg, tmp_path):
         _run(reg, tmp_path, name="cut.mcap", factories={"turntable": factory})
     assert len(RunLogReader(tmp_path / "cut.mcap").points()) == 10
     resumed, out = run_procedure(PROC, STAND, registry=reg, out=tmp_path / "resumed.mcap", resume=tmp_path / "cut.mcap")
-    assert [p.to_json() for p in resumed.points] == [p.to_json() for p in full.points]
+    assert [measured(p) for p in resumed.points] == [measured(p) for p in full.points]
     assert resumed.analyses == full.analyses
-    assert [p.to_json() for p in RunLogReader(out).points()] == [p.to_json() for p in full.points]
+    assert [measured(p) for p in RunLogReader(out).points()] == [measured(p) for p in full.points]
 
 
 def test_point_record_round_trips_through_json():
-    p = PointRecord(3, 2, 7, "test", {"outer": 1.0}, engine_fakes.FakeStarSensor.__new__(engine_fakes.FakeStarSensor) and [])
+    p = PointRecord(3, {"fov": 2, "index": 7, "role": "test"}, {"outer": 1.0}, commanded_deg={"outer": 1.0}, step_path="steps[1]")
     assert PointRecord.from_json(json.loads(json.dumps(p.to_json()))) == p
+
+
+def test_point_record_written_before_tags_reads_its_fields_as_tags():
+    old = {"seq": 3, "fov": 2, "index": 7, "role": "test", "angles_deg": {"outer": 1.0}, "commanded_deg": {}, "step_path": "",
+           "t_end_s": 1.5, "state": {}, "frames": {"t_s": [], "counter": [], "spots": []}}
+    p = PointRecord.from_json(old)
+    assert p.tags == {"fov": 2, "index": 7, "role": "test"} and p.t_end_s == 1.5
 
 
 def test_drivers_record_raw_bytes_and_events(reg, tmp_path):

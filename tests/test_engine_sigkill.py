@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 import engine_fakes
+from engine_fakes import measured
 from metrostand.registry import Registry
 from metrostand.runlog import RunLogReader, recover
 from metrostand.session import run_procedure
@@ -41,18 +42,18 @@ def test_sigkill_then_read_recover_and_resume(tmp_path, capsys):
     log = RunLogReader(killed)
     assert log.truncated
     assert [p.seq for p in log.points()] == list(range(13))
-    assert all(len(p.frames) == 3 for p in log.points())
+    assert all(len(p.samples("spots")) == 3 for p in log.points())
 
     assert cli_main(["recover", str(killed), "--out", str(tmp_path / "fixed.mcap")]) == 0
     assert "13 completed points" in capsys.readouterr().out
     fixed = RunLogReader(tmp_path / "fixed.mcap")
-    assert not fixed.truncated and [p.to_json() for p in fixed.points()] == [p.to_json() for p in log.points()]
+    assert not fixed.truncated and [measured(p) for p in fixed.points()] == [measured(p) for p in log.points()]
 
     full, _ = run_procedure(HERE / "engine_files/small_grid.yaml", HERE / "engine_files/stand_fake_3fov.yaml", registry=reg,
                             out=tmp_path / "full.mcap", sets=SETS, seed=11, echo=lambda s: None)
     resumed, out = run_procedure(HERE / "engine_files/small_grid.yaml", HERE / "engine_files/stand_fake_3fov.yaml", registry=reg,
                                  out=tmp_path / "resumed.mcap", resume=killed, echo=lambda s: None)
-    assert [p.to_json() for p in resumed.points] == [p.to_json() for p in full.points]
+    assert [measured(p) for p in resumed.points] == [measured(p) for p in full.points]
     assert resumed.analyses == full.analyses
     assert not RunLogReader(out).truncated
 

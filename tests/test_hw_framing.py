@@ -5,7 +5,7 @@ import socket
 import pytest
 
 from metrostand.conformance import recording_context
-from metrostand.devices import Spot
+from metrostand.plugins.multifov.spots import Spot, frames_of
 from metrostand.plugins.telemetry_sensor import frame as tf
 from metrostand.plugins.telemetry_sensor import make_sensor
 from metrostand.transport.framing import crc16_ccitt_false
@@ -49,11 +49,11 @@ def test_telemetry_counts_dropped_and_corrupted(link):
         emu["udp_to"] = addr
     sensor = make_sensor(settings, ctx)
     try:
-        frames = sensor.capture(3)
+        frames = frames_of(sensor.capture(3))
         assert all(f.spots and f.spots[0].fov == 1 for f in frames)
         sensor.emulator.faults.inject("corrupt", 2, after=2)
         sensor.emulator.faults.inject("no_reply", 3, after=6)
-        frames = sensor.capture(30)
+        frames = frames_of(sensor.capture(30))
         assert sensor.counters["corrupted"] == 2
         assert sensor.counters["dropped"] >= 3
         assert {"corrupted_frames", "dropped_frames"} <= {k for k, _ in events}
@@ -74,9 +74,9 @@ def test_emulated_sensor_sees_the_table_through_the_model():
     ctx_s, _ = recording_context("sensor", peer=lambda name: table)
     sensor = make_sensor({"sensor": SENSOR, "emulator": {"rate_hz": 1000, "stage": "table"}}, ctx_s)
     try:
-        u0 = sensor.capture(1)[0].spots[0]
+        u0 = frames_of(sensor.capture(1))[0].spots[0]
         table.move_to({"outer": 1.0}).wait(5)
-        u1 = sensor.capture(1)[0].spots[0]
+        u1 = frames_of(sensor.capture(1))[0].spots[0]
         # 1 deg about x moves the FOV-1 star by about f*tan(1 deg)/pitch = 204 px along v
         assert abs(abs(u1.v_px - u0.v_px) - 64.4 * 0.017455 / 0.0055) < 1.0
     finally:

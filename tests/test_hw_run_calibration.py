@@ -80,7 +80,8 @@ def test_emulated_sensor_noise_is_the_seeded_counter_stream(tmp_path):
     """Every recorded frame's centroids are the model's at the commanded angles plus the noise of (seed, frame counter)."""
     import yaml
 
-    from metrostand.records import frames_from_json
+    from metrostand.plugins.multifov.spots import frames_of
+    from metrostand.readings import decode_capture
     from metrostand.plugins.telemetry_sensor.scene import multifov_scene
 
     procedure = tmp_path / "grid.yaml"
@@ -92,11 +93,10 @@ def test_emulated_sensor_noise_is_the_seeded_counter_stream(tmp_path):
     scene = multifov_scene(stand["devices"]["sensor"]["settings"]["emulator"], lambda: angles, SEED)
     checked = 0
     for topic, _, data in RunLogReader(tmp_path / "run.mcap").messages:
-        d = json.loads(data)
-        if topic == "/stage/turntable/command" and d["op"] == "move":
-            angles.update({a: float(f"{t:.6f}") for a, t in d["targets"].items()})  # the SCPI demand has 6 decimals
-        elif topic == "/sensor/sensor/frames":
-            for fr in frames_from_json(d["frames"]):
+        if topic == "/stage/turntable/command" and json.loads(data)["op"] == "move":
+            angles.update({a: float(f"{t:.6f}") for a, t in json.loads(data)["targets"].items()})  # the SCPI demand has 6 decimals
+        elif topic == "/sensor/sensor/readings":
+            for fr in frames_of(decode_capture(data)[2]):
                 want = {s.fov: (s.u_px, s.v_px) for s in scene(fr.t_s, fr.counter)}
                 got = {s.fov: (s.u_px, s.v_px) for s in fr.spots}
                 assert got.keys() == want.keys() == {2}

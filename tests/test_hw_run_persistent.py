@@ -69,7 +69,7 @@ def test_persistent_fault_aborts_cleanly_and_resume_finishes(stand, device, kind
     done = reader.points()
     assert [p.seq for p in done] == list(range(len(done)))
     assert AT <= len(done) < POINTS if kind == "stuck_axis" else len(done) == AT
-    assert all(len(p.frames) == FRAMES for p in done)
+    assert all(len(p.samples("spots")) == FRAMES for p in done)
     events = [e["event"] for e in reader.iter_topic("/procedure/events")]
     assert "fault" in events and events[-1] == "teardown"
 

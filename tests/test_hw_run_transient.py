@@ -14,6 +14,8 @@ import yaml
 
 from metrostand.conformance.runs import run_emulated
 from metrostand.replay import replay
+from metrostand.plugins.multifov.spots import frames_of
+from metrostand.readings import decode_capture
 from metrostand.runlog import RunLogReader
 
 STANDS = Path(__file__).resolve().parents[1] / "procedures" / "stands"
@@ -57,7 +59,8 @@ def assert_complete(run, device, kind):
     points = reader.points()
     assert [p.seq for p in points] == list(range(POINTS))
     for p in points:
-        assert len(p.frames) == FRAMES and all(any(s.fov == 1 for s in f.spots) for f in p.frames), p.seq
+        frames = frames_of(p.readings)
+        assert len(frames) == FRAMES and all(any(s.fov == 1 for s in f.spots) for f in frames), p.seq
         assert set(p.angles_deg) == {"outer", "middle", "inner"}
     assert [k for k, _ in run.faults(device).log] == [kind], "the fault did not fire exactly once"
     rep = replay(run.path)
@@ -105,5 +108,5 @@ def test_sensor_stream_transient_fault_loses_no_point(kind, event, tmp_path):
     run = run_emulated(proc, path, tmp_path / "run.mcap", at_point={4: _after_flush(kind)})
     events = assert_complete(run, "sensor", kind)
     assert event in events, events
-    frames = [json.loads(d) for t, _, d in RunLogReader(run.path).messages if t == "/sensor/sensor/frames"]
-    assert [len(f["frames"]["counter"]) for f in frames] == [FRAMES] * POINTS
+    captures = [decode_capture(d)[2] for t, _, d in RunLogReader(run.path).messages if t == "/sensor/sensor/readings"]
+    assert [sum(len(r) for r in rs) for rs in captures] == [FRAMES] * POINTS

@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 from metrostand.clock import SimClock
-from metrostand.devices import StarSensor
+from metrostand.devices import Sensor
 from metrostand.plugins.multifov import protocols
 from metrostand.plugins.multifov.track import TrackOptions, plan
 from metrostand.plugins.multifov.sim_sensor import SimMultiFovSensor
+from metrostand.plugins.multifov.spots import SPOTS, frames_of
 from metrostand.plugins.sim.light import SimStarSimulator
 from metrostand.plugins.sim.turntable import SimTurntable
 from metrostand.records import AnalysisContext, PointRecord
@@ -32,29 +33,29 @@ def _go(stage, angles):
 
 def test_sensor_sees_the_star_in_the_selected_fov_only():
     clock, stage, light, sensor = _rig()
-    assert isinstance(sensor, StarSensor)
+    assert isinstance(sensor, Sensor) and sensor.describe() == [SPOTS]
     _go(stage, (30.0, 0.0, -120.0))  # FOV 2 at the zenith
     t0 = clock.now()
-    frames = sensor.capture(5)
+    frames = frames_of(sensor.capture(5))
     assert [f.counter for f in frames] == [0, 1, 2, 3, 4] and abs(clock.now() - t0 - 0.5) < 1e-12
     assert all([s.fov for s in f.spots] == [2] for f in frames)
     uv = np.array([(f.spots[0].u_px, f.spots[0].v_px) for f in frames])
     assert np.all(np.abs(uv - 1024) < 120) and 0.02 < uv.std(0).mean() < 0.1
     light.set_on(False)
-    assert all(not f.spots for f in sensor.capture(3))
+    assert all(not f.spots for f in frames_of(sensor.capture(3)))
 
 
 def test_noise_is_reproducible_across_snapshot_restore():
     _, stage, _, a = _rig()
     _go(stage, (30.0, 1.0, 0.0))
-    whole = a.capture(10)
+    whole = frames_of(a.capture(10))
     _, stage2, _, b = _rig()
     _go(stage2, (30.0, 1.0, 0.0))
-    first = b.capture(4)
+    first = frames_of(b.capture(4))
     _, stage3, _, c = _rig()
     _go(stage3, (30.0, 1.0, 0.0))
     c.restore(json.loads(json.dumps(b.snapshot())))
-    rest = c.capture(6)
+    rest = frames_of(c.capture(6))
     got = [(s.u_px, s.v_px) for f in first + rest for s in f.spots]
     assert got == [(s.u_px, s.v_px) for f in whole for s in f.spots]
 
@@ -70,7 +71,7 @@ def test_hidden_effect_is_built_through_the_registry():
     plain.capture(1), drift.capture(1)  # sets t0 of FOV 1
     plain.clock.sleep(100.0)
     drift.clock.sleep(100.0)
-    a, b = plain.capture(1)[0].spots[0], drift.capture(1)[0].spots[0]
+    a, b = frames_of(plain.capture(1))[0].spots[0], frames_of(drift.capture(1))[0].spots[0]
     assert abs(a.u_px - b.u_px) + abs(a.v_px - b.v_px) > 1.0  # f grew by 0.1 mm
 
 
@@ -79,9 +80,9 @@ def _points(sensor, stage, nominal, step=1.0, frames=2):
     points = []
     for seq, (f, i, a) in enumerate(zip(tr.fov, tr.point, tr.angles_deg)):
         _go(stage, a)
-        points.append(PointRecord(seq, int(f), int(i), "test" if i % 5 == 4 else "cal",
+        points.append(PointRecord(seq, {"fov": int(f), "index": int(i), "role": "test" if i % 5 == 4 else "cal"},
                                   dict(zip(("outer", "middle", "inner"), stage.position().values())),
-                                  frames=sensor.capture(frames)))
+                                  readings=sensor.capture(frames)))
     return points
 
 

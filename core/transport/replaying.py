@@ -10,7 +10,6 @@ point. Identity is the recorded one: the run identified its devices before its l
 """
 from __future__ import annotations
 
-import json
 from typing import Any, Callable, Mapping
 
 from ..devices import Identity, LightState
@@ -103,13 +102,30 @@ class ReplayedLight(_Replayed):
 
 
 class ReplayedSensor(_Replayed):
+    def describe(self) -> list:
+        return self.driver.describe()
+
     def capture(self, n_frames: int) -> list:
-        from ..records import frames_to_json
+        from ..readings import conform, encode_capture
 
         ex = self.tape.expect("capture", {"frames": n_frames})
-        frames = self.driver.capture(n_frames)
-        self._same("the frames", ex.response, json.loads(json.dumps(frames_to_json(frames))))
-        return frames
+        readings = self.driver.capture(n_frames)
+        channels = self.driver.describe()
+
+        def encoded(rs: list) -> bytes:  # the logged form: same channels, values, times and counters
+            return encode_capture(channels, [conform(r, channels, self.tape.device) for r in rs], {})
+
+        if encoded(readings) != encoded(ex.response):
+            self._same("the readings", _plain(ex.response), _plain(readings))
+            raise divergence(self.tape, "the driver parsed the readings differently from the recorded bytes (their blocks differ)")
+        return readings
+
+
+def _plain(readings: list) -> list[dict[str, Any]]:
+    """Readings as JSON-like values, to name what differs."""
+    return [{"t_s": r.t_s.tolist(), "counter": None if r.counter is None else r.counter.tolist(),
+             "values": {k: v.tolist() if hasattr(v, "tolist") else [a.tolist() for a in v] for k, v in r.values.items()}}
+            for r in readings]
 
 
 class ChunkPort:

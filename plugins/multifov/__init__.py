@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from metrostand.hooks import Analysis, Command, DeviceKind, hookimpl
+from metrostand.hooks import Analysis, Command, DeviceKind, LiveRenderer, hookimpl
 
 
 def _make_sensor(settings: dict[str, Any], ctx: Any) -> Any:
@@ -48,3 +48,14 @@ def metrostand_commands() -> list[Command]:
     from . import commands
 
     return commands.COMMANDS
+
+
+def _fov_view() -> Any:
+    from .live import FovView
+
+    return FovView()
+
+
+@hookimpl
+def metrostand_live_renderers() -> list[LiveRenderer]:
+    return [LiveRenderer("multifov", _fov_view, "mean centroid per FOV image plane, analysis residual arrows")]

@@ -295,21 +295,27 @@ def _plain(x: Any) -> Any:
 
 def dataset_from_points(points: Sequence[Any], nominal: dict[str, Any], name: str = "") -> Dataset:
     """A data set from core PointRecords (the spots of each point's own FOV) and a nominal block."""
+    from .spots import SPOTS, fov_of
+
     cols: dict[str, list] = {k: [] for k in ("fov", "point", "frame", "t", "ang", "uv", "test")}
     for p in points:
-        if p.fov is None:
+        fov = fov_of(p)
+        if fov is None:
             continue
         ang = [p.angles_deg[a] for a in ("outer", "middle", "inner")]
-        for j, fr in enumerate(p.frames):
-            for s in fr.spots:
-                if s.fov == p.fov:
-                    cols["fov"].append(p.fov)
-                    cols["point"].append(p.index)
-                    cols["frame"].append(j)
-                    cols["t"].append(fr.t_s)
-                    cols["ang"].append(ang)
-                    cols["uv"].append((s.u_px, s.v_px))
-                    cols["test"].append(p.role == "test")
+        j = 0
+        for r in p.readings:
+            for t, rows in zip(r.t_s.tolist(), r.values.get(SPOTS.name, ())):
+                for row in rows:
+                    if row[0] == fov:
+                        cols["fov"].append(fov)
+                        cols["point"].append(p.index)
+                        cols["frame"].append(j)
+                        cols["t"].append(t)
+                        cols["ang"].append(ang)
+                        cols["uv"].append((float(row[1]), float(row[2])))
+                        cols["test"].append(p.role == "test")
+                j += 1
     if not cols["fov"]:
         raise ValueError("the run has no star centroids in the FOVs of its points")
     frames = Frames(np.array(cols["fov"], int), np.array(cols["point"], int), np.array(cols["frame"], int),

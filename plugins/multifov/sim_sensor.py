@@ -11,12 +11,13 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from metrostand.devices import Frame, Identity, Spot
+from metrostand.devices import Identity
 from metrostand.hooks import DeviceContext
 
 from .model import Effect, Observations
 from .protocols import builtin
 from .simulate import frame_noise, geometry_of, truth_model, visible
+from .spots import SPOTS, Spot, StarFrame, to_reading
 
 _NUM = {"type": "number"}
 _FOV = {"type": "object", "required": ["id"], "properties": {"id": {"type": "integer"}}}
@@ -57,7 +58,7 @@ def build_effects(entries: Sequence[dict[str, Any] | Effect], registry: Any = No
 
 
 class SimMultiFovSensor:
-    """A :class:`metrostand.devices.StarSensor` (and ``Checkpointable``) simulated with the shared model."""
+    """A star sensor (``spots`` readings; ``Checkpointable``) simulated with the shared model."""
 
     def __init__(self, name: str, settings: dict[str, Any], clock: Any, stage: Any, light: Any, seed: int,
                  registry: Any = None):
@@ -97,13 +98,16 @@ class SimMultiFovSensor:
             pos = self.stage.position()
         return np.array([pos["outer"], pos["middle"], pos["inner"]], float)
 
-    def capture(self, n_frames: int) -> list[Frame]:
+    def describe(self) -> list:
+        return [SPOTS]
+
+    def capture(self, n_frames: int) -> list:
         """``n_frames`` consecutive exposures; spots for every FOV whose image holds the star (none when dark)."""
         t_start = self.clock.now()
         t = t_start + self.exposure_s * np.arange(n_frames)
         counters = self.counter + np.arange(n_frames)
         lit = self.light is None or self.light.state().on and self.light.state().level > 0
-        frames = [Frame(t_s=float(ti), counter=int(c)) for ti, c in zip(t, counters)]
+        frames = [StarFrame(t_s=float(ti), counter=int(c)) for ti, c in zip(t, counters)]
         if lit and n_frames:
             k = len(self.fov_ids)
             fov = np.repeat(np.array(self.fov_ids), n_frames)  # FOV-major rows
@@ -119,7 +123,7 @@ class SimMultiFovSensor:
                 frames[row % n_frames].spots.append(Spot(f, float(uv[row, 0]), float(uv[row, 1]), self.sigma))
         self.counter += n_frames
         self.clock.sleep(self.exposure_s * n_frames)
-        return frames
+        return [to_reading(frames)]
 
     def snapshot(self) -> dict[str, Any]:
         return {"counter": self.counter, "t0_fov": {str(k): v for k, v in self.t0_fov.items()}}

@@ -12,7 +12,8 @@ from __future__ import annotations
 import socket
 from typing import Any, Mapping
 
-from metrostand.devices import Frame, Identity
+from metrostand.devices import Identity
+from metrostand.plugins.multifov.spots import SPOTS, StarFrame, to_reading
 from metrostand.hooks import DeviceContext
 from metrostand.status import DeviceError
 from metrostand.transport.line_server import parse_listen
@@ -23,7 +24,7 @@ from .frame import decode, reader
 
 
 class TelemetrySensor:
-    """A :class:`~metrostand.devices.StarSensor` fed by telemetry frames."""
+    """A star sensor (``spots`` readings, :mod:`metrostand.plugins.multifov.spots`) fed by telemetry frames."""
 
     def __init__(self, settings: Mapping[str, Any], ctx: DeviceContext):
         self.name = ctx.name
@@ -78,7 +79,7 @@ class TelemetrySensor:
         self.reader.reset()
         self._last = None
 
-    def _next_batch(self) -> list[Frame]:
+    def _next_batch(self) -> list[StarFrame]:
         try:
             data = self._receive()
         except OSError as exc:
@@ -107,12 +108,15 @@ class TelemetrySensor:
             f.meta.update(dropped=self.counters["dropped"], corrupted=self.counters["corrupted"])
         return frames
 
-    def capture(self, n_frames: int) -> list[Frame]:
+    def describe(self) -> list:
+        return [SPOTS]
+
+    def capture(self, n_frames: int) -> list:
         self._flush()
-        out: list[Frame] = []
+        out: list[StarFrame] = []
         while len(out) < n_frames + self.discard_first:
             out += with_retries(self.ctx, "receive telemetry", self.retries, self._next_batch, self.udp or self.url or "")
-        return out[self.discard_first:self.discard_first + n_frames]
+        return [to_reading(out[self.discard_first:self.discard_first + n_frames])]
 
     def close(self) -> None:
         if self._sock is not None:

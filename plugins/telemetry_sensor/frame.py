@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import struct
 
-from metrostand.devices import Frame, Spot
+from metrostand.plugins.multifov.spots import Spot, StarFrame
 from metrostand.transport.framing import FrameReader, seal
 
 SYNC = b"\xeb\x90"
@@ -36,10 +36,10 @@ def body_length(after_sync: bytes) -> int | None:
     return _HEAD.size + _STAR.size * after_sync[1]
 
 
-def decode(body: bytes) -> Frame:
+def decode(body: bytes) -> StarFrame:
     _, n, counter, t_us = _HEAD.unpack_from(body)
     spots = [Spot(fov, u, v, flux=flux) for fov, u, v, flux in (_STAR.unpack_from(body, _HEAD.size + k * _STAR.size) for k in range(n))]
-    return Frame(t_us * 1e-6, counter, spots)
+    return StarFrame(t_us * 1e-6, counter, spots)
 
 
 def reader() -> FrameReader:

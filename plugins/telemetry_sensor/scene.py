@@ -13,7 +13,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from metrostand.devices import Spot
+from metrostand.plugins.multifov.spots import Spot
 
 Scene = Callable[[float, int], list[Spot]]
 
