@@ -133,9 +133,9 @@ def _rate(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
         raise ctx.error(f"duration_s and settle_s must not be negative, got {seconds} and {settle}")
     point = "capture" in body or "do" in body
     if point:
-        seq, index, role = ctx.new_point(0)
+        seq, tags = ctx.new_point(0)
         ctx.point = seq
-        yield ctx.msg("point_begin", fov=ctx.fov, index=index, role=role)
+        yield ctx.msg("point_begin", tags=tags)
     yield ctx.msg("rate_start", stage, rates=rates)
     if settle > 0:
         yield ctx.msg("sleep", seconds=settle)
