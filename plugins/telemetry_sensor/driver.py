@@ -15,7 +15,8 @@ from __future__ import annotations
 import socket
 from typing import Any, Mapping
 
-from metrostand.devices import Frame, Identity
+from metrostand.devices import Identity
+from metrostand.plugins.multifov.spots import SPOTS, StarFrame, to_reading
 from metrostand.hooks import DeviceContext
 from metrostand.status import DeviceError
 from metrostand.transport.line_server import parse_listen
@@ -28,7 +29,7 @@ MARK = 0x80000000  # the counter's top bit (the emulator's noise ignores it: sce
 
 
 class TelemetrySensor:
-    """A :class:`~metrostand.devices.StarSensor` fed by telemetry frames."""
+    """A star sensor (``spots`` readings, :mod:`metrostand.plugins.multifov.spots`) fed by telemetry frames."""
 
     def __init__(self, settings: Mapping[str, Any], ctx: DeviceContext):
         self.name = ctx.name
@@ -96,7 +97,7 @@ class TelemetrySensor:
             self._port = None
         self.ctx.record_event("reconnect", {"device": self.name, "url": self.url, "reason": str(exc)})
 
-    def _next_batch(self) -> list[Frame]:
+    def _next_batch(self) -> list[StarFrame]:
         try:
             data = self._receive()
         except OSError as exc:
@@ -129,14 +130,17 @@ class TelemetrySensor:
             f.meta.update(dropped=self.counters["dropped"], corrupted=self.counters["corrupted"])
         return kept
 
-    def capture(self, n_frames: int) -> list[Frame]:
+    def describe(self) -> list:
+        return [SPOTS]
+
+    def capture(self, n_frames: int) -> list:
         self._flush()
         self._awaiting = self._number_frames() if self.sync else None
-        out: list[Frame] = []
+        out: list[StarFrame] = []
         while len(out) < n_frames + self.discard_first:
             out += with_retries(self.ctx, "receive telemetry", self.retries, self._next_batch, self.udp or self.url or "")
         self.taken += n_frames + self.discard_first
-        return out[self.discard_first:self.discard_first + n_frames]
+        return [to_reading(out[self.discard_first:self.discard_first + n_frames])]
 
     def _number_frames(self) -> int:
         """Ask the sensor to number the next frame ``taken`` (frames of earlier captures), its top bit flipped

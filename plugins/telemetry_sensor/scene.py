@@ -14,7 +14,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from metrostand.devices import Spot
+from metrostand.plugins.multifov.spots import Spot
 
 Scene = Callable[[float, int], list[Spot]]
 INDEX_MASK = 0x7FFFFFFF  # the frame index in a counter; the top bit tells a capture's frames from the ones before
