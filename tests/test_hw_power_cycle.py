@@ -101,7 +101,7 @@ def test_controller_power_cycled_during_a_run_is_survived(tmp_path):
     assert run.fired == [AT] and run.error is None, run.error
     reader, points = _points(run.path)
     assert [p.seq for p in points] == list(range(POINTS))
-    assert all(len(p.frames) == FRAMES for p in points)
+    assert all(len(p.samples("spots")) == FRAMES for p in points)
     assert all(set(p.angles_deg) == {"outer", "middle", "inner"} for p in points)
     kinds = [e["kind"] for e in reader.iter_topic("/device/turntable/events")]
     assert "reconnect" in kinds, kinds

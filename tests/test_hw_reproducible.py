@@ -11,7 +11,8 @@ import json
 from pathlib import Path
 
 from metrostand.conformance.runs import run_emulated
-from metrostand.records import frames_from_json
+from metrostand.plugins.multifov.spots import frames_of
+from metrostand.readings import decode_capture
 from metrostand.runlog import RunLogReader
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -22,8 +23,8 @@ SMALL = {"half_width_deg": 2.0, "step_deg": 2.0, "frames": 3, "settle_s": 0.0}
 def _frames(path):
     out = []
     for topic, _, data in RunLogReader(path).messages:
-        if topic == "/sensor/sensor/frames":
-            out += [(f.counter, [(s.fov, s.u_px, s.v_px) for s in f.spots]) for f in frames_from_json(json.loads(data)["frames"])]
+        if topic == "/sensor/sensor/readings":
+            out += [(f.counter, [(s.fov, s.u_px, s.v_px) for s in f.spots]) for f in frames_of(decode_capture(data)[2])]
     return out
 
 
