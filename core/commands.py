@@ -1,7 +1,7 @@
 """Core's ``metrostand`` sub-commands: validate, run, replay, recover (heavy imports inside ``run`` functions).
 
 Exit codes: 0 success, 1 invalid input, 2 a target outside the soft limits (nothing moved),
-3 aborted by the operator, 4 device fault, 5 replay divergence.
+3 aborted by the operator, 4 device fault (also a completed run whose teardown failed), 5 replay divergence.
 """
 from __future__ import annotations
 
