@@ -20,7 +20,7 @@ def _err(text: str) -> None:
 
 def _validate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("files", nargs="+", metavar="FILE", help="stand or procedure YAML file(s)")
-    p.add_argument("--stand", help="for a procedure: also compile it against this stand (devices, FOVs, limits)")
+    p.add_argument("--stand", help="for a procedure: also compile it against this stand (devices, nominal values, limits)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE", help="parameter override")
 
 

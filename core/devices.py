@@ -102,7 +102,7 @@ class LightState:
 
 @runtime_checkable
 class LightSource(Device, Protocol):
-    """A light source such as a single-star simulator."""
+    """A light source (a target simulator, a lamp): on/off and a relative level."""
 
     def set_on(self, on: bool) -> None: ...
 

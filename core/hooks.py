@@ -48,14 +48,23 @@ class DeviceContext:
 
 @dataclass
 class DeviceKind:
-    """A device type a stand file can name: ``{kind: turntable, plugin: <name>, ...settings}``."""
+    """A device type a stand file can name: ``{kind: turntable, plugin: <name>, ...settings}``.
 
-    kind: str  # "turntable" | "light_source" | "star_sensor" (| any other device class)
+    ``role`` is what procedure steps use the device as: ``stage``, ``light``, ``sensor`` (the built-in
+    steps' roles) or a plugin's own; empty: the ``kind`` itself.
+    """
+
+    kind: str  # the device class the stand file names: turntable, light_source, imu, ...
     name: str
     factory: Callable[[dict[str, Any], DeviceContext], Any]
     settings_schema: dict[str, Any] = field(default_factory=lambda: {"type": "object"})
     description: str = ""
     simulated: bool = False  # True: runs on the simulated clock
+    role: str = ""
+
+    @property
+    def device_role(self) -> str:
+        return self.role or self.kind
 
 
 @dataclass
@@ -69,19 +78,69 @@ class StepType:
 
 
 @dataclass
+class NominalSection:
+    """The nominal values an analysis reads from the stand file's ``nominal: {<key>: ...}`` section, with the
+    JSON schema they are validated against when the stand loads. ``legacy_key``: a top-level stand key the
+    section was written under before (accepted with a deprecation warning)."""
+
+    key: str
+    schema: dict[str, Any]
+    legacy_key: str = ""
+
+
+@dataclass
 class Analysis:
-    """An analysis a procedure or the CLI can run on a data set (calibrator, diagnoser, ...)."""
+    """An analysis a procedure or the CLI can run on a data set (calibrator, diagnoser, ...).
+
+    ``nominal``: the stand's nominal section it reads (``AnalysisContext.nominal`` holds it)."""
 
     name: str
     kind: str  # "calibrator" | "diagnoser" | ...
     run: Callable[..., dict[str, Any]]
     description: str = ""
     summarize: Callable[[dict[str, Any]], list[str]] | None = None  # human-readable lines of a result
+    nominal: NominalSection | None = None
+
+
+@dataclass
+class MessageCommand:
+    """A message command a plugin's step types may emit, with its handler (like bluesky's ``register_command``).
+
+    ``run(runner, msg)`` executes it (``runner``: :class:`metrostand.runner.Runner`: its ``devices``,
+    ``clock``, ``log``, ``event()``, ``current`` point); ``plan(msg, check) -> seconds`` estimates its
+    duration before anything moves (dry run and every run) and may refuse it with ``check.refuse(msg,
+    text)`` (``check``: :class:`metrostand.plan.PlanCheck`); ``teardown(runner)`` runs at the end of every
+    run that executed the command, whatever happened (stop what it started); ``on_resume``: ``skip`` a
+    message outside points before the resume point (done already), or ``run`` it again (it sets state the
+    rest depends on: a mode, a tag).
+    """
+
+    name: str
+    run: Callable[[Any, Any], None]
+    plan: Callable[[Any, Any], float] | None = None
+    teardown: Callable[[Any], None] | None = None
+    on_resume: str = "skip"
+    description: str = ""
+
+
+@dataclass
+class ReplayFactory:
+    """How ``metrostand replay`` builds a device from its recorded exchanges: ``make(settings, ctx, tape)``,
+    for devices of kind ``<kind>/<plugin>`` (``device_kind``) or for every device of ``role`` that has none."""
+
+    make: Callable[[dict[str, Any], DeviceContext, Any], Any]
+    device_kind: str = ""
+    role: str = ""
+    description: str = ""
+
+    @property
+    def key(self) -> str:
+        return self.device_kind or f"role:{self.role}"
 
 
 @dataclass
 class ModelExtension:
-    """An effect of the multi-FOV model's catalogue (conventions.md section 8), by id."""
+    """An effect of an analysis model's catalogue (an effect it can simulate and fit), by id."""
 
     id: str
     factory: Callable[..., Any]
@@ -134,7 +193,7 @@ class Specs:
 
     @hookspec
     def metrostand_model_extensions(self) -> list[ModelExtension]:
-        """Effects the multi-FOV model can simulate and fit."""
+        """Effects an analysis' model can simulate and fit."""
 
     @hookspec
     def metrostand_commands(self) -> list[Command]:
@@ -147,3 +206,11 @@ class Specs:
     @hookspec
     def metrostand_live_renderers(self) -> list[LiveRenderer]:
         """Plugin entities of the live view."""
+
+    @hookspec
+    def metrostand_message_commands(self) -> list[MessageCommand]:
+        """Message commands (with their handlers) this plugin's step types emit."""
+
+    @hookspec
+    def metrostand_replay_factories(self) -> list[ReplayFactory]:
+        """Replay devices for device kinds or roles."""

@@ -9,8 +9,8 @@ made from the sensors' descriptions whatever the sensor:
   the flat index);
 - ``sensor/<device>/<channel>/rows``: the row count per sample of a ragged channel.
 
-Plugins add their own entities through ``metrostand_live_renderers`` (a star sensor plugin draws its
-centroids on each FOV's image plane and an analysis' residuals): each renderer object gets
+Plugins add their own entities through ``metrostand_live_renderers`` (a sensor plugin draws its data
+in its own geometry, and an analysis' residuals there): each renderer object gets
 ``point(view, record)`` and ``analysis(view, name, result, points)`` calls where it defines them.
 """
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Like bluesky's ``Msg``: ``command`` names what to do, ``device`` which stand device does it (or
 ``None``), ``args`` the parameters (angles in deg, times in s), ``step_path`` where in the procedure
-file the message came from (``steps[2].loop[fov=1].steps[1].grid``), ``point`` the run-wide point
+file the message came from (``steps[2].loop[n=1].steps[1].grid``), ``point`` the run-wide point
 number (``seq``) of the point the message belongs to, ``None`` outside points.
 
 Commands the core runner knows:
@@ -19,11 +19,13 @@ command         device   args
 ``light``       light    ``on`` (bool) and/or ``level`` (0..1)
 ``point_begin`` --       ``tags``: the point's free tags (``index``, ``role``, and plugins' own)
 ``point_end``   --       --
-``fov``         --       ``fov``: subsequent points are tagged with this FOV id
 ``checkpoint``  --       ``label``
 ``analysis``    --       ``name``, ``json`` (path or None), ``args``
 ``report``      --       ``path`` (or None), ``title``
 =============== ======== ==========================================================================
+
+Plugins add their own commands with their handlers (:class:`metrostand.hooks.MessageCommand`, the
+``metrostand_message_commands`` hook), which the runner, the plan checks and resume then know too.
 """
 from __future__ import annotations
 
@@ -44,4 +46,6 @@ class Msg:
         return f"step {self.step_path}" + ("" if self.point is None else f", point {self.point}")
 
 
+CORE_COMMANDS = frozenset({"move", "sleep", "rate_start", "rate_hold", "rate_stop", "capture", "light", "point_begin",
+                           "point_end", "checkpoint", "analysis", "report"})
 DEVICE_COMMANDS = frozenset({"move", "capture", "light", "rate_start", "rate_stop"})

@@ -19,7 +19,7 @@ from typing import Any, Mapping
 
 from .devices import AxisLimits, RateStage
 from .kinematics import AxisKinematics, ramp_distance
-from .messages import Msg
+from .messages import CORE_COMMANDS, Msg
 
 DEFAULT_FRAME_PERIOD_S = 0.1
 
@@ -105,7 +105,7 @@ _LABEL_PART = re.compile(r"([^.\[\]]+)((?:\[[^\]]*\])*)")
 
 
 def label_path(step_path: str) -> tuple:
-    """JSON path of a message's step label: ``steps[1].loop[fov=1].steps[0].grid`` -> ``("steps", 1, "loop", "steps", 0, "grid")``."""
+    """JSON path of a message's step label: ``steps[1].loop[n=1].steps[0].grid`` -> ``("steps", 1, "loop", "steps", 0, "grid")``."""
     out: list[Any] = []
     for name, brackets in _LABEL_PART.findall(step_path):
         out.append(name)
@@ -134,11 +134,27 @@ class _Spin:
         self.hi = self.angle if self.hi is None else max(self.hi, self.angle)
 
 
+@dataclass
+class PlanCheck:
+    """What a plugin's message command sees in the plan (``MessageCommand.plan(msg, check) -> seconds``): the
+    stages' effective ``limits``, the built ``stages`` and ``sensors`` (empty in a dry run of a hardware stand),
+    the axes' last planned ``positions`` {stage: {axis: deg}}, and ``refuse(msg, text)`` to reject a message
+    before anything moves."""
+
+    limits: Mapping[str, Mapping[str, AxisLimits]]
+    stages: Mapping[str, Any]
+    sensors: Mapping[str, Any]
+    positions: Mapping[str, Mapping[str, float]]
+    refuse: Any
+
+
 def make_plan(messages: list[Msg], limits: Mapping[str, Mapping[str, AxisLimits]], *, stages: Mapping[str, Any] | None = None,
-              sensors: Mapping[str, Any] | None = None, marks: Any = None) -> Plan:
+              sensors: Mapping[str, Any] | None = None, marks: Any = None, commands: Mapping[str, Any] | None = None) -> Plan:
     """Check and estimate ``messages``. ``limits``: stage name -> axis -> effective limits; ``marks``: the
-    procedure file's (then each violation names its file, line and column)."""
-    stages, sensors = stages or {}, sensors or {}
+    procedure file's (then each violation names its file, line and column); ``commands``: the plugins'
+    message commands (:class:`~metrostand.hooks.MessageCommand`), each estimated and checked by its ``plan``;
+    a command neither core nor a plugin knows is refused."""
+    stages, sensors, commands = stages or {}, sensors or {}, commands or {}
     kin = {name: kinematics_of(stages.get(name), lim) for name, lim in limits.items()}
     pos: dict[str, dict[str, float]] = {}  # start unknown (reading it would be a device command): first move free
     spins: dict[str, dict[str, _Spin]] = {}  # stage -> axis -> its rate segment in progress
@@ -229,6 +245,13 @@ def make_plan(messages: list[Msg], limits: Mapping[str, Mapping[str, AxisLimits]
         elif cmd == "point_begin":
             points += 1
             steps.setdefault(m.step_path, StepSummary()).points += 1
+        elif cmd in commands:
+            own = commands[cmd].plan
+            dt = own(m, PlanCheck(limits, stages, sensors, pos, lambda msg, text: refuse(msg, "", text))) if own else 0.0
+            elapse(dt)
+            duration += dt
+        elif cmd not in CORE_COMMANDS:
+            refuse(m, "", f"no installed plugin handles the message command {cmd!r}")
     for dev, axes in spins.items():  # the teardown stops what is still spinning
         for axis, sp in axes.items():
             sp.go(ramp_distance(sp.rate, 0.0, sp.accel))

@@ -255,7 +255,7 @@ class CompileContext:
         return seq, {**self.tags, "index": index, "role": role}
 
     def compile_steps(self, steps: list[dict[str, Any]], key: tuple, label: str = "") -> Iterator[Msg]:
-        """Compile nested ``steps`` found at JSON path ``self.path + key`` (``label`` adds e.g. ``[fov=2]``)."""
+        """Compile nested ``steps`` found at JSON path ``self.path + key`` (``label`` adds e.g. ``[n=2]``)."""
         outer_path, outer_label = self.path, self.label
         prefix = f"{outer_label}{label}." if outer_label else ""
         for i, step in enumerate(steps):

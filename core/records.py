@@ -62,9 +62,9 @@ class PointRecord:
 class AnalysisContext:
     """What ``Analysis.run(points, ctx)`` gets besides the points.
 
-    ``stand``: the stand file as a dict (``dataset_nominal`` is the nominal descriptor); ``params``:
-    the procedure's resolved parameters; ``out_dir``: where the analysis may write files; ``seed``:
-    the run seed; ``args``: the analysis step's ``args``.
+    ``stand``: the stand file as a dict; ``params``: the procedure's resolved parameters; ``out_dir``:
+    where the analysis may write files; ``seed``: the run seed; ``args``: the analysis step's
+    ``args``; ``nominal``: the stand's nominal section the analysis declares (``Analysis.nominal``).
     """
 
     stand: dict[str, Any]
@@ -72,4 +72,5 @@ class AnalysisContext:
     out_dir: Any
     seed: int
     args: dict[str, Any] = field(default_factory=dict)
+    nominal: dict[str, Any] | None = None
 __all__ = ["PointRecord", "AnalysisContext"]

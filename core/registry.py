@@ -14,7 +14,8 @@ from typing import Any
 import pluggy
 
 from . import hooks
-from .hooks import Analysis, Command, DeviceKind, Emulator, ModelExtension, StepType
+from .hooks import (Analysis, Command, DeviceKind, Emulator, MessageCommand, ModelExtension, NominalSection, ReplayFactory,
+                    StepType)
 
 
 class PluginError(LookupError):
@@ -47,12 +48,16 @@ _HOOKS = {
     "commands": "metrostand_commands",
     "emulators": "metrostand_emulators",
     "live_renderers": "metrostand_live_renderers",
+    "message_commands": "metrostand_message_commands",
+    "replay_factories": "metrostand_replay_factories",
 }
 
 
 def _item_key(category: str, item: Any) -> str:
     if category == "device_kinds":
         return f"{item.kind}/{item.name}"
+    if category == "replay_factories":
+        return item.key
     return getattr(item, "name", None) or getattr(item, "id")
 
 
@@ -67,7 +72,7 @@ class Registry:
         self.failures: list[PluginFailure] = []
         self._index: dict[str, dict[str, Any]] = {c: {} for c in _HOOKS}
         self._owner: dict[tuple[str, str], str] = {}
-        if builtins:  # core's own step types, registered like any plugin
+        if builtins:  # core's own step types and replay devices, registered like any plugin
             from . import steps
 
             self._register(steps, PluginInfo("core", steps.__name__, "metrostand", _version()))
@@ -140,6 +145,18 @@ class Registry:
     def emulator(self, name: str) -> Emulator:
         return self._get("emulators", name, "emulator")
 
+    def replay_factory(self, device_kind: str, role: str) -> ReplayFactory:
+        """The replay factory of ``<kind>/<plugin>``, else the one of its role."""
+        found = self._index["replay_factories"].get(device_kind) or self._index["replay_factories"].get(f"role:{role}")
+        if found is None:
+            raise PluginError(f"no replay device for {device_kind} (role {role}): its plugin provides none "
+                              f"(metrostand_replay_factories) and no plugin provides one for the role")
+        return found
+
+    def nominal_sections(self) -> dict[str, NominalSection]:
+        """The stand nominal sections the analyses read, by key."""
+        return {a.nominal.key: a.nominal for a in self._index["analyses"].values() if a.nominal is not None}
+
     def all(self, category: str) -> dict[str, Any]:
         return dict(self._index[category])
 
@@ -157,4 +174,5 @@ def default_registry() -> Registry:
 
 
 __all__ = ["Registry", "PluginError", "PluginInfo", "PluginFailure", "default_registry",
-           "DeviceKind", "StepType", "Analysis", "ModelExtension", "Command", "Emulator"]
+           "DeviceKind", "StepType", "Analysis", "ModelExtension", "Command", "Emulator", "MessageCommand", "NominalSection",
+           "ReplayFactory"]

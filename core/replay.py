@@ -7,12 +7,13 @@ moves, rate starts and rate stops, stops, ``/stage/<n>/state`` position and rate
 replay devices pop the next exchange on every call and raise :class:`Divergence` (naming the engine's
 step path and point, and the recorded ones) as soon as the engine issues something else.
 
-Seam for hardware drivers: a device is built by a *replay factory* ``(settings, ctx, tape) -> device``.
-The default factories (:data:`DEFAULT_FACTORIES`, by role) answer from the decoded exchanges. A
-hardware plugin can instead build its real driver on a transport that plays back ``tape.transport``
-(the device's recorded ``/transport/<n>/bytes``, ``(direction, bytes)`` in order: answer each write
-with the next recorded ``rx`` bytes), so that the recorded raw bytes are parsed again by the real
-driver; register such a factory in ``REPLAY_FACTORIES`` under ``"<kind>/<plugin>"``.
+Seam for hardware drivers: a device is built by a *replay factory* ``(settings, ctx, tape) -> device``
+(:class:`~metrostand.hooks.ReplayFactory`, through the ``metrostand_replay_factories`` hook). Core's,
+by role (stage, light, sensor: :class:`ReplayStage`, :class:`ReplayLight`, :class:`ReplaySensor`),
+answer from the decoded exchanges. A hardware plugin can instead build its real driver on a transport
+that plays back ``tape.transport`` (the device's recorded ``/transport/<n>/bytes``, ``(direction,
+bytes)`` in order: answer each write with the next recorded ``rx`` bytes), so that the recorded raw
+bytes are parsed again by the real driver; it registers such a factory for its ``<kind>/<plugin>``.
 
 A replay runs on a simulated clock: the runner's settles and the drivers' status polling advance it
 without waiting (the recorded answers decide when a move is done), so a hardware recording replays in
@@ -24,15 +25,16 @@ from __future__ import annotations
 import json
 import math
 import tempfile
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 from .clock import SimClock
 from .devices import AxisLimits, Identity, LightState
-from .hooks import DeviceContext
 from .readings import Channel, decode_capture, legacy_readings
 from .runlog import RunLogReader
+from .stand import DeprecatedStandKey, load_stand
 from .status import DeviceError, Status
 
 
@@ -227,15 +229,6 @@ class ReplaySensor:
     def close(self) -> None: ...
 
 
-ReplayFactory = Callable[[dict[str, Any], DeviceContext, Tape], Any]
-DEFAULT_FACTORIES: dict[str, ReplayFactory] = {
-    "stage": lambda s, ctx, tape: ReplayStage(ctx.name, tape),
-    "light": lambda s, ctx, tape: ReplayLight(ctx.name, tape),
-    "sensor": lambda s, ctx, tape: ReplaySensor(ctx.name, tape),
-}
-REPLAY_FACTORIES: dict[str, ReplayFactory] = {}
-
-
 @dataclass
 class ReplayReport:
     divergence: str | None
@@ -296,22 +289,22 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
         m = current["msg"]
         return (m.step_path, m.point) if m is not None else ("teardown", None)
 
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
+        # a recording's stand file is as it was written: an older form is expected, not worth a warning
+        warnings.simplefilter("ignore", DeprecatedStandKey)
         tmpd = Path(tmp)
         stand_path = tmpd / "stand.yaml"
         stand_path.write_bytes(reader.attachments["stand"])
         proc_path = Path(procedure) if procedure else tmpd / "procedure.yaml"
         if not procedure:
             proc_path.write_bytes(reader.attachments["procedure"])
-        from .stand import load_stand
-
         spec = load_stand(stand_path, registry)
         factories = {}
         for name, dev in spec.devices.items():
             tape = tapes.setdefault(name, Tape(name))
             tape.where, tape.first = where, first
             tape.info = json.loads(reader.metadata.get("devices", {}).get(name, "{}"))
-            make = REPLAY_FACTORIES.get(f"{dev['kind']}/{dev['plugin']}") or DEFAULT_FACTORIES[spec.role(name)]
+            make = registry.replay_factory(f"{dev['kind']}/{dev['plugin']}", spec.role(name)).make
             factories[name] = lambda s, ctx, make=make, tape=tape: make(s, ctx, tape)
         from .procedure import load_procedure
 

@@ -21,7 +21,7 @@ from .devices import Checkpointable, LightSource, RateStage, RotaryStage
 from .messages import Msg
 from .readings import Channel, conform, encode_capture
 from .records import AnalysisContext, PointRecord
-from .registry import Registry
+from .registry import PluginError, Registry
 from .runlog import RunLog
 from .status import DeviceError
 
@@ -81,8 +81,14 @@ class Runner:
         self._at_rate: dict[str, float] = {}  # stage -> clock time its last rate_start reached the rates
         self._handlers = {"move": self._move, "sleep": self._sleep, "capture": self._capture, "light": self._light,
                           "rate_start": self._rate_start, "rate_hold": self._rate_hold, "rate_stop": self._rate_stop,
-                          "point_begin": self._point_begin, "point_end": self._point_end, "fov": self._fov,
+                          "point_begin": self._point_begin, "point_end": self._point_end,
                           "checkpoint": self._checkpoint, "analysis": self._analysis, "report": self._report}
+        self.commands: dict[str, Any] = dict(registry.all("message_commands")) if registry is not None else {}
+        for name, cmd in self.commands.items():
+            if name in self._handlers:
+                raise PluginError(f"message command {name!r} of a plugin has the name of a core command")
+            self._handlers[name] = lambda m, cmd=cmd: self._plugin_command(cmd, m)
+        self._ran: dict[str, Any] = {}  # plugin commands executed in this run, for their teardown
 
     # -- logging helpers -----------------------------------------------------------------------
     def topic(self, prefix: str, device: str, leaf: str) -> str:
@@ -104,6 +110,9 @@ class Runner:
     # -- run -------------------------------------------------------------------------------------
     def run(self, messages: list[Msg], *, resume_points: list[PointRecord] | None = None) -> RunResult:
         """Execute ``messages``; with ``resume_points`` skip the points already done (and restore their state)."""
+        unknown = sorted({m.command for m in messages} - set(self._handlers))
+        if unknown:
+            raise PluginError(f"no installed plugin handles the message command(s) {', '.join(unknown)}")
         done = {p.seq for p in resume_points or []}
         self.result.points = list(resume_points or [])
         last = max(done, default=-1)
@@ -150,8 +159,8 @@ class Runner:
             if m.point in done:
                 return True
             return False
-        if m.command == "fov":
-            return False
+        if m.command in self.commands:
+            return self.commands[m.command].on_resume != "run"
         if m.command in ("move", "light"):
             return m.device in self.checkpointable
         return True
@@ -192,6 +201,11 @@ class Runner:
         each step runs whatever the others do."""
         if self.on_message is not None:
             self.on_message(None)
+        for name, cmd in self._ran.items():
+            try:
+                cmd.teardown(self)
+            except Exception as exc:  # noqa: BLE001 - the teardown must reach every device
+                self.event("teardown_error", command=name, error=str(exc))
         for name, st in self.stages.items():
             try:
                 st.stop()
@@ -315,8 +329,15 @@ class Runner:
         if self.progress is not None:
             self.progress(len(self.result.points), self._total)
 
-    def _fov(self, m: Msg) -> None:
-        self.event("fov", fov=m.args["fov"], step_path=m.step_path)
+    @property
+    def current(self) -> PointRecord | None:
+        """The point in progress (``None`` between points)."""
+        return self._cur
+
+    def _plugin_command(self, cmd: Any, m: Msg) -> None:
+        if cmd.teardown is not None:
+            self._ran.setdefault(cmd.name, cmd)
+        cmd.run(self, m)
 
     def _checkpoint(self, m: Msg) -> None:
         self.event("checkpoint", label=m.args.get("label", ""), step_path=m.step_path, points=len(self.result.points))
@@ -325,7 +346,9 @@ class Runner:
     def _analysis(self, m: Msg) -> None:
         name = m.args["name"]
         analysis = self.registry.analysis(name)
-        ctx = AnalysisContext(self.stand.spec.data, self.params, self.out_dir, self.stand.seed, m.args.get("args") or {})
+        section = analysis.nominal.key if analysis.nominal is not None else None
+        ctx = AnalysisContext(self.stand.spec.data, self.params, self.out_dir, self.stand.seed, m.args.get("args") or {},
+                              self.stand.spec.nominal(section) if section else None)
         self.event("analysis_start", name=name, step_path=m.step_path)
         result = analysis.run(self.result.points, ctx)
         self.result.analyses[name] = result

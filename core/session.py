@@ -9,7 +9,7 @@ import platform
 import random
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -27,6 +27,7 @@ class Prepared:
     stand: StandSpec
     params: dict[str, Any]
     messages: list
+    commands: dict[str, Any] = field(default_factory=dict)  # the plugins' message commands
 
 
 def prepare(procedure: str | Path, stand: str | Path, registry: Any, sets: list[str] | dict[str, Any] | None = None) -> Prepared:
@@ -35,7 +36,7 @@ def prepare(procedure: str | Path, stand: str | Path, registry: Any, sets: list[
     spec = load_stand(stand, registry)
     params = proc.resolve(sets)
     messages = list(compile_procedure(proc, spec, params, registry))
-    return Prepared(proc, spec, params, messages)
+    return Prepared(proc, spec, params, messages, registry.all("message_commands"))
 
 
 def check(prep: Prepared, stand: Any = None) -> Plan:
@@ -43,9 +44,10 @@ def check(prep: Prepared, stand: Any = None) -> Plan:
     spec = prep.stand
     if stand is not None:
         limits = {n: stand.limits(n) for n in stand.of("stage")}
-        return make_plan(prep.messages, limits, stages=stand.of("stage"), sensors=stand.of("sensor"), marks=prep.procedure.marks)
+        return make_plan(prep.messages, limits, stages=stand.of("stage"), sensors=stand.of("sensor"), marks=prep.procedure.marks,
+                         commands=prep.commands)
     limits = {n: effective_limits({}, spec.safety_limits(n)) for n in spec.names_of("stage")}
-    return make_plan(prep.messages, limits, marks=prep.procedure.marks)
+    return make_plan(prep.messages, limits, marks=prep.procedure.marks, commands=prep.commands)
 
 
 def versions(registry: Any) -> dict[str, str]:

@@ -1,12 +1,16 @@
 """Stand files: load and validate them, and build their devices through the plugin registry.
 
-A stand file names its ``devices`` (``{kind, plugin, settings, connection}`` each), per-stage
-``safety`` limits (deg, deg/s) and the nominal data-set descriptor ``dataset_nominal`` (the
-``sensor``, ``turntable``, ``star_simulator`` and ``centroid_sigma_px`` keys of ``multifov-dataset/1``).
-A stand whose devices are all simulated runs on one :class:`SimClock`; otherwise on wall time.
+A stand file names its ``devices`` (``{kind, plugin, settings, connection}`` each; a device's role
+comes from its plugin's :class:`~metrostand.hooks.DeviceKind`), per-stage ``safety`` limits (deg,
+deg/s) and ``nominal: {<key>: ...}``: nominal values, one section per analysis that reads them,
+validated by the schema that analysis supplies (:class:`~metrostand.hooks.NominalSection`). A section
+found under its analysis' ``legacy_key`` at the top level is read as that section, with a
+:class:`DeprecatedStandKey` warning saying how to rewrite the file. A stand whose devices are all
+simulated runs on one :class:`SimClock`; otherwise on wall time.
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -16,7 +20,10 @@ from .devices import AxisLimits
 from .hooks import DeviceContext
 from .validation import Marks, ValidationFailed, load_schema, load_yaml, load_yaml_text, schema_issues
 
-ROLES = {"turntable": "stage", "stage": "stage", "light_source": "light", "star_sensor": "sensor", "sensor": "sensor"}
+
+
+class DeprecatedStandKey(FutureWarning):
+    """A stand file uses a key that has a newer form (the message says which)."""
 
 
 @dataclass
@@ -40,7 +47,9 @@ class StandSpec:
         return all(k.simulated for k in self.kinds.values())
 
     def role(self, device: str) -> str:
-        return ROLES.get(self.devices[device]["kind"], self.devices[device]["kind"])
+        """What the device is used as (its kind's declared role; for a device whose plugin is unknown, its kind)."""
+        kind = self.kinds.get(device)
+        return kind.device_role if kind is not None else self.devices[device]["kind"]
 
     def names_of(self, role: str) -> list[str]:
         return [n for n in self.devices if self.role(n) == role]
@@ -56,12 +65,9 @@ class StandSpec:
             raise LookupError(f"stand {self.name!r} has {len(names)} {role} devices ({', '.join(names)}): name one")
         return names[0]
 
-    def nominal_fov(self, fov: int) -> dict[str, Any]:
-        fovs = self.data.get("dataset_nominal", {}).get("sensor", {}).get("fovs", [])
-        for f in fovs:
-            if f["id"] == fov:
-                return f
-        raise LookupError(f"FOV {fov!r} is not in the stand's dataset_nominal.sensor.fovs (ids: {[f['id'] for f in fovs]})")
+    def nominal(self, key: str) -> dict[str, Any]:
+        """The stand's nominal section ``key`` (``{}`` when the file has none)."""
+        return (self.data.get("nominal") or {}).get(key) or {}
 
     def safety_limits(self, stage: str) -> dict[str, dict[str, float]]:
         return (self.data.get("safety") or {}).get(stage, {})
@@ -80,7 +86,8 @@ def load_stand(path: str | Path, registry: Any, text: str | None = None) -> Stan
         data, marks, text = load_yaml(path)
     else:
         data, marks = load_yaml_text(text, str(path))
-    issues = schema_issues(data, load_schema("stand.schema.json"), marks)
+    issues = nominal_issues(data, registry, marks, path)
+    issues += schema_issues(data, load_schema("stand.schema.json"), marks)
     spec = StandSpec(path, text, data, marks)
     devices = data.get("devices") if isinstance(data, dict) else None
     for name, dev in (devices.items() if isinstance(devices, dict) else ()):
@@ -102,6 +109,36 @@ def load_stand(path: str | Path, registry: Any, text: str | None = None) -> Stan
     if issues:
         raise ValidationFailed(sorted(set(issues), key=lambda i: (i.line, i.col, i.message)))
     return spec
+
+
+def nominal_issues(data: Any, registry: Any, marks: Marks, path: Path) -> list:
+    """Check each ``nominal`` section against its analysis' schema; move a legacy top-level section into ``nominal``."""
+    if not isinstance(data, dict):
+        return []
+    sections = registry.nominal_sections()
+    issues, moved = [], set()
+    for sec in sections.values():
+        if not sec.legacy_key or sec.legacy_key not in data:
+            continue
+        line, _ = marks.at((sec.legacy_key,), key=True)
+        if sec.key in (data.get("nominal") or {}):
+            issues.append(marks.issue((sec.legacy_key,), f"both {sec.legacy_key} and nominal.{sec.key}: keep nominal.{sec.key}", key=True))
+            continue
+        warnings.warn(f"{path}:{line}: {sec.legacy_key} is deprecated: write it as 'nominal: {{{sec.key}: ...}}' "
+                      f"(the same block, indented under nominal.{sec.key})", DeprecatedStandKey, stacklevel=3)
+        issues += schema_issues(data[sec.legacy_key], sec.schema, marks, (sec.legacy_key,))
+        nominal = data["nominal"] = dict(data.get("nominal") or {})
+        nominal[sec.key] = data.pop(sec.legacy_key)
+        moved.add(sec.key)
+    nominal = data.get("nominal")
+    for key, value in (nominal.items() if isinstance(nominal, dict) else ()):
+        sec = sections.get(key)
+        if sec is None:
+            known = ", ".join(sorted(sections)) or "none"
+            issues.append(marks.issue(("nominal", key), f"no installed analysis reads nominal values {key!r} (known: {known})", key=True))
+        elif key not in moved:
+            issues += schema_issues(value, sec.schema, marks, ("nominal", key))
+    return issues
 
 
 @dataclass

@@ -2,7 +2,9 @@
 
 Angles are degrees, times seconds. A *point* (grid, track) is: ``point_begin``, ``move`` to the
 point, its ``do`` steps (default: ``settle`` for ``settle_s`` then ``capture`` of ``frames``),
-``point_end``. ``select_fov`` moves to the FOV's station and tags subsequent points with its id.
+``point_end``; its tags are the compile context's (plugins' steps set them) plus ``index`` and
+``role``. A grid's default centre is the context's ``station`` (a plugin's step sets it too).
+The helpers ``num`` and ``obj`` are for plugins' step types as well.
 A ``rate`` segment (rates in deg/s) is ``rate_start`` (ramp up), its captures, ``rate_hold`` until the
 axes have run ``duration_s`` at their rates, ``rate_stop`` (ramp down to rest); with a capture (or
 ``do`` steps) it is one point.
@@ -11,7 +13,7 @@ from __future__ import annotations
 
 from typing import Any, Iterator
 
-from .hooks import StepType, hookimpl
+from .hooks import ReplayFactory, StepType, hookimpl
 from .messages import Msg
 from .procedure import CompileContext
 
@@ -26,7 +28,7 @@ _POINT_PROPS = {"stage": {"type": "string"}, "sensor": {"type": "string"}, "fram
                 "test_every": INT, "do": STEPS}
 
 
-def _obj(props: dict[str, Any], required: tuple[str, ...] = ()) -> dict[str, Any]:
+def obj(props: dict[str, Any], required: tuple[str, ...] = ()) -> dict[str, Any]:
     return {"type": "object", "properties": props, "required": list(required), "additionalProperties": False}
 
 
@@ -35,16 +37,7 @@ def wrap_deg(angle: float) -> float:
     return (angle + 180.0) % 360.0 - 180.0
 
 
-def fov_station(nominal: dict[str, Any]) -> dict[str, float]:
-    """Stage angles (deg) that put a zenith star on the boresight of a FOV of nominal yaw/pitch.
-
-    Under the nominal chain (outer x, middle y, inner z; conventions.md section 2-4) the star is on
-    the boresight at inner = -yaw, outer = -pitch, middle = 0.
-    """
-    return {"outer": float(-nominal["pitch_deg"]), "middle": 0.0, "inner": wrap_deg(-float(nominal["yaw_deg"]))}
-
-
-def _num(ctx: CompileContext, value: Any, what: str, kind: type = float) -> Any:
+def num(ctx: CompileContext, value: Any, what: str, kind: type = float) -> Any:
     v = ctx.eval(value)
     if isinstance(v, bool) or not isinstance(v, (int, float)) or (kind is int and v != int(v)):
         raise ctx.error(f"{what}: expected {'an integer' if kind is int else 'a number'}, got {v!r}")
@@ -52,17 +45,17 @@ def _num(ctx: CompileContext, value: Any, what: str, kind: type = float) -> Any:
 
 
 def _angles(ctx: CompileContext, values: dict[str, Any]) -> dict[str, float]:
-    return {axis: _num(ctx, v, axis) for axis, v in values.items()}
+    return {axis: num(ctx, v, axis) for axis, v in values.items()}
 
 
 def _points(targets: Iterator[dict[str, float]], body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
     stage = ctx.device("stage", body.get("stage"))
-    test_every = _num(ctx, body.get("test_every", 0), "test_every", int)
+    test_every = num(ctx, body.get("test_every", 0), "test_every", int)
     do = body.get("do")
     if do is None:
         sensor = ctx.device("sensor", body.get("sensor"))
-        frames = _num(ctx, body.get("frames", 1), "frames", int)
-        settle = _num(ctx, body.get("settle_s", 0.0), "settle_s")
+        frames = num(ctx, body.get("frames", 1), "frames", int)
+        settle = num(ctx, body.get("settle_s", 0.0), "settle_s")
     for target in targets:
         seq, tags = ctx.new_point(test_every)
         ctx.point = seq
@@ -87,8 +80,8 @@ def _grid(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
     a0, a1 = body.get("axes", ["outer", "middle"])
     centre = {**ctx.station, **_angles(ctx, body.get("centre", {}))}
     if a0 not in centre or a1 not in centre:
-        raise ctx.error(f"grid needs a centre for axes {a0} and {a1} (give 'centre' or select a FOV first)")
-    half, step = _num(ctx, body["half_width_deg"], "half_width_deg"), _num(ctx, body["step_deg"], "step_deg")
+        raise ctx.error(f"grid needs a centre for axes {a0} and {a1} (give 'centre', or a step that sets a station first)")
+    half, step = num(ctx, body["half_width_deg"], "half_width_deg"), num(ctx, body["step_deg"], "step_deg")
     if step <= 0 or half < 0:
         raise ctx.error(f"grid needs step_deg > 0 and half_width_deg >= 0, got {step} and {half}")
     n = int(round(half / step))
@@ -108,27 +101,27 @@ def _track(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
 
 
 def _settle(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
-    yield ctx.msg("sleep", seconds=_num(ctx, body["seconds"], "seconds"))
+    yield ctx.msg("sleep", seconds=num(ctx, body["seconds"], "seconds"))
 
 
 def _capture(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
-    yield ctx.msg("capture", ctx.device("sensor", body.get("sensor")), frames=_num(ctx, body.get("frames", 1), "frames", int))
+    yield ctx.msg("capture", ctx.device("sensor", body.get("sensor")), frames=num(ctx, body.get("frames", 1), "frames", int))
 
 
 def _rate(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
     stage = ctx.device("stage", body.get("stage"))
-    rates = {axis: _num(ctx, v, f"axes.{axis}") for axis, v in body["axes"].items()}
+    rates = {axis: num(ctx, v, f"axes.{axis}") for axis, v in body["axes"].items()}
     if ("duration_s" in body) == ("angle_deg" in body):
         raise ctx.error("a rate segment needs exactly one of duration_s (s at the constant rate) or angle_deg "
                         "(deg the fastest axis turns at its constant rate)")
     fastest = max(abs(r) for r in rates.values())
     if "duration_s" in body:
-        seconds = _num(ctx, body["duration_s"], "duration_s")
+        seconds = num(ctx, body["duration_s"], "duration_s")
     elif fastest == 0.0:
         raise ctx.error("angle_deg needs a rate other than 0 on some axis")
     else:
-        seconds = abs(_num(ctx, body["angle_deg"], "angle_deg")) / fastest
-    settle = _num(ctx, body.get("settle_s", 0.0), "settle_s")
+        seconds = abs(num(ctx, body["angle_deg"], "angle_deg")) / fastest
+    settle = num(ctx, body.get("settle_s", 0.0), "settle_s")
     if seconds < 0 or settle < 0:
         raise ctx.error(f"duration_s and settle_s must not be negative, got {seconds} and {settle}")
     point = "capture" in body or "do" in body
@@ -158,19 +151,8 @@ def _light(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
             raise ctx.error(f"on: expected true or false, got {on!r}")
         args["on"] = on
     if "level" in body:
-        args["level"] = _num(ctx, body["level"], "level")
+        args["level"] = num(ctx, body["level"], "level")
     yield Msg("light", ctx.device("light", body.get("source")), args, ctx.label, ctx.point)
-
-
-def _select_fov(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
-    fov = _num(ctx, body["fov"], "fov", int)
-    try:
-        station = fov_station(ctx.stand.nominal_fov(fov))
-    except LookupError as exc:
-        raise ctx.error(str(exc)) from None
-    ctx.tags, ctx.station = {**ctx.tags, "fov": fov}, station
-    yield ctx.msg("fov", fov=fov)
-    yield ctx.msg("move", ctx.device("stage", body.get("stage")), targets=dict(station))
 
 
 def _loop(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
@@ -210,27 +192,25 @@ def _report(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
 BUILTIN_STEPS = [
     StepType("move", {**ANGLES, "properties": {"stage": {"type": "string"}}, "minProperties": 1}, _move,
              "move a stage's axes to absolute angles (deg): {stage?, outer, middle, inner}"),
-    StepType("grid", _obj({**_POINT_PROPS, "axes": {"type": "array", "items": {"type": "string"}, "minItems": 2, "maxItems": 2},
+    StepType("grid", obj({**_POINT_PROPS, "axes": {"type": "array", "items": {"type": "string"}, "minItems": 2, "maxItems": 2},
                            "centre": ANGLES, "half_width_deg": NUM, "step_deg": NUM}, ("half_width_deg", "step_deg")),
-             _grid, "zig-zag square grid of points over two axes (default outer, middle) around centre (default: the FOV station)"),
-    StepType("track", _obj({**_POINT_PROPS, "points": {"anyOf": [{"type": "array", "items": ANGLES}, _EXPR]}}, ("points",)),
+             _grid, "zig-zag square grid of points over two axes (default outer, middle) around centre (default: the station)"),
+    StepType("track", obj({**_POINT_PROPS, "points": {"anyOf": [{"type": "array", "items": ANGLES}, _EXPR]}}, ("points",)),
              _track, "a list of points {axis: deg}"),
-    StepType("settle", _obj({"seconds": NUM}, ("seconds",)), _settle, "wait on the stand clock (s)"),
+    StepType("settle", obj({"seconds": NUM}, ("seconds",)), _settle, "wait on the stand clock (s)"),
     StepType("capture", CAPTURE, _capture, "capture n frames"),
-    StepType("rate", _obj({"stage": {"type": "string"}, "axes": {**ANGLES, "minProperties": 1}, "duration_s": NUM, "angle_deg": NUM,
+    StepType("rate", obj({"stage": {"type": "string"}, "axes": {**ANGLES, "minProperties": 1}, "duration_s": NUM, "angle_deg": NUM,
                            "settle_s": NUM, "capture": CAPTURE, "do": STEPS}, ("axes",)), _rate,
              "rate segment: spin axes at constant rates {axis: deg/s} for duration_s (or angle_deg of the fastest axis) "
              "at the rate, capturing during it (capture, do), then ramp down to rest"),
-    StepType("light", _obj({"source": {"type": "string"}, "on": BOOL, "level": NUM}), _light, "light source on/off and level 0..1"),
-    StepType("select_fov", _obj({"fov": INT, "stage": {"type": "string"}}, ("fov",)), _select_fov,
-             "move to a FOV's station and tag subsequent points with its id"),
-    StepType("loop", _obj({"over": {"anyOf": [{"type": "array"}, {"type": "string"}]}, "as": {"type": "string"}, "steps": STEPS},
+    StepType("light", obj({"source": {"type": "string"}, "on": BOOL, "level": NUM}), _light, "light source on/off and level 0..1"),
+    StepType("loop", obj({"over": {"anyOf": [{"type": "array"}, {"type": "string"}]}, "as": {"type": "string"}, "steps": STEPS},
                           ("over", "steps")), _loop, "repeat steps over a list (or a list parameter), binding 'as'"),
-    StepType("checkpoint", _obj({"label": {"type": "string"}}), _checkpoint,
+    StepType("checkpoint", obj({"label": {"type": "string"}}), _checkpoint,
              "flush the run log and mark a resumable boundary"),
-    StepType("analysis", _obj({"name": {"type": "string"}, "json": {"type": "string"}, "args": {"type": "object"}}, ("name",)),
+    StepType("analysis", obj({"name": {"type": "string"}, "json": {"type": "string"}, "args": {"type": "object"}}, ("name",)),
              _analysis, "run a registered Analysis on the points so far; json: write its result there"),
-    StepType("report", _obj({"path": {"type": "string"}, "title": {"type": "string"}}), _report,
+    StepType("report", obj({"path": {"type": "string"}, "title": {"type": "string"}}), _report,
              "print (and write to path) a summary of the run and its analyses"),
 ]
 
@@ -238,3 +218,19 @@ BUILTIN_STEPS = [
 @hookimpl
 def metrostand_step_types() -> list[StepType]:
     return list(BUILTIN_STEPS)
+
+
+def _replay_device(cls: str) -> Any:
+    def make(settings: dict[str, Any], ctx: Any, tape: Any) -> Any:
+        from . import replay
+
+        return getattr(replay, cls)(ctx.name, tape)
+    return make
+
+
+@hookimpl
+def metrostand_replay_factories() -> list[ReplayFactory]:
+    """Replay devices of the built-in roles, answering from the recorded exchanges."""
+    return [ReplayFactory(_replay_device("ReplayStage"), role="stage", description="recorded moves, rates and positions"),
+            ReplayFactory(_replay_device("ReplayLight"), role="light", description="recorded settings and states"),
+            ReplayFactory(_replay_device("ReplaySensor"), role="sensor", description="recorded readings, described as recorded")]

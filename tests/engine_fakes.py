@@ -106,7 +106,7 @@ def mean_spots(points: list, ctx: Any) -> dict[str, Any]:
 
 @hookimpl
 def metrostand_device_kinds() -> list[DeviceKind]:
-    return [DeviceKind("star_sensor", "fake_star", FakeStarSensor, SETTINGS_SCHEMA, "test pinhole star sensor", simulated=True)]
+    return [DeviceKind("star_sensor", "fake_star", FakeStarSensor, SETTINGS_SCHEMA, "test pinhole star sensor", simulated=True, role="sensor")]
 
 
 @hookimpl

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 import engine_fakes
-from metrostand.hooks import StepType, hookimpl
+from metrostand.hooks import MessageCommand, StepType, hookimpl
 from metrostand.plugins.multifov.spots import point_uv
 from metrostand.readings import decode_capture
 from metrostand.registry import Registry
@@ -28,8 +28,8 @@ def _vendor_entry_point() -> md.EntryPoint:
 
 
 def test_vendor_turntable_runs_a_procedure(tmp_path):
-    reg = Registry(extra_plugins=[engine_fakes], entry_points=[_vendor_entry_point(),
-                                                                next(ep for ep in md.entry_points(group="metrostand") if ep.name == "sim")])
+    builtin = [ep for ep in md.entry_points(group="metrostand") if ep.name in ("sim", "multifov")]  # multifov: select_fov
+    reg = Registry(extra_plugins=[engine_fakes], entry_points=[_vendor_entry_point(), *builtin])
     assert reg.device_kind("turntable", "acme").description.startswith("ACME")
     stand = tmp_path / "acme.yaml"
     stand.write_text((HERE / "engine_files/stand_fake_3fov.yaml").read_text().replace(
@@ -86,3 +86,84 @@ def test_a_plugin_adds_a_step_type(tmp_path):
     from metrostand.runlog import RunLogReader
     captures = [decode_capture(d)[2] for t, _, d in RunLogReader(out).messages if t == "/sensor/sensor/readings"]
     assert captures[0][0].t_s.tolist() == [7.5]
+
+
+class _Chime:
+    """A third-party step type that emits its own message command ``chime`` (like bluesky's register_command)."""
+
+    rung: list[tuple[int, int | None]] = []
+    torn_down: list[str] = []
+
+    @staticmethod
+    @hookimpl
+    def metrostand_step_types():
+        def compile(body, ctx):
+            yield ctx.msg("chime", times=ctx.eval(body["times"]))
+        return [StepType("chime", {"type": "object", "required": ["times"]}, compile, "ring the stand's chime")]
+
+    @staticmethod
+    @hookimpl
+    def metrostand_message_commands():
+        def run(runner, m):
+            runner.clock.sleep(0.5 * m.args["times"])
+            _Chime.rung.append((m.args["times"], runner.current.seq if runner.current else None))
+            runner.event("chime", times=m.args["times"])
+
+        def plan(m, check):
+            if m.args["times"] > 3:
+                check.refuse(m, f"the chime rings at most 3 times, asked {m.args['times']}")
+            return 0.5 * m.args["times"]
+
+        return [MessageCommand("chime", run, plan, teardown=lambda runner: _Chime.torn_down.append(runner.result.status))]
+
+
+CHIME = """name: chime
+parameters:
+  times: {type: int, default: 2}
+steps:
+  - chime: {times: "${times}"}
+  - track:
+      points: [{outer: 0, middle: 0, inner: 0}]
+      do:
+        - chime: {times: 1}
+        - capture: {frames: 1}
+"""
+
+
+def test_a_plugin_command_runs_is_planned_refused_and_torn_down(tmp_path):
+    from metrostand.plan import LimitViolation
+    from metrostand.runlog import RunLogReader
+
+    reg = Registry(extra_plugins=[engine_fakes, _Chime])
+    proc = tmp_path / "chime.yaml"
+    proc.write_text(CHIME)
+    stand = HERE / "engine_files/stand_fake_3fov.yaml"
+    plan, _ = run_procedure(proc, stand, registry=reg, dry_run=True, seed=1, echo=lambda s: None)
+    assert plan.violations == [] and plan.duration_s >= 1.5  # 2 + 1 chimes of 0.5 s
+    _Chime.rung.clear(), _Chime.torn_down.clear()
+    result, out = run_procedure(proc, stand, registry=reg, out=tmp_path / "r.mcap", seed=1, echo=lambda s: None)
+    assert _Chime.rung == [(2, None), (1, 0)] and _Chime.torn_down == ["completed"]
+    assert [e["times"] for e in RunLogReader(out).iter_topic("/procedure/events") if e["event"] == "chime"] == [2, 1]
+    with pytest.raises(LimitViolation, match=r"chime.yaml:5:\d+: step steps\[0\]\.chime: the chime rings at most 3 times, asked 5"):
+        run_procedure(proc, stand, registry=reg, sets={"times": 5}, dry_run=True, seed=1, echo=lambda s: None)
+    _Chime.rung.clear()
+    with pytest.raises(LimitViolation):
+        run_procedure(proc, stand, registry=reg, sets={"times": 5}, out=tmp_path / "no.mcap", seed=1, echo=lambda s: None)
+    assert _Chime.rung == []  # refused before anything ran
+
+
+def test_a_message_command_no_plugin_handles_is_refused_before_the_run(tmp_path):
+    from metrostand.plan import LimitViolation
+
+    reg = Registry(extra_plugins=[engine_fakes, _ExtraStep])
+    proc = tmp_path / "p.yaml"
+    proc.write_text(CHIME)
+    with pytest.raises(Exception, match="unknown step type 'chime'"):
+        run_procedure(proc, HERE / "engine_files/stand_fake_3fov.yaml", registry=reg, dry_run=True, seed=1, echo=lambda s: None)
+
+    class _OnlyStep:
+        metrostand_step_types = _Chime.metrostand_step_types
+
+    reg = Registry(extra_plugins=[engine_fakes, _OnlyStep])
+    with pytest.raises(LimitViolation, match="no installed plugin handles the message command 'chime'"):
+        run_procedure(proc, HERE / "engine_files/stand_fake_3fov.yaml", registry=reg, dry_run=True, seed=1, echo=lambda s: None)

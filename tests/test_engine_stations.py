@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from metrostand.steps import fov_station
+from metrostand.plugins.multifov.steps import fov_station
 
 model = pytest.importorskip("metrostand.plugins.multifov.model")
 

@@ -95,7 +95,7 @@ def test_analysis_calibrates_a_run(tmp_path):
     _, stage, _, sensor = _rig()
     points = _points(sensor, stage, nominal)
     analysis = default_registry().analysis("multifov_calibration")
-    doc = analysis.run(points, AnalysisContext({"name": "t", "dataset_nominal": nominal}, {}, tmp_path, 11, {"report": True}))
+    doc = analysis.run(points, AnalysisContext({"name": "t"}, {}, tmp_path, 11, {"report": True}, nominal))
     jsonschema.Draft202012Validator(load_schema("multifov-calibration-1.schema.json")).validate(doc)
     assert doc["metrics"]["chi2_dof"] < 3 and (tmp_path / "calibration_report" / "track.png").exists()
     f = doc["parameters"]["fovs"]["1"]["f"]

@@ -134,3 +134,40 @@ def test_schema_error_and_unknown_plugin_are_reported_together(tmp_path, reg):
     assert f"s.yaml:{_line_of(text, 'setings')}:5: devices.turntable.setings: unknown key 'setings'" in msg
     assert f"s.yaml:{_line_of(text, 'no_such_plugin')}:13: devices.sensor.plugin: unknown device plugin 'star_sensor/no_such_plugin'" in msg
     assert msg.index("setings") < msg.index("no_such_plugin")  # in file order
+
+
+def _after(text: str, marker: str, old: str, new: str) -> str:
+    """``text`` with the first ``old`` after ``marker`` replaced."""
+    i = text.index(marker)
+    return text[:i] + text[i:].replace(old, new, 1)
+
+
+def test_nominal_section_is_checked_by_its_analysis_schema(tmp_path, reg):
+    text = _after(STAND, "nominal:", "f_mm: 64.4, x0_px: 1024", "f_mm: -1, x0_px: 1024")
+    msg = _fail(load_stand, tmp_path / "s.yaml", text, reg)
+    line = _line_of(text, "f_mm: -1")
+    assert f"s.yaml:{line}:" in msg and "nominal.multifov.sensor.fovs[0].f_mm" in msg and "-1" in msg
+
+
+def test_unknown_nominal_section_names_the_known_ones(tmp_path, reg):
+    text = STAND.replace("nominal:\n  multifov:", "nominal:\n  multifox:", 1)
+    msg = _fail(load_stand, tmp_path / "s.yaml", text, reg)
+    assert f"s.yaml:{_line_of(text, 'multifox')}:" in msg and "nominal.multifox" in msg and "(known: multifov)" in msg
+
+
+def test_old_dataset_nominal_key_is_read_with_a_deprecation_saying_how_to_rewrite(tmp_path, reg):
+    from metrostand.stand import DeprecatedStandKey
+
+    old = STAND.replace("nominal:\n  multifov:\n", "dataset_nominal:\n", 1)
+    old = "\n".join(line[2:] if line.startswith("    ") and i > _line_of(old, "dataset_nominal:") - 1 else line
+                    for i, line in enumerate(old.splitlines()))
+    path = tmp_path / "old.yaml"
+    path.write_text(old)
+    with pytest.warns(DeprecatedStandKey, match=rf"old.yaml:{_line_of(old, 'dataset_nominal')}: dataset_nominal is deprecated: "
+                                                 r"write it as 'nominal: \{multifov: ...\}'"):
+        spec = load_stand(path, reg)
+    assert spec.nominal("multifov") == load_stand(FILES / "stand_fake_3fov.yaml", reg).nominal("multifov")
+    bad = _after(old, "dataset_nominal:", "f_mm: 64.4, x0_px: 1024", "f_mm: -1, x0_px: 1024")
+    with pytest.warns(DeprecatedStandKey):
+        msg = _fail(load_stand, path, bad, reg)
+    assert f"old.yaml:{_line_of(bad, 'f_mm: -1')}:" in msg and "dataset_nominal.sensor.fovs[0].f_mm" in msg

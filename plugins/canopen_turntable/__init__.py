@@ -4,8 +4,7 @@ from __future__ import annotations
 import itertools
 from typing import Any
 
-from metrostand.hooks import DeviceContext, DeviceKind, hookimpl
-from metrostand.replay import REPLAY_FACTORIES
+from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, hookimpl
 from metrostand.transport.stage import stage_settings_schema
 
 SCHEMA = stage_settings_schema({
@@ -53,7 +52,9 @@ def replay_turntable(settings: dict[str, Any], ctx: DeviceContext, tape: Any):
 @hookimpl
 def metrostand_device_kinds() -> list[DeviceKind]:
     return [DeviceKind("turntable", "canopen", make_turntable, SCHEMA,
-                       "CiA 402 drives (one node per axis) in profile position mode over CANopen")]
+                       "CiA 402 drives (one node per axis) in profile position mode over CANopen", role="stage")]
 
 
-REPLAY_FACTORIES["turntable/canopen"] = replay_turntable
+@hookimpl
+def metrostand_replay_factories() -> list[ReplayFactory]:
+    return [ReplayFactory(replay_turntable, device_kind="turntable/canopen")]

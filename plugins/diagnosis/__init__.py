@@ -34,5 +34,8 @@ def metrostand_commands() -> list[Command]:
 
 @hookimpl
 def metrostand_analyses() -> list[Analysis]:
+    from metrostand.plugins.multifov import nominal
+
     return [Analysis("multifov_diagnosis", "diagnoser", _analysis,
-                     "residual structure, forward selection of catalogue effects, observability (issue 5)")]
+                     "residual structure, forward selection of catalogue effects, observability (issue 5)",
+                     nominal=nominal.section())]

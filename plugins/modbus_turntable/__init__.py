@@ -3,8 +3,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from metrostand.hooks import DeviceContext, DeviceKind, Emulator, hookimpl
-from metrostand.replay import REPLAY_FACTORIES
+from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
 from metrostand.transport.emulation import FAULT_KINDS
 from metrostand.transport.stage import stage_settings_schema
 
@@ -93,7 +92,7 @@ def _serve(listen: str | None, settings: dict[str, Any]) -> None:
 @hookimpl
 def metrostand_device_kinds() -> list[DeviceKind]:
     return [DeviceKind("turntable", "modbus", make_turntable, SCHEMA,
-                       "turntable controller on Modbus TCP/RTU with a configurable register map")]
+                       "turntable controller on Modbus TCP/RTU with a configurable register map", role="stage")]
 
 
 @hookimpl
@@ -103,4 +102,6 @@ def metrostand_emulators() -> list[Emulator]:
                      default_listen="127.0.0.1:5020")]
 
 
-REPLAY_FACTORIES["turntable/modbus"] = replay_turntable
+@hookimpl
+def metrostand_replay_factories() -> list[ReplayFactory]:
+    return [ReplayFactory(replay_turntable, device_kind="turntable/modbus")]

@@ -1,13 +1,18 @@
 """The multi-FOV star sensor plugin: model, data sets, calibration (conventions.md).
 
-Provides the device kind ``star_sensor/sim_multifov``, the analysis ``multifov_calibration`` and the
-commands ``calibrate``, ``export``, ``simulate`` and ``montecarlo``. Heavy modules load on use.
+Provides the device kind ``star_sensor/sim_multifov``, the analysis ``multifov_calibration`` (reading
+the stand's ``nominal.multifov`` section, :mod:`.nominal`), the step ``select_fov`` with its message
+command ``fov`` (:mod:`.steps`), the star centroids' reading channel (:mod:`.spots`), live-view
+entities and the commands ``calibrate``, ``export``, ``simulate`` and ``montecarlo``. Heavy modules
+load on use.
 """
 from __future__ import annotations
 
 from typing import Any
 
-from metrostand.hooks import Analysis, Command, DeviceKind, LiveRenderer, hookimpl
+from metrostand.hooks import Analysis, Command, DeviceKind, LiveRenderer, MessageCommand, StepType, hookimpl
+
+from . import nominal
 
 
 def _make_sensor(settings: dict[str, Any], ctx: Any) -> Any:
@@ -28,7 +33,7 @@ def metrostand_device_kinds() -> list[DeviceKind]:
 
     return [DeviceKind("star_sensor", "sim_multifov", _make_sensor, SETTINGS_SCHEMA,
                        "simulated multi-FOV star sensor (shared model, hidden truth and effects, reproducible noise)",
-                       simulated=True)]
+                       simulated=True, role="sensor")]
 
 
 def _summarize(doc: dict[str, Any]) -> list[str]:
@@ -40,7 +45,22 @@ def _summarize(doc: dict[str, Any]) -> list[str]:
 @hookimpl
 def metrostand_analyses() -> list[Analysis]:
     return [Analysis("multifov_calibration", "calibrator", _run_calibration,
-                     "two-stage LM calibration of a multi-FOV star sensor (multifov-calibration/1)", _summarize)]
+                     "two-stage LM calibration of a multi-FOV star sensor (multifov-calibration/1)", _summarize,
+                     nominal.section())]
+
+
+@hookimpl
+def metrostand_step_types() -> list[StepType]:
+    from .steps import STEP_TYPES
+
+    return list(STEP_TYPES)
+
+
+@hookimpl
+def metrostand_message_commands() -> list[MessageCommand]:
+    from .steps import MESSAGE_COMMANDS
+
+    return list(MESSAGE_COMMANDS)
 
 
 @hookimpl

@@ -112,7 +112,7 @@ def _simulate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("directory", help="write the data set here")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--builtin", default="paper3", choices=["paper3", "dual"], help="built-in sensor (default paper3)")
-    src.add_argument("--stand", help="stand file: dataset_nominal and the sim_multifov device's truth and effects")
+    src.add_argument("--stand", help="stand file: nominal.multifov and the sim_multifov device's truth and effects")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frames", type=int, default=30, help="frames per point (default 30)")
     p.add_argument("--half-width", type=float, default=4.0, help="grid half width, deg (default 4)")
@@ -132,6 +132,7 @@ def _simulate_configure(p: argparse.ArgumentParser) -> None:
 def simulation_options(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     """(nominal block, truth, keyword arguments of simulate_dataset) from the parsed options."""
     from . import protocols
+    from .nominal import of_stand
     from .sim_sensor import build_effects
     from .track import TrackOptions
 
@@ -144,7 +145,7 @@ def simulation_options(args: argparse.Namespace) -> tuple[dict[str, Any], dict[s
         settings = (dev or {}).get("settings", {})
         nominal, truth = protocols.builtin(settings.get("builtin", "paper3"))
         truth.update(settings.get("truth", {}))
-        nominal.update(stand.get("dataset_nominal") or {})
+        nominal.update(of_stand(stand) or {})
         effects = settings.get("effects", []) + effects
     else:
         nominal, truth = protocols.builtin(args.builtin)

@@ -5,7 +5,7 @@ non-finite value, an unknown FOV id, a centroid outside the image, a point whose
 the turntable angles (and, beyond section 7, on the role), and a row repeating another's (fov, point,
 frame). The CSV is parsed with numpy in one pass; only when something is wrong does a line-by-line
 scan locate it. :func:`load_any` also accepts a run
-log (``.mcap``): its point records and the stand's ``dataset_nominal`` block.
+log (``.mcap``): its point records and the stand's ``nominal.multifov`` section.
 """
 from __future__ import annotations
 
@@ -345,16 +345,19 @@ def dataset_from_points(points: Sequence[Any], nominal: dict[str, Any], name: st
 
 
 def dataset_from_run(points: Sequence[Any], ctx: Any, analysis: str) -> Dataset:
-    """A data set from an analysis step's point records and its stand's ``dataset_nominal`` block
+    """A data set from an analysis step's point records and its stand's ``nominal.multifov`` section
     (``ctx``: the :class:`~metrostand.hooks.AnalysisContext`; ``analysis`` names the step in the error)."""
-    nominal = (ctx.stand or {}).get("dataset_nominal")
+    from .nominal import of_stand
+
+    nominal = getattr(ctx, "nominal", None) or of_stand(ctx.stand)
     if not nominal:
-        raise ValueError(f"{analysis} needs the stand's dataset_nominal block (sensor, turntable, star_simulator)")
+        raise ValueError(f"{analysis} needs the stand's nominal.multifov section (sensor, turntable, star_simulator)")
     return dataset_from_points(points, nominal, str((ctx.stand or {}).get("name", "run")))
 
 
 def dataset_from_runlog(path: str | Path) -> Dataset:
-    """A data set from a run log: its ``/run/point`` records and the stand's ``dataset_nominal`` block."""
+    """A data set from a run log: its ``/run/point`` records and the stand's ``nominal.multifov`` section
+    (``dataset_nominal`` in logs written before it)."""
     import yaml
 
     from metrostand.runlog import RunLogReader
@@ -362,9 +365,11 @@ def dataset_from_runlog(path: str | Path) -> Dataset:
     reader = RunLogReader(path)
     stand = reader.attachments.get("stand")  # the stand file, attached by the engine (core/session.py)
     doc = yaml.safe_load(stand) if stand is not None else None
-    nominal = doc.get("dataset_nominal") if isinstance(doc, dict) else None
+    from .nominal import of_stand
+
+    nominal = of_stand(doc)
     if nominal is None:
-        raise DatasetError("the run log's stand has no dataset_nominal block", path)
+        raise DatasetError("the run log's stand has no nominal.multifov section", path)
     ds = dataset_from_points(reader.points(), nominal, Path(path).stem)
     ds.path = Path(path)
     return ds

@@ -3,8 +3,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from metrostand.hooks import DeviceContext, DeviceKind, Emulator, hookimpl
-from metrostand.replay import REPLAY_FACTORIES
+from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
 from metrostand.transport.stage import stage_settings_schema
 
 SCHEMA = stage_settings_schema({
@@ -52,7 +51,7 @@ def _serve(listen: str | None, settings: dict[str, Any]) -> None:
 @hookimpl
 def metrostand_device_kinds() -> list[DeviceKind]:
     return [DeviceKind("turntable", "scpi", make_turntable, SCHEMA,
-                       "three-axis turntable controller speaking SCPI (ACUTROL style) over serial, pty or socket://")]
+                       "three-axis turntable controller speaking SCPI (ACUTROL style) over serial, pty or socket://", role="stage")]
 
 
 @hookimpl
@@ -61,4 +60,6 @@ def metrostand_emulators() -> list[Emulator]:
                      default_listen="127.0.0.1:5025")]
 
 
-REPLAY_FACTORIES["turntable/scpi"] = replay_turntable
+@hookimpl
+def metrostand_replay_factories() -> list[ReplayFactory]:
+    return [ReplayFactory(replay_turntable, device_kind="turntable/scpi")]

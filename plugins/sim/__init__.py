@@ -14,7 +14,8 @@ def metrostand_device_kinds() -> list[DeviceKind]:
 
     return [
         DeviceKind("turntable", "sim", turntable.make_turntable, turntable.SETTINGS_SCHEMA,
-                   "simulated three-axis turntable (trapezoidal kinematics, settle, encoder quantisation)", simulated=True),
+                   "simulated three-axis turntable (trapezoidal kinematics, settle, encoder quantisation)", simulated=True,
+                   role="stage"),
         DeviceKind("light_source", "sim", light.make_light, light.SETTINGS_SCHEMA,
-                   "simulated single-star simulator (on/off, level)", simulated=True),
+                   "simulated single-star simulator (on/off, level)", simulated=True, role="light"),
     ]

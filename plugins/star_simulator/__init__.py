@@ -3,8 +3,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from metrostand.hooks import DeviceContext, DeviceKind, Emulator, hookimpl
-from metrostand.replay import REPLAY_FACTORIES
+from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
 
 SCHEMA = {"type": "object", "additionalProperties": False, "anyOf": [{"required": ["url"]}, {"required": ["emulator"]}],
           "properties": {"kind": {"type": "string"}, "plugin": {"type": "string"},
@@ -49,7 +48,7 @@ def _serve(listen: str | None, settings: dict[str, Any]) -> None:
 
 @hookimpl
 def metrostand_device_kinds() -> list[DeviceKind]:
-    return [DeviceKind("light_source", "star_simulator", make_light, SCHEMA, "single-star simulator on a serial line")]
+    return [DeviceKind("light_source", "star_simulator", make_light, SCHEMA, "single-star simulator on a serial line", role="light")]
 
 
 @hookimpl
@@ -58,4 +57,6 @@ def metrostand_emulators() -> list[Emulator]:
                      default_listen="127.0.0.1:5026")]
 
 
-REPLAY_FACTORIES["light_source/star_simulator"] = replay_light
+@hookimpl
+def metrostand_replay_factories() -> list[ReplayFactory]:
+    return [ReplayFactory(replay_light, device_kind="light_source/star_simulator")]

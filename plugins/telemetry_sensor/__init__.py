@@ -3,8 +3,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from metrostand.hooks import DeviceContext, DeviceKind, Emulator, hookimpl
-from metrostand.replay import REPLAY_FACTORIES
+from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
 
 _FOV = {"type": "object", "required": ["id"], "properties": {
     "id": {"type": "integer", "minimum": 0, "maximum": 255},
@@ -73,7 +72,7 @@ def _serve(listen: str | None, settings: dict[str, Any]) -> None:
 @hookimpl
 def metrostand_device_kinds() -> list[DeviceKind]:
     return [DeviceKind("star_sensor", "telemetry", make_sensor, SCHEMA,
-                       "multi-FOV star sensor streaming centroid frames (sync, counter, time, centroids, CRC-16)")]
+                       "multi-FOV star sensor streaming centroid frames (sync, counter, time, centroids, CRC-16)", role="sensor")]
 
 
 @hookimpl
@@ -82,4 +81,6 @@ def metrostand_emulators() -> list[Emulator]:
                      _serve, default_listen="127.0.0.1:5030")]
 
 
-REPLAY_FACTORIES["star_sensor/telemetry"] = replay_sensor
+@hookimpl
+def metrostand_replay_factories() -> list[ReplayFactory]:
+    return [ReplayFactory(replay_sensor, device_kind="star_sensor/telemetry")]

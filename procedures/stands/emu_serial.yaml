@@ -55,15 +55,16 @@ safety:
     outer: {min_deg: -60, max_deg: 60, max_rate_deg_s: 20}
     middle: {min_deg: -60, max_deg: 60, max_rate_deg_s: 20}
     inner: {min_deg: -200, max_deg: 200, max_rate_deg_s: 30}
-dataset_nominal:
-  sensor:
-    pixel_pitch_mm: 0.0055
-    image_size_px: [2048, 2048]
-    fovs:                         # design values: 10 deg FOV on 2048 x 5.5 um -> f = 64.4 mm
-      - {id: 1, f_mm: 64.4, x0_px: 1024, y0_px: 1024, yaw_deg: 0, pitch_deg: -30, roll_deg: 0}
-      - {id: 2, f_mm: 64.4, x0_px: 1024, y0_px: 1024, yaw_deg: 120, pitch_deg: -30, roll_deg: 0}
-      - {id: 3, f_mm: 64.4, x0_px: 1024, y0_px: 1024, yaw_deg: 240, pitch_deg: -30, roll_deg: 0}
-  turntable:
-    axes: {outer: [1, 0, 0], middle: [0, 1, 0], inner: [0, 0, 1]}
-  star_simulator: {alpha_deg: 0, beta_deg: 90}
-  centroid_sigma_px: 0.05
+nominal:
+  multifov:
+    sensor:
+      pixel_pitch_mm: 0.0055
+      image_size_px: [2048, 2048]
+      fovs:                         # design values: 10 deg FOV on 2048 x 5.5 um -> f = 64.4 mm
+        - {id: 1, f_mm: 64.4, x0_px: 1024, y0_px: 1024, yaw_deg: 0, pitch_deg: -30, roll_deg: 0}
+        - {id: 2, f_mm: 64.4, x0_px: 1024, y0_px: 1024, yaw_deg: 120, pitch_deg: -30, roll_deg: 0}
+        - {id: 3, f_mm: 64.4, x0_px: 1024, y0_px: 1024, yaw_deg: 240, pitch_deg: -30, roll_deg: 0}
+    turntable:
+      axes: {outer: [1, 0, 0], middle: [0, 1, 0], inner: [0, 0, 1]}
+    star_simulator: {alpha_deg: 0, beta_deg: 90}
+    centroid_sigma_px: 0.05

@@ -59,4 +59,5 @@ def _make(settings: dict[str, Any], ctx: DeviceContext) -> AcmeTurntable:
 
 @hookimpl
 def metrostand_device_kinds() -> list[DeviceKind]:
-    return [DeviceKind("turntable", "acme", _make, SETTINGS_SCHEMA, "ACME AT-series three-axis turntable (simulated)", simulated=True)]
+    return [DeviceKind("turntable", "acme", _make, SETTINGS_SCHEMA, "ACME AT-series three-axis turntable (simulated)", simulated=True,
+                       role="stage")]
