@@ -18,7 +18,7 @@ COIL_MAP = {  # 1-based addresses, little word order, coils, status in holding r
 @pytest.fixture(params=["tcp-example-map", "rtu_over_tcp-coil-map"])
 def modbus_rig(request):
     rtu = request.param.startswith("rtu")
-    settings = {"speed": 20.0, "settle_s": 0.05, "framer": "rtu" if rtu else "socket"}
+    settings = {"speed": 20.0, "settle_s": 0.05, "framer": "rtu" if rtu else "socket", "rate_noise_deg_s": 0.002}
     if rtu:
         settings["register_map"] = COIL_MAP
     emu = ModbusTurntableEmulator(settings)
@@ -26,7 +26,7 @@ def modbus_rig(request):
     ctx, events = recording_context("modbus_table")
     stage = ModbusTurntable({**conn, "timeout_s": 0.15, "stall_s": 0.3, "poll_s": 0.002,
                              **({"register_map": COIL_MAP} if rtu else {})}, ctx)
-    yield Rig(stage, emu.table.faults, events, reply_timeout_s=0.15)
+    yield Rig(stage, emu.table.faults, events, reply_timeout_s=0.15, rate_accuracy_deg_s=emu.rate_accuracy_deg_s)
     stage.close()
     emu.stop()
 

@@ -23,13 +23,14 @@ from metrostand.runner import RunAborted
 NOISE = 0.002  # deg/s: the emulators' rate noise in these runs
 CONNECTION = {
     "scpi": {},
+    "modbus": {"transport": "tcp"},  # the documented example map, with its rate block
 }
 STAND = """name: emu_rate_{plugin}
 devices:
   turntable:
     kind: turntable
     plugin: {plugin}
-    settings:
+    settings:{extra}
       limits:
         outer: {{min_deg: -90, max_deg: 90, max_rate_deg_s: 20, max_accel_deg_s2: 50}}
         middle: {{min_deg: -90, max_deg: 90, max_rate_deg_s: 20, max_accel_deg_s2: 50}}
@@ -60,7 +61,8 @@ COMMANDED = [{"inner": 12.0}, {"outer": 5.0, "middle": -4.0, "inner": -8.0}, {"m
 @pytest.fixture(params=sorted(CONNECTION))
 def files(request, tmp_path):
     stand = tmp_path / "stand.yaml"
-    stand.write_text(STAND.format(plugin=request.param, noise=NOISE))
+    extra = "".join(f"\n      {k}: {v}" for k, v in CONNECTION[request.param].items())
+    stand.write_text(STAND.format(plugin=request.param, noise=NOISE, extra=extra))
     proc = tmp_path / "proc.yaml"
     proc.write_text(PROCEDURE)
     return proc, stand

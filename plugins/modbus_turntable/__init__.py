@@ -31,6 +31,7 @@ SCHEMA["properties"]["emulator"] = {
         "framer": {"enum": ["socket", "rtu"], "description": "TCP: socket (Modbus TCP) or rtu (RTU over TCP)"},
         "speed": {"type": "number", "exclusiveMinimum": 0, "description": "times faster than wall time"},
         "settle_s": {"type": "number", "minimum": 0}, "tolerance_deg": {"type": "number", "exclusiveMinimum": 0},
+        "rate_noise_deg_s": {"type": "number", "minimum": 0, "description": "measured rate noise, uniform within ± this (deg/s)"},
         "identity": {"type": "object", "additionalProperties": {"type": "string"}},
         "faults": {"type": "array", "items": {"type": "object", "required": ["kind"], "properties": {
             "kind": {"enum": list(FAULT_KINDS)}, "count": {"type": ["integer", "null"], "minimum": 1},

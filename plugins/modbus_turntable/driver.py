@@ -4,7 +4,9 @@ Targets are written as one ``write_registers`` request (both 16-bit halves of th
 stale input is flushed before each Modbus TCP request; reads time out after ``timeout_s``; no reply, a corrupted frame and a lost connection are retried
 ``retries`` times (logged), the connection re-opened when lost; with RTU framing a retry waits out a late
 reply first; a Modbus exception response is the
-device refusing and raises a :class:`DeviceError` with the exception code at once.
+device refusing and raises a :class:`DeviceError` with the exception code at once. Axes whose map has a
+``rate`` block run rate segments: the demanded rate written as one ``write_registers`` request, then the
+command register's rate value; the actual rate read from its two registers; stopped like a move.
 """
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ from metrostand.hooks import DeviceContext
 from metrostand.status import DeviceError
 from metrostand.transport.retry import Transient, with_retries
 from metrostand.transport.serial_line import waiting
-from metrostand.transport.stage import AxisReading, PolledStage, limits_from_settings
+from metrostand.transport.stage import AxisReading, PolledRateStage, limits_from_settings
 
 from .regmap import EXAMPLE_MAP, parse_map
 
@@ -41,7 +43,7 @@ def make_client(settings: Mapping[str, Any], trace: Callable[[bool, bytes], byte
                            retries=0, reconnect_delay=0, trace_packet=trace)
 
 
-class ModbusTurntable(PolledStage):
+class ModbusTurntable(PolledRateStage):
     """``client``: a ready pymodbus sync client; else ``connect(settings, trace)`` builds one (replay: a scripted one)."""
 
     def __init__(self, settings: Mapping[str, Any], ctx: DeviceContext, client: Any = None,
@@ -49,7 +51,9 @@ class ModbusTurntable(PolledStage):
         self.map = parse_map(settings.get("register_map", EXAMPLE_MAP))
         super().__init__(ctx.name, tuple(self.map.axes), limits_from_settings(settings, tuple(self.map.axes)),
                          tolerance_deg=settings.get("tolerance_deg", 1e-3), poll_s=settings.get("poll_s", 0.01),
-                         stall_s=settings.get("stall_s", 1.0), clock=ctx.clock)
+                         stall_s=settings.get("stall_s", 1.0), clock=ctx.clock,
+                         rate_tolerance_deg_s=settings.get("rate_tolerance_deg_s", 0.01),
+                         rate_axes=[a for a, m in self.map.axes.items() if m.rate_target is not None])
         self.ctx = ctx
         self.retries = int(settings.get("retries", 2))
         kind = settings.get("transport", "tcp")
@@ -134,6 +138,15 @@ class ModbusTurntable(PolledStage):
             self._call(f"stop {axis}", "write_register", a.command, a.stop_value)
         else:
             self._call(f"stop {axis}", "write_coil", a.stop_coil, True)
+
+    def _start_rate(self, axis: str, rate_deg_s: float) -> None:
+        a = self.map.axes[axis]
+        self._call(f"write rate of {axis}", "write_registers", a.rate_target, self.map.to_registers(round(rate_deg_s * a.rate_target_scale)))
+        self._call(f"start rate of {axis}", "write_register", a.command, a.rate_value)
+
+    def _read_rate(self, axis: str) -> float:
+        a = self.map.axes[axis]
+        return self.map.from_registers(self._read_regs(f"read rate of {axis}", a.rate_actual_table, a.rate_actual, 2)) / a.rate_actual_scale
 
     def _read_regs(self, what: str, table: str, address: int, count: int) -> list[int]:
         method = "read_input_registers" if table == "input" else "read_holding_registers"

@@ -4,6 +4,12 @@ The register map is the stand file's (:mod:`.regmap`); the axes move on AxisKine
 are applied in the datastore action (Modbus exception; RTU: delayed reply) and in the server's packet
 trace (no reply, corrupted frame, dropped connection; TCP: delayed reply). On a serial port a dropped
 connection is a lost answer: there is no connection, and the port stays open. pymodbus 3.16's datastore is ``SimDevice``/``SimData``.
+
+Rate mode (axes with a ``rate`` block): the command register's rate value ramps the axis to the demanded
+rate; the actual-rate registers hold the table's measured rate (true rate plus uniform noise within
+±``rate_noise_deg_s``) rounded to the register's scale: stated accuracy ``rate_accuracy_deg_s`` =
+±(``rate_noise_deg_s`` + 0.5 / scale) deg/s (the example map: scale 1000, ±(noise + 0.0005) deg/s). A rate
+above the axis' ``max_rate_deg_s`` is refused with exception 3 (illegal data value).
 """
 from __future__ import annotations
 
@@ -29,13 +35,17 @@ class ModbusTurntableEmulator:
         self.map: RegisterMap = parse_map(s.get("register_map", EXAMPLE_MAP))
         limits = {a: AxisLimits(**v) for a, v in s.get("limits", {}).items()}
         self.table = EmulatedTable(tuple(self.map.axes), speed=s.get("speed", 1.0), limits=limits,
-                                   settle_s=s.get("settle_s", 0.2), schedule=s.get("faults", ()))
+                                   settle_s=s.get("settle_s", 0.2), schedule=s.get("faults", ()),
+                                   rate_noise_deg_s=s.get("rate_noise_deg_s", 0.0))
+        scales = [a.rate_actual_scale for a in self.map.axes.values() if a.rate_actual is not None]
+        self.rate_accuracy_deg_s = self.table.rate_accuracy_deg_s + (0.5 / min(scales) if scales else 0.0)
         self.tolerance_deg = float(s.get("tolerance_deg", 1e-4))
         self.framer: str | None = s.get("framer")  # socket (Modbus TCP) | rtu; default: rtu on a serial line, else socket
         self.baudrate = int(s.get("baudrate", 115200))
         self.identity = s.get("identity", {"VendorName": "Metrostand-emu", "ProductCode": "MBT3", "ModelName": "Modbus three-axis table",
                                            "MajorMinorRevision": "1.0", "UserApplicationName": "MB0001"})
         self.targets = {a: 0.0 for a in self.map.axes}
+        self.rate_targets = {a: 0.0 for a in self.map.axes}
         self._pending: dict[str, Fault] = {}
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
@@ -47,7 +57,8 @@ class ModbusTurntableEmulator:
     def _device(self) -> Any:
         from pymodbus.simulator import DataType, SimData, SimDevice
 
-        top = max(max(a.target, a.actual, a.status, a.command or 0) for a in self.map.axes.values()) + 2
+        top = max(max(a.target, a.actual, a.status, a.command or 0, a.rate_target or 0, a.rate_actual or 0)
+                  for a in self.map.axes.values()) + 2
         coil_top = max([0] + [max(a.start_coil, a.stop_coil) for a in self.map.axes.values() if a.start_coil is not None]) + 16
         regs = lambda n: [SimData(0, count=n, values=0, datatype=DataType.REGISTERS)]  # noqa: E731
         bits = lambda n: [SimData(0, count=n, values=False, datatype=DataType.BITS)]  # noqa: E731
@@ -78,9 +89,13 @@ class ModbusTurntableEmulator:
                 if a.target in span and a.target + 1 in span:
                     i = a.target - address
                     self.targets[name] = self.map.from_registers(list(values[i:i + 2])) / a.target_scale
+                if a.rate_target is not None and a.rate_target in span and a.rate_target + 1 in span:
+                    i = a.rate_target - address
+                    self.rate_targets[name] = self.map.from_registers(list(values[i:i + 2])) / a.rate_target_scale
                 if a.command is not None and a.command in span:
                     cmd = values[a.command - address]
-                    refused = self._command(name, start=cmd == a.start_value, stop=cmd == a.stop_value)
+                    refused = self._command(name, start=cmd == a.start_value, stop=cmd == a.stop_value,
+                                            rate=a.rate_target is not None and cmd == a.rate_value)
                     if refused:
                         return refused
             elif fc in FC_WRITE_COILS and a.start_coil is not None:
@@ -90,13 +105,13 @@ class ModbusTurntableEmulator:
                     return refused
         return None
 
-    def _command(self, axis: str, start: bool, stop: bool):
+    def _command(self, axis: str, start: bool, stop: bool, rate: bool = False):
         from pymodbus.constants import ExcCodes
 
         if stop:
             self.table.stop(axis)
-        elif start:
-            why = self.table.move(axis, self.targets[axis])
+        elif start or rate:
+            why = self.table.spin(axis, self.rate_targets[axis]) if rate else self.table.move(axis, self.targets[axis])
             if why and "interlock" not in why:  # an open interlock shows in the status register instead
                 return ExcCodes.ILLEGAL_VALUE
         return None
@@ -108,6 +123,9 @@ class ModbusTurntableEmulator:
             if a.actual_table == table:
                 regs = self.map.to_registers(round(t.position(name) * a.actual_scale))
                 registers[a.actual - start:a.actual - start + 2] = regs
+            if a.rate_actual is not None and a.rate_actual_table == table:
+                regs = self.map.to_registers(round(t.rate(name) * a.rate_actual_scale))
+                registers[a.rate_actual - start:a.rate_actual - start + 2] = regs
             if a.status_table == table:
                 moving, _ = t.status(name)
                 word = (moving << a.moving_bit) | (t.in_position(name, self.tolerance_deg) << a.in_position_bit)
