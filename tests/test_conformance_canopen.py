@@ -13,11 +13,11 @@ _channels = itertools.count()
 @pytest.fixture
 def canopen_rig():
     channel = f"conformance-{next(_channels)}"
-    emu = CanopenTurntableEmulator({"speed": 20.0, "settle_s": 0.05, "channel": channel})
+    emu = CanopenTurntableEmulator({"speed": 20.0, "settle_s": 0.05, "channel": channel, "rate_noise_deg_s": 0.002})
     conn = emu.start()
     ctx, events = recording_context("can_table")
     stage = CanopenTurntable({**conn, "timeout_s": 0.1, "stall_s": 0.3, "poll_s": 0.002}, ctx)
-    yield Rig(stage, emu.table.faults, events, reply_timeout_s=0.1)
+    yield Rig(stage, emu.table.faults, events, reply_timeout_s=0.1, rate_accuracy_deg_s=emu.rate_accuracy_deg_s)
     stage.close()
     emu.stop()
 

@@ -24,6 +24,7 @@ NOISE = 0.002  # deg/s: the emulators' rate noise in these runs
 CONNECTION = {
     "scpi": {},
     "modbus": {"transport": "tcp"},  # the documented example map, with its rate block
+    "canopen": {"interface": "virtual", "counts_per_deg": 100000},
 }
 STAND = """name: emu_rate_{plugin}
 devices:

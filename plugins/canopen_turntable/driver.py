@@ -5,7 +5,10 @@ controlword/statusword state machine is walked to operation enabled; a move is a
 rising new-set-point bit; target reached is statusword bit 10. EMCY messages are consumed as faults
 (logged, and the axis then reports the fault); a boot-up message (the drive reset its communication)
 is a lost connection: the drive is configured and enabled again before the next request. SDO aborts
-raise :class:`DeviceError` at once; SDO timeouts and malformed responses are retried.
+raise :class:`DeviceError` at once; SDO timeouts and malformed responses are retried. Rate segments use
+profile velocity mode (modes of operation 3): target velocity 0x60FF (counts/s) with the halt bit clear
+starts the axis on a ramp at the profile acceleration; the actual rate is velocity actual 0x606C; halt
+(0x10F) ramps it down. A position move after it switches the drive back to profile position mode.
 """
 from __future__ import annotations
 
@@ -17,7 +20,7 @@ from metrostand.devices import Identity
 from metrostand.hooks import DeviceContext
 from metrostand.status import DeviceError
 from metrostand.transport.retry import Transient, with_retries
-from metrostand.transport.stage import AxisReading, PolledStage, limits_from_settings
+from metrostand.transport.stage import AxisReading, PolledRateStage, limits_from_settings
 
 from . import od as o
 
@@ -50,7 +53,7 @@ class Relay:
                 self.ctx.record_event(a, b)
 
 
-class CanopenTurntable(PolledStage):
+class CanopenTurntable(PolledRateStage):
     """``network``: an already set-up ``canopen.Network`` (replay plays recorded frames through one)."""
 
     def __init__(self, settings: Mapping[str, Any], ctx: DeviceContext, network: Any = None):
@@ -59,8 +62,10 @@ class CanopenTurntable(PolledStage):
         self.node_ids = dict(settings.get("nodes", {"outer": 1, "middle": 2, "inner": 3}))
         axes = tuple(self.node_ids)
         super().__init__(ctx.name, axes, limits_from_settings(settings, axes), tolerance_deg=settings.get("tolerance_deg", 1e-3),
-                         poll_s=settings.get("poll_s", 0.01), stall_s=settings.get("stall_s", 1.0), clock=ctx.clock)
+                         poll_s=settings.get("poll_s", 0.01), stall_s=settings.get("stall_s", 1.0), clock=ctx.clock,
+                         rate_tolerance_deg_s=settings.get("rate_tolerance_deg_s", 0.01))
         self.ctx = ctx
+        self._velocity_mode: set[str] = set()  # axes switched to profile velocity mode
         self.retries = int(settings.get("retries", 2))
         self.cpd = int(settings.get("counts_per_deg", 100000))
         self.where = f"CAN {settings.get('interface', 'virtual')}:{settings.get('channel', '')}"
@@ -135,6 +140,7 @@ class CanopenTurntable(PolledStage):
     def _configure(self, axis: str) -> None:
         """Profile position mode, profile velocity/acceleration and software limits from the stand's limits."""
         self._configured.add(axis)
+        self._velocity_mode.discard(axis)
         lim = self.limits[axis]
         try:
             self._write(axis, 0x6060, o.PROFILE_POSITION)
@@ -179,9 +185,23 @@ class CanopenTurntable(PolledStage):
 
     def _start(self, axis: str, target_deg: float) -> None:
         self._enable(axis)
+        if axis in self._velocity_mode:
+            self._write(axis, 0x6060, o.PROFILE_POSITION)
+            self._velocity_mode.discard(axis)
         self._write(axis, 0x607A, round(target_deg * self.cpd))
         self._write(axis, 0x6040, o.CW_ENABLE)
         self._write(axis, 0x6040, o.CW_ENABLE | o.CW_NEW_SETPOINT | o.CW_CHANGE_IMMEDIATELY)
+
+    def _start_rate(self, axis: str, rate_deg_s: float) -> None:
+        self._enable(axis)
+        if axis not in self._velocity_mode:
+            self._write(axis, 0x6060, o.PROFILE_VELOCITY)
+            self._velocity_mode.add(axis)
+        self._write(axis, 0x60FF, round(rate_deg_s * self.cpd))
+        self._write(axis, 0x6040, o.CW_ENABLE)  # halt bit clear: run at the target velocity
+
+    def _read_rate(self, axis: str) -> float:
+        return self._get(axis, 0x606C) / self.cpd
 
     def _halt(self, axis: str) -> None:
         """Halt (sent whatever the drive's state: a faulted or disabled drive holds still anyway)."""

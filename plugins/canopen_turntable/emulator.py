@@ -5,6 +5,12 @@ position mode; a rising new-set-point bit starts a move to 0x607A on AxisKinemat
 is statusword bit 10. Faults act on the SDO channel (no reply: the request is acted on, the response
 lost; late reply, a malformed response, an SDO abort or an EMCY for ``protocol_error``, a communication
 reset with boot-up for ``drop_connection``) and on the drive (stuck axis; an open interlock is a drive fault with EMCY 0xFF10).
+
+Profile velocity mode (0x6060 = 3): with the drive enabled and the halt bit clear the axis ramps to the target
+velocity 0x60FF (counts/s) at its ``max_accel_deg_s2`` and holds it; halt ramps it down. Velocity actual 0x606C is the
+table's measured rate (true rate plus uniform noise within ±``rate_noise_deg_s``) in whole counts/s: stated accuracy
+``rate_accuracy_deg_s`` = ±(``rate_noise_deg_s`` + 0.5 / counts_per_deg) deg/s. A velocity above the axis' limit is
+refused with SDO abort 0x06090030 (value range).
 """
 from __future__ import annotations
 
@@ -30,6 +36,7 @@ class Drive:
         self.mode = 0
         self.cw = 0
         self.target = 0
+        self.target_velocity = 0
         self.error_code = 0
         node.add_read_callback(self.on_read)
         node.add_write_callback(self.on_write)
@@ -41,7 +48,7 @@ class Drive:
         if index == 0x6064:
             return round(t.position(self.axis) * self.cpd)
         if index == 0x606C:
-            return 1 if t.status(self.axis)[0] else 0
+            return round(t.rate(self.axis) * self.cpd)
         if index == 0x6061:
             return self.mode
         if index == 0x603F:
@@ -63,11 +70,22 @@ class Drive:
             self.mode = struct.unpack("<b", data)[0]
         elif index == 0x607A:
             self.target = struct.unpack("<i", data)[0]
+        elif index == 0x60FF:
+            self.target_velocity = struct.unpack("<i", data)[0]
+            if self.mode == o.PROFILE_VELOCITY and self.state == "enabled" and not self.cw & o.CW_HALT:
+                self._spin()
         elif index == 0x6040:
             self.controlword(struct.unpack("<H", data)[0])
 
+    def _spin(self) -> None:
+        why = self.table.spin(self.axis, self.target_velocity / self.cpd)
+        if why and "interlock" not in why:
+            from canopen.sdo import SdoAbortedError
+
+            raise SdoAbortedError(ABORT_VALUE_RANGE)
+
     def controlword(self, cw: int) -> None:
-        rising = cw & ~self.cw
+        rising, falling, was = cw & ~self.cw, self.cw & ~cw, self.state
         self.cw = cw
         if cw & o.CW_HALT and self.state != "enabled":  # a halt to a drive that holds still anyway
             self.table.stop_requests.append(self.axis)
@@ -87,6 +105,12 @@ class Drive:
             self.state = "enabled"
         if self.state != "enabled":
             self.table.stop(self.axis, commanded=False)
+            return
+        if self.mode == o.PROFILE_VELOCITY:
+            if cw & o.CW_HALT:
+                self.table.stop(self.axis)
+            elif falling & o.CW_HALT or was != "enabled":
+                self._spin()
             return
         if self.mode != o.PROFILE_POSITION:
             return
@@ -119,7 +143,9 @@ class CanopenTurntableEmulator:
         self.cpd = int(s.get("counts_per_deg", 100000))
         limits = {a: AxisLimits(**v) for a, v in s.get("limits", {}).items()}
         self.table = EmulatedTable(tuple(self.nodes), speed=s.get("speed", 1.0), limits=limits,
-                                   settle_s=s.get("settle_s", 0.2), schedule=s.get("faults", ()))
+                                   settle_s=s.get("settle_s", 0.2), schedule=s.get("faults", ()),
+                                   rate_noise_deg_s=s.get("rate_noise_deg_s", 0.0))
+        self.rate_accuracy_deg_s = self.table.rate_accuracy_deg_s + 0.5 / self.cpd
         table_state = self.table.faults.on_state
         self.table.faults.on_state = lambda f, active: (table_state(f, active), self._on_state(f, active))
         self.drives: dict[str, Drive] = {}

@@ -2,9 +2,9 @@
 
 Standard objects: 0x1000 device type, 0x1001 error register, 0x1008/0x1009/0x100A name and versions,
 0x1018 identity, 0x603F error code, 0x6040 controlword, 0x6041 statusword, 0x6060/0x6061 modes of
-operation (1 = profile position), 0x6064 position actual, 0x606C velocity actual, 0x607A target position, 0x607D software
-position limits, 0x6081 profile velocity, 0x6083 profile acceleration (all in counts). Manufacturer
-object 0x2000: counts per degree.
+operation (1 = profile position, 3 = profile velocity), 0x6064 position actual, 0x606C velocity actual (counts/s),
+0x607A target position, 0x607D software position limits, 0x6081 profile velocity, 0x6083 profile acceleration,
+0x60FF target velocity (counts/s; profile velocity mode) (all in counts). Manufacturer object 0x2000: counts per degree.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ SW_VOLTAGE, SW_QUICK_STOP, SW_SWITCH_ON_DISABLED = 0x0010, 0x0020, 0x0040
 SW_TARGET_REACHED, SW_SETPOINT_ACK = 0x0400, 0x1000
 CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE, CW_FAULT_RESET = 0x0006, 0x0007, 0x000F, 0x0080
 CW_NEW_SETPOINT, CW_CHANGE_IMMEDIATELY, CW_HALT = 0x0010, 0x0020, 0x0100
-PROFILE_POSITION = 1
+PROFILE_POSITION, PROFILE_VELOCITY = 1, 3
 
 
 def _var(name: str, index: int, sub: int, kind: int, access: str = "rw", default=None) -> ODVariable:
@@ -46,6 +46,7 @@ def build_od(counts_per_deg: int = 100000, name: str = "Metrostand-emu CiA402 ax
                  ("Target position", 0x607A, 0, dt.INTEGER32, "rw", 0),
                  ("Profile velocity", 0x6081, 0, dt.UNSIGNED32, "rw", 0),
                  ("Profile acceleration", 0x6083, 0, dt.UNSIGNED32, "rw", 0),
+                 ("Target velocity", 0x60FF, 0, dt.INTEGER32, "rw", 0),
                  ("Counts per degree", 0x2000, 0, dt.UNSIGNED32, "ro", counts_per_deg)]:
         od.add_object(_var(*args))
     ident = ODRecord("Identity object", 0x1018)
