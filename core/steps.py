@@ -135,7 +135,7 @@ def _rate(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
     if point:
         seq, tags = ctx.new_point(0)
         ctx.point = seq
-        yield ctx.msg("point_begin", tags=tags)
+        yield ctx.msg("point_begin", tags={**tags, "rates_deg_s": rates, "rate_s": seconds})
     yield ctx.msg("rate_start", stage, rates=rates)
     if settle > 0:
         yield ctx.msg("sleep", seconds=settle)

@@ -67,6 +67,8 @@ def test_rate_segments_run_and_replay(reg, tmp_path):
     plan, _ = run_procedure(PROC, STAND, registry=reg, dry_run=True, echo=lambda s: None)
     result, out = run_procedure(PROC, STAND, registry=reg, out=tmp_path / "run.mcap", seed=3, echo=lambda s: None)
     assert len(result.points) == 2
+    assert [(p.tags["rates_deg_s"], p.tags["rate_s"]) for p in result.points] == [({"inner": 10.0}, 36.0),
+                                                                                  ({"outer": 5.0, "middle": -2.0}, 8.0)]
     log = RunLogReader(out)
     reads = [d for d in log.iter_topic("/stage/turntable/state") if d["op"] == "rate"]
     assert [r["rates_deg_s"] for r in reads] == [{"outer": 0.0, "middle": 0.0, "inner": 10.0},
