@@ -5,7 +5,9 @@ stale input is flushed before each Modbus TCP request; reads time out after ``ti
 or the operating system's: reset, refused, broken pipe, a serial line gone) are retried ``retries`` times (logged),
 the connection re-opened when lost (also when the controller closed it between requests); with RTU framing a retry waits out a late
 reply first; a Modbus exception response is the
-device refusing and raises a :class:`DeviceError` with the exception code at once.
+device refusing and raises a :class:`DeviceError` with the exception code at once. Axes whose map has a
+``rate`` block run rate segments: the demanded rate written as one ``write_registers`` request, then the
+command register's rate value; the actual rate read from its two registers; stopped like a move.
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ from metrostand.hooks import DeviceContext
 from metrostand.status import DeviceError
 from metrostand.transport.retry import Transient, with_retries
 from metrostand.transport.serial_line import waiting
-from metrostand.transport.stage import AxisReading, PolledStage, Refused, beyond_limit, limits_from_settings
+from metrostand.transport.stage import AxisReading, PolledRateStage, Refused, beyond_limit, limits_from_settings
 
 from .regmap import EXAMPLE_MAP, parse_map
 
@@ -62,7 +64,7 @@ def _not_the_answer(result: Any, method: str, args: tuple, kw: dict) -> str:
     return ""
 
 
-class ModbusTurntable(PolledStage):
+class ModbusTurntable(PolledRateStage):
     """``client``: a ready pymodbus sync client; else ``connect(settings, trace)`` builds one (replay: a scripted one)."""
 
     def __init__(self, settings: Mapping[str, Any], ctx: DeviceContext, client: Any = None,
@@ -70,7 +72,9 @@ class ModbusTurntable(PolledStage):
         self.map = parse_map(settings.get("register_map", EXAMPLE_MAP))
         super().__init__(ctx.name, tuple(self.map.axes), limits_from_settings(settings, tuple(self.map.axes)),
                          tolerance_deg=settings.get("tolerance_deg", 1e-3), poll_s=settings.get("poll_s", 0.01),
-                         stall_s=settings.get("stall_s", 1.0), clock=ctx.clock)
+                         stall_s=settings.get("stall_s", 1.0), clock=ctx.clock,
+                         rate_tolerance_deg_s=settings.get("rate_tolerance_deg_s", 0.01),
+                         rate_axes=[a for a, m in self.map.axes.items() if m.rate_target is not None])
         self.ctx = ctx
         self.retries = int(settings.get("retries", 2))
         kind = settings.get("transport", "tcp")
@@ -169,6 +173,15 @@ class ModbusTurntable(PolledStage):
             self._call(f"stop {axis}", "write_register", a.command, a.stop_value)
         else:
             self._call(f"stop {axis}", "write_coil", a.stop_coil, True)
+
+    def _start_rate(self, axis: str, rate_deg_s: float) -> None:
+        a = self.map.axes[axis]
+        self._call(f"write rate of {axis}", "write_registers", a.rate_target, self.map.to_registers(round(rate_deg_s * a.rate_target_scale)))
+        self._call(f"start rate of {axis}", "write_register", a.command, a.rate_value)
+
+    def _read_rate(self, axis: str) -> float:
+        a = self.map.axes[axis]
+        return self.map.from_registers(self._read_regs(f"read rate of {axis}", a.rate_actual_table, a.rate_actual, 2)) / a.rate_actual_scale
 
     def _read_regs(self, what: str, table: str, address: int, count: int) -> list[int]:
         method = "read_input_registers" if table == "input" else "read_holding_registers"
