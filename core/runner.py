@@ -36,8 +36,8 @@ class RunAborted(RuntimeError):
 class TeardownReport:
     """What the teardown did: each action that succeeded (``done``) and each that failed, with its error."""
 
-    done: list[str] = field(default_factory=list)  # "turntable stopped", "star off", "run log closed"
-    failed: list[str] = field(default_factory=list)  # "turntable not stopped (turntable: stop outer failed ...)"
+    done: list[str] = field(default_factory=list)  # "<stage> stopped", "<light source> off", "run log closed"
+    failed: list[str] = field(default_factory=list)  # "<stage> not stopped (<its error>)"
 
     @property
     def ok(self) -> bool:
