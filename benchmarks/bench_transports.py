@@ -2,8 +2,11 @@
 
     .venv/bin/python benchmarks/bench_transports.py [N]
 
-SCPI over TCP (socket://) and over a pty, Modbus TCP and RTU-over-TCP (pymodbus server), CANopen SDO on
-the python-can virtual bus. Each command is a full driver exchange (position + status query of one axis).
+SCPI over TCP (socket://) and over a pty, Modbus TCP and RTU-over-TCP (pymodbus server), CANopen on the
+python-can virtual bus. Each row but one is a full axis read (position + status of one axis: one exchange
+on SCPI and Modbus, three SDO uploads on CANopen); the single CANopen SDO upload is printed for reference.
+Needs the test extra (``pip install -c requirements.lock -e '.[test]'``): the recording context comes from
+the conformance kit, which is a pytest plugin.
 """
 from __future__ import annotations
 

@@ -81,7 +81,7 @@ class Analysis:
 
 @dataclass
 class ModelExtension:
-    """An effect of the multi-FOV model's catalogue (conventions.md section 8), by id."""
+    """An effect of the multi-FOV model's catalogue (docs/conventions.md §8), by id."""
 
     id: str
     factory: Callable[..., Any]

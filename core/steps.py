@@ -34,7 +34,7 @@ def wrap_deg(angle: float) -> float:
 def fov_station(nominal: dict[str, Any]) -> dict[str, float]:
     """Stage angles (deg) that put a zenith star on the boresight of a FOV of nominal yaw/pitch.
 
-    Under the nominal chain (outer x, middle y, inner z; conventions.md section 2-4) the star is on
+    Under the nominal chain (outer x, middle y, inner z; docs/conventions.md §2–4) the star is on
     the boresight at inner = -yaw, outer = -pitch, middle = 0.
     """
     return {"outer": float(-nominal["pitch_deg"]), "middle": 0.0, "inner": wrap_deg(-float(nominal["yaw_deg"]))}

@@ -1,6 +1,6 @@
 name: multi_fov_calibration
 description: >
-  The paper's protocol (Xiong et al. 2019, section 3; conventions.md section 9): the star simulator on,
+  The paper's protocol (Xiong et al. 2019, section 3; docs/conventions.md §9): the star simulator on,
   then per FOV the inner axis turns the FOV to the star (select_fov) and the outer and middle axes sweep
   a square zig-zag grid of -4..+4 deg in 0.25 deg steps (33 x 33 points) around the FOV's station,
   capturing 30 frames a point after settling; every fifth point of a FOV is a test point (evaluation

@@ -1,4 +1,4 @@
-"""Each catalogue effect changes the prediction exactly as conventions.md section 8 defines it."""
+"""Each catalogue effect changes the prediction exactly as docs/conventions.md §8 defines it."""
 from __future__ import annotations
 
 import numpy as np

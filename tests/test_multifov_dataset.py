@@ -1,4 +1,4 @@
-"""multifov-dataset/1: round trip, averaging, and every rejection of conventions.md section 7 with its location."""
+"""multifov-dataset/1: round trip, averaging, and every rejection of docs/conventions.md §7 with its location."""
 from __future__ import annotations
 
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""What the sky does to a star direction, and what the processing assumes (conventions.md section 8b).
+"""What the sky does to a star direction, and what the processing assumes (docs/conventions.md §8b).
 
 All directions are unit vectors (ICRS, or any frame in which the zenith ``z`` is given); angles in rad.
 

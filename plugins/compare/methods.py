@@ -25,7 +25,7 @@ from metrostand.plugins.multifov.track import TrackOptions
 from .sky_sim import SkyErrors
 
 FORMAT = "metrostand-compare-methods/1"
-PAPER_TABLE3 = {  # rad (conventions.md section 9); the reductions are those of the printed table
+PAPER_TABLE3 = {  # rad (docs/conventions.md §9); the reductions are those of the printed table
     "turntable": {"intra": 1.0514e-5, "inter": 2.0094e-5},
     "conventional": {"intra": 1.3712e-5, "inter": 4.9416e-5},
     "reduction_pct": {"intra": 23.32, "inter": 59.34},
@@ -154,7 +154,7 @@ def run(cfg: CompareConfig, workers: int | None = None) -> dict[str, Any]:
 
 
 REFERENCE_LABELS = {"true_star": "reference angles from the true star direction (the same for both methods)",
-                    "own_star": "section 6 as written: reference angles from each method's own fitted star direction"}
+                    "own_star": "docs/conventions.md §6 as written: reference angles from each method's own fitted star direction"}
 
 
 def table_markdown(doc: dict[str, Any]) -> str:

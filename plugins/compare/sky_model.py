@@ -1,4 +1,4 @@
-"""Sky frames of a multi-FOV sensor through the project's model (conventions.md section 8b), and the fit
+"""Sky frames of a multi-FOV sensor through the project's model (docs/conventions.md §8b), and the fit
 of the structure from them: the outfield half of the conventional two-step method.
 
 One frame j is one exposure of all FOVs at one body attitude ``B_j`` (ICRS → P); FOV k sees a star of

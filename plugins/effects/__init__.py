@@ -1,4 +1,4 @@
-"""The effects catalogue of conventions.md section 8 as model extensions, one module per effect.
+"""The effects catalogue of docs/conventions.md §8 as model extensions, one module per effect.
 
 Each effect module defines ``EXTENSION`` (a :class:`metrostand.hooks.ModelExtension` whose factory
 builds the :class:`model.Effect` from its settings); this package finds them by listing its own

@@ -1,4 +1,4 @@
-"""``axis_nonorthogonality``: turntable axes not perpendicular (conventions.md section 8).
+"""``axis_nonorthogonality``: turntable axes not perpendicular (docs/conventions.md §8).
 
 Parameters (global, fitted): ``eps_om``, ``eps_mi`` (rad). With the nominal chain (x, y, z):
 ``a_m = [sin eps_om, cos eps_om, 0]``, ``a_i = [0, sin eps_mi, cos eps_mi]``; for any other nominal

@@ -1,4 +1,4 @@
-"""``centroid_pixel_phase``: systematic centroid error against sub-pixel position (conventions.md section 8).
+"""``centroid_pixel_phase``: systematic centroid error against sub-pixel position (docs/conventions.md §8).
 
 Global, fitted: ``amp_u``, ``amp_v`` (px): ``u_meas = u + amp_u sin(2π frac(u))``, likewise v. No settings.
 (sin(2π frac(u)) = sin(2πu), so the error is smooth in u and its derivative is 1 + 2π amp_u cos(2πu).)

@@ -1,4 +1,4 @@
-"""What every catalogue effect (conventions.md section 8) shares beyond :class:`model.Effect`.
+"""What every catalogue effect (docs/conventions.md §8) shares beyond :class:`model.Effect`.
 
 A catalogue effect is built from one settings mapping (a stand file's ``effects:`` entry, a test, the
 diagnosis): keys naming one of its parameters are *values to inject* (a simulator writes them into the

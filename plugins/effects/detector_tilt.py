@@ -1,4 +1,4 @@
-"""``detector_tilt``: detector plane not perpendicular to the optical axis (conventions.md section 8).
+"""``detector_tilt``: detector plane not perpendicular to the optical axis (docs/conventions.md §8).
 
 Per FOV, fitted: ``tau_x``, ``tau_y`` (rad). OpenCV's tilted-sensor model (``CALIB_TILTED_MODEL``):
 ``H = computeTiltProjectionMatrix(tau_x, tau_y)`` = ProjZ · R_Y(tau_y) · R_X(tau_x) with

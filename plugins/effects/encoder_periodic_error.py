@@ -1,4 +1,4 @@
-"""``encoder_periodic_error``: cyclic error of one axis' angle encoder or gear (conventions.md section 8).
+"""``encoder_periodic_error``: cyclic error of one axis' angle encoder or gear (docs/conventions.md §8).
 
 ``θ_true = θ_reported + amplitude · sin(2π θ_reported / period + phase)`` on one axis.
 

@@ -1,4 +1,4 @@
-"""``focal_drift``: thermal drift of the focal length during the run (conventions.md section 8).
+"""``focal_drift``: thermal drift of the focal length during the run (docs/conventions.md §8).
 
 Per FOV, fitted: ``kappa`` (mm/s): ``f(t) = f + kappa · (t − t0)``, t0 the first frame of that FOV.
 

@@ -1,4 +1,4 @@
-"""``outliers``: gross centroid errors on a few frames (conventions.md section 8).
+"""``outliers``: gross centroid errors on a few frames (docs/conventions.md §8).
 
 Not a model term of the fit: the diagnosis fits it as a *mode*, a robust loss (``fit_options``) whose
 result names the rejected observations (their indices are the effect's "parameters"). For simulation

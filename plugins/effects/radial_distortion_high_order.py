@@ -1,4 +1,4 @@
-"""``radial_distortion_high_order``: lens distortion beyond r⁴ (conventions.md section 8).
+"""``radial_distortion_high_order``: lens distortion beyond r⁴ (docs/conventions.md §8).
 
 Per FOV, fitted: ``q3`` (mm⁻⁶), adding ``x_r q3 r⁶``, ``y_r q3 r⁶`` to g_x, g_y. No settings.
 """

@@ -1,4 +1,4 @@
-"""``star_simulator_drift``: the star simulator's direction drifts during the run (conventions.md section 8).
+"""``star_simulator_drift``: the star simulator's direction drifts during the run (docs/conventions.md §8).
 
 Global, fitted: ``alpha_rate``, ``beta_rate`` (rad/s): ``α(t) = α + alpha_rate · t``, ``β(t) = β + beta_rate · t``,
 with (α, β) of the (fitted) star direction and t in s from the start of the run. No settings.

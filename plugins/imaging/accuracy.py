@@ -5,7 +5,7 @@ with a pixel-integrated Gaussian PSF on a flat background with Gaussian noise (a
 is given), quantised like the real frames, and measured by the full pipeline (background, detection,
 both centroids). Per method and flux it reports the error RMS, the mean reported σ, the pull spread
 (error / reported σ), the Cramér–Rao bound and the pixel-phase bias: the amplitude of the S-curve
-``e_u = amp_u · sin(2π frac(u))`` of conventions.md section 8 (``centroid_pixel_phase``), fitted by
+``e_u = amp_u · sin(2π frac(u))`` of docs/conventions.md §8 (``centroid_pixel_phase``), fitted by
 least squares with its σ. Pixels, ADU.
 """
 from __future__ import annotations

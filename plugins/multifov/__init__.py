@@ -1,4 +1,4 @@
-"""The multi-FOV star sensor plugin: model, data sets, calibration (conventions.md).
+"""The multi-FOV star sensor plugin: model, data sets, calibration (docs/conventions.md).
 
 Provides the device kind ``star_sensor/sim_multifov``, the analysis ``multifov_calibration`` and the
 commands ``calibrate``, ``export``, ``simulate`` and ``montecarlo``. Heavy modules load on use.

@@ -1,6 +1,6 @@
 """The result of a calibration: physical parameters with σ, structure matrices, section-6 metrics, JSON.
 
-Units as in conventions.md: angles in rad (Euler angles of structure matrices also in deg where the
+Units as in docs/conventions.md: angles in rad (Euler angles of structure matrices also in deg where the
 key says so), f in mm, principal point in px, q1 mm⁻², q2 mm⁻⁴, p1/p2 mm⁻¹.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``multifov-dataset/1`` (conventions.md section 7): a YAML descriptor plus a CSV of frames.
+"""``multifov-dataset/1`` (docs/conventions.md §7): a YAML descriptor plus a CSV of frames.
 
 :func:`read_dataset` rejects, naming file, line and column: a missing column, a non-numeric or
 non-finite value, an unknown FOV id, a centroid outside the image, a point whose frames disagree on
@@ -195,7 +195,7 @@ def _locate_bad_cell(text: str, path: Path, header: list[str], cols: Sequence[in
 
 
 def read_frames(csv_path: Path, fov_ids: Sequence[int], image_size_px: tuple[int, int]) -> Frames:
-    """Parse and check the observations CSV (conventions.md section 7)."""
+    """Parse and check the observations CSV (docs/conventions.md §7)."""
     try:
         text = csv_path.read_text(encoding="utf-8")
     except OSError as exc:

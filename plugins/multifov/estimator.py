@@ -328,8 +328,9 @@ _BLAS_CONTROLLER: Any = None
 
 def one_blas_thread() -> Any:
     """A context with BLAS limited to one thread. The estimator's products are small (k ≤ a few dozen
-    columns): OpenBLAS's threads, woken for each, made a 3-FOV solve 20× slower (128–181 ms instead of
-    6–8 ms). The threadpoolctl controller is made once per process (the context then costs ≈ 10 µs)."""
+    columns): OpenBLAS's threads, woken for each, only add wake-up time (a 3-FOV solve: 11.6 ms with two
+    threads, 10.3 ms with one, on a quiet machine; docs/calibration.md). The threadpoolctl controller is
+    made once per process (the context then costs ≈ 10 µs)."""
     global _BLAS_CONTROLLER
     if _BLAS_CONTROLLER is None:
         from threadpoolctl import ThreadpoolController

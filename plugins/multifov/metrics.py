@@ -1,4 +1,4 @@
-"""Section-6 angular-distance errors (conventions.md, paper eqs. 10–11): intra-FOV and inter-FOV, in rad.
+"""Section-6 angular-distance errors (docs/conventions.md §6, paper eqs. 10–11): intra-FOV and inter-FOV, in rad.
 
 Measured directions: each point's centroid back-projected with the fitted model (``backproject``, with
 the FOV's t0 of the whole data set) and taken to the table frame P with the FOV's M_P^{S_i}; in P the

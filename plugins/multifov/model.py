@@ -1,4 +1,4 @@
-"""The multi-FOV star sensor measurement model of conventions.md sections 2–5, with analytic derivatives.
+"""The multi-FOV star sensor measurement model of docs/conventions.md §2–5, with analytic derivatives.
 
 One module for simulation and estimation: the simulated star sensor calls :meth:`MultiFovModel.predict`
 to make centroids, the estimator calls it with ``jac=True`` to fit them. Effects of the catalogue
@@ -43,7 +43,7 @@ from . import rotations as rz
 # --------------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ParamSpec:
-    """A model parameter: name, unit (as in conventions.md), default value, typical scale."""
+    """A model parameter: name, unit (as in docs/conventions.md), default value, typical scale."""
 
     name: str
     unit: str
@@ -96,7 +96,7 @@ def t_scale(d: np.ndarray | None, factor: np.ndarray) -> np.ndarray | None:
 
 
 # --------------------------------------------------------------------------------------------------
-# Effects (conventions.md section 8): stage hooks
+# Effects (docs/conventions.md §8): stage hooks
 # --------------------------------------------------------------------------------------------------
 class Effect:
     """A model extension. Subclasses set ``id``, their parameters, and override any stage hooks.
@@ -599,7 +599,7 @@ class MultiFovModel:
     def camera(self, ctx: StageContext, w: Tangent) -> Tangent:
         """Section 5 from the direction w in S_i to the measured centroid (px), with its tangent.
 
-        Shared with sky frames (conventions.md section 8b): w = A s there.
+        Shared with sky frames (docs/conventions.md §8b): w = A s there.
         """
         li, s = self.layout.local_index, self.geometry.pixel_pitch_mm
         n = ctx.n

@@ -17,7 +17,7 @@ import numpy as np
 
 from metrostand.parallel import map_trials
 
-PAPER_BOUNDS = {"f": 1e-4, "q1": 1.5e-7, "structure": 4e-5}  # mm, mm^-2, rad (conventions.md section 9)
+PAPER_BOUNDS = {"f": 1e-4, "q1": 1.5e-7, "structure": 4e-5}  # mm, mm^-2, rad (docs/conventions.md §9)
 
 
 def trial(args: tuple[str, int, int, dict[str, Any]]) -> dict[str, Any]:

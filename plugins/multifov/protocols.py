@@ -1,4 +1,4 @@
-"""The paper's sensors and track (conventions.md section 9), and conversions between file and model units.
+"""The paper's sensors and track (docs/conventions.md §9), and conversions between file and model units.
 
 A *truth* dict (what the simulated sensor hides, in file units: deg, mm, px) holds ``alpha_deg``,
 ``beta_deg``, the install error ``phi_x_deg``, ``phi_y_deg``, ``phi_z_deg`` (``M_P^C = A_z(φz) A_y(φy)
@@ -37,7 +37,7 @@ PAPER_3FOV_NOMINAL: dict[str, Any] = {
     "centroid_sigma_px": 0.05,
 }
 
-# Table 1 (FOV3's q2 read as 1.96e-7, conventions.md section 9)
+# Table 1 (FOV3's q2 read as 1.96e-7, docs/conventions.md §9)
 PAPER_3FOV_TRUTH: dict[str, Any] = {
     "alpha_deg": 73.2, "beta_deg": 89.7, "phi_x_deg": 0.16, "phi_y_deg": -0.12, "phi_z_deg": 0.17,
     "fovs": [

@@ -121,7 +121,7 @@ def summary_markdown(doc: dict[str, Any]) -> str:
         e, sg = s["euler_deg"], s["euler_sigma_rad"]
         lines.append(f"| {k} | {e['yaw']:.6f} | {e['pitch']:.6f} | {e['roll']:.6f} | "
                      f"{sg['yaw']:.2e}, {sg['pitch']:.2e}, {sg['roll']:.2e} |")
-    lines += ["", "Angular-distance errors on the test points (section 6):", ""]
+    lines += ["", "Angular-distance errors on the test points (docs/conventions.md §6):", ""]
     lines += [f"- intra FOV {k}: {v:.3e} rad" for k, v in m["intra_fov_rad"].items()]
     lines += [f"- inter FOV {k}: {v:.3e} rad" for k, v in m["inter_fov_rad"].items()]
     return "\n".join(lines) + "\n"

@@ -1,4 +1,4 @@
-"""Rotation helpers of conventions.md section 1–4, with analytic derivatives.
+"""Rotation helpers of docs/conventions.md §1–4, with analytic derivatives.
 
 ``Rot(a, θ)`` is the active right-handed rotation about unit vector ``a``; ``A_k(θ) = Rot(e_k, θ)^T`` the
 passive (frame) rotation about axis k. All angles in radians.
@@ -146,7 +146,7 @@ def rotation_vector(r: np.ndarray) -> np.ndarray:
 
 
 def star_vector(alpha: float, beta: float) -> np.ndarray:
-    """v = [cos α cos β, sin α cos β, sin β] (conventions.md eq. 5)."""
+    """v = [cos α cos β, sin α cos β, sin β] (docs/conventions.md §3, eq. 5)."""
     return np.array([np.cos(alpha) * np.cos(beta), np.sin(alpha) * np.cos(beta), np.sin(beta)])
 
 

@@ -1,6 +1,6 @@
 """The simulated track: which turntable angles, in which order, at what times (the one track generator).
 
-The paper's protocol (conventions.md section 9) by default: per FOV a square grid of ±``half_width_deg``
+The paper's protocol (docs/conventions.md §9) by default: per FOV a square grid of ±``half_width_deg``
 in ``step_deg`` steps swept in a zig-zag by the outer and middle axes about the FOV's station, the inner
 axis selecting the FOV. Options that make hidden effects observable (issue 5): ``inner_stations`` (k
 inner-axis angles per FOV, 360°/k apart, each with the whole grid, outer/middle re-solved so that the

@@ -1,6 +1,6 @@
 """Sky calibration: one camera model and one attitude per frame, fitted jointly to all matched stars.
 
-Model (conventions.md section 8b): ``w = A_k s'`` for the catalogue direction ``s`` (ICRS) of a star in
+Model (docs/conventions.md §8b): ``w = A_k s'`` for the catalogue direction ``s`` (ICRS) of a star in
 frame k, ``s'`` = ``s`` with the sky effects applied (:mod:`.effects`; none in the base model), then section
 5 unchanged — the camera stage of :class:`metrostand.plugins.multifov.model.MultiFovModel`
 (one model module for the lab and the sky; its FOV rotation angles are not used here). Free: the
@@ -113,7 +113,7 @@ def attitude_angles(a: np.ndarray) -> tuple[float, float, float]:
 @dataclass
 class SkyFit:
     """Result of :func:`fit_sky`. Values/σ of the model (camera, then sky effects) in the units of
-    conventions.md sections 5 and 8b; ``jac`` (2n, P) and ``weighted_residuals`` (2n,) are the fit's
+    docs/conventions.md §5 and §8b; ``jac`` (2n, P) and ``weighted_residuals`` (2n,) are the fit's
     weighted Jacobian (model free values, then three rotation components per frame) and residuals at the
     solution, rows star by star (u, v), frames in order."""
 

@@ -1,4 +1,4 @@
-"""The sky extensions of conventions.md section 8b, as displacements of the catalogue directions.
+"""The sky extensions of docs/conventions.md §8b, as displacements of the catalogue directions.
 
 Each acts before the attitude, on the catalogue unit vector ``s`` (ICRS) of every matched star:
 ``s' = normalise(s + θ D(s))`` with one parameter θ and a field ``D`` fixed per frame:

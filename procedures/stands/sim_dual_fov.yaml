@@ -1,6 +1,6 @@
 name: sim_dual_fov
 description: >
-  The paper's dual-FOV prototype (Xiong et al. 2019, section 4; conventions.md section 9): 2048 x 2048
+  The paper's dual-FOV prototype (Xiong et al. 2019, section 4; docs/conventions.md §9): 2048 x 2048
   pixels of 5.52 um, design focal length 64.4 mm, boresights 180 deg apart in azimuth and 50 deg from
   the zenith. Intrinsics of the truth from Table 2; structure angles near yaw 0 / 180, pitch -50, the
   star near the zenith and the install error are chosen (Table 2 does not give them).

@@ -1,7 +1,7 @@
 name: sim_paper_3fov
 description: >
-  The paper's simulated three-FOV star sensor (Xiong et al. 2019, section 3 and Table 1; conventions.md
-  section 9) on a simulated three-axis turntable with a simulated single-star simulator. The sensor's
+  The paper's simulated three-FOV star sensor (Xiong et al. 2019, section 3 and Table 1; docs/conventions.md
+  §9) on a simulated three-axis turntable with a simulated single-star simulator. The sensor's
   settings hold the hidden truth; dataset_nominal is what the calibration starts from.
 devices:
   turntable:
