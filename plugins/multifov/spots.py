@@ -2,7 +2,7 @@
 
 A star sensor's capture returns :class:`~metrostand.readings.Reading` blocks with one ragged channel
 ``spots``: per frame one row ``[fov, u_px, v_px, sigma_px]`` for each star centroid (FOV id, image
-coordinates in px, conventions.md section 3; ``sigma_px`` NaN when the sensor does not know it). Run
+coordinates in px, docs/conventions.md §5, §10; ``sigma_px`` NaN when the sensor does not know it). Run
 logs written before generic readings hold the same rows (three columns when no sigma was known).
 A point's FOV is its ``fov`` tag (set by the ``select_fov`` step).
 """
