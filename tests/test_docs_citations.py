@@ -18,7 +18,7 @@ def test_citations_point_into_docs_conventions_and_its_sections_exist():
         text = path.read_text(encoding="utf-8")
         rel = path.relative_to(ROOT)
         assert "shared/spec" not in text, f"{rel} cites the shared spec's path, which a clone does not have"
-        assert not re.search(r"conventions\.md,? sections? \d", text), f"{rel}: cite 'docs/conventions.md §N'"
+        assert not re.search(r"conventions\.md,?\s+sections?\s+\d", text), f"{rel}: cite 'docs/conventions.md §N'"
         for first, last in re.findall(r"docs/conventions\.md §(\d+b?)(?:[–-](\d+))?", text):
             cited += 1
             for sec in [first] + ([str(n) for n in range(int(first) + 1, int(last) + 1)] if last else []):
