@@ -46,13 +46,14 @@ def test_clean_data_pass_both_checks(clean, tmp_path, capsys):
     assert "- checks passed: χ²/dof" in (tmp_path / "rep" / "summary.md").read_text()
 
 
-def test_one_gross_outlier_frame_is_named_in_the_first_line(clean, tmp_path, capsys):
-    def spoil(lines):  # line 601 of the CSV (FOV 2, point 38, frame 4): u + 500 px
-        cells = lines[600].split(",")
-        cells[7] = str(float(cells[7]) + 500.0)
-        return lines[:600] + [",".join(cells)] + lines[601:]
+def _spoil(lines):  # line 601 of the CSV (FOV 2, point 38, frame 4): u + 500 px
+    cells = lines[600].split(",")
+    cells[7] = str(float(cells[7]) + 500.0)
+    return lines[:600] + [",".join(cells)] + lines[601:]
 
-    ds = _edited(clean, tmp_path / "out", spoil)
+
+def test_one_gross_outlier_frame_is_named_in_the_first_line(clean, tmp_path, capsys):
+    ds = _edited(clean, tmp_path / "out", _spoil)
     rc, out, doc = _calibrate(ds, tmp_path / "o.json", capsys, "--report", str(tmp_path / "rep"))
     assert rc == 3
     first = out[0]
@@ -63,6 +64,15 @@ def test_one_gross_outlier_frame_is_named_in_the_first_line(clean, tmp_path, cap
     assert not doc["checks"]["ok"] and (worst["fov"], worst["point"], worst["frame"], worst["line"]) == (2, 38, 4, 601)
     assert doc["checks"]["chi2"]["chi2_dof"] > 1000
     assert (tmp_path / "rep" / "summary.md").read_text().splitlines()[2].startswith("**SUSPECT RESULT")
+
+
+def test_the_diagnose_it_points_to_rejects_that_point(clean, tmp_path, capsys):
+    """The outlier bends the plain fit so far that rejecting every point beyond the bound at once left FOV 2
+    undetermined (a traceback); the diagnosis now rejects the worst point first."""
+    ds = _edited(clean, tmp_path / "out", _spoil)
+    assert main(["diagnose", str(ds), "--json", str(tmp_path / "d.json")]) == 0
+    causes = {c["effect"]: c for c in json.loads((tmp_path / "d.json").read_text())["causes"]}
+    assert causes["outliers"]["rejected"] == [{"fov": 2, "point": 38}]
 
 
 def test_swapped_u_v_columns_are_flagged_in_the_first_line(tmp_path, capsys):

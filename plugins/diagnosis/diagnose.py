@@ -228,9 +228,17 @@ def _score_outliers(problem: Problem, stage: Stage, cand: Candidate, test: Obser
         bad = np.log(n) - 0.5 * _point_chi2(current) < np.log(alpha)
         if not bad.any():
             break
-        idx = np.flatnonzero(keep)[bad]
-        keep[idx] = False
-        current = fit_stage(problem, stage.effects, stage.obs.subset(keep), (current.model, current.fit.p))
+        trial = keep.copy()
+        trial[np.flatnonzero(keep)[bad]] = False
+        try:
+            current_next = fit_stage(problem, stage.effects, stage.obs.subset(trial), (current.model, current.fit.p))
+        except UndeterminedParametersError:
+            # a gross outlier bends the fit so far that its neighbours lie beyond the bound too, and rejecting
+            # them all leaves a FOV undetermined: reject the worst point only, refit, and look again
+            trial = keep.copy()
+            trial[np.flatnonzero(keep)[np.argmax(_point_chi2(current))]] = False
+            current_next = fit_stage(problem, stage.effects, stage.obs.subset(trial), (current.model, current.fit.p))
+        keep, current = trial, current_next
     cand.rejected = ~keep
     current.screens_outliers = True
     cand.stage = current
