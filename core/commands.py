@@ -65,11 +65,13 @@ def _validate_run(args: argparse.Namespace) -> int:
 def _run_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("procedure", metavar="PROCEDURE", help="procedure YAML file")
     p.add_argument("--stand", required=True, help="stand YAML file")
-    p.add_argument("--out", help="run log (default runs/<procedure>-<timestamp>.mcap)")
+    p.add_argument("--out", help="run log, a new file (default runs/<procedure>-<timestamp>.mcap); result files go into "
+                                 "the folder beside it named for it")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE", help="parameter override (typed)")
     p.add_argument("--dry-run", action="store_true", help="print the planned moves and duration; reject out-of-limit targets")
     p.add_argument("--rerun", metavar="spawn|serve|save:PATH", help="live view with rerun")
-    p.add_argument("--resume", metavar="RUN.mcap", help="continue a run after its last completed point (same seed)")
+    p.add_argument("--resume", metavar="RUN.mcap", help="continue a run after its last completed point, in RUN.mcap itself "
+                                                          "unless --out names a new file (recorded seed and parameters)")
     p.add_argument("--seed", type=int, help="noise seed of simulated devices (default: random, recorded)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -111,10 +113,7 @@ def _run_run(args: argparse.Namespace) -> int:
             live = LiveView(args.rerun)
         if not args.no_progress and not args.dry_run and sys.stderr.isatty():
             progress = _Progress()
-        out = args.out
-        if args.resume and out is None:
-            out = str(Path(args.resume).with_suffix("")) + "-resumed.mcap"
-        result, path = run_procedure(args.procedure, args.stand, out=out, sets=args.sets, seed=args.seed, dry_run=args.dry_run,
+        result, path = run_procedure(args.procedure, args.stand, out=args.out, sets=args.sets, seed=args.seed, dry_run=args.dry_run,
                                      resume=args.resume, live=live, progress=progress)
     except ValidationFailed as exc:
         _err(str(exc))
@@ -176,7 +175,8 @@ def _recover_run(args: argparse.Namespace) -> int:
 
     out = args.out or str(Path(args.run_log).with_suffix("")) + "-recovered.mcap"
     reader = recover(args.run_log, out)
-    state = f"truncated ({reader.error})" if reader.truncated else "complete"
+    damage = reader.damage()
+    state = f"truncated: {damage.what}" if damage is not None else "complete"
     print(f"{args.run_log}: {state}; {len(reader.points())} completed points, {len(reader.messages)} messages -> {out}")
     return 0
 

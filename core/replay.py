@@ -253,7 +253,10 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
 
     registry = registry or default_registry()
     reader = RunLogReader(run_log)
-    info = reader.run_info()
+    info = reader.require_run()
+    damage = reader.damage()
+    if damage is not None:  # its recorded exchanges stop mid-point: the replay would diverge there
+        raise damage
     tapes = tapes_from_log(reader)
     current: dict[str, Any] = {"msg": None}
     first: list[Divergence] = []

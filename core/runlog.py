@@ -10,6 +10,13 @@ The writer finishes a chunk and flushes the file after every completed point, so
 SIGKILL leaves every completed point on disk; with ``durable`` (stands on the wall clock: real or
 emulated hardware) it also fsyncs then, so that a power cut does too; :class:`RunLogReader` reads such a truncated file up to
 the truncation (``truncated`` tells), and :func:`recover` rewrites it as a well-formed MCAP.
+
+Nothing is overwritten: a run log is created exclusively (an existing file is refused; with ``unique``
+the name gets ``-2``, ``-3``, ... instead, atomically, so that runs started in the same second each get
+their own file), and :meth:`RunLog.replace` moves a finished-enough copy over its original in one
+``rename`` (a resume in place). :class:`RunLogReader` refuses what is not an MCAP file (empty, too
+short, wrong magic) with a :class:`~metrostand.errors.UserError`; :meth:`RunLogReader.damage` names a
+log without its end.
 """
 from __future__ import annotations
 
@@ -19,7 +26,11 @@ import time
 from pathlib import Path
 from typing import Any, Iterator
 
+from .errors import UserError
 from .records import PointRecord
+
+MAGIC = b"\x89MCAP0\r\n"
+"""The 8 bytes an MCAP file starts (and, complete, ends) with."""
 
 _LOOSE = {"type": "object"}
 SCHEMAS: dict[str, dict[str, Any]] = {
@@ -56,15 +67,13 @@ _dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=True).encode
 class RunLog:
     """Writes the MCAP run log. ``write(topic, obj, t_s)`` with ``t_s`` in seconds of the stand clock."""
 
-    def __init__(self, path: str | Path, epoch_ns: int | None = None, durable: bool = False):
+    def __init__(self, path: str | Path, epoch_ns: int | None = None, durable: bool = False, unique: bool = False):
         from mcap.writer import CompressionType, Writer
 
         from . import __version__
 
-        self.path = Path(path)
         self.durable = durable
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")
+        self.path, self._file = create_exclusive(Path(path), unique)
         self._w = Writer(self._file, chunk_size=1 << 20, compression=CompressionType.ZSTD)
         self._w.start(profile="", library=f"metrostand {__version__}")
         self.epoch_ns = time.time_ns() if epoch_ns is None else int(epoch_ns)
@@ -107,6 +116,16 @@ class RunLog:
             self._file.flush()
             os.fsync(self._file.fileno())
 
+    def replace(self, target: Path) -> None:
+        """Sync what is written so far to disk and rename this file over ``target`` in one step (a
+        resume in place: ``target`` is, at every moment, either the original or this copy of it)."""
+        self._w.flush()
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        os.replace(self.path, target)
+        _sync_dir(target.parent)
+        self.path = target
+
     def close(self) -> None:
         if self.closed:
             return
@@ -115,6 +134,31 @@ class RunLog:
         self._file.flush()
         os.fsync(self._file.fileno())
         self._file.close()
+
+
+def create_exclusive(path: Path, unique: bool = False) -> tuple[Path, Any]:
+    """Create ``path`` for writing, never over an existing file: refused (a UserError), or with ``unique``
+    the first free ``<stem>-N<suffix>``; the check and the creation are one step (``open(..., "xb")``)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    candidate = path
+    for n in range(2, 10_000):
+        try:
+            return candidate, open(candidate, "xb")
+        except FileExistsError:
+            if not unique:
+                raise UserError("exists already, and a run log is never overwritten", file=path,
+                                hint="give another --out (or continue that run with --resume)") from None
+            candidate = path.with_name(f"{path.stem}-{n}{path.suffix}")
+    raise UserError("no free name left beside it", file=path, hint="give --out")
+
+
+def _sync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (POSIX: fsync the directory)."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 class RunLogReader:
@@ -135,7 +179,7 @@ class RunLogReader:
         self.truncated = True
         self.error = ""
         topics: dict[int, str] = {}
-        with open(self.path, "rb") as f:
+        with _open_mcap(self.path) as f:
             try:
                 for rec in StreamReader(f).records:
                     if isinstance(rec, Message):
@@ -150,6 +194,9 @@ class RunLogReader:
                         self.truncated = False
             except Exception as exc:  # noqa: BLE001 - a truncated tail ends the readable part, whatever breaks
                 self.error = f"{type(exc).__name__}: {exc}"
+            f.seek(-len(MAGIC), os.SEEK_END)
+            if not self.truncated and f.read() != MAGIC:
+                self.truncated, self.error = True, "no MCAP magic after the footer"
 
     def iter_topic(self, topic: str) -> Iterator[dict[str, Any]]:
         for t, _, data in self.messages:
@@ -167,10 +214,74 @@ class RunLogReader:
         """The ``run`` metadata, JSON values decoded (seed, parameters, versions, epoch)."""
         return {k: json.loads(v) for k, v in self.metadata.get("run", {}).items()}
 
+    def require_run(self) -> dict[str, Any]:
+        """The ``run`` metadata of a metrostand run log with its stand and procedure attached (else a UserError)."""
+        info = self.run_info()
+        if not info or not {"stand", "procedure"} <= set(self.attachments):
+            if self.truncated:
+                raise UserError("ends before its run header was written (the run was interrupted at its start?)",
+                                file=self.path, hint="nothing of it can be used: start the run again")
+            raise UserError("is an MCAP file but not a metrostand run log (no run metadata, stand or procedure)",
+                            file=self.path, hint="give a run log written by `metrostand run`")
+        return info
+
+    def planned_points(self) -> int | None:
+        """The number of points the (last) run planned, from its ``run_start`` event."""
+        starts = [e.get("points") for e in self.iter_topic("/procedure/events") if e.get("event") == "run_start"]
+        return starts[-1] if starts else None
+
+    def damage(self) -> UserError | None:
+        """A log without its end, as the error to raise or the warning to print; None when it ends properly."""
+        if not self.truncated:
+            return None
+        why = "" if self.error.startswith(("EndOfFile", "error:")) or not self.error else f"; unreadable after that: {self.error}"
+        return UserError(f"ends after point {len(self.points())} (the run was interrupted?{why})", file=self.path,
+                         hint=f"`metrostand recover {self.path}` or `metrostand run … --resume {self.path}`")
+
+    def partial(self) -> UserError | None:
+        """:meth:`damage`, or a complete file holding fewer points than its run planned (aborted, fault)."""
+        damage = self.damage()
+        planned, n = self.planned_points(), len(self.points())
+        if damage is not None or planned is None or n >= planned:
+            return damage
+        ends = [e.get("status") for e in self.iter_topic("/procedure/events") if e.get("event") == "teardown"]
+        return UserError(f"holds {n} of the {planned} points its run planned (the run ended: {ends[-1] if ends else '?'})",
+                         file=self.path, hint=f"`metrostand run … --resume {self.path}` completes it")
+
+    def points_per_fov(self) -> str:
+        """``FOV 1: 9, FOV 2: 4`` (completed points per FOV, in run order)."""
+        counts: dict[Any, int] = {}
+        for p in self.points():
+            counts[p.fov] = counts.get(p.fov, 0) + 1
+        return ", ".join(f"FOV {fov}: {n}" if fov is not None else f"no FOV: {n}" for fov, n in counts.items()) or "none"
+
     def prefix_through_last_point(self) -> list[tuple[str, int, bytes]]:
         """The messages up to and including the last completed point's record (what a resume keeps)."""
         last = max((i for i, (t, _, _) in enumerate(self.messages) if t == "/run/point"), default=-1)
         return self.messages[: last + 1]
+
+
+def _open_mcap(path: Path) -> Any:
+    """``path`` opened for reading, after checking that it exists and starts with the MCAP magic."""
+    hint = "give a run log written by `metrostand run` (an .mcap file)"
+    try:
+        f = open(path, "rb")
+    except FileNotFoundError:
+        raise UserError("no such file", file=path, hint=hint) from None
+    except IsADirectoryError:
+        raise UserError("is a folder, not a run log", file=path, hint=hint) from None
+    except OSError as exc:
+        raise UserError(f"cannot be read ({exc.strerror})", file=path, hint=hint) from None
+    head = f.read(len(MAGIC))
+    if head != MAGIC:
+        f.close()
+        if not head:
+            raise UserError("is empty (0 bytes), not an MCAP run log", file=path, hint=hint)
+        kind = "text" if all(32 <= b < 127 or b in b"\t\r\n" for b in head) else "binary data"
+        raise UserError(f"is not an MCAP file ({kind} without the MCAP magic{', ' + str(len(head)) + ' bytes' if len(head) < len(MAGIC) else ''})",
+                        file=path, hint=hint)
+    f.seek(0)
+    return f
 
 
 def copy_header(reader: RunLogReader, log: RunLog) -> None:
@@ -184,7 +295,7 @@ def copy_header(reader: RunLogReader, log: RunLog) -> None:
 def recover(path: str | Path, out: str | Path) -> RunLogReader:
     """Rewrite a (truncated) run log as a well-formed MCAP holding everything readable; returns the reader."""
     reader = RunLogReader(path)
-    log = RunLog(out, epoch_ns=reader.run_info().get("epoch_ns"))
+    log = RunLog(out, epoch_ns=reader.require_run().get("epoch_ns"))
     copy_header(reader, log)
     for topic, t_ns, data in reader.messages:
         log.write_raw(topic, data, t_ns)

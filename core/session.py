@@ -1,10 +1,18 @@
 """One run from files to run log: load, validate, compile, check, build the stand, run (or dry-run, or resume).
 
 This is what ``metrostand run`` does; tests and the benchmark call :func:`run_procedure` directly.
+
+Where a run's files land: the run log at ``out`` (default ``runs/<procedure>-<date>-<time>.mcap``, with
+``-2``, ``-3``, ... when that name is taken), created exclusively; the files its steps write (an
+analysis' ``json``, a report's ``path``, report folders) under relative paths in the folder beside it
+named for it, ``<log folder>/<log stem>/``, so that parallel runs never write over each other.
+A resume in place (``resume`` and ``out`` the same file, or ``out`` not given) writes a copy of the
+completed part, syncs it and renames it over the original in one step before it moves anything.
 """
 from __future__ import annotations
 
 import json
+import os
 import platform
 import random
 import sys
@@ -14,6 +22,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .clock import Clock
+from .errors import UserError
 from .plan import LimitViolation, Plan, make_plan
 from .procedure import Procedure, compile_procedure, load_procedure
 from .runlog import RunLog, RunLogReader, copy_header
@@ -62,7 +71,13 @@ def versions(registry: Any) -> dict[str, str]:
 
 
 def default_out(prep: Prepared) -> Path:
+    """``runs/<procedure>-<date>-<time>.mcap`` (the run log makes it unique, see :func:`.runlog.create_exclusive`)."""
     return Path("runs") / f"{Path(prep.procedure.path).stem}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+
+
+def results_dir(log_path: Path) -> Path:
+    """The folder of a run's result files: beside its log, named for it (``runs/a.mcap`` → ``runs/a/``)."""
+    return log_path.parent / log_path.stem
 
 
 def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = None, out: str | Path | None = None,
@@ -74,7 +89,9 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
     """Run (or dry-run, or resume) a procedure on a stand; returns (result or plan, run-log path).
 
     Out-of-limit targets raise :class:`LimitViolation` before any device is sent anything. With
-    ``resume`` the recorded seed and parameters are used and the recorded points are carried over.
+    ``resume`` the recorded seed and parameters are used (a ``seed`` or ``sets`` that differ from them
+    are refused) and the recorded points are carried over; without ``out``, or with ``out`` the same
+    file, the resumed run continues ``resume`` itself. ``out`` must not exist otherwise (a UserError).
     ``clock`` replaces the stand's own (a replay runs hardware recordings on a simulated clock).
     """
     from .registry import default_registry
@@ -83,11 +100,13 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
     reader = None
     if resume is not None:
         reader = RunLogReader(resume)
-        info = reader.run_info()
-        seed, sets = info["seed"], info["parameters"]
+        info = reader.require_run()
         for name, given in (("procedure", procedure), ("stand", stand)):
-            if reader.attachments.get(name).decode() != Path(given).read_text(encoding="utf-8"):
-                raise ValueError(f"--resume: the {name} file {given} differs from the one recorded in {resume}")
+            if reader.attachments[name].decode() != Path(given).read_text(encoding="utf-8"):
+                raise UserError(f"differs from the {name} file recorded in {resume}", file=given,
+                                hint=f"resume with the {name} file the run was started with")
+        _check_resume_overrides(procedure, registry, info, sets, seed, Path(resume))
+        seed, sets = info["seed"], info["parameters"]
     seed = int(seed if seed is not None else random.SystemRandom().randrange(2**31))
     prep = prepare(procedure, stand, registry, sets)
     if dry_run:
@@ -102,7 +121,18 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
             raise LimitViolation(plan.violations)
         return plan, None
 
-    out = Path(out) if out is not None else default_out(prep)
+    in_place = reader is not None and (out is None or Path(out).resolve() == Path(resume).resolve())
+    target = Path(resume) if in_place else Path(out) if out is not None else default_out(prep)
+    if reader is not None:
+        total = sum(1 for m in prep.messages if m.command == "point_begin")
+        done = len(reader.points())
+        if done >= total:
+            raise UserError(f"holds all {total} points of its run already: nothing to resume", file=resume,
+                            hint="calibrate or export it as it is")
+        echo(f"resuming after point {done} of {total}" + ("" if in_place else f", into {target}"))
+    if not in_place and out is not None and target.exists():
+        raise UserError("exists already, and a run log is never overwritten", file=target,
+                        hint="give another --out" + (f", or leave --out out to continue {resume} itself" if reader else ""))
     log: RunLog | None = None
     runner_ref: list[Runner] = []
     stand_obj = build_stand(prep.stand, seed, factories=factories, clock=clock,
@@ -114,18 +144,40 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
             raise LimitViolation(plan.violations)
         # hardware time is expensive: a run on the wall clock syncs every point to disk (≈ ms against a
         # settle of seconds); a simulated stand only flushes (SIGKILL-safe), at 1.5 ms a point
-        log = RunLog(out, epoch_ns=reader.run_info()["epoch_ns"] if reader else None,
-                     durable=not prep.stand.simulated)
+        # a resume in place writes a hidden copy first (left behind, harmless, if killed before the switch)
+        first = target.with_name(f".{target.name}.resuming-{os.getpid()}") if in_place else target
+        log = RunLog(first, epoch_ns=reader.run_info()["epoch_ns"] if reader else None,
+                     durable=not prep.stand.simulated, unique=in_place or out is None)
         _write_header(log, prep, seed, registry, reader, stand_obj)
-        runner = Runner(stand_obj, registry, prep.params, log=log, out_dir=out.parent, live=live, progress=progress,
-                        on_message=on_message, ask=ask)
+        if in_place:
+            log.replace(target)
+        runner = Runner(stand_obj, registry, prep.params, log=log, out_dir=results_dir(log.path), live=live,
+                        progress=progress, on_message=on_message, ask=ask)
         runner_ref.append(runner)
         result = runner.run(prep.messages, resume_points=reader.points() if reader else None)
     finally:
         if log is not None and not log.closed:
             log.close()
         stand_obj.close()
-    return result, out
+    return result, log.path
+
+
+def _check_resume_overrides(procedure: str | Path, registry: Any, info: dict[str, Any],
+                            sets: list[str] | dict[str, Any] | None, seed: int | None, resume: Path) -> None:
+    """Refuse a ``--seed`` or ``--set`` that differs from what ``resume`` recorded (either would change
+    the points still to run against the completed ones); equal values are accepted."""
+    if seed is not None and int(seed) != info["seed"]:
+        raise UserError(f"--seed {seed} differs from the seed {info['seed']} the run recorded", file=resume,
+                        hint="leave --seed out: a resumed run keeps its recorded seed")
+    if not sets:
+        return
+    names = list(sets) if isinstance(sets, dict) else [s.partition("=")[0].strip() for s in sets]
+    given = load_procedure(procedure, registry).resolve(sets)
+    recorded = info["parameters"]
+    for name in names:
+        if json.loads(json.dumps(given[name])) != recorded.get(name):
+            raise UserError(f"--set {name}={given[name]!r} differs from the value {recorded.get(name)!r} the run recorded",
+                            file=resume, hint="leave --set out: a resumed run keeps its recorded parameters")
 
 
 def device_info(stand: Any) -> dict[str, str]:

@@ -5,7 +5,7 @@ description: >
   a square zig-zag grid of -4..+4 deg in 0.25 deg steps (33 x 33 points) around the FOV's station,
   capturing 30 frames a point after settling; every fifth point of a FOV is a test point (evaluation
   only). Then the multi-FOV calibration of the multifov plugin; its result goes to `result`
-  (relative to the run log's folder).
+  (relative to the run's result folder: beside the run log, named for it).
 parameters:
   fovs: {type: list, default: [1, 2, 3], description: "FOV ids to calibrate, in this order"}
   half_width_deg: {type: float, default: 4.0, min: 0, description: half width of the grid (deg)}

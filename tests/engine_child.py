@@ -1,7 +1,9 @@
 """Child process of the SIGKILL tests: runs a procedure and, after ``stop_after`` points, waits to be killed.
 
 ``real`` mode runs procedures/multi_fov_calibration.yaml on procedures/stands/sim_paper_3fov.yaml with
-the installed plugins; otherwise the small grid on the in-test fake sensor.
+the installed plugins; otherwise the small grid on the in-test fake sensor. ``resume`` mode continues
+the run log ``out`` in place (``stop_after`` and ``sets`` unused), taking ``POINT_S`` seconds a point
+like a stand whose points take time, until it is killed or done.
 """
 from __future__ import annotations
 
@@ -25,8 +27,17 @@ def files(real: bool) -> tuple[Path, Path, Registry]:
     return FILES / "small_grid.yaml", FILES / "stand_fake_3fov.yaml", Registry(extra_plugins=[engine_fakes])
 
 
-def main(out: str, stop_after: int, sets: str, real: bool) -> None:
+POINT_S = 0.01
+
+
+def main(out: str, stop_after: int, sets: str, real: bool, resume: bool = False) -> None:
     import json
+
+    if resume:
+        proc, stand, reg = files(real)
+        run_procedure(proc, stand, registry=reg, resume=out, progress=lambda done, total: time.sleep(POINT_S),
+                      echo=lambda s: None)
+        return
 
     def progress(done: int, total: int) -> None:
         print(done, flush=True)
@@ -38,4 +49,4 @@ def main(out: str, stop_after: int, sets: str, real: bool) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], int(sys.argv[2]), sys.argv[3], sys.argv[4:] == ["real"])
+    main(sys.argv[1], int(sys.argv[2]), sys.argv[3], "real" in sys.argv[4:], "resume" in sys.argv[4:])

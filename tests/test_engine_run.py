@@ -82,7 +82,7 @@ def test_run_records_points_log_and_teardown(reg, tmp_path, fsyncs):
     assert (p.fov, p.index, p.role) == (1, 4, "test")
     assert p.angles_deg == pytest.approx(p.commanded_deg, abs=1e-5)
     assert p.uv().shape == (2, 2) and p.frames[1].t_s > p.frames[0].t_s
-    res = json.loads((tmp_path / "result.json").read_text())
+    res = json.loads((tmp_path / "run" / "result.json").read_text())  # beside the log, in the folder named for it
     assert res == result.analyses["mean_spots"] and set(res["fovs"]) == {"1", "2"}
     log = RunLogReader(out)
     assert not log.truncated

@@ -77,5 +77,43 @@ def test_sigkilled_calibration_resumes_to_the_same_calibration(tmp_path):
 
     assert a["parameters"] == b["parameters"] and a["structure"] == b["structure"] and a["metrics"] == b["metrics"]
     assert without_timing(a) == without_timing(b)
-    on_disk = [json.loads((tmp_path / d / "calibration.json").read_text()) for d in ("full", "resumed")]
+    on_disk = [json.loads((tmp_path / d / "run" / "calibration.json").read_text()) for d in ("full", "resumed")]
     assert without_timing(on_disk[0]) == without_timing(on_disk[1])
+
+
+def test_a_resume_in_place_killed_at_random_moments_never_loses_a_completed_point(tmp_path):
+    """``--resume X`` (X continued in place) SIGKILLed 10 times at random moments of its start and run:
+    after every kill X reads back as MCAP and starts with every point it held before, unchanged; a last
+    resume then completes it to exactly the points of an uninterrupted run."""
+    import random
+    import time
+
+    reg = Registry(extra_plugins=[engine_fakes])
+    sets = {**SETS, "half_width_deg": 3.0}  # 3 FOVs x 169 points, 10 ms each in the resuming child
+    log = tmp_path / "run.mcap"
+    _killed_run(log, 5, sets)
+    env = {**os.environ, "PYTHONPATH": str(HERE) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    rng = random.Random(20261216)
+    counts, switched = [5], []
+    for trial in range(10):
+        before, raw = [p.to_json() for p in RunLogReader(log).points()], log.read_bytes()
+        child = subprocess.Popen([sys.executable, str(HERE / "engine_child.py"), str(log), "0", "{}", "resume"], env=env,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(rng.uniform(0.0, 1.5))  # import, header copy, the switch, or some points into the run
+        child.send_signal(signal.SIGKILL)
+        child.wait(timeout=30)
+        after = [p.to_json() for p in RunLogReader(log).points()]
+        assert after[: len(before)] == before, f"trial {trial}: completed points lost or changed"
+        assert [p["seq"] for p in after] == list(range(len(after)))
+        counts.append(len(after))
+        switched.append(log.read_bytes() != raw)
+    assert counts[-1] > counts[0], f"no kill came after a resumed point: {counts}"
+    full, _ = run_procedure(HERE / "engine_files/small_grid.yaml", HERE / "engine_files/stand_fake_3fov.yaml", registry=reg,
+                            out=tmp_path / "full.mcap", sets=sets, seed=11, echo=lambda s: None)
+    if counts[-1] < len(full.points):
+        resumed, out = run_procedure(HERE / "engine_files/small_grid.yaml", HERE / "engine_files/stand_fake_3fov.yaml",
+                                     registry=reg, resume=log, echo=lambda s: None)
+        assert out == log and [p.to_json() for p in resumed.points] == [p.to_json() for p in full.points]
+    done = RunLogReader(log)
+    assert not done.truncated and [p.to_json() for p in done.points()] == [p.to_json() for p in full.points]
+    print("points after each kill:", counts, "copy switched in:", switched)

@@ -53,9 +53,10 @@ def _configure(p: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from metrostand.plugins.multifov.commands import warner
     from metrostand.plugins.multifov.dataset import load_any
 
-    result = run_diagnosis(load_any(args.data), args.report, args.alpha)
+    result = run_diagnosis(load_any(args.data, warn=warner("diagnose")), args.report, args.alpha)
     Path(args.json).write_text(json.dumps(result, indent=1, default=float), encoding="utf-8")
     named = ", ".join(c["effect"] for c in result["causes"]) or "none"
     print(f"causes: {named}; unobservable: {', '.join(result['unobservable']) or 'none'} -> {args.json}")

@@ -43,6 +43,11 @@ def _write_json(doc: dict[str, Any], path: str) -> None:
     Path(path).write_text(json.dumps(doc, indent=1, allow_nan=False), encoding="utf-8")
 
 
+def warner(command: str) -> Any:
+    """A ``warn`` callback printing ``metrostand COMMAND: warning: ...`` on stderr."""
+    return lambda text: print(f"metrostand {command}: warning: {text}", file=sys.stderr)
+
+
 # -- calibrate --------------------------------------------------------------------------------------
 def _calibrate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", help="data set descriptor (.yaml) or run log (.mcap)")
@@ -60,7 +65,7 @@ def _calibrate_run(args: argparse.Namespace) -> int:
     from .sim_sensor import build_effects
 
     try:
-        ds = load_any(args.data)
+        ds = load_any(args.data, warn=warner("calibrate"))
         res = calibrate(ds, build_effects(args.effect), fixed=args.fixed, loss=args.loss)
     except (DatasetError, UndeterminedParametersError, FileNotFoundError) as exc:
         print(f"metrostand calibrate: {exc}", file=sys.stderr)
@@ -91,7 +96,7 @@ def _export_run(args: argparse.Namespace) -> int:
     from .dataset import DatasetError, dataset_from_runlog, write_dataset
 
     try:
-        ds = dataset_from_runlog(args.run)
+        ds = dataset_from_runlog(args.run, warn=warner("export"))
     except (DatasetError, ValueError, FileNotFoundError) as exc:
         print(f"metrostand export: {exc}", file=sys.stderr)
         return 2

@@ -11,7 +11,7 @@ from __future__ import annotations
 import io
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -327,26 +327,45 @@ def dataset_from_run(points: Sequence[Any], ctx: Any, analysis: str) -> Dataset:
     return dataset_from_points(points, nominal, str((ctx.stand or {}).get("name", "run")))
 
 
-def dataset_from_runlog(path: str | Path) -> Dataset:
-    """A data set from a run log: its ``/run/point`` records and the stand's ``dataset_nominal`` block."""
+def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = None) -> Dataset:
+    """A data set from a run log: its ``/run/point`` records and the stand's ``dataset_nominal`` block.
+
+    A log that is not MCAP, not a run log or holds no point is a UserError; a partial one (truncated,
+    or fewer points than its run planned) is used as it is, after ``warn`` got one line saying so with
+    the points found per FOV.
+    """
     import yaml
 
+    from metrostand.errors import UserError
     from metrostand.runlog import RunLogReader
 
     reader = RunLogReader(path)
-    stand = reader.attachments.get("stand")  # the stand file, attached by the engine (core/session.py)
-    doc = yaml.safe_load(stand) if stand is not None else None
+    reader.require_run()
+    partial = reader.partial()
+    if not reader.points():
+        raise UserError("holds no completed point" + (f" ({partial.what})" if partial else ""), file=path,
+                        hint=partial.hint if partial else "calibrate a run log that measured points")
+    if partial is not None and warn is not None:
+        found = UserError(f"{partial.what}; using the {len(reader.points())} points found ({reader.points_per_fov()})",
+                          file=path, hint=partial.hint)
+        warn(str(found))
+    doc = yaml.safe_load(reader.attachments["stand"])  # the stand file, attached by the engine (core/session.py)
     nominal = doc.get("dataset_nominal") if isinstance(doc, dict) else None
     if nominal is None:
         raise DatasetError("the run log's stand has no dataset_nominal block", path)
-    ds = dataset_from_points(reader.points(), nominal, Path(path).stem)
+    try:
+        ds = dataset_from_points(reader.points(), nominal, Path(path).stem)
+    except DatasetError:
+        raise
+    except ValueError as exc:  # no centroid in the points' FOVs
+        raise DatasetError(str(exc), path) from None
     ds.path = Path(path)
     return ds
 
 
-def load_any(path: str | Path) -> Dataset:
-    """A data set descriptor (.yaml/.yml) or a run log (.mcap)."""
+def load_any(path: str | Path, warn: Callable[[str], None] | None = None) -> Dataset:
+    """A data set descriptor (.yaml/.yml) or a run log (.mcap; ``warn`` as in :func:`dataset_from_runlog`)."""
     path = Path(path)
     if path.suffix.lower() == ".mcap":
-        return dataset_from_runlog(path)
+        return dataset_from_runlog(path, warn)
     return read_dataset(path)
