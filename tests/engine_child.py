@@ -2,8 +2,9 @@
 
 ``real`` mode runs procedures/multi_fov_calibration.yaml on procedures/stands/sim_paper_3fov.yaml with
 the installed plugins; otherwise the small grid on the in-test fake sensor. ``resume`` mode continues
-the run log ``out`` in place (``stop_after`` and ``sets`` unused), taking ``POINT_S`` seconds a point
-like a stand whose points take time, until it is killed or done.
+the run log ``out`` in place (``stop_after`` and ``sets`` unused), printing the number of points done
+after each and taking ``POINT_S`` seconds a point like a stand whose points take time, until it is
+killed or done.
 """
 from __future__ import annotations
 
@@ -35,8 +36,11 @@ def main(out: str, stop_after: int, sets: str, real: bool, resume: bool = False)
 
     if resume:
         proc, stand, reg = files(real)
-        run_procedure(proc, stand, registry=reg, resume=out, progress=lambda done, total: time.sleep(POINT_S),
-                      echo=lambda s: None)
+        def slow(done: int, total: int) -> None:
+            print(done, flush=True)
+            time.sleep(POINT_S)
+
+        run_procedure(proc, stand, registry=reg, resume=out, progress=slow, echo=lambda s: None)
         return
 
     def progress(done: int, total: int) -> None:

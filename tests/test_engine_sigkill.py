@@ -98,16 +98,22 @@ def test_a_resume_in_place_killed_at_random_moments_never_loses_a_completed_poin
     for trial in range(10):
         before, raw = [p.to_json() for p in RunLogReader(log).points()], log.read_bytes()
         child = subprocess.Popen([sys.executable, str(HERE / "engine_child.py"), str(log), "0", "{}", "resume"], env=env,
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(rng.uniform(0.0, 1.5))  # import, header copy, the switch, or some points into the run
+                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        if trial % 2 == 0:  # a moment of its start: import, reading, the copy, the switch, the first points
+            time.sleep(rng.uniform(0.0, 1.5))
+        else:  # a moment within a point: after a random number of resumed points, and a random part of one
+            for _, line in zip(range(rng.randint(1, 40)), child.stdout):
+                pass
+            time.sleep(rng.uniform(0.0, 0.01))
         child.send_signal(signal.SIGKILL)
         child.wait(timeout=30)
+        child.stdout.close()
         after = [p.to_json() for p in RunLogReader(log).points()]
         assert after[: len(before)] == before, f"trial {trial}: completed points lost or changed"
         assert [p["seq"] for p in after] == list(range(len(after)))
         counts.append(len(after))
         switched.append(log.read_bytes() != raw)
-    assert counts[-1] > counts[0], f"no kill came after a resumed point: {counts}"
+    assert counts[-1] > counts[0], f"no kill came after a resumed point: {counts}"  # the odd trials make sure
     full, _ = run_procedure(HERE / "engine_files/small_grid.yaml", HERE / "engine_files/stand_fake_3fov.yaml", registry=reg,
                             out=tmp_path / "full.mcap", sets=sets, seed=11, echo=lambda s: None)
     if counts[-1] < len(full.points):
