@@ -315,21 +315,27 @@ def _plain(x: Any) -> Any:
 
 def dataset_from_points(points: Sequence[Any], nominal: dict[str, Any], name: str = "") -> Dataset:
     """A data set from core PointRecords (the spots of each point's own FOV) and a nominal block."""
+    from .spots import SPOTS, fov_of
+
     cols: dict[str, list] = {k: [] for k in ("fov", "point", "frame", "t", "ang", "uv", "test")}
     for p in points:
-        if p.fov is None:
+        fov = fov_of(p)
+        if fov is None:
             continue
         ang = [p.angles_deg[a] for a in ("outer", "middle", "inner")]
-        for j, fr in enumerate(p.frames):
-            for s in fr.spots:
-                if s.fov == p.fov:
-                    cols["fov"].append(p.fov)
-                    cols["point"].append(p.index)
-                    cols["frame"].append(j)
-                    cols["t"].append(fr.t_s)
-                    cols["ang"].append(ang)
-                    cols["uv"].append((s.u_px, s.v_px))
-                    cols["test"].append(p.role == "test")
+        j = 0
+        for r in p.readings:
+            for t, rows in zip(r.t_s.tolist(), r.values.get(SPOTS.name, ())):
+                for row in rows:
+                    if row[0] == fov:
+                        cols["fov"].append(fov)
+                        cols["point"].append(p.index)
+                        cols["frame"].append(j)
+                        cols["t"].append(t)
+                        cols["ang"].append(ang)
+                        cols["uv"].append((float(row[1]), float(row[2])))
+                        cols["test"].append(p.role == "test")
+                j += 1
     if not cols["fov"]:
         raise ValueError("the run has no star centroids in the FOVs of its points")
     frames = Frames(np.array(cols["fov"], int), np.array(cols["point"], int), np.array(cols["frame"], int),
@@ -362,19 +368,22 @@ def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = N
     reader = RunLogReader(path)
     reader.require_run()
     partial = reader.partial()
-    if not reader.points():
+    points = reader.points()
+    if not points:
         raise UserError("holds no completed point" + (f" ({partial.what})" if partial else ""), file=path,
                         hint=partial.hint if partial else "calibrate a run log that measured points")
     if partial is not None and warn is not None:
-        found = UserError(f"{partial.what}; using the {len(reader.points())} points found ({reader.points_per_fov()})",
-                          file=path, hint=partial.hint)
-        warn(str(found))
+        per_fov: dict[Any, int] = {}
+        for p in points:
+            per_fov[p.tags.get("fov")] = per_fov.get(p.tags.get("fov"), 0) + 1
+        found = ", ".join(f"FOV {fov}: {n}" for fov, n in per_fov.items())
+        warn(str(UserError(f"{partial.what}; using the {len(points)} points found ({found})", file=path, hint=partial.hint)))
     doc = yaml.safe_load(reader.attachments["stand"])  # the stand file, attached by the engine (core/session.py)
     nominal = doc.get("dataset_nominal") if isinstance(doc, dict) else None
     if nominal is None:
         raise DatasetError("the run log's stand has no dataset_nominal block", path)
     try:
-        ds = dataset_from_points(reader.points(), nominal, Path(path).stem)
+        ds = dataset_from_points(points, nominal, Path(path).stem)
     except DatasetError:
         raise
     except ValueError as exc:  # no centroid in the points' FOVs
