@@ -3,8 +3,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from metrostand.hooks import DeviceContext, DeviceKind, Emulator, hookimpl
-from metrostand.replay import REPLAY_FACTORIES
+from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
 from metrostand.transport.emulation import FAULT_KINDS
 from metrostand.transport.stage import stage_settings_schema
 
@@ -31,6 +30,7 @@ SCHEMA["properties"]["emulator"] = {
         "framer": {"enum": ["socket", "rtu"], "description": "TCP: socket (Modbus TCP) or rtu (RTU over TCP)"},
         "speed": {"type": "number", "exclusiveMinimum": 0, "description": "times faster than wall time"},
         "settle_s": {"type": "number", "minimum": 0}, "tolerance_deg": {"type": "number", "exclusiveMinimum": 0},
+        "rate_noise_deg_s": {"type": "number", "minimum": 0, "description": "measured rate noise, uniform within ± this (deg/s)"},
         "identity": {"type": "object", "additionalProperties": {"type": "string"}},
         "faults": {"type": "array", "items": {"type": "object", "required": ["kind"], "properties": {
             "kind": {"enum": list(FAULT_KINDS)}, "count": {"type": ["integer", "null"], "minimum": 1},
@@ -93,7 +93,7 @@ def _serve(listen: str | None, settings: dict[str, Any]) -> None:
 @hookimpl
 def metrostand_device_kinds() -> list[DeviceKind]:
     return [DeviceKind("turntable", "modbus", make_turntable, SCHEMA,
-                       "turntable controller on Modbus TCP/RTU with a configurable register map")]
+                       "turntable controller on Modbus TCP/RTU with a configurable register map", role="stage")]
 
 
 @hookimpl
@@ -103,4 +103,6 @@ def metrostand_emulators() -> list[Emulator]:
                      default_listen="127.0.0.1:5020")]
 
 
-REPLAY_FACTORIES["turntable/modbus"] = replay_turntable
+@hookimpl
+def metrostand_replay_factories() -> list[ReplayFactory]:
+    return [ReplayFactory(replay_turntable, device_kind="turntable/modbus")]

@@ -5,7 +5,7 @@ non-finite value, an unknown FOV id, a centroid outside the image, a point whose
 the turntable angles (and, beyond section 7, on the role), and a row repeating another's (fov, point,
 frame). The CSV is parsed with numpy in one pass; only when something is wrong does a line-by-line
 scan locate it. :func:`load_any` also accepts a run
-log (``.mcap``): its point records and the stand's ``dataset_nominal`` block.
+log (``.mcap``): its point records and the stand's ``nominal.multifov`` section.
 """
 from __future__ import annotations
 
@@ -345,16 +345,19 @@ def dataset_from_points(points: Sequence[Any], nominal: dict[str, Any], name: st
 
 
 def dataset_from_run(points: Sequence[Any], ctx: Any, analysis: str) -> Dataset:
-    """A data set from an analysis step's point records and its stand's ``dataset_nominal`` block
+    """A data set from an analysis step's point records and its stand's ``nominal.multifov`` section
     (``ctx``: the :class:`~metrostand.hooks.AnalysisContext`; ``analysis`` names the step in the error)."""
-    nominal = (ctx.stand or {}).get("dataset_nominal")
+    from .nominal import of_stand
+
+    nominal = getattr(ctx, "nominal", None) or of_stand(ctx.stand)
     if not nominal:
-        raise ValueError(f"{analysis} needs the stand's dataset_nominal block (sensor, turntable, star_simulator)")
+        raise ValueError(f"{analysis} needs the stand's nominal.multifov section (sensor, turntable, star_simulator)")
     return dataset_from_points(points, nominal, str((ctx.stand or {}).get("name", "run")))
 
 
 def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = None) -> Dataset:
-    """A data set from a run log: its ``/run/point`` records and the stand's ``dataset_nominal`` block.
+    """A data set from a run log: its ``/run/point`` records and the stand's ``nominal.multifov`` section
+    (``dataset_nominal`` in logs written before it).
 
     A log that is not MCAP, not a run log or holds no point is a UserError; a partial one (truncated,
     or fewer points than its run planned) is used as it is, after ``warn`` got one line saying so with
@@ -364,6 +367,8 @@ def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = N
 
     from metrostand.errors import UserError
     from metrostand.runlog import RunLogReader
+
+    from .nominal import of_stand
 
     reader = RunLogReader(path)
     reader.require_run()
@@ -378,10 +383,9 @@ def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = N
             per_fov[p.tags.get("fov")] = per_fov.get(p.tags.get("fov"), 0) + 1
         found = ", ".join(f"FOV {fov}: {n}" for fov, n in per_fov.items())
         warn(str(UserError(f"{partial.what}; using the {len(points)} points found ({found})", file=path, hint=partial.hint)))
-    doc = yaml.safe_load(reader.attachments["stand"])  # the stand file, attached by the engine (core/session.py)
-    nominal = doc.get("dataset_nominal") if isinstance(doc, dict) else None
+    nominal = of_stand(yaml.safe_load(reader.attachments["stand"]))  # the stand file, attached by the engine (core/session.py)
     if nominal is None:
-        raise DatasetError("the run log's stand has no dataset_nominal block", path)
+        raise DatasetError("the run log's stand has no nominal.multifov section", path)
     try:
         ds = dataset_from_points(points, nominal, Path(path).stem)
     except DatasetError:
