@@ -125,9 +125,11 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
 
     in_place = reader is not None and (out is None or Path(out).resolve() == Path(resume).resolve())
     target = Path(resume) if in_place else Path(out) if out is not None else default_out(prep)
+    done_points = None
     if reader is not None:
         total = sum(1 for m in prep.messages if m.command == "point_begin")
-        done = len(reader.points())
+        done_points = reader.points()  # decoded once, before the stand is built
+        done = len(done_points)
         if done >= total:
             raise UserError(f"holds all {total} points of its run already: nothing to resume", file=resume,
                             hint="calibrate or export it as it is")
@@ -156,7 +158,7 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
         runner = Runner(stand_obj, registry, prep.params, log=log, out_dir=results_dir(log.path), live=live,
                         progress=progress, on_message=on_message, ask=ask)
         runner_ref.append(runner)
-        result = runner.run(prep.messages, resume_points=reader.points() if reader else None)
+        result = runner.run(prep.messages, resume_points=done_points)
     finally:
         if log is not None and not log.closed:
             log.close()
@@ -197,7 +199,7 @@ def _write_header(log: RunLog, prep: Prepared, seed: int, registry: Any, reader:
         copy_header(reader, log)
         for topic, t_ns, data in reader.prefix_through_last_point():
             log.write_raw(topic, data, t_ns)
-        log.metadata("resume", {"from": json.dumps(str(reader.path)), "points": json.dumps(len(reader.points()))})
+        log.metadata("resume", {"from": json.dumps(str(reader.path)), "points": json.dumps(reader.point_count())})
         return
     log.metadata("run", {"seed": json.dumps(seed), "parameters": json.dumps(prep.params),
                          "procedure_name": json.dumps(prep.procedure.name), "stand_name": json.dumps(prep.stand.name),
