@@ -5,11 +5,12 @@ stand's ``safety`` block); the duration is estimated with :class:`AxisKinematics
 slowest axis of each move, plus its settle), ``sleep`` s and ``frames`` x the sensor's ``frame_period_s`` (or ``exposure_s``).
 
 Rate segments (``rate_start`` .. ``rate_stop``) are followed through time: each rate is checked against
-the axis' ``max_rate_deg_s``, the stage's own ramp acceleration against ``max_accel_deg_s2``, the stage
-for the :class:`~metrostand.devices.RateStage` capability, and the angles the axis passes through —
+the axis' ``max_rate_deg_s``, the stage for the :class:`~metrostand.devices.RateStage` capability, and the angles the axis passes through —
 ramp up, constant rate while the segment's other messages take their time, ramp down — against its
 position limits, unless the stand's ``safety`` block declares the axis ``continuous``. A rate segment
-needs a known start angle (a ``move`` before it) on a limited axis.
+needs a known start angle (a ``move`` before it) on a limited axis. Ramps are at the axis' effective
+``max_accel_deg_s2`` (a device configured above the stand's safety acceleration is refused before the plan:
+:func:`metrostand.stand.check_safety_rates`).
 """
 from __future__ import annotations
 
@@ -171,7 +172,9 @@ def make_plan(messages: list[Msg], limits: Mapping[str, Mapping[str, AxisLimits]
         if lim is not None and not lim.continuous and sp.lo is not None and (sp.lo < lim.min_deg or sp.hi > lim.max_deg):
             far = sp.lo if sp.lo < lim.min_deg else sp.hi
             refuse(sp.start, axis, f"stage {dev!r} axis {axis} would turn to {far:g} deg during the rate segment (ramps "
-                                   f"included), outside the soft limits [{lim.min_deg:g}, {lim.max_deg:g}] deg", far, lim)
+                                   f"included), outside the soft limits [{lim.min_deg:g}, {lim.max_deg:g}] deg — shorten "
+                                   f"the segment (duration_s, angle_deg), start it elsewhere, or declare the axis continuous "
+                                   f"in the stand's safety block if it has slip rings", far, lim)
 
     for m in messages:
         cmd = m.command
@@ -185,7 +188,7 @@ def make_plan(messages: list[Msg], limits: Mapping[str, Mapping[str, AxisLimits]
                 if al is None or not al.contains(target):
                     violations.append(Violation(m, axis, target, al))
                 if axis in spins.get(m.device, {}):
-                    refuse(m, axis, f"stage {m.device!r} axis {axis} is in a rate segment: stop it before a move")
+                    refuse(m, axis, f"stage {m.device!r} axis {axis} is in a rate segment — stop it before a move")
                 s.extend(axis, target, target)
                 ax = k.get(axis)
                 if ax is not None:
@@ -243,7 +246,7 @@ def _start_spins(m: Msg, lim: Mapping[str, AxisLimits], stage: Any, here: Mappin
     dev = m.device
     if stage is not None and not isinstance(stage, RateStage):
         refuse(m, "", f"stage {dev!r} cannot run at a commanded rate (its device has no rate mode, "
-                      f"metrostand.devices.RateStage): use a rate table for this step")
+                      f"metrostand.devices.RateStage) — use a rate table for this step")
         return 0.0
     longest = 0.0
     ramps: list[tuple[_Spin, float]] = []
@@ -253,19 +256,20 @@ def _start_spins(m: Msg, lim: Mapping[str, AxisLimits], stage: Any, here: Mappin
             refuse(m, axis, f"stage {dev!r} has no axis {axis!r}")
             continue
         if stage is not None and axis not in stage.rate_axes:
-            refuse(m, axis, f"stage {dev!r} axis {axis} has no rate mode (its rate axes: {', '.join(stage.rate_axes) or 'none'})")
+            refuse(m, axis, f"stage {dev!r} axis {axis} has no rate mode (its rate axes: {', '.join(stage.rate_axes) or 'none'}) "
+                            f"— spin one of those")
         if abs(rate) > al.max_rate_deg_s:
-            refuse(m, axis, f"stage {dev!r} axis {axis} rate {rate:g} deg/s above the limit of {al.max_rate_deg_s:g} deg/s", lim=al)
-        own = getattr(stage, "limits", {}).get(axis) if stage is not None else None
-        accel = al.max_accel_deg_s2  # the device's own ramp (the effective limit is the narrower of it and the stand's)
-        if own is not None and own.max_accel_deg_s2 > al.max_accel_deg_s2:
-            refuse(m, axis, f"stage {dev!r} axis {axis} ramps at {own.max_accel_deg_s2:g} deg/s², above the limit of "
-                            f"{al.max_accel_deg_s2:g} deg/s²", lim=al)
+            refuse(m, axis, f"stage {dev!r} axis {axis} rate {rate:g} deg/s above the limit of {al.max_rate_deg_s:g} deg/s "
+                            f"— lower the rate", lim=al)
+        # the device ramps at its own acceleration: the effective limit (the stand refuses a device configured above its
+        # safety block's, metrostand.stand.check_safety_rates)
+        accel = al.max_accel_deg_s2
         prev = spinning.get(axis)
         angle = prev.angle if prev is not None else here.get(axis)
         if angle is None and not al.continuous:
             refuse(m, axis, f"stage {dev!r} axis {axis}: its angle before the rate segment is unknown, so the segment cannot "
-                            f"be checked against the position limits: move the axis first (or declare it continuous in the stand's safety block)")
+                            f"be checked against the position limits — move the axis first (or declare it continuous in the "
+                            f"stand's safety block)")
         v0 = prev.rate if prev is not None else 0.0
         sp = prev if prev is not None else _Spin(m, 0.0, accel, angle, angle, angle, t_start=now)
         if prev is not None and v0 * rate < 0:  # through rest: the turning point is the far end of the ramp

@@ -18,7 +18,7 @@ from .plan import LimitViolation, Plan, make_plan
 from .procedure import Procedure, compile_procedure, load_procedure
 from .runlog import RunLog, RunLogReader, copy_header
 from .runner import Runner, RunResult
-from .stand import StandSpec, build_stand, effective_limits, load_stand
+from .stand import StandSpec, build_stand, check_safety_rates, declared_limits, effective_limits, load_stand
 
 
 @dataclass
@@ -39,12 +39,15 @@ def prepare(procedure: str | Path, stand: str | Path, registry: Any, sets: list[
 
 
 def check(prep: Prepared, stand: Any = None) -> Plan:
-    """The plan of ``prep``, with limits from the built ``stand`` if given, else from the stand file alone."""
+    """The plan of ``prep``, with limits from the built ``stand`` if given, else from the stand file alone (the stages'
+    declared ``limits`` narrowed by the safety block; a declared rate or acceleration above it is refused)."""
     spec = prep.stand
     if stand is not None:
         limits = {n: stand.limits(n) for n in stand.of("stage")}
         return make_plan(prep.messages, limits, stages=stand.of("stage"), sensors=stand.of("sensor"), marks=prep.procedure.marks)
-    limits = {n: effective_limits({}, spec.safety_limits(n)) for n in spec.names_of("stage")}
+    own = {n: declared_limits(spec, n) for n in spec.names_of("stage")}
+    check_safety_rates(spec, own)
+    limits = {n: effective_limits(own[n], spec.safety_limits(n)) for n in own}
     return make_plan(prep.messages, limits, marks=prep.procedure.marks)
 
 

@@ -7,9 +7,9 @@ A stand whose devices are all simulated runs on one :class:`SimClock`; otherwise
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 from .clock import Clock, SimClock, WallClock
 from .devices import AxisLimits
@@ -192,7 +192,7 @@ def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str,
     try:
         for name in spec.devices:
             build(name)
-        check_safety_rates(spec, devices)
+        check_safety_rates(spec, {n: getattr(d, "limits", None) or {} for n, d in devices.items()})
     except BaseException:
         Stand(spec, clock, devices, seed, contexts).close()
         raise
@@ -200,16 +200,25 @@ def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str,
     return Stand(spec, clock, ordered, seed, contexts)
 
 
-def check_safety_rates(spec: StandSpec, devices: dict[str, Any]) -> None:
-    """Reject a stage whose own rate or acceleration limit exceeds the stand's safety block.
+def declared_limits(spec: StandSpec, stage: str) -> dict[str, AxisLimits]:
+    """A stage's own limits as its settings declare them (the hardware turntables' ``limits`` block), for checks
+    before it is built (the dry run of a hardware stand)."""
+    given = (spec.devices[stage].get("settings") or {}).get("limits")
+    known = {f.name for f in fields(AxisLimits)}
+    return {a: AxisLimits(**{k: v for k, v in lim.items() if k in known})
+            for a, lim in (given.items() if isinstance(given, dict) else ()) if isinstance(lim, dict)}
 
-    Position limits are enforced on every target before anything moves (the plan check); a rate is
-    the device's own setting, so a stage configured faster than the stand allows is refused here,
-    before the run, rather than silently driven at its own rate.
+
+def check_safety_rates(spec: StandSpec, own_limits: dict[str, Mapping[str, AxisLimits]]) -> None:
+    """Reject a stage whose own rate or acceleration limit (``own_limits``: stage -> axis -> limits) exceeds the
+    stand's safety block.
+
+    Position limits are enforced on every target before anything moves (the plan check); a rate and the
+    acceleration of every ramp (moves and rate segments) are the device's own settings, so a stage configured
+    faster than the stand allows is refused here, before the run, rather than silently driven at its own rate.
     """
     issues = []
-    for name, dev in devices.items():
-        own = getattr(dev, "limits", None) or {}
+    for name, own in own_limits.items():
         for axis, lim in spec.safety_limits(name).items():
             if axis not in own:
                 continue

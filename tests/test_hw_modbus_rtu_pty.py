@@ -53,7 +53,8 @@ def rtu_rig(no_threads_left):
                                  "timeout_s": 0.15, "stall_s": 0.3, "poll_s": 0.002}, ctx)
         # a serial line has no connection to drop (test_drop_connection_loses_one_answer)
         supports = frozenset(FAULT_KINDS) - {"drop_connection"}
-        yield Rig(stage, emu.table.faults, events, reply_timeout_s=0.15, supports=supports, extra={"ctx": ctx, "line": line})
+        yield Rig(stage, emu.table.faults, events, reply_timeout_s=0.15, supports=supports, extra={"ctx": ctx, "line": line},
+                  rate_accuracy_deg_s=emu.rate_accuracy_deg_s)
         stage.close()
         emu.stop()
 

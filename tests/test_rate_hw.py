@@ -19,6 +19,8 @@ from metrostand.plan import LimitViolation
 from metrostand.replay import replay
 from metrostand.runlog import RunLogReader
 from metrostand.runner import RunAborted
+from metrostand.session import run_procedure
+from metrostand.validation import ValidationFailed
 
 NOISE = 0.002  # deg/s: the emulators' rate noise in these runs
 CONNECTION = {
@@ -102,13 +104,19 @@ def test_rates_on_every_axis_read_back_within_the_stated_accuracy(files, tmp_pat
 def test_limits_refuse_the_run_before_any_motion_command(files, tmp_path, sets, message):
     proc, stand = files
     with pytest.raises(LimitViolation, match=message):  # the dry run (no device is built for a hardware stand)
-        from metrostand.session import run_procedure
-
         run_procedure(proc, stand, sets=sets, dry_run=True, echo=lambda s: None)
     run = run_emulated(proc, stand, tmp_path / "run.mcap", sets=sets)
     assert isinstance(run.error, LimitViolation) and re.search(message, str(run.error))
     table = _table(run)
     assert table.motion_requests == [] and table.stop_requests == []
+
+
+def test_dry_run_refuses_a_ramp_above_the_safety_acceleration(files, tmp_path):
+    proc, stand = files
+    stand.write_text(stand.read_text().replace("outer: {min_deg: -45, max_deg: 45}", "outer: {min_deg: -45, max_deg: 45, max_accel_deg_s2: 40}"))
+    with pytest.raises(ValidationFailed, match=r"stand.yaml:\d+:\d+: safety.turntable.outer.max_accel_deg_s2: stage 'turntable' "
+                                               r"axis outer is configured for 50 deg/s², above this safety limit of 40 deg/s²"):
+        run_procedure(proc, stand, dry_run=True, echo=lambda s: None)
 
 
 def test_abort_during_a_rate_segment_leaves_every_axis_stopped(files, tmp_path):

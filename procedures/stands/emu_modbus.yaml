@@ -22,16 +22,19 @@ devices:
             actual: {address: 100, scale: 100000, table: input}
             command: {address: 102, start: 1, stop: 2}
             status: {address: 102, table: input, moving: 0, in_position: 1, fault: 2, interlock: 3}
+            rate: {target: {address: 110, scale: 1000}, actual: {address: 110, scale: 1000, table: input}, start: 3}
           middle:
             target: {address: 200, scale: 100000}
             actual: {address: 200, scale: 100000, table: input}
             command: {address: 202, start: 1, stop: 2}
             status: {address: 202, table: input, moving: 0, in_position: 1, fault: 2, interlock: 3}
+            rate: {target: {address: 210, scale: 1000}, actual: {address: 210, scale: 1000, table: input}, start: 3}
           inner:
             target: {address: 300, scale: 100000}
             actual: {address: 300, scale: 100000, table: input}
             command: {address: 302, start: 1, stop: 2}
             status: {address: 302, table: input, moving: 0, in_position: 1, fault: 2, interlock: 3}
+            rate: {target: {address: 310, scale: 1000}, actual: {address: 310, scale: 1000, table: input}, start: 3}
       limits:
         outer: {min_deg: -90, max_deg: 90, max_rate_deg_s: 20, max_accel_deg_s2: 50}
         middle: {min_deg: -90, max_deg: 90, max_rate_deg_s: 20, max_accel_deg_s2: 50}
