@@ -37,12 +37,25 @@ def _plugins_run(args: argparse.Namespace) -> int:
     return 1 if reg.failures else 0
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with usage errors as one line, ``metrostand CMD: what — see 'metrostand CMD --help'``, status 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        from .errors import EXIT_USER
+
+        self.exit(EXIT_USER, f"{self.prog}: {message} — see '{self.prog} --help'\n")
+
+
 def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     from .hooks import Command
     from .registry import default_registry
 
-    parser = argparse.ArgumentParser(prog="metrostand", description="Metrology test-stand framework.")
+    parser = Parser(prog="metrostand", description="Metrology test-stand framework.",
+                    epilog="Exit status: 0 success, 1 a bug (run with --debug for its traceback), 2 bad input "
+                           "(one line: metrostand CMD: FILE:LINE:COL: what — what to do), 3 aborted, "
+                           "4 device fault, 5 replay divergence.")
     parser.add_argument("--version", action="version", version=f"metrostand {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of any error (anywhere on the line)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     from .commands import CORE_COMMANDS
 
@@ -61,18 +74,31 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command: the one place where errors become what the user sees (see :mod:`metrostand.errors`)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
     parser, commands = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args([a for a in argv if a != "--debug"])
     if not args.command:
         parser.print_help()
         return 0
-    from .errors import UserError
+    from .errors import EXIT_BUG, as_user_error
 
+    name = " ".join(filter(None, (args.command, getattr(args, f"{args.command}_command", None))))
     try:
         return int(commands[args.command].run(args) or 0)
-    except UserError as e:
-        print(f"metrostand {args.command}: {e}", file=sys.stderr)
-        return 2
+    except Exception as exc:
+        if debug:
+            raise
+        err = as_user_error(exc)
+        if err is None:
+            first = (str(exc).strip().splitlines() or [""])[0]
+            print(f"metrostand {name}: internal error {type(exc).__name__}: {first} — this is a bug in metrostand "
+                  "or a plugin; run again with --debug for the traceback and report it", file=sys.stderr)
+            return EXIT_BUG
+        for line in err.lines():
+            print(f"metrostand {name}: {line}", file=sys.stderr)
+        return err.status
 
 
 if __name__ == "__main__":

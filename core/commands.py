@@ -1,7 +1,8 @@
 """Core's ``metrostand`` sub-commands: validate, run, replay, recover (heavy imports inside ``run`` functions).
 
-Exit codes: 0 success, 1 invalid input, 2 a target outside the soft limits (nothing moved),
-3 aborted by the operator, 4 device fault, 5 replay divergence.
+Exit codes (see :mod:`metrostand.errors`): 0 success, 2 bad input or a target outside the soft limits
+(nothing moved), 3 aborted by the operator, 4 device fault, 5 replay divergence; errors reach the user
+through the CLI's one error path (core/cli.py).
 """
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from .errors import EXIT_USER
 from .hooks import Command
 
 
@@ -25,15 +27,17 @@ def _validate_configure(p: argparse.ArgumentParser) -> None:
 
 
 def _validate_run(args: argparse.Namespace) -> int:
+    from .errors import UserError
+    from .plan import LimitViolation
     from .procedure import load_procedure
     from .registry import default_registry
     from .session import check, prepare
     from .stand import load_stand
-    from .validation import ValidationFailed, detect_kind, load_yaml
+    from .validation import detect_kind, load_yaml
 
     reg = default_registry()
     bad = 0
-    for file in args.files:
+    for file in args.files:  # every file is checked: its problems are reported and the next one follows
         try:
             data, _, _ = load_yaml(file)
             kind = detect_kind(data)
@@ -43,21 +47,21 @@ def _validate_run(args: argparse.Namespace) -> int:
             elif kind == "procedure" and args.stand:
                 prep = prepare(file, args.stand, reg, args.sets)
                 plan = check(prep)
-                for v in plan.violations:
-                    _err(str(v))
-                bad += bool(plan.violations)
+                if plan.violations:
+                    raise LimitViolation(plan.violations, prep.procedure.marks)
                 print(f"{file}: ok, procedure {prep.procedure.name!r}: {len(prep.messages)} messages, {plan.points} points")
             elif kind == "procedure":
                 proc = load_procedure(file, reg)
                 proc.resolve(args.sets)
                 print(f"{file}: ok, procedure {proc.name!r} with {len(proc.parameters)} parameters")
             else:
-                _err(f"{file}:1:1: (top): expected a stand file (with 'devices') or a procedure file (with 'steps')")
-                bad += 1
-        except ValidationFailed as exc:
-            _err(str(exc))
+                raise UserError("neither a stand file (with 'devices') nor a procedure file (with 'steps')", file=file,
+                                line=1, col=1, hint="see docs/procedures.md and docs/stands.md")
+        except UserError as exc:
+            for line in exc.lines():
+                _err(f"metrostand validate: {line}")
             bad += 1
-    return 1 if bad else 0
+    return EXIT_USER if bad else 0
 
 
 # -- run -----------------------------------------------------------------------------------------
@@ -97,11 +101,9 @@ class _Progress:
 
 
 def _run_run(args: argparse.Namespace) -> int:
-    from .plan import LimitViolation
     from .runner import RunAborted
     from .session import run_procedure
     from .status import DeviceError
-    from .validation import ValidationFailed
 
     live = progress = None
     try:
@@ -116,21 +118,12 @@ def _run_run(args: argparse.Namespace) -> int:
             out = str(Path(args.resume).with_suffix("")) + "-resumed.mcap"
         result, path = run_procedure(args.procedure, args.stand, out=out, sets=args.sets, seed=args.seed, dry_run=args.dry_run,
                                      resume=args.resume, live=live, progress=progress)
-    except ValidationFailed as exc:
-        _err(str(exc))
-        return 1
-    except LimitViolation as exc:
-        _err(f"rejected before anything moved:\n{exc}")
-        return 2
     except RunAborted as exc:
         _err(f"aborted: {exc} (teardown done: stages stopped, light off, run log closed)")
         return 3
     except DeviceError as exc:
         _err(f"device fault: {exc} (teardown done: stages stopped, light off, run log closed)")
         return 4
-    except ValueError as exc:
-        _err(str(exc))
-        return 1
     finally:
         if progress is not None:
             progress.close()

@@ -6,12 +6,15 @@ slowest axis of each move, plus its settle), ``sleep`` s and ``frames`` x the se
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from .devices import AxisLimits
+from .errors import UserError
 from .kinematics import AxisKinematics
 from .messages import Msg
+from .validation import Marks
 
 DEFAULT_FRAME_PERIOD_S = 0.1
 
@@ -31,13 +34,45 @@ class Violation:
                 f"limits [{self.limits.min_deg:g}, {self.limits.max_deg:g}] deg")
 
 
-class LimitViolation(ValueError):
-    """Targets outside the soft limits; nothing has been sent to any device."""
+def by_step(violations: list[Violation]) -> list[tuple[Violation, int]]:
+    """The first violation of each step (file order) and how many the step has in all."""
+    first: dict[str, list] = {}
+    for v in violations:
+        first.setdefault(v.msg.step_path, [v, 0])[1] += 1
+    return [(v, n) for v, n in first.values()]
 
-    def __init__(self, violations: list[Violation]):
-        self.violations = violations
-        more = f"\n... and {len(violations) - 10} more" if len(violations) > 10 else ""
-        super().__init__("\n".join(str(v) for v in violations[:10]) + more)
+
+def _json_path(step_path: str) -> tuple:
+    """``steps[1].loop[fov=3].steps[1].grid`` -> ``("steps", 1, "loop", "steps", 1, "grid")`` (labels dropped)."""
+    bare = re.sub(r"\[[^\]]*=[^\]]*\]", "", step_path)
+    return tuple(name or int(index) for name, index in re.findall(r"([A-Za-z_]\w*)|\[(\d+)\]", bare))
+
+
+class LimitViolation(UserError, ValueError):
+    """Targets outside the soft limits; nothing has been sent to any device.
+
+    Reported once per step: where the step is in the procedure file (with ``marks``), its first bad
+    target (axis, value, limits) and how many more the step has.
+    """
+
+    def __init__(self, violations: list[Violation], marks: Marks | None = None):
+        self.violations, self.marks = violations, marks
+        super().__init__(self.lines()[0])
+
+    def lines(self) -> list[str]:
+        out = []
+        for v, n in by_step(self.violations):
+            where = ""
+            if self.marks is not None:
+                line, col = self.marks.at(_json_path(v.msg.step_path), key=True)
+                where = f"{self.marks.file}:{line}:{col}: "
+            more = f" (and {n - 1} more targets of this step)" if n > 1 else ""
+            out.append(f"{where}{v}{more} — nothing moved: change the step or its parameters (--set), "
+                       "or the stand's safety limits")
+        return out
+
+    def __str__(self) -> str:
+        return "\n".join(self.lines())
 
 
 @dataclass
@@ -61,8 +96,12 @@ class Plan:
             rng = ", ".join(f"{a} {lo:g}..{hi:g}" if lo != hi else f"{a} {lo:g}" for a, (lo, hi) in s.ranges.items())
             lines.append(f"{path:<48} {s.moves:>6} {s.points:>6}  {rng}")
         h, rem = divmod(self.duration_s, 3600)
-        lines.append(f"{self.points} points, estimated duration {int(h)} h {rem / 60:.1f} min ({self.duration_s:.0f} s)")
-        lines += [f"REJECTED {v}" for v in self.violations]
+        lines.append(f"{self.points} points, estimated duration {int(h)} h {rem / 60:.1f} min ({self.duration_s:.0f} s) "
+                     "of time on the real stand (moves, settling, exposures; a simulated stand runs in seconds)")
+        if self.violations:
+            steps = by_step(self.violations)
+            lines.append(f"REJECTED: {len(self.violations)} targets in {len(steps)} step(s) outside the soft limits; "
+                         "nothing moved (one line per step follows on stderr)")
         return "\n".join(lines)
 
 

@@ -40,13 +40,23 @@ class Parameter:
             raise ValueError(f"expected {self.type}, got {type(value).__name__} {value!r}")
         if self.type == "float":
             value = float(value)
+        bad = [v for v in (value if isinstance(value, list) else [value]) if isinstance(v, float) and not math.isfinite(v)]
+        if bad:
+            raise ValueError(f"expected a finite number, got {bad[0]!r}")
         if self.min is not None and value < self.min or self.max is not None and value > self.max:
-            raise ValueError(f"expected a value in [{self.min}, {self.max}], got {value!r}")
+            bound = (f"in [{self.min:g}, {self.max:g}]" if self.min is not None and self.max is not None
+                     else f">= {self.min:g}" if self.min is not None else f"<= {self.max:g}")
+            raise ValueError(f"expected a value {bound}, got {value!r}")
         return value
 
     def parse(self, text: str) -> Any:
         """Convert a ``--set`` value (YAML scalar or flow list syntax) and check it."""
         value = text if self.type == "str" else yaml.load(text, Loader=Loader)
+        if self.type == "float" and isinstance(value, str):
+            try:  # YAML 1.1 reads 1e3 (no dot) as a string; a float parameter takes it as the number
+                value = float(value)
+            except ValueError:
+                pass
         if self.type == "float" and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         return self.check(value)
@@ -110,6 +120,7 @@ def load_procedure(path: str | Path, registry: Any, text: str | None = None) -> 
             issues.append(marks.issue(("parameters", name, "default"), str(exc)))
         proc.parameters[name] = p
     issues += step_issues(data["steps"], ("steps",), registry, marks)
+    issues += expression_issues(data["steps"], ("steps",), marks)
     if issues:
         raise ValidationFailed(issues)
     return proc
@@ -148,9 +159,55 @@ _FUNCS = {"abs": abs, "min": min, "max": max, "round": round, "len": len, "int":
           "sqrt": math.sqrt}
 
 
+# Bounds on an expression's work: with them ``${9**9**9}`` or ``${[0]*10**10}`` is a clear error at once,
+# not an endless computation. No angle, time or count of a procedure comes near these magnitudes.
+MAX_EXPR_CHARS = 500
+MAX_EXPR_OPS = 1000  # nodes evaluated per expression
+MAX_MAGNITUDE = 1e15  # |number| of any intermediate result (well inside float's exact integers, 2^53)
+MAX_EXPONENT = 64  # |exponent| of **
+MAX_ITEMS = 100_000  # length of any list or string an expression builds
+
+
+def _bounded(v: Any, expr: str) -> Any:
+    """``v`` if within the bounds above (numbers finite and at most MAX_MAGNITUDE, sequences at most MAX_ITEMS)."""
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        if not math.isfinite(v) or abs(v) > MAX_MAGNITUDE:
+            raise ValueError(f"${{{expr}}}: value {float(v):.3g} beyond the expression bounds (|x| <= {MAX_MAGNITUDE:g})")
+    elif isinstance(v, (str, list, tuple)) and len(v) > MAX_ITEMS:
+        raise ValueError(f"${{{expr}}}: a sequence of {len(v)} items, more than {MAX_ITEMS}")
+    return v
+
+
+def _binop(op: type, a: Any, b: Any, expr: str) -> Any:
+    """``a op b`` with its cost bounded before it is computed (powers, repeated sequences)."""
+    if op is ast.Pow and isinstance(b, (int, float)) and not isinstance(b, bool) and abs(b) > MAX_EXPONENT:
+        raise ValueError(f"${{{expr}}}: exponent {b:.3g} beyond the expression bounds (|exponent| <= {MAX_EXPONENT})")
+    if op is ast.Mult:
+        for seq, n in ((a, b), (b, a)):
+            if isinstance(seq, (str, list, tuple)) and isinstance(n, int) and len(seq) * n > MAX_ITEMS:
+                raise ValueError(f"${{{expr}}}: a sequence of {len(seq) * n} items, more than {MAX_ITEMS}")
+    try:
+        return _BINOPS[op](a, b)
+    except OverflowError:
+        raise ValueError(f"${{{expr}}}: result beyond the expression bounds (|x| <= {MAX_MAGNITUDE:g})") from None
+
+
 def evaluate(expr: str, names: dict[str, Any]) -> Any:
-    """Evaluate a small arithmetic expression over ``names`` (numbers, + - * / // % **, [i], abs/min/max/...)."""
+    """Evaluate a small arithmetic expression over ``names`` (numbers, + - * / // % **, [i], abs/min/max/...).
+
+    Its work is bounded (``MAX_EXPR_*``, ``MAX_MAGNITUDE``, ``MAX_EXPONENT``, ``MAX_ITEMS``): beyond them a
+    ``ValueError`` names the bound.
+    """
+    ops = 0
+
     def ev(n: ast.AST) -> Any:
+        nonlocal ops
+        ops += 1
+        if ops > MAX_EXPR_OPS:
+            raise ValueError(f"${{{expr}}}: more than {MAX_EXPR_OPS} operations")
+        return _bounded(node(n), expr)
+
+    def node(n: ast.AST) -> Any:
         if isinstance(n, ast.Expression):
             return ev(n.body)
         if isinstance(n, ast.Constant):
@@ -160,7 +217,7 @@ def evaluate(expr: str, names: dict[str, Any]) -> Any:
                 return names[n.id]
             raise ValueError(f"unknown name {n.id!r} in ${{{expr}}} (known: {', '.join(sorted(names))})")
         if isinstance(n, ast.BinOp) and type(n.op) in _BINOPS:
-            return _BINOPS[type(n.op)](ev(n.left), ev(n.right))
+            return _binop(type(n.op), ev(n.left), ev(n.right), expr)
         if isinstance(n, ast.UnaryOp) and isinstance(n.op, (ast.USub, ast.UAdd)):
             v = ev(n.operand)
             return -v if isinstance(n.op, ast.USub) else v
@@ -172,11 +229,32 @@ def evaluate(expr: str, names: dict[str, Any]) -> Any:
             return _FUNCS[n.func.id](*[ev(a) for a in n.args])
         raise ValueError(f"unsupported expression ${{{expr}}}")
 
+    if len(expr) > MAX_EXPR_CHARS:
+        raise ValueError(f"expression of {len(expr)} characters, more than {MAX_EXPR_CHARS}")
     try:
         tree = ast.parse(expr.strip(), mode="eval")
-    except SyntaxError:
+    except (SyntaxError, RecursionError, MemoryError):
         raise ValueError(f"bad expression ${{{expr}}}") from None
     return ev(tree)
+
+
+def expression_issues(value: Any, path: tuple, marks: Marks) -> list[Issue]:
+    """Expressions that cannot be evaluated whatever the parameters: bad syntax, or constant and out of bounds."""
+    if isinstance(value, list):
+        return [i for k, v in enumerate(value) for i in expression_issues(v, path + (k,), marks)]
+    if isinstance(value, dict):
+        return [i for k, v in value.items() for i in expression_issues(v, path + (k,), marks)]
+    issues = []
+    for expr in _EXPR.findall(value) if isinstance(value, str) else []:
+        try:
+            tree = ast.parse(expr.strip(), mode="eval") if len(expr) <= MAX_EXPR_CHARS else None
+            if tree is None or not any(isinstance(n, ast.Name) and n.id not in _FUNCS for n in ast.walk(tree)):
+                evaluate(expr, {})
+        except (SyntaxError, RecursionError, MemoryError):
+            issues.append(marks.issue(path, f"bad expression ${{{expr}}}"))
+        except (ValueError, TypeError, ZeroDivisionError, IndexError, KeyError) as exc:
+            issues.append(marks.issue(path, str(exc)))
+    return issues
 
 
 def substitute(value: Any, names: dict[str, Any]) -> Any:
@@ -226,7 +304,7 @@ class CompileContext:
     def eval(self, value: Any) -> Any:
         try:
             return substitute(value, self.names)
-        except (ValueError, TypeError, KeyError, IndexError, ZeroDivisionError) as exc:
+        except (ValueError, TypeError, KeyError, IndexError, ZeroDivisionError, OverflowError) as exc:
             raise CompileError(self.path, str(exc)) from None
 
     def error(self, message: str) -> CompileError:

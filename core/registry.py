@@ -14,11 +14,12 @@ from typing import Any
 import pluggy
 
 from . import hooks
+from .errors import UserError
 from .hooks import Analysis, Command, DeviceKind, Emulator, ModelExtension, StepType
 
 
-class PluginError(LookupError):
-    """A plugin or something a plugin should provide is missing or broken."""
+class PluginError(UserError, LookupError):
+    """A plugin or something a plugin should provide is missing or broken (an unknown name, mostly)."""
 
 
 @dataclass

@@ -99,7 +99,7 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
                 built.close()
         echo(plan.describe())
         if plan.violations:
-            raise LimitViolation(plan.violations)
+            raise LimitViolation(plan.violations, prep.procedure.marks)
         return plan, None
 
     out = Path(out) if out is not None else default_out(prep)
@@ -111,7 +111,7 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
     try:
         plan = check(prep, stand_obj)
         if plan.violations:
-            raise LimitViolation(plan.violations)
+            raise LimitViolation(plan.violations, prep.procedure.marks)
         # hardware time is expensive: a run on the wall clock syncs every point to disk (≈ ms against a
         # settle of seconds); a simulated stand only flushes (SIGKILL-safe), at 1.5 ms a point
         log = RunLog(out, epoch_ns=reader.run_info()["epoch_ns"] if reader else None,

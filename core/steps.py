@@ -6,11 +6,16 @@ point, its ``do`` steps (default: ``settle`` for ``settle_s`` then ``capture`` o
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Iterator
 
 from .hooks import StepType, hookimpl
 from .messages import Msg
 from .procedure import CompileContext
+
+# A grid beyond a million points (weeks on a stand at a second a point) is a typo in its width or step,
+# and expanding it would only exhaust memory.
+MAX_GRID_POINTS = 1_000_000
 
 _EXPR = {"type": "string", "pattern": r"^\s*\$\{.*\}\s*$"}
 NUM = {"anyOf": [{"type": "number"}, _EXPR]}
@@ -42,8 +47,8 @@ def fov_station(nominal: dict[str, Any]) -> dict[str, float]:
 
 def _num(ctx: CompileContext, value: Any, what: str, kind: type = float) -> Any:
     v = ctx.eval(value)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or (kind is int and v != int(v)):
-        raise ctx.error(f"{what}: expected {'an integer' if kind is int else 'a number'}, got {v!r}")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (kind is int and v != int(v)):
+        raise ctx.error(f"{what}: expected {'an integer' if kind is int else 'a finite number'}, got {v!r}")
     return kind(v)
 
 
@@ -87,7 +92,10 @@ def _grid(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
     half, step = _num(ctx, body["half_width_deg"], "half_width_deg"), _num(ctx, body["step_deg"], "step_deg")
     if step <= 0 or half < 0:
         raise ctx.error(f"grid needs step_deg > 0 and half_width_deg >= 0, got {step} and {half}")
-    n = int(round(half / step))
+    n = round(half / step)
+    if (2 * n + 1) ** 2 > MAX_GRID_POINTS:
+        raise ctx.error(f"a grid of half width {half:g} deg in steps of {step:g} deg has {(2 * n + 1) ** 2:.3g} points, "
+                        f"more than {MAX_GRID_POINTS:g}: check half_width_deg and step_deg")
     offsets = [k * step for k in range(-n, n + 1)]
 
     def zigzag() -> Iterator[dict[str, float]]:

@@ -15,6 +15,8 @@ from typing import Any, Iterable
 
 import yaml
 
+from .errors import UserError, read_text
+
 PathT = tuple  # a JSON path: keys and list indices
 
 
@@ -27,15 +29,23 @@ class Issue:
     message: str
 
     def __str__(self) -> str:
-        return f"{self.file}:{self.line}:{self.col}: {self.path or '(top)'}: {self.message}"
+        where = ":".join(str(x) for x in (self.file, self.line, self.col) if x)  # line/col 0: not applicable
+        return f"{where}: {self.path or '(top)'}: {self.message}"
 
 
-class ValidationFailed(ValueError):
-    """One or more :class:`Issue` s; ``str()`` lists them one a line."""
+class ValidationFailed(UserError, ValueError):
+    """One or more :class:`Issue` s; ``str()`` lists them one a line (the CLI prints each as its own line)."""
 
     def __init__(self, issues: list[Issue]):
         self.issues = issues
-        super().__init__("\n".join(str(i) for i in issues))
+        first = issues[0]
+        super().__init__(first.message, file=first.file, line=first.line or None, col=first.col or None)
+
+    def __str__(self) -> str:
+        return "\n".join(str(i) for i in self.issues)
+
+    def lines(self) -> list[str]:
+        return [str(i) for i in self.issues]
 
 
 def dotted(path: Iterable[Any]) -> str:
@@ -106,11 +116,7 @@ def load_yaml_text(text: str, file: str) -> tuple[Any, Marks]:
 
 def load_yaml(path: str | Path) -> tuple[Any, Marks, str]:
     """Read and parse a YAML file; returns (data, marks, text)."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ValidationFailed([Issue(str(path), 0, 0, "", f"cannot read: {exc.strerror}")]) from None
+    text = read_text(path, "YAML")
     data, marks = load_yaml_text(text, str(path))
     return data, marks, text
 
@@ -140,8 +146,16 @@ def load_schema(name: str) -> dict[str, Any]:
     return json.loads(resources.files("metrostand.schemas").joinpath(name).read_text(encoding="utf-8"))
 
 
-def _describe(err: Any) -> tuple[str, bool, tuple]:
-    """(message, point-at-key?, extra path) for one jsonschema error."""
+def _nearest(word: Any, known: Iterable[str]) -> str | None:
+    """The known key ``word`` is most likely a misspelling of (difflib's ratio at least 0.6), or None."""
+    import difflib
+
+    near = difflib.get_close_matches(str(word), sorted(known), n=1)
+    return near[0] if near else None
+
+
+def _describe(err: Any) -> tuple[str, bool, tuple] | None:
+    """(message, point-at-key?, extra path) for one jsonschema error; None for one another issue says better."""
     v, inst, sch = err.validator, err.instance, err.schema
     if isinstance(sch, dict) and "errorMessage" in sch:  # a schema's own wording (ajv-errors' keyword)
         return str(sch["errorMessage"]), False, ()
@@ -149,9 +163,13 @@ def _describe(err: Any) -> tuple[str, bool, tuple]:
         known = set(sch.get("properties", {}))
         extra = [k for k in inst if k not in known]
         allowed = ", ".join(sorted(known)) or "none"
-        return f"unknown key {extra[0]!r} (expected one of: {allowed})", True, (extra[0],)
+        near = _nearest(extra[0], known)
+        guess = f", did you mean {near!r}?" if near else ""
+        return f"unknown key {extra[0]!r}{guess} (expected one of: {allowed})", True, (extra[0],)
     if v == "required":
         missing = err.message.split("'")[1] if "'" in err.message else err.message
+        if isinstance(inst, dict) and any(_nearest(k, [missing]) for k in inst if k not in sch.get("properties", {})):
+            return None  # a misspelt key: its "unknown key ..., did you mean" issue says it at its own line
         return f"missing required field {missing!r}", False, ()
     if v == "type":
         want = sch.get("type")
@@ -172,18 +190,23 @@ def schema_issues(data: Any, schema: dict[str, Any], marks: Marks, base: PathT =
         leaf = err
         if err.context:  # oneOf/anyOf: the best-matching branch's error
             leaf = jsonschema.exceptions.best_match(err.context)
-        message, at_key, extra = _describe(leaf)
+        described = _describe(leaf)
+        if described is None:
+            continue
+        message, at_key, extra = described
         path = base + tuple(leaf.absolute_path) + extra
         issues.append(marks.issue(path, message, key=at_key))
     return sorted(set(issues), key=lambda i: (i.line, i.col, i.message))
 
 
 def detect_kind(data: Any) -> str:
-    """``"stand"`` or ``"procedure"`` from a loaded file's top-level keys."""
-    if isinstance(data, dict) and "devices" in data:
-        return "stand"
-    if isinstance(data, dict) and "steps" in data:
-        return "procedure"
+    """``"stand"`` or ``"procedure"`` from a loaded file's top-level keys (``devices``, ``steps``, or a misspelling)."""
+    if not isinstance(data, dict):
+        return "unknown"
+    for exact in (True, False):
+        for key, kind in (("devices", "stand"), ("steps", "procedure")):
+            if key in data if exact else any(_nearest(k, [key]) for k in data):
+                return kind
     return "unknown"
 
 

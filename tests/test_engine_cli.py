@@ -21,7 +21,7 @@ def test_run_dry_run_replay_recover(tmp_path):
     bad = ms("run", str(PROC), "--stand", str(STAND), "--dry-run", "--set", "outer_max=12")
     assert bad.returncode == 2 and "point 1: stage 'turntable' axis outer target 12 deg outside the soft limits [-10, 10]" in bad.stderr
     typo = ms("run", str(PROC), "--stand", str(STAND), "--set", "outer_max=far")
-    assert typo.returncode == 1 and "--set outer_max: expected float" in typo.stderr
+    assert typo.returncode == 2 and "--set outer_max: expected float" in typo.stderr
     out = tmp_path / "run.mcap"
     run = ms("run", str(PROC), "--stand", str(STAND), "--out", str(out), "--seed", "5")
     assert run.returncode == 0, run.stderr

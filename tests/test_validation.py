@@ -121,7 +121,7 @@ def test_validate_command_reports_and_accepts(tmp_path):
     bad.write_text(PROC.replace("name: small_grid", "name: [small]"))
     r = subprocess.run([sys.executable, "-m", "metrostand.cli", "validate", str(bad), str(FILES / "small_grid.yaml")],
                        capture_output=True, text=True)
-    assert r.returncode == 1
+    assert r.returncode == 2  # bad input: one line per problem, status 2
     assert f"{bad}:1:7: name: expected string" in r.stderr
     assert "small_grid.yaml: ok, procedure 'small_grid'" in r.stdout
 

@@ -11,8 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
+from metrostand.errors import UserError
 
-class ImageReadError(ValueError):
+
+class ImageReadError(UserError, ValueError):
     """A frame file cannot be read as a grey detector image; the message names the file."""
 
 

@@ -6,7 +6,6 @@ emulator settings (speed, faults schedule, register map, sensor model ...).
 from __future__ import annotations
 
 import argparse
-import sys
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -17,23 +16,21 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..registry import PluginError, default_registry
+    from ..errors import UserError
+    from ..registry import default_registry
 
     emulators = default_registry().all("emulators")
     if args.list or not args.name:
         for name, emu in sorted(emulators.items()):
             print(f"{name:20s} {emu.help} (default --listen {emu.default_listen})")
         return 0 if args.list else 2
-    try:
-        emu = default_registry().emulator(args.name)
-    except PluginError as exc:
-        print(f"metrostand emulate: {exc}", file=sys.stderr)
-        return 2
+    emu = default_registry().emulator(args.name)
     settings = {}
     if args.settings:
-        import yaml
+        from ..validation import load_yaml
 
-        with open(args.settings, encoding="utf-8") as fh:
-            settings = yaml.safe_load(fh) or {}
+        settings = load_yaml(args.settings)[0] or {}
+        if not isinstance(settings, dict):
+            raise UserError(f"expected a mapping of emulator settings, got {type(settings).__name__}", file=args.settings)
     emu.serve(args.listen or emu.default_listen, settings)
     return 0

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from metrostand.errors import UserError
 from metrostand.plugins.diagnosis.selection import alpha_argument
 
 FORMAT = "multifov-diagnosis/1"
@@ -24,8 +25,8 @@ def problem_from_dataset(ds: Any):
     if not sigma:
         sigma, source = ds.frame_sigma(), "frame_scatter"
     if not sigma:
-        raise ValueError(f"{ds.path or ds.name}: no centroid_sigma_px and only one frame per point: "
-                         "the noise the χ² test needs is unknown")
+        raise UserError("no centroid_sigma_px and only one frame per point: the noise the χ² test needs is unknown",
+                        file=ds.path or ds.name, hint="give centroid_sigma_px in the descriptor, or several frames per point")
     obs = ds.points()
     n = np.bincount(ds._point_index()[1]).astype(float)
     obs.sigma_px = sigma / np.sqrt(n)

@@ -36,6 +36,10 @@ class CatalogueEffect(Effect):
             known = ", ".join(sorted(names | set(self.settings_names))) or "none"
             raise ValueError(f"effect {self.id}: unknown setting(s) {', '.join(sorted(unknown))} (known: {known})")
         self.values = {k: v for k, v in settings.items() if k in names}
+        for name, value in self.values.items():
+            for v in value.values() if isinstance(value, Mapping) else [value]:
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                    raise ValueError(f"effect {self.id}: {name}: expected a finite number, got {v!r}")
         super().__init__(**{k: v for k, v in settings.items() if k not in names})
 
     # -- parameters ---------------------------------------------------------------------------------

@@ -55,16 +55,12 @@ def _calibrate_configure(p: argparse.ArgumentParser) -> None:
 
 
 def _calibrate_run(args: argparse.Namespace) -> int:
-    from .dataset import DatasetError, load_any
-    from .estimator import UndeterminedParametersError, calibrate
+    from .dataset import load_any
+    from .estimator import calibrate
     from .sim_sensor import build_effects
 
-    try:
-        ds = load_any(args.data)
-        res = calibrate(ds, build_effects(args.effect), fixed=args.fixed, loss=args.loss)
-    except (DatasetError, UndeterminedParametersError, FileNotFoundError) as exc:
-        print(f"metrostand calibrate: {exc}", file=sys.stderr)
-        return 2
+    ds = load_any(args.data)
+    res = calibrate(ds, build_effects(args.effect), fixed=args.fixed, loss=args.loss)
     doc = res.to_json_dict()
     _write_json(doc, args.json)
     if args.report:
@@ -88,13 +84,9 @@ def _export_configure(p: argparse.ArgumentParser) -> None:
 
 
 def _export_run(args: argparse.Namespace) -> int:
-    from .dataset import DatasetError, dataset_from_runlog, write_dataset
+    from .dataset import dataset_from_runlog, write_dataset
 
-    try:
-        ds = dataset_from_runlog(args.run)
-    except (DatasetError, ValueError, FileNotFoundError) as exc:
-        print(f"metrostand export: {exc}", file=sys.stderr)
-        return 2
+    ds = dataset_from_runlog(args.run)
     path = write_dataset(ds, args.directory)
     print(f"{len(ds.frames)} frames of {ds.summary()['points']} points -> {path}")
     return 0
@@ -102,6 +94,12 @@ def _export_run(args: argparse.Namespace) -> int:
 
 # -- simulate ---------------------------------------------------------------------------------------
 def _simulate_configure(p: argparse.ArgumentParser) -> None:
+    from metrostand.registry import default_registry
+
+    from .simulate import effects_help
+
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = effects_help(default_registry().all("model_extensions"))
     p.add_argument("directory", help="write the data set here")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--builtin", default="paper3", choices=["paper3", "dual"], help="built-in sensor (default paper3)")

@@ -15,6 +15,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from metrostand.errors import UserError, read_text
+
 from . import rotations as rz
 from .model import Geometry, Observations
 from .protocols import fov_values
@@ -26,14 +28,13 @@ ANGLES = ("outer_deg", "middle_deg", "inner_deg")
 ANGLE_TOL_DEG = 1e-9
 
 
-class DatasetError(ValueError):
+class DatasetError(UserError, ValueError):
     """A rejected data set: ``path``, ``line`` and ``column`` (1-based; None when not applicable), ``field``."""
 
     def __init__(self, message: str, path: str | Path, line: int | None = None, column: int | None = None,
-                 field: str | None = None):
-        self.path, self.line, self.column, self.field, self.reason = str(path), line, column, field, message
-        loc = ":".join(str(x) for x in (self.path, line, column) if x is not None)
-        super().__init__(f"{loc}: {field + ': ' if field else ''}{message}")
+                 field: str | None = None, hint: str | None = None):
+        self.path, self.column, self.field, self.reason = str(path), column, field, message
+        super().__init__(f"{field + ': ' if field else ''}{message}", file=self.path, line=line, col=column, hint=hint)
 
 
 @dataclass
@@ -186,10 +187,7 @@ def _locate_bad_cell(text: str, path: Path, header: list[str], cols: Sequence[in
 
 def read_frames(csv_path: Path, fov_ids: Sequence[int], image_size_px: tuple[int, int]) -> Frames:
     """Parse and check the observations CSV (conventions.md section 7)."""
-    try:
-        text = csv_path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise DatasetError(f"cannot read observations: {exc.strerror}", csv_path) from None
+    text = read_text(csv_path, "CSV")
     head, _, body = text.partition("\n")
     header = [h.strip() for h in head.split(",")]
     for name in NUMERIC:

@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING, Any, Callable, Iterable, Protocol, Sequence, r
 import numpy as np
 from scipy.linalg import lapack
 
+from metrostand.errors import UserError
+
 from .model import DISTORTION_NAMES, PINHOLE_FOV_NAMES, Effect, Geometry, MultiFovModel, Observations
 
 if TYPE_CHECKING:
@@ -93,12 +95,12 @@ class EstimatorModel(Protocol):
     def predict(self, p: np.ndarray, obs: Observations, jac: bool = False) -> tuple[np.ndarray, np.ndarray | None]: ...
 
 
-class UndeterminedParametersError(ValueError):
+class UndeterminedParametersError(UserError, ValueError):
     """The data cannot determine some free parameters; ``names`` lists them."""
 
     def __init__(self, names: Sequence[str], message: str):
-        super().__init__(message)
         self.names = list(names)
+        super().__init__(message)
 
 
 @dataclass

@@ -12,6 +12,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from metrostand.devices import Frame, Identity, Spot
+from metrostand.errors import UserError
 from metrostand.hooks import DeviceContext
 
 from .model import Effect, Observations
@@ -52,8 +53,15 @@ def build_effects(entries: Sequence[dict[str, Any] | Effect], registry: Any = No
         from metrostand.registry import default_registry
 
         registry = default_registry()
-    return [e if isinstance(e, Effect) else registry.model_extension(e["id"]).factory(**{k: v for k, v in e.items() if k != "id"})
-            for e in entries]
+    return [e if isinstance(e, Effect) else _build_effect(e, registry) for e in entries]
+
+
+def _build_effect(entry: dict[str, Any], registry: Any) -> Effect:
+    """One catalogue effect; an unknown id, setting or a bad value is a :class:`UserError` naming the effect."""
+    try:
+        return registry.model_extension(entry["id"]).factory(**{k: v for k, v in entry.items() if k != "id"})
+    except (LookupError, ValueError, TypeError) as exc:
+        raise UserError(str(exc), hint="'metrostand simulate --help' lists every effect with its parameters and units") from None
 
 
 class SimMultiFovSensor:

@@ -119,3 +119,17 @@ def dataset_truth(ds: Dataset) -> tuple[MultiFovModel, np.ndarray] | None:
         return None
     effects = build_effects([{"id": e["id"], **e.get("settings", {}), **e.get("values", {})} for e in sim.get("effects", [])])
     return truth_model(ds.geometry(), sim["truth"], effects, sim.get("effect_values"))
+
+
+def effects_help(extensions: dict[str, Any]) -> str:
+    """``--effect`` help: every registered effect id, its parameters with units (per FOV or global) and settings."""
+    lines = ["effects for --effect ID:NAME=VALUE,NAME[FOV]=VALUE,... (from the installed model extensions):"]
+    for eid, ext in sorted(extensions.items()):
+        cls = ext.factory
+        params = [f"{p.name} ({p.unit})" for p in getattr(cls, "global_params", ())]
+        params += [f"{p.name}[FOV] ({p.unit})" for p in getattr(cls, "fov_params", ())]
+        settings = list(getattr(cls, "settings_names", ()))
+        lines.append(f"  {eid}: {ext.description}")
+        lines.append(f"      parameters: {', '.join(params) or 'none'}"
+                     + (f"; settings: {', '.join(settings)}" if settings else ""))
+    return "\n".join(lines)

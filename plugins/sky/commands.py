@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from metrostand.errors import UserError, read_text
 from metrostand.plugins.diagnosis.selection import alpha_argument
 
 
@@ -51,14 +52,23 @@ def identification_document(frames) -> dict[str, Any]:
     return {"format": "sky-identification/1", "frames": out}
 
 
-def _print_table(frames) -> None:
+def _print_table(frames, what: str) -> list:
+    """Print the identification table; the solved frames, or a :class:`UserError` when none is (``what``: the task)."""
     print(f"{'frame':46s} {'status':16s} {'sources':>7s} {'matched':>7s} {'plate rms px':>12s}")
     for f in frames:
         rms = f"{f.plate_rms_px:12.3f}" if f.ok else " " * 12
         n = len(f.table) if f.table is not None else 0
         print(f"{f.name:46s} {f.status:16s} {n:7d} {f.source.size:7d} {rms}")
+    solved = [f for f in frames if f.ok]
+    if not solved:
+        first = frames[0]
+        what_failed = first.message if len(frames) == 1 else f"none of {len(frames)} frames solved (first: {first.message})"
+        raise UserError(what_failed, hint=f"no frame solved, nothing to {what}: give readable star-field frames "
+                        "(TIFF, PNG, PGM, .npy); --fov-deg and --nsigma help the solver")
+    for f in frames:
         if not f.ok:
             print(f"    {f.message}", file=sys.stderr)
+    return solved
 
 
 def _solve_configure(p: argparse.ArgumentParser) -> None:
@@ -68,10 +78,10 @@ def _solve_configure(p: argparse.ArgumentParser) -> None:
 
 def _solve_run(args: argparse.Namespace) -> int:
     frames = _identify(args)
-    _print_table(frames)
+    _print_table(frames, "solve")
     if args.json:
         _write_json(identification_document(frames), args.json)
-    return 0 if any(f.ok for f in frames) else 1
+    return 0
 
 
 def _accuracy_configure(p: argparse.ArgumentParser) -> None:
@@ -87,15 +97,17 @@ def _accuracy_run(args: argparse.Namespace) -> int:
     from metrostand.imaging.image import ImageReadError, read_image
     from metrostand.imaging.pipeline import measure_frames
 
-    images = []
+    images, skipped = [], []
     for path in args.frames:
         try:
             images.append(read_image(path))
         except ImageReadError as exc:
-            print(f"skipped: {exc}", file=sys.stderr)
+            skipped.append(exc)
     if not images:
-        print("no readable frame", file=sys.stderr)
-        return 1
+        raise UserError(str(skipped[0]) if len(skipped) == 1 else f"none of {len(skipped)} frames readable (first: {skipped[0]})",
+                        hint="give real frames (TIFF, PNG, PGM, .npy) whose PSF, background and noise to copy")
+    for exc in skipped:
+        print(f"skipped: {exc}", file=sys.stderr)
     stats = frame_statistics(measure_frames(images))
     print(f"from {len(images)} frames: PSF sigma {stats.psf_sigma_px:.3f} px, background {stats.background_adu:.0f} ADU, "
           f"noise {stats.noise_adu:.2f} ADU, flux quantiles 10/50/90 % {', '.join(f'{q:.0f}' for q in stats.flux_quantiles_adu)} ADU")
@@ -158,16 +170,12 @@ def _calibrate_run(args: argparse.Namespace) -> int:
     from .workflow import calibrate_and_diagnose, output_document
 
     frames = _identify(args)
-    _print_table(frames)
-    solved = [f for f in frames if f.ok]
-    if not solved:
-        print("no frame solved: nothing to calibrate", file=sys.stderr)
-        return 1
+    solved = _print_table(frames, "calibrate")
     h, w = solved[0].shape
     odd = [f.name for f in solved if f.shape != (h, w)]
     if odd:
-        print(f"frames differ in size from {solved[0].name}: {', '.join(odd)}", file=sys.stderr)
-        return 2
+        raise UserError(f"frames differ in size from {solved[0].name}: {', '.join(odd)}",
+                        hint="calibrate one camera's frames (one image size) at a time")
     base, camera, site, diag = calibrate_and_diagnose(frames, args.pixel_pitch_mm, (w, h), args.focal_mm, args.alpha)
     doc = output_document(frames, base, camera, site, diag)
     _write_json(doc, args.json)
@@ -196,23 +204,20 @@ def _evaluate_configure(p: argparse.ArgumentParser) -> None:
 def _evaluate_run(args: argparse.Namespace) -> int:
     from .workflow import evaluate
 
+    hint = "give the OUT.json that 'metrostand sky calibrate' wrote"
     try:
-        model = json.loads(Path(args.model).read_text(encoding="utf-8"))
-        model["models"]
-    except (OSError, ValueError, KeyError) as exc:
-        print(f"{args.model}: not a sky calibration with models ({exc})", file=sys.stderr)
-        return 2
+        model = json.loads(read_text(args.model, "JSON"))
+    except ValueError as exc:
+        raise UserError(f"not JSON ({exc})", file=args.model, hint=hint) from None
+    if not isinstance(model, dict) or "models" not in model:
+        raise UserError("not a sky calibration (no 'models')", file=args.model, hint=hint)
     frames = _identify(args)
-    _print_table(frames)
-    if not any(f.ok for f in frames):
-        print("no frame solved: nothing to evaluate", file=sys.stderr)
-        return 1
+    _print_table(frames, "evaluate")
     model["source"] = str(args.model)
     try:
         doc = evaluate(frames, model)
     except ValueError as exc:
-        print(f"{args.model}: {exc}", file=sys.stderr)
-        return 2
+        raise UserError(str(exc), file=args.model, hint=hint) from None
     _write_json(doc, args.json)
     for r in doc["frames"]:
         print(f"{r['name']:46s} pair rms base {r['baseline']['pair_rms_arcsec']:.3f}, extended {r['extended']['pair_rms_arcsec']:.3f} arcsec")
