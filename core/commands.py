@@ -56,7 +56,8 @@ def _validate_run(args: argparse.Namespace) -> int:
                 print(f"{file}: ok, procedure {proc.name!r} with {len(proc.parameters)} parameters")
             else:
                 raise UserError("neither a stand file (with 'devices') nor a procedure file (with 'steps')", file=file,
-                                line=1, col=1, hint="see docs/procedures.md and docs/stands.md")
+                                line=1, col=1, hint="a stand file has 'devices', a procedure file 'steps' "
+                                "(schemas/stand.schema.json, schemas/procedure.schema.json)")
         except UserError as exc:
             for line in exc.lines():
                 _err(f"metrostand validate: {line}")

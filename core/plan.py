@@ -115,8 +115,12 @@ def kinematics_of(stage: Any, limits: Mapping[str, AxisLimits]) -> dict[str, Axi
 
 
 def make_plan(messages: list[Msg], limits: Mapping[str, Mapping[str, AxisLimits]], *, stages: Mapping[str, Any] | None = None,
-              sensors: Mapping[str, Any] | None = None) -> Plan:
-    """Check and estimate ``messages``. ``limits``: stage name -> axis -> effective limits."""
+              sensors: Mapping[str, Any] | None = None, all_axes_known: bool = True) -> Plan:
+    """Check and estimate ``messages``. ``limits``: stage name -> axis -> effective limits.
+
+    ``all_axes_known=False`` (limits from a stand file's safety block alone): an axis without limits
+    there is not checked, rather than called missing.
+    """
     stages, sensors = stages or {}, sensors or {}
     kin = {name: kinematics_of(stages.get(name), lim) for name, lim in limits.items()}
     pos: dict[str, dict[str, float]] = {}  # start unknown (reading it would be a device command): first move free
@@ -132,7 +136,7 @@ def make_plan(messages: list[Msg], limits: Mapping[str, Mapping[str, AxisLimits]
             longest = 0.0
             for axis, target in m.args["targets"].items():
                 al = lim.get(axis)
-                if al is None or not al.contains(target):
+                if (al is None and all_axes_known) or (al is not None and not al.contains(target)):
                     violations.append(Violation(m, axis, target, al))
                 r = s.ranges.setdefault(axis, [target, target])
                 r[0], r[1] = min(r[0], target), max(r[1], target)

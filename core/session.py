@@ -9,16 +9,19 @@ import platform
 import random
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 from .clock import Clock
+from .errors import UserError
 from .plan import LimitViolation, Plan, make_plan
 from .procedure import Procedure, compile_procedure, load_procedure
 from .runlog import RunLog, RunLogReader, copy_header
 from .runner import Runner, RunResult
 from .stand import StandSpec, build_stand, effective_limits, load_stand
+from .status import DeviceError
 
 
 @dataclass
@@ -45,7 +48,7 @@ def check(prep: Prepared, stand: Any = None) -> Plan:
         limits = {n: stand.limits(n) for n in stand.of("stage")}
         return make_plan(prep.messages, limits, stages=stand.of("stage"), sensors=stand.of("sensor"))
     limits = {n: effective_limits({}, spec.safety_limits(n)) for n in spec.names_of("stage")}
-    return make_plan(prep.messages, limits)
+    return make_plan(prep.messages, limits, all_axes_known=False)
 
 
 def versions(registry: Any) -> dict[str, str]:
@@ -105,18 +108,21 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
     out = Path(out) if out is not None else default_out(prep)
     log: RunLog | None = None
     runner_ref: list[Runner] = []
-    stand_obj = build_stand(prep.stand, seed, factories=factories, clock=clock,
-                            record_bytes=lambda d, direction, b: runner_ref[0].record_bytes(d, direction, b) if runner_ref else None,
-                            record_event=lambda d, k, f: runner_ref[0].record_event(d, k, f) if runner_ref else None)
+    with _starting(stand):
+        stand_obj = build_stand(prep.stand, seed, factories=factories, clock=clock,
+                                record_bytes=lambda d, direction, b: runner_ref[0].record_bytes(d, direction, b) if runner_ref else None,
+                                record_event=lambda d, k, f: runner_ref[0].record_event(d, k, f) if runner_ref else None)
     try:
         plan = check(prep, stand_obj)
         if plan.violations:
             raise LimitViolation(plan.violations, prep.procedure.marks)
+        with _starting(stand):
+            devices = device_info(stand_obj)
         # hardware time is expensive: a run on the wall clock syncs every point to disk (≈ ms against a
         # settle of seconds); a simulated stand only flushes (SIGKILL-safe), at 1.5 ms a point
         log = RunLog(out, epoch_ns=reader.run_info()["epoch_ns"] if reader else None,
                      durable=not prep.stand.simulated)
-        _write_header(log, prep, seed, registry, reader, stand_obj)
+        _write_header(log, prep, seed, registry, reader, devices)
         runner = Runner(stand_obj, registry, prep.params, log=log, out_dir=out.parent, live=live, progress=progress,
                         on_message=on_message, ask=ask)
         runner_ref.append(runner)
@@ -126,6 +132,17 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
             log.close()
         stand_obj.close()
     return result, out
+
+
+@contextmanager
+def _starting(stand_file: str | Path) -> Iterator[None]:
+    """Device errors while the stand is built and identified (before a run log exists) as a :class:`UserError`."""
+    try:
+        yield
+    except (DeviceError, ConnectionError, TimeoutError) as exc:
+        raise UserError(f"cannot start the stand: {exc}", file=stand_file,
+                        hint="nothing moved and no run log was written; check that each device is powered and reachable "
+                             "at its address in the stand file (or start its emulator: metrostand emulate)") from None
 
 
 def device_info(stand: Any) -> dict[str, str]:
@@ -138,7 +155,8 @@ def device_info(stand: Any) -> dict[str, str]:
     return out
 
 
-def _write_header(log: RunLog, prep: Prepared, seed: int, registry: Any, reader: RunLogReader | None, stand: Any) -> None:
+def _write_header(log: RunLog, prep: Prepared, seed: int, registry: Any, reader: RunLogReader | None,
+                  devices: dict[str, str]) -> None:
     if reader is not None:
         copy_header(reader, log)
         for topic, t_ns, data in reader.prefix_through_last_point():
@@ -149,7 +167,7 @@ def _write_header(log: RunLog, prep: Prepared, seed: int, registry: Any, reader:
                          "procedure_name": json.dumps(prep.procedure.name), "stand_name": json.dumps(prep.stand.name),
                          "epoch_ns": json.dumps(log.epoch_ns), "versions": json.dumps(versions(registry)),
                          "argv": json.dumps(sys.argv)})
-    log.metadata("devices", device_info(stand))
+    log.metadata("devices", devices)
     log.attach("procedure", prep.procedure.text.encode())
     log.attach("stand", prep.stand.text.encode())
     log.flush()

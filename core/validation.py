@@ -216,6 +216,8 @@ def load_validated(path: str | Path, schema_name: str, text: str | None = None) 
         data, marks, text = load_yaml(path)
     else:
         data, marks = load_yaml_text(text, str(path))
+    if data is None:
+        raise ValidationFailed([Issue(str(path), 1, 1, "", "the file is empty (expected a YAML mapping)")])
     issues = schema_issues(data, load_schema(schema_name), marks)
     if issues:
         raise ValidationFailed(issues)

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from metrostand.hooks import Command
+from metrostand.options import integer, integers, number
 
 
 def parse_effect(text: str) -> dict[str, Any]:
@@ -105,16 +106,16 @@ def _simulate_configure(p: argparse.ArgumentParser) -> None:
     src.add_argument("--builtin", default="paper3", choices=["paper3", "dual"], help="built-in sensor (default paper3)")
     src.add_argument("--stand", help="stand file: dataset_nominal and the sim_multifov device's truth and effects")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--frames", type=int, default=30, help="frames per point (default 30)")
-    p.add_argument("--half-width", type=float, default=4.0, help="grid half width, deg (default 4)")
-    p.add_argument("--step", type=float, default=0.25, help="grid step, deg (default 0.25)")
-    p.add_argument("--test-every", type=int, default=5, help="every N-th point is a test point (0: none; default 5)")
-    p.add_argument("--inner-stations", type=int, default=1, metavar="K",
+    p.add_argument("--frames", type=integer(1), default=30, help="frames per point (default 30)")
+    p.add_argument("--half-width", type=number(0), default=4.0, help="grid half width, deg (default 4)")
+    p.add_argument("--step", type=number(0, low_open=True), default=0.25, help="grid step, deg (default 0.25)")
+    p.add_argument("--test-every", type=integer(0), default=5, help="every N-th point is a test point (0: none; default 5)")
+    p.add_argument("--inner-stations", type=integer(1), default=1, metavar="K",
                    help="inner-axis stations per FOV, 360/K deg apart, each with the whole grid (default 1)")
     p.add_argument("--order", default="zigzag", choices=["zigzag", "shuffled"], help="point order within a FOV")
-    p.add_argument("--revisits", type=int, default=0, metavar="N",
+    p.add_argument("--revisits", type=integer(0), default=0, metavar="N",
                    help="N points of each FOV measured again at the end of its sweep (default 0)")
-    p.add_argument("--sigma", type=float, help="single-frame centroid noise, px (default: the nominal's)")
+    p.add_argument("--sigma", type=number(0), help="single-frame centroid noise, px (default: the nominal's)")
     p.add_argument("--effect", action="append", type=parse_effect, default=[], metavar="ID:PARAM=VALUE,...",
                    help="hide a catalogue effect in the simulation (repeatable)")
     p.add_argument("--name", default=None, help="data set name")
@@ -128,9 +129,13 @@ def simulation_options(args: argparse.Namespace) -> tuple[dict[str, Any], dict[s
 
     effects = list(args.effect)
     if args.stand:
-        import yaml
+        from metrostand.errors import UserError
+        from metrostand.validation import load_yaml
 
-        stand = yaml.safe_load(Path(args.stand).read_text(encoding="utf-8"))
+        stand = load_yaml(args.stand)[0]
+        if not isinstance(stand, dict) or not isinstance(stand.get("devices"), dict):
+            raise UserError("not a stand file (no 'devices' mapping)", file=args.stand, line=1,
+                            hint="give a stand file such as procedures/stands/sim_paper_3fov.yaml")
         dev = next((d for d in stand.get("devices", {}).values() if d.get("plugin") == "sim_multifov"), None)
         settings = (dev or {}).get("settings", {})
         nominal, truth = protocols.builtin(settings.get("builtin", "paper3"))
@@ -160,10 +165,10 @@ def _simulate_run(args: argparse.Namespace) -> int:
 # -- montecarlo -------------------------------------------------------------------------------------
 def _montecarlo_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--builtin", default="paper3", choices=["paper3", "dual"])
-    p.add_argument("--frames", default="10,20,30,40,50", help="frame counts per point, comma-separated")
-    p.add_argument("--trials", type=int, default=20, help="trials per frame count (default 20)")
+    p.add_argument("--frames", type=integers(1), default="10,20,30,40,50", help="frame counts per point, comma-separated")
+    p.add_argument("--trials", type=integer(1), default=20, help="trials per frame count (default 20)")
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--workers", type=integer(1), default=None, help="processes (default: all cores)")
     p.add_argument("--json", help="write the full summary here")
     p.add_argument("--table", help="write the Markdown table here")
     p.add_argument("--plot", help="write the PNG plot here")
@@ -173,7 +178,7 @@ def _montecarlo_run(args: argparse.Namespace) -> int:
     from . import montecarlo
 
     t = time.perf_counter()
-    doc = montecarlo.run(args.builtin, [int(x) for x in args.frames.split(",")], args.trials, args.seed, args.workers)
+    doc = montecarlo.run(args.builtin, args.frames, args.trials, args.seed, args.workers)
     doc["wall_seconds"] = time.perf_counter() - t
     table = montecarlo.table_markdown(doc)
     print(table)

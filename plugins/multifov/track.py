@@ -18,10 +18,19 @@ from typing import Any
 
 import numpy as np
 
+from metrostand.errors import UserError
+
 from . import rotations as rz
 from .model import Observations
 
 ORDERS = ("zigzag", "shuffled")
+# A grid beyond a million points per FOV (a million frames sets at 30 frames) is a typo in its width or
+# step; building it would only exhaust memory.
+MAX_GRID_POINTS = 1_000_000
+
+
+class TrackOptionsError(UserError, ValueError):
+    """Track options that describe no track (or an absurdly large one)."""
 
 
 @dataclass(frozen=True)
@@ -44,7 +53,13 @@ class TrackOptions:
         if self.order not in ORDERS:
             raise ValueError(f"track order must be one of {', '.join(ORDERS)}, got {self.order!r}")
         if self.inner_stations < 1 or self.revisits < 0 or self.frames_per_point < 1 or self.test_every < 0:
-            raise ValueError(f"track needs inner_stations >= 1, revisits >= 0, frames_per_point >= 1, test_every >= 0: {self}")
+            raise TrackOptionsError(f"track needs inner_stations >= 1, revisits >= 0, frames_per_point >= 1, test_every >= 0: {self}")
+        if not (np.isfinite(self.half_width_deg) and self.half_width_deg >= 0 and np.isfinite(self.step_deg) and self.step_deg > 0):
+            raise TrackOptionsError(f"track needs a finite half width >= 0 and step > 0 deg, got {self.half_width_deg} and {self.step_deg}")
+        side = 2 * round(self.half_width_deg / self.step_deg) + 1
+        if side * side > MAX_GRID_POINTS:
+            raise TrackOptionsError(f"a grid of half width {self.half_width_deg:g} deg in steps of {self.step_deg:g} deg has "
+                                    f"{side * side:.3g} points per FOV, more than {MAX_GRID_POINTS:g}: check the half width and step")
 
 
 @dataclass

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from metrostand.errors import UserError, read_text
+from metrostand.options import integer, number
 from metrostand.plugins.diagnosis.selection import alpha_argument
 
 
@@ -21,8 +22,8 @@ def _write_json(doc: dict[str, Any], path: str) -> None:
 def _add_identify_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("frames", nargs="+", help="frame files (TIFF, PNG, PGM, .npy)")
     p.add_argument("--method", choices=("psf", "moment"), default="psf", help="centroid method (default psf)")
-    p.add_argument("--fov-deg", type=float, help="horizontal field of view estimate for the plate solver")
-    p.add_argument("--nsigma", type=float, default=5.0, help="detection threshold in noise σ (default 5)")
+    p.add_argument("--fov-deg", type=number(0, 180, low_open=True), help="horizontal field of view estimate for the plate solver")
+    p.add_argument("--nsigma", type=number(0, low_open=True), default=5.0, help="detection threshold in noise σ (default 5)")
 
 
 def _identify(args: argparse.Namespace):
@@ -86,9 +87,9 @@ def _solve_run(args: argparse.Namespace) -> int:
 
 def _accuracy_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("frames", nargs="+", help="real frames whose PSF width, background and noise the simulation copies")
-    p.add_argument("--flux", type=float, action="append", help="star flux in ADU (repeatable; default 200 400 1000 3000 10000)")
-    p.add_argument("--size", type=int, default=1024, help="simulated frame side in px (default 1024)")
-    p.add_argument("--gain", type=float, help="e-/ADU for shot noise (default: none, background-limited)")
+    p.add_argument("--flux", type=number(0, low_open=True), action="append", help="star flux in ADU (repeatable; default 200 400 1000 3000 10000)")
+    p.add_argument("--size", type=integer(16, 16384), default=1024, help="simulated frame side in px (default 1024)")
+    p.add_argument("--gain", type=number(0, low_open=True), help="e-/ADU for shot noise (default: none, background-limited)")
     p.add_argument("--json", help="write the rows here")
 
 
@@ -161,8 +162,8 @@ def _calibrate_configure(p: argparse.ArgumentParser) -> None:
     _add_identify_options(p)
     p.add_argument("--json", required=True, help="write the sky-calibration/1 document here")
     p.add_argument("--report", help="write PNG plots and summary.md into this directory")
-    p.add_argument("--pixel-pitch-mm", type=float, default=0.0069, help="detector pixel pitch (default 0.0069)")
-    p.add_argument("--focal-mm", type=float, default=35.0, help="nominal focal length, the fit's start (default 35)")
+    p.add_argument("--pixel-pitch-mm", type=number(0, low_open=True), default=0.0069, help="detector pixel pitch (default 0.0069)")
+    p.add_argument("--focal-mm", type=number(0, low_open=True), default=35.0, help="nominal focal length, the fit's start (default 35)")
     p.add_argument("--alpha", type=alpha_argument, default=0.01, help="family-wise significance of the effect selection (default 0.01)")
 
 

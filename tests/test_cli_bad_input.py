@@ -1,0 +1,242 @@
+"""Every sub-command on bad input: exit status 2 and one line ``metrostand CMD: ...`` on stderr, no traceback.
+
+The cases run in-process through :func:`metrostand.cli.main` (fast); a few run the installed
+``metrostand`` entry point in a subprocess. :func:`test_every_command_has_a_case` enumerates the
+sub-commands from the parser, so a new command without a bad-input case here fails.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from metrostand import cli
+
+REPO = Path(__file__).resolve().parents[1]
+FILES = REPO / "tests" / "engine_files"
+PROC, STAND = FILES / "track_only.yaml", FILES / "stand_sim_nosensor.yaml"
+PAPER_PROC, PAPER_STAND = REPO / "procedures" / "multi_fov_calibration.yaml", REPO / "procedures" / "stands" / "sim_paper_3fov.yaml"
+
+
+@pytest.fixture(scope="module")
+def bad(tmp_path_factory) -> Path:
+    """A folder of bad inputs (names used by CASES) and one small good data set to spoil."""
+    d = tmp_path_factory.mktemp("bad")
+    (d / "binary.yaml").write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR" * 20)  # a PNG given as YAML
+    (d / "empty.yaml").write_text("")
+    (d / "tiny.mcap").write_text("junk!\n")
+    (d / "binary.tiff").write_bytes(b"\x00\x01garbage" * 10)
+    (d / "junk.json").write_text('{"format": "something else"}')
+    text = PAPER_PROC.read_text()
+    (d / "typo.yaml").write_text(text.replace("\nsteps:", "\nstesp:"))
+    (d / "power.yaml").write_text(text.replace('frames: "${frames}"', 'frames: "${9**9**9}"'))
+    (d / "power_param.yaml").write_text(text.replace('frames: "${frames}"', 'frames: "${frames**9**9}"'))
+    stand = (REPO / "procedures" / "stands" / "emu_modbus.yaml").read_text()
+    dead = stand.replace("      transport: tcp\n", "      transport: tcp\n      host: 127.0.0.1\n      port: 1\n      retries: 0\n", 1)
+    dead = dead.replace("      emulator: {speed: 20, settle_s: 0.2}\n", "", 1).replace("      retries: 2\n", "", 1)
+    (d / "dead_stand.yaml").write_text(dead)
+    assert cli.main(["simulate", str(d / "ds"), "--frames", "2", "--half-width", "0.5", "--step", "0.25"]) == 0
+    csv = d / "ds" / "observations.csv"
+    for name, edit in {"nan_cell": lambda rows: rows[:3] + [",".join(rows[3].split(",")[:8] + ["abc", "cal"])] + rows[4:],
+                       "no_column": lambda rows: [rows[0].replace("u_px", "uu_px")] + rows[1:]}.items():
+        (d / name).mkdir()
+        (d / name / "dataset.yaml").write_text((d / "ds" / "dataset.yaml").read_text())
+        (d / name / "observations.csv").write_text("\n".join(edit(csv.read_text().splitlines())) + "\n")
+    return d
+
+
+# (argv, a piece of the error line); {d}: the bad-input folder, {proc}/{stand}: a small procedure and stand
+CASES: list[tuple[list[str], str]] = [
+    # run (procedure and stand files, parameter values, expressions, limits, devices)
+    (["run", "{d}/nosuch.yaml", "--stand", "{stand}"], "nosuch.yaml: no such file"),
+    (["run", "{proc}", "--stand", "{d}/nosuch.yaml"], "nosuch.yaml: no such file"),
+    (["run", "{d}/binary.yaml", "--stand", "{stand}"], "binary.yaml:1:1: not a YAML file"),
+    (["run", "{d}/empty.yaml", "--stand", "{stand}"], "the file is empty"),
+    (["run", "{paper_proc}", "--stand", "{paper_stand}", "--dry-run", "--set", "settle_s=.nan"], "--set settle_s: expected a finite number, got nan"),
+    (["run", "{paper_proc}", "--stand", "{paper_stand}", "--dry-run", "--set", "half_width_deg=.inf"], "expected a finite number, got inf"),
+    (["run", "{paper_proc}", "--stand", "{paper_stand}", "--dry-run", "--set", "half_width_deg=1e300"], "beyond the expression bounds"),
+    (["run", "{paper_proc}", "--stand", "{paper_stand}", "--dry-run", "--set", "step_deg=0.001", "--set", "half_width_deg=50"], "more than 1e+06"),
+    (["run", "{d}/power.yaml", "--stand", "{paper_stand}", "--dry-run"], "power.yaml:27:21: steps[1].loop.steps[1].grid.frames: ${9**9**9}: exponent"),
+    (["run", "{d}/power_param.yaml", "--stand", "{paper_stand}", "--dry-run"], "${frames**9**9}: exponent"),
+    (["run", "{d}/typo.yaml", "--stand", "{paper_stand}", "--dry-run"], "typo.yaml:17:1: stesp: unknown key 'stesp', did you mean 'steps'?"),
+    (["run", "{proc}", "--stand", "{stand}", "--set", "nosuch=1"], "--set nosuch: unknown parameter (known: outer_max)"),
+    (["run", "{proc}", "--stand", "{stand}", "--set", "outer_max=far"], "--set outer_max: expected float, got str 'far'"),
+    (["run", "{proc}", "--stand", "{stand}", "--set", "outer_max"], "expected NAME=VALUE"),
+    (["run", "{proc}", "--stand", "{stand}", "--dry-run", "--set", "outer_max=12"],
+     "track_only.yaml:6:5: step steps[1].track, point 1: stage 'turntable' axis outer target 12 deg outside the soft limits [-10, 10] deg"),
+    (["run", "{paper_proc}", "--stand", "{d}/dead_stand.yaml", "--out", "{d}/dead.mcap"], "dead_stand.yaml: cannot start the stand: turntable:"),
+    (["run", "{proc}", "--stand", "{stand}", "--resume", "{d}/nosuch.mcap"], "nosuch.mcap: no such file"),
+    (["run", "{proc}", "--stand", "{stand}", "--seed", "x"], "argument --seed: invalid int value"),
+    # validate
+    (["validate", "{d}/binary.yaml"], "binary.yaml:1:1: not a YAML file (byte 0x89 is not UTF-8 text)"),
+    (["validate", "{d}/typo.yaml"], "typo.yaml:17:1: stesp: unknown key 'stesp', did you mean 'steps'?"),
+    (["validate", "{d}/power.yaml"], "exponent 3.87e+08 beyond the expression bounds"),
+    (["validate", "{d}/nosuch.yaml"], "nosuch.yaml: no such file"),
+    (["validate", "{d}/empty.yaml"], "empty.yaml:1:1: neither a stand file"),
+    (["validate", "{proc}", "--stand", "{stand}", "--set", "outer_max=12"], "track_only.yaml:6:5: step steps[1].track, point 1: "
+     "stage 'turntable' axis outer target 12 deg outside the soft limits [-10, 10] deg — nothing moved"),
+    # run logs
+    (["replay", "{d}/nosuch.mcap"], "nosuch.mcap: no such file"),
+    (["recover", "{d}/nosuch.mcap"], "nosuch.mcap: no such file"),
+    (["export", "{d}/nosuch.mcap", "{d}/out"], "nosuch.mcap: no such file"),
+    (["export", "{d}/tiny.mcap", "{d}/out"], "tiny.mcap"),
+    # calibrate and diagnose (data sets, effects)
+    (["calibrate", "{d}/nosuch.yaml", "--json", "{d}/c.json"], "nosuch.yaml: no such file"),
+    (["calibrate", "{d}/binary.yaml", "--json", "{d}/c.json"], "not a YAML file"),
+    (["calibrate", "{d}/nan_cell/dataset.yaml", "--json", "{d}/c.json"], "observations.csv:4:9: v_px: non-numeric value 'abc'"),
+    (["calibrate", "{d}/ds/dataset.yaml", "--json", "{d}/c.json", "--effect", "nosuch:x=1"], "unknown model extension 'nosuch'"),
+    (["calibrate", "{d}/tiny.mcap", "--json", "{d}/c.json"], "tiny.mcap"),
+    (["diagnose", "{d}/nosuch.yaml", "--json", "{d}/g.json"], "nosuch.yaml: no such file"),
+    (["diagnose", "{d}/binary.yaml", "--json", "{d}/g.json"], "not a YAML file"),
+    (["diagnose", "{d}/nan_cell/dataset.yaml", "--json", "{d}/g.json"], "non-numeric value 'abc'"),
+    (["diagnose", "{d}/no_column/dataset.yaml", "--json", "{d}/g.json"], "observations.csv:1: u_px: missing column 'u_px'"),
+    (["diagnose", "{d}/typo.yaml", "--json", "{d}/g.json"], "typo.yaml:1:1: missing required field 'format'"),
+    (["diagnose", "{d}/tiny.mcap", "--json", "{d}/g.json"], "tiny.mcap"),
+    (["diagnose", "{d}/ds/dataset.yaml", "--json", "{d}/g.json", "--alpha", "2"], "argument --alpha"),
+    # simulate (effects, track options, stand files)
+    (["simulate", "{d}/s", "--effect", "nosuch:x=1"], "unknown model extension 'nosuch' (known: axis_nonorthogonality"),
+    (["simulate", "{d}/s", "--effect", "detector_tilt:foo=1"], "effect detector_tilt: unknown setting(s) foo (known: tau_x, tau_y)"),
+    (["simulate", "{d}/s", "--effect", "detector_tilt:tau_x=abc"], "effect detector_tilt: tau_x: expected a finite number, got 'abc'"),
+    (["simulate", "{d}/s", "--effect", "detector_tilt:tau_x"], "expected name=value"),
+    (["simulate", "{d}/s", "--step", "0"], "argument --step: expected a finite number > 0, got '0'"),
+    (["simulate", "{d}/s", "--half-width", "nan"], "argument --half-width: expected a finite number >= 0"),
+    (["simulate", "{d}/s", "--half-width", "1e9"], "points per FOV, more than 1e+06"),
+    (["simulate", "{d}/s", "--stand", "{d}/binary.yaml"], "binary.yaml:1:1: not a YAML file"),
+    (["simulate", "{d}/s", "--stand", "{d}/empty.yaml"], "empty.yaml:1: not a stand file"),
+    # montecarlo, compare-methods
+    (["montecarlo", "--frames", "10,abc"], "argument --frames: expected an integer >= 1, got 'abc'"),
+    (["montecarlo", "--trials", "0"], "argument --trials: expected an integer >= 1, got '0'"),
+    (["compare-methods", "--half-width", "inf"], "argument --half-width: expected a finite number >= 0"),
+    (["compare-methods", "--trials", "-3"], "argument --trials: expected an integer >= 1"),
+    # sky
+    (["sky", "solve", "{d}/nosuch.tiff"], "nosuch.tiff: no such file — no frame solved, nothing to solve"),
+    (["sky", "solve", "{d}/binary.tiff", "--fov-deg", "-1"], "argument --fov-deg: expected a finite number > 0 and <= 180"),
+    (["sky", "calibrate", "{d}/binary.tiff", "--json", "{d}/k.json"], "binary.tiff: cannot read image (TiffFileError: not a TIFF file"),
+    (["sky", "evaluate", "{d}/nosuch.tiff", "--model", "{d}/junk.json", "--json", "{d}/e.json"], "junk.json: not a sky calibration"),
+    (["sky", "evaluate", "{d}/nosuch.tiff", "--model", "{d}/binary.yaml", "--json", "{d}/e.json"], "not a JSON file"),
+    (["sky", "centroid-accuracy", "{d}/nosuch.tiff"], "nosuch.tiff: no such file"),
+    # emulate, plugins
+    (["emulate", "nosuch"], "unknown emulator 'nosuch'"),
+    (["emulate", "modbus_turntable", "--settings", "{d}/binary.yaml"], "binary.yaml:1:1: not a YAML file"),
+    (["emulate", "modbus_turntable", "--settings", "{d}/nosuch.yaml"], "nosuch.yaml: no such file"),
+    (["plugins", "--nosuch"], "unrecognized arguments: --nosuch"),
+]
+
+
+def _argv(template: list[str], d: Path) -> list[str]:
+    return [a.format(d=d, proc=PROC, stand=STAND, paper_proc=PAPER_PROC, paper_stand=PAPER_STAND) for a in template]
+
+
+def _name(argv: list[str]) -> str:
+    """The command as the error line names it (``sky solve`` for sky's sub-commands)."""
+    return " ".join(argv[:2] if argv[0] == "sky" else argv[:1])
+
+
+def _check(argv: list[str], code: int, out: str, err: str, expected: str) -> None:
+    assert "Traceback" not in out + err, err
+    assert code == 2, f"exit {code}: {err}"
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, f"expected one line, got {len(lines)}:\n{err}"
+    assert re.match(rf"^metrostand {re.escape(_name(argv))}: \S.*", lines[0]), lines[0]
+    assert expected in lines[0], lines[0]
+
+
+@pytest.mark.parametrize("template,expected", CASES, ids=[" ".join(t[:2]) + f" #{i}" for i, (t, _) in enumerate(CASES)])
+def test_bad_input_is_one_line_and_status_2(template, expected, bad, capsys, monkeypatch):
+    monkeypatch.chdir(bad)  # a default output path would land here, never in the repository
+    argv = _argv(template, bad)
+    try:
+        code = cli.main(argv)
+    except SystemExit as exc:  # argparse's usage errors
+        code = exc.code
+    out, err = capsys.readouterr()
+    _check(argv, code, out, err, expected)
+    assert not (bad / "dead.mcap").exists()  # a stand that does not start leaves no run log
+
+
+def _leaves(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()) -> set[tuple[str, ...]]:
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        return {prefix}
+    return {leaf for a in subs for name, p in a.choices.items() for leaf in _leaves(p, prefix + (name,))}
+
+
+def test_every_command_has_a_case():
+    """Each sub-command (and sky's sub-commands) the parser offers has a bad-input case above."""
+    commands = _leaves(cli.build_parser()[0])
+    covered = {tuple(t[:len(c)]) for t, _ in CASES for c in commands}
+    missing = sorted(" ".join(c) for c in commands if c not in covered)
+    assert not missing, f"sub-commands without a bad-input case in {Path(__file__).name}: {', '.join(missing)}"
+    assert len(CASES) >= 30 and {"run", "validate", "replay", "recover", "export", "calibrate", "diagnose", "simulate",
+                                 "montecarlo", "compare-methods", "emulate", "plugins"} <= {c[0] for c in commands}
+
+
+def _entry_point() -> list[str]:
+    script = Path(sys.executable).with_name("metrostand")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "metrostand.cli"]
+
+
+@pytest.mark.parametrize("template,expected", [
+    (["diagnose", "{d}/nosuch.yaml", "--json", "{d}/g.json"], "nosuch.yaml: no such file"),
+    (["simulate", "{d}/s", "--effect", "detector_tilt:tau_x=abc"], "tau_x: expected a finite number"),
+    (["validate", "{d}/binary.yaml"], "not a YAML file"),
+    (["run", "{d}/power.yaml", "--stand", "{paper_stand}", "--dry-run"], "exponent"),
+])
+def test_the_installed_command_prints_one_line(template, expected, bad):
+    argv = _argv(template, bad)
+    r = subprocess.run(_entry_point() + argv, capture_output=True, text=True, stdin=subprocess.DEVNULL, cwd=bad, timeout=300)
+    _check(argv, r.returncode, r.stdout, r.stderr, expected)
+
+
+def test_debug_shows_the_traceback(bad, capsys):
+    with pytest.raises(Exception, match="no such file"):
+        cli.main(["diagnose", str(bad / "nosuch.yaml"), "--json", str(bad / "g.json"), "--debug"])
+
+
+def test_a_bug_is_one_line_with_status_1(bad, capsys, monkeypatch):
+    """An exception the project does not expect is named a bug, with the way to its traceback."""
+    import metrostand.validation
+
+    def broken(data):
+        raise ZeroDivisionError("division by zero\nsecond line")
+
+    monkeypatch.setattr(metrostand.validation, "detect_kind", broken)
+    assert cli.main(["validate", str(PROC)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["metrostand validate: internal error ZeroDivisionError: division by zero — this is a bug in metrostand "
+                   "or a plugin; run again with --debug for the traceback and report it"]
+
+
+def test_simulate_help_lists_every_effect_with_units(capsys):
+    from metrostand.registry import default_registry
+
+    with pytest.raises(SystemExit):
+        cli.main(["simulate", "--help"])
+    out = capsys.readouterr().out
+    for eid, ext in default_registry().all("model_extensions").items():
+        assert f"  {eid}: " in out
+        for p in getattr(ext.factory, "global_params", ()) + getattr(ext.factory, "fov_params", ()):
+            assert re.search(rf"{p.name}(\[FOV\])? \({re.escape(p.unit)}\)", out), (eid, p.name)
+
+
+def test_dry_run_says_time_on_the_real_stand(capsys):
+    assert cli.main(["run", str(PROC), "--stand", str(STAND), "--dry-run"]) == 0
+    assert "of time on the real stand" in capsys.readouterr().out
+
+
+def test_limit_violations_once_per_step_with_a_count(capsys):
+    """A grid beyond the limits: one line per step with its file and line, the first bad target and how many more."""
+    code = cli.main(["run", str(PAPER_PROC), "--stand", str(PAPER_STAND), "--dry-run", "--set", "half_width_deg=40",
+                     "--set", "step_deg=2"])
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 3  # one per FOV of the loop's grid step
+    for fov, line in zip((1, 2, 3), lines):
+        assert re.match(rf"metrostand run: {re.escape(str(PAPER_PROC))}:24:11: step steps\[1\]\.loop\[fov={fov}\]\.steps\[1\]\.grid, "
+                        r"point \d+: stage 'turntable' axis outer target 62 deg outside the soft limits \[-60, 60\] deg "
+                        r"\(and 204 more targets of this step\)", line), line
+    assert "REJECTED: 615 targets in 3 step(s)" in out
