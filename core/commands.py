@@ -48,7 +48,7 @@ def _validate_run(args: argparse.Namespace) -> int:
                 prep = prepare(file, args.stand, reg, args.sets)
                 plan = check(prep)
                 if plan.violations:
-                    raise LimitViolation(plan.violations, prep.procedure.marks)
+                    raise LimitViolation(plan.violations)
                 print(f"{file}: ok, procedure {prep.procedure.name!r}: {len(prep.messages)} messages, {plan.points} points")
             elif kind == "procedure":
                 proc = load_procedure(file, reg)

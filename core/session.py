@@ -46,9 +46,9 @@ def check(prep: Prepared, stand: Any = None) -> Plan:
     spec = prep.stand
     if stand is not None:
         limits = {n: stand.limits(n) for n in stand.of("stage")}
-        return make_plan(prep.messages, limits, stages=stand.of("stage"), sensors=stand.of("sensor"))
+        return make_plan(prep.messages, limits, stages=stand.of("stage"), sensors=stand.of("sensor"), marks=prep.procedure.marks)
     limits = {n: effective_limits({}, spec.safety_limits(n)) for n in spec.names_of("stage")}
-    return make_plan(prep.messages, limits, all_axes_known=False)
+    return make_plan(prep.messages, limits, marks=prep.procedure.marks, all_axes_known=False)
 
 
 def versions(registry: Any) -> dict[str, str]:
@@ -102,7 +102,7 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
                 built.close()
         echo(plan.describe())
         if plan.violations:
-            raise LimitViolation(plan.violations, prep.procedure.marks)
+            raise LimitViolation(plan.violations)
         return plan, None
 
     out = Path(out) if out is not None else default_out(prep)
@@ -115,7 +115,7 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
     try:
         plan = check(prep, stand_obj)
         if plan.violations:
-            raise LimitViolation(plan.violations, prep.procedure.marks)
+            raise LimitViolation(plan.violations)
         with _starting(stand):
             devices = device_info(stand_obj)
         # hardware time is expensive: a run on the wall clock syncs every point to disk (≈ ms against a

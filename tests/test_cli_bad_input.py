@@ -238,5 +238,5 @@ def test_limit_violations_once_per_step_with_a_count(capsys):
     for fov, line in zip((1, 2, 3), lines):
         assert re.match(rf"metrostand run: {re.escape(str(PAPER_PROC))}:24:11: step steps\[1\]\.loop\[fov={fov}\]\.steps\[1\]\.grid, "
                         r"point \d+: stage 'turntable' axis outer target 62 deg outside the soft limits \[-60, 60\] deg "
-                        r"\(and 204 more targets of this step\)", line), line
-    assert "REJECTED: 615 targets in 3 step(s)" in out
+                        r"\(and 204 more of this step\)", line), line
+    assert "REJECTED: 615 violation(s) of the stand's limits in 3 step(s)" in out
