@@ -5,8 +5,9 @@ The project's own expected exceptions (``ValidationFailed``, ``LimitViolation``,
 system's errors on input files into one. The CLI (core/cli.py) is the one place that prints them.
 
 Exit statuses of ``metrostand``: 0 success, 1 an unexpected error (a bug: run with ``--debug`` for the
-traceback), 2 an expected error (bad input, bad file, unknown name, target beyond a limit), 3 aborted by
-the operator, 4 device fault during a run, 5 replay divergence.
+traceback), 2 an expected error (bad input, bad file, unknown name, target beyond a limit), 3 a run
+aborted by the operator or a calibration that fails its checks, 4 device fault during a run, 5 replay
+divergence.
 """
 from __future__ import annotations
 
