@@ -134,15 +134,23 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
     return result, out
 
 
+class StandNotStarted(UserError):
+    """A device failed while the stand was built or identified, before any run log existed; ``device`` names it."""
+
+    def __init__(self, exc: BaseException, stand_file: str | Path):
+        self.device = getattr(exc, "device", None)
+        super().__init__(f"cannot start the stand: {exc}", file=stand_file,
+                         hint="nothing moved and no run log was written; check that each device is powered and reachable "
+                              "at its address in the stand file (or start its emulator: metrostand emulate)")
+
+
 @contextmanager
 def _starting(stand_file: str | Path) -> Iterator[None]:
-    """Device errors while the stand is built and identified (before a run log exists) as a :class:`UserError`."""
+    """Device errors while the stand is built and identified as a :class:`StandNotStarted`."""
     try:
         yield
     except (DeviceError, ConnectionError, TimeoutError) as exc:
-        raise UserError(f"cannot start the stand: {exc}", file=stand_file,
-                        hint="nothing moved and no run log was written; check that each device is powered and reachable "
-                             "at its address in the stand file (or start its emulator: metrostand emulate)") from None
+        raise StandNotStarted(exc, stand_file) from None
 
 
 def device_info(stand: Any) -> dict[str, str]:

@@ -14,6 +14,7 @@ from typing import Any, Callable
 
 from ..plan import LimitViolation
 from ..runner import RunAborted
+from ..session import StandNotStarted
 from ..status import DeviceError
 
 Action = Callable[[dict[str, Any]], None]
@@ -24,7 +25,7 @@ class EmulatedRun:
     devices: dict[str, Any]  # the built drivers by device name; ``.emulator`` is each one's emulator
     path: Path
     result: Any = None  # RunResult when the run completed
-    error: DeviceError | RunAborted | LimitViolation | None = None
+    error: DeviceError | StandNotStarted | RunAborted | LimitViolation | None = None  # StandNotStarted: at its start
     fired: list[int] = field(default_factory=list)  # points whose actions ran
 
     def emulator(self, device: str) -> Any:
@@ -69,6 +70,6 @@ def run_emulated(procedure: str | Path, stand: str | Path, out: str | Path, *, s
     try:
         run.result, _ = run_procedure(procedure, stand, registry=registry, out=out, sets=sets, seed=seed, resume=resume,
                                       factories=factories, on_message=each, echo=lambda s: None)
-    except (DeviceError, RunAborted, LimitViolation) as exc:
+    except (DeviceError, StandNotStarted, RunAborted, LimitViolation) as exc:
         run.error = exc
     return run
