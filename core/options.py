@@ -15,38 +15,33 @@ def _bounds(low: float | None, high: float | None, low_open: bool) -> str:
     return " and ".join(p for p in parts if p)
 
 
-def number(low: float | None = None, high: float | None = None, *, low_open: bool = False) -> Callable[[str], float]:
-    """A finite float in [low, high] (``low_open``: > low)."""
-    want = "a finite number" + (f" {_bounds(low, high, low_open)}" if low is not None or high is not None else "")
+def _checked(convert: Callable[[str], float], want: str, ok: Callable[[float], bool], name: str) -> Callable[[str], float]:
+    """An argparse type: ``convert`` the text, then ``ok`` it; else argparse's error ``expected WANT, got 'TEXT'``."""
 
-    def parse(text: str) -> float:
+    def parse(text: str):
         try:
-            v = float(text)
+            v = convert(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}") from None
-        if not math.isfinite(v) or (low is not None and (v <= low if low_open else v < low)) or (high is not None and v > high):
+            v = None
+        if v is None or not ok(v):
             raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}")
         return v
 
-    parse.__name__ = "number"  # argparse names the type in its messages
+    parse.__name__ = name  # argparse names the type in its messages
     return parse
+
+
+def number(low: float | None = None, high: float | None = None, *, low_open: bool = False) -> Callable[[str], float]:
+    """A finite float in [low, high] (``low_open``: > low)."""
+    want = "a finite number" + (f" {_bounds(low, high, low_open)}" if low is not None or high is not None else "")
+    return _checked(float, want, lambda v: math.isfinite(v) and (low is None or (v > low if low_open else v >= low))
+                    and (high is None or v <= high), "number")
 
 
 def integer(low: int | None = None, high: int | None = None) -> Callable[[str], int]:
     """An int in [low, high]."""
     want = "an integer" + (f" {_bounds(low, high, False)}" if low is not None or high is not None else "")
-
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}") from None
-        if (low is not None and v < low) or (high is not None and v > high):
-            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}")
-        return v
-
-    parse.__name__ = "integer"
-    return parse
+    return _checked(int, want, lambda v: (low is None or v >= low) and (high is None or v <= high), "integer")
 
 
 def integers(low: int | None = None, high: int | None = None) -> Callable[[str], list[int]]:
