@@ -118,8 +118,8 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
         plan = check(prep, stand_obj)
         if plan.violations:
             raise LimitViolation(plan.violations)
-        with _starting(stand):
-            devices = device_info(stand_obj)
+        with _starting(stand):  # a resumed log keeps its recorded identities: the devices are not asked again
+            devices = device_info(stand_obj) if reader is None else {}
         # hardware time is expensive: a run on the wall clock syncs every point to disk (≈ ms against a
         # settle of seconds); a simulated stand only flushes (SIGKILL-safe), at 1.5 ms a point
         log = RunLog(out, epoch_ns=reader.run_info()["epoch_ns"] if reader else None,

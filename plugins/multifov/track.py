@@ -19,14 +19,12 @@ from typing import Any
 import numpy as np
 
 from metrostand.errors import UserError
+from metrostand.steps import MAX_GRID_POINTS
 
 from . import rotations as rz
 from .model import Observations
 
 ORDERS = ("zigzag", "shuffled")
-# A grid beyond a million points per FOV (a million frames sets at 30 frames) is a typo in its width or
-# step; building it would only exhaust memory.
-MAX_GRID_POINTS = 1_000_000
 
 
 class TrackOptionsError(UserError, ValueError):
