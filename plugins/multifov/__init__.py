@@ -1,4 +1,4 @@
-"""The multi-FOV star sensor plugin: model, data sets, calibration (conventions.md).
+"""The multi-FOV star sensor plugin: model, data sets, calibration (docs/conventions.md).
 
 Provides the device kind ``star_sensor/sim_multifov``, the analysis ``multifov_calibration`` (reading
 the stand's ``nominal.multifov`` section, :mod:`.nominal`), the step ``select_fov`` with its message

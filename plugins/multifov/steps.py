@@ -19,7 +19,7 @@ from . import nominal
 def fov_station(nominal_fov: dict[str, Any]) -> dict[str, float]:
     """Stage angles (deg) that put a zenith star on the boresight of a FOV of nominal yaw/pitch.
 
-    Under the nominal chain (outer x, middle y, inner z; conventions.md section 2-4) the star is on
+    Under the nominal chain (outer x, middle y, inner z; docs/conventions.md §2–4) the star is on
     the boresight at inner = -yaw, outer = -pitch, middle = 0.
     """
     return {"outer": float(-nominal_fov["pitch_deg"]), "middle": 0.0, "inner": wrap_deg(-float(nominal_fov["yaw_deg"]))}
