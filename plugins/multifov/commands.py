@@ -44,6 +44,11 @@ def _write_json(doc: dict[str, Any], path: str) -> None:
     Path(path).write_text(json.dumps(doc, indent=1, allow_nan=False), encoding="utf-8")
 
 
+def warner(command: str) -> Any:
+    """A ``warn`` callback printing ``metrostand COMMAND: warning: ...`` on stderr."""
+    return lambda text: print(f"metrostand {command}: warning: {text}", file=sys.stderr)
+
+
 # -- calibrate --------------------------------------------------------------------------------------
 SUSPECT_STATUS = 3  # calibrate's exit status when the result is written but fails its checks (.checks); 2: bad input
 def _calibrate_configure(p: argparse.ArgumentParser) -> None:
@@ -61,7 +66,7 @@ def _calibrate_run(args: argparse.Namespace) -> int:
     from .estimator import calibrate
     from .sim_sensor import build_effects
 
-    ds = load_any(args.data)
+    ds = load_any(args.data, warn=warner("calibrate"))
     res = calibrate(ds, build_effects(args.effect), fixed=args.fixed, loss=args.loss)
     from .checks import check, headline
 
@@ -94,7 +99,7 @@ def _export_configure(p: argparse.ArgumentParser) -> None:
 def _export_run(args: argparse.Namespace) -> int:
     from .dataset import dataset_from_runlog, write_dataset
 
-    ds = dataset_from_runlog(args.run)
+    ds = dataset_from_runlog(args.run, warn=warner("export"))
     path = write_dataset(ds, args.directory)
     print(f"{len(ds.frames)} frames of {ds.summary()['points']} points -> {path}")
     return 0
