@@ -29,6 +29,9 @@ def bad(tmp_path_factory) -> Path:
     (d / "binary.yaml").write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR" * 20)  # a PNG given as YAML
     (d / "empty.yaml").write_text("")
     (d / "tiny.mcap").write_text("junk!\n")
+    (d / "empty.mcap").write_bytes(b"")
+    log = (FILES / "runs" / "paper3_small.mcap").read_bytes()
+    (d / "cut.mcap").write_bytes(log[: len(log) // 2])  # a run killed half way: no summary, no end
     (d / "binary.tiff").write_bytes(b"\x00\x01garbage" * 10)
     (d / "junk.json").write_text('{"format": "something else"}')
     text = PAPER_PROC.read_text()
@@ -81,21 +84,29 @@ CASES: list[tuple[list[str], str]] = [
      "stage 'turntable' axis outer target 12 deg outside the soft limits [-10, 10] deg — nothing moved"),
     # run logs
     (["replay", "{d}/nosuch.mcap"], "nosuch.mcap: no such file"),
+    (["replay", "{d}/tiny.mcap"], "tiny.mcap: is not an MCAP file"),
+    (["replay", "{d}/cut.mcap"], "cut.mcap: ends after point 90 (the run was interrupted?) — `metrostand recover"),
+    (["replay", "{d}/empty.mcap"], "empty.mcap: is empty (0 bytes), not an MCAP run log"),
+    (["recover", "{d}/tiny.mcap"], "tiny.mcap: is not an MCAP file"),
+    (["recover", "{d}/empty.mcap"], "empty.mcap: is empty"),
+    (["export", "{d}/empty.mcap", "{d}/out"], "empty.mcap: is empty"),
+    (["run", "{proc}", "--stand", "{stand}", "--resume", "{d}/tiny.mcap"], "tiny.mcap: is not an MCAP file"),
     (["recover", "{d}/nosuch.mcap"], "nosuch.mcap: no such file"),
     (["export", "{d}/nosuch.mcap", "{d}/out"], "nosuch.mcap: no such file"),
-    (["export", "{d}/tiny.mcap", "{d}/out"], "tiny.mcap"),
+    (["export", "{d}/tiny.mcap", "{d}/out"], "tiny.mcap: is not an MCAP file"),
     # calibrate and diagnose (data sets, effects)
     (["calibrate", "{d}/nosuch.yaml", "--json", "{d}/c.json"], "nosuch.yaml: no such file"),
     (["calibrate", "{d}/binary.yaml", "--json", "{d}/c.json"], "not a YAML file"),
     (["calibrate", "{d}/nan_cell/dataset.yaml", "--json", "{d}/c.json"], "observations.csv:4:9: v_px: non-numeric value 'abc'"),
     (["calibrate", "{d}/ds/dataset.yaml", "--json", "{d}/c.json", "--effect", "nosuch:x=1"], "unknown model extension 'nosuch'"),
-    (["calibrate", "{d}/tiny.mcap", "--json", "{d}/c.json"], "tiny.mcap"),
+    (["calibrate", "{d}/tiny.mcap", "--json", "{d}/c.json"], "tiny.mcap: is not an MCAP file"),
     (["diagnose", "{d}/nosuch.yaml", "--json", "{d}/g.json"], "nosuch.yaml: no such file"),
     (["diagnose", "{d}/binary.yaml", "--json", "{d}/g.json"], "not a YAML file"),
     (["diagnose", "{d}/nan_cell/dataset.yaml", "--json", "{d}/g.json"], "non-numeric value 'abc'"),
     (["diagnose", "{d}/no_column/dataset.yaml", "--json", "{d}/g.json"], "observations.csv:1: u_px: missing column 'u_px'"),
     (["diagnose", "{d}/typo.yaml", "--json", "{d}/g.json"], "typo.yaml:1:1: missing required field 'format'"),
-    (["diagnose", "{d}/tiny.mcap", "--json", "{d}/g.json"], "tiny.mcap"),
+    (["diagnose", "{d}/tiny.mcap", "--json", "{d}/g.json"], "tiny.mcap: is not an MCAP file"),
+    (["diagnose", "{d}/empty.mcap", "--json", "{d}/g.json"], "empty.mcap: is empty"),
     (["diagnose", "{d}/ds/dataset.yaml", "--json", "{d}/g.json", "--alpha", "2"], "argument --alpha"),
     # simulate (effects, track options, stand files)
     (["simulate", "{d}/s", "--effect", "nosuch:x=1"], "unknown model extension 'nosuch' (known: axis_nonorthogonality"),
