@@ -151,7 +151,9 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
             raise LimitViolation(plan.violations)
         # hardware time is expensive: a run on the wall clock syncs every point to disk (≈ ms against a
         # settle of seconds); a simulated stand only flushes (SIGKILL-safe), at 1.5 ms a point
-        # a resume in place writes a hidden copy first (left behind, harmless, if killed before the switch)
+        # a resume in place writes a hidden copy first (left behind if killed before the switch; the next resume removes it)
+        if in_place:
+            _remove_dead_copies(target)
         first = target.with_name(f".{target.name}.resuming-{os.getpid()}") if in_place else target
         log = RunLog(first, epoch_ns=reader.run_info()["epoch_ns"] if reader else None,
                      durable=not prep.stand.simulated, unique=in_place or out is None)
@@ -167,6 +169,19 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
             log.close()
         stand_obj.close()
     return result, log.path
+
+
+def _remove_dead_copies(target: Path) -> None:
+    """Remove the hidden copies ``.NAME.resuming-PID`` that resumes of ``target`` killed before their switch left
+    (those whose process is gone; the original was never touched by them)."""
+    for copy in target.parent.glob(f".{target.name}.resuming-*"):
+        pid = copy.name.rpartition("-")[2]
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            copy.unlink(missing_ok=True)
+        except (ValueError, PermissionError):  # not ours, or a live process of another user
+            continue
 
 
 def _check_resume_overrides(procedure: str | Path, registry: Any, info: dict[str, Any],

@@ -123,4 +123,5 @@ def test_a_resume_in_place_killed_at_random_moments_never_loses_a_completed_poin
         assert out == log and [p.to_json() for p in resumed.points] == [p.to_json() for p in full.points]
     done = RunLogReader(log)
     assert not done.truncated and [p.to_json() for p in done.points()] == [p.to_json() for p in full.points]
+    assert not list(tmp_path.glob(".run.mcap.resuming-*"))  # copies of resumes killed before their switch: removed
     print("points after each kill:", counts, "copy switched in:", switched)
