@@ -8,16 +8,17 @@ starts with ``None`` is *ragged*: a variable number of rows per sample (its valu
 list of ``n`` arrays of shape ``(rows_i, *shape[1:])``).
 
 The run log stores the readings of each capture as one binary message (:func:`encode_capture`,
-layout below), little-endian, with the channel descriptions in the message's JSON header, so that any
-sensor's data is logged compactly and decoded from its description alone::
+layout below), little-endian; the sensor's channel descriptions are its MCAP channel's schema
+(:func:`schema_data`, once per sensor), so that any sensor's data is logged compactly and decoded from
+its description alone::
 
     uint32 LE   H: length of the header
     H bytes     UTF-8 JSON header: {"op": "capture", "n": requested samples, "step_path", "point",
-                "channels": [Channel.as_json(), ...], "blocks": [{"n": k, "counter": bool}, ...]}
+                "blocks": [{"n": k, "counter": bool}, ...]}
     per block, in order:
       float64 × k           sample times t_s
       int64 × k             sample counters (when the block's "counter" is true)
-      per channel, in "channels" order:
+      per channel, in the order of the schema's "channels":
         fixed shape:  dtype × k·prod(shape), C order
         ragged:       uint32 × k row counts, then dtype × sum(counts)·prod(shape[1:])
 """
@@ -125,10 +126,19 @@ def conform(reading: Reading, channels: Sequence[Channel], device: str) -> Readi
     return Reading(reading.t_s, values, reading.counter, device)
 
 
+def schema_data(channels: Sequence[Channel]) -> bytes:
+    """The schema of a sensor's readings messages: its channel descriptions and the layout, as JSON."""
+    return json.dumps({"layout": "metrostand.readings/1 (docs/runlog.md)", "channels": [c.as_json() for c in channels]},
+                      separators=(",", ":")).encode()
+
+
+def channels_of_schema(data: bytes) -> list[Channel]:
+    return [Channel.from_json(c) for c in json.loads(data)["channels"]]
+
+
 def encode_capture(channels: Sequence[Channel], readings: Sequence[Reading], header: dict[str, Any]) -> bytes:
     """One capture (already :func:`conform`-ed readings) as a run-log message (layout: module docstring)."""
-    head = {**header, "channels": [c.as_json() for c in channels],
-            "blocks": [{"n": len(r), "counter": r.counter is not None} for r in readings]}
+    head = {**header, "blocks": [{"n": len(r), "counter": r.counter is not None} for r in readings]}
     hb = json.dumps(head, separators=(",", ":")).encode()
     parts = [_U32.pack(len(hb)), hb]
     for r in readings:
@@ -151,11 +161,10 @@ def decode_header(data: bytes) -> dict[str, Any]:
     return json.loads(data[4:4 + h])
 
 
-def decode_capture(data: bytes) -> tuple[dict[str, Any], list[Channel], list[Reading]]:
-    """``(header, channels, readings)`` of a readings message."""
+def decode_capture(data: bytes, channels: Sequence[Channel]) -> tuple[dict[str, Any], list[Reading]]:
+    """``(header, readings)`` of a readings message of a sensor with ``channels``."""
     (h,) = _U32.unpack_from(data)
     head = json.loads(data[4:4 + h])
-    channels = [Channel.from_json(c) for c in head["channels"]]
     pos = 4 + h
     readings = []
 
@@ -178,7 +187,7 @@ def decode_capture(data: bytes) -> tuple[dict[str, Any], list[Channel], list[Rea
             else:
                 values[c.name] = take(c.dtype, k * per).reshape((k, *c.shape))
         readings.append(Reading(t, values, counter))
-    return head, channels, readings
+    return head, readings
 
 
 def legacy_readings(blocks: Iterable[dict[str, Any]]) -> tuple[list[Channel], list[list[Reading]]]:
@@ -212,4 +221,4 @@ def samples(readings: Sequence[Reading], channel: str) -> Any:
 
 
 __all__ = ["Channel", "Reading", "conform", "encode_capture", "decode_capture", "decode_header", "legacy_readings",
-           "samples", "MESSAGE_ENCODING"]
+           "samples", "schema_data", "channels_of_schema", "MESSAGE_ENCODING"]

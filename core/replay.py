@@ -32,7 +32,7 @@ from typing import Any, Callable
 
 from .clock import SimClock
 from .devices import AxisLimits, Identity, LightState
-from .readings import Channel, decode_capture, legacy_readings
+from .readings import Channel, legacy_readings
 from .runlog import RunLogReader
 from .stand import DeprecatedStandKey, load_stand
 from .status import DeviceError, Status
@@ -114,7 +114,7 @@ def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
                 tape.timeouts.append(len(tape.transport))
             continue
         if (cls, leaf) == ("sensor", "readings"):
-            head, channels, readings = decode_capture(data)
+            head, channels, readings = reader.readings(topic, data)
             tape = tapes.setdefault(dev, Tape(dev))
             tape.channels = channels
             tape.exchanges.append(Exchange("capture", {"frames": head["n"]}, readings, head["step_path"], head["point"]))

@@ -4,7 +4,8 @@ Channels (topics): ``/procedure/events``, ``/stage/<name>/command``, ``/stage/<n
 ``/light/<name>/state``, ``/sensor/<name>/readings``, ``/transport/<device>/bytes``,
 ``/device/<name>/events``, ``/analysis/<name>``, ``/run/point``. All are JSON but the sensors'
 ``readings``: one binary message per capture, message encoding ``metrostand.readings/1``, laid out as
-:mod:`metrostand.readings` says (docs/runlog.md: reading them with the ``mcap`` library). A point's
+:mod:`metrostand.readings` says, the sensor's channel descriptions in the channel's schema (docs/runlog.md:
+reading them with the ``mcap`` library). A point's
 readings are the captures whose header names its ``point``; logs written before generic readings
 have ``/sensor/<name>/frames`` (JSON) and point records with their frames, and read the same.
 Metadata ``run`` holds the seed,
@@ -21,10 +22,12 @@ from __future__ import annotations
 import json
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
-from .readings import MESSAGE_ENCODING, Reading, decode_capture, decode_header, legacy_readings
+from .readings import (MESSAGE_ENCODING, Channel, Reading, channels_of_schema, decode_capture, decode_header, legacy_readings,
+                       schema_data)
 from .records import PointRecord
 
 _LOOSE = {"type": "object"}
@@ -60,6 +63,16 @@ def schema_for(topic: str) -> str:
 _ENCODING = {"metrostand.Readings": MESSAGE_ENCODING}
 
 
+@dataclass(frozen=True)
+class ChannelInfo:
+    """How a topic is encoded: its message encoding and its schema record (name, encoding, data)."""
+
+    message_encoding: str
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+
+
 _dumps = json.JSONEncoder(separators=(",", ":"), allow_nan=True).encode
 
 
@@ -78,7 +91,7 @@ class RunLog:
         self._w = Writer(self._file, chunk_size=1 << 20, compression=CompressionType.ZSTD)
         self._w.start(profile="", library=f"metrostand {__version__}")
         self.epoch_ns = time.time_ns() if epoch_ns is None else int(epoch_ns)
-        self._schemas: dict[str, int] = {}
+        self._schemas: dict[tuple[str, str, bytes], int] = {}
         self._channels: dict[str, int] = {}
         self._seq = 0
         self.closed = False
@@ -87,11 +100,24 @@ class RunLog:
         cid = self._channels.get(topic)
         if cid is None:
             name = schema_for(topic)
-            sid = self._schemas.get(name)
-            if sid is None:
-                sid = self._schemas[name] = self._w.register_schema(name, "jsonschema", json.dumps(SCHEMAS[name]).encode())
-            cid = self._channels[topic] = self._w.register_channel(topic, _ENCODING.get(name, "json"), sid)
+            if name in _ENCODING:
+                raise ValueError(f"{topic}: describe the sensor's readings (describe_readings) before writing them")
+            cid = self.register(topic, ChannelInfo("json", name, "jsonschema", json.dumps(SCHEMAS[name]).encode()))
         return cid
+
+    def register(self, topic: str, info: ChannelInfo) -> int:
+        """Register ``topic`` with its encoding and schema (done on first write for the JSON topics)."""
+        key = (info.schema_name, info.schema_encoding, info.schema_data)
+        sid = self._schemas.get(key)
+        if sid is None:
+            sid = self._schemas[key] = self._w.register_schema(info.schema_name, info.schema_encoding, info.schema_data)
+        cid = self._channels[topic] = self._w.register_channel(topic, info.message_encoding, sid)
+        return cid
+
+    def describe_readings(self, topic: str, channels: list[Channel]) -> None:
+        """Register a sensor's readings topic with its channels' descriptions as the schema."""
+        if topic not in self._channels:
+            self.register(topic, ChannelInfo(MESSAGE_ENCODING, "metrostand.Readings", MESSAGE_ENCODING, schema_data(channels)))
 
     def write(self, topic: str, obj: Any, t_s: float = 0.0) -> None:
         ns = self.epoch_ns + int(t_s * 1e9)
@@ -134,12 +160,14 @@ class RunLog:
 class RunLogReader:
     """Reads a run log, complete or truncated (a SIGKILLed run): everything up to the truncation.
 
-    ``messages`` is the list of ``(topic, log_time_ns, data bytes)`` in file order; ``metadata`` and
-    ``attachments`` by name; ``truncated`` is True when the file did not end with a footer.
+    ``messages`` is the list of ``(topic, log_time_ns, data bytes)`` in file order; ``channels`` the
+    encoding of each topic; ``metadata`` and ``attachments`` by name; ``truncated`` is True when the file
+    did not end with a footer.
     """
 
     def __init__(self, path: str | Path):
-        from mcap.records import Attachment, Channel, Footer, Message, Metadata
+        from mcap.records import Attachment, Footer, Message, Metadata, Schema
+        from mcap.records import Channel as McapChannel
         from mcap.stream_reader import StreamReader
 
         self.path = Path(path)
@@ -148,14 +176,22 @@ class RunLogReader:
         self.attachments: dict[str, bytes] = {}
         self.truncated = True
         self.error = ""
+        self.channels: dict[str, ChannelInfo] = {}
+        self._described: dict[str, list[Channel]] = {}
         topics: dict[int, str] = {}
+        schemas: dict[int, Schema] = {}
         with open(self.path, "rb") as f:
             try:
                 for rec in StreamReader(f).records:
                     if isinstance(rec, Message):
                         self.messages.append((topics[rec.channel_id], rec.log_time, rec.data))
-                    elif isinstance(rec, Channel):
+                    elif isinstance(rec, McapChannel):
                         topics[rec.id] = rec.topic
+                        sc = schemas.get(rec.schema_id)
+                        self.channels[rec.topic] = ChannelInfo(rec.message_encoding, sc.name if sc else "",
+                                                               sc.encoding if sc else "", bytes(sc.data) if sc else b"")
+                    elif isinstance(rec, Schema):
+                        schemas[rec.id] = rec
                     elif isinstance(rec, Metadata):
                         self.metadata[rec.name] = dict(rec.metadata)
                     elif isinstance(rec, Attachment):
@@ -169,6 +205,14 @@ class RunLogReader:
         for t, _, data in self.messages:
             if t == topic:
                 yield json.loads(data)
+
+    def readings(self, topic: str, data: bytes) -> tuple[dict[str, Any], list[Channel], list[Reading]]:
+        """``(header, channels, readings)`` of a message of a sensor's readings ``topic``."""
+        channels = self._described.get(topic)
+        if channels is None:
+            channels = self._described[topic] = channels_of_schema(self.channels[topic].schema_data)
+        head, readings = decode_capture(data, channels)
+        return head, channels, readings
 
     def topics(self) -> list[str]:
         return list(dict.fromkeys(t for t, _, _ in self.messages))
@@ -185,7 +229,7 @@ class RunLogReader:
                 continue
             if decode_header(data).get("point") is None:
                 continue
-            head, _, readings = decode_capture(data)
+            head, _, readings = self.readings(topic, data)
             for r in readings:
                 r.device = parts[1]
             by_point.setdefault(head["point"], []).extend(readings)
@@ -210,7 +254,10 @@ class RunLogReader:
 
 
 def copy_header(reader: RunLogReader, log: RunLog) -> None:
-    """Copy metadata and attachments of ``reader`` into ``log``."""
+    """Copy metadata, attachments and the encodings of the non-JSON topics (sensors' readings) of ``reader`` into ``log``."""
+    for topic, info in reader.channels.items():
+        if info.message_encoding != "json":
+            log.register(topic, info)
     for name, data in reader.metadata.items():
         log.metadata(name, data)
     for name, data in reader.attachments.items():

@@ -11,7 +11,6 @@ import pytest
 import engine_fakes
 from metrostand.hooks import MessageCommand, StepType, hookimpl
 from metrostand.plugins.multifov.spots import point_uv
-from metrostand.readings import decode_capture
 from metrostand.registry import Registry
 from metrostand.session import run_procedure
 
@@ -84,7 +83,8 @@ def test_a_plugin_adds_a_step_type(tmp_path):
     proc.write_text("name: dwell\nsteps:\n  - dwell: {times: 3, seconds: 2.5}\n  - capture: {frames: 1}\n")
     result, out = run_procedure(proc, HERE / "engine_files/stand_fake_3fov.yaml", registry=reg, out=tmp_path / "r.mcap", seed=1)
     from metrostand.runlog import RunLogReader
-    captures = [decode_capture(d)[2] for t, _, d in RunLogReader(out).messages if t == "/sensor/sensor/readings"]
+    reader = RunLogReader(out)
+    captures = [reader.readings(t, d)[2] for t, _, d in reader.messages if t == "/sensor/sensor/readings"]
     assert captures[0][0].t_s.tolist() == [7.5]
 
 

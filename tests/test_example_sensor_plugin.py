@@ -13,7 +13,6 @@ from pathlib import Path
 
 import pytest
 
-from metrostand.readings import decode_capture
 from metrostand.registry import Registry
 from metrostand.replay import replay
 from metrostand.runlog import RunLogReader
@@ -50,7 +49,7 @@ def test_inclinometer_runs_logs_replays_and_calibrates(reg, tmp_path):
     assert csv[0] == "point,role,t_s,outer_deg,tilt_deg" and len(csv) == 1 + 7 * 50
 
     reader = RunLogReader(out)
-    captures = [decode_capture(d) for t, _, d in reader.messages if t == "/sensor/inclinometer/readings"]
+    captures = [reader.readings(t, d) for t, _, d in reader.messages if t == "/sensor/inclinometer/readings"]
     head, channels, readings = captures[0]
     assert [(c.name, c.unit, c.dtype) for c in channels] == [("tilt", "deg", "<f8"), ("temperature", "degC", "<f4")]
     assert len(captures) == 7 and readings[0].values["tilt"].shape == (50,)

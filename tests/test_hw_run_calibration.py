@@ -81,7 +81,6 @@ def test_emulated_sensor_noise_is_the_seeded_counter_stream(tmp_path):
     import yaml
 
     from metrostand.plugins.multifov.spots import frames_of
-    from metrostand.readings import decode_capture
     from metrostand.plugins.telemetry_sensor.scene import multifov_scene
 
     procedure = tmp_path / "grid.yaml"
@@ -92,11 +91,12 @@ def test_emulated_sensor_noise_is_the_seeded_counter_stream(tmp_path):
     angles = {}
     scene = multifov_scene(stand["devices"]["sensor"]["settings"]["emulator"], lambda: angles, SEED)
     checked = 0
-    for topic, _, data in RunLogReader(tmp_path / "run.mcap").messages:
+    reader = RunLogReader(tmp_path / "run.mcap")
+    for topic, _, data in reader.messages:
         if topic == "/stage/turntable/command" and json.loads(data)["op"] == "move":
             angles.update({a: float(f"{t:.6f}") for a, t in json.loads(data)["targets"].items()})  # the SCPI demand has 6 decimals
         elif topic == "/sensor/sensor/readings":
-            for fr in frames_of(decode_capture(data)[2]):
+            for fr in frames_of(reader.readings(topic, data)[2]):
                 want = {s.fov: (s.u_px, s.v_px) for s in scene(fr.t_s, fr.counter)}
                 got = {s.fov: (s.u_px, s.v_px) for s in fr.spots}
                 assert got.keys() == want.keys() == {2}

@@ -15,7 +15,6 @@ import yaml
 from metrostand.conformance.runs import run_emulated
 from metrostand.replay import replay
 from metrostand.plugins.multifov.spots import frames_of
-from metrostand.readings import decode_capture
 from metrostand.runlog import RunLogReader
 
 STANDS = Path(__file__).resolve().parents[1] / "procedures" / "stands"
@@ -108,5 +107,6 @@ def test_sensor_stream_transient_fault_loses_no_point(kind, event, tmp_path):
     run = run_emulated(proc, path, tmp_path / "run.mcap", at_point={4: _after_flush(kind)})
     events = assert_complete(run, "sensor", kind)
     assert event in events, events
-    captures = [decode_capture(d)[2] for t, _, d in RunLogReader(run.path).messages if t == "/sensor/sensor/readings"]
+    reader = RunLogReader(run.path)
+    captures = [reader.readings(t, d)[2] for t, _, d in reader.messages if t == "/sensor/sensor/readings"]
     assert [sum(len(r) for r in rs) for rs in captures] == [FRAMES] * POINTS
