@@ -14,10 +14,11 @@ its description alone::
 
     uint32 LE   H: length of the header
     H bytes     UTF-8 JSON header: {"op": "capture", "n": requested samples, "step_path", "point",
-                "blocks": [{"n": k, "counter": bool}, ...]}
+                "blocks": [{"n": k, "counter": bool} or {"n": k, "counter0": c}, ...]}
     per block, in order:
       float64 × k           sample times t_s
-      int64 × k             sample counters (when the block's "counter" is true)
+      int64 × k             sample counters, when the block's "counter" is true ("counter0": the
+                            counters are c, c+1, ..., c+k-1 and not stored; neither: no counters)
       per channel, in the order of the schema's "channels":
         fixed shape:  dtype × k·prod(shape), C order
         ragged:       uint32 × k row counts, then dtype × sum(counts)·prod(shape[1:])
@@ -136,14 +137,24 @@ def channels_of_schema(data: bytes) -> list[Channel]:
     return [Channel.from_json(c) for c in json.loads(data)["channels"]]
 
 
+def _block(r: Reading) -> dict[str, Any]:
+    """A block's header entry: consecutive counters are given by their first value only."""
+    c = r.counter
+    if c is None:
+        return {"n": len(r), "counter": False}
+    if len(c) and bool(np.all(np.diff(c) == 1)):
+        return {"n": len(r), "counter0": int(c[0])}
+    return {"n": len(r), "counter": True}
+
+
 def encode_capture(channels: Sequence[Channel], readings: Sequence[Reading], header: dict[str, Any]) -> bytes:
     """One capture (already :func:`conform`-ed readings) as a run-log message (layout: module docstring)."""
-    head = {**header, "blocks": [{"n": len(r), "counter": r.counter is not None} for r in readings]}
-    hb = json.dumps(head, separators=(",", ":")).encode()
+    blocks = [_block(r) for r in readings]
+    hb = json.dumps({**header, "blocks": blocks}, separators=(",", ":")).encode()
     parts = [_U32.pack(len(hb)), hb]
-    for r in readings:
+    for r, b in zip(readings, blocks):
         parts.append(r.t_s.astype("<f8", copy=False).tobytes())
-        if r.counter is not None:
+        if b.get("counter"):
             parts.append(r.counter.astype("<i8", copy=False).tobytes())
         for c in channels:
             v = r.values[c.name]
@@ -177,7 +188,9 @@ def decode_capture(data: bytes, channels: Sequence[Channel]) -> tuple[dict[str, 
     for b in head["blocks"]:
         k = b["n"]
         t = take("<f8", k)
-        counter = take("<i8", k) if b["counter"] else None
+        counter = take("<i8", k) if b.get("counter") else None
+        if "counter0" in b:
+            counter = b["counter0"] + np.arange(k, dtype=np.int64)
         values: dict[str, Any] = {}
         for c in channels:
             per = int(np.prod(c.row_shape, dtype=np.int64))
