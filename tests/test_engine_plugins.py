@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 import engine_fakes
+from plugin_packages import entry_point
 from metrostand.hooks import MessageCommand, StepType, hookimpl
 from metrostand.plugins.multifov.spots import point_uv
 from metrostand.registry import Registry
@@ -19,11 +20,7 @@ VENDOR = HERE / "vendor_plugin"
 
 
 def _vendor_entry_point() -> md.EntryPoint:
-    try:
-        return next(ep for ep in md.entry_points(group="metrostand") if ep.name == "acme")
-    except StopIteration:  # not installed: load it from the source tree, as pip would
-        sys.path.insert(0, str(VENDOR))
-        return md.EntryPoint("acme", "metrostand_acme", "metrostand")
+    return entry_point("acme", "metrostand_acme", "vendor_plugin")
 
 
 def test_vendor_turntable_runs_a_procedure(tmp_path):

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import importlib.metadata as md
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
 from metrostand.registry import Registry
+from plugin_packages import entry_point
 from metrostand.replay import replay
 from metrostand.runlog import RunLogReader
 from metrostand.session import run_procedure
@@ -23,18 +23,10 @@ PLUGIN = HERE / "inclinometer_plugin"
 CORE = HERE.parent / "core"
 
 
-def _entry_point() -> md.EntryPoint:
-    try:
-        return next(ep for ep in md.entry_points(group="metrostand") if ep.name == "inclino")
-    except StopIteration:  # not installed: load it from the source tree, as pip would
-        sys.path.insert(0, str(PLUGIN))
-        return md.EntryPoint("inclino", "metrostand_inclino", "metrostand")
-
-
 @pytest.fixture(scope="module")
 def reg() -> Registry:
     sim = next(ep for ep in md.entry_points(group="metrostand") if ep.name == "sim")
-    return Registry(entry_points=[sim, _entry_point()])
+    return Registry(entry_points=[sim, entry_point("inclino", "metrostand_inclino", "inclinometer_plugin")])
 
 
 def test_inclinometer_runs_logs_replays_and_calibrates(reg, tmp_path):
