@@ -16,7 +16,6 @@ from metrostand.registry import Registry
 from metrostand.session import run_procedure
 
 HERE = Path(__file__).parent
-VENDOR = HERE / "vendor_plugin"
 
 
 def _vendor_entry_point() -> md.EntryPoint:

@@ -85,7 +85,7 @@ def test_run_records_points_log_and_teardown(reg, tmp_path, fsyncs):
     assert p.angles_deg == pytest.approx(p.commanded_deg, abs=1e-5)
     frames = frames_of(p.readings)
     assert point_uv(p).shape == (2, 2) and frames[1].t_s > frames[0].t_s
-    res = json.loads((tmp_path / "result.json").read_text())
+    res = json.loads((tmp_path / "run" / "result.json").read_text())  # beside the log, in the folder named for it
     assert res == result.analyses["mean_spots"] and set(res["fovs"]) == {"1", "2"}
     log = RunLogReader(out)
     assert not log.truncated
