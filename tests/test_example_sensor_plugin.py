@@ -16,7 +16,7 @@ from metrostand.registry import Registry
 from plugin_packages import entry_point
 from metrostand.replay import replay
 from metrostand.runlog import RunLogReader
-from metrostand.session import run_procedure
+from metrostand.session import results_dir, run_procedure
 
 HERE = Path(__file__).parent
 PLUGIN = HERE / "inclinometer_plugin"
@@ -37,7 +37,7 @@ def test_inclinometer_runs_logs_replays_and_calibrates(reg, tmp_path):
     # the stand's truth: bias 0.12 deg, scale 3e-3, noise 0.002 deg over 5 x 50 cal samples
     assert doc["bias_deg"] == pytest.approx(0.12, abs=5e-4) and doc["scale"] == pytest.approx(3e-3, abs=3e-5)
     assert doc["cal_rms_deg"] == pytest.approx(0.002, rel=0.2) and doc["vs_nominal"]["bias_deg"] == doc["bias_deg"]
-    csv = (tmp_path / "inclino.csv").read_text().splitlines()
+    csv = (results_dir(out) / "inclino.csv").read_text().splitlines()
     assert csv[0] == "point,role,t_s,outer_deg,tilt_deg" and len(csv) == 1 + 7 * 50
 
     reader = RunLogReader(out)

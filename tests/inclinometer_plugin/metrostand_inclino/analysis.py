@@ -49,6 +49,7 @@ def calibrate(points: list[Any], ctx: Any) -> dict[str, Any]:
            "vs_nominal": {"bias_deg": float(bias - nominal.get("bias_deg", 0.0)), "scale": float(gain - 1.0 - nominal.get("scale", 0.0))}}
     if ctx.args.get("csv"):
         path = Path(ctx.out_dir) / ctx.args["csv"]
+        path.parent.mkdir(parents=True, exist_ok=True)
         rows = [f"{p},{'test' if t else 'cal'},{ts!r},{o!r},{v!r}" for p, t, ts, o, v in
                 zip(ds["point"].tolist(), ds["test"].tolist(), ds["t_s"].tolist(), ds["outer_deg"].tolist(), ds["tilt_deg"].tolist())]
         path.write_text("\n".join(["point,role,t_s,outer_deg,tilt_deg", *rows]) + "\n", encoding="utf-8")
