@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Collection, Mapping
 
 from .devices import AxisLimits, RateStage
+from .errors import UserError
 from .kinematics import AxisKinematics, ramp_distance
 from .messages import CORE_COMMANDS, Msg
 
@@ -49,13 +50,36 @@ class Violation:
         return f"{self.at}{self.msg.where()}: {what}"
 
 
-class LimitViolation(ValueError):
-    """Targets outside the soft limits; nothing has been sent to any device."""
+def by_step(violations: list[Violation]) -> list[tuple[Violation, int]]:
+    """The first violation of each step (file order) and how many like it the step has: out-of-limit targets
+    count together, other checks (rates, rate segments) each by their own text."""
+    first: dict[tuple[str, str], list] = {}
+    for v in violations:
+        first.setdefault((v.msg.step_path, v.text), [v, 0])[1] += 1
+    return [(v, n) for v, n in first.values()]
+
+
+class LimitViolation(UserError, ValueError):
+    """Targets outside the soft limits; nothing has been sent to any device.
+
+    Reported once per step: where the step is in the procedure file (when the plan had its marks), its
+    first bad target (axis, value, limits) and how many more the step has.
+    """
 
     def __init__(self, violations: list[Violation]):
         self.violations = violations
-        more = f"\n... and {len(violations) - 10} more" if len(violations) > 10 else ""
-        super().__init__("\n".join(str(v) for v in violations[:10]) + more)
+        super().__init__(self.lines()[0])
+
+    def lines(self) -> list[str]:
+        out = []
+        for v, n in by_step(self.violations):
+            more = f" (and {n - 1} more of this step)" if n > 1 else ""
+            out.append(f"{v}{more} — nothing moved: change the step or its parameters (--set), "
+                       "or the stand's safety limits")
+        return out
+
+    def __str__(self) -> str:
+        return "\n".join(self.lines())
 
 
 @dataclass
@@ -88,8 +112,12 @@ class Plan:
                 rng += f"{'; ' if rng else ''}rate {rates} deg/s for {s.rate_s:.1f} s"
             lines.append(f"{path:<48} {s.moves:>6} {s.points:>6}  {rng}")
         h, rem = divmod(self.duration_s, 3600)
-        lines.append(f"{self.points} points, estimated duration {int(h)} h {rem / 60:.1f} min ({self.duration_s:.0f} s)")
-        lines += [f"REJECTED {v}" for v in self.violations]
+        lines.append(f"{self.points} points, estimated duration {int(h)} h {rem / 60:.1f} min ({self.duration_s:.0f} s) "
+                     "of time on the real stand (moves, settling, exposures; a simulated stand runs in seconds)")
+        if self.violations:
+            steps = by_step(self.violations)
+            lines.append(f"REJECTED: {len(self.violations)} violation(s) of the stand's limits in {len(steps)} step(s); "
+                         "nothing moved (one line per step follows on stderr)")
         return "\n".join(lines)
 
 
@@ -150,11 +178,16 @@ class PlanCheck:
 
 
 def make_plan(messages: list[Msg], limits: Mapping[str, Mapping[str, AxisLimits]], *, stages: Mapping[str, Any] | None = None,
-              sensors: Mapping[str, Any] | None = None, marks: Any = None, commands: Mapping[str, Any] | None = None) -> Plan:
+              sensors: Mapping[str, Any] | None = None, marks: Any = None, commands: Mapping[str, Any] | None = None,
+              axes_unknown: Collection[str] = ()) -> Plan:
     """Check and estimate ``messages``. ``limits``: stage name -> axis -> effective limits; ``marks``: the
     procedure file's (then each violation names its file, line and column); ``commands``: the plugins'
     message commands (:class:`~metrostand.hooks.MessageCommand`), each estimated and checked by its ``plan``;
-    a command neither core nor a plugin knows is refused."""
+    a command neither core nor a plugin knows is refused.
+
+    ``axes_unknown``: stages whose axes are not known (a stand file that declares no limits of its own, only
+    a safety block): their axes without limits are not checked, rather than called missing.
+    """
     stages, sensors, commands = stages or {}, sensors or {}, commands or {}
     kin = {name: kinematics_of(stages.get(name), lim) for name, lim in limits.items()}
     pos: dict[str, dict[str, float]] = {}  # start unknown (reading it would be a device command): first move free
@@ -201,8 +234,8 @@ def make_plan(messages: list[Msg], limits: Mapping[str, Mapping[str, AxisLimits]
             longest = 0.0
             for axis, target in m.args["targets"].items():
                 al = lim.get(axis)
-                if al is None or not al.contains(target):
-                    violations.append(Violation(m, axis, target, al))
+                if (al is None and m.device not in axes_unknown) or (al is not None and not al.contains(target)):
+                    refuse(m, axis, target=target, lim=al)
                 if axis in spins.get(m.device, {}):
                     refuse(m, axis, f"stage {m.device!r} axis {axis} is in a rate segment — stop it before a move")
                 s.extend(axis, target, target)
