@@ -12,7 +12,6 @@ from pathlib import Path
 
 from metrostand.conformance.runs import run_emulated
 from metrostand.plugins.multifov.spots import frames_of
-from metrostand.readings import decode_capture
 from metrostand.runlog import RunLogReader
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -22,9 +21,10 @@ SMALL = {"half_width_deg": 2.0, "step_deg": 2.0, "frames": 3, "settle_s": 0.0}
 
 def _frames(path):
     out = []
-    for topic, _, data in RunLogReader(path).messages:
+    reader = RunLogReader(path)
+    for topic, _, data in reader.messages:
         if topic == "/sensor/sensor/readings":
-            out += [(f.counter, [(s.fov, s.u_px, s.v_px) for s in f.spots]) for f in frames_of(decode_capture(data)[2])]
+            out += [(f.counter, [(s.fov, s.u_px, s.v_px) for s in f.spots]) for f in frames_of(reader.readings(topic, data)[2])]
     return out
 
 
