@@ -57,9 +57,36 @@ def _run(args: argparse.Namespace) -> int:
 
     result = run_diagnosis(load_any(args.data), args.report, args.alpha)
     Path(args.json).write_text(json.dumps(result, indent=1, default=float), encoding="utf-8")
-    named = ", ".join(c["effect"] for c in result["causes"]) or "none"
-    print(f"causes: {named}; unobservable: {', '.join(result['unobservable']) or 'none'} -> {args.json}")
+    for line in summary_lines(result):
+        print(line)
+    print(f"-> {args.json}")
     return 0
+
+
+def summary_lines(result: dict[str, Any]) -> list[str]:
+    """What the diagnosis found, first line first: whether the extended model is itself consistent with the
+    noise, then the causes (provisional ones and period ambiguities marked), the unexplained and unobservable."""
+    ext, lines = result["extended"], []
+    if ext.get("consistent", True):
+        lines.append(f"extended model consistent with the noise: χ²/dof {ext['chi2_dof']:.3f} "
+                     f"(99 % band {ext['chi2_dof_band'][0]:.3f}–{ext['chi2_dof_band'][1]:.3f})")
+    else:
+        u = result.get("unexplained") or {}
+        where = (f"residual structure vs {u['variable']} ({u['structure_px']:.3g} px RMS) that no catalogue effect explains"
+                 if u.get("variable") else "no residual test points at a variable (is the centroid σ right?)")
+        lines.append(f"extended model NOT consistent with the noise: χ²/dof {ext['chi2_dof']:.3f} (99 % band "
+                     f"{ext['chi2_dof_band'][0]:.3f}–{ext['chi2_dof_band'][1]:.3f}); unexplained: {where}")
+    named = []
+    for c in result["causes"]:
+        tag = c["effect"]
+        aliases = c["parameters"].get("period_deg", {}).get("aliases")
+        if aliases:
+            tag += f" (period ambiguous: {', '.join(f'{a:.4g}' for a in aliases)}°)"
+        if c.get("provisional"):
+            tag += " (provisional: does not survive the joint refit)"
+        named.append(tag)
+    lines.append(f"causes: {', '.join(named) or 'none'}; unobservable: {', '.join(result['unobservable']) or 'none'}")
+    return lines
 
 
 def analysis(points: list[Any], ctx: Any) -> dict[str, Any]:

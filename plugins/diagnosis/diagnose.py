@@ -78,6 +78,7 @@ class Candidate:
     status: str = "fitted"
     test: tuple[dict, dict] | None = None
     rejected: np.ndarray | None = None
+    scan: dict | None = None  # encoder: the period scan that placed it (aliases, band)
 
 
 def registry_effects() -> dict[str, Any]:
@@ -155,7 +156,7 @@ def summary(stage: Stage, test: Observations) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------------
 def candidates(problem: Problem, stage: Stage, factories: dict[str, Any]) -> tuple[list[Candidate], dict[str, dict]]:
     """The candidates of one forward step, and the period scans of the encoder axes."""
-    have = {e.id for e in stage.effects}
+    have = {e.id for e in stage.effects} | ({"outliers"} if stage.screens_outliers else set())
     out: list[Candidate] = []
     scans: dict[str, dict] = {}
     r = normalised_residuals(stage)
@@ -171,7 +172,8 @@ def candidates(problem: Problem, stage: Stage, factories: dict[str, Any]) -> tup
                 scans[axis] = scan
                 eff = factories[eid](axis=axis, period_deg=scan["period_deg"])
                 amp, ph = scan["amplitude"], scan["phase"]
-                out.append(Candidate(eff, scan["n_independent"], {f"{eid}.amplitude": amp or 1e-7, f"{eid}.phase": ph}))
+                out.append(Candidate(eff, scan["n_independent"], {f"{eid}.amplitude": amp or 1e-7, f"{eid}.phase": ph},
+                                     scan=scan))
         else:
             out.append(Candidate(factories[eid]()))
     return out, scans
@@ -180,7 +182,14 @@ def candidates(problem: Problem, stage: Stage, factories: dict[str, Any]) -> tup
 def log_sf(stat: float, dof: int) -> float:
     from scipy.stats import chi2
 
-    return float(chi2.logsf(stat, dof)) if dof else 0.0
+    if not dof:
+        return 0.0
+    lp = float(chi2.logsf(stat, dof))
+    if np.isfinite(lp):
+        return lp
+    from scipy.special import gammaln  # far tail: ln Q(k/2, x/2) ≈ −x/2 + (k/2 − 1) ln(x/2) − ln Γ(k/2)
+
+    return float(-stat / 2 + (dof / 2 - 1) * np.log(stat / 2) - gammaln(dof / 2))
 
 
 def score(problem: Problem, stage: Stage, cand: Candidate, test: Observations, alpha: float) -> None:
@@ -195,6 +204,8 @@ def score(problem: Problem, stage: Stage, cand: Candidate, test: Observations, a
         cand.status, cand.dof = f"undetermined: {', '.join(exc.names)}", 0
         cand.log_p = 0.0
         return
+    if cand.effect.id == "encoder_periodic_error":
+        cs = _refine_period(problem, stage, cand, cs)
     cand.stage = cs
     cand.dof = len(cs.free) - len(stage.free)
     cand.delta_chi2 = stage.fit.chi2 - cs.fit.chi2
@@ -205,6 +216,47 @@ def score(problem: Problem, stage: Stage, cand: Candidate, test: Observations, a
         lp = float(np.log(-np.expm1(cand.trials * np.log1p(-p1)))) if 1e-12 < p1 < 1 else min(0.0, np.log(cand.trials) + lp)
     cand.log_p = lp
     cand.test = test_errors(cs, test)
+
+
+def _period_column(cs: Stage, eff: Effect, h_rel: float = 1e-6) -> np.ndarray:
+    """Weighted ∂(u, v)/∂period (2n,) of a fitted stage's encoder effect, by central differences."""
+    period = float(eff.settings["period_deg"])
+    h = period * h_rel
+    pred = []
+    for sgn in (1, -1):
+        e2 = type(eff)(axis=eff.settings["axis"], period_deg=period + sgn * h)
+        m2 = MultiFovModel(cs.model.geometry, [e2 if e is eff else e for e in cs.effects])
+        pred.append(m2.predict(cs.fit.p, cs.obs)[0].ravel())
+    return (pred[0] - pred[1]) / (2 * h) * weights(cs.obs)
+
+
+PERIOD_STEPS = 3  # Gauss–Newton steps on the period: the scan's linear estimate is biased by other structure
+
+
+def _refine_period(problem: Problem, stage: Stage, cand: Candidate, cs: Stage) -> Stage:
+    """The candidate refitted at the period that minimises χ² jointly with everything else (the period is a
+    setting: one Gauss–Newton step on it per refit, while the step exceeds a tenth of its σ)."""
+    for _ in range(PERIOD_STEPS):
+        eff = cand.effect
+        J = np.column_stack([cs.fit.jac, _period_column(cs, eff)])
+        norm = np.linalg.norm(J, axis=0)
+        sol, *_ = np.linalg.lstsq(J / norm, normalised_residuals(cs), rcond=None)
+        step = float(sol[-1] / norm[-1])
+        cov = np.linalg.pinv((J / norm).T @ (J / norm))[-1, -1] / norm[-1] ** 2 * max(1.0, cs.fit.chi2_dof)
+        period = float(eff.settings["period_deg"])
+        if not abs(step) > 0.1 * np.sqrt(cov) or not 0 < period + step:
+            break
+        new = type(eff)(axis=eff.settings["axis"], period_deg=period + step)
+        init = {k: cs.fit.p[cs.model.layout.index[k]] for k in (f"{eff.id}.amplitude", f"{eff.id}.phase")}
+        try:
+            refit = fit_stage(problem, stage.effects + [new], stage.obs, (cs.model, cs.fit.p), init,
+                              screens_outliers=stage.screens_outliers)
+        except UndeterminedParametersError:
+            break
+        if refit.fit.chi2 >= cs.fit.chi2:
+            break
+        cand.effect, cs = new, refit
+    return cs
 
 
 def _point_chi2(stage: Stage) -> np.ndarray:
@@ -437,10 +489,21 @@ def diagnose(problem: Problem, *, alpha: float = 0.01, max_effects: int = 6, eff
             score(problem, stage, c, test, alpha)
         return cands
 
-    sel = forward_select(base, fitted, lambda stage, c: c.stage, alpha=alpha, max_steps=max_effects)
+    def take(stage: Stage, c: Candidate) -> Stage | None:
+        """The candidate's model, if it explains the structure in its own variable (else it is only the
+        nearest catalogue effect to something else, and is refused)."""
+        return c.stage if explains(stage, c, alpha, len(tests)) else None
+
+    sel = forward_select(base, fitted, take, alpha=alpha, max_steps=max_effects)
     stage, family = sel.model, sel.family
     table = [_candidate_row(s, len(cal)) for s in sel.table]
     causes = [_cause(s, tests) for s in sel.chosen]
+    check = consistency(stage, alpha)
+    backward = [] if check["consistent"] else backward_elimination(problem, stage, sel.chosen, alpha)
+    for c, b in zip(causes, backward or [None] * len(causes)):
+        c["provisional"] = bool(b is not None and not b["survives"])
+        if b is not None:
+            c["backward"] = b
     result = {
         "format": "multifov-diagnosis/1",
         "name": problem.name,
@@ -448,17 +511,213 @@ def diagnose(problem: Problem, *, alpha: float = 0.01, max_effects: int = 6, eff
         "chi2_test": chi2_test,
         "residual_tests": [t.to_json() for t in tests],
         "baseline": summary(base, test),
-        "extended": summary(stage, test),
+        "extended": {**summary(stage, test), **{k: v for k, v in check.items() if k != "tests_"}},
         "causes": causes,
+        "unexplained": None if check["consistent"] else unexplained(stage, check, test),
+        "aliases": [alias_block(stage, problem.geometry, s.candidate, alpha) for s in sel.chosen
+                    if s.candidate.scan is not None and len(s.candidate.scan["aliases"]) > 1],
         "candidates": table,
         "selection": {"alpha": alpha, "test": "likelihood ratio (Δχ² / max(1, χ²/dof)), Bonferroni over the candidates of each step",
-                      "family_size_last_step": family},
+                      "family_size_last_step": family,
+                      "acceptance": "a significant candidate is taken only if the residual test of its own variable passes after it",
+                      "backward_elimination": backward},
     }
     obs_rows = observability(problem, stage, test, factories, alpha, family, alternatives)
     result["observability"] = obs_rows
     result["unobservable"] = sorted({r_["effect"] for r_ in obs_rows if r_["unobservable"]})
     result["solver"] = {"seconds": time.perf_counter() - t_start}
     return Diagnosis(result, base, stage, scans[0] if scans else {}, test)
+
+
+# --------------------------------------------------------------------------------------------------
+# After the selection: is the extended model consistent, what is left unexplained, which periods alias
+# --------------------------------------------------------------------------------------------------
+def stage_tests(stage: Stage, only: set[str] | None = None) -> list[structure.StructureTest]:
+    """The residual-structure tests of a fitted stage (scaled by its χ²/dof when above 1)."""
+    return structure.residual_tests(stage.model, stage.fit.p, stage.obs, normalised_residuals(stage), stage.fit.jac,
+                                    weights(stage.obs), max(1.0, stage.fit.chi2_dof), only)
+
+
+def _variable(c: Candidate) -> str | None:
+    if c.effect.id == "encoder_periodic_error":
+        return f"{c.effect.settings['axis']}_angle"
+    return EVIDENCE_VARIABLE.get(c.effect.id)
+
+
+LEFT_FRACTION = 0.1  # an effect explains its variable if what it leaves there is below a tenth of what it takes
+EXCESS_FRACTION = 0.1  # ... and if it takes at least a tenth of the current model's excess χ² (χ² − dof)
+
+
+def explains(current: Stage, c: Candidate, alpha: float, n_tests: int) -> bool:
+    """Whether a fitted candidate explains structure rather than nibbling at something else: it takes at least
+    :data:`EXCESS_FRACTION` of the current model's excess χ², and on the candidate model the test of the
+    variable it is evidence for passes (at α / number of tests) or what is left there (another effect's
+    structure in the same variable, a slightly wrong setting) is below :data:`LEFT_FRACTION` of the χ² it
+    took. The nearest catalogue effect to something outside the catalogue takes a part of it and leaves a
+    comparable part. Outliers (no variable) must strike at random, not in runs (:func:`_clustered`)."""
+    if c.stage is None:
+        return False
+    excess = current.fit.chi2 - current.fit.dof
+    if excess > 0 and c.delta_chi2 < EXCESS_FRACTION * excess:
+        return False
+    if c.effect.id == "outliers":
+        return not _clustered(current.obs, c.rejected)
+    var = _variable(c)
+    if var is None:
+        return True
+    taken = max(c.delta_chi2, 0.0) / max(1.0, c.stage.fit.chi2_dof)
+    return all(t.p_value >= alpha / n_tests or t.statistic < LEFT_FRACTION * taken for t in stage_tests(c.stage, {var}))
+
+
+def _clustered(obs: Observations, rejected: np.ndarray | None) -> bool:
+    """Whether rejected points come in runs (half or more have a rejected neighbour in time within their FOV):
+    gross errors strike at random; a run of them is a structure in time the model misses."""
+    if rejected is None or rejected.sum() < 2:
+        return False
+    order = np.lexsort((obs.t_s, obs.fov))
+    bad, fov = rejected[order], obs.fov[order]
+    same = fov[1:] == fov[:-1]
+    pair = bad[1:] & bad[:-1] & same
+    neighbour = np.zeros(len(bad), bool)
+    neighbour[1:] |= pair
+    neighbour[:-1] |= pair
+    return bool(neighbour[bad].mean() >= 0.5)
+
+
+def consistency(stage: Stage, alpha: float) -> dict[str, Any]:
+    """The base model's tests on a fitted stage: χ²/dof inside its two-sided (1 − α) band and no residual
+    test failing at α / number of tests; the failing tests (with the size of their structure, px) and the
+    variable the worst of them points at."""
+    from scipy.stats import chi2
+
+    fit = stage.fit
+    band = [float(chi2.ppf(alpha / 2, fit.dof) / fit.dof), float(chi2.isf(alpha / 2, fit.dof) / fit.dof)]
+    tests = stage_tests(stage)
+    failing = sorted((t for t in tests if t.p_value < alpha / len(tests)), key=lambda t: t.p_value)
+    in_band = band[0] <= fit.chi2_dof <= band[1]
+    return {"consistent": bool(in_band and not failing), "chi2_dof_band": band, "chi2_in_band": bool(in_band),
+            "p_value": float(chi2.sf(fit.chi2, fit.dof)), "residual_tests": [t.to_json() for t in tests],
+            "failing_tests": [{"variable": t.variable, "statistic": t.statistic, "dof": t.dof, "p_value": t.p_value,
+                               "size_px": t.size_px} for t in failing],
+            "variable": failing[0].variable if failing else None,
+            "structure_px": failing[0].size_px if failing else None, "tests_": failing}
+
+
+def backward_elimination(problem: Problem, stage: Stage, chosen: list, alpha: float) -> list[dict[str, Any]]:
+    """Each named cause refitted out of the final model with the others kept (joint refit): its Δχ² / max(1,
+    χ²/dof) on its parameters, Bonferroni over the causes. A cause that no longer holds is provisional."""
+    from scipy.stats import chi2
+
+    out = []
+    n = max(len(chosen), 1)
+    for s in chosen:
+        eff = s.candidate.effect
+        if eff.id == "outliers":
+            out.append({"effect": eff.id, "survives": True, "note": "a robust mode, not refitted"})
+            continue
+        rest = [e for e in stage.effects if e is not eff]
+        try:
+            without = fit_stage(problem, rest, stage.obs, (stage.model, stage.fit.p), screens_outliers=stage.screens_outliers)
+        except UndeterminedParametersError:
+            out.append({"effect": eff.id, "survives": False, "note": "the model without it is undetermined"})
+            continue
+        dof = len(stage.free) - len(without.free)
+        stat = max(without.fit.chi2 - stage.fit.chi2, 0.0) / max(1.0, stage.fit.chi2_dof)
+        p_adj = min(1.0, float(chi2.sf(stat, dof)) * n) if dof else 1.0
+        out.append({"effect": eff.id, "delta_chi2": without.fit.chi2 - stage.fit.chi2, "dof": dof, "p_adjusted": p_adj,
+                    "survives": p_adj < alpha})
+    return out
+
+
+def unexplained(stage: Stage, check: dict[str, Any], test: Observations) -> dict[str, Any]:
+    """What no catalogue effect explains: the failing test, the size of its structure and the calibration bias
+    it could hide (the structure's part the free parameters absorb, as section-6 errors on the test points)."""
+    worst = check["tests_"][0] if check["tests_"] else None
+    out: dict[str, Any] = {"variable": worst.variable if worst else None,
+                           "test": check["failing_tests"][0] if worst else None,
+                           "structure_px": worst.size_px if worst else None,
+                           "chi2_dof": stage.fit.chi2_dof, "chi2_dof_band": check["chi2_dof_band"]}
+    if worst is None or worst.signal is None:
+        out["note"] = "χ²/dof outside its band with no residual test pointing at a variable: noise σ wrong?"
+        return out
+    idx = [stage.model.layout.index[k] for k in stage.free]
+    dp, *_ = np.linalg.lstsq(stage.fit.jac, worst.signal, rcond=None)  # the part of it the fit absorbed
+    p_b = stage.fit.p.copy()
+    p_b[idx] += dp
+    pts = test if len(test) else stage.obs
+    t = pts.subset(np.ones(len(pts), bool))
+    t.uv_px = stage.model.predict(stage.fit.p, pts)[0]
+    m = angular_distance_errors(stage.model, p_b, t, reference=(stage.model, stage.fit.p))
+    out["hidden_bias"] = {"intra_fov_rad": max(m["intra_fov_rad"].values(), default=0.0),
+                          "inter_fov_rad": max(m["inter_fov_rad"].values(), default=0.0),
+                          "absorbed_px": float(np.sqrt(np.mean(((stage.fit.jac @ dp) / weights(stage.obs)) ** 2)))}
+    return out
+
+
+SEPARATION_POWER = 0.9  # aliases count as separated when the worst pair is told apart with this power
+
+
+def alias_block(stage: Stage, geometry: Geometry, cand: Candidate, alpha: float) -> dict[str, Any]:
+    """The periods an encoder cause cannot be told from, and the added stations or steps that would separate
+    them: the points repeated with the axis turned by a fraction of its step (inner axis: stations in between,
+    outer/middle re-solved to keep the star in the FOV; outer/middle: the sweep shifted), linearised at the fit.
+    λ of a pair: the χ² left when one period's fitted error is fitted by the other's (base Jacobian removed)."""
+    from scipy.stats import chi2, ncx2
+
+    scan, eff = cand.scan, cand.effect
+    k = ("outer", "middle", "inner").index(eff.settings["axis"])
+    a = stage.model.layout.index
+    amp, ph = stage.fit.p[a[f"{eff.id}.amplitude"]], stage.fit.p[a[f"{eff.id}.phase"]]
+    periods = [al["period_deg"] for al in scan["aliases"]]
+    named = float(eff.settings["period_deg"])  # refined by the fit: near one of the scan's aliases
+    others = [P for P in periods if P is not min(periods, key=lambda q: abs(1 / q - 1 / named))]
+    crit = chi2.isf(alpha, 1)
+
+    def separation(obs: Observations) -> float:
+        base = MultiFovModel(geometry, [e for e in stage.effects if e is not eff])
+        pb = transfer(stage.model, stage.fit.p, base)
+        w = weights(obs)
+        J = base.predict(pb, obs, jac=True)[1].reshape(2 * len(obs), -1)
+        free = [base.layout.index[key] for key in stage.free if key in base.layout.index]
+        Q = structure.projector(J[:, free] * w[:, None])
+        sens = structure.axis_sensitivity(base, pb, obs, k) * w.reshape(-1, 2)
+        th = 2 * np.pi * obs.angles_deg[:, k]
+        x = th / named + ph
+        target = (sens * (amp * np.sin(x))[:, None]).ravel()
+        target -= Q @ (Q.T @ target)
+        lam = np.inf
+        for P in others:
+            X = np.column_stack([(sens * np.sin(th / P)[:, None]).ravel(), (sens * np.cos(th / P)[:, None]).ravel()])
+            X -= Q @ (Q.T @ X)
+            c, *_ = np.linalg.lstsq(X, target, rcond=None)
+            lam = min(lam, float(np.sum((target - X @ c) ** 2)))
+        return lam
+
+    rows = []
+    step = scan["step_deg"]
+    for frac, label in ((0.5, "half"), (1 / 3, "a third of")):
+        if k == 2:
+            alt = _inner_stations(stage, geometry, (step * frac,))
+            name = f"inner-axis stations added at {label} the station step ({step * frac:.3g}°)"
+        else:
+            ang = stage.obs.angles_deg.copy()
+            ang[:, k] += step * frac
+            o = stage.obs
+            alt = Observations(np.tile(o.fov, 2), np.concatenate([o.angles_deg, ang]), np.tile(o.t_s, 2),
+                               sigma_px=np.tile(o.sigma_px, 2), t0_fov=o.t0_fov)
+            name = f"{eff.settings['axis']} sweep repeated shifted by {label} its step ({step * frac:.3g}°)"
+        if alt is None:
+            continue
+        lam = separation(alt)
+        power = float(ncx2.sf(crit, 1, lam)) if np.isfinite(lam) else 1.0
+        rows.append({"track": name, "noncentrality_min": lam, "power": power, "separates": power >= SEPARATION_POWER})
+    lam_now = separation(stage.obs)
+    return {"effect": eff.id, "axis": eff.settings["axis"], "named_period_deg": named,
+            "periods_deg": periods, "statistics": [al["statistic"] for al in scan["aliases"]],
+            "chi2_left": [stage.fit.chi2 + scan["statistic"] - al["statistic"] for al in scan["aliases"]],
+            "band_deg": scan["band_deg"], "resolved_from_deg": scan["resolved_from_deg"],
+            "alias_rule": f"on a sampling step Δ = {step:.4g}°, 1/P and 1/P ± k/Δ alias; the set lists those in the band",
+            "noncentrality_now": lam_now, "separated_by": [r["track"] for r in rows if r["separates"]], "tracks": rows}
 
 
 def _mean(d: dict) -> float | None:
@@ -516,6 +775,8 @@ def _cause(s: Scored[Stage, Candidate], tests: list) -> dict[str, Any]:
         params["period_deg"] = {"value": float(c.effect.settings["period_deg"]), "sigma": sig["period_deg"],
                                 "unit": "deg", "setting": True}
         var = f"{c.effect.settings['axis']}_angle"
+        if c.scan is not None and len(c.scan["aliases"]) > 1:
+            params["period_deg"]["aliases"] = [a["period_deg"] for a in c.scan["aliases"]]
     else:
         var = EVIDENCE_VARIABLE.get(c.effect.id)
     evidence = (f"Δχ² = {c.delta_chi2:.1f} on {c.dof} dof, adjusted p = {np.exp(log_adj):.2g} "
@@ -523,6 +784,9 @@ def _cause(s: Scored[Stage, Candidate], tests: list) -> dict[str, Any]:
     match = [t for t in tests if t.variable == var]
     if match:
         evidence += f"; base-model residuals vs {var}: p = {match[0].p_value:.2g}"
+    if c.scan is not None and len(c.scan["aliases"]) > 1:
+        evidence += ("; period ambiguous: " + ", ".join(f"{a['period_deg']:.4g}°" for a in c.scan["aliases"])
+                     + " fit equally well (aliases of the sampling)")
     return {"effect": c.effect.id, "settings": _jsonable(c.effect.settings), "parameters": params, "evidence": evidence,
             "delta_chi2": c.delta_chi2, "dof": c.dof, "p_adjusted": float(np.exp(log_adj)),
             "gain": {"residual_rms_px": [stage.fit.rms_px, cs.fit.rms_px], "chi2_dof": [stage.fit.chi2_dof, cs.fit.chi2_dof]}}
@@ -531,16 +795,7 @@ def _cause(s: Scored[Stage, Candidate], tests: list) -> dict[str, Any]:
 def _with_period_uncertainty(cs: Stage, eff: Effect) -> dict[str, float]:
     """1σ of the fitted parameters with the encoder's period (a setting found by the scan) as one more
     unknown: the phase is referred to θ = 0, far from the swept angles, so it and the period correlate."""
-    period = float(eff.settings["period_deg"])
-    h = period * 1e-6
-    w = weights(cs.obs)
-    pred = []
-    for sgn in (1, -1):
-        e2 = type(eff)(axis=eff.settings["axis"], period_deg=period + sgn * h)
-        m2 = MultiFovModel(cs.model.geometry, [e2 if e is eff else e for e in cs.effects])
-        pred.append(m2.predict(cs.fit.p, cs.obs)[0].ravel())
-    col = (pred[0] - pred[1]) / (2 * h) * w
-    J = np.column_stack([cs.fit.jac, col])
+    J = np.column_stack([cs.fit.jac, _period_column(cs, eff)])
     norm = np.linalg.norm(J, axis=0)
     cov = np.linalg.inv((J / norm).T @ (J / norm)) / np.outer(norm, norm) * cs.fit.chi2_dof
     sig = np.sqrt(np.abs(np.diag(cov)))

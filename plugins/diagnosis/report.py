@@ -65,14 +65,38 @@ def write_report(d: Any, out: Path) -> Path:
     axes[2].set_ylabel("radial residual (px)")
     fig.tight_layout()
     figs.append(_save(fig, out / "residual_vs_variables.png"))
-    lines = [f"# Diagnosis: {res.get('name') or res.get('source', '')}", "",
+    var = (res.get("unexplained") or {}).get("variable")
+    if var:
+        figs.append(_remaining(d.extended, var, out / "remaining_residuals.png"))
+    from .commands import summary_lines
+
+    first = summary_lines(res)
+    lines = [f"# Diagnosis: {res.get('name') or res.get('source', '')}", "", f"**{first[0]}**", "",
              f"χ² test of the base model: χ²/dof = {res['chi2_test']['chi2_dof']:.4f}, p = {res['chi2_test']['p_value']:.3g} "
              f"(σ {res['chi2_test']['sigma_px']} px from {res['chi2_test']['sigma_source']})", "",
              "## Causes", ""]
     for c in res["causes"] or [{"effect": "none", "parameters": {}, "evidence": "the base model explains the data"}]:
         pars = ", ".join(f"{k} = {v['value']:.4g} ± {v['sigma']:.2g}" if v.get("sigma") is not None else f"{k} = {v['value']}"
                          for k, v in c["parameters"].items())
-        lines.append(f"- **{c['effect']}** {pars} — {c['evidence']}")
+        mark = " *(provisional: does not survive the joint refit)*" if c.get("provisional") else ""
+        lines.append(f"- **{c['effect']}**{mark} {pars} — {c['evidence']}")
+    u = res.get("unexplained")
+    if u:
+        lines += ["", "## Unexplained", "",
+                  f"The extended model is not consistent with the noise (χ²/dof {u['chi2_dof']:.3f}, 99 % band "
+                  f"{u['chi2_dof_band'][0]:.3f}–{u['chi2_dof_band'][1]:.3f})."]
+        if u.get("variable"):
+            t, hb = u["test"], u.get("hidden_bias", {})
+            lines.append(f"Residual structure vs **{u['variable']}**: statistic {t['statistic']:.1f} on {t['dof']} dof, "
+                         f"p = {t['p_value']:.2g}, {u['structure_px']:.3g} px RMS; the calibration bias it could hide: "
+                         f"intra-FOV {_fmt(hb.get('intra_fov_rad'))} rad, inter-FOV {_fmt(hb.get('inter_fov_rad'))} rad "
+                         "(remaining residuals against it: remaining_residuals.png).")
+    for a in res.get("aliases", []):
+        lines += ["", f"## Period ambiguity ({a['axis']} axis)", "",
+                  "| period (deg) | Δχ² of the scan | χ² left |", "|---|---|---|"]
+        lines += [f"| {p_:.4g} | {s_:.1f} | {c_:.1f} |" for p_, s_, c_ in zip(a["periods_deg"], a["statistics"], a["chi2_left"])]
+        lines.append(f"\nNamed: {a['named_period_deg']:.4g}° (the longest). Separated by: "
+                     f"{'; '.join(a['separated_by']) or 'none of the tracks tried'}.")
     lines += ["", "## Before / after", "", "| | residual rms (px) | χ²/dof | intra-FOV (rad) | inter-FOV (rad) |", "|---|---|---|---|---|"]
     for key in ("baseline", "extended"):
         s = res[key]
@@ -94,6 +118,36 @@ def write_report(d: Any, out: Path) -> Path:
     path = out / "diagnosis.md"
     path.write_text("\n".join(lines), encoding="utf-8")
     return path
+
+
+def _remaining(stage: Any, variable: str, path: Path) -> Path:
+    """The extended model's residuals (u, v) against the variable the failing residual test points at."""
+    import matplotlib.pyplot as plt
+
+    obs, r = stage.obs, stage.fit.residuals_px
+    pred = obs.uv_px - r
+    axes_ = ("outer", "middle", "inner")
+    if variable.endswith("_angle") and variable[:-6] in axes_:
+        x, label = obs.angles_deg[:, axes_.index(variable[:-6])], f"{variable[:-6]} angle (deg)"
+    elif variable == "time":
+        x, label = obs.t_s, "time (s)"
+    elif variable == "subpixel_phase":
+        x, label = pred % 1.0, "sub-pixel phase"
+    elif variable == "radius":
+        x, label = np.linalg.norm(pred - np.asarray(stage.model.geometry.image_size_px) / 2, axis=1), "radius (px)"
+    elif variable == "image_position":
+        x, label = pred[:, 0], "u (px)"
+    else:
+        x, label = np.arange(len(obs)), "point"
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(x, r[:, 0], ".", ms=2, label="u")
+    ax.plot(x, r[:, 1], ".", ms=2, label="v")
+    ax.set_xlabel(label)
+    ax.set_ylabel("extended-model residual (px)")
+    ax.set_title(f"what is left: residuals against {variable}")
+    ax.legend()
+    fig.tight_layout()
+    return _save(fig, path)
 
 
 def _rms(d: dict) -> float:
