@@ -158,4 +158,7 @@ def test_sky_calibrate_command(tmp_path):
     e = json.loads(ev.read_text())
     assert e["format"] == "sky-evaluation/1" and e["baseline"]["pairs"] > 1000
     assert set(e["baseline"]["per_frame"]) == set(e["extended"]["per_frame"]) == {FRAMES[0].name}
+    # the noise floor of the evaluated stars (their centroid σ alone) and the ratio of the extended model to it
+    assert 0 < e["noise_floor_pair_rms_arcsec"] < e["extended"]["pair_rms_arcsec"]
+    assert e["extended_to_noise_floor"] == pytest.approx(e["extended"]["pair_rms_arcsec"] / e["noise_floor_pair_rms_arcsec"])
     assert main(["sky", "evaluate", str(FRAMES[0]), "--model", str(junk), "--json", str(ev)]) == 2

@@ -50,7 +50,9 @@ def test_named_effects_are_significant_with_parameters_and_gain_on_held_out_fram
     for c in doc["causes"]:
         assert c["p_adjusted"] < 0.01, c["effect"]
         before, after = c["gain"]["heldout_pair_rms_arcsec"]
-        assert after < before, c["effect"]  # named only when the held-out pair error drops
+        assert after < before, c["effect"]  # named only when the held-out pair error drops ...
+        g = c["gain"]
+        assert g["heldout_gain_arcsec"] > g["heldout_gain_jackknife_arcsec"], c["effect"]  # ... by more than its jackknife error
         assert all(p["sigma"] > 0 for p in c["parameters"].values())
     pp = causes["centroid_pixel_phase"]["parameters"]
     assert pp["amp_u"]["value"] < -5 * pp["amp_u"]["sigma"] and pp["amp_v"]["value"] < -5 * pp["amp_v"]["sigma"]  # towards the pixel centre
@@ -74,6 +76,9 @@ def test_leave_one_frame_out_extended_model_wins_in_most_splits(run):
     chain = [c["pair_rms_arcsec"] for c in cv["chain"]]
     assert all(b < a for a, b in zip(chain, chain[1:]))  # every named effect lowers the held-out error
     assert doc["baseline"]["intra_fov_rad"]["1"] == pytest.approx(cv["baseline"]["pair_rms_arcsec"] * ARCSEC)
+    # the noise floor of the held-out stars: what their centroid σ alone gives (measured 4.47″; extended 1.28 × it)
+    floor = cv["extended"]["noise_floor_pair_rms_arcsec"]
+    assert 0 < floor < cv["extended"]["pair_rms_arcsec"] and cv["extended"]["to_noise_floor"] < 1.4
 
 
 @needs_sky_frames

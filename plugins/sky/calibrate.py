@@ -136,6 +136,7 @@ class SkyFit:
     weighted_residuals: np.ndarray | None = None
     sky: Sequence[SkyEffect] = ()
     pair_errors_arcsec: list[np.ndarray] = field(default_factory=list)
+    pair_noise_var_arcsec2: list[np.ndarray] = field(default_factory=list)  # per pair, from the centroid σ alone
 
     def camera(self) -> dict[str, float]:
         return dict(zip(self.names, self.values.tolist()))
@@ -147,6 +148,11 @@ class SkyFit:
     def pair_rms_arcsec(self) -> float:
         e = np.concatenate(self.pair_errors_arcsec)
         return float(np.sqrt(np.mean(e**2))) if e.size else float("nan")
+
+    def noise_floor_pair_rms_arcsec(self) -> float:
+        """The pair RMS a perfect model would leave on these stars: their centroid σ alone."""
+        v = np.concatenate(self.pair_noise_var_arcsec2)
+        return float(np.sqrt(np.mean(v))) if v.size else float("nan")
 
 
 def initial_camera(camera: SkyCamera, focal_mm: float, sky: Sequence[SkyEffect] = ()) -> np.ndarray:
@@ -276,6 +282,7 @@ def fit_sky(frames: Sequence[FrameMatches], camera: SkyCamera, start: np.ndarray
                  [sig[c + 3 * k: c + 3 * k + 3] / ARCSEC for k in range(len(frames))], res_all, keep,
                  sigma0, chi2 / dof, dof, iterations, chi2, [n for n, m in zip(names, free_mask) if m], jac, wres, list(sky))
     fit.pair_errors_arcsec = pair_errors(fit, frames, camera)
+    fit.pair_noise_var_arcsec2 = pair_noise(fit, frames, camera)
     return fit
 
 
@@ -306,4 +313,24 @@ def pair_errors(fit: SkyFit, frames: Sequence[FrameMatches], camera: SkyCamera) 
         measured = np.arccos(np.clip(np.sum(w[i] * w[j], axis=1), -1, 1))
         truth = np.arccos(np.clip(np.sum(s[i] * s[j], axis=1), -1, 1))
         out.append((measured - truth) / ARCSEC)
+    return out
+
+
+def pair_noise(fit: SkyFit, frames: Sequence[FrameMatches], camera: SkyCamera) -> list[np.ndarray]:
+    """Per frame, for the pairs of :func:`pair_errors`: the variance (arcsec²) of the angular distance that the
+    two centroids' noise alone gives, (s_a σ_a)² + (s_b σ_b)² with σ the centroid σ per coordinate (px) and
+    s the local plate scale (arcsec/px, from the back-projection of a one-pixel step at each star)."""
+    out = []
+    n_cam = len(camera.names)
+    for k, f in enumerate([f for f in frames if f.ok]):
+        m = fit.kept[k]
+        uv = np.column_stack([f.u[m], f.v[m]])
+        scale = []
+        for step in ((0.5, 0.0), (0.0, 0.5)):
+            a = camera.backproject(fit.values[:n_cam], uv + step)
+            b = camera.backproject(fit.values[:n_cam], uv - np.asarray(step))
+            scale.append(np.arccos(np.clip(np.sum(a * b, 1), -1, 1)) / ARCSEC)
+        s2 = (0.5 * (scale[0] + scale[1]) * f.sigma[m]) ** 2
+        i, j = np.triu_indices(int(m.sum()), 1)
+        out.append(s2[i] + s2[j])
     return out

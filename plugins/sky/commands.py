@@ -22,6 +22,9 @@ def _add_identify_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", choices=("psf", "moment"), default="psf", help="centroid method (default psf)")
     p.add_argument("--fov-deg", type=float, help="horizontal field of view estimate for the plate solver")
     p.add_argument("--nsigma", type=float, default=5.0, help="detection threshold in noise σ (default 5)")
+    p.add_argument("--catalog", choices=("solver", "hip2"), default="solver",
+                   help="stars matched against: the plate solver's mag-8 database (default) or all of Hipparcos 2 "
+                        "(1.4 × the stars, fainter; docs/sky.md)")
 
 
 def _identify(args: argparse.Namespace):
@@ -30,7 +33,7 @@ def _identify(args: argparse.Namespace):
     from .identify import IdentifyConfig, identify_frames
 
     cfg = IdentifyConfig(method=args.method, fov_deg=args.fov_deg,
-                         fov_max_error_deg=None if args.fov_deg is None else 0.1 * args.fov_deg)
+                         fov_max_error_deg=None if args.fov_deg is None else 0.1 * args.fov_deg, catalog=args.catalog)
     return identify_frames(args.frames, cfg, PipelineConfig(nsigma=args.nsigma))
 
 
@@ -178,8 +181,10 @@ def _calibrate_run(args: argparse.Namespace) -> int:
     for c in doc["causes"]:
         pars = ", ".join(f"{k} = {v['value']:.4g} ± {v['sigma']:.2g} {v['unit']}" for k, v in c["parameters"].items())
         print(f"cause: {c['effect']} ({pars}); {c['evidence']}")
+    ext = doc["extended"]
     print(f"held-out pair rms (leave one frame out): base {doc['baseline']['heldout_pair_rms_arcsec']:.3f}, "
-          f"extended {doc['extended']['heldout_pair_rms_arcsec']:.3f} arcsec; unobservable: {', '.join(doc['unobservable']) or 'none'}")
+          f"extended {ext['heldout_pair_rms_arcsec']:.3f} arcsec, noise floor {ext['heldout_noise_floor_pair_rms_arcsec']:.3f} "
+          f"(extended / floor {ext['heldout_to_noise_floor']:.3f}); unobservable: {', '.join(doc['unobservable']) or 'none'}")
     if args.report:
         from .report import write_report
 
@@ -217,7 +222,8 @@ def _evaluate_run(args: argparse.Namespace) -> int:
     for r in doc["frames"]:
         print(f"{r['name']:46s} pair rms base {r['baseline']['pair_rms_arcsec']:.3f}, extended {r['extended']['pair_rms_arcsec']:.3f} arcsec")
     print(f"overall: base {doc['baseline']['pair_rms_arcsec']:.3f}, extended {doc['extended']['pair_rms_arcsec']:.3f} arcsec "
-          f"over {doc['baseline']['pairs']} pairs")
+          f"over {doc['extended']['stars']} stars, {doc['extended']['pairs']} pairs; noise floor "
+          f"{doc['noise_floor_pair_rms_arcsec']:.3f} arcsec (extended / floor {doc['extended_to_noise_floor']:.3f})")
     return 0
 
 

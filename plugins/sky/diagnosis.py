@@ -10,9 +10,10 @@ forward selection ``selection.forward_select``):
   the base fit's stars (kept set fixed), so their χ² are comparable;
 - evidence of a candidate: likelihood ratio Δχ² on its number of parameters, divided by its χ²/dof when
   that exceeds 1; Bonferroni over the candidates of the step; forward selection while adjusted p < α;
-- a significant candidate is named only if it also lowers the held-out pair error: leave-one-frame-out
-  cross-validation (fit on the other frames; the held-out frame's attitude re-solved with the model fixed;
-  RMS of its star-pair angular-distance errors, pooled over the splits);
+- a significant candidate is named only if its held-out gain is real: leave-one-frame-out cross-validation
+  (fit on the other frames; the held-out frame's attitude re-solved with the model fixed; RMS of its
+  star-pair angular-distance errors, pooled over the splits) must drop by more than the jackknife error of
+  that drop over the held-out frames (a χ² drop alone does not name an effect);
 - observability of each effect not named: its signature at the stated magnitude, with the final model's
   parameters (camera, sky, attitudes) projected out, gives the noncentrality and the power of the step's
   test; below 50 % it is listed as unobservable, with the pair-angle bias that absorbing it hides.
@@ -79,17 +80,37 @@ def evaluate_frame(stage: SkyStage, frame: Any, sigma0: float) -> SkyFit:
 
 
 def cross_validate(frames: Sequence[Any], make: Callable[[Sequence[Any]], SkyStage]) -> dict[str, Any]:
-    """Leave-one-frame-out: ``make(train)`` fits a model; each held-out frame is evaluated with it fixed."""
-    rows, pooled = [], []
+    """Leave-one-frame-out: ``make(train)`` fits a model; each held-out frame is evaluated with it fixed. With
+    the pair RMS of the held-out stars, their noise floor (the pair RMS their centroid σ alone would give)."""
+    rows, pooled, floor = [], [], []
     for k, held in enumerate(frames):
         stage = make([f for j, f in enumerate(frames) if j != k])
         ev = evaluate_frame(stage, held, stage.fit.sigma0_px)
         e = np.concatenate(ev.pair_errors_arcsec)
         pooled.append(e)
+        floor.append(np.concatenate(ev.pair_noise_var_arcsec2))
         rows.append({"held_out": held.name, "pair_rms_arcsec": float(np.sqrt(np.mean(e**2))), "pairs": int(e.size),
+                     "noise_floor_pair_rms_arcsec": ev.noise_floor_pair_rms_arcsec(),
                      "residual_rms_px": ev.residual_rms_px(), "stars": int(ev.kept[0].sum())})
-    e = np.concatenate(pooled)
-    return {"splits": rows, "pair_rms_arcsec": float(np.sqrt(np.mean(e**2))), "pairs": int(e.size)}
+    e, v = np.concatenate(pooled), np.concatenate(floor)
+    rms, nf = float(np.sqrt(np.mean(e**2))), float(np.sqrt(np.mean(v)))
+    return {"splits": rows, "pair_rms_arcsec": rms, "pairs": int(e.size), "stars": int(sum(r["stars"] for r in rows)),
+            "noise_floor_pair_rms_arcsec": nf, "to_noise_floor": rms / nf}
+
+
+def heldout_gain(before: dict[str, Any], after: dict[str, Any]) -> tuple[float, float]:
+    """Pooled held-out pair RMS gain (arcsec) of ``after`` over ``before`` (two :func:`cross_validate` results on
+    the same frames) and its jackknife error over the held-out frames (each left out of the pooling in turn)."""
+    def pooled(cv: dict[str, Any], skip: int | None) -> float:
+        rows = [r for k, r in enumerate(cv["splits"]) if k != skip]
+        return float(np.sqrt(sum(r["pair_rms_arcsec"] ** 2 * r["pairs"] for r in rows) / sum(r["pairs"] for r in rows)))
+
+    gain = pooled(before, None) - pooled(after, None)
+    n = len(before["splits"])
+    if n < 2:
+        return gain, float("inf")
+    g = np.array([pooled(before, k) - pooled(after, k) for k in range(n)])
+    return gain, float(np.sqrt((n - 1) / n * np.sum((g - g.mean()) ** 2)))
 
 
 # -- signatures, structure, observability ------------------------------------------------------------------
@@ -234,11 +255,13 @@ def _summary(stage: SkyStage, cv: dict | None) -> dict[str, Any]:
            "parameters": {n: {"value": float(v), "sigma": float(s)} for n, v, s in zip(fit.names, fit.values, fit.sigma)}}
     if cv is not None:
         out["heldout_pair_rms_arcsec"] = cv["pair_rms_arcsec"]
+        out["heldout_noise_floor_pair_rms_arcsec"] = cv["noise_floor_pair_rms_arcsec"]
+        out["heldout_to_noise_floor"] = cv["to_noise_floor"]
         out["intra_fov_rad"] = {"1": cv["pair_rms_arcsec"] * ARCSEC}  # one FOV: its held-out pair error
     return out
 
 
-STATUS = {"selected": "selected", "not confirmed": "significant, not confirmed by cross-validation"}
+STATUS = {"selected": "selected", "not confirmed": "significant, held-out gain not above its jackknife error"}
 
 
 def _candidate_row(s: Scored[SkyModel, SkyModel]) -> dict[str, Any]:
@@ -254,6 +277,7 @@ def _candidate_row(s: Scored[SkyModel, SkyModel]) -> dict[str, Any]:
                            if k.startswith(c.effect + ".")})
     if c.cv is not None:
         row["heldout_pair_rms_arcsec"] = [current.cv["pair_rms_arcsec"], c.cv["pair_rms_arcsec"]]
+        row["heldout_gain_arcsec"] = [c.cv["gain_arcsec"], c.cv["gain_jackknife_arcsec"]]
     return row
 
 
@@ -302,8 +326,11 @@ def diagnose_sky(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tu
         return out
 
     def confirmed(current: SkyModel, c: SkyModel) -> SkyModel | None:
+        """Named only if its held-out gain is real: larger than the gain's jackknife error over the frames."""
         c.cv = cross_validate(frames, make(c.camera_ids, c.sky, c.stage.fit))
-        return c if c.cv["pair_rms_arcsec"] < current.cv["pair_rms_arcsec"] else None
+        gain, err = heldout_gain(current.cv, c.cv)
+        c.cv["gain_arcsec"], c.cv["gain_jackknife_arcsec"] = gain, err
+        return c if gain > err else None
 
     cv_base = cross_validate(frames, make([], [], base))
     sel = forward_select(SkyModel(base_stage, [], [], cv=cv_base), fitted, confirmed, alpha=alpha, max_steps=max_effects)
@@ -368,7 +395,8 @@ def _cause(chosen: Scored[SkyModel, SkyModel], tests: list[dict]) -> dict:
             params[k.split(".", 1)[1]] = {"value": float(v), "sigma": float(s), "unit": units.get(k, units.get(f"{k}[1]", ""))}
     d = prev.fit.chi2 - fit.chi2
     evidence = (f"Δχ² = {d:.1f} on {dof} dof, adjusted p = {np.exp(log_adj):.2g} (log10 {log_adj / np.log(10):.1f}); "
-                f"held-out pair rms {cv0['pair_rms_arcsec']:.3f} → {cv1['pair_rms_arcsec']:.3f} arcsec")
+                f"held-out pair rms {cv0['pair_rms_arcsec']:.3f} → {cv1['pair_rms_arcsec']:.3f} arcsec "
+                f"(gain {cv1['gain_arcsec']:.3f} ± {cv1['gain_jackknife_arcsec']:.3f} jackknife)")
     match = [t for t in tests if t["variable"] == EVIDENCE_VARIABLE.get(eid)]
     if match:
         evidence += f"; base-model residuals vs {match[0]['variable']}: p = {match[0]['p_value']:.2g}"
@@ -377,5 +405,6 @@ def _cause(chosen: Scored[SkyModel, SkyModel], tests: list[dict]) -> dict:
             "gain": {"residual_rms_px": [prev.fit.residual_rms_px(), fit.residual_rms_px()],
                      "chi2_dof": [prev.fit.chi2_dof, fit.chi2_dof],
                      "heldout_pair_rms_arcsec": [cv0["pair_rms_arcsec"], cv1["pair_rms_arcsec"]],
+                     "heldout_gain_arcsec": cv1["gain_arcsec"], "heldout_gain_jackknife_arcsec": cv1["gain_jackknife_arcsec"],
                      "heldout_splits_improved": int(sum(b["pair_rms_arcsec"] < a["pair_rms_arcsec"]
                                                         for a, b in zip(cv0["splits"], cv1["splits"])))}}

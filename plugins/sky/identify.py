@@ -28,7 +28,7 @@ import numpy as np
 from metrostand.plugins.imaging.image import Image, ImageReadError, read_image
 from metrostand.plugins.imaging.pipeline import PipelineConfig, StarTable, measure_frames
 
-from .catalog import Catalog, default_catalog, solver
+from .catalog import Catalog, default_catalog, matching_catalog, solver
 from .names import FrameName, parse_frame_name
 
 STATUSES = ("ok", "unreadable", "too_few_stars", "not_solved", "too_few_matches")
@@ -51,6 +51,7 @@ class IdentifyConfig:
     ratio: float = 3.0
     mag_tolerance: float = 1.5  # |m_cat − m_inst − zp| allowed (also at least 4 robust σ)
     sigma_floor_px: float = 0.02  # added in quadrature to centroid σ when weighting the plate fit
+    catalog: str = "solver"  # matched against: "solver" (the solver's mag-8 database) or "hip2" (all of Hipparcos 2)
 
 
 @dataclass
@@ -201,7 +202,7 @@ def _robust_sigma(res: np.ndarray) -> float:
 def identify_table(table: StarTable, name: str, path: str | None, config: IdentifyConfig = IdentifyConfig(),
                    catalog: Catalog | None = None) -> FrameMatches:
     """Solve and match one measured frame."""
-    catalog = catalog or default_catalog()
+    catalog = catalog or (default_catalog() if config.catalog == "solver" else matching_catalog())
     base = FrameMatches(name, path, "ok", frame=parse_frame_name(name), shape=table.shape, table=table)
     c = table.centroids(config.method)
     reasons = table.reasons(config.method)

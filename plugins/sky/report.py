@@ -104,10 +104,15 @@ def diagnosis_lines(doc: dict[str, Any]) -> list[str]:
         lines.append(f"| {c['step']} | {c['effect']} | {c['dof']} | {c['delta_chi2']:.1f} | {c['p_adjusted']:.2g} | {c['status']} | "
                      f"{f'{cv[0]:.3f} → {cv[1]:.3f}' if cv else '–'} |")
     cv = doc["cross_validation"]
-    lines += ["", "| held-out frame | base pair rms ″ | extended pair rms ″ | pairs |", "|---|---|---|---|"]
+    lines += ["", "| held-out frame | stars | base pair rms ″ | extended pair rms ″ | noise floor ″ | extended / floor | pairs |",
+              "|---|---|---|---|---|---|---|"]
     for a, b in zip(cv["baseline"]["splits"], cv["extended"]["splits"]):
-        lines.append(f"| {a['held_out']} | {a['pair_rms_arcsec']:.3f} | {b['pair_rms_arcsec']:.3f} | {a['pairs']} |")
-    lines.append(f"| all | {cv['baseline']['pair_rms_arcsec']:.3f} | {cv['extended']['pair_rms_arcsec']:.3f} | {cv['baseline']['pairs']} |")
+        lines.append(f"| {a['held_out']} | {b['stars']} | {a['pair_rms_arcsec']:.3f} | {b['pair_rms_arcsec']:.3f} | "
+                     f"{b['noise_floor_pair_rms_arcsec']:.3f} | {b['pair_rms_arcsec'] / b['noise_floor_pair_rms_arcsec']:.3f} | {b['pairs']} |")
+    e = cv["extended"]
+    lines.append(f"| all | {e['stars']} | {cv['baseline']['pair_rms_arcsec']:.3f} | {e['pair_rms_arcsec']:.3f} | "
+                 f"{e['noise_floor_pair_rms_arcsec']:.3f} | {e['to_noise_floor']:.3f} | {e['pairs']} |")
+    lines += ["", "Noise floor: the pair RMS a perfect model would leave on the held-out stars, from each star's centroid σ alone."]
     lines += ["", "Not observable at their stated magnitude: " + (", ".join(doc["unobservable"]) or "none"), ""]
     for o in doc["observability"]:
         lines.append(f"- {o['effect']} at {o['stated']}: power {o['power_max']:.2f}, signature {o['signature_rms_px']:.4f} px → "

@@ -96,16 +96,26 @@ def evaluate(frames: Sequence[Any], doc: dict[str, Any]) -> dict[str, Any]:
             raise ValueError(f"model {key} needs {', '.join(missing)}: {'; '.join(missing.values())}")
         names = list(camera.names) + [e.key for e in sky]
         values = np.array([m["values"][n] for n in names])
-        errs = []
+        errs, floors = [], []
         for f in solved:
             ev = fit_sky([f], camera, values, sky=sky, free=[], sigma0=m["sigma0_px"])
             e = ev.pair_errors_arcsec[0]
             errs.append(e)
             per_frame[f.name][key] = {"pair_rms_arcsec": float(np.sqrt(np.mean(e**2))), "pairs": int(e.size),
                                       "stars": int(ev.kept[0].sum()), "residual_rms_px": ev.residual_rms_px()}
+            per_frame[f.name][key]["noise_floor_pair_rms_arcsec"] = ev.noise_floor_pair_rms_arcsec()
+            floors.append(np.concatenate(ev.pair_noise_var_arcsec2))
         e = np.concatenate(errs) if errs else np.zeros(0)
+        v = np.concatenate(floors) if floors else np.zeros(0)
         out[key] = {"effects": m["camera_effects"] + m["sky_effects"],
                     "pair_rms_arcsec": float(np.sqrt(np.mean(e**2))) if e.size else None, "pairs": int(e.size),
+                    "stars": int(sum(r[key]["stars"] for r in per_frame.values())),
+                    "noise_floor_pair_rms_arcsec": float(np.sqrt(np.mean(v))) if v.size else None,
                     "per_frame": {n: r[key]["pair_rms_arcsec"] for n, r in per_frame.items()}}
+        if e.size:
+            out[key]["to_noise_floor"] = out[key]["pair_rms_arcsec"] / out[key]["noise_floor_pair_rms_arcsec"]
+    # the noise floor of the evaluated star set: the extended model's kept stars, from their centroid σ alone
+    out["noise_floor_pair_rms_arcsec"] = out["extended"]["noise_floor_pair_rms_arcsec"]
+    out["extended_to_noise_floor"] = out["extended"].get("to_noise_floor")
     out["frames"] = list(per_frame.values())
     return out
