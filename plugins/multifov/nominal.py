@@ -1,7 +1,7 @@
 """The multi-FOV plugin's stand section ``nominal: {multifov: ...}`` (nominal.schema.json beside this file).
 
 It holds the ``multifov-dataset/1`` descriptor's ``sensor``, ``turntable``, ``star_simulator`` and
-``centroid_sigma_px`` (conventions.md section 7). Stand files and run logs written before the
+``centroid_sigma_px`` (docs/conventions.md §7). Stand files and run logs written before the
 section existed have it as the top-level ``dataset_nominal``; it is read from there too.
 """
 from __future__ import annotations
