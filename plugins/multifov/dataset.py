@@ -12,7 +12,7 @@ from __future__ import annotations
 import io
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -355,29 +355,50 @@ def dataset_from_run(points: Sequence[Any], ctx: Any, analysis: str) -> Dataset:
     return dataset_from_points(points, nominal, str((ctx.stand or {}).get("name", "run")))
 
 
-def dataset_from_runlog(path: str | Path) -> Dataset:
+def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = None) -> Dataset:
     """A data set from a run log: its ``/run/point`` records and the stand's ``nominal.multifov`` section
-    (``dataset_nominal`` in logs written before it)."""
+    (``dataset_nominal`` in logs written before it).
+
+    A log that is not MCAP, not a run log or holds no point is a UserError; a partial one (truncated,
+    or fewer points than its run planned) is used as it is, after ``warn`` got one line saying so with
+    the points found per FOV.
+    """
     import yaml
 
+    from metrostand.errors import UserError
     from metrostand.runlog import RunLogReader
 
-    reader = RunLogReader(path)
-    stand = reader.attachments.get("stand")  # the stand file, attached by the engine (core/session.py)
-    doc = yaml.safe_load(stand) if stand is not None else None
     from .nominal import of_stand
 
-    nominal = of_stand(doc)
+    reader = RunLogReader(path)
+    reader.require_run()
+    partial = reader.partial()
+    points = reader.points()
+    if not points:
+        raise UserError("holds no completed point" + (f" ({partial.what})" if partial else ""), file=path,
+                        hint=partial.hint if partial else "calibrate a run log that measured points")
+    if partial is not None and warn is not None:
+        per_fov: dict[Any, int] = {}
+        for p in points:
+            per_fov[p.tags.get("fov")] = per_fov.get(p.tags.get("fov"), 0) + 1
+        found = ", ".join(f"FOV {fov}: {n}" for fov, n in per_fov.items())
+        warn(str(UserError(f"{partial.what}; using the {len(points)} points found ({found})", file=path, hint=partial.hint)))
+    nominal = of_stand(yaml.safe_load(reader.attachments["stand"]))  # the stand file, attached by the engine (core/session.py)
     if nominal is None:
         raise DatasetError("the run log's stand has no nominal.multifov section", path)
-    ds = dataset_from_points(reader.points(), nominal, Path(path).stem)
+    try:
+        ds = dataset_from_points(points, nominal, Path(path).stem)
+    except DatasetError:
+        raise
+    except ValueError as exc:  # no centroid in the points' FOVs
+        raise DatasetError(str(exc), path) from None
     ds.path = Path(path)
     return ds
 
 
-def load_any(path: str | Path) -> Dataset:
-    """A data set descriptor (.yaml/.yml) or a run log (.mcap)."""
+def load_any(path: str | Path, warn: Callable[[str], None] | None = None) -> Dataset:
+    """A data set descriptor (.yaml/.yml) or a run log (.mcap; ``warn`` as in :func:`dataset_from_runlog`)."""
     path = Path(path)
     if path.suffix.lower() == ".mcap":
-        return dataset_from_runlog(path)
+        return dataset_from_runlog(path, warn)
     return read_dataset(path)
