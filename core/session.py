@@ -17,9 +17,10 @@ import platform
 import random
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 from .clock import Clock
 from .errors import UserError
@@ -28,6 +29,7 @@ from .procedure import Procedure, compile_procedure, load_procedure
 from .runlog import RunLog, RunLogReader, copy_header
 from .runner import Runner, RunResult
 from .stand import StandSpec, build_stand, check_safety_rates, declared_limits, effective_limits, load_stand
+from .status import DeviceError
 
 
 @dataclass
@@ -59,7 +61,8 @@ def check(prep: Prepared, stand: Any = None) -> Plan:
     own = {n: declared_limits(spec, n) for n in spec.names_of("stage")}
     check_safety_rates(spec, own)
     limits = {n: effective_limits(own[n], spec.safety_limits(n)) for n in own}
-    return make_plan(prep.messages, limits, marks=prep.procedure.marks, commands=prep.commands)
+    return make_plan(prep.messages, limits, marks=prep.procedure.marks, commands=prep.commands,
+                     axes_unknown={n for n in own if not own[n]})
 
 
 def versions(registry: Any) -> dict[str, str]:
@@ -142,13 +145,16 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
                         hint="give another --out" + (f", or leave --out out to continue {resume} itself" if reader else ""))
     log: RunLog | None = None
     runner_ref: list[Runner] = []
-    stand_obj = build_stand(prep.stand, seed, factories=factories, clock=clock,
-                            record_bytes=lambda d, direction, b: runner_ref[0].record_bytes(d, direction, b) if runner_ref else None,
-                            record_event=lambda d, k, f: runner_ref[0].record_event(d, k, f) if runner_ref else None)
+    with _starting(stand):
+        stand_obj = build_stand(prep.stand, seed, factories=factories, clock=clock,
+                                record_bytes=lambda d, direction, b: runner_ref[0].record_bytes(d, direction, b) if runner_ref else None,
+                                record_event=lambda d, k, f: runner_ref[0].record_event(d, k, f) if runner_ref else None)
     try:
         plan = check(prep, stand_obj)
         if plan.violations:
             raise LimitViolation(plan.violations)
+        with _starting(stand):  # a resumed log keeps its recorded identities: the devices are not asked again
+            devices = device_info(stand_obj) if reader is None else {}
         # hardware time is expensive: a run on the wall clock syncs every point to disk (≈ ms against a
         # settle of seconds); a simulated stand only flushes (SIGKILL-safe), at 1.5 ms a point
         # a resume in place writes a hidden copy first (left behind if killed before the switch; the next resume removes it)
@@ -157,7 +163,7 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
         first = target.with_name(f".{target.name}.resuming-{os.getpid()}") if in_place else target
         log = RunLog(first, epoch_ns=reader.run_info()["epoch_ns"] if reader else None,
                      durable=not prep.stand.simulated, unique=in_place or out is None)
-        _write_header(log, prep, seed, registry, reader, stand_obj)
+        _write_header(log, prep, seed, registry, reader, devices)
         if in_place:
             log.replace(target)
         runner = Runner(stand_obj, registry, prep.params, log=log, out_dir=results_dir(log.path), live=live,
@@ -202,6 +208,25 @@ def _check_resume_overrides(procedure: str | Path, registry: Any, info: dict[str
                             file=resume, hint="leave --set out: a resumed run keeps its recorded parameters")
 
 
+class StandNotStarted(UserError):
+    """A device failed while the stand was built or identified, before any run log existed; ``device`` names it."""
+
+    def __init__(self, exc: BaseException, stand_file: str | Path):
+        self.device = getattr(exc, "device", None)
+        super().__init__(f"cannot start the stand: {exc}", file=stand_file,
+                         hint="nothing moved and no run log was written; check that each device is powered and reachable "
+                              "at its address in the stand file (or start its emulator: metrostand emulate)")
+
+
+@contextmanager
+def _starting(stand_file: str | Path) -> Iterator[None]:
+    """Device errors while the stand is built and identified as a :class:`StandNotStarted`."""
+    try:
+        yield
+    except (DeviceError, ConnectionError, TimeoutError) as exc:
+        raise StandNotStarted(exc, stand_file) from None
+
+
 def device_info(stand: Any) -> dict[str, str]:
     """Per device: identity and, for stages, the device's own limits (JSON strings, the ``devices`` metadata)."""
     out = {}
@@ -212,7 +237,8 @@ def device_info(stand: Any) -> dict[str, str]:
     return out
 
 
-def _write_header(log: RunLog, prep: Prepared, seed: int, registry: Any, reader: RunLogReader | None, stand: Any) -> None:
+def _write_header(log: RunLog, prep: Prepared, seed: int, registry: Any, reader: RunLogReader | None,
+                  devices: dict[str, str]) -> None:
     if reader is not None:
         copy_header(reader, log)
         for topic, t_ns, data in reader.prefix_through_last_point():
@@ -223,7 +249,7 @@ def _write_header(log: RunLog, prep: Prepared, seed: int, registry: Any, reader:
                          "procedure_name": json.dumps(prep.procedure.name), "stand_name": json.dumps(prep.stand.name),
                          "epoch_ns": json.dumps(log.epoch_ns), "versions": json.dumps(versions(registry)),
                          "argv": json.dumps(sys.argv)})
-    log.metadata("devices", device_info(stand))
+    log.metadata("devices", devices)
     log.attach("procedure", prep.procedure.text.encode())
     log.attach("stand", prep.stand.text.encode())
     log.flush()
