@@ -1,0 +1,357 @@
+"""``imu-dataset/1`` (imu.md section 5): ``dataset.yaml`` plus ``samples.csv``, reader and writer.
+
+:func:`read_dataset` rejects, naming the file, line (the CSV's header is line 1) and column: a missing
+column, a non-numeric, NaN or empty sensor value or time, time going backwards, a segment with fewer than
+10 samples, a ``rate`` segment whose commanded rate changes, an unknown ``kind`` or ``role``, and (in
+``dataset.yaml``) a segment without turntable angles whose nominal orientation is not listed.
+
+Gyro outputs in deg/s are converted to rad/s on reading (an exact change of unit, not a calibration) and
+back on writing; the model then sees outputs in SI or counts only.
+"""
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from metrostand.errors import UserError
+
+from .model import Rows, hand_rows, segment_means, table_rows
+
+FORMAT = "imu-dataset/1"
+COLUMNS = ("t_s", "segment", "kind", "outer_deg", "middle_deg", "inner_deg", "outer_dps", "middle_dps",
+           "inner_dps", "acc_x", "acc_y", "acc_z", "gyr_x", "gyr_y", "gyr_z", "role")
+SENSOR = ("acc_x", "acc_y", "acc_z", "gyr_x", "gyr_y", "gyr_z")
+TABLE = ("outer_deg", "middle_deg", "inner_deg", "outer_dps", "middle_dps", "inner_dps")
+KINDS = ("static", "rate", "rotation", "transition")
+ROLES = ("cal", "test")
+MIN_SAMPLES = 10  # imu.md section 5
+RATE_TOL_DPS = 1e-9  # a rate segment's commanded rate may not change by more (file precision)
+RATE_BLOCK_DEG = 15.0  # the fit averages a rate segment over blocks of at most this turn, so that what
+# changes with the table's angle (gravity in the IMU, time offset) keeps its phase; averaging stays exact
+
+
+class DatasetError(UserError):
+    """A rejected data set; the CLI prints it as one line (file, line, column, what, what to do)."""
+
+    def __init__(self, what: str, path: str | Path, line: int | None = None, column: str | None = None,
+                 hint: str | None = None):
+        self.path, self.row_line, self.column = str(path), line, column
+        super().__init__(f"{column}: {what}" if column else what, file=path, line=line, hint=hint)
+
+
+@dataclass
+class ImuDataset:
+    """An ``imu-dataset/1`` data set in memory; ``y`` (n, 6) acc then gyr in output units (gyro deg/s
+    already converted to rad/s); turntable columns NaN when not recorded."""
+
+    name: str
+    sensor: dict[str, Any]
+    site: dict[str, Any]
+    axes: np.ndarray
+    t_s: np.ndarray
+    segment: np.ndarray
+    kind: np.ndarray
+    angles_deg: np.ndarray
+    rates_dps: np.ndarray
+    y: np.ndarray
+    role: np.ndarray
+    noise: dict[str, float] | None = None
+    truth: dict[str, Any] | None = None
+    segments: dict[str, dict[str, Any]] = field(default_factory=dict)
+    path: Path | None = None
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+    # -- units ------------------------------------------------------------------------------------
+    @property
+    def units(self) -> dict[str, str]:
+        """Output units as the model sees them (deg/s already converted)."""
+        u = dict(self.sensor.get("units") or {})
+        return {"acc": u.get("acc", "m/s^2"), "gyr": "rad/s" if u.get("gyr", "rad/s") == "deg/s" else u["gyr"]}
+
+    @property
+    def nominal_scales(self) -> np.ndarray:
+        """(2, 3) nominal scale factors (output units per SI unit): 1 unless the outputs are counts."""
+        nom = self.sensor.get("nominal") or {}
+        out = np.ones((2, 3))
+        for t, key in enumerate(("acc_scale", "gyr_scale")):
+            if self.units[("acc", "gyr")[t]] == "counts" and key in nom:
+                out[t] = np.asarray(nom[key], float)
+        return out
+
+    @property
+    def sample_rate_hz(self) -> float:
+        return float(self.sensor.get("sample_rate_hz") or 1.0 / np.median(np.diff(self.t_s)))
+
+    @property
+    def on_table(self) -> bool:
+        return bool(np.isfinite(self.angles_deg).all())
+
+    def mount(self) -> np.ndarray:
+        from metrostand.plugins.multifov.rotations import fov_rotation
+
+        return fov_rotation(*np.deg2rad(self.sensor.get("mount_deg") or [0.0, 0.0, 0.0]))[0]
+
+    # -- what the model sees --------------------------------------------------------------------
+    def sample_rows(self) -> Rows:
+        """One :class:`Rows` row per sample (the simulator's and the outlier screen's view)."""
+        static = self.kind == "static"
+        moving = (self.kind == "rate") | (self.kind == "rotation")
+        test = self.role == "test"
+        if self.on_table:
+            use = np.column_stack([static | moving, static | moving])
+            th = np.deg2rad(self.angles_deg)
+            rates = np.deg2rad(self.rates_dps)
+            return table_rows(th, rates, self._accelerations(rates), self.axes, self.site, self.mount(),
+                              static=static, segment=self.segment, use=use, test=test)
+        g = float(self.site.get("g_mps2", 9.81))
+        u_acc, u_gyr = np.zeros((len(self), 3)), np.zeros((len(self), 3))
+        for label, info in self.segments.items():
+            rows = self.segment == label
+            if "up_B" in info:
+                up = np.asarray(info["up_B"], float)
+                u_acc[rows] = g * up / np.linalg.norm(up)
+            if "axis_B" in info:
+                axis = np.asarray(info["axis_B"], float)
+                u_gyr[rows] = axis / np.linalg.norm(axis) * np.deg2rad(float(info["rotation_deg"])) / (
+                    rows.sum() / self.sample_rate_hz)
+        use = np.column_stack([static, static | (self.kind == "rotation")])
+        return hand_rows(u_acc, u_gyr, static=static, segment=self.segment, use=use, test=test)
+
+    def _accelerations(self, rates_rps: np.ndarray) -> np.ndarray:
+        """Axis accelerations (rad/s²) by differences of the rates within each segment (0 in rate segments)."""
+        acc = np.zeros_like(rates_rps)
+        starts = np.flatnonzero(np.r_[True, self.segment[1:] != self.segment[:-1]])
+        for a, b in zip(starts, np.r_[starts[1:], len(self)]):
+            if b - a > 1 and self.kind[a] == "transition":
+                acc[a:b] = np.gradient(rates_rps[a:b], self.t_s[a:b], axis=0)
+        return acc
+
+    def block_keys(self) -> np.ndarray:
+        """The group of each sample the fit averages over: its segment and role, rate segments cut into blocks
+        of at most :data:`RATE_BLOCK_DEG` of turn; integers in order of first appearance."""
+        turn = np.zeros(len(self))
+        if self.on_table:
+            rate = np.max(np.abs(self.rates_dps), axis=1)
+            dt = np.diff(self.t_s, prepend=self.t_s[0])
+            turn = np.cumsum(rate * dt)
+        blocks = np.where(np.isin(self.kind, ("rate",)), np.floor(turn / RATE_BLOCK_DEG), 0).astype(np.int64)
+        seg = np.unique(self.segment, return_inverse=True)[1]
+        role = (self.role == "test").astype(np.int64)
+        return _dense((seg * 2 + role) * (int(blocks.max(initial=0)) + 1) + blocks)
+
+    def rows(self, keep: np.ndarray | None = None) -> tuple[Rows, np.ndarray]:
+        """The fit's rows (block means of the used samples) and their mean outputs (n, 6)."""
+        sr = self.sample_rows()
+        keys = self.block_keys()
+        used = sr.use.any(axis=1)
+        if keep is not None:
+            used &= keep
+        rows, (ym,) = segment_means(sr.subset(used), _dense(keys[used]), self.y[used])
+        return rows, ym
+
+    def sigma(self) -> tuple[np.ndarray, str]:
+        """Per-sample white-noise σ (2,) of acc and gyr in output units, and where it came from."""
+        if self.noise and self.noise.get("sigma_acc") and self.noise.get("sigma_gyr"):
+            s = np.array([self.noise["sigma_acc"], self.noise["sigma_gyr"]], float)
+            return s * self.nominal_scales.mean(axis=1), "descriptor"
+        static = (self.kind == "static") & (self.role == "cal")
+        keys = _dense(self.block_keys()[static])
+        y = self.y[static]
+        counts = np.bincount(keys)
+        means = np.stack([np.bincount(keys, y[:, c]) for c in range(6)], 1) / counts[:, None]
+        resid = y - means[keys]
+        dof = max(1, len(y) - len(counts))
+        var = np.sum(resid**2, axis=0) / dof
+        return np.sqrt([var[:3].mean(), var[3:].mean()]), "static_scatter"
+
+    def summary(self) -> dict[str, Any]:
+        labels, first = np.unique(self.segment, return_index=True)
+        kinds = self.kind[first]
+        return {"samples": len(self), "segments": len(labels),
+                **{k: int(np.sum(kinds == k)) for k in KINDS if np.any(kinds == k)}}
+
+
+def _dense(keys: np.ndarray) -> np.ndarray:
+    _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+    rank = np.empty(len(first), np.int64)
+    rank[np.argsort(first)] = np.arange(len(first))
+    return rank[inv]
+
+
+# --------------------------------------------------------------------------------------------------
+# Reading
+# --------------------------------------------------------------------------------------------------
+def descriptor_path(path: str | Path) -> Path:
+    p = Path(path)
+    return p / "dataset.yaml" if p.is_dir() else p
+
+
+def read_dataset(path: str | Path) -> ImuDataset:
+    """Read and check an ``imu-dataset/1`` folder (or its ``dataset.yaml``)."""
+    import yaml
+
+    desc = descriptor_path(path)
+    if not desc.is_file():
+        raise DatasetError("no such data set descriptor", desc, hint="give DIR/dataset.yaml of an imu-dataset/1 folder")
+    try:
+        doc = yaml.safe_load(desc.read_text(encoding="utf-8")) or {}
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise DatasetError(f"not valid YAML ({getattr(exc, 'problem', exc)})", desc,
+                           mark.line + 1 if mark else None) from None
+    if doc.get("format") != FORMAT:
+        raise DatasetError(f"format is {doc.get('format')!r}, expected {FORMAT!r}", desc, column="format")
+    sensor = dict(doc.get("sensor") or {})
+    units = dict(sensor.get("units") or {})
+    for t, allowed in (("acc", ("m/s^2", "counts")), ("gyr", ("deg/s", "rad/s", "counts"))):
+        if units.get(t, allowed[0]) not in allowed:
+            raise DatasetError(f"unit {units[t]!r} (known: {', '.join(allowed)})", desc, column=f"sensor.units.{t}")
+    site = {"g_mps2": 9.81, "up_T": [0.0, 0.0, 1.0], "north_T": [1.0, 0.0, 0.0], **(doc.get("site") or {})}
+    axes = (doc.get("turntable") or {}).get("axes")
+    ax = np.eye(3) if axes is None else np.array([axes["outer"], axes["middle"], axes["inner"]], float)
+    csv = desc.parent / "samples.csv"
+    cols = _read_csv(csv)
+    y = np.column_stack([cols[c] for c in SENSOR])
+    if units.get("gyr") == "deg/s":
+        y[:, 3:] = np.deg2rad(y[:, 3:])
+    ds = ImuDataset(str(doc.get("name") or desc.parent.name), sensor, site, ax, cols["t_s"], cols["segment"],
+                    cols["kind"], np.column_stack([cols[c] for c in TABLE[:3]]),
+                    np.column_stack([cols[c] for c in TABLE[3:]]), y, cols["role"], doc.get("noise"),
+                    doc.get("truth"), {str(k): dict(v) for k, v in (doc.get("segments") or {}).items()}, desc)
+    _check_segments(ds, csv, desc)
+    return ds
+
+
+def _read_csv(csv: Path) -> dict[str, np.ndarray]:
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+
+    if not csv.is_file():
+        raise DatasetError("missing samples.csv beside the descriptor", csv)
+    text_cols = ("segment", "kind", "role")
+    try:
+        table = pcsv.read_csv(csv, convert_options=pcsv.ConvertOptions(
+            column_types={c: pa.string() for c in COLUMNS}, strings_can_be_null=False))
+    except pa.ArrowInvalid as exc:
+        raise DatasetError(f"unreadable CSV ({exc})", csv) from None
+    missing = [c for c in COLUMNS if c not in table.column_names]
+    if missing:
+        raise DatasetError(f"missing column(s) {', '.join(missing)}", csv, 1, missing[0],
+                           hint=f"the header must name {', '.join(COLUMNS)}")
+    out: dict[str, np.ndarray] = {}
+    for c in COLUMNS:
+        raw = np.asarray(table.column(c).to_numpy(zero_copy_only=False), dtype=object)
+        if c in text_cols:
+            out[c] = raw.astype(str)
+            continue
+        empty = raw == ""
+        if c in SENSOR or c == "t_s":
+            if empty.any():
+                raise DatasetError("empty value", csv, int(np.argmax(empty)) + 2, c, hint="every sample needs all six outputs and its time")
+        vals = np.full(len(raw), np.nan)
+        try:
+            vals[~empty] = raw[~empty].astype(float)
+        except ValueError:
+            for i in np.flatnonzero(~empty):
+                try:
+                    float(raw[i])
+                except ValueError:
+                    raise DatasetError(f"not a number: {raw[i]!r}", csv, i + 2, c) from None
+        if (c in SENSOR or c == "t_s") and not np.isfinite(vals).all():
+            raise DatasetError(f"not finite: {raw[np.argmax(~np.isfinite(vals))]!r}", csv,
+                               int(np.argmax(~np.isfinite(vals))) + 2, c)
+        out[c] = vals
+    back = np.flatnonzero(np.diff(out["t_s"]) < 0)
+    if len(back):
+        raise DatasetError(f"time goes backwards ({out['t_s'][back[0]]:g} s, then {out['t_s'][back[0] + 1]:g} s)",
+                           csv, int(back[0]) + 3, "t_s", hint="samples must be in time order")
+    for c, allowed in (("kind", KINDS), ("role", ROLES)):
+        bad = ~np.isin(out[c], allowed)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise DatasetError(f"{out[c][i]!r} is not one of {', '.join(allowed)}", csv, i + 2, c)
+    table_empty = np.isnan(np.column_stack([out[c] for c in TABLE]))
+    if table_empty.any() and not table_empty.all():
+        r, k = np.argwhere(table_empty != table_empty[0, 0])[0] if not table_empty[0, 0] else np.argwhere(~table_empty)[0]
+        raise DatasetError("turntable columns are given for some samples only", csv, int(r) + 2, TABLE[int(k)],
+                           hint="fill all six turntable columns, or leave them empty in every row (hand-held data)")
+    return out
+
+
+def _check_segments(ds: ImuDataset, csv: Path, desc: Path) -> None:
+    seg = ds.segment
+    labels, first, counts = np.unique(seg, return_index=True, return_counts=True)
+    for label, f, n in zip(labels, first, counts):
+        if n < MIN_SAMPLES:
+            raise DatasetError(f"segment {label!r} has {n} sample(s), at least {MIN_SAMPLES} are needed", csv,
+                               int(f) + 2, "segment")
+        rows = np.flatnonzero(seg == label)
+        kinds = ds.kind[rows]
+        if np.any(kinds != kinds[0]):
+            i = rows[np.argmax(kinds != kinds[0])]
+            raise DatasetError(f"segment {label!r} changes kind from {kinds[0]!r} to {ds.kind[i]!r}", csv, int(i) + 2, "kind")
+        if kinds[0] == "rate" and ds.on_table:
+            r = ds.rates_dps[rows]
+            change = np.abs(r - r[0]) > RATE_TOL_DPS
+            if change.any():
+                i, k = np.argwhere(change)[0]
+                raise DatasetError(f"the commanded rate of rate segment {label!r} changes ({r[0, k]:g} → {r[i, k]:g} deg/s)",
+                                   csv, int(rows[i]) + 2, TABLE[3 + int(k)], hint="split it into one segment per rate")
+        if not ds.on_table and kinds[0] in ("static", "rotation"):
+            info = ds.segments.get(str(label), {})
+            need = ("up_B",) if kinds[0] == "static" else ("axis_B", "rotation_deg")
+            if not all(k in info for k in need):
+                raise DatasetError(f"segment {label!r} has no turntable angles and no {' and '.join(need)} in 'segments'",
+                                   desc, column=f"segments.{label}", hint="list each segment's nominal orientation")
+
+
+# --------------------------------------------------------------------------------------------------
+# Writing
+# --------------------------------------------------------------------------------------------------
+def write_dataset(ds: ImuDataset, directory: str | Path) -> Path:
+    """Write ``dataset.yaml`` and ``samples.csv`` into ``directory``; returns the descriptor's path."""
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+    import yaml
+
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    doc: dict[str, Any] = {"format": FORMAT, "name": ds.name, "sensor": _plain(ds.sensor), "site": _plain(ds.site),
+                           "turntable": {"axes": {k: ds.axes[i].tolist() for i, k in enumerate(("outer", "middle", "inner"))}}}
+    if ds.noise:
+        doc["noise"] = _plain(ds.noise)
+    if ds.segments:
+        doc["segments"] = _plain(ds.segments)
+    if ds.truth:
+        doc["truth"] = _plain(ds.truth)
+    (out / "dataset.yaml").write_text(yaml.safe_dump(doc, sort_keys=False, allow_unicode=True), encoding="utf-8")
+    y = ds.y.copy()
+    if (ds.sensor.get("units") or {}).get("gyr") == "deg/s":
+        y[:, 3:] = np.rad2deg(y[:, 3:])
+    data: dict[str, Any] = {"t_s": ds.t_s, "segment": ds.segment.astype(str), "kind": ds.kind.astype(str)}
+    for k, c in enumerate(TABLE):
+        v = (ds.angles_deg if k < 3 else ds.rates_dps)[:, k % 3]
+        data[c] = pa.array(v, mask=~np.isfinite(v))
+    for k, c in enumerate(SENSOR):
+        data[c] = y[:, k]
+    data["role"] = ds.role.astype(str)
+    buf = io.BytesIO()
+    pcsv.write_csv(pa.table(data), buf, pcsv.WriteOptions(quoting_style="none"))
+    (out / "samples.csv").write_bytes(buf.getvalue())
+    return out / "dataset.yaml"
+
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple, np.ndarray)):
+        return [_plain(v) for v in x]
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    return x
