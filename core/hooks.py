@@ -108,6 +108,17 @@ class Emulator:
     default_listen: str | None = None
 
 
+@dataclass
+class DataHandler:
+    """Runs a generic command (``calibrate``, ``diagnose``) on data of one format (the ``format:`` line of a
+    data set's descriptor): ``run(args)`` returns the exit code. Lets each sensor type's plugin answer
+    ``metrostand calibrate DATA`` for its own data without a flag and without core knowing the formats."""
+
+    command: str
+    format: str
+    run: Callable[[argparse.Namespace], int]
+
+
 class Specs:
     @hookspec
     def metrostand_device_kinds(self) -> list[DeviceKind]:
@@ -132,3 +143,7 @@ class Specs:
     @hookspec
     def metrostand_emulators(self) -> list[Emulator]:
         """Device emulators."""
+
+    @hookspec
+    def metrostand_data_handlers(self) -> list[DataHandler]:
+        """Generic commands for this plugin's data formats."""

@@ -14,7 +14,7 @@ from typing import Any
 import pluggy
 
 from . import hooks
-from .hooks import Analysis, Command, DeviceKind, Emulator, ModelExtension, StepType
+from .hooks import Analysis, Command, DataHandler, DeviceKind, Emulator, ModelExtension, StepType
 
 
 class PluginError(LookupError):
@@ -46,12 +46,15 @@ _HOOKS = {
     "model_extensions": "metrostand_model_extensions",
     "commands": "metrostand_commands",
     "emulators": "metrostand_emulators",
+    "data_handlers": "metrostand_data_handlers",
 }
 
 
 def _item_key(category: str, item: Any) -> str:
     if category == "device_kinds":
         return f"{item.kind}/{item.name}"
+    if category == "data_handlers":
+        return f"{item.command}/{item.format}"
     return getattr(item, "name", None) or getattr(item, "id")
 
 
@@ -156,4 +159,4 @@ def default_registry() -> Registry:
 
 
 __all__ = ["Registry", "PluginError", "PluginInfo", "PluginFailure", "default_registry",
-           "DeviceKind", "StepType", "Analysis", "ModelExtension", "Command", "Emulator"]
+           "DeviceKind", "StepType", "Analysis", "ModelExtension", "Command", "Emulator", "DataHandler"]

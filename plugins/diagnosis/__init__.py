@@ -28,7 +28,7 @@ def _analysis(points: list[Any], ctx: Any) -> dict[str, Any]:
 
 @hookimpl
 def metrostand_commands() -> list[Command]:
-    return [Command("diagnose", "name what the base model misses in a multi-FOV data set, fit and score catalogue effects",
+    return [Command("diagnose", "name what the base model misses in a data set (multi-FOV, or any format a plugin handles), fit and score catalogue effects",
                     _configure, _run)]
 
 

@@ -46,13 +46,18 @@ def run_diagnosis(ds: Any, report_dir: str | Path | None = None, alpha: float = 
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("data", help="multifov-dataset/1 descriptor (.yaml) or run log (.mcap)")
-    p.add_argument("--json", required=True, help="write the multifov-diagnosis/1 result here")
+    p.add_argument("data", help="data set descriptor (.yaml) or run log (.mcap); the analysis follows its format")
+    p.add_argument("--json", required=True, help="write the diagnosis here (multifov-diagnosis/1, imu-diagnosis/1)")
     p.add_argument("--report", help="write plots and a Markdown summary into this folder")
     p.add_argument("--alpha", type=alpha_argument, default=0.01, help="family-wise false-alarm level per step (default 0.01)")
 
 
 def _run(args: argparse.Namespace) -> int:
+    from metrostand.formats import handler
+
+    other = handler("diagnose", args.data)  # another sensor type's data set (its format: line)
+    if other is not None:
+        return other(args)
     from metrostand.plugins.multifov.dataset import load_any
 
     result = run_diagnosis(load_any(args.data), args.report, args.alpha)

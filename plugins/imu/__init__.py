@@ -1,0 +1,24 @@
+"""The IMU plugin (imu.md): one measurement model for simulation and fit, the effects catalogue,
+``imu-dataset/1`` data sets, the 24-parameter calibration with uncertainties, Allan deviation, the
+diagnosis, the Ferraris-session importer.
+
+Provides the handlers of ``metrostand calibrate`` and ``metrostand diagnose`` for ``imu-dataset/1`` data
+and the command ``metrostand imu``. Heavy modules load on use.
+"""
+from __future__ import annotations
+
+from metrostand.hooks import Command, DataHandler, hookimpl
+
+
+@hookimpl
+def metrostand_data_handlers() -> list[DataHandler]:
+    from .commands import DATA_HANDLERS
+
+    return DATA_HANDLERS
+
+
+@hookimpl
+def metrostand_commands() -> list[Command]:
+    from .commands import COMMANDS
+
+    return COMMANDS

@@ -170,8 +170,10 @@ def start_vector(model: ImuModel, rows: Rows, y: np.ndarray, scales: np.ndarray,
     """The linear start of the base parameters, then the effects' parameters at ``init`` or 0."""
     keys = model.keys(rows)
     p = np.concatenate([linear_start(rows, y, scales), np.zeros(len(keys) - 24)])
+    index = {k: i for i, k in enumerate(keys)}
     for k, v in (init or {}).items():
-        p[keys.index(k)] = v
+        if k in index:
+            p[index[k]] = v
     return p
 
 

@@ -63,6 +63,7 @@ class ImuDataset:
     truth: dict[str, Any] | None = None
     segments: dict[str, dict[str, Any]] = field(default_factory=dict)
     path: Path | None = None
+    _cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.t_s)
@@ -99,7 +100,12 @@ class ImuDataset:
 
     # -- what the model sees --------------------------------------------------------------------
     def sample_rows(self) -> Rows:
-        """One :class:`Rows` row per sample (the simulator's and the outlier screen's view)."""
+        """One :class:`Rows` row per sample (the simulator's and the outlier screen's view; computed once)."""
+        if "sample_rows" not in self._cache:
+            self._cache["sample_rows"] = self._sample_rows()
+        return self._cache["sample_rows"]
+
+    def _sample_rows(self) -> Rows:
         static = self.kind == "static"
         moving = (self.kind == "rate") | (self.kind == "rotation")
         test = self.role == "test"
@@ -121,7 +127,10 @@ class ImuDataset:
                 u_gyr[rows] = axis / np.linalg.norm(axis) * np.deg2rad(float(info["rotation_deg"])) / (
                     rows.sum() / self.sample_rate_hz)
         use = np.column_stack([static, static | (self.kind == "rotation")])
-        return hand_rows(u_acc, u_gyr, static=static, segment=self.segment, use=use, test=test)
+        turning = self.kind == "rotation"
+        uu_gyr = u_gyr**2
+        uu_gyr[turning] = (self.y[turning, 3:] / self.nominal_scales[1]) ** 2  # the measured profile, to second order
+        return hand_rows(u_acc, u_gyr, static=static, segment=self.segment, use=use, test=test, uu_gyr=uu_gyr)
 
     def _accelerations(self, rates_rps: np.ndarray) -> np.ndarray:
         """Axis accelerations (rad/s²) by differences of the rates within each segment (0 in rate segments)."""
@@ -147,12 +156,17 @@ class ImuDataset:
 
     def rows(self, keep: np.ndarray | None = None) -> tuple[Rows, np.ndarray]:
         """The fit's rows (block means of the used samples) and their mean outputs (n, 6)."""
+        cached = self._cache.get("rows")
+        if keep is None and cached is not None and cached[0] is self.y:
+            return cached[1]
         sr = self.sample_rows()
         keys = self.block_keys()
         used = sr.use.any(axis=1)
         if keep is not None:
             used &= keep
         rows, (ym,) = segment_means(sr.subset(used), _dense(keys[used]), self.y[used])
+        if keep is None:
+            self._cache["rows"] = (self.y, (rows, ym))
         return rows, ym
 
     def sigma(self) -> tuple[np.ndarray, str]:

@@ -142,19 +142,23 @@ class SegmentOrientation(Effect):
     id = "segment_orientation"
     units = {"tilt_1": "rad", "tilt_2": "rad"}
     typical = {"tilt_1": (2e-3, 2e-2), "tilt_2": (2e-3, 2e-2)}
-    reveal = "more static positions than 2 × positions + 12 (e.g. 24 or more) so that tilts and misalignment separate"
+    reveal = "more static positions, e.g. 24: tilts, scales and misalignments separate with ≥ 2 × positions − 3 + 12 rows"
 
     def names(self, rows):
-        return [f"tilt_{k}[{label}]" for label in rows.static_labels for k in (1, 2)]
+        """Two tilts per static segment, but the first segment's and the second's first: a common small turn of
+        all segments is a change of the frame the misalignments refer to (three gauge angles)."""
+        return [f"tilt_{k}[{label}]" for i, label in enumerate(rows.static_labels) for k in (1, 2) if 2 * i + k > 3]
 
     def contribution(self, q, rows):
         n = len(rows)
         labels = rows.static_labels
-        du, dju, e, dje = _zeros(n, 2 * len(labels))
+        full = np.zeros((n, 3, 2 * len(labels)))
         index = {label: i for i, label in enumerate(labels)}
         for r in np.flatnonzero(rows.static):
             i = index[rows.segment[r]]
-            dju[r, :3, 2 * i: 2 * i + 2] = rows.tilt[r]
+            full[r, :, 2 * i: 2 * i + 2] = rows.tilt[r]
+        du, dju, e, dje = _zeros(n, len(q))
+        dju[:, :3, :] = full[:, :, 3:]
         du[:, :3] = np.einsum("nik,k->ni", dju[:, :3, :], q)
         return du, dju, e, dje
 

@@ -170,15 +170,16 @@ def _tilt_columns(u: np.ndarray) -> np.ndarray:
 
 
 def hand_rows(u_acc: np.ndarray, u_gyr: np.ndarray, *, static: np.ndarray, segment: np.ndarray,
-              use: np.ndarray, test: np.ndarray, n: np.ndarray | None = None) -> Rows:
+              use: np.ndarray, test: np.ndarray, uu_gyr: np.ndarray | None = None) -> Rows:
     """:class:`Rows` of data recorded without a turntable: the specific force and rate in B are known only
-    from the segments' nominal ``up_B`` and ``axis_B · angle / duration`` (no P frame, no site)."""
+    from the segments' nominal ``up_B`` and ``axis_B · angle / duration`` (no P frame, no site). A hand-held
+    turn's rate profile is unknown: ``uu_gyr`` (its square, for second-order terms) may come from the outputs."""
     k = len(u_acc)
     z3, z33 = np.zeros((k, 3)), np.zeros((k, 3, 3))
     tilt = np.zeros((k, 3, 2))
     tilt[static] = _tilt_columns(u_acc[static])
-    return Rows(u_acc, u_gyr, u_acc**2, u_gyr**2, z33, z3, z3, z3, z3, tilt, use,
-                np.ones(k) if n is None else n, segment, static, test, on_table=False)
+    return Rows(u_acc, u_gyr, u_acc**2, u_gyr**2 if uu_gyr is None else uu_gyr, z33, z3, z3, z3, z3, tilt, use,
+                np.ones(k), segment, static, test, on_table=False)
 
 
 def segment_means(rows: Rows, key: np.ndarray, *extra: np.ndarray) -> tuple[Rows, list[np.ndarray]]:

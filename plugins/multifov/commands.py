@@ -45,8 +45,8 @@ def _write_json(doc: dict[str, Any], path: str) -> None:
 
 # -- calibrate --------------------------------------------------------------------------------------
 def _calibrate_configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("data", help="data set descriptor (.yaml) or run log (.mcap)")
-    p.add_argument("--json", required=True, help="write the multifov-calibration/1 document here")
+    p.add_argument("data", help="data set descriptor (.yaml) or run log (.mcap); the analysis follows its format")
+    p.add_argument("--json", required=True, help="write the calibration document here (multifov-calibration/1, imu-calibration/1)")
     p.add_argument("--report", help="write PNG plots and summary.md into this directory")
     p.add_argument("--effect", action="append", type=parse_effect, default=[], metavar="ID[:SETTING=VALUE,...]",
                    help="also fit this catalogue effect in stage 2 (repeatable)")
@@ -55,6 +55,11 @@ def _calibrate_configure(p: argparse.ArgumentParser) -> None:
 
 
 def _calibrate_run(args: argparse.Namespace) -> int:
+    from metrostand.formats import handler
+
+    other = handler("calibrate", args.data)  # another sensor type's data set (its format: line)
+    if other is not None:
+        return other(args)
     from .dataset import DatasetError, load_any
     from .estimator import UndeterminedParametersError, calibrate
     from .sim_sensor import build_effects
@@ -190,7 +195,7 @@ def _montecarlo_run(args: argparse.Namespace) -> int:
 
 
 COMMANDS = [
-    Command("calibrate", "calibrate a multi-FOV star sensor from a data set or run log (multifov-calibration/1 JSON)",
+    Command("calibrate", "calibrate a sensor from a data set or run log (multi-FOV star sensor, or any format a plugin handles)",
             _calibrate_configure, _calibrate_run),
     Command("export", "write a run log's observations as a multifov-dataset/1 data set", _export_configure, _export_run),
     Command("simulate", "simulate the paper's protocol into a multifov-dataset/1 data set", _simulate_configure, _simulate_run),

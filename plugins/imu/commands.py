@@ -1,0 +1,182 @@
+"""``metrostand calibrate|diagnose`` for ``imu-dataset/1`` data (data handlers) and ``metrostand imu
+import|simulate|allan|montecarlo`` (imports stay inside the run functions)."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from metrostand.errors import UserError
+from metrostand.hooks import Command, DataHandler
+
+from .dataset import FORMAT
+
+
+def _write_json(doc: dict[str, Any], path: str | Path) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(doc, indent=1, allow_nan=False), encoding="utf-8")
+
+
+def _effects(specs: list[dict[str, Any]]) -> list[Any]:
+    from .effects import EFFECTS
+
+    out = []
+    for s in specs:
+        if s["id"] not in EFFECTS:
+            raise UserError(f"--effect {s['id']}: not an IMU effect (known: {', '.join(sorted(EFFECTS))})")
+        out.append(EFFECTS[s["id"]]())
+    return out
+
+
+# -- calibrate / diagnose on imu-dataset/1 ----------------------------------------------------------
+def calibrate_run(args: argparse.Namespace) -> int:
+    from metrostand.plugins.multifov.estimator import UndeterminedParametersError
+
+    from .calibrate import fit_dataset, to_json
+    from .dataset import read_dataset
+
+    ds = read_dataset(args.data)
+    effects = _effects(getattr(args, "effect", []) or [])
+    try:
+        res = fit_dataset(ds, effects, fixed=getattr(args, "fixed", []) or [])
+    except UndeterminedParametersError as exc:
+        raise UserError(str(exc), file=ds.path, hint="add positions or rates that reveal them, or hold them with --fixed") from None
+    doc = to_json(ds, res, effects)
+    _write_json(doc, args.json)
+    if getattr(args, "report", None):
+        from .report import write_report
+
+        write_report(ds, res, doc, args.report)
+    m = doc["metrics"]
+    print(f"{ds.name}: χ²/dof acc {m['chi2_dof']['acc']:.3f}, gyr {m['chi2_dof']['gyr']:.3f}; static specific force rms "
+          f"{m['static_specific_force_rms_mps2']['cal']:.3g} m/s², solve {doc['solver']['solve_seconds'] * 1e3:.0f} ms -> {args.json}")
+    return 0
+
+
+def diagnose_run(args: argparse.Namespace) -> int:
+    from .dataset import read_dataset
+    from .diagnose import ImuProblem, diagnose
+
+    ds = read_dataset(args.data)
+    result = diagnose(ImuProblem(ds), alpha=getattr(args, "alpha", 0.01))
+    _write_json(result, args.json)
+    if getattr(args, "report", None):
+        from .report import write_diagnosis_report
+
+        write_diagnosis_report(result, args.report)
+    named = ", ".join(c["effect"] for c in result["causes"]) or "none"
+    print(f"causes: {named}; unobservable: {', '.join(result['unobservable']) or 'none'} -> {args.json}")
+    return 0
+
+
+DATA_HANDLERS = [DataHandler("calibrate", FORMAT, calibrate_run), DataHandler("diagnose", FORMAT, diagnose_run)]
+
+
+# -- metrostand imu ... -----------------------------------------------------------------------------
+def _configure(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="imu_command", metavar="SUBCOMMAND", required=True)
+    imp = sub.add_parser("import", help="a hand-held Ferraris session (imucal's layouts) as an imu-dataset/1 data set")
+    imp.add_argument("session", help="CSV of samples (acc_x..gyr_z, optional n_samples, optional part column)")
+    imp.add_argument("--sections", help="JSON of section ranges {x_p: {start, end}, ...} (else the CSV's part column)")
+    imp.add_argument("--sample-rate-hz", type=float, required=True)
+    imp.add_argument("--units", choices=["si", "counts"], default="si", help="si: m/s² and deg/s (default); counts: raw")
+    imp.add_argument("--g", type=float, default=9.81, help="local gravity, m/s² (default 9.81, as imucal)")
+    imp.add_argument("--out", required=True, help="write DIR/dataset.yaml and DIR/samples.csv")
+    sim = sub.add_parser("simulate", help="simulate a turntable procedure's IMU data set")
+    sim.add_argument("directory")
+    sim.add_argument("--design", default="positions24_rates", help="positions24[_rates], faces6[_rates], single")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--rate-hz", type=float, default=200.0)
+    sim.add_argument("--static-s", type=float, default=10.0)
+    sim.add_argument("--rate-s", type=float, default=5.0)
+    sim.add_argument("--sigma-acc", type=float, default=0.005, help="white noise per sample, m/s²")
+    sim.add_argument("--sigma-gyr", type=float, default=2e-4, help="white noise per sample, rad/s")
+    sim.add_argument("--effect", action="append", default=[], metavar="ID:NAME=VALUE,...", help="hide a catalogue effect")
+    al = sub.add_parser("allan", help="Allan deviation of a static record with the IEEE 952 noise terms")
+    al.add_argument("data", help="imu-dataset/1 descriptor")
+    al.add_argument("--segment", help="static segment (default: the longest)")
+    al.add_argument("--calibration", help="imu-calibration/1 JSON: use calibrated outputs")
+    al.add_argument("--json", required=True)
+    al.add_argument("--plot", help="write the log-log plot here (PNG)")
+    mc = sub.add_parser("montecarlo", help="Monte Carlo of the base fit against the Cramér-Rao bound")
+    mc.add_argument("--trials", type=int, default=200)
+    mc.add_argument("--seed", type=int, default=1)
+    mc.add_argument("--workers", type=int, default=None)
+    mc.add_argument("--json")
+
+
+def _run(args: argparse.Namespace) -> int:
+    return {"import": _import, "simulate": _simulate, "allan": _allan, "montecarlo": _montecarlo}[args.imu_command](args)
+
+
+def _import(args: argparse.Namespace) -> int:
+    from .dataset import write_dataset
+    from .importer import import_session
+
+    ds = import_session(args.session, sample_rate_hz=args.sample_rate_hz, sections=args.sections, units=args.units,
+                        g_mps2=args.g)
+    path = write_dataset(ds, args.out)
+    s = ds.summary()
+    print(f"{s['samples']} samples, {s.get('static', 0)} statics, {s.get('rotation', 0)} turns -> {path}")
+    return 0
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from metrostand.plugins.multifov.commands import parse_effect
+
+    from .dataset import write_dataset
+    from .simulate import Noise, design, simulate, true_parameters
+
+    effects = [parse_effect(e) for e in args.effect]
+    _effects(effects)
+    truth = true_parameters(np.random.default_rng(args.seed))
+    ds = simulate(design(args.design, static_s=args.static_s, rate_s=args.rate_s), truth, fs=args.rate_hz,
+                  noise=(Noise(args.sigma_acc), Noise(args.sigma_gyr)), effects=effects, seed=args.seed,
+                  name=Path(args.directory).name)
+    path = write_dataset(ds, args.directory)
+    print(f"{len(ds)} samples -> {path}")
+    return 0
+
+
+def _allan(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .allan import allan_report
+    from .dataset import read_dataset
+    from .model import BASE_NAMES
+
+    ds = read_dataset(args.data)
+    p = None
+    if args.calibration:
+        doc = json.loads(Path(args.calibration).read_text(encoding="utf-8"))
+        p = np.array([doc["parameters"][k]["value"] for k in BASE_NAMES])
+    try:
+        rep = allan_report(ds, args.segment, p)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    _write_json(rep, args.json)
+    if args.plot:
+        from .report import plot_allan
+
+        plot_allan(rep, args.plot)
+    for name, a in rep["axes"].items():
+        u = rep["units"][name[:3]]
+        fmt = lambda v: "—" if v is None else f"{v:.3g}"  # noqa: E731
+        print(f"{name}: N {fmt(a['N'])} {u['N']}, B {fmt(a['B'])} {u['B']}, K {fmt(a['K'])} {u['K']}")
+    return 0
+
+
+def _montecarlo(args: argparse.Namespace) -> int:
+    from .montecarlo import run, table_markdown
+
+    doc = run(args.trials, args.seed, args.workers)
+    print(table_markdown(doc))
+    if args.json:
+        _write_json(doc, args.json)
+    return 0
+
+
+COMMANDS = [Command("imu", "IMU tools: import a Ferraris session, simulate, Allan deviation, Monte Carlo", _configure, _run)]
