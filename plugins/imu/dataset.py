@@ -356,7 +356,8 @@ def write_dataset(ds: ImuDataset, directory: str | Path) -> Path:
         data[c] = y[:, k]
     data["role"] = ds.role.astype(str)
     buf = io.BytesIO()
-    pcsv.write_csv(pa.table(data), buf, pcsv.WriteOptions(quoting_style="none"))
+    buf.write((",".join(COLUMNS) + "\n").encode())
+    pcsv.write_csv(pa.table(data), buf, pcsv.WriteOptions(include_header=False, quoting_style="none"))
     (out / "samples.csv").write_bytes(buf.getvalue())
     return out / "dataset.yaml"
 
