@@ -143,13 +143,27 @@ def simulate(des: Design, truth: dict[str, float], *, fs: float = 200.0, noise: 
                     np.zeros((len(t), 6)), role, {"sigma_acc": noise[0].white, "sigma_gyr": noise[1].white},
                     {"parameters": dict(truth), "effects": [dict(e) for e in effects]})
     rows = ds.sample_rows()
-    effs = [EFFECTS[e["id"]]() for e in effects]
+    model_effects = [e for e in effects if e["id"] != "outliers"]
+    effs = [EFFECTS[e["id"]]() for e in model_effects]
     p = [truth[k] for k in BASE_NAMES]
-    for eff, spec in zip(effs, effects):
+    for eff, spec in zip(effs, model_effects):
         p += [float(spec.get(n, 0.0)) for n in eff.names(rows)]
     ds.y = ImuModel(effs).predict(np.asarray(p), rows)[0]
     ds.y += np.concatenate([noise[0].series(len(t), fs, rng), noise[1].series(len(t), fs, rng)], axis=1)
+    for spec in effects:
+        if spec["id"] == "outliers":
+            ds.truth["outlier_samples"] = _spikes(ds, spec, noise, rng).tolist()
     return ds
+
+
+def _spikes(ds: ImuDataset, spec: dict[str, Any], noise: tuple[Noise, Noise], rng: np.random.Generator) -> np.ndarray:
+    """The ``outliers`` mode: ``count`` samples (cal, not test) get one output off by ± ``size_sigma`` white σ."""
+    cal = np.flatnonzero(ds.role == "cal")
+    idx = np.sort(rng.choice(cal, int(spec.get("count", 5)), replace=False))
+    col = rng.integers(0, 6, len(idx))
+    sigma = np.array([noise[c // 3].white for c in col])
+    ds.y[idx, col] += rng.choice([-1.0, 1.0], len(idx)) * float(spec.get("size_sigma", 30.0)) * sigma
+    return idx
 
 
 def _roles(segment: np.ndarray, test_fraction: float) -> np.ndarray:

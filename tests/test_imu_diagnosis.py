@@ -1,0 +1,77 @@
+"""The IMU diagnosis: each catalogue effect hidden alone (two random draws) is named exactly and recovered
+within 3σ with a measured gain on a procedure that reveals it, and listed as unobservable, with the bias it
+hides, on one that cannot; clean data give no cause."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from metrostand.cli import main
+from metrostand.plugins.imu.dataset import write_dataset
+from metrostand.plugins.imu.diagnose import ImuProblem, diagnose
+from metrostand.plugins.imu.effects import draw
+from metrostand.plugins.imu.model import BASE_NAMES
+from metrostand.plugins.imu.simulate import design, simulate, true_parameters
+
+TRUTH = true_parameters(np.random.default_rng(1))
+SHAPE = {"held": [k for k in BASE_NAMES if ".s_" in k or ".n_" in k]}  # scales and misalignments from a previous calibration
+GYRO_SHAPE = [k for k in SHAPE["held"] if k.startswith("gyr")]
+REVEAL = "positions24_rates"
+# the procedure that cannot see each effect, and the base parameters it does not calibrate (held at the truth)
+CANNOT = {"g_sensitivity": ("single", SHAPE["held"]), "scale_factor_nonlinearity": ("single", SHAPE["held"]),
+          "earth_rate": ("single", SHAPE["held"]), "lever_arm": ("positions24", GYRO_SHAPE),
+          "time_offset": ("positions24", GYRO_SHAPE), "segment_orientation": ("faces6", GYRO_SHAPE)}
+
+
+def _design(name):
+    return design(name, static_s=2.0, rate_s=1.0)
+
+
+@pytest.mark.parametrize("draw_seed", [11, 12])
+@pytest.mark.parametrize("eid", sorted(CANNOT))
+def test_effect_named_recovered_and_unobservable_elsewhere(eid, draw_seed):
+    des = _design(REVEAL)
+    values = draw(eid, np.random.default_rng(draw_seed), simulate(des, TRUTH, fs=100.0).rows()[0])
+    ds = simulate(des, TRUTH, fs=100.0, seed=draw_seed, effects=[{"id": eid, **values}])
+    d = diagnose(ImuProblem(ds))
+    assert [c["effect"] for c in d["causes"]] == [eid]
+    cause = d["causes"][0]
+    for name, v in values.items():
+        p = cause["parameters"][name]
+        assert abs(p["value"] - v) < 3 * p["sigma"], (name, p, v)
+    g = cause["gain"]
+    before, after = (g["test_rms_acc"][0] + g["test_rms_gyr"][0]), (g["test_rms_acc"][1] + g["test_rms_gyr"][1])
+    assert after < before
+    assert cause["p_adjusted"] < 0.01 and "Δχ²" in cause["evidence"]
+
+    name, held = CANNOT[eid]
+    des2 = _design(name)
+    values2 = draw(eid, np.random.default_rng(draw_seed), simulate(des2, TRUTH, fs=100.0).rows()[0])
+    ds2 = simulate(des2, TRUTH, fs=100.0, seed=draw_seed, effects=[{"id": eid, **values2}])
+    d2 = diagnose(ImuProblem(ds2, held, dict(TRUTH)))
+    assert eid not in [c["effect"] for c in d2["causes"]]
+    assert eid in d2["unobservable"]
+    row = next(r for r in d2["observability"] if r["effect"] == eid)
+    assert row["hidden_bias"]["largest"] and row["reveal_hint"]
+
+
+def test_outliers_are_named_and_rejected():
+    ds = simulate(_design(REVEAL), TRUTH, fs=100.0, seed=5, effects=[{"id": "outliers", "count": 6, "size_sigma": 40.0}])
+    d = diagnose(ImuProblem(ds))
+    assert [c["effect"] for c in d["causes"]] == ["outliers"]
+    assert d["causes"][0]["parameters"]["n_rejected"]["value"] == 6
+
+
+def test_clean_data_give_no_cause(tmp_path):
+    for seed in range(3):
+        ds = simulate(_design(REVEAL), TRUTH, fs=100.0, seed=100 + seed)
+        d = diagnose(ImuProblem(ds))
+        assert d["causes"] == [] and d["unobservable"] == []
+    path = write_dataset(ds, tmp_path / "ds")
+    out = tmp_path / "d.json"
+    assert main(["diagnose", str(path), "--json", str(out), "--report", str(tmp_path / "rep")]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["format"] == "imu-diagnosis/1" and {"baseline", "extended", "causes", "unobservable"} <= set(doc)
+    assert (tmp_path / "rep" / "diagnosis.md").is_file()
