@@ -212,29 +212,35 @@ def segment_metrics(ds: ImuDataset, p: np.ndarray, roles: Sequence[str] = ("cal"
     sr = ds.sample_rows()
     g = float(ds.site.get("g_mps2", 9.81))
     dt = 1.0 / ds.sample_rate_hz
+    labels, first, code = np.unique(ds.segment, return_index=True, return_inverse=True)
+    key = 2 * code + (ds.role == "test")
+    size = 2 * len(labels)
+    count = np.bincount(key, minlength=size)
+
+    def total(v: np.ndarray) -> np.ndarray:
+        return np.stack([np.bincount(key, v[:, c], minlength=size) for c in range(v.shape[1])], axis=1)
+
+    sums = {"acc": total(u[:, :3]), "gyr": total(u[:, 3:]), "f": total(sr.u_acc), "w": total(sr.u_gyr)}
     out = []
-    for label in dict.fromkeys(ds.segment.tolist()):
-        for role in roles:
-            rows = np.flatnonzero((ds.segment == label) & (ds.role == role))
-            if not len(rows):
+    for li in np.argsort(first):
+        label, kind = str(labels[li]), str(ds.kind[first[li]])
+        for ri, role in enumerate(("cal", "test")):
+            k = 2 * li + ri
+            if role not in roles or not count[k] or kind not in ("static", "rate", "rotation"):
                 continue
-            kind = ds.kind[rows[0]]
-            row: dict[str, Any] = {"segment": label, "kind": kind, "role": role, "samples": int(len(rows))}
+            row: dict[str, Any] = {"segment": label, "kind": kind, "role": role, "samples": int(count[k])}
             if kind == "static":
-                mean = u[rows, :3].mean(axis=0)
+                mean = sums["acc"][k] / count[k]
                 row["specific_force_mps2"] = float(np.linalg.norm(mean))
                 row["magnitude_error_mps2"] = float(np.linalg.norm(mean) - g)
-                row["specific_force_rms_mps2"] = float(np.sqrt(np.mean((mean - sr.u_acc[rows].mean(axis=0)) ** 2)))
-            elif kind in ("rate", "rotation"):
-                true = sr.u_gyr[rows].sum(axis=0) * dt
-                meas = u[rows, 3:].sum(axis=0) * dt
+                row["specific_force_rms_mps2"] = float(np.sqrt(np.mean((mean - sums["f"][k] / count[k]) ** 2)))
+            else:
+                true, meas = sums["w"][k] * dt, sums["gyr"][k] * dt
                 axis = true / max(np.linalg.norm(true), 1e-300)
                 row["angle_deg"] = float(np.rad2deg(meas @ axis))
                 row["expected_deg"] = float(np.rad2deg(np.linalg.norm(true)))
                 row["angle_error_deg"] = row["angle_deg"] - row["expected_deg"]
                 row["rotation_angle_rms_deg"] = float(np.rad2deg(np.sqrt(np.mean((meas - true) ** 2))))
-            else:
-                continue
             out.append(row)
     return out
 

@@ -11,7 +11,7 @@ back on writing; the model then sees outputs in SI or counts only.
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -113,8 +113,16 @@ class ImuDataset:
             use = np.column_stack([static | moving, static | moving])
             th = np.deg2rad(self.angles_deg)
             rates = np.deg2rad(self.rates_dps)
-            return table_rows(th, rates, self._accelerations(rates), self.axes, self.site, self.mount(),
-                              static=static, segment=self.segment, use=use, test=test)
+            accel = self._accelerations(rates)
+            # the table's state once per run of identical samples (a static segment is one run), then expanded
+            state = np.column_stack([th, rates, accel])
+            change = np.r_[True, np.any(state[1:] != state[:-1], axis=1)]
+            first, run = np.flatnonzero(change), np.cumsum(change) - 1
+            rep = table_rows(th[first], rates[first], accel[first], self.axes, self.site, self.mount(),
+                             static=static[first], segment=self.segment[first], use=use[first], test=test[first])
+            arrays = {k: v[run] for k, v in rep.__dict__.items() if isinstance(v, np.ndarray)}
+            arrays.update(static=static, segment=self.segment, use=use, test=test, n=np.ones(len(self)))
+            return replace(rep, **arrays)
         g = float(self.site.get("g_mps2", 9.81))
         u_acc, u_gyr = np.zeros((len(self), 3)), np.zeros((len(self), 3))
         for label, info in self.segments.items():
@@ -243,43 +251,42 @@ def read_dataset(path: str | Path) -> ImuDataset:
 
 
 def _read_csv(csv: Path) -> dict[str, np.ndarray]:
+    """The columns: numbers as float64 (NaN where empty), labels as str; the first bad cell is located and named."""
     import pyarrow as pa
     import pyarrow.csv as pcsv
 
     if not csv.is_file():
         raise DatasetError("missing samples.csv beside the descriptor", csv)
     text_cols = ("segment", "kind", "role")
-    try:
-        table = pcsv.read_csv(csv, convert_options=pcsv.ConvertOptions(
-            column_types={c: pa.string() for c in COLUMNS}, strings_can_be_null=False))
-    except pa.ArrowInvalid as exc:
-        raise DatasetError(f"unreadable CSV ({exc})", csv) from None
-    missing = [c for c in COLUMNS if c not in table.column_names]
+    with csv.open("rb") as fh:
+        names = fh.readline().decode("utf-8", "replace").strip().split(",")
+    missing = [c for c in COLUMNS if c not in names]
     if missing:
         raise DatasetError(f"missing column(s) {', '.join(missing)}", csv, 1, missing[0],
                            hint=f"the header must name {', '.join(COLUMNS)}")
+    types = {c: (pa.string() if c in text_cols else pa.float64()) for c in COLUMNS}
+    try:
+        table = pcsv.read_csv(csv, convert_options=pcsv.ConvertOptions(column_types=types, null_values=[""],
+                                                                        strings_can_be_null=False))
+    except pa.ArrowInvalid as exc:
+        _locate_bad_number(csv)
+        raise DatasetError(f"unreadable CSV ({exc})", csv) from None
     out: dict[str, np.ndarray] = {}
     for c in COLUMNS:
-        raw = np.asarray(table.column(c).to_numpy(zero_copy_only=False), dtype=object)
-        if c in text_cols:
-            out[c] = raw.astype(str)
+        col = table.column(c)
+        if c in text_cols:  # few distinct labels: decode the dictionary once
+            enc = col.combine_chunks().dictionary_encode()
+            out[c] = np.array(enc.dictionary.to_pylist(), dtype=str)[enc.indices.to_numpy(zero_copy_only=False)]
             continue
-        empty = raw == ""
+        vals = col.to_numpy(zero_copy_only=False).astype(float)  # nulls (empty cells) become NaN
         if c in SENSOR or c == "t_s":
+            empty = np.asarray(col.is_null().to_numpy(zero_copy_only=False), bool)
             if empty.any():
-                raise DatasetError("empty value", csv, int(np.argmax(empty)) + 2, c, hint="every sample needs all six outputs and its time")
-        vals = np.full(len(raw), np.nan)
-        try:
-            vals[~empty] = raw[~empty].astype(float)
-        except ValueError:
-            for i in np.flatnonzero(~empty):
-                try:
-                    float(raw[i])
-                except ValueError:
-                    raise DatasetError(f"not a number: {raw[i]!r}", csv, i + 2, c) from None
-        if (c in SENSOR or c == "t_s") and not np.isfinite(vals).all():
-            raise DatasetError(f"not finite: {raw[np.argmax(~np.isfinite(vals))]!r}", csv,
-                               int(np.argmax(~np.isfinite(vals))) + 2, c)
+                raise DatasetError("empty value", csv, int(np.argmax(empty)) + 2, c,
+                                   hint="every sample needs all six outputs and its time")
+            if not np.isfinite(vals).all():
+                i = int(np.argmax(~np.isfinite(vals)))
+                raise DatasetError(f"not finite: {vals[i]!r}", csv, i + 2, c)
         out[c] = vals
     back = np.flatnonzero(np.diff(out["t_s"]) < 0)
     if len(back):
@@ -296,6 +303,25 @@ def _read_csv(csv: Path) -> dict[str, np.ndarray]:
         raise DatasetError("turntable columns are given for some samples only", csv, int(r) + 2, TABLE[int(k)],
                            hint="fill all six turntable columns, or leave them empty in every row (hand-held data)")
     return out
+
+
+def _locate_bad_number(csv: Path) -> None:
+    """Raise the DatasetError of the first cell of a numeric column that is not a number."""
+    import csv as csvmod
+
+    with csv.open(newline="", encoding="utf-8") as fh:
+        reader = csvmod.reader(fh)
+        head = next(reader)
+        numeric = [(i, c) for i, c in enumerate(head) if c in COLUMNS and c not in ("segment", "kind", "role")]
+        for line, cells in enumerate(reader, start=2):
+            for i, c in numeric:
+                v = cells[i] if i < len(cells) else ""
+                if v == "":
+                    continue
+                try:
+                    float(v)
+                except ValueError:
+                    raise DatasetError(f"not a number: {v!r}", csv, line, c) from None
 
 
 def _check_segments(ds: ImuDataset, csv: Path, desc: Path) -> None:

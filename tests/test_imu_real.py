@@ -1,0 +1,108 @@
+"""The real Ferraris session (../shared/data/imu): import in both of imucal's layouts and in raw counts,
+calibrate, and agree with imucal's Ferraris result within 0.5 % of g (statics) and 1° (turns)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from metrostand.cli import main
+from metrostand.plugins.imu.calibrate import fit_dataset
+from metrostand.plugins.imu.dataset import read_dataset
+from metrostand.plugins.imu.model import BASE_NAMES
+
+from shared_data import ENV, shared_data
+
+IMU = shared_data() / "imu"
+SESSION, SECTIONS = IMU / "example_ferraris_session.csv", IMU / "example_ferraris_session_list.json"
+pytestmark = pytest.mark.skipif(not SESSION.is_file(), reason=f"the real IMU session is not in {IMU} (set {ENV})")
+RATE = "102.4"
+
+
+@pytest.fixture(scope="module")
+def imported(tmp_path_factory):
+    out = tmp_path_factory.mktemp("real")
+    assert main(["imu", "import", str(SESSION), "--sections", str(SECTIONS), "--sample-rate-hz", RATE,
+                 "--out", str(out / "ds")]) == 0
+    return read_dataset(out / "ds"), out
+
+
+def test_agrees_with_imucal_and_every_parameter_has_a_sigma(imported):
+    pytest.importorskip("imucal")
+    from metrostand.plugins.imu.ferraris import imucal_in_spec_terms, imucal_info, sections
+
+    ds, out = imported
+    assert main(["calibrate", str(out / "ds"), "--json", str(out / "cal.json")]) == 0
+    doc = json.loads((out / "cal.json").read_text())
+    for k in BASE_NAMES:
+        s = doc["parameters"][k]["sigma"]
+        assert np.isfinite(s) and s > 0, k
+    p = np.array([doc["parameters"][k]["value"] for k in BASE_NAMES])
+    info = imucal_info(ds)
+    g = 9.81
+    for row in sections(ds, p, info):
+        if row["kind"] == "static":
+            assert abs(row["metrostand"] - row["imucal"]) < 0.005 * g, row
+        else:
+            assert abs(row["metrostand"] - row["imucal"]) < 1.0, row
+            assert abs(abs(row["metrostand"]) - 360.0) < 1.0
+    ref = imucal_in_spec_terms(info)
+    for k in ("acc.s_x", "acc.s_y", "acc.s_z", "gyr.s_x", "gyr.s_y", "gyr.s_z"):
+        assert abs(doc["parameters"][k]["value"] - ref[k]) < 1e-3, k
+
+
+def test_part_column_layout_and_raw_counts_give_the_same_calibration(imported, tmp_path):
+    ds, out = imported
+    sections = json.loads(SECTIONS.read_text())
+    lines = SESSION.read_text().splitlines()
+    head = lines[0].split(",")
+    part = [""] * (len(lines) - 1)
+    for name, r in sections.items():
+        for i in range(r["start"], r["end"]):
+            part[i] = name
+    (tmp_path / "part.csv").write_text("\n".join([lines[0] + ",part"] + [f"{l},{p}" for l, p in zip(lines[1:], part)]) + "\n")
+    assert main(["imu", "import", str(tmp_path / "part.csv"), "--sample-rate-hz", RATE, "--out", str(tmp_path / "a")]) == 0
+    a = fit_dataset(read_dataset(tmp_path / "a"))
+    base = fit_dataset(ds)
+    np.testing.assert_allclose(a.p, base.p, rtol=1e-9, atol=1e-12)
+    # raw counts: 16-bit-like scales, integer outputs; the nominal scales come from the data
+    scale = {"acc": 2048 / 9.81, "gyr": 16.4}
+    rows = [lines[0]]
+    for l in lines[1:]:
+        c = l.split(",")
+        v = [str(round(float(c[head.index(k)]) * scale[k[:3]])) if k != "n_samples" else c[0] for k in head]
+        rows.append(",".join(v))
+    (tmp_path / "counts.csv").write_text("\n".join(rows) + "\n")
+    assert main(["imu", "import", str(tmp_path / "counts.csv"), "--sections", str(SECTIONS), "--sample-rate-hz", RATE,
+                 "--units", "counts", "--out", str(tmp_path / "c")]) == 0
+    c = read_dataset(tmp_path / "c")
+    assert c.nominal_scales[0] == pytest.approx(scale["acc"], rel=0.03)
+    assert c.nominal_scales[1] == pytest.approx(scale["gyr"] * np.rad2deg(1), rel=0.03)  # counts per rad/s
+    fc = fit_dataset(c)
+    from metrostand.plugins.imu.calibrate import segment_metrics
+
+    for m_si, m_c in zip(segment_metrics(ds, base.p), segment_metrics(c, fc.p)):
+        if m_si["kind"] == "static":
+            assert m_c["specific_force_mps2"] == pytest.approx(m_si["specific_force_mps2"], abs=0.01)
+
+
+def test_missing_section_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "s.json"
+    d = json.loads(SECTIONS.read_text())
+    del d["y_rot"]
+    bad.write_text(json.dumps(d))
+    assert main(["imu", "import", str(SESSION), "--sections", str(bad), "--sample-rate-hz", RATE, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "y_rot" in err[0] and str(bad) in err[0]
+
+
+def test_diagnosis_of_the_session(imported, tmp_path):
+    ds, out = imported
+    assert main(["diagnose", str(out / "ds"), "--json", str(tmp_path / "d.json")]) == 0
+    d = json.loads((tmp_path / "d.json").read_text())
+    assert d["chi2_test"]["per_triad"]["acc"]["chi2"] / d["chi2_test"]["per_triad"]["acc"]["dof"] > 100  # hand-held faces
+    rows = {r["effect"]: r for r in d["candidates"] if r["step"] == 1}
+    assert rows["segment_orientation"]["status"].startswith("undetermined")
+    assert rows["earth_rate"]["status"].startswith("not applicable")
+    assert rows["g_sensitivity"]["status"] == "fitted" and rows["g_sensitivity"]["dof"] == 9
