@@ -209,7 +209,7 @@ def segment_metrics(ds: ImuDataset, p: np.ndarray, roles: Sequence[str] = ("cal"
     """Per segment and role: statics' calibrated specific force (mean magnitude against g, RMS of the vector
     residual against the nominal specific force) and turns' calibrated angle against the known one."""
     u = calibrated(ds, p)
-    sr = ds.sample_rows()
+    rep, run = ds.runs()
     g = float(ds.site.get("g_mps2", 9.81))
     dt = 1.0 / ds.sample_rate_hz
     labels, first, code = np.unique(ds.segment, return_index=True, return_inverse=True)
@@ -220,7 +220,13 @@ def segment_metrics(ds: ImuDataset, p: np.ndarray, roles: Sequence[str] = ("cal"
     def total(v: np.ndarray) -> np.ndarray:
         return np.stack([np.bincount(key, v[:, c], minlength=size) for c in range(v.shape[1])], axis=1)
 
-    sums = {"acc": total(u[:, :3]), "gyr": total(u[:, 3:]), "f": total(sr.u_acc), "w": total(sr.u_gyr)}
+    key_run = np.zeros(len(rep), np.int64)
+    key_run[run] = key  # a run lies within one segment and role
+
+    def run_total(v: np.ndarray) -> np.ndarray:
+        return np.stack([np.bincount(key_run, v[:, c] * rep.n, minlength=size) for c in range(3)], axis=1)
+
+    sums = {"acc": total(u[:, :3]), "gyr": total(u[:, 3:]), "f": run_total(rep.u_acc), "w": run_total(rep.u_gyr)}
     out = []
     for li in np.argsort(first):
         label, kind = str(labels[li]), str(ds.kind[first[li]])

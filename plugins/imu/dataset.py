@@ -102,27 +102,37 @@ class ImuDataset:
     def sample_rows(self) -> Rows:
         """One :class:`Rows` row per sample (the simulator's and the outlier screen's view; computed once)."""
         if "sample_rows" not in self._cache:
-            self._cache["sample_rows"] = self._sample_rows()
+            rep, run = self.runs()
+            arrays = {k: v[run] for k, v in rep.__dict__.items() if isinstance(v, np.ndarray)}
+            arrays["n"] = np.ones(len(self))
+            self._cache["sample_rows"] = replace(rep, **arrays)
         return self._cache["sample_rows"]
 
-    def _sample_rows(self) -> Rows:
+    def runs(self) -> tuple[Rows, np.ndarray]:
+        """The model's view once per run of samples that share the table's state, segment, role and averaging
+        block (a static segment's cal part is one run), ``n`` = run length; and each sample's run."""
+        if "runs" not in self._cache:
+            self._cache["runs"] = self._runs()
+        return self._cache["runs"]
+
+    def _runs(self) -> tuple[Rows, np.ndarray]:
         static = self.kind == "static"
         moving = (self.kind == "rate") | (self.kind == "rotation")
         test = self.role == "test"
-        if self.on_table:
-            use = np.column_stack([static | moving, static | moving])
-            th = np.deg2rad(self.angles_deg)
-            rates = np.deg2rad(self.rates_dps)
-            accel = self._accelerations(rates)
-            # the table's state once per run of identical samples (a static segment is one run), then expanded
-            state = np.column_stack([th, rates, accel])
-            change = np.r_[True, np.any(state[1:] != state[:-1], axis=1)]
-            first, run = np.flatnonzero(change), np.cumsum(change) - 1
-            rep = table_rows(th[first], rates[first], accel[first], self.axes, self.site, self.mount(),
-                             static=static[first], segment=self.segment[first], use=use[first], test=test[first])
-            arrays = {k: v[run] for k, v in rep.__dict__.items() if isinstance(v, np.ndarray)}
-            arrays.update(static=static, segment=self.segment, use=use, test=test, n=np.ones(len(self)))
-            return replace(rep, **arrays)
+        if not self.on_table:  # hand-held: small data, the turns' second-order terms differ per sample
+            return self._hand_rows(static, test), np.arange(len(self))
+        use = np.column_stack([static | moving, static | moving])
+        th = np.deg2rad(self.angles_deg)
+        rates = np.deg2rad(self.rates_dps)
+        accel = self._accelerations(rates)
+        state = np.column_stack([th, rates, accel, self.block_keys()])
+        change = np.r_[True, np.any(state[1:] != state[:-1], axis=1)]
+        first, run = np.flatnonzero(change), np.cumsum(change) - 1
+        rep = table_rows(th[first], rates[first], accel[first], self.axes, self.site, self.mount(),
+                         static=static[first], segment=self.segment[first], use=use[first], test=test[first])
+        return replace(rep, n=np.bincount(run).astype(float)), run
+
+    def _hand_rows(self, static: np.ndarray, test: np.ndarray) -> Rows:
         g = float(self.site.get("g_mps2", 9.81))
         u_acc, u_gyr = np.zeros((len(self), 3)), np.zeros((len(self), 3))
         for label, info in self.segments.items():
@@ -151,28 +161,41 @@ class ImuDataset:
 
     def block_keys(self) -> np.ndarray:
         """The group of each sample the fit averages over: its segment and role, rate segments cut into blocks
-        of at most :data:`RATE_BLOCK_DEG` of turn; integers in order of first appearance."""
-        turn = np.zeros(len(self))
-        if self.on_table:
-            rate = np.max(np.abs(self.rates_dps), axis=1)
-            dt = np.diff(self.t_s, prepend=self.t_s[0])
-            turn = np.cumsum(rate * dt)
-        blocks = np.where(np.isin(self.kind, ("rate",)), np.floor(turn / RATE_BLOCK_DEG), 0).astype(np.int64)
-        seg = np.unique(self.segment, return_inverse=True)[1]
-        role = (self.role == "test").astype(np.int64)
-        return _dense((seg * 2 + role) * (int(blocks.max(initial=0)) + 1) + blocks)
+        of at most :data:`RATE_BLOCK_DEG` of turn; integers in order of first appearance (computed once)."""
+        if "blocks" not in self._cache:
+            turn = np.zeros(len(self))
+            if self.on_table:
+                rate = np.max(np.abs(self.rates_dps), axis=1)
+                dt = np.diff(self.t_s, prepend=self.t_s[0])
+                turn = np.cumsum(rate * dt)
+            blocks = np.where(self.kind == "rate", np.floor(turn / RATE_BLOCK_DEG), 0).astype(np.int64)
+            seg = np.unique(self.segment, return_inverse=True)[1]
+            role = (self.role == "test").astype(np.int64)
+            self._cache["blocks"] = _dense((seg * 2 + role) * (int(blocks.max(initial=0)) + 1) + blocks)
+        return self._cache["blocks"]
 
     def rows(self, keep: np.ndarray | None = None) -> tuple[Rows, np.ndarray]:
-        """The fit's rows (block means of the used samples) and their mean outputs (n, 6)."""
+        """The fit's rows (block means of the used samples, ``keep`` of them when given) and their mean
+        outputs (n, 6). Averaged from the runs, weighted by the samples each contributes: exact."""
         cached = self._cache.get("rows")
         if keep is None and cached is not None and cached[0] is self.y:
             return cached[1]
-        sr = self.sample_rows()
-        keys = self.block_keys()
-        used = sr.use.any(axis=1)
+        rep, run = self.runs()
+        used = rep.use.any(axis=1)[run]
         if keep is not None:
             used &= keep
-        rows, (ym,) = segment_means(sr.subset(used), _dense(keys[used]), self.y[used])
+        weight = np.bincount(run[used], minlength=len(rep)).astype(float)
+        sel = weight > 0
+        block_of_run = np.zeros(len(rep), np.int64)
+        block_of_run[run] = self.block_keys()
+        key = _dense(block_of_run[sel])
+        rows, _ = segment_means(replace(rep.subset(sel), n=weight[sel]), key)
+        # the outputs: per block, the mean of its used samples
+        block_index = np.full(len(rep), -1)
+        block_index[np.flatnonzero(sel)] = key
+        k = block_index[run[used]]
+        y = self.y[used]
+        ym = np.stack([np.bincount(k, y[:, c], minlength=len(rows)) for c in range(6)], axis=1) / rows.n[:, None]
         if keep is None:
             self._cache["rows"] = (self.y, (rows, ym))
         return rows, ym
@@ -259,7 +282,7 @@ def _read_csv(csv: Path) -> dict[str, np.ndarray]:
         raise DatasetError("missing samples.csv beside the descriptor", csv)
     text_cols = ("segment", "kind", "role")
     with csv.open("rb") as fh:
-        names = fh.readline().decode("utf-8", "replace").strip().split(",")
+        names = [n.strip().strip('"') for n in fh.readline().decode("utf-8", "replace").strip().split(",")]
     missing = [c for c in COLUMNS if c not in names]
     if missing:
         raise DatasetError(f"missing column(s) {', '.join(missing)}", csv, 1, missing[0],
@@ -278,9 +301,10 @@ def _read_csv(csv: Path) -> dict[str, np.ndarray]:
             enc = col.combine_chunks().dictionary_encode()
             out[c] = np.array(enc.dictionary.to_pylist(), dtype=str)[enc.indices.to_numpy(zero_copy_only=False)]
             continue
-        vals = col.to_numpy(zero_copy_only=False).astype(float)  # nulls (empty cells) become NaN
+        arr = col.combine_chunks()  # an Array converts without pandas (a ChunkedArray would import it)
+        vals = arr.to_numpy(zero_copy_only=False)  # float nulls (empty cells) come out as NaN
         if c in SENSOR or c == "t_s":
-            empty = np.asarray(col.is_null().to_numpy(zero_copy_only=False), bool)
+            empty = arr.is_null().to_numpy(zero_copy_only=False)
             if empty.any():
                 raise DatasetError("empty value", csv, int(np.argmax(empty)) + 2, c,
                                    hint="every sample needs all six outputs and its time")
@@ -326,12 +350,14 @@ def _locate_bad_number(csv: Path) -> None:
 
 def _check_segments(ds: ImuDataset, csv: Path, desc: Path) -> None:
     seg = ds.segment
-    labels, first, counts = np.unique(seg, return_index=True, return_counts=True)
-    for label, f, n in zip(labels, first, counts):
+    labels, first, code, counts = np.unique(seg, return_index=True, return_inverse=True, return_counts=True)
+    order = np.argsort(code, kind="stable")
+    bounds = np.r_[0, np.cumsum(counts)]
+    for li, (label, f, n) in enumerate(zip(labels, first, counts)):
         if n < MIN_SAMPLES:
             raise DatasetError(f"segment {label!r} has {n} sample(s), at least {MIN_SAMPLES} are needed", csv,
                                int(f) + 2, "segment")
-        rows = np.flatnonzero(seg == label)
+        rows = order[bounds[li]: bounds[li + 1]]
         kinds = ds.kind[rows]
         if np.any(kinds != kinds[0]):
             i = rows[np.argmax(kinds != kinds[0])]

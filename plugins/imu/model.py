@@ -184,14 +184,17 @@ def hand_rows(u_acc: np.ndarray, u_gyr: np.ndarray, *, static: np.ndarray, segme
 
 def segment_means(rows: Rows, key: np.ndarray, *extra: np.ndarray) -> tuple[Rows, list[np.ndarray]]:
     """Rows (and ``extra`` per-row arrays) averaged over groups of equal ``key`` (integers 0..G−1 in order
-    of first appearance); ``n`` is the number of samples of each group; flags are its first row's."""
+    of first appearance), each row weighted by its ``n`` samples; ``n`` of a group is their sum; flags are
+    its first row's."""
     order = np.argsort(key, kind="stable")
     k = key[order]
     starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
-    counts = np.diff(np.r_[starts, len(k)])
+    w = rows.n[order]
+    counts = np.add.reduceat(w, starts)
 
     def mean(v: np.ndarray) -> np.ndarray:
-        return np.add.reduceat(v[order], starts, axis=0) / counts.reshape((-1,) + (1,) * (v.ndim - 1))
+        shape = (-1,) + (1,) * (v.ndim - 1)
+        return np.add.reduceat(v[order] * w.reshape(shape), starts, axis=0) / counts.reshape(shape)
 
     out: dict[str, Any] = {}
     for name, v in rows.__dict__.items():
