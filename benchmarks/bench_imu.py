@@ -3,7 +3,8 @@ of the diagnosis on clean data.
 
 * ``speed``: a 24-position + rate procedure (100 s per static, 50 s per rate segment: 3600 s, 720 000
   samples at 200 Hz) written as an imu-dataset/1 folder; the wall time of ``metrostand calibrate DIR --json``
-  (start-up, reading, averaging, fit, document), median of ``--rounds`` runs, and of the in-process read + fit.
+  (start-up, reading, averaging, fit, document) and its CPU time (user + system: what a shared machine's load
+  does not inflate), medians of ``--rounds`` runs, and the in-process read + fit.
 * ``montecarlo``: ``--trials`` (≥ 200) fits of the base model on the 24-position + rate design (new noise
   each): RMSE/CRLB and 1σ coverage per parameter.
 * ``clean``: ``--clean`` diagnoses of clean simulated data (24-position + rate): the share with no cause.
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -39,23 +41,25 @@ def speed(rounds: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         path = write_dataset(ds, Path(tmp) / "hour")
         size = (path.parent / "samples.csv").stat().st_size
-        cli, inproc = [], []
+        cli, cpu, inproc = [], [], []
         for _ in range(rounds):
-            t = time.perf_counter()
+            t, before = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
             subprocess.run([str(exe), "calibrate", str(path.parent), "--json", str(Path(tmp) / "c.json")], check=True,
                            capture_output=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
             cli.append(time.perf_counter() - t)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
             t = time.perf_counter()
             fit_dataset(read_dataset(path))
             inproc.append(time.perf_counter() - t)
         doc = json.loads((Path(tmp) / "c.json").read_text())
     out = {"samples": len(ds), "duration_s": duration, "csv_mb": size / 1e6, "rounds": rounds,
-           "cli_wall_s_median": statistics.median(cli), "cli_wall_s": cli,
+           "cli_wall_s_median": statistics.median(cli), "cli_wall_s": cli, "cli_cpu_s_median": statistics.median(cpu),
            "read_and_fit_s_median": statistics.median(inproc), "rows": doc["solver"]["rows"],
            "solve_s": doc["solver"]["solve_seconds"], "load_average": os.getloadavg()}
     print(f"one hour at 200 Hz ({len(ds)} samples, {size / 1e6:.0f} MB CSV, {doc['solver']['rows']} rows): "
           f"metrostand calibrate {out['cli_wall_s_median']:.2f} s wall (median of {rounds}: "
-          f"{', '.join(f'{c:.2f}' for c in cli)}); read + fit in process {out['read_and_fit_s_median']:.2f} s; "
+          f"{', '.join(f'{c:.2f}' for c in cli)}), CPU {out['cli_cpu_s_median']:.2f} s; read + fit in process {out['read_and_fit_s_median']:.2f} s; "
           f"solve {out['solve_s'] * 1e3:.0f} ms; load {out['load_average'][0]:.1f}")
     return out
 
