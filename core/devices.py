@@ -2,15 +2,14 @@
 
 Every implementation (simulated, emulated, real hardware, replay) satisfies one of these; the engine
 knows nothing else about a device. Units: stage angles in degrees (the stand and procedure files use
-degrees), rates in deg/s, times in seconds of the device's clock, centroids in pixels.
+degrees), rates in deg/s, times in seconds of the device's clock; a sensor's units are in its ``describe()``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Mapping, Protocol, Sequence, runtime_checkable
+from dataclasses import dataclass
+from typing import Any, Mapping, Protocol, runtime_checkable
 
-import numpy as np
-
+from .readings import Channel, Reading
 from .status import Status
 
 
@@ -29,12 +28,17 @@ class Identity:
 
 @dataclass(frozen=True)
 class AxisLimits:
-    """Soft limits of one stage axis: position range (deg), rate and acceleration limits."""
+    """Soft limits of one stage axis: position range (deg), rate and acceleration limits.
+
+    ``continuous``: the axis may turn without end during a rate segment (slip rings); only the stand's
+    ``safety`` block can say so. Moves are checked against the position range whatever it says.
+    """
 
     min_deg: float = -360.0
     max_deg: float = 360.0
     max_rate_deg_s: float = 20.0
     max_accel_deg_s2: float = 50.0
+    continuous: bool = False
 
     def contains(self, angle_deg: float) -> bool:
         return self.min_deg <= angle_deg <= self.max_deg
@@ -69,6 +73,27 @@ class RotaryStage(Device, Protocol):
         """True when every axis is at its last commanded target and at rest."""
 
 
+@runtime_checkable
+class RateStage(RotaryStage, Protocol):
+    """Optional capability of a stage: spin axes at a constant commanded rate (a rate table).
+
+    Rates in deg/s, signed (positive: increasing angle). :meth:`RotaryStage.stop` also stops spinning
+    axes (the teardown relies on it). Limits are checked by the engine's plan before anything moves;
+    the stage refuses a rate above its own ``max_rate_deg_s`` before sending anything.
+    """
+
+    rate_axes: tuple[str, ...]  # the axes that can run at a commanded rate
+
+    def start_rate(self, rates: Mapping[str, float]) -> Status:
+        """Ramp the named axes to ``rates`` (deg/s); the status finishes once each axis runs at its rate."""
+
+    def rate(self) -> dict[str, float]:
+        """Actual rate of every axis (deg/s), as the device measures it."""
+
+    def stop_rate(self, axes: Sequence[str]) -> Status:
+        """Ramp the named axes down to rest; the status finishes once they are at rest."""
+
+
 @dataclass(frozen=True)
 class LightState:
     on: bool
@@ -87,41 +112,15 @@ class LightSource(Device, Protocol):
     def state(self) -> LightState: ...
 
 
-@dataclass
-class Spot:
-    """One star centroid in one FOV's image (pixels); ``sigma_px`` when the sensor knows it."""
-
-    fov: int
-    u_px: float
-    v_px: float
-    sigma_px: float | None = None
-    flux: float | None = None
-
-
-@dataclass
-class Frame:
-    """One exposure of a sensor: its time (s, device clock), frame counter, centroids, optional image."""
-
-    t_s: float
-    counter: int
-    spots: list[Spot] = field(default_factory=list)
-    image: np.ndarray | None = None
-    meta: dict[str, Any] = field(default_factory=dict)
-
-
 @runtime_checkable
 class Sensor(Device, Protocol):
-    def capture(self, n_frames: int) -> list[Frame]:
-        """Take ``n_frames`` consecutive frames and return them with their timestamps."""
+    """Any sensor: ``describe()`` says what its readings hold, ``capture(n)`` takes ``n`` samples."""
 
+    def describe(self) -> list[Channel]:
+        """Its channels (name, unit, shape, dtype), the same for every capture."""
 
-@runtime_checkable
-class StarSensor(Sensor, Protocol):
-    """A (multi-FOV) star sensor: frames carry star centroids tagged with their FOV id."""
-
-    fov_ids: Sequence[int]
-    image_size_px: tuple[int, int]
-    pixel_pitch_mm: float
+    def capture(self, n_frames: int) -> list[Reading]:
+        """Take ``n_frames`` consecutive samples (frames) and return them as timestamped blocks."""
 
 
 @runtime_checkable

@@ -119,6 +119,17 @@ class DataHandler:
     run: Callable[[argparse.Namespace], int]
 
 
+@dataclass
+class LiveRenderer:
+    """Plugin entities of the live view: ``make()`` returns an object with optional ``point(view, record)`` and
+    ``analysis(view, name, result, points)`` methods (``view``: :class:`metrostand.liveview.LiveView`, whose ``rec``
+    is the rerun recording stream and ``rr`` the rerun module)."""
+
+    name: str
+    make: Callable[[], Any]
+    description: str = ""
+
+
 class Specs:
     @hookspec
     def metrostand_device_kinds(self) -> list[DeviceKind]:
@@ -147,3 +158,7 @@ class Specs:
     @hookspec
     def metrostand_data_handlers(self) -> list[DataHandler]:
         """Generic commands for this plugin's data formats."""
+
+    @hookspec
+    def metrostand_live_renderers(self) -> list[LiveRenderer]:
+        """Plugin entities of the live view."""

@@ -47,6 +47,7 @@ _HOOKS = {
     "commands": "metrostand_commands",
     "emulators": "metrostand_emulators",
     "data_handlers": "metrostand_data_handlers",
+    "live_renderers": "metrostand_live_renderers",
 }
 
 

@@ -4,8 +4,8 @@ Points (``point_begin`` .. ``point_end``) are the unit of checkpointing: at each
 point record (with every ``Checkpointable`` device's snapshot and the clock) goes to ``/run/point``
 and the log is flushed. ``resume`` skips the messages of completed points, restores the snapshots
 of the last one and continues. Ctrl-C asks pause/resume/abort at the next message boundary (abort
-when stdin is not a terminal). The teardown always runs: stages stopped, light sources off, run log
-closed.
+when stdin is not a terminal). The teardown always runs: stages stopped (spinning axes of a rate
+segment included), light sources off, run log closed.
 """
 from __future__ import annotations
 
@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from .devices import Checkpointable, LightSource, RotaryStage
+from .devices import Checkpointable, LightSource, RateStage, RotaryStage
 from .messages import Msg
-from .records import AnalysisContext, PointRecord, frames_to_json
+from .readings import Channel, conform, encode_capture
+from .records import AnalysisContext, PointRecord
 from .registry import Registry
 from .runlog import RunLog
 from .status import DeviceError
@@ -41,6 +42,7 @@ class NullLog:
     """Stands in for :class:`RunLog` when nothing is recorded."""
 
     def write(self, topic: str, obj: Any, t_s: float = 0.0) -> None: ...
+    def write_bytes(self, topic: str, data: bytes, t_s: float = 0.0) -> None: ...
     def flush(self) -> None: ...
     def close(self) -> None: ...
 
@@ -61,6 +63,8 @@ class Runner:
         self.log = log or NullLog()
         self.out_dir = Path(out_dir or ".")
         self.live = live
+        if live is not None:
+            live.bind(registry)
         self.progress = progress
         self.ask = ask
         self.on_message = on_message
@@ -70,10 +74,13 @@ class Runner:
         self.lights = {n: d for n, d in self.devices.items() if isinstance(d, LightSource)}
         self.checkpointable = {n: d for n, d in self.devices.items() if isinstance(d, Checkpointable)}
         self._topics: dict[tuple[str, str], str] = {}
+        self._channels: dict[str, list[Channel]] = {}
         self._interrupted = threading.Event()
         self.result = RunResult([])
         self._cur: PointRecord | None = None
+        self._at_rate: dict[str, float] = {}  # stage -> clock time its last rate_start reached the rates
         self._handlers = {"move": self._move, "sleep": self._sleep, "capture": self._capture, "light": self._light,
+                          "rate_start": self._rate_start, "rate_hold": self._rate_hold, "rate_stop": self._rate_stop,
                           "point_begin": self._point_begin, "point_end": self._point_end, "fov": self._fov,
                           "checkpoint": self._checkpoint, "analysis": self._analysis, "report": self._report}
 
@@ -181,7 +188,8 @@ class Runner:
         self.event("resumed_by_operator", step_path=m.step_path, point=m.point)
 
     def teardown(self) -> None:
-        """Stop every stage, switch every light source off, close the run log; each step runs whatever the others do."""
+        """Stop every stage (``stop()`` halts spinning axes too), switch every light source off, close the run log;
+        each step runs whatever the others do."""
         if self.on_message is not None:
             self.on_message(None)
         for name, st in self.stages.items():
@@ -215,6 +223,38 @@ class Runner:
     def _sleep(self, m: Msg) -> None:
         self.clock.sleep(m.args["seconds"])
 
+    def _rate_stage(self, m: Msg) -> Any:
+        stage = self.stages[m.device]
+        if not isinstance(stage, RateStage):  # the plan refuses this before anything moves
+            raise DeviceError(m.device, f"{m.where()}: this stage has no rate mode")
+        return stage
+
+    def _rate_start(self, m: Msg) -> None:
+        """Ramp to the rates and wait until each axis runs at its rate; the rates it then reports are logged."""
+        stage = self._rate_stage(m)
+        rates = m.args["rates"]
+        self.log.write(self.topic("stage", m.device, "command"),
+                       {"op": "rate_start", "rates": rates, "step_path": m.step_path, "point": m.point}, self.clock.now())
+        stage.start_rate(rates).wait(None)
+        self._at_rate[m.device] = self.clock.now()
+        actual = stage.rate()
+        self.log.write(self.topic("stage", m.device, "state"),
+                       {"op": "rate", "rates_deg_s": actual, "step_path": m.step_path, "point": m.point}, self.clock.now())
+
+    def _rate_hold(self, m: Msg) -> None:
+        """Wait until the stage has run ``seconds`` at its rates (nothing if its captures took longer)."""
+        left = self._at_rate.get(m.device, self.clock.now()) + m.args["seconds"] - self.clock.now()
+        if left > 0:
+            self.clock.sleep(left)
+
+    def _rate_stop(self, m: Msg) -> None:
+        stage = self._rate_stage(m)
+        axes = m.args["axes"]
+        self.log.write(self.topic("stage", m.device, "command"),
+                       {"op": "rate_stop", "axes": axes, "step_path": m.step_path, "point": m.point}, self.clock.now())
+        stage.stop_rate(axes).wait(None)
+        self._at_rate.pop(m.device, None)
+
     def _read_stages(self, m: Msg) -> dict[str, float]:
         angles: dict[str, float] = {}
         for name, st in self.stages.items():
@@ -224,16 +264,27 @@ class Runner:
             angles.update(pos)
         return angles
 
+    def describe(self, device: str) -> list[Channel]:
+        """The sensor's channels (asked once per run)."""
+        channels = self._channels.get(device)
+        if channels is None:
+            channels = self._channels[device] = list(self.devices[device].describe())
+        return channels
+
     def _capture(self, m: Msg) -> None:
         angles = self._read_stages(m)
-        frames = self.devices[m.device].capture(m.args["frames"])
-        fj = frames_to_json(frames)
-        self.log.write(self.topic("sensor", m.device, "frames"),
-                       {"op": "capture", "n": m.args["frames"], "frames": fj, "step_path": m.step_path, "point": m.point},
-                       self.clock.now())
+        channels = self.describe(m.device)
+        try:
+            readings = [conform(r, channels, m.device) for r in self.devices[m.device].capture(m.args["frames"])]
+        except ValueError as exc:
+            raise DeviceError(m.device, str(exc)) from None
+        head = {"op": "capture", "n": m.args["frames"], "step_path": m.step_path, "point": m.point}
+        self.log.write_bytes(self.topic("sensor", m.device, "readings"), encode_capture(channels, readings, head), self.clock.now())
         if self._cur is not None:
             self._cur.angles_deg = angles
-            self._cur.frames.extend(frames)
+            self._cur.readings.extend(readings)
+        if self.live is not None:
+            self.live.readings(self.clock.now(), m.device, channels, readings)
 
     def _log_light(self, name: str, light: Any, args: dict[str, Any], m: Msg) -> None:
         st = light.state()
@@ -250,8 +301,7 @@ class Runner:
         self._log_light(m.device, light, m.args, m)
 
     def _point_begin(self, m: Msg) -> None:
-        a = m.args
-        self._cur = PointRecord(seq=m.point, fov=a["fov"], index=a["index"], role=a["role"], angles_deg={}, step_path=m.step_path)
+        self._cur = PointRecord(seq=m.point, tags=dict(m.args["tags"]), angles_deg={}, step_path=m.step_path)
 
     def _point_end(self, m: Msg) -> None:
         p, self._cur = self._cur, None
@@ -301,12 +351,13 @@ class Runner:
 
 
 def summary(result: RunResult, title: str, registry: Registry | None = None) -> str:
-    """Points per FOV and role, and each analysis' result (its own summary lines when it has them)."""
-    counts: dict[tuple[Any, str], int] = {}
+    """Points per tags (``index`` aside) and role, and each analysis' result (its own summary lines when it has them)."""
+    counts: dict[tuple[str, str], int] = {}
     for p in result.points:
-        counts[(p.fov, p.role)] = counts.get((p.fov, p.role), 0) + 1
+        group = ", ".join(f"{k} {v}" for k, v in p.tags.items() if k not in ("index", "role")) or "untagged"
+        counts[(group, p.role)] = counts.get((group, p.role), 0) + 1
     lines = [f"# {title}", f"points: {len(result.points)}"]
-    lines += [f"  FOV {fov}: {n} {role}" for (fov, role), n in sorted(counts.items(), key=lambda kv: (str(kv[0][0]), kv[0][1]))]
+    lines += [f"  {group}: {n} {role}" for (group, role), n in sorted(counts.items())]
     for name, res in result.analyses.items():
         lines.append(f"analysis {name}:")
         summarize = registry.analysis(name).summarize if registry is not None else None
