@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from metrostand.hooks import Command, DataHandler, hookimpl
 
+DATASET_FORMAT = "imu-dataset/1"  # here, not in .dataset: the CLI registers the handlers without loading numpy
+
 
 @hookimpl
 def metrostand_data_handlers() -> list[DataHandler]:

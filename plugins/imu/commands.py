@@ -10,7 +10,7 @@ from typing import Any
 from metrostand.errors import UserError
 from metrostand.hooks import Command, DataHandler
 
-from .dataset import FORMAT
+from . import DATASET_FORMAT as FORMAT
 
 
 def _write_json(doc: dict[str, Any], path: str | Path) -> None:

@@ -19,9 +19,9 @@ import numpy as np
 
 from metrostand.errors import UserError
 
+from . import DATASET_FORMAT as FORMAT
 from .model import Rows, hand_rows, segment_means, table_rows
 
-FORMAT = "imu-dataset/1"
 COLUMNS = ("t_s", "segment", "kind", "outer_deg", "middle_deg", "inner_deg", "outer_dps", "middle_dps",
            "inner_dps", "acc_x", "acc_y", "acc_z", "gyr_x", "gyr_y", "gyr_z", "role")
 SENSOR = ("acc_x", "acc_y", "acc_z", "gyr_x", "gyr_y", "gyr_z")

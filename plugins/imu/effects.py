@@ -81,9 +81,7 @@ class EarthRate(Effect):
     units = {"latitude_deg": "deg"}
     typical = {"latitude_deg": (30.0, 60.0)}
     reveal = "static positions in several headings with a gyro whose noise over the record is below Ω·cos φ"
-
-    def applicable(self, rows):
-        return None if rows.on_table else "needs the table's orientation (no heading without encoders)"
+    needs_table = "needs the table's orientation (no heading without encoders)"
 
     def contribution(self, q, rows):
         n = len(rows)
@@ -102,9 +100,7 @@ class LeverArm(Effect):
     units = {"r_x": "m", "r_y": "m", "r_z": "m"}
     typical = {k: (0.02, 0.2) for k in units}
     reveal = "high rates (≥ 100 deg/s) about each axis, so that the centripetal ω²r exceeds the acc noise"
-
-    def applicable(self, rows):
-        return None if rows.on_table else "needs the table's rates (hand-held turns have none)"
+    needs_table = "needs the table's rates (hand-held turns have none)"
 
     def contribution(self, q, rows):
         n = len(rows)
@@ -122,9 +118,7 @@ class TimeOffset(Effect):
     units = {"dt_s": "s"}
     typical = {"dt_s": (1e-3, 1e-2)}
     reveal = "rate segments about horizontal axes (gravity turning in the IMU) or accelerating segments"
-
-    def applicable(self, rows):
-        return None if rows.on_table else "needs the table's motion with time stamps"
+    needs_table = "needs the table's motion with time stamps"
 
     def contribution(self, q, rows):
         n = len(rows)

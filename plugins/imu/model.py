@@ -221,6 +221,7 @@ class Effect:
     units: ClassVar[dict[str, str]] = {}
     typical: ClassVar[dict[str, tuple[float, float]]] = {}  # realistic magnitudes (draws, stated size)
     reveal: ClassVar[str] = ""  # the procedure that makes the effect visible when the base model absorbs it
+    needs_table: ClassVar[str | None] = None  # why hand-held data (no encoders) cannot show it, if they cannot
 
     def names(self, rows: Rows) -> list[str]:
         """Parameter names (without the effect id)."""
@@ -234,7 +235,7 @@ class Effect:
 
     def applicable(self, rows: Rows) -> str | None:
         """None when the rows can show the effect at all, else why not (e.g. no encoder angles)."""
-        return None
+        return self.needs_table if not rows.on_table else None
 
     def contribution(self, q: np.ndarray, rows: Rows) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         raise NotImplementedError
