@@ -14,12 +14,13 @@ from typing import Any
 import pluggy
 
 from . import hooks
+from .errors import UserError
 from .hooks import (Analysis, Command, DataHandler, DeviceKind, Emulator, MessageCommand, ModelExtension, NominalSection,
                     ReplayFactory, StepType)
 
 
-class PluginError(LookupError):
-    """A plugin or something a plugin should provide is missing or broken."""
+class PluginError(UserError, LookupError):
+    """A plugin or something a plugin should provide is missing or broken (an unknown name, mostly)."""
 
 
 @dataclass
