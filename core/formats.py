@@ -10,8 +10,6 @@ import argparse
 from pathlib import Path
 from typing import Callable
 
-from .errors import UserError
-
 
 def data_format(path: str | Path) -> str | None:
     """The ``format:`` of a data set descriptor (a ``.yaml`` file, or a folder holding ``dataset.yaml``);
@@ -25,10 +23,8 @@ def data_format(path: str | Path) -> str | None:
 
     try:
         doc = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise UserError(f"not valid YAML ({getattr(exc, 'problem', exc)})", file=p,
-                        line=mark.line + 1 if mark else None) from None
+    except (UnicodeDecodeError, yaml.YAMLError):
+        return None  # not readable as YAML: the command's own reader says where and why
     return doc.get("format") if isinstance(doc, dict) else None
 
 

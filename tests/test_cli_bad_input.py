@@ -94,6 +94,11 @@ CASES: list[tuple[list[str], str]] = [
     (["recover", "{d}/nosuch.mcap"], "nosuch.mcap: no such file"),
     (["export", "{d}/nosuch.mcap", "{d}/out"], "nosuch.mcap: no such file"),
     (["export", "{d}/tiny.mcap", "{d}/out"], "tiny.mcap: is not an MCAP file"),
+    # imu (the IMU plugin's tools)
+    (["imu", "import", "{d}/nosuch.csv", "--sample-rate-hz", "100", "--out", "{d}/imu"], "nosuch.csv: no such session file"),
+    (["imu", "simulate", "{d}/imu_sim", "--effect", "nosuch:x=1"], "--effect nosuch: not an IMU effect"),
+    (["imu", "allan", "{d}/nosuch.yaml", "--json", "{d}/a.json"], "nosuch.yaml: no such data set descriptor"),
+    (["imu", "montecarlo", "--trials", "x"], "argument --trials: invalid int value"),
     # calibrate and diagnose (data sets, effects)
     (["calibrate", "{d}/nosuch.yaml", "--json", "{d}/c.json"], "nosuch.yaml: no such file"),
     (["calibrate", "{d}/binary.yaml", "--json", "{d}/c.json"], "not a YAML file"),
@@ -143,8 +148,8 @@ def _argv(template: list[str], d: Path) -> list[str]:
 
 
 def _name(argv: list[str]) -> str:
-    """The command as the error line names it (``sky solve`` for sky's sub-commands)."""
-    return " ".join(argv[:2] if argv[0] == "sky" else argv[:1])
+    """The command as the error line names it (``sky solve``, ``imu import`` for those plugins' sub-commands)."""
+    return " ".join(argv[:2] if argv[0] in ("sky", "imu") else argv[:1])
 
 
 def _check(argv: list[str], code: int, out: str, err: str, expected: str) -> None:
