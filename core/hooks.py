@@ -168,6 +168,17 @@ class Emulator:
 
 
 @dataclass
+class DataHandler:
+    """Runs a generic command (``calibrate``, ``diagnose``) on data of one format (the ``format:`` line of a
+    data set's descriptor): ``run(args)`` returns the exit code. Lets each sensor type's plugin answer
+    ``metrostand calibrate DATA`` for its own data without a flag and without core knowing the formats."""
+
+    command: str
+    format: str
+    run: Callable[[argparse.Namespace], int]
+
+
+@dataclass
 class LiveRenderer:
     """Plugin entities of the live view: ``make()`` returns an object with optional ``point(view, record)`` and
     ``analysis(view, name, result, points)`` methods (``view``: :class:`metrostand.liveview.LiveView`, whose ``rec``
@@ -202,6 +213,10 @@ class Specs:
     @hookspec
     def metrostand_emulators(self) -> list[Emulator]:
         """Device emulators."""
+
+    @hookspec
+    def metrostand_data_handlers(self) -> list[DataHandler]:
+        """Generic commands for this plugin's data formats."""
 
     @hookspec
     def metrostand_live_renderers(self) -> list[LiveRenderer]:

@@ -15,8 +15,8 @@ import pluggy
 
 from . import hooks
 from .errors import UserError
-from .hooks import (Analysis, Command, DeviceKind, Emulator, MessageCommand, ModelExtension, NominalSection, ReplayFactory,
-                    StepType)
+from .hooks import (Analysis, Command, DataHandler, DeviceKind, Emulator, MessageCommand, ModelExtension, NominalSection,
+                    ReplayFactory, StepType)
 
 
 class PluginError(UserError, LookupError):
@@ -48,6 +48,7 @@ _HOOKS = {
     "model_extensions": "metrostand_model_extensions",
     "commands": "metrostand_commands",
     "emulators": "metrostand_emulators",
+    "data_handlers": "metrostand_data_handlers",
     "live_renderers": "metrostand_live_renderers",
     "message_commands": "metrostand_message_commands",
     "replay_factories": "metrostand_replay_factories",
@@ -57,6 +58,8 @@ _HOOKS = {
 def _item_key(category: str, item: Any) -> str:
     if category == "device_kinds":
         return f"{item.kind}/{item.name}"
+    if category == "data_handlers":
+        return f"{item.command}/{item.format}"
     if category == "replay_factories":
         return item.key
     return getattr(item, "name", None) or getattr(item, "id")
@@ -176,4 +179,4 @@ def default_registry() -> Registry:
 
 __all__ = ["Registry", "PluginError", "PluginInfo", "PluginFailure", "default_registry",
            "DeviceKind", "StepType", "Analysis", "ModelExtension", "Command", "Emulator", "MessageCommand", "NominalSection",
-           "ReplayFactory"]
+           "ReplayFactory", "DataHandler"]
