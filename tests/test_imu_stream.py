@@ -136,6 +136,23 @@ def test_free_running_counter_wraps_without_a_gap():
     assert imu.counters["dropped"] == 1 and [f["count"] for k, f in events if k == "dropped_frames"] == [1]
 
 
+def test_emulator_adds_the_noise_its_settings_give_the_source():
+    """The emulator's source is noise-free and the noise it adds per sample index is the settings' (through the
+    source's public :attr:`noise_models`, defaults filled in)."""
+    from metrostand.plugins.imu.simulate import Noise
+    from metrostand.plugins.imu.source import TableTrack, source_from_settings
+    from metrostand.plugins.imu_stream.emulator import quiet_source
+
+    settings = {"noise": {"acc": {"white": 0.01, "instability": 1e-4, "tau_s": 50}, "gyr": {"random_walk": 1e-6}}}
+    assert source_from_settings(settings).noise_models == (Noise(0.01, 1e-4, 50.0), Noise(2e-4, random_walk=1e-6))
+    quiet, noise = quiet_source(settings)
+    assert noise == source_from_settings(settings).noise_models
+    z = np.zeros((4, 3))
+    a = quiet.outputs(TableTrack(z, z, z), np.random.default_rng(1))
+    b = quiet.outputs(TableTrack(z, z, z), np.random.default_rng(2))
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+
+
 # -- the emulator's faults -----------------------------------------------------------------------
 def _free_udp() -> str:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -111,6 +111,11 @@ class ImuSource:
         self.state: dict[str, list[list[float]]] = {"gm": [[0.0] * 3, [0.0] * 3], "rw": [[0.0] * 3, [0.0] * 3]}
 
     @property
+    def noise_models(self) -> tuple[Noise, Noise]:
+        """The noise :meth:`outputs` adds, per triad (acc m/s², gyr rad/s per sample), from ``noise`` and its defaults."""
+        return self._noise
+
+    @property
     def sigma(self) -> tuple[float, float]:
         """White noise per sample (acc m/s², gyr rad/s)."""
         return self._noise[0].white, self._noise[1].white

@@ -204,12 +204,10 @@ def quiet_source(settings: Mapping[str, Any]) -> tuple[Any, tuple[Any, Any]]:
     """(the settings' :class:`ImuSource` without noise, its noise (acc, gyr)): the emulator adds the noise by index."""
     from dataclasses import replace
 
-    from metrostand.plugins.imu.simulate import Noise
     from metrostand.plugins.imu.source import source_from_settings
 
     src = source_from_settings(settings)
-    noise = src._noise
-    return replace(src, noise={"acc": {"white": 0.0}, "gyr": {"white": 0.0}}), noise
+    return replace(src, noise={"acc": {"white": 0.0}, "gyr": {"white": 0.0}}), src.noise_models
 
 
 def make_emulator(settings: Mapping[str, Any], table: Any | None, clock: Callable[[], float] | None, seed: int) -> ImuEmulator:
