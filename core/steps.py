@@ -22,10 +22,10 @@ from .procedure import CompileContext
 # and expanding it would only exhaust memory.
 MAX_GRID_POINTS = 1_000_000
 
-_EXPR = {"type": "string", "pattern": r"^\s*\$\{.*\}\s*$"}
-NUM = {"anyOf": [{"type": "number"}, _EXPR]}
-INT = {"anyOf": [{"type": "integer"}, _EXPR]}
-BOOL = {"anyOf": [{"type": "boolean"}, _EXPR]}
+EXPR = {"type": "string", "pattern": r"^\s*\$\{.*\}\s*$"}
+NUM = {"anyOf": [{"type": "number"}, EXPR]}
+INT = {"anyOf": [{"type": "integer"}, EXPR]}
+BOOL = {"anyOf": [{"type": "boolean"}, EXPR]}
 STEPS = {"type": "array", "items": {"type": "object", "minProperties": 1, "maxProperties": 1}, "x-steps": True}
 ANGLES = {"type": "object", "additionalProperties": NUM}
 CAPTURE = {"type": "object", "properties": {"sensor": {"type": "string"}, "frames": INT}, "additionalProperties": False}
@@ -203,7 +203,7 @@ BUILTIN_STEPS = [
     StepType("grid", obj({**_POINT_PROPS, "axes": {"type": "array", "items": {"type": "string"}, "minItems": 2, "maxItems": 2},
                            "centre": ANGLES, "half_width_deg": NUM, "step_deg": NUM}, ("half_width_deg", "step_deg")),
              _grid, "zig-zag square grid of points over two axes (default outer, middle) around centre (default: the station)"),
-    StepType("track", obj({**_POINT_PROPS, "points": {"anyOf": [{"type": "array", "items": ANGLES}, _EXPR]}}, ("points",)),
+    StepType("track", obj({**_POINT_PROPS, "points": {"anyOf": [{"type": "array", "items": ANGLES}, EXPR]}}, ("points",)),
              _track, "a list of points {axis: deg}"),
     StepType("settle", obj({"seconds": NUM}, ("seconds",)), _settle, "wait on the stand clock (s)"),
     StepType("capture", CAPTURE, _capture, "capture n frames"),

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from metrostand.plugins.multifov.calibration import _propagate, structure_angles
+from metrostand.plugins.multifov.calibration import propagate, structure_angles
 from metrostand.plugins.multifov.track import Track
 
 # sizes of the four effects the paper's track hides (issue 14): 15″ axis non-orthogonality, and r⁶ distortion, focal
@@ -53,7 +53,7 @@ def check(nominal: dict[str, Any], truth: dict[str, Any], track: Track, sigma_px
         fn = lambda q, k=k, nom=nom: structure_angles(model, q, k, nom)  # noqa: E731
         cols = [model.layout.index[f"{nm}[{f}]"] for f in (ids[0], k) for nm in ("yaw", "pitch", "roll")]
         err = fn(p) - structure_angles(tmodel, tp, k, nom)
-        s = _propagate(fn, p, cols, cov)
+        s = propagate(fn, p, cols, cov)
         z.update({f"{k}->{ids[0]}.{a}": float(e / si) for a, e, si in zip(("yaw", "pitch", "roll"), err, s)})
     return {"effect": effect["id"], "causes": [c["effect"] for c in d.result["causes"]], "structure_z": z,
             "named": effect["id"] in [c["effect"] for c in d.result["causes"]], "within_2sigma": max(abs(v) for v in z.values()) <= 2.0,

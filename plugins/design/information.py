@@ -17,7 +17,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from metrostand.plugins.multifov.calibration import _propagate, structure_angles
+from metrostand.plugins.multifov.calibration import propagate, structure_angles
 from metrostand.plugins.multifov.model import BASE_FOV_NAMES, Effect, MultiFovModel, Observations
 
 INTRINSICS = ("f", "x0", "y0", "q1", "q2", "p1", "p2")  # the parameters the targets name per FOV
@@ -70,7 +70,7 @@ def structure_sigma(model: MultiFovModel, p: np.ndarray, cov_full: np.ndarray) -
     for k in ids[1:]:
         nom = tuple(structure_angles(model, p, k, (0.0, 0.0, 0.0)))
         idx = [li[f"{nm}[{f}]"] for f in (ids[0], k) for nm in ("yaw", "pitch", "roll")]
-        s = _propagate(lambda q, k=k, nom=nom: structure_angles(model, q, k, nom), p, idx, cov_full)
+        s = propagate(lambda q, k=k, nom=nom: structure_angles(model, q, k, nom), p, idx, cov_full)
         out.update({f"{k}->{ids[0]}.{a}": float(v) for a, v in zip(("yaw", "pitch", "roll"), s)})
     return out
 

@@ -9,13 +9,13 @@ from metrostand.hooks import Analysis, Command, hookimpl
 
 
 def _configure(p: Any) -> None:
-    from .commands import _configure as conf
+    from .commands import configure as conf
 
     conf(p)
 
 
 def _run(args: Any) -> int:
-    from .commands import _run as run
+    from .commands import run
 
     return run(args)
 

@@ -28,7 +28,7 @@ def problem_from_dataset(ds: Any):
         raise UserError("no centroid_sigma_px and only one frame per point: the noise the χ² test needs is unknown",
                         file=ds.path or ds.name, hint="give centroid_sigma_px in the descriptor, or several frames per point")
     obs = ds.points()
-    n = np.bincount(ds._point_index()[1]).astype(float)
+    n = np.bincount(ds.point_index()[1]).astype(float)
     obs.sigma_px = sigma / np.sqrt(n)
     return Problem(ds.geometry(), obs, ds.nominal_values(), source, float(sigma), ds.name)
 
@@ -46,14 +46,14 @@ def run_diagnosis(ds: Any, report_dir: str | Path | None = None, alpha: float = 
     return d.result
 
 
-def _configure(p: argparse.ArgumentParser) -> None:
+def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", help="data set descriptor (.yaml) or run log (.mcap); the analysis follows its format")
     p.add_argument("--json", required=True, help="write the diagnosis here (multifov-diagnosis/1, imu-diagnosis/1)")
     p.add_argument("--report", help="write plots and a Markdown summary into this folder")
     p.add_argument("--alpha", type=alpha_argument, default=0.01, help="family-wise false-alarm level per step (default 0.01)")
 
 
-def _run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     from metrostand.formats import handler
 
     other = handler("diagnose", args.data)  # another sensor type's data set (its format: line)

@@ -52,7 +52,7 @@ def simulate(geometry_name: str = "paper3", effects: Sequence[Effect | dict[str,
     geometry = ds.geometry()
     model, p = truth_model(geometry, truth, effs)
     pts = ds.points()
-    pts.sigma_px = sigma_px / np.sqrt(np.bincount(ds._point_index()[1]).astype(float))
+    pts.sigma_px = sigma_px / np.sqrt(np.bincount(ds.point_index()[1]).astype(float))
     frames = None
     if with_frames:
         fr = ds.frames

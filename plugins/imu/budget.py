@@ -24,7 +24,7 @@ from metrostand.plugins.uncertainty.budget import Measurand
 from metrostand.plugins.uncertainty.inputs import TypeBInput
 
 from . import BUDGET_QUANTITIES as QUANTITIES
-from .calibrate import ImuFit, _weights, fit, fit_dataset
+from .calibrate import ImuFit, fit, fit_dataset, row_weights
 from .dataset import ImuDataset
 from .model import BASE_NAMES, Rows, base_units
 
@@ -49,7 +49,7 @@ class ImuBudget:
 
     def __init__(self, ds: ImuDataset, res: ImuFit, describe: dict[str, Any] | None = None):
         self.res, self.g = res, float(ds.site.get("g_mps2", 9.80665))
-        self.w = _weights(res.rows, res.sigma_sample)  # the fit's weights
+        self.w = row_weights(res.rows, res.sigma_sample)  # the fit's weights
         self.mask = self.w.ravel() > 0
         w = self.w
         if not res.known_sigma:  # as the fit's covariance: each triad's noise widened by its χ²/dof when above 1

@@ -69,7 +69,7 @@ class ImuFit:
         return float(self.p[self.keys.index(key)])
 
 
-def _weights(rows: Rows, sigma: np.ndarray) -> np.ndarray:
+def row_weights(rows: Rows, sigma: np.ndarray) -> np.ndarray:
     """(n, 6) √n/σ where a triad's row is used, else 0."""
     w = np.sqrt(rows.n)[:, None] / np.repeat(sigma, 3)[None, :]
     return w * np.repeat(rows.use, 3, axis=1)
@@ -105,7 +105,7 @@ def fit(model: ImuModel, rows: Rows, y: np.ndarray, sigma: np.ndarray, p0: np.nd
 
     t0 = time.perf_counter()
     keys = model.keys(rows)
-    w = _weights(rows, sigma)
+    w = row_weights(rows, sigma)
     mask = w.ravel() > 0
     idx = np.flatnonzero(free)
     p = p0.copy()

@@ -26,15 +26,15 @@ from metrostand.devices import Identity
 from metrostand.errors import UserError
 from metrostand.readings import Channel, Reading
 
-_VEC = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
+VEC3_SCHEMA = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
 _NOISE = {"type": "object", "additionalProperties": False, "properties": {
     "white": {"type": "number", "minimum": 0}, "instability": {"type": "number", "minimum": 0},
     "tau_s": {"type": "number", "exclusiveMinimum": 0}, "random_walk": {"type": "number", "minimum": 0}}}
 SITE_SCHEMA = {"type": "object", "additionalProperties": False, "properties": {
     "g_mps2": {"type": "number", "exclusiveMinimum": 0}, "latitude_deg": {"type": "number", "minimum": -90, "maximum": 90},
-    "up_T": _VEC, "north_T": _VEC}}
+    "up_T": VEC3_SCHEMA, "north_T": VEC3_SCHEMA}}
 AXES_SCHEMA = {"type": "object", "additionalProperties": False, "required": ["outer", "middle", "inner"],
-               "properties": {a: _VEC for a in ("outer", "middle", "inner")}}
+               "properties": {a: VEC3_SCHEMA for a in ("outer", "middle", "inner")}}
 SETTINGS_SCHEMA = {"type": "object", "additionalProperties": False, "required": ["mounted_on"], "properties": {
     "mounted_on": {"type": "string"},
     "rate_hz": {"type": "number", "exclusiveMinimum": 0, "maximum": 100000},
@@ -43,7 +43,7 @@ SETTINGS_SCHEMA = {"type": "object", "additionalProperties": False, "required": 
     "effects": {"type": "array", "items": {"type": "object", "required": ["id"], "properties": {"id": {"type": "string"}},
                                            "additionalProperties": {"type": "number"}}},
     "noise": {"type": "object", "additionalProperties": False, "properties": {"acc": _NOISE, "gyr": _NOISE}},
-    "site": SITE_SCHEMA, "axes": AXES_SCHEMA, "mount_deg": _VEC, "serial": {"type": "string"}}}
+    "site": SITE_SCHEMA, "axes": AXES_SCHEMA, "mount_deg": VEC3_SCHEMA, "serial": {"type": "string"}}}
 CHANNELS = [Channel("acc", "<f8", (3,), "m/s^2", ("x", "y", "z"), "specific force output, B frame"),
             Channel("gyr", "<f8", (3,), "rad/s", ("x", "y", "z"), "angular rate output, B frame")]
 

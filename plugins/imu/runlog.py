@@ -17,13 +17,13 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .device import AXES_SCHEMA, CHANNELS, SITE_SCHEMA, _VEC
+from .device import AXES_SCHEMA, CHANNELS, SITE_SCHEMA, VEC3_SCHEMA
 
 AXES = ("outer", "middle", "inner")
 NOMINAL_SCHEMA = {"type": "object", "additionalProperties": False, "properties": {
     "sensor": {"type": "string", "description": "the IMU device (default: the stand's first device of kind imu)"},
     "site": SITE_SCHEMA, "turntable": {"type": "object", "additionalProperties": False, "properties": {"axes": AXES_SCHEMA}},
-    "mount_deg": _VEC,
+    "mount_deg": VEC3_SCHEMA,
     "noise": {"type": "object", "additionalProperties": False, "properties": {
         "sigma_acc": {"type": "number", "exclusiveMinimum": 0}, "sigma_gyr": {"type": "number", "exclusiveMinimum": 0}}}}}
 SI_UNITS = {c.name: c.unit for c in CHANNELS}
@@ -54,7 +54,7 @@ def dataset_from_points(points: Sequence[Any], stand: dict[str, Any], nominal: d
                         units: dict[str, str] | None = None, test_fraction: float = TEST_FRACTION) -> Any:
     """An :class:`.dataset.ImuDataset` of the IMU samples of ``points`` (module docstring); ValueError when none."""
     from .dataset import ImuDataset
-    from .simulate import SITE, _roles
+    from .simulate import SITE, split_roles
 
     nominal = nominal or {}
     device = imu_device(stand, nominal)
@@ -83,7 +83,7 @@ def dataset_from_points(points: Sequence[Any], stand: dict[str, Any], nominal: d
         raise ValueError(f"no IMU samples (channels acc and gyr{' of ' + device if device else ''}) in the run's points")
     ts = np.concatenate(t)
     segment = np.array(seg)
-    role = _roles(segment, test_fraction)
+    role = split_roles(segment, test_fraction)
     role[np.array(test)] = "test"
     fs = float(1.0 / np.median(np.diff(ts))) if len(ts) > 1 else 1.0
     units = {**SI_UNITS, **(units or {})}

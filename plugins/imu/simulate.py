@@ -146,7 +146,7 @@ def simulate(des: Design, truth: dict[str, float], *, fs: float = 200.0, noise: 
         t0 += des.rate_s + 1.0
     t = np.concatenate(t_parts)
     segment, kinds = np.array(seg), np.array(kind)
-    role = _roles(segment, des.test_fraction)
+    role = split_roles(segment, des.test_fraction)
     sensor = {"name": name, "serial": "SIM-0001", "sample_rate_hz": fs, "units": {"acc": "m/s^2", "gyr": "rad/s"},
               "mount_deg": [0.0, 0.0, 0.0]}
     ds = ImuDataset(name, sensor, site, np.eye(3), t, segment, kinds, np.concatenate(ang), np.concatenate(rat),
@@ -176,7 +176,8 @@ def _spikes(ds: ImuDataset, spec: dict[str, Any], noise: tuple[Noise, Noise], rn
     return idx
 
 
-def _roles(segment: np.ndarray, test_fraction: float) -> np.ndarray:
+def split_roles(segment: np.ndarray, test_fraction: float) -> np.ndarray:
+    """Per sample "cal" or "test": the last ``test_fraction`` of every run of equal ``segment`` labels is held out."""
     role = np.full(len(segment), "cal", dtype=object)
     if test_fraction > 0:
         starts = np.flatnonzero(np.r_[True, segment[1:] != segment[:-1]])

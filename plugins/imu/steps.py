@@ -10,10 +10,10 @@ from __future__ import annotations
 from typing import Any, Iterator
 
 from metrostand.messages import Msg
-from metrostand.steps import _EXPR, INT, NUM, num, obj, wrap_deg
+from metrostand.steps import EXPR, INT, NUM, num, obj, wrap_deg
 
 SETS = {"faces6": 6, "positions24": 24}
-POSITIONS_SCHEMA = obj({"set": {"anyOf": [{"enum": list(SETS)}, _EXPR]}, "samples": INT, "settle_s": NUM, "test_every": INT,
+POSITIONS_SCHEMA = obj({"set": {"anyOf": [{"enum": list(SETS)}, EXPR]}, "samples": INT, "settle_s": NUM, "test_every": INT,
                         "stage": {"type": "string"}, "sensor": {"type": "string"}}, ("set", "samples"))
 
 

@@ -41,7 +41,7 @@ def structure_angles(model: MultiFovModel, p: np.ndarray, k: int, nominal: tuple
     return np.array(rz.zxz_angles(m, nominal))
 
 
-def _propagate(fn: Any, p: np.ndarray, idx: list[int], cov_full: np.ndarray | None, h: float = 1e-7) -> np.ndarray | None:
+def propagate(fn: Any, p: np.ndarray, idx: list[int], cov_full: np.ndarray | None, h: float = 1e-7) -> np.ndarray | None:
     """σ of fn(p) (a vector) from the covariance over parameter indices ``idx`` (central differences)."""
     if cov_full is None:
         return None
@@ -130,13 +130,13 @@ class CalibrationResult:
                                      "euler_deg": dict(zip(("yaw", "pitch", "roll"), np.rad2deg(ang).tolist())),
                                      "euler_rad": dict(zip(("yaw", "pitch", "roll"), ang.tolist()))}
             for label, crb in (("euler_sigma_rad", False), ("euler_cramer_rao_rad", True)):
-                s = _propagate(fn, self.p, idx, self._full_cov(crb))
+                s = propagate(fn, self.p, idx, self._full_cov(crb))
                 entry[label] = None if s is None else dict(zip(("yaw", "pitch", "roll"), s.tolist()))
             # sequence-independent: δ with M(q) ≈ (I + [δ]×) M(p̂), about FOV 1's x, y, z (z: its boresight)
             vec = lambda q, k=k, m=m: rz.rotation_vector(  # noqa: E731
                 self.model.fov_rotation(q, ids[0]) @ self.model.fov_rotation(q, k).T @ m.T)
             for label, crb in (("small_angle_sigma_rad", False), ("small_angle_cramer_rao_rad", True)):
-                s = _propagate(vec, self.p, idx, self._full_cov(crb))
+                s = propagate(vec, self.p, idx, self._full_cov(crb))
                 entry[label] = None if s is None else dict(zip(("x", "y", "z"), s.tolist()))
             out[f"{k}->{ids[0]}"] = entry
         return out

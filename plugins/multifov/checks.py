@@ -89,7 +89,7 @@ def _outlier_check(res: CalibrationResult, ds: Dataset, inv: np.ndarray) -> dict
 
 def check(res: CalibrationResult, ds: Dataset) -> dict[str, Any]:
     """The ``checks`` block of a calibration document: ``ok``, ``chi2`` and ``outliers`` (see the module docstring)."""
-    first, inv = ds._point_index()
+    first, inv = ds.point_index()
     n = np.bincount(inv).astype(float)
     out = {"chi2": _chi2_check(res, ds, n), "outliers": _outlier_check(res, ds, inv)}
     return {"ok": out["chi2"]["ok"] and out["outliers"]["ok"], **out,

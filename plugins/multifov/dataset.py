@@ -98,7 +98,7 @@ class Dataset:
         """Nominal per-FOV values in model units (rad, mm, px): the start of a fit."""
         return {int(f["id"]): fov_values(f) for f in self.fovs}
 
-    def _point_index(self) -> tuple[np.ndarray, np.ndarray]:
+    def point_index(self) -> tuple[np.ndarray, np.ndarray]:
         """Unique (fov, point) order (sorted by FOV, then point) and the inverse index of every frame."""
         fr = self.frames
         key = fr.fov.astype(np.int64) * (int(fr.point.max(initial=0)) + 1) + fr.point
@@ -107,7 +107,7 @@ class Dataset:
 
     def frame_sigma(self) -> float | None:
         """Single-frame centroid σ (px) estimated from the scatter of frames about their point means (pooled)."""
-        first, inv = self._point_index()
+        first, inv = self.point_index()
         n = np.bincount(inv)
         dof = int(np.sum(n - 1))
         if dof <= 0:
@@ -119,7 +119,7 @@ class Dataset:
     def points(self) -> Observations:
         """Observations averaged per point: mean centroid and time, σ/√n_frames when σ is known."""
         fr = self.frames
-        first, inv = self._point_index()
+        first, inv = self.point_index()
         n = np.bincount(inv).astype(float)
         uv = np.stack([np.bincount(inv, fr.uv_px[:, k]) / n for k in range(2)], 1)
         t = np.bincount(inv, fr.t_s) / n
@@ -136,7 +136,7 @@ class Dataset:
 
     def summary(self) -> dict[str, Any]:
         fr = self.frames
-        first, _ = self._point_index()
+        first, _ = self.point_index()
         return {"name": self.name, "path": str(self.path) if self.path else None, "frames": int(len(fr)),
                 "points": int(len(first)), "test_points": int(fr.test[first].sum()), "fovs": list(self.fov_ids),
                 "centroid_sigma_px": self.centroid_sigma_px, "frame_scatter_sigma_px": self.frame_sigma()}

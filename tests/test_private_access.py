@@ -1,0 +1,41 @@
+"""No plugin module reaches into another module's private names (CONTRIBUTING: small modules, public APIs):
+no ``from .other import _name`` and no ``obj._name`` unless the module itself defines ``_name`` (its own
+class's attribute or method)."""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def foreign_private_uses(path: Path) -> list[str]:
+    """``file:line: what`` for every private name of another module that ``path`` uses."""
+    tree = ast.parse(path.read_text(), str(path))
+    own = {n.name for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))}
+    own |= {n.target.id for n in ast.walk(tree) if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
+    own |= {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name)
+            and n.value.id in ("self", "cls")}
+    rel = path.relative_to(ROOT) if ROOT in path.parents else path.name
+    out = []
+    for n in ast.walk(tree):
+        if isinstance(n, ast.ImportFrom):
+            out += [f"{rel}:{n.lineno}: imports {a.name} from {n.module or '.'}" for a in n.names if _private(a.name)]
+        elif isinstance(n, ast.Attribute) and _private(n.attr) and n.attr not in own:
+            out.append(f"{rel}:{n.lineno}: uses .{n.attr} of {ast.unparse(n.value)}")
+    return out
+
+
+def test_no_plugin_uses_another_modules_private_names():
+    found = [hit for p in sorted((ROOT / "plugins").rglob("*.py")) for hit in foreign_private_uses(p)]
+    assert not found, "\n".join(found)
+
+
+def test_the_check_sees_a_foreign_private_attribute(tmp_path):
+    probe = tmp_path / "probe.py"
+    probe.write_text("from .source import ImuSource, _noise\n\n\ndef f(s: ImuSource):\n    return s._noise\n")
+    assert foreign_private_uses(probe) == ["probe.py:1: imports _noise from source", "probe.py:5: uses ._noise of s"]
