@@ -13,6 +13,7 @@ from .parallel import one_blas_thread_by_default
 one_blas_thread_by_default()
 
 import argparse  # noqa: E402
+import os  # noqa: E402
 import sys  # noqa: E402
 
 from . import __version__  # noqa: E402
@@ -54,7 +55,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                     epilog="Exit status: 0 success, 1 a bug (run with --debug for its traceback), 2 bad input "
                            "(one line: metrostand CMD: FILE:LINE:COL: what — what to do), 3 run aborted or calibration "
                            "failing its checks, "
-                           "4 device fault, 5 replay divergence, 6 run verdict FAIL, 7 run verdict ERROR.")
+                           "4 device fault, 5 replay divergence, 6 run verdict FAIL, 7 run verdict ERROR, "
+                           "141 standard output closed by its reader (| head): the rest of the output dropped.")
     parser.add_argument("--version", action="version", version=f"metrostand {__version__}")
     parser.add_argument("--debug", action="store_true", help="show the traceback of any error (anywhere on the line)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -74,8 +76,41 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     return parser, commands
 
 
+def stdout_closed() -> bool:
+    """Whether standard output is a pipe or socket whose reader has gone (``metrostand … | head``): its descriptor
+    polls as an error or a hang-up. A file, a terminal or a captured stream (no descriptor) is never closed."""
+    import select
+
+    try:
+        poll = select.poll()
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in poll.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll (Windows), no descriptor
+        return False
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run one command: the one place where errors become what the user sees (see :mod:`metrostand.errors`)."""
+    """Run one command: the one place where errors become what the user sees (see :mod:`metrostand.errors`).
+
+    A reader that closed standard output early is no error of the command: the rest of the output goes to
+    the null device and the status is :data:`~metrostand.errors.EXIT_PIPE` (Python docs, "Note on SIGPIPE")."""
+    from .errors import EXIT_PIPE
+
+    try:
+        try:
+            return _command(argv)
+        finally:
+            sys.stdout.flush()  # a reader gone before the last output shows here, not at the interpreter's exit
+    except BrokenPipeError:
+        if not stdout_closed():
+            raise
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_PIPE
+
+
+def _command(argv: list[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     parser, commands = build_parser()
@@ -92,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(commands[args.command].run(args) or 0)
     except Exception as exc:
+        if isinstance(exc, BrokenPipeError) and stdout_closed():
+            raise  # not the command's error: main drops the rest of the output
         if debug:
             raise
         err = as_user_error(exc)

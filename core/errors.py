@@ -8,7 +8,8 @@ Exit statuses of ``metrostand``: 0 success, 1 an unexpected error (a bug: run wi
 traceback), 2 an expected error (bad input, bad file, unknown name, target beyond a limit), 3 a run
 aborted by the operator or a calibration that fails its checks, 4 device fault during a run, 5 replay
 divergence, 6 a run whose verdict is FAIL (a measurement outside its limits), 7 a run whose verdict is ERROR
-(a measurement could not be made: its analysis raised).
+(a measurement could not be made: its analysis raised), 141 (128 + SIGPIPE, what a shell reports for a tool
+killed by SIGPIPE) standard output closed by its reader before the output ended (``metrostand … | head``).
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ EXIT_BUG = 1
 EXIT_USER = 2
 EXIT_FAIL = 6
 EXIT_ERROR = 7
+EXIT_PIPE = 141
 
 
 class UserError(Exception):

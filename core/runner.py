@@ -457,7 +457,8 @@ class Runner:
     def _report(self, m: Msg) -> None:
         text = summary(self.result, m.args.get("title") or "run summary", self.registry)
         self.result.reports.append(text)
-        print(text)
+        with contextlib.suppress(BrokenPipeError):  # its reader gone (| head) ends no run: the CLI drops the output
+            print(text)
         if m.args.get("path"):
             path = Path(m.args["path"])
             path = path if path.is_absolute() else self.out_dir / path
