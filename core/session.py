@@ -172,7 +172,7 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
         first = target.with_name(f".{target.name}.resuming-{os.getpid()}") if in_place else target
         log = RunLog(first, epoch_ns=reader.run_info()["epoch_ns"] if reader else None,
                      durable=not prep.stand.simulated, unique=in_place or out is None)
-        _write_header(log, prep, seed, registry, reader, devices)
+        _write_header(log, prep, seed, registry, reader, devices, unit)
         if in_place:
             log.replace(target)
         if on_log is not None:
@@ -274,7 +274,9 @@ def _operator() -> str:
 
 
 def _write_header(log: RunLog, prep: Prepared, seed: int, registry: Any, reader: RunLogReader | None,
-                  devices: dict[str, str]) -> None:
+                  devices: dict[str, str], unit: dict[str, Any]) -> None:
+    """The run log's header: the ``run`` metadata (with the unit under test, known before the verdict names it),
+    the devices' identities and limits, the procedure (a resumed run: the recorded header and points)."""
     if reader is not None:
         copy_header(reader, log)
         for topic, t_ns, data in reader.prefix_through_last_point():
@@ -285,7 +287,7 @@ def _write_header(log: RunLog, prep: Prepared, seed: int, registry: Any, reader:
                          "procedure_name": json.dumps(prep.procedure.name), "stand_name": json.dumps(prep.stand.name),
                          "epoch_ns": json.dumps(log.epoch_ns), "versions": json.dumps(versions(registry)),
                          "argv": json.dumps(sys.argv), "procedure_dir": json.dumps(str(prep.base_dir)),
-                         "operator": json.dumps(_operator())})
+                         "operator": json.dumps(_operator()), "unit_under_test": json.dumps(unit)})
     log.metadata("devices", devices)
     log.attach("procedure", prep.procedure.text.encode())
     log.attach("stand", prep.stand.text.encode())

@@ -149,6 +149,40 @@ def test_run_with_archive_registers_it_as_it_runs(tmp_path, capsys, monkeypatch)
     assert _main(capsys, "archive", "verify", "--db", db)[0] == 0
 
 
+def test_run_serial_files_the_running_run_of_a_sensor_without_one(tmp_path, capsys, monkeypatch):
+    """The emulated stand's telemetry sensor reports no serial: ``run --serial`` names the unit from the start, so
+    the run is filed under it while it runs (before, the start's registration asked for the --serial it was given)."""
+    from test_hw_run_transient import GRID
+
+    import metrostand.plugins.archive.live as live
+
+    seen, real = [], live._register
+
+    def spy(url, log, status):
+        real(url, log, status)
+        seen.append(_sensor_of(url, log))
+
+    monkeypatch.setattr(live, "_register", spy)
+    (tmp_path / "grid.yaml").write_text(GRID)
+    stand = Path(__file__).resolve().parents[1] / "procedures" / "stands" / "emu_serial.yaml"
+    code, _, err = _main(capsys, "run", tmp_path / "grid.yaml", "--stand", stand, "--out", tmp_path / "r.mcap",
+                         "--serial", "TS-7", "--archive", tmp_path / "lab.sqlite", "--no-progress")
+    assert code == 0, err
+    assert seen == [("running", "star_sensor", "TS-7"), ("completed", "star_sensor", "TS-7")]
+
+
+def _sensor_of(url, log):
+    from metrostand.plugins.archive.db import open_archive
+    from metrostand.plugins.archive.models import Run
+
+    archive = open_archive(str(url))
+    with archive.session() as s:
+        row = s.query(Run).filter_by(log_path=str(Path(log).resolve())).one()
+        out = (row.status, row.sensor.type, row.sensor.serial)
+    archive.close()
+    return out
+
+
 def _status_in(url, log):
     from metrostand.plugins.archive.db import open_archive
     from metrostand.plugins.archive.models import Run

@@ -90,7 +90,7 @@ def register_run(session: Any, path: Path, *, serial: str | None = None, operato
 
 
 def item_of(reader: Any, serial: str | None = None) -> tuple[str, str, str, str] | None:
-    """``(type, serial, vendor, model)`` of the item a run log calibrated: the unit under test its verdict names
+    """``(type, serial, vendor, model)`` of the item a run log calibrated: the unit under test its verdict (before it, its header) names
     (``run --serial``, else its device's identity), else its stand's device in the ``sensor`` role with the
     identity recorded at the start (``serial`` overrides the reported one, or picks among several;
     a log with no such device: type ``sensor``)."""
@@ -100,7 +100,7 @@ def item_of(reader: Any, serial: str | None = None) -> tuple[str, str, str, str]
 
     stand = yaml.safe_load(reader.attachments["stand"].decode()) or {}
     devices = reader.metadata.get("devices", {})
-    unit = (reader.verdict() or {}).get("unit_under_test") or {}
+    unit = (reader.verdict() or {}).get("unit_under_test") or reader.run_info().get("unit_under_test") or {}
     spec = (stand.get("devices") or {}).get(unit.get("device")) or {}
     if unit.get("serial") and spec.get("kind") and serial in (None, unit["serial"]):  # the run named its unit under test
         ident = unit.get("identity") or {}
