@@ -144,6 +144,7 @@ def _run_run(args: argparse.Namespace) -> int:
         for opt, value in options:
             opt.started(value, path)
 
+    completed = False
     try:
         if args.rerun:
             from .liveview import LiveView
@@ -154,6 +155,7 @@ def _run_run(args: argparse.Namespace) -> int:
         result, path = run_procedure(args.procedure, args.stand, out=args.out, sets=args.sets, seed=args.seed, dry_run=args.dry_run,
                                      resume=args.resume, live=live, progress=progress, serial=args.serial,
                                      on_log=on_log if options else None)
+        completed = True
     except RunAborted as exc:
         _verdict(args, getattr(exc, "verdict", None), None)
         _err(f"aborted: {exc} ({_teardown_line(exc)})")
@@ -167,8 +169,8 @@ def _run_run(args: argparse.Namespace) -> int:
             progress.close()
         if live is not None:
             live.close()
-        for opt, value in options if logs else ():
-            opt.finished(value, logs[0])
+        if logs:
+            _finish_options(options, logs[0], completed)
     if path is None:
         return 0
     _verdict(args, result.verdict, path)
@@ -177,6 +179,23 @@ def _run_run(args: argparse.Namespace) -> int:
         _err(result.teardown.line())
         return 4
     return {"fail": EXIT_FAIL, "error": EXIT_ERROR}.get(result.verdict.get("outcome", "pass"), 0)
+
+
+def _finish_options(options: list, log: Path, completed: bool) -> None:
+    """Each run option's ``finished(value, log)``. After a run that ended early (aborted, device fault, an error)
+    an option's failure is one more line after the run's own, whose status stands; after a completed run it is the
+    command's error."""
+    from .errors import as_user_error
+
+    for opt, value in options:
+        try:
+            opt.finished(value, log)
+        except Exception as exc:
+            err = as_user_error(exc)
+            if completed or err is None:
+                raise
+            for line in err.lines():
+                _err(f"metrostand run: {line}")
 
 
 def _verdict(args: argparse.Namespace, record: dict | None, path: Path | None) -> None:

@@ -171,6 +171,39 @@ def test_run_serial_files_the_running_run_of_a_sensor_without_one(tmp_path, caps
     assert seen == [("running", "star_sensor", "TS-7"), ("completed", "star_sensor", "TS-7")]
 
 
+def test_an_aborted_run_whose_archive_step_fails_reports_both_and_exits_as_aborted(tmp_path):
+    """Ctrl-C (SIGINT, no terminal: abort) during a run on the emulated stand whose archive became unreadable
+    meanwhile: the abort line, then the archive's failure, and the abort's status 3."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from test_hw_run_transient import GRID
+
+    from metrostand.runlog import RunLogReader
+
+    (tmp_path / "grid.yaml").write_text(GRID.replace("half_width_deg: 0.5", "half_width_deg: 5.0"))  # 441 points
+    stand = Path(__file__).resolve().parents[1] / "procedures" / "stands" / "emu_serial.yaml"
+    db, log = tmp_path / "lab.sqlite", tmp_path / "r.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "metrostand.cli", "run", str(tmp_path / "grid.yaml"), "--stand",
+                             str(stand), "--out", str(log), "--serial", "TS-7", "--archive", str(db), "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        while not (log.exists() and RunLogReader(log).points()):  # registered, and its runner past its first point
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.05)
+        db.write_bytes(b"not a database\n" * 64)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    lines = err.strip().splitlines()
+    assert proc.returncode == 3 and len(lines) == 2, err
+    assert lines[0].startswith("aborted: interrupted at step steps[2].grid, point ") and "teardown done" in lines[0]
+    assert lines[1].startswith(f"metrostand run: cannot open the archive sqlite:///{db}: file is not a database"), lines
+
+
 def _sensor_of(url, log):
     from metrostand.plugins.archive.db import open_archive
     from metrostand.plugins.archive.models import Run
