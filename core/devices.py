@@ -7,7 +7,7 @@ degrees), rates in deg/s, times in seconds of the device's clock; a sensor's uni
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping, Protocol, runtime_checkable
+from typing import Any, Mapping, Protocol, Sequence, runtime_checkable
 
 from .readings import Channel, Reading
 from .status import Status
@@ -92,6 +92,19 @@ class RateStage(RotaryStage, Protocol):
 
     def stop_rate(self, axes: Sequence[str]) -> Status:
         """Ramp the named axes down to rest; the status finishes once they are at rest."""
+
+
+@runtime_checkable
+class LatchingStage(RotaryStage, Protocol):
+    """Optional capability of a stage: its axes' angles at a past instant of the stand clock.
+
+    What a real stand provides for it: an encoder latch triggered by the sensor's exposure strobe (or a
+    trigger line the engine drives), or the controller's timestamped position record on the clock the
+    sensor's timestamps use. Used where angles change during a sensor's exposure (a sweep's frames).
+    """
+
+    def position_at(self, t_s: float) -> dict[str, float]:
+        """Reported angle of every axis (deg) at stand-clock time ``t_s`` (s, not after now)."""
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """Replay: re-run a recorded procedure against devices that answer with the recorded responses.
 
 The run log holds, per device and in order, every exchange the engine had with it (``/stage/<n>/command``
-moves, rate starts and rate stops, stops, ``/stage/<n>/state`` position and rate reads, ``/light/<n>/state`` settings,
+moves, rate starts and rate stops, stops, ``/stage/<n>/state`` position, latched position (``position_at``) and rate reads, ``/light/<n>/state`` settings,
 ``/sensor/<n>/readings`` captures, or ``/sensor/<n>/frames`` in logs written before generic readings).
 :func:`tapes_from_log` turns them into one :class:`Tape` per device;
 replay devices pop the next exchange on every call and raise :class:`Divergence` (naming the engine's
@@ -131,6 +131,8 @@ def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
             ex = Exchange(op, {"rates": d["rates"]}, None, d["step_path"], d["point"])
         elif op == "rate":
             ex = Exchange(op, {}, d["rates_deg_s"], d["step_path"], d["point"])
+        elif op == "position_at":
+            ex = Exchange(op, {"t_s": d["t_s"]}, d["angles_deg"], d["step_path"], d["point"])
         elif op == "rate_stop":
             ex = Exchange(op, {"axes": d["axes"]}, None, d["step_path"], d["point"])
         elif op == "capture":  # a log written before generic readings: JSON frames, converted below
@@ -149,7 +151,7 @@ def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
 
 
 class ReplayStage:
-    """A RotaryStage (and RateStage) answering from its tape, with the recorded stage's limits."""
+    """A RotaryStage (and RateStage, LatchingStage) answering from its tape, with the recorded stage's limits."""
 
     axes = rate_axes = ("outer", "middle", "inner")
 
@@ -166,6 +168,9 @@ class ReplayStage:
 
     def position(self) -> dict[str, float]:
         return dict(self.tape.expect("position").response)
+
+    def position_at(self, t_s: float) -> dict[str, float]:
+        return dict(self.tape.expect("position_at", {"t_s": t_s}).response)
 
     def stop(self) -> None:
         self.tape.expect("stop")

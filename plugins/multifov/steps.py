@@ -1,4 +1,4 @@
-"""The multi-FOV plugin's procedure step ``select_fov`` and its message command ``fov``.
+"""The multi-FOV plugin's procedure steps ``select_fov`` (its message command ``fov``) and ``sweep`` (:mod:`.sweep`).
 
 ``select_fov: {fov: 2}`` moves the stage to the FOV's station (the angles that put a zenith star on
 its nominal boresight), centres later point patterns there and tags later points with ``fov: 2``;
@@ -14,6 +14,8 @@ from metrostand.messages import Msg
 from metrostand.steps import INT, num, obj, wrap_deg
 
 from . import nominal
+from .sweep import MESSAGE_COMMANDS as SWEEP_COMMANDS
+from .sweep import STEP_TYPES as SWEEP_STEPS
 
 
 def fov_station(nominal_fov: dict[str, Any]) -> dict[str, float]:
@@ -41,6 +43,7 @@ def _log_fov(runner: Any, m: Msg) -> None:
 
 
 STEP_TYPES = [StepType("select_fov", obj({"fov": INT, "stage": {"type": "string"}}, ("fov",)), _select_fov,
-                       "move to a FOV's station and tag subsequent points with its id")]
+                       "move to a FOV's station and tag subsequent points with its id"), *SWEEP_STEPS]
 MESSAGE_COMMANDS = [MessageCommand("fov", _log_fov, plan=lambda m, check: 0.0, on_resume="run",
-                                   description="subsequent points are taken in FOV args.fov (logged as an event)")]
+                                   description="subsequent points are taken in FOV args.fov (logged as an event)"),
+                    *SWEEP_COMMANDS]

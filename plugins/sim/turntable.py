@@ -4,7 +4,8 @@ Angles in deg, rates in deg/s. On a :class:`SimClock` waiting for a move advance
 moment the last axis has settled, so moves and settles cost no wall time. It is a
 :class:`~metrostand.devices.RateStage` on every axis: a rate ramps at the axis' ``max_accel_deg_s2``
 (trapezoidal: ramp, constant rate, ramp down to rest on a rate stop); the rate it reports is the
-kinematics' true rate (exact: stated accuracy 0 deg/s).
+kinematics' true rate (exact: stated accuracy 0 deg/s). It latches: ``position_at(t)`` gives the encoder readings at a past time
+``t`` of the present motion (:class:`~metrostand.devices.LatchingStage`).
 """
 from __future__ import annotations
 
@@ -95,6 +96,13 @@ class SimTurntable:
     def position(self) -> dict[str, float]:
         now = self.clock.now()
         return {a: k.reported_position(now) for a, k in self._kin.items()}
+
+    def position_at(self, t_s: float) -> dict[str, float]:
+        """Encoder readings (deg) at ``t_s`` (a :class:`~metrostand.devices.LatchingStage`): the kinematics' angles
+        quantised as :meth:`position`'s, exact within the axes' present motion (a move or a rate segment)."""
+        if t_s > self.clock.now():
+            raise DeviceError(self.name, f"position_at({t_s}) asked for a moment after now ({self.clock.now()} s)")
+        return {a: k.reported_position(t_s) for a, k in self._kin.items()}
 
     # -- RateStage -------------------------------------------------------------------------------
     rate_axes = AXES
