@@ -176,3 +176,34 @@ def test_sweep_only_track_calibrates_to_the_truth_and_capture_start_angles_bias_
     assert biased.max() > 10.0 or chi2_b > hi, (biased.max(), chi2_b)
     print(f"mid-exposure: max pull {pulls.max():.2f}, chi2/dof {chi2:.3f} (band {lo:.3f}-{hi:.3f}); "
           f"capture start: max pull {biased.max():.1f}, chi2/dof {chi2_b:.3f}")
+
+
+@pytest.mark.parametrize("axis, start", [("outer", (26.0, 4.0, 0.0)), ("middle", (34.0, -4.0, 0.0))])
+def test_smear_of_the_sample_lines_does_not_bias_the_centroid(axis, start):
+    """The sample procedure's lines at 1 deg/s (the image corners): the spot moves by ~17-21 px during each exposure,
+    and the smeared centroid is the mid-exposure angles' within 1e-3 px (noise off)."""
+    from metrostand.clock import SimClock
+    from metrostand.plugins.multifov.model import Observations
+    from metrostand.plugins.multifov.sim_sensor import SimMultiFovSensor
+    from metrostand.plugins.multifov.spots import frames_of
+    from metrostand.plugins.sim.light import SimStarSimulator
+    from metrostand.plugins.sim.turntable import SimTurntable
+
+    clock = SimClock()
+    stage, light = SimTurntable("table", clock, {}), SimStarSimulator("star")
+    light.set_on(True)
+    sensor = SimMultiFovSensor("cam", {"mounted_on": "table", "centroid_sigma_px": 0.0}, clock, stage, light, seed=1)
+    stage.move_to(dict(zip(("outer", "middle", "inner"), start))).wait(60)
+    stage.start_rate({axis: 1.0}).wait(60)
+    n = 80
+    t = clock.now() + EXPOSURE_S * np.arange(n)
+    frames = frames_of(sensor.capture(n))
+    seen = [i for i, f in enumerate(frames) if f.spots]
+    assert len(seen) > 70
+    uv = np.array([(frames[i].spots[0].u_px, frames[i].spots[0].v_px) for i in seen])
+    kin = stage.kinematics
+    ang = lambda dt: np.array([[kin[a].true_position(ti + dt) for a in ("outer", "middle", "inner")] for ti in t[seen]])  # noqa: E731
+    at = lambda a: sensor.model.predict(sensor.p, Observations(np.ones(len(a), int), a, t[seen]))[0]  # noqa: E731
+    smear_px = np.linalg.norm(at(ang(0.0)) - at(ang(EXPOSURE_S)), axis=1)
+    assert smear_px.min() > 15.0
+    assert np.abs(uv - at(ang(EXPOSURE_S / 2))).max() < 1e-3
