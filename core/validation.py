@@ -146,6 +146,12 @@ def load_schema(name: str) -> dict[str, Any]:
     return json.loads(resources.files("metrostand.schemas").joinpath(name).read_text(encoding="utf-8"))
 
 
+def schema_format(name: str) -> str:
+    """The document format a schema of ``metrostand.schemas`` fixes (its ``properties.format.const``,
+    ``metrostand-budget/1``): the one statement of a format that plugins writing and reading it share."""
+    return load_schema(name)["properties"]["format"]["const"]
+
+
 def _nearest(word: Any, known: Iterable[str]) -> str | None:
     """The known key ``word`` is most likely a misspelling of (difflib's ratio at least 0.6), or None."""
     import difflib

@@ -236,3 +236,17 @@ def test_simulated_errors_reach_the_centroids():
     np.testing.assert_array_equal(clean.frames.angles_deg, moved.frames.angles_deg)  # the reported angles
     shift = np.abs(moved.frames.uv_px - clean.frames.uv_px).max()
     assert 0.05 < shift < 5.0  # up to 36 arcsec ≈ 2 px at 17.6 arcsec per px
+
+
+def test_the_budget_format_is_stated_once_in_its_schema():
+    """The budget's writer (uncertainty) and its readers (certificate, archive) take ``metrostand-budget/1`` from
+    schemas/metrostand-budget-1.schema.json; no plugin restates it."""
+    from metrostand.plugins.archive.ingest import BUDGET_FORMAT
+    from metrostand.plugins.uncertainty.commands import FORMAT
+
+    root = Path(__file__).resolve().parents[1]
+    schema = json.loads((root / "schemas" / "metrostand-budget-1.schema.json").read_text())
+    assert FORMAT == BUDGET_FORMAT == schema["properties"]["format"]["const"] == "metrostand-budget/1"
+    restated = [str(p.relative_to(root)) for p in sorted((root / "plugins").rglob("*.py"))
+                if '"metrostand-budget/1"' in p.read_text(encoding="utf-8")]
+    assert restated == []

@@ -17,12 +17,13 @@ from typing import Any
 
 from metrostand.errors import UserError, read_text
 from metrostand.runlog import RunLogReader, sha256_of
+from metrostand.validation import schema_format
 
 from .models import Calibration, Certificate, Result, Run, Sensor, Verdict
 from .results import SENSOR_TYPES, doc_hash, quantities
 
 MEDIA_TYPES = {".pdf": "application/pdf", ".html": "text/html", ".htm": "text/html"}
-BUDGET_FORMAT = "metrostand-budget/1"
+BUDGET_FORMAT = schema_format("metrostand-budget-1.schema.json")  # the uncertainty plugin's FORMAT, from their schema
 
 
 def now() -> datetime:

@@ -17,8 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from metrostand.limits import RULES, Limit
 from metrostand.errors import UserError
+from metrostand.limits import RULES, Limit
+
+from .commands import FORMAT
 
 RULE_TEXT = {  # the rules of metrostand.limits, as the certificate states them; the guard band is the result's U
     "simple_acceptance": "simple acceptance (ILAC-G8:09/2019 §4.2.1, guard band w = 0): pass if the measured value is within "
@@ -93,8 +95,8 @@ def check_budget(budget: Any) -> None:
     from metrostand.validation import load_schema
 
     fmt = budget.get("format") if isinstance(budget, dict) else None
-    if fmt != "metrostand-budget/1":
-        raise UserError(f"not a budget document (format {fmt!r}, expected metrostand-budget/1)",
+    if fmt != FORMAT:
+        raise UserError(f"not a budget document (format {fmt!r}, expected {FORMAT})",
                         hint="give the JSON that metrostand budget wrote")
     err = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(load_schema("metrostand-budget-1.schema.json")).iter_errors(budget))
     if err is not None:

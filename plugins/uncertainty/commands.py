@@ -11,8 +11,9 @@ from metrostand.errors import UserError
 from metrostand.hooks import Command
 from metrostand.options import integer
 from metrostand.runlog import RunLogReader, sha256_of
+from metrostand.validation import schema_format
 
-FORMAT = "metrostand-budget/1"
+FORMAT = schema_format("metrostand-budget-1.schema.json")  # metrostand-budget/1, stated in its schema only
 DEFAULT_FORMAT = "multifov-dataset/1"  # run logs and data sets without a format line: the flagship analysis
 
 
