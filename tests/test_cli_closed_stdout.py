@@ -9,13 +9,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import yaml
-
 from metrostand.errors import EXIT_PIPE
 from metrostand.runlog import RunLogReader
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_hw_run_transient import GRID  # noqa: E402
+from test_hw_run_transient import _files  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -55,14 +53,8 @@ def test_any_command_piped_into_a_closed_reader_exits_quietly(tmp_path):
 def test_a_device_whose_connection_breaks_is_still_a_device_fault(tmp_path):
     """The emulated SCPI table drops every connection after its 40th request: the driver's reconnects fail and the
     run ends with a device fault (4), the CLI's line naming the lost connection."""
-    data = yaml.safe_load((ROOT / "procedures" / "stands" / "emu_serial.yaml").read_text())
-    table = data["devices"]["turntable"]["settings"]
-    table["timeout_s"] = 0.2
-    table["emulator"]["faults"] = [{"kind": "drop_connection", "count": None, "after": 40}]
-    stand = tmp_path / "stand.yaml"
-    stand.write_text(yaml.safe_dump(data, sort_keys=False))
-    proc = tmp_path / "grid.yaml"
-    proc.write_text(GRID)
+    proc, stand = _files(tmp_path, "serial", "turntable", [{"kind": "drop_connection", "count": None, "after": 40}],
+                         quick=("turntable",))
     out = subprocess.run([sys.executable, "-m", "metrostand.cli", "run", str(proc), "--stand", str(stand), "--out",
                           str(tmp_path / "run.mcap"), "--seed", "1", "--no-progress"], capture_output=True, text=True,
                          timeout=120)
