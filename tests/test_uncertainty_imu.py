@@ -67,3 +67,35 @@ def test_imu_sensitivity_matches_the_estimator(imu):
                    known_sigma=res.known_sigma).p[pb.idx] for sign in (-1.0, 1.0)]
         change = (est[0] - est[1]) / 2
         np.testing.assert_allclose(change, c * inp.u, rtol=2e-3, atol=1e-3 * np.abs(c * inp.u).max())
+
+
+def test_imu_run_log_budget(imu, tmp_path):
+    """``metrostand budget RUN.mcap`` of an IMU run (imu_multiposition on sim_imu) takes the IMU's budget through
+    the run log's format (runlog:imu): the values ``metrostand calibrate RUN.mcap`` fits, the parameters static
+    positions cannot determine (gyro scales and misalignments) held and no measurand, local g reaching the
+    accelerometer scales."""
+    from pathlib import Path
+
+    from metrostand.plugins.uncertainty.certificate import check_budget
+
+    root = Path(__file__).resolve().parents[1]
+    run = tmp_path / "imu.mcap"
+    assert cli.main(["run", str(root / "procedures" / "imu_multiposition.yaml"), "--stand",
+                     str(root / "procedures" / "stands" / "sim_imu.yaml"), "--out", str(run), "--seed", "3",
+                     "--no-progress"]) == 0
+    assert cli.main(["calibrate", str(run), "--json", str(tmp_path / "cal.json")]) == 0
+    assert cli.main(["budget", str(run), "--stand", str(imu / "stand.yaml"), "--json", str(tmp_path / "b.json")]) == 0
+    doc, cal = (json.loads((tmp_path / f).read_text()) for f in ("b.json", "cal.json"))
+    check_budget(doc)
+    held = [f"gyr.s_{a}" for a in "xyz"] + [f"gyr.n_{p}" for p in ("xy", "xz", "yx", "yz", "zx", "zy")]
+    assert doc["data"]["format"] == "runlog:imu" and doc["analysis"]["held"] == held
+    m = {x["key"]: x for x in doc["measurands"]}
+    assert sorted(m) == sorted(k for k in cal["parameters"] if k not in held) and len(m) == 15
+    for key, x in m.items():
+        assert x["value"] == pytest.approx(cal["parameters"][key]["value"], rel=1e-9, abs=1e-15)
+    g = 9.80665  # sim_imu's site
+    for a in "xyz":
+        s = m[f"acc.s_{a}"]
+        assert s["type_b"][0]["sensitivity"] == pytest.approx(s["value"] / g, rel=1e-6)
+        assert s["combined_standard_uncertainty"] == pytest.approx(
+            math.hypot(s["type_a"]["standard_uncertainty"], s["value"] / g * 2e-3), rel=1e-9)

@@ -124,4 +124,5 @@ def _load_budget(path: str, warn: Any) -> Any:
 
 @hookimpl
 def metrostand_uncertainty_models() -> list[UncertaintyModel]:
-    return [UncertaintyModel(DATASET_FORMAT, _load_budget, BUDGET_QUANTITIES, "the 24 base parameters of imu-calibration/1")]
+    return [UncertaintyModel(fmt, _load_budget, BUDGET_QUANTITIES, "the 24 base parameters of imu-calibration/1")
+            for fmt in (DATASET_FORMAT, RUNLOG_FORMAT)]

@@ -1,6 +1,8 @@
 """The IMU calibration's uncertainty budget (docs/uncertainty.md): a ``BudgetProblem`` of the uncertainty plugin.
 
-Measurands: the 24 base parameters of ``imu-calibration/1`` (imu.md section 3). Type B inputs, both per run:
+Measurands: the 24 base parameters of ``imu-calibration/1`` (imu.md section 3), less those the data cannot
+determine and the fit holds at nominal (a run log of static positions: the gyro scales and misalignments;
+``describe()["held"]``). Type B inputs, both per run:
 
 - ``gravity``: the local g the rows assume is off by x (m/s²): the true specific force is u_acc·(1 + x/g);
 - ``rate_scale``: the table's rate accuracy, relative: the true rate is u_gyr·(1 + x) (and with it the
@@ -56,8 +58,9 @@ class ImuBudget:
             w = w / np.repeat(np.sqrt(np.maximum(1.0, res.chi2 / np.maximum(res.dof, 1))), 3)[None, :]
         self.noise = np.where(w > 0, 1.0 / np.where(w > 0, w, 1.0), 0.0)  # 1σ of each row's mean output
         units = base_units(ds.units)
-        self.idx = [res.keys.index(k) for k in BASE_NAMES]
-        self._measurands = [Measurand(k, units[k], float(res.p[i])) for k, i in zip(BASE_NAMES, self.idx)]
+        names = [k for k in BASE_NAMES if res.free[res.keys.index(k)]]  # a held parameter is no measurand
+        self.idx = [res.keys.index(k) for k in names]
+        self._measurands = [Measurand(k, units[k], float(res.p[i])) for k, i in zip(names, self.idx)]
         fidx = np.flatnonzero(res.free)
         pos = {int(i): j for j, i in enumerate(fidx)}
         G = np.zeros((len(self._measurands), len(fidx)))
@@ -71,7 +74,8 @@ class ImuBudget:
         ninv = np.linalg.inv(Jn.T @ Jn) / np.outer(norm, norm)
         self.type_a_u = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", G, res.cov, G), 0.0, None))
         self.influence = G @ ninv @ J.T  # measurand change per weighted output change (masked rows)
-        self._describe = {"dataset": ds.summary(), "analysis": "imu-calibration/1 base parameters", **(describe or {})}
+        self._describe = {"dataset": ds.summary(), "analysis": "imu-calibration/1 base parameters",
+                          "held": [k for k in BASE_NAMES if k not in names], **(describe or {})}
 
     @property
     def measurands(self) -> list[Measurand]:
@@ -108,10 +112,11 @@ class ImuBudget:
 
 
 def load(path: str, warn: Any = None) -> ImuBudget:
-    """The budget problem of an ``imu-dataset/1`` data set: its base calibration, linearised."""
+    """The budget problem of IMU data (an ``imu-dataset/1`` data set or an IMU run log): its base calibration as
+    ``metrostand calibrate`` fits it (a run log's undetermined parameters held, :func:`.runlog.held`), linearised."""
     from .calibrate import to_json
-    from .dataset import read_dataset
+    from .runlog import imu_data
 
-    ds = read_dataset(path)
-    res = fit_dataset(ds)
+    ds, held = imu_data(path, warn)
+    res = fit_dataset(ds, fixed=held)
     return ImuBudget(ds, res, {"result": to_json(ds, res)})

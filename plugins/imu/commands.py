@@ -33,18 +33,12 @@ def _effects(specs: list[dict[str, Any]]) -> list[Any]:
 
 # -- calibrate / diagnose on imu-dataset/1 or a run log ---------------------------------------------
 def _load(path: str, command: str) -> tuple[Any, list[str]]:
-    """The data set (a descriptor, or a run log's IMU samples) and the parameters its data cannot determine
-    (run logs: :func:`.runlog.held`; a data set names what it holds itself, with ``--fixed``)."""
-    if str(path).lower().endswith(".mcap"):
-        from metrostand.plugins.multifov.commands import warner
+    """:func:`.runlog.imu_data` of ``path``, its warnings as ``command``'s."""
+    from metrostand.plugins.multifov.commands import warner
 
-        from .runlog import dataset_from_runlog, held
+    from .runlog import imu_data
 
-        ds = dataset_from_runlog(path, warn=warner(command))
-        return ds, held(ds)
-    from .dataset import read_dataset
-
-    return read_dataset(path), []
+    return imu_data(path, warn=warner(command))
 
 
 def calibrate_run(args: argparse.Namespace) -> int:

@@ -126,6 +126,17 @@ def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = N
     return ds
 
 
+def imu_data(path: str | Path, warn: Callable[[str], None] | None = None) -> tuple[Any, list[str]]:
+    """The IMU data at ``path`` (an ``imu-dataset/1`` descriptor, or a run log's IMU samples) and the base
+    parameters it cannot determine (run logs: :func:`held`; a data set names what it holds itself)."""
+    if str(path).lower().endswith(".mcap"):
+        ds = dataset_from_runlog(path, warn=warn)
+        return ds, held(ds)
+    from .dataset import read_dataset
+
+    return read_dataset(path), []
+
+
 def held(ds: Any) -> list[str]:
     """Base parameters a run's data cannot determine, held at their nominal values: without rate segments the
     gyro scales and misalignments (static positions show the gyro its biases only)."""
