@@ -108,6 +108,69 @@ def test_limits_cover_the_backed_off_start_and_the_ramp_down(reg, tmp_path, a, b
     assert not out.exists()  # refused before the stand was built: nothing moved, no run log
 
 
+class PlainStage:
+    """The sim turntable without its latch (as a polled controller that reports positions only), counting motions;
+    ``accel`` overrides its limits' acceleration (a device that ramps otherwise than the stand file says)."""
+
+    def __init__(self, settings, ctx, accel=None):
+        from dataclasses import replace
+
+        from metrostand.plugins.sim.turntable import make_turntable
+
+        self.inner = make_turntable(settings, ctx)
+        self.name, self.axes, self.rate_axes = ctx.name, self.inner.axes, self.inner.rate_axes
+        self.limits = {a: replace(lim, max_accel_deg_s2=accel or lim.max_accel_deg_s2) for a, lim in self.inner.limits.items()}
+        self.motions = 0
+
+    def move_to(self, targets):
+        self.motions += 1
+        return self.inner.move_to(targets)
+
+    def start_rate(self, rates):
+        self.motions += 1
+        return self.inner.start_rate(rates)
+
+    def position(self):
+        return self.inner.position()
+
+    def rate(self):
+        return self.inner.rate()
+
+    def stop_rate(self, axes):
+        return self.inner.stop_rate(axes)
+
+    def stop(self):
+        self.inner.stop()
+
+    def on_target(self):
+        return self.inner.on_target()
+
+    def identify(self):
+        return self.inner.identify()
+
+    def close(self):
+        self.inner.close()
+
+
+@pytest.mark.parametrize("accel, what", [(None, "cannot report its angles at a past instant"),
+                                         (25.0, "ramps at 25 deg/s², the sweep's back-off assumed 50 deg/s²")])
+def test_a_stage_that_cannot_latch_or_ramps_otherwise_is_refused_before_anything_moves(reg, tmp_path, accel, what):
+    steps = [{"move": {"outer": 20.0, "middle": 0.0, "inner": 0.0}},
+             {"sweep": {"axis": "outer", "from_deg": 26, "to_deg": 34, "rate_deg_s": 1.0}}]
+    built = []
+
+    def factory(settings, ctx):
+        built.append(PlainStage(settings, ctx, accel))
+        if accel is not None:
+            built[-1].position_at = built[-1].inner.position_at  # latches: only the acceleration is off
+        return built[-1]
+
+    with pytest.raises(LimitViolation, match=what):
+        run_procedure(_proc(tmp_path, steps), STAND, registry=reg, out=tmp_path / "run.mcap", factories={"turntable": factory},
+                      echo=lambda s: None)
+    assert built and built[-1].motions == 0
+
+
 @pytest.fixture(scope="module")
 def swept_run(reg, tmp_path_factory):
     """The sample procedure (sweeps only, 3 FOVs) on the simulated paper stand."""

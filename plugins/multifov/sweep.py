@@ -21,7 +21,10 @@ t_s + exposure/2 (``t_s``: the reading's exposure start on the stand clock), log
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Iterator
+
+import numpy as np
 
 from metrostand.devices import AxisLimits, LatchingStage
 from metrostand.hooks import MessageCommand, StepType
@@ -51,6 +54,44 @@ def frame_period(spec: Any, sensor: str) -> float:
     return float((spec.devices[sensor].get("settings") or {}).get("exposure_s", DEFAULT_FRAME_PERIOD_S))
 
 
+@dataclass(frozen=True)
+class Line:
+    """One sweep line's timing: from ``from_deg`` to ``to_deg`` (deg) at ``rate_deg_s`` (signed, deg/s), ``frames``
+    exposures of ``frame_period_s`` (s) spread evenly over it (the design's lab-time and information models use it too)."""
+
+    from_deg: float
+    to_deg: float
+    rate_deg_s: float
+    frame_period_s: float
+    frames: int
+
+    @staticmethod
+    def fitting(from_deg: float, to_deg: float, speed: float, period: float) -> int:
+        """The most frames of ``period`` s that fit the line at ``speed`` deg/s (the default N)."""
+        return math.floor(abs(to_deg - from_deg) / speed / period + 1e-9)
+
+    @property
+    def seconds(self) -> float:
+        """T: the time from A to B at the rate (s)."""
+        return abs(self.to_deg - self.from_deg) / abs(self.rate_deg_s)
+
+    @property
+    def spacing_s(self) -> float:
+        return self.seconds / self.frames
+
+    def start_deg(self, accel_deg_s2: float) -> float:
+        """The backed-off start: A less the ramp distance R²/(2a) along the motion (deg)."""
+        return self.from_deg - math.copysign(self.rate_deg_s ** 2 / (2.0 * accel_deg_s2), self.rate_deg_s)
+
+    def starts_s(self) -> np.ndarray:
+        """Each frame's exposure start, s after the axis passed A."""
+        return self.spacing_s * np.arange(self.frames)
+
+    def mid_deg(self) -> np.ndarray:
+        """Each frame's angle at its exposure mid-time (deg): A + R·(k·T/N + E/2)."""
+        return self.from_deg + self.rate_deg_s * (self.starts_s() + 0.5 * self.frame_period_s)
+
+
 def _sweep(body: dict[str, Any], ctx: Any) -> Iterator[Msg]:
     stage, sensor = ctx.device("stage", body.get("stage")), ctx.device("sensor", body.get("sensor"))
     axis = body["axis"]
@@ -61,24 +102,22 @@ def _sweep(body: dict[str, Any], ctx: Any) -> Iterator[Msg]:
         raise ctx.error(f"at: gives the swept axis {axis}; its angles are from_deg and to_deg")
     if speed == 0.0 or a == b:
         raise ctx.error(f"a sweep needs rate_deg_s other than 0 and from_deg other than to_deg, got {speed:g} and {a:g}..{b:g}")
-    rate = math.copysign(speed, b - a)
     accel, period = axis_accel(ctx.stand, stage, axis), frame_period(ctx.stand, sensor)
-    seconds = abs(b - a) / speed
-    fit = math.floor(seconds / period + 1e-9)
+    fit = Line.fitting(a, b, speed, period)
     frames = num(ctx, body.get("frames", fit), "frames", int)
     test_every = num(ctx, body.get("test_every", 0), "test_every", int)
     if not 1 <= frames <= fit:
-        raise ctx.error(f"frames: {frames} frames of {period:g} s do not fit the {seconds:g} s from {a:g} to {b:g} deg at "
-                        f"{speed:g} deg/s (at most {fit}): lower the rate, lengthen the line or give fewer frames")
-    label = f"{axis} {rate:+g} deg/s"
-    yield ctx.msg("sweep", stage=stage, sensor=sensor, axis=axis, from_deg=a, to_deg=b, rate_deg_s=rate, frames=frames,
-                  accel_deg_s2=accel, frame_period_s=period)
-    yield ctx.msg("move", stage, targets={**ctx.station, **at, axis: a - rate * rate / (2.0 * accel) * math.copysign(1.0, rate)})
-    yield ctx.msg("rate_start", stage, rates={axis: rate})
-    spacing = seconds / frames
+        raise ctx.error(f"frames: {frames} frames of {period:g} s do not fit the {abs(b - a) / speed:g} s from {a:g} to {b:g} "
+                        f"deg at {speed:g} deg/s (at most {fit}): lower the rate, lengthen the line or give fewer frames")
+    line = Line(a, b, math.copysign(speed, b - a), period, frames)
+    label = f"{axis} {line.rate_deg_s:+g} deg/s"
+    yield ctx.msg("sweep", stage=stage, sensor=sensor, axis=axis, from_deg=a, to_deg=b, rate_deg_s=line.rate_deg_s,
+                  frames=frames, accel_deg_s2=accel, frame_period_s=period)
+    yield ctx.msg("move", stage, targets={**ctx.station, **at, axis: line.start_deg(accel)})
+    yield ctx.msg("rate_start", stage, rates={axis: line.rate_deg_s})
     for k in range(frames):
-        if k and spacing - period > 1e-9:
-            yield ctx.msg("sleep", seconds=spacing - period)
+        if k and line.spacing_s - period > 1e-9:
+            yield ctx.msg("sleep", seconds=line.spacing_s - period)
         seq, tags = ctx.new_point(test_every)
         ctx.point = seq
         yield ctx.msg("point_begin", tags={**tags, "sweep": label})
@@ -86,7 +125,7 @@ def _sweep(body: dict[str, Any], ctx: Any) -> Iterator[Msg]:
         yield ctx.msg("sweep_angle", stage, exposure_s=period)
         yield ctx.msg("point_end")
         ctx.point = None
-    yield ctx.msg("rate_hold", stage, seconds=seconds)
+    yield ctx.msg("rate_hold", stage, seconds=line.seconds)
     yield ctx.msg("rate_stop", stage, axes=[axis])
 
 
