@@ -4,8 +4,8 @@ description: >
   star simulator on, then per FOV the inner axis turns the FOV to the star (select_fov) and the outer axis
   sweeps lines of ±half_width_deg around the station's outer angle at a constant rate, one line per middle
   offset (alternating in direction), then the middle axis sweeps lines at a few outer offsets; every frame is
-  its own point, at the stage angles latched at its exposure mid-time; every test_every-th frame of a line is
-  a test point. Then the multi-FOV calibration and the report, as multi_fov_calibration.yaml does.
+  its own point, at the stage angles latched at its exposure mid-time; every test_every-th point of a FOV
+  (counted across its lines, as a grid counts its points) is a test point. Then the multi-FOV calibration and the report, as multi_fov_calibration.yaml does.
 parameters:
   fovs: {type: list, default: [1, 2, 3], description: "FOV ids to calibrate, in this order"}
   outer_deg: {type: float, default: 30.0, description: "outer angle of the FOVs' stations (deg; -pitch of the nominal FOVs)"}
@@ -15,7 +15,7 @@ parameters:
                 description: "outer-axis lines: [middle angle (deg), direction +1 or -1]"}
   middle_lines: {type: list, default: [[-4, 1], [-2, -1], [0, 1], [2, -1], [4, 1]],
                  description: "middle-axis lines: [outer offset from outer_deg (deg), direction +1 or -1]"}
-  test_every: {type: int, default: 5, min: 0, description: every n-th frame of a line is a test point (0 = none)}
+  test_every: {type: int, default: 5, min: 0, description: every n-th point of a FOV is a test point (0 = none)}
   result: {type: str, default: calibration.json, description: calibration result file}
 steps:
   - light: {on: true, level: 1.0}

@@ -270,3 +270,15 @@ def test_smear_of_the_sample_lines_does_not_bias_the_centroid(axis, start):
     smear_px = np.linalg.norm(at(ang(0.0)) - at(ang(EXPOSURE_S)), axis=1)
     assert smear_px.min() > 15.0
     assert np.abs(uv - at(ang(EXPOSURE_S / 2))).max() < 1e-3
+
+
+def test_a_sweep_on_the_emulated_scpi_turntable_is_refused_before_anything_moves(reg, tmp_path):
+    """The emulated controllers have a rate mode but no latch: the run refuses the sweep once the stand is built,
+    before any motion, and writes no run log."""
+    steps = [{"light": {"on": True, "level": 1.0}}, {"select_fov": {"fov": 1}},
+             {"sweep": {"axis": "outer", "from_deg": 29, "to_deg": 31, "rate_deg_s": 1.0}}]
+    out = tmp_path / "run.mcap"
+    with pytest.raises(LimitViolation, match="cannot report its angles at a past instant"):
+        run_procedure(_proc(tmp_path, steps), ROOT / "procedures" / "stands" / "emu_serial.yaml", registry=reg, out=out,
+                      echo=lambda s: None)
+    assert not out.exists()

@@ -12,7 +12,8 @@
   A; a ``sleep`` fills the gap when T/N exceeds the frame period): each frame its own point (``point_begin``,
   ``capture`` of 1 frame, ``sweep_angle``, ``point_end``), then ``rate_hold`` T s and ``rate_stop`` (ramp down).
 
-N defaults to floor(T / frame period); more does not fit between A and B. The frames' points carry the tag
+N defaults to floor(T / frame period); more does not fit between A and B. ``test_every``: every n-th point of the
+FOV (counted across lines and other steps, as a grid counts) is a test point. The frames' points carry the tag
 ``sweep: "<axis> <signed rate> deg/s"`` (their ``index`` counts on among the points of the FOV; the line is the
 point's ``step_path``). ``sweep_angle`` replaces the point's angles (core's capture reads them at the capture's
 start: the run log keeps that read) by the stage's angles latched at the frame's exposure mid-time
@@ -41,11 +42,11 @@ SCHEMA = obj({"axis": {"enum": list(AXES)}, "from_deg": NUM, "to_deg": NUM, "rat
 
 def axis_accel(spec: Any, stage: str, axis: str) -> float:
     """The acceleration (deg/s²) the stage ramps ``axis`` with, from the stand file: the lowest of the device's own
-    setting (``axes`` or ``limits``) and the safety block's; the default of :class:`AxisLimits` when none is given."""
+    setting (the simulated table's ``axes.<axis>``, a hardware table's ``limits.<axis>``) and the safety block's; the
+    default of :class:`AxisLimits` when none is given."""
     settings = spec.devices[stage].get("settings") or {}
-    given = [((settings.get(k) or {}).get(axis) or {}).get("max_accel_deg_s2") for k in ("axes", "limits")]
-    given.append(spec.safety_limits(stage).get(axis, {}).get("max_accel_deg_s2"))
-    given = [float(v) for v in given if v is not None]
+    blocks = [(settings.get(k) or {}).get(axis) for k in ("axes", "limits")] + [spec.safety_limits(stage).get(axis)]
+    given = [float(b["max_accel_deg_s2"]) for b in blocks if isinstance(b, dict) and "max_accel_deg_s2" in b]
     return min(given) if given else AxisLimits().max_accel_deg_s2
 
 
