@@ -3,6 +3,7 @@ its replay, and the calibration on a sweep-only track (against the bias of the c
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ from metrostand.replay import replay
 from metrostand.runlog import RunLogReader
 from metrostand.session import prepare, run_procedure
 from metrostand.validation import ValidationFailed
+from test_rate_sim import CountingStage
 
 ROOT = Path(__file__).resolve().parents[1]
 STAND = ROOT / "procedures" / "stands" / "sim_paper_3fov.yaml"
@@ -108,48 +110,19 @@ def test_limits_cover_the_backed_off_start_and_the_ramp_down(reg, tmp_path, a, b
     assert not out.exists()  # refused before the stand was built: nothing moved, no run log
 
 
-class PlainStage:
-    """The sim turntable without its latch (as a polled controller that reports positions only), counting motions;
-    ``accel`` overrides its limits' acceleration (a device that ramps otherwise than the stand file says)."""
+class PlainStage(CountingStage):
+    """The counting sim turntable without its latch (as a polled controller that reports positions only) unless
+    ``latch``; ``accel`` overrides its limits' acceleration (a device that ramps otherwise than the stand file says)."""
 
-    def __init__(self, settings, ctx, accel=None):
-        from dataclasses import replace
+    def __init__(self, settings, ctx, accel=None, latch=False):
+        super().__init__(settings, ctx)
+        self.latch = latch
+        self.limits = {a: replace(lim, max_accel_deg_s2=accel or lim.max_accel_deg_s2) for a, lim in self.limits.items()}
 
-        from metrostand.plugins.sim.turntable import make_turntable
-
-        self.inner = make_turntable(settings, ctx)
-        self.name, self.axes, self.rate_axes = ctx.name, self.inner.axes, self.inner.rate_axes
-        self.limits = {a: replace(lim, max_accel_deg_s2=accel or lim.max_accel_deg_s2) for a, lim in self.inner.limits.items()}
-        self.motions = 0
-
-    def move_to(self, targets):
-        self.motions += 1
-        return self.inner.move_to(targets)
-
-    def start_rate(self, rates):
-        self.motions += 1
-        return self.inner.start_rate(rates)
-
-    def position(self):
-        return self.inner.position()
-
-    def rate(self):
-        return self.inner.rate()
-
-    def stop_rate(self, axes):
-        return self.inner.stop_rate(axes)
-
-    def stop(self):
-        self.inner.stop()
-
-    def on_target(self):
-        return self.inner.on_target()
-
-    def identify(self):
-        return self.inner.identify()
-
-    def close(self):
-        self.inner.close()
+    def __getattr__(self, item):
+        if item == "position_at" and not self.__dict__.get("latch"):
+            raise AttributeError(item)
+        return super().__getattr__(item)
 
 
 @pytest.mark.parametrize("accel, what", [(None, "cannot report its angles at a past instant"),
@@ -160,9 +133,7 @@ def test_a_stage_that_cannot_latch_or_ramps_otherwise_is_refused_before_anything
     built = []
 
     def factory(settings, ctx):
-        built.append(PlainStage(settings, ctx, accel))
-        if accel is not None:
-            built[-1].position_at = built[-1].inner.position_at  # latches: only the acceleration is off
+        built.append(PlainStage(settings, ctx, accel, latch=accel is not None))  # with an accel: only that is off
         return built[-1]
 
     with pytest.raises(LimitViolation, match=what):
