@@ -149,6 +149,73 @@ def test_run_with_archive_registers_it_as_it_runs(tmp_path, capsys, monkeypatch)
     assert _main(capsys, "archive", "verify", "--db", db)[0] == 0
 
 
+def test_run_serial_files_the_running_run_of_a_sensor_without_one(tmp_path, capsys, monkeypatch):
+    """The emulated stand's telemetry sensor reports no serial: ``run --serial`` names the unit from the start, so
+    the run is filed under it while it runs (before, the start's registration asked for the --serial it was given)."""
+    from test_hw_run_transient import GRID
+
+    import metrostand.plugins.archive.live as live
+
+    seen, real = [], live._register
+
+    def spy(url, log, status):
+        real(url, log, status)
+        seen.append(_sensor_of(url, log))
+
+    monkeypatch.setattr(live, "_register", spy)
+    (tmp_path / "grid.yaml").write_text(GRID)
+    stand = Path(__file__).resolve().parents[1] / "procedures" / "stands" / "emu_serial.yaml"
+    code, _, err = _main(capsys, "run", tmp_path / "grid.yaml", "--stand", stand, "--out", tmp_path / "r.mcap",
+                         "--serial", "TS-7", "--archive", tmp_path / "lab.sqlite", "--no-progress")
+    assert code == 0, err
+    assert seen == [("running", "star_sensor", "TS-7"), ("completed", "star_sensor", "TS-7")]
+
+
+def test_an_aborted_run_whose_archive_step_fails_reports_both_and_exits_as_aborted(tmp_path):
+    """Ctrl-C (SIGINT, no terminal: abort) during a run on the emulated stand whose archive became unreadable
+    meanwhile: the abort line, then the archive's failure, and the abort's status 3."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from test_hw_run_transient import GRID
+
+    from metrostand.runlog import RunLogReader
+
+    (tmp_path / "grid.yaml").write_text(GRID.replace("half_width_deg: 0.5", "half_width_deg: 5.0"))  # 441 points
+    stand = Path(__file__).resolve().parents[1] / "procedures" / "stands" / "emu_serial.yaml"
+    db, log = tmp_path / "lab.sqlite", tmp_path / "r.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "metrostand.cli", "run", str(tmp_path / "grid.yaml"), "--stand",
+                             str(stand), "--out", str(log), "--serial", "TS-7", "--archive", str(db), "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        while not (log.exists() and RunLogReader(log).points()):  # registered, and its runner past its first point
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.05)
+        db.write_bytes(b"not a database\n" * 64)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    lines = err.strip().splitlines()
+    assert proc.returncode == 3 and len(lines) == 2, err
+    assert lines[0].startswith("aborted: interrupted at step steps[2].grid, point ") and "teardown done" in lines[0]
+    assert lines[1].startswith(f"metrostand run: cannot open the archive sqlite:///{db}: file is not a database"), lines
+
+
+def _sensor_of(url, log):
+    from metrostand.plugins.archive.db import open_archive
+    from metrostand.plugins.archive.models import Run
+
+    archive = open_archive(str(url))
+    with archive.session() as s:
+        row = s.query(Run).filter_by(log_path=str(Path(log).resolve())).one()
+        out = (row.status, row.sensor.type, row.sensor.serial)
+    archive.close()
+    return out
+
+
 def _status_in(url, log):
     from metrostand.plugins.archive.db import open_archive
     from metrostand.plugins.archive.models import Run
