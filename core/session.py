@@ -139,6 +139,9 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
 
     in_place = reader is not None and (out is None or Path(out).resolve() == Path(resume).resolve())
     target = Path(resume) if in_place else Path(out) if out is not None else default_out(prep)
+    if not target.suffix:  # the results folder is named for the log without its suffix: the log's own path
+        raise UserError("a run log needs a suffix: its result files go into the folder named for it without one",
+                        file=target, hint=f"give --out {target.name}.mcap (nothing has run)")
     done_points = None
     if reader is not None:
         total = sum(1 for m in prep.messages if m.command == "point_begin")

@@ -111,6 +111,7 @@ CASES: list[tuple[list[str], str]] = [
     (["run", "{accept}", "--stand", "{paper_stand}", "--serial", "OTHER-1", "--out", "{d}/serial.mcap"],
      "sim_paper_3fov.yaml: --serial OTHER-1 differs from the serial SIM-MFOV-1 that device 'sensor' reports — nothing moved"),
     (["run", "{proc}", "--stand", "{stand}", "--junit", "{d}"], "is a folder — give --junit the XML file to write"),
+    (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/nosuffix"], "nosuffix: a run log needs a suffix"),
     # validate
     (["validate", "{d}/imu_bad_rate.yaml"], "imu_bad_rate.yaml:22:16: devices.imu.settings.rate_hz: -5 is less than or equal to the minimum of 0"),
     (["validate", "{d}/imu_bad_nominal.yaml"], "imu_bad_nominal.yaml:62:16: nominal.imu.mount_deg: [0, 0] is too short"),
