@@ -13,6 +13,7 @@ from metrostand.plugins.design import information as inf
 from metrostand.plugins.design import labtime, verify
 from metrostand.plugins.design.commands import design, stand_setup
 from metrostand.plugins.design.procedure import procedure_yaml
+from metrostand.plugins.design.sweeps import SweepCandidate, sweep_layout, swept_frames, track_of
 from metrostand.plugins.design.tracks import PAPER, Candidate, layout, timed_track
 
 REPO = Path(__file__).resolve().parents[1]
@@ -20,6 +21,7 @@ STAND = REPO / "procedures" / "stands" / "sim_paper_3fov.yaml"
 PAPER_PROC = REPO / "procedures" / "multi_fov_calibration.yaml"
 SMALL_GRID = {"half_width_deg": (4.75,), "side": (5,), "inner_stations": (1, 4), "order": ("zigzag", "shuffled")}
 SMALL_POOL = Candidate(half_width_deg=5.0, side=9, inner_stations=4)
+SMALL_SWEEPS = {"axis": ("middle",), "half_width_deg": (4.75,), "lines": (4,), "inner_stations": (2, 4), "passes": (1, 2)}
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +33,8 @@ def setup():
 def doc():
     from metrostand.plugins.design.effects_check import hidden_scales
 
-    return design(STAND, grid=SMALL_GRID, pool=SMALL_POOL, rounds=6, workers=1, effect_scale=list(hidden_scales().items()))
+    return design(STAND, grid=SMALL_GRID, sweep_grid=SMALL_SWEEPS, pool=SMALL_POOL, rounds=6, workers=1,
+                  effect_scale=list(hidden_scales().items()))
 
 
 def test_lab_time_of_the_papers_protocol_is_the_dry_runs(setup) -> None:
@@ -53,10 +56,79 @@ def test_designed_track_meets_its_targets_in_less_time_with_every_effect_detecta
     assert b["frames_lower"] <= b["frames_design"] * (1 + 1e-9)
     assert b["seconds_lower"] <= d["lab_time_s"]
     # the written procedure runs through the dry run in exactly the design's lab time
+    # the search picked the faster family, and says by how much
+    fam = doc["families"]
+    assert fam["stop_and_stare"] is not None and fam["sweep"] is not None
+    times = {k: fam[k]["lab_time_s"] for k in ("stop_and_stare", "sweep")}
+    assert fam["winner"] == d["family"] == min(times, key=times.get)
+    assert fam["other_over_winner"] == pytest.approx(max(times.values()) / min(times.values()), rel=1e-12)
+    assert d["lab_time_s"] == min(times.values())
     cand = doc["track"]
+    if d["family"] == "stop_and_stare":  # the written procedure runs through the dry run in exactly the design's lab time
+        path = tmp_path / "track.yaml"
+        path.write_text(procedure_yaml(doc["layout"], cand, "designed", "a test design"))
+        assert labtime.plan_seconds(path, STAND) == pytest.approx(d["lab_time_s"], rel=1e-12)
+
+
+def _rate_segments(lay, cand, timing) -> str:
+    """A procedure of core steps timed as the design's sweeps: per line a ``move`` to its backed-off start and a
+    ``rate`` segment of |B − A|/|R| s capturing the line's frames."""
+    from metrostand.plugins.design.sweeps import line_frames
+
+    out = ["name: sweeps_as_rate_segments", "steps:", "  - light: {on: true, level: 1.0}"]
+    for fid, starts, axis, ends in zip(lay.fovs, lay.starts, lay.axis, lay.ends):
+        out.append(f"  - select_fov: {{fov: {fid}}}")
+        rate = np.full(len(starts), cand.rate_deg_s)
+        back, _ = timing.sweep_ends(starts, axis, ends, rate)
+        frames = line_frames(starts, axis, ends, cand.rate_deg_s, timing.frame_period_s)
+        for b, a, j, e, n in zip(back, starts, axis, ends, frames):
+            name = labtime.AXES[j]
+            out.append("  - move: {" + ", ".join(f"{k}: {float(v)!r}" for k, v in zip(labtime.AXES, b)) + "}")
+            out.append(f"  - rate: {{axes: {{{name}: {float(np.sign(e - a[j]) * cand.rate_deg_s)!r}}}, "
+                       f"duration_s: {float(abs(e - a[j]) / cand.rate_deg_s)!r}, capture: {{frames: {int(n)}}}}}")
+    return "\n".join(out) + "\n"
+
+
+@pytest.mark.parametrize("cand", [SweepCandidate("outer", 4.75, 3, 2, 2, 0.37), SweepCandidate("middle", 4.5, 5, 3, 1, 0.05)],
+                         ids=["outer-2-passes", "middle-1-pass"])
+def test_lab_time_of_sweeps_is_the_plans_rate_segments(cand, setup, tmp_path) -> None:
+    lay = sweep_layout(setup.nominal, cand)
+    seconds = swept_frames(lay, cand, setup.timing).seconds
+    path = tmp_path / "sweeps.yaml"
+    path.write_text(_rate_segments(lay, cand, setup.timing))
+    dry = labtime.plan_seconds(path, STAND)
+    print(f"{lay.lines()} lines at {cand.rate_deg_s} deg/s: {seconds:.3f} s (dry run of the rate segments {dry:.3f} s)")
+    assert seconds == pytest.approx(dry, rel=1e-9)
+
+
+def test_lab_time_of_a_written_sweep_procedure_is_the_dry_runs(setup, tmp_path) -> None:
+    from metrostand.registry import default_registry
+
+    try:
+        default_registry().step_type("sweep")
+    except LookupError:
+        pytest.skip("no sweep step type installed (the multifov plugin's sweep step, issue 14 item 2)")
+    cand = SweepCandidate("middle", 4.75, 4, 2, 2, 0.3)
+    lay = sweep_layout(setup.nominal, cand)
     path = tmp_path / "track.yaml"
-    path.write_text(procedure_yaml(doc["layout"], cand, "designed", "a test design"))
-    assert labtime.plan_seconds(path, STAND) == pytest.approx(d["lab_time_s"], rel=1e-12)
+    path.write_text(procedure_yaml(lay, cand, "designed_sweeps", "a test design"))
+    assert labtime.plan_seconds(path, STAND) == pytest.approx(swept_frames(lay, cand, setup.timing).seconds, rel=1e-9)
+
+
+def test_smear_lowers_the_information_along_the_motion_only() -> None:
+    rng = np.random.default_rng(5)
+    J = rng.normal(size=(4, 2, 3))
+    smear = np.array([[3.0, 0.0], [0.0, 0.0], [0.0, -2.0], [1.0, 1.0]])
+    W = inf.whiten(J, np.full(4, 9.0), 0.05, smear)
+    k = inf.smear_factor(np.linalg.norm(smear, axis=1))
+    assert k[1] == 1.0 and np.all(k[[0, 2, 3]] > 1.0)
+    scale = 3.0 / 0.05
+    assert np.allclose(W[0], scale * J[0] * np.array([[1 / k[0]], [1.0]]))
+    assert np.allclose(W[1], scale * J[1])
+    assert np.allclose(W[2], scale * J[2] * np.array([[1.0], [1 / k[2]]]))
+    e = np.array([1.0, 1.0]) / np.sqrt(2)  # a diagonal smear: its covariance is σ²(I + (k² − 1) e eᵀ)
+    cov = (0.05 ** 2 / 9.0) * (np.eye(2) + (k[3] ** 2 - 1) * np.outer(e, e))
+    assert np.allclose(W[3].T @ W[3], J[3].T @ np.linalg.inv(cov) @ J[3])
 
 
 def test_predicted_sigma_is_the_estimators_cramer_rao_bound(setup) -> None:
@@ -80,6 +152,27 @@ def test_predicted_sigma_is_the_estimators_cramer_rao_bound(setup) -> None:
             assert pred.sigma[f"{key}.{a}"] == pytest.approx(s["euler_cramer_rao_rad"][a], rel=1e-4)
 
 
+def test_sweep_information_is_the_estimators_cramer_rao_bound(setup) -> None:
+    """A swept data set (every frame its own point at its mid-exposure angles) fitted by the estimator: its Cramér–Rao σ
+    are the design's prediction from the same frames (the simulated sensor's σ is not raised by smear)."""
+    from metrostand.plugins.multifov.estimator import calibrate
+    from metrostand.plugins.multifov.simulate import simulate_dataset
+
+    cand = SweepCandidate("outer", 4.5, 3, 2, 1, 0.6)
+    lay = sweep_layout(setup.nominal, cand)
+    track, _ = track_of(lay, cand, setup.timing)
+    rows = np.column_stack([track.fov, track.angles_deg])
+    assert track.frame_t.shape[1] == 1 and len(np.unique(rows, axis=0)) == len(rows)  # every frame at its own angles
+    res = calibrate(simulate_dataset(setup.nominal, setup.truth, seed=4, sigma_px=setup.sigma_px, points=track))
+    model, p, obs = res.model, res.stage2.p, res.obs
+    assert len(track.fov) * 0.99 < len(obs) <= len(track.fov)  # every frame its own row (those whose star left the image dropped)
+    keys = inf.base_keys(model)
+    A = inf.information(inf.unit_jacobian(model, p, obs), np.ones(len(obs)), setup.sigma_px, [model.layout.index[k] for k in keys])
+    pred = inf.predict_sigma(model, p, A, keys)
+    crb = {k: res.stage2.crb_sigma[model.layout.index[k]] for k in keys}
+    assert all(pred.sigma[k] == pytest.approx(crb[k], rel=1e-6) for k in keys)
+
+
 def test_monte_carlo_on_a_dask_cluster_matches_the_process_pool(setup) -> None:
     from distributed import LocalCluster
 
@@ -97,8 +190,7 @@ def test_monte_carlo_on_a_dask_cluster_matches_the_process_pool(setup) -> None:
 def test_effects_the_papers_track_hides_are_named_on_the_designed_track(eid, doc, setup) -> None:
     from metrostand.plugins.design.effects_check import HIDDEN, check
 
-    cand = doc["track"]
-    track, _ = timed_track(doc["layout"], cand, setup.timing)
+    track, _ = track_of(doc["layout"], doc["track"], setup.timing)
     r = check(setup.nominal, setup.truth, track, setup.sigma_px, {"id": eid, **HIDDEN[eid]}, seed=21)
     assert r["named"], r["causes"]
     assert r["within_2sigma"], r["structure_z"]

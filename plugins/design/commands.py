@@ -115,15 +115,18 @@ def resolve_targets(paper: dict[str, float], given: list[tuple[str, float]], mar
 
 def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: float = DEFAULT_MARGIN,
            effect_scale: list[tuple[str, float]] = (), settle_s: float = 0.5, workers: int | None = None,
-           scheduler: str | None = None, grid: dict[str, Any] | None = None, pool: Any = None, rounds: int = 25) -> dict[str, Any]:
-    """The design document (``metrostand-design/1``) of a stand; ``grid`` narrows the candidate family, ``pool`` (the
-    bound's candidate points, default :data:`.bound.POOL`) and ``rounds`` (of the bound's λ) make the bound coarser."""
+           scheduler: str | None = None, grid: dict[str, Any] | None = None, sweep_grid: dict[str, Any] | None = None,
+           pool: Any = None, rounds: int = 25) -> dict[str, Any]:
+    """The design document (``metrostand-design/1``) of a stand; ``grid`` and ``sweep_grid`` narrow the candidate
+    families (stop-and-stare grids, swept rasters), ``pool`` (the bound's candidate points, default
+    :data:`.bound.POOL`) and ``rounds`` (of the bound's λ) make the bound coarser."""
     from metrostand.plugins.diagnosis.diagnose import registry_effects
 
     from . import information as inf
     from . import search as S
     from .allocation import evaluate_allocation
     from .bound import POOL, information_bound
+    from .sweeps import SweepCandidate, sweep_layout
     from .tracks import PAPER, layout
 
     t0 = time.perf_counter()
@@ -142,39 +145,81 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     on_pool = pool_significance(problem, pool)
     blind = sorted(k for k, v in on_pool.items() if v < problem.min_significance)
     problem.effects = [e for e in effects if inf.effect_label(e) not in blind]
-    grid_best, evals = S.search(problem, S.candidates(settle_s, grid), workers, scheduler)
+    _, evals = S.search(problem, S.candidates(settle_s, grid) + S.sweep_candidates(sweep_grid), workers, scheduler)
+    swept = [isinstance(e.candidate, SweepCandidate) for e in evals]
+    grid_best = _least([e for e, s in zip(evals, swept) if not s])
+    sweep_best = _least([e for e, s in zip(evals, swept) if s])
+    if sweep_best is not None:  # its figures with every frame its own row, not the search's grouped frames
+        sweep_best = S.sweep_exact(problem, sweep_best)
     bound = information_bound(setup.nominal, setup.sigma_px, problem.targets, setup.timing.frame_period_s, pool, rounds)
     allocated, alloc_layout = evaluate_allocation(problem, bound, settle_s)
-    ranked = sorted((e for e in (grid_best, allocated) if e is not None and e.feasible), key=lambda e: e.seconds)
+    ranked = sorted((e for e in (grid_best, allocated, sweep_best) if e is not None and e.feasible), key=lambda e: e.seconds)
     if not ranked:
         raise UserError("no candidate track meets the targets with every effect detectable",
                         hint="relax --targets or --margin, or lower --effect-scale")
     best = ranked[0]
-    lay = alloc_layout if best is allocated else layout(setup.nominal, best.candidate)
+    if best is allocated:
+        lay = alloc_layout
+    elif best is sweep_best:
+        lay = sweep_layout(setup.nominal, best.candidate)
+    else:
+        lay = layout(setup.nominal, best.candidate)
     ratio = {k: best.sigma[k] / paper_pred.sigma[k] for k in problem.targets}
+    stop = _least([e for e in (grid_best, allocated) if e is not None])
+    other = sweep_best if _family(best) == "stop_and_stare" else stop
+    other = other if other is not None and other.feasible else None
     doc = {
         "format": FORMAT, "stand": str(stand), "sigma_px": setup.sigma_px, "frame_period_s": setup.timing.frame_period_s,
         "targets": problem.targets, "margin": margin, "effect_scale": scale,
         "paper": {"candidate": PAPER.to_json(), "points": paper_points, "lab_time_s": paper_s,
                   "sigma": paper_pred.targeted(), "significance": paper_sig},
-        "design": {"candidate": best.candidate.to_json(), "points": best.points, "lab_time_s": best.seconds,
+        "design": {"family": _family(best), "candidate": best.candidate.to_json(), "points": best.points, "lab_time_s": best.seconds,
+                   "frames": _frames(best),
                    "lab_time_over_paper": best.seconds / paper_s, "sigma": {k: best.sigma[k] for k in problem.targets},
                    "sigma_over_paper": ratio, "significance": best.significance},
         "bound": {**bound.to_json(), "over_paper": bound.seconds_lower / paper_s},
         "not_revealable": {k: {"significance_on_pool": on_pool[k], "why": "its first-order signature lies in the span of the base "
                                                                         "parameters at the nominal values on every candidate point"}
                            for k in blind},
-        "search": {"candidates": len(evals), "feasible": sum(e.feasible for e in evals), "seconds": time.perf_counter() - t0,
+        "families": {"stop_and_stare": _summary(stop, paper_s, bound), "sweep": _summary(sweep_best, paper_s, bound),
+                     "winner": _family(best), "other_over_winner": None if other is None else other.seconds / best.seconds},
+        "search": {"candidates": len(evals), "sweep_candidates": sum(swept), "feasible": sum(e.feasible for e in evals),
+                   "seconds": time.perf_counter() - t0,
                    "ranking": [{"candidate": e.candidate.to_json(), "lab_time_s": e.seconds, "points": e.points}
                                for e in sorted((e for e in evals if e.feasible), key=lambda e: e.seconds)[:10]],
                    "best_grid": None if grid_best is None else {"candidate": grid_best.candidate.to_json(),
                                                                 "lab_time_s": grid_best.seconds, "points": grid_best.points},
+                   "best_sweep": None if sweep_best is None else {"candidate": sweep_best.candidate.to_json(),
+                                                                  "lab_time_s": sweep_best.seconds, "points": sweep_best.points},
                    "allocated": {"candidate": allocated.candidate.to_json(), "lab_time_s": allocated.seconds,
                                  "points": allocated.points, "feasible": allocated.feasible}},
         "layout": lay,
         "track": best.candidate,
     }
     return doc
+
+
+def _least(evals: list[Any]) -> Any:
+    """The feasible evaluation of least lab time (None if none is)."""
+    return min((e for e in evals if e.feasible), key=lambda e: e.seconds, default=None)
+
+
+def _family(ev: Any) -> str:
+    return "sweep" if getattr(ev.candidate, "kind", "") == "sweep" else "stop_and_stare"
+
+
+def _frames(ev: Any) -> int:
+    """Frames of an evaluated track: one a point for sweeps, ``frames`` a point (visit) otherwise."""
+    return ev.points if _family(ev) == "sweep" else ev.points * ev.candidate.frames
+
+
+def _summary(ev: Any, paper_s: float, bound: Any) -> dict[str, Any] | None:
+    """A family's best track: lab time (s, and over the paper's), its frames and their number over the bound's N*."""
+    if ev is None or not ev.feasible:
+        return None
+    return {"candidate": ev.candidate.to_json(), "lab_time_s": ev.seconds, "over_paper": ev.seconds / paper_s,
+            "frames": _frames(ev), "frames_over_bound": _frames(ev) / bound.frames_lower,
+            "exposure_share": _frames(ev) * bound.seconds_lower / bound.frames_lower / ev.seconds}
 
 
 def pool_significance(problem: Any, pool: Any) -> dict[str, float]:
@@ -195,8 +240,9 @@ def pool_significance(problem: Any, pool: Any) -> dict[str, float]:
 def run(args: argparse.Namespace) -> int:
     from . import verify
     from .procedure import procedure_yaml
-    from .report import report_markdown
-    from .tracks import PAPER, layout, timed_track
+    from .report import describe, families_line, report_markdown
+    from .sweeps import track_of
+    from .tracks import PAPER, layout
 
     if args.trials < 0:
         raise UserError(f"--trials {args.trials}: must be >= 0")
@@ -206,26 +252,27 @@ def run(args: argparse.Namespace) -> int:
     doc = design(args.stand, targets=args.targets, margin=args.margin, effect_scale=args.effect_scale, settle_s=args.settle,
                  workers=args.workers, scheduler=args.scheduler)
     lay, cand = doc.pop("layout"), doc.pop("track")
+    d = doc["design"]
     out.mkdir(parents=True, exist_ok=True)
     text = procedure_yaml(lay, cand, "designed_track",
-                          f"Designed by metrostand design for {args.stand}: {doc['design']['points']} points "
-                          f"(visits) of {cand.frames} frames each, {doc['design']['lab_time_s'] / 3600:.2f} h on the stand "
-                          f"({doc['design']['lab_time_over_paper']:.3f} of the paper's protocol).")
+                          f"Designed by metrostand design for {args.stand}: {describe(d['candidate'], d['points'])} "
+                          f"{d['lab_time_s'] / 3600:.2f} h on the stand ({d['lab_time_over_paper']:.3f} of the paper's protocol).")
     (out / "track.yaml").write_text(text, encoding="utf-8")
     if args.trials:
         setup = stand_setup(args.stand)
         mc = {}
         for name, c, lay_ in (("design", cand, lay), ("paper", PAPER, layout(setup.nominal, PAPER))):
-            track, _ = timed_track(lay_, c, setup.timing)
+            track, _ = track_of(lay_, c, setup.timing)
             mc[name] = verify.summarise(verify.run(setup.nominal, setup.truth, track, setup.sigma_px, args.trials, args.seed,
                                                    args.workers, args.scheduler))
         doc["monte_carlo"] = {"trials": args.trials, "seed": args.seed, **mc}
     (out / "design.json").write_text(json.dumps(doc, indent=1, default=float), encoding="utf-8")
     (out / "report.md").write_text(report_markdown(doc), encoding="utf-8")
-    d = doc["design"]
-    print(f"designed track: {d['points']} points (visits) of {cand.frames} frames each, {d['lab_time_s'] / 3600:.2f} h on the stand = "
-          f"{d['lab_time_over_paper']:.3f} of the paper's protocol ({doc['paper']['lab_time_s'] / 3600:.2f} h); "
-          f"information bound {doc['bound']['seconds_lower'] / 3600:.2f} h ({doc['bound']['over_paper']:.3f})")
+    print(f"designed track ({d['family'].replace('_', '-')}): {describe(d['candidate'], d['points'])} "
+          f"{d['lab_time_s'] / 3600:.2f} h on the stand = {d['lab_time_over_paper']:.3f} of the paper's protocol "
+          f"({doc['paper']['lab_time_s'] / 3600:.2f} h); information bound {doc['bound']['seconds_lower'] / 3600:.2f} h "
+          f"({doc['bound']['over_paper']:.3f})")
+    print(families_line(doc["families"]))
     weakest = min(d["significance"], key=d["significance"].get)
     print(f"worst σ / paper's σ: {max(d['sigma_over_paper'].values()):.3f}; weakest effect {weakest} at "
           f"{d['significance'][weakest]:.1f}σ" + (f"; not revealable by any track: {', '.join(doc['not_revealable'])}"

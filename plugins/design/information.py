@@ -2,7 +2,9 @@
 
 The information of one frame at turntable angles θ is JᵀJ/σ², J (2, P) the model's analytic Jacobian of
 the centroid (u, v) px with respect to the parameters (the one model of :mod:`..multifov.model`), σ the
-centroid noise per frame and coordinate (px). A point of F frames carries F times that. The base fit
+centroid noise per frame and coordinate (px). A point of F frames carries F times that. A swept frame is taken
+at its mid-exposure angles (the smear's centroid is unbiased for linear motion); its σ along the smear grows by
+:func:`smear_factor` (a real, photon-limited sensor's; the simulated sensor keeps σ whatever the smear). The base fit
 frees the star (ξ, η) and every FOV's yaw, pitch, roll, f, x0, y0, q1, q2, p1, p2 (the paper's stage 2).
 
 Predicted σ: of every base parameter, and of the z-x-z angles of every structure matrix M_{S_k}^{S_1} (delta
@@ -21,6 +23,9 @@ from metrostand.plugins.multifov.calibration import _propagate, structure_angles
 from metrostand.plugins.multifov.model import BASE_FOV_NAMES, Effect, MultiFovModel, Observations
 
 INTRINSICS = ("f", "x0", "y0", "q1", "q2", "p1", "p2")  # the parameters the targets name per FOV
+# Gaussian σ (px) of the star's spot: a swept frame's smear of L px stretches it to an RMS width √(w² + L²/12) along the
+# motion, and a photon-limited centroid's σ grows in proportion (across the motion it stays)
+SPOT_SIGMA_PX = 1.0
 
 
 def base_keys(model: MultiFovModel) -> list[str]:
@@ -33,10 +38,27 @@ def unit_jacobian(model: MultiFovModel, p: np.ndarray, obs: Observations) -> np.
     return model.predict(p, obs, jac=True)[1]
 
 
-def information(J: np.ndarray, frames: np.ndarray, sigma_px: float, cols: Sequence[int]) -> np.ndarray:
-    """Σ_rows frames·JᵀJ/σ² over the columns ``cols`` (k, k)."""
-    Jc = J[:, :, cols] * np.sqrt(np.asarray(frames, float))[:, None, None] / sigma_px
-    Jc = Jc.reshape(-1, len(cols))
+def smear_factor(length_px: np.ndarray) -> np.ndarray:
+    """σ along the smear over σ at rest for a smear of ``length_px`` px during the exposure (:data:`SPOT_SIGMA_PX`)."""
+    return np.sqrt(1.0 + np.asarray(length_px, float) ** 2 / (12.0 * SPOT_SIGMA_PX ** 2))
+
+
+def whiten(J: np.ndarray, frames: np.ndarray, sigma_px: float, smear_px: np.ndarray | None = None) -> np.ndarray:
+    """Rows (n, 2, ...) of centroid derivatives scaled to unit noise: × √frames/σ, and along each row's smear
+    vector ``smear_px`` (n, 2) px (None: at rest) × 1/:func:`smear_factor`."""
+    out = np.asarray(J, float) * (np.sqrt(np.asarray(frames, float)) / sigma_px).reshape(-1, *([1] * (J.ndim - 1)))
+    if smear_px is None:
+        return out
+    length = np.linalg.norm(smear_px, axis=1)
+    e = smear_px / np.where(length > 0, length, 1.0)[:, None]
+    along = np.einsum("ni,ni...->n...", e, out)
+    return out + np.einsum("n,ni,n...->ni...", 1.0 / smear_factor(length) - 1.0, e, along)
+
+
+def information(J: np.ndarray, frames: np.ndarray, sigma_px: float, cols: Sequence[int],
+                smear_px: np.ndarray | None = None) -> np.ndarray:
+    """Σ_rows frames·JᵀΣ⁻¹J over the columns ``cols`` (k, k); Σ = σ²·I at rest, the smear's (:func:`whiten`) else."""
+    Jc = whiten(J[:, :, cols], frames, sigma_px, smear_px).reshape(-1, len(cols))
     return Jc.T @ Jc
 
 
@@ -97,7 +119,7 @@ def effect_label(effect: Effect) -> str:
 
 
 def effect_significance(model: MultiFovModel, p: np.ndarray, obs: Observations, frames: np.ndarray, sigma_px: float,
-                        effect: Effect, scale: float = 1.0) -> dict[str, Any]:
+                        effect: Effect, scale: float = 1.0, smear_px: np.ndarray | None = None) -> dict[str, Any]:
     """Fit ``effect`` beside the base parameters on ``obs`` (``frames`` per row): per signature column of the
     effect at ``scale`` times its stated size (:func:`..diagnosis.diagnose.probe`) the size over its σ;
     ``significance`` the smallest (every parameter of the effect is seen at least that many σ from zero)."""
@@ -108,9 +130,10 @@ def effect_significance(model: MultiFovModel, p: np.ndarray, obs: Observations, 
     for k, i in model.layout.index.items():
         q[ext.layout.index[k]] = p[i]
     cols, values = probe(effect, ext, q, obs)
-    w = np.repeat(np.sqrt(np.asarray(frames, float)) / sigma_px, 2)
-    J = unit_jacobian(ext, q, obs).reshape(2 * len(obs), -1)[:, [ext.layout.index[k] for k in base_keys(ext)]] * w[:, None]
-    W = cols * w[:, None] * scale
+    n = len(obs)
+    J = whiten(unit_jacobian(ext, q, obs)[:, :, [ext.layout.index[k] for k in base_keys(ext)]], frames, sigma_px, smear_px)
+    J = J.reshape(2 * n, -1)
+    W = whiten(cols.reshape(n, 2, -1), frames, sigma_px, smear_px).reshape(2 * n, -1) * scale
     Q, _ = np.linalg.qr(J)
     W = W - Q @ (Q.T @ W)
     C = np.linalg.pinv(W.T @ W)

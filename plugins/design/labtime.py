@@ -1,10 +1,16 @@
-"""Time on the real stand of a stop-and-stare track, by the dry run's model (:mod:`metrostand.plan`).
+"""Time on the real stand of a track, by the dry run's model (:mod:`metrostand.plan`).
 
-Per move the slowest axis' trapezoidal move (rate and acceleration limits of the stand's axes,
+Stop and stare: per move the slowest axis' trapezoidal move (rate and acceleration limits of the stand's axes,
 :meth:`~metrostand.kinematics.AxisKinematics.move_time`) plus that axis' settle; then the procedure's own
-settle (a ``sleep``) and ``frames`` exposures of the sensor's frame period. The search evaluates thousands of
-candidate tracks with this vectorised form; :func:`plan_seconds` gives the dry run's figure of a written
-procedure, and a test checks that the two agree.
+settle (a ``sleep``) and ``frames`` exposures of the sensor's frame period.
+
+Sweep (a rate segment): the move to the line's start backed off by the ramp distance R²/(2a), the ramp up to
+the rate R (|R|/a, a the axis' effective acceleration limit, :class:`~metrostand.kinematics.RateRamp`), the
+constant rate from A to B (|B − A|/|R|, or the frames' exposures if they take longer), the ramp down and
+the axis' settle; the axis ends R²/(2a) beyond B.
+
+The search evaluates thousands of candidate tracks with this vectorised form; :func:`plan_seconds` gives the
+dry run's figure of a written procedure, and a test checks that the two agree.
 """
 from __future__ import annotations
 
@@ -42,6 +48,35 @@ class StandTiming:
             k = self.axes[name]
             out = np.maximum(out, np.where(d[:, j] > 0, k.move_time(d[:, j]) + k.settle_s, 0.0))
         return out
+
+    def accel(self, axis: np.ndarray) -> np.ndarray:
+        """The effective acceleration limit (deg/s²) of each axis index (0 outer, 1 middle, 2 inner) in ``axis``."""
+        return np.array([self.limits[a].max_accel_deg_s2 for a in AXES])[np.asarray(axis, int)]
+
+    def sweep_ends(self, start: np.ndarray, axis: np.ndarray, to_deg: np.ndarray, rate: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """Per row a sweep of axis ``axis`` (index) from the angles ``start`` (n, 3) deg (the line's start A on that
+        axis, the other axes where they stay) to ``to_deg`` at ``rate`` deg/s: where it begins (A backed off by the
+        ramp distance) and where the stage comes to rest (R²/(2a) beyond B), both (n, 3) deg."""
+        rows, ax = np.arange(len(start)), np.asarray(axis, int)
+        r, acc = np.abs(np.asarray(rate, float)), self.accel(ax)
+        sign = np.sign(np.asarray(to_deg, float) - start[rows, ax])
+        back, end = np.array(start, float), np.array(start, float)
+        back[rows, ax] -= sign * r * r / (2 * acc)
+        end[rows, ax] = to_deg + sign * r * r / (2 * acc)
+        return back, end
+
+    def sweep_seconds(self, here: np.ndarray, start: np.ndarray, axis: np.ndarray, to_deg: np.ndarray, rate: np.ndarray,
+                      frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per row the sweep of :meth:`sweep_ends` capturing ``frames`` exposures from A, the stage coming from
+        ``here`` (n, 3) deg: the time from the sweep's begin to A (move and ramp up, s) and its duration (s)."""
+        rows, ax = np.arange(len(start)), np.asarray(axis, int)
+        r, acc = np.abs(np.asarray(rate, float)), self.accel(ax)
+        back, _ = self.sweep_ends(start, ax, to_deg, rate)
+        settle = np.array([self.axes[a].settle_s for a in AXES])[ax]
+        lead = self.move_seconds(here, back) + r / acc
+        hold = np.maximum(np.abs(np.asarray(to_deg, float) - start[rows, ax]) / r, np.asarray(frames, float) * self.frame_period_s)
+        return lead, lead + hold + r / acc + settle
 
     def sequence(self, stations: list[np.ndarray], points: list[np.ndarray], frames: list[np.ndarray],
                  settle_s: float) -> tuple[list[np.ndarray], float]:

@@ -10,7 +10,12 @@ def _h(seconds: float) -> str:
 
 
 def describe(c: dict[str, Any], points: int) -> str:
-    """One sentence on a designed track (a grid candidate or a rounded allocation)."""
+    """One sentence on a designed track (a grid candidate, a rounded allocation or a swept raster)."""
+    if c.get("kind") == "sweep":
+        return (f"per FOV a raster of {c['lines']} lines swept by the {c['axis']} axis over ±{c['half_width_deg']:g}° (spacing "
+                f"{c['spacing_deg']:.4g}°, cut to the image) at {c['inner_stations']} inner-axis station(s), {c['passes']} pass(es) "
+                f"(each later one in reverse order), {c['rate_deg_s']:.4g} deg/s; {points} frames in all, each its own point at "
+                "its exposure's mid-time angles.")
     if c.get("kind") == "allocated":
         return (f"the information bound's continuous design rounded up: {points} visits of {c['frames']} frames "
                 f"(about {c['total_frames']} frames) to the points holding 99 % of its frames, in cycles per FOV and "
@@ -23,11 +28,27 @@ def describe(c: dict[str, Any], points: int) -> str:
             f"{c['settle_s']:g} s; {points} points in all (those whose star would leave the image are left out).")
 
 
+def families_line(fam: dict[str, Any]) -> str:
+    """Which family won and by how much; for the loser, its frames against the bound's (why it loses or wins)."""
+    parts = []
+    for key, name in (("stop_and_stare", "stop-and-stare"), ("sweep", "swept")):
+        f = fam[key]
+        parts.append(f"best {name} track: none feasible" if f is None else
+                     f"best {name} track {_h(f['lab_time_s'])} = {f['over_paper']:.3f} of the paper's, {f['frames']} frames "
+                     f"({f['frames_over_bound']:.2f} × the bound's), exposures {100 * f['exposure_share']:.0f} % of its time")
+    win = fam["winner"].replace("_", "-")
+    tail = "" if fam["other_over_winner"] is None else f" by a factor {fam['other_over_winner']:.3f} in lab time"
+    return "; ".join(parts) + f". Winner: {win}{tail}."
+
+
 def report_markdown(doc: dict[str, Any]) -> str:
     d, p, b = doc["design"], doc["paper"], doc["bound"]
     lines = ["# Designed calibration track", "",
              f"Stand `{doc['stand']}`, centroid σ {doc['sigma_px']:g} px per frame, frame period {doc['frame_period_s']:g} s.", "",
-             f"**Track**: {describe(d['candidate'], d['points'])}", "",
+             f"**Track** ({d['family'].replace('_', '-')}): {describe(d['candidate'], d['points'])}", "",
+             f"**Stop and stare against sweeps**: {families_line(doc['families'])} A swept line spends its frames evenly "
+             "along it; the bound's design puts them on few points (image corners, edges, centre), so the frames a "
+             "family needs over the bound's measure how well it can follow the information.", "",
              "| | lab time | of the paper's |", "| --- | --- | --- |",
              f"| paper's protocol (33 × 33 × 30 frames) | {_h(p['lab_time_s'])} | 1 |",
              f"| designed track | {_h(d['lab_time_s'])} | {d['lab_time_over_paper']:.3f} |",
@@ -55,9 +76,10 @@ def report_markdown(doc: dict[str, Any]) -> str:
             a, bb = mc["paper"][q]["rmse"], mc["design"][q]["rmse"]
             lines.append(f"| {q} | {a:.3e} | {bb:.3e} | {bb / a:.3f} |")
     s = doc["search"]
-    lines += ["", f"Search: {s['candidates']} grid candidates ({s['feasible']} feasible) and the rounded allocation, in "
-              f"{s['seconds']:.0f} s."]
-    for name, e in (("best grid candidate", s["best_grid"]), ("rounded allocation", s["allocated"])):
+    lines += ["", f"Search: {s['candidates'] - s['sweep_candidates']} grid candidates, {s['sweep_candidates']} swept rasters "
+              f"({s['feasible']} feasible in all) and the rounded allocation, in {s['seconds']:.0f} s."]
+    for name, e in (("best grid candidate", s["best_grid"]), ("rounded allocation", s["allocated"]),
+                    ("best swept raster", s.get("best_sweep"))):
         if e is not None:
             lines.append(f"- {name}: {describe(e['candidate'], e['points'])} Lab time {_h(e['lab_time_s'])}.")
     return "\n".join(lines) + "\n"

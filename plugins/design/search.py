@@ -1,9 +1,16 @@
-"""The search: the stop-and-stare track of least lab time that meets the σ targets and reveals every effect.
+"""The search: the track of least lab time that meets the σ targets and reveals every effect.
 
-For each candidate geometry (:class:`.tracks.Candidate` without its frame count) the information of one
-frame per point fixes the frames per point the σ targets need (σ ∝ 1/√frames); the effects' significance
-(∝ √frames, and growing with the run's duration for drifts) may ask for more. The lab time of the result
-is the dry run's (:mod:`.labtime`). Candidates are evaluated in parallel (:func:`metrostand.parallel.map_trials`:
+Stop and stare: for each candidate geometry (:class:`.tracks.Candidate` without its frame count) the information
+of one frame per point fixes the frames per point the σ targets need (σ ∝ 1/√frames); the effects' significance
+(∝ √frames, and growing with the run's duration for drifts) may ask for more.
+
+Sweeps: for each raster (:class:`.sweeps.SweepCandidate` without its rate) the rate is the unknown: the frames of
+a line are ∝ 1/rate, so σ² ∝ rate but for the smear's growth of σ (:func:`.information.smear_factor`); the rate is
+iterated to the fastest one that meets the targets and the effects. The search's information of a line sums
+groups of consecutive frames at their mean angles and time (:func:`.sweeps.grouped`, about 40 a line); the
+winner's figures are recomputed with every frame its own row (:func:`sweep_exact`).
+
+The lab time of every result is the dry run's (:mod:`.labtime`). Candidates are evaluated in parallel (:func:`metrostand.parallel.map_trials`:
 local processes, or a dask.distributed cluster).
 """
 from __future__ import annotations
@@ -19,12 +26,17 @@ from metrostand.plugins.multifov.model import Effect, Observations
 
 from . import information as inf
 from .labtime import StandTiming
+from . import sweeps as SW
 from .tracks import PAPER, Candidate, layout, nominal_model, timed_track
 
 MIN_SIGNIFICANCE = 5.0
 MAX_FRAMES = 2000  # frames per point beyond which a candidate is not worth a lab's time (a 200 s dwell)
 GRID = {"half_width_deg": (4.0, 4.25, 4.5, 4.75, 5.0), "side": (5, 7, 9, 11, 13, 17), "inner_stations": (1, 2, 3, 4),
         "order": ("zigzag", "shuffled")}
+SWEEP_GRID = {"axis": ("outer", "middle"), "half_width_deg": (4.5, 4.75), "lines": (2, 3, 4, 5, 7), "inner_stations": (1, 2, 3, 4),
+              "passes": (1, 2)}
+START_RATE_DEG_S = 0.1
+MIN_RATE_DEG_S = 0.002  # slower, a line of 9° takes over an hour: not worth a lab's time
 
 
 @dataclass
@@ -86,8 +98,10 @@ def predicted_layout(problem: Problem, lay: Any, cand: Any) -> tuple[inf.Predict
 
 
 def evaluate(job: tuple[Problem, Candidate]) -> Evaluation:
-    """The frames ``cand`` needs for the targets and the effects, and what it then gives."""
+    """The frames ``cand`` needs for the targets and the effects (a sweep: its rate), and what it then gives."""
     problem, cand = job
+    if isinstance(cand, SW.SweepCandidate):
+        return evaluate_sweep(job)
     try:
         pred, _, _, _ = predicted(problem, cand.with_frames(1))
     except np.linalg.LinAlgError:
@@ -104,6 +118,69 @@ def evaluate(job: tuple[Problem, Candidate]) -> Evaluation:
         frames = math.ceil(frames * (problem.min_significance / max(weak, 1e-9)) ** 2 * 1.01)
     return Evaluation(cand.with_frames(frames), math.inf, pred.sigma, sig, False, n,
                       f"{min(sig, key=sig.get)} below {problem.min_significance:g}σ")
+
+
+def predicted_sweep(problem: Problem, lay: SW.SweepLayout, cand: SW.SweepCandidate, exact: bool = False
+                    ) -> tuple[inf.Prediction, dict[str, float], int, float]:
+    """σ prediction and effect significances of a swept layout at ``cand``'s rate (every frame its own row if
+    ``exact``, else :func:`.sweeps.grouped`), its number of frames and lab time (s)."""
+    model, p = nominal_model(problem.nominal)
+    period = problem.timing.frame_period_s
+    fr = SW.swept_frames(lay, cand, problem.timing)
+    obs, frames, lead = SW.grouped(fr, 1 if exact else SW.rows_per_line(len(fr.fov), lay.lines()))
+    smear = SW.smear_px(problem.nominal, obs, SW.frame_axes(lay, fr)[lead], cand.rate_deg_s, period)
+    keys = inf.base_keys(model)
+    A = inf.information(inf.unit_jacobian(model, p, obs), frames, problem.sigma_px, [model.layout.index[k] for k in keys], smear)
+    pred = inf.predict_sigma(model, p, A, keys)
+    sig = {inf.effect_label(e): inf.effect_significance(model, p, obs, frames, problem.sigma_px, e,
+                                                        problem.effect_scale.get(inf.effect_label(e), 1.0), smear)["significance"]
+           for e in problem.effects}
+    return pred, sig, len(fr.fov), fr.seconds
+
+
+def _rate_factor(problem: Problem, pred: inf.Prediction, sig: dict[str, float]) -> float:
+    """How much faster (> 1) or slower (< 1) the sweep may run: σ² ∝ rate, significance² ∝ 1/rate (to first order)."""
+    need = max((pred.sigma[k] / t) ** 2 for k, t in problem.targets.items())
+    weak = min(sig.values(), default=math.inf)
+    return min(1.0 / need, (weak / problem.min_significance) ** 2)
+
+
+def evaluate_sweep(job: tuple[Problem, SW.SweepCandidate], exact: bool = False) -> Evaluation:
+    """The fastest rate of a raster that meets the targets and the effects, and what it then gives."""
+    problem, cand = job
+    lay = SW.sweep_layout(problem.nominal, cand)
+    if not lay.lines():
+        return Evaluation(cand, math.inf, {}, {}, False, 0, "no line of the raster stays inside the image")
+    cap = min(problem.timing.limits[cand.axis].max_rate_deg_s, lay.shortest_deg() / problem.timing.frame_period_s)
+    rate, best = min(cand.rate_deg_s, cap), None
+    for _ in range(8):
+        c = cand.with_rate(rate)
+        if rate < MIN_RATE_DEG_S:
+            return Evaluation(c, math.inf, {}, {}, False, 0, f"needs a rate below {MIN_RATE_DEG_S:g} deg/s")
+        try:
+            pred, sig, n, seconds = predicted_sweep(problem, lay, c, exact)
+            f = _rate_factor(problem, pred, sig)
+        except (np.linalg.LinAlgError, ValueError):
+            f = math.nan
+        if not (math.isfinite(f) and f > 0):
+            return Evaluation(c, math.inf, {}, {}, False, 0, "the track cannot determine the base parameters")
+        if f >= 1.0 and (best is None or seconds < best.seconds):
+            best = Evaluation(c, seconds, pred.sigma, sig, True, n)
+        if 1.0 <= f <= 1.01 or (f >= 1.0 and rate >= cap):
+            break
+        rate = min(cap, rate * f * (0.997 if f < 1 else 0.999))
+    return best or Evaluation(c, math.inf, pred.sigma, sig, False, n, "no rate meets the targets and the effects")
+
+
+def sweep_exact(problem: Problem, ev: Evaluation) -> Evaluation:
+    """A sweep's evaluation redone with every frame its own row (its rate lowered further if that needs it)."""
+    return evaluate_sweep((problem, ev.candidate), exact=True)
+
+
+def sweep_candidates(grid: dict[str, Sequence[Any]] | None = None) -> list[SW.SweepCandidate]:
+    g = {**SWEEP_GRID, **(grid or {})}
+    return [SW.SweepCandidate(a, h, n, k, r, START_RATE_DEG_S) for a, h, n, k, r in
+            itertools.product(g["axis"], g["half_width_deg"], g["lines"], g["inner_stations"], g["passes"])]
 
 
 def candidates(settle_s: float, grid: dict[str, Sequence[Any]] | None = None) -> list[Candidate]:
