@@ -63,6 +63,8 @@ def test_designed_track_meets_its_targets_in_less_time_with_every_effect_detecta
     assert fam["winner"] == d["family"] == min(times, key=times.get)
     assert fam["other_over_winner"] == pytest.approx(max(times.values()) / min(times.values()), rel=1e-12)
     assert d["lab_time_s"] == min(times.values())
+    sb = doc["sweep_bound"]  # the relaxation over whole lines: certified below its own best continuous design
+    assert 0 < sb["frames_lower"] <= sb["frames_design"] * (1 + 1e-9) and sb["support"] <= sb["lines"]
     cand = doc["track"]
     if d["family"] == "stop_and_stare":  # the written procedure runs through the dry run in exactly the design's lab time
         path = tmp_path / "track.yaml"

@@ -85,15 +85,13 @@ def evaluate_allocation(problem: Any, bound: Bound, settle_s: float) -> tuple[An
 
 
 def _evaluate(problem: Any, bound: Bound, settle_s: float, grid: Candidate | None) -> tuple[Any, Layout]:
-    from .search import Evaluation, predicted_layout
+    from .search import Evaluation, predicted_layout, shortfall
 
     alloc = Allocation(int(math.ceil(bound.frames_design)), CHUNK_FRAMES, settle_s, complement=grid)
     for _ in range(6):
         lay = with_complement(allocated_layout(bound, alloc), problem.nominal, grid)
         pred, sig, n, seconds = predicted_layout(problem, lay, alloc)
-        need = max(pred.sigma[k] / t for k, t in problem.targets.items()) ** 2
-        weak = min(sig.values(), default=math.inf)
-        grow = max(need, (problem.min_significance / weak) ** 2 if weak < problem.min_significance else 0.0)
+        grow = shortfall(problem, pred, sig)
         if grow <= 1.0:
             return Evaluation(alloc, seconds, pred.sigma, sig, True, n), lay
         alloc = Allocation(int(math.ceil(alloc.total_frames * grow * 1.005)), alloc.frames, settle_s, complement=grid)

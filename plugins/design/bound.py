@@ -72,6 +72,36 @@ def gradients(model: MultiFovModel, p: np.ndarray, keys: Sequence[str], quantiti
     return G
 
 
+def minimax_shares(J: np.ndarray, G: np.ndarray, group: np.ndarray, rounds: int, inner: int) -> tuple[float, float, np.ndarray]:
+    """The minimax design over groups of points: ``J`` (2n, k) whitened rows u, v of each point, ``G`` (m, k) rows
+    g_i / t_i, ``group`` (n,) the group of each point (a point alone, or the samples of a swept line: a frame of a
+    group is taken at one of its points, evenly). Returns the certified lower N*, the best design's max_i c_i and its
+    shares per group."""
+    count = np.bincount(group).astype(float)
+    g = len(count)
+
+    def info(xi: np.ndarray) -> np.ndarray:
+        return J.T @ (np.repeat(xi[group] / count[group], 2)[:, None] * J)
+    xi = np.full(g, 1.0 / g)
+    lam = np.full(len(G), 1.0 / len(G))
+    best_lower, best_upper, best_xi = 0.0, np.inf, xi
+    for _ in range(rounds):
+        L = G.T @ (lam[:, None] * G)
+        for _ in range(inner):
+            Minv = np.linalg.inv(info(xi))
+            d = np.bincount(group, np.sum((J @ (Minv @ L @ Minv)) * J, axis=1).reshape(-1, 2).sum(1)) / count
+            phi = float(np.sum(xi * d))
+            best_lower = max(best_lower, 2 * phi - float(d.max()))
+            xi = xi * np.sqrt(np.clip(d, 0.0, None) / phi)
+            xi /= xi.sum()
+        c = np.einsum("ik,kl,il->i", G, np.linalg.inv(info(xi)), G)
+        if c.max() < best_upper:
+            best_upper, best_xi = float(c.max()), xi.copy()
+        lam = lam * (c / c.max()) ** 4
+        lam /= lam.sum()
+    return best_lower, best_upper, best_xi
+
+
 def information_bound(nominal: dict[str, Any], sigma_px: float, targets: dict[str, float], frame_period_s: float,
                       pool: Candidate = POOL, rounds: int = 25, inner: int = 60) -> Bound:
     """The bound for ``targets`` (σ per quantity, model units) with ``sigma_px`` per frame over ``pool``'s points."""
@@ -82,29 +112,9 @@ def information_bound(nominal: dict[str, Any], sigma_px: float, targets: dict[st
     J = inf.unit_jacobian(model, p, obs)[:, :, [model.layout.index[k] for k in keys]] / sigma_px
     n = len(J)
     J = J.reshape(2 * n, len(keys))  # rows u, v of each point
-
-    def info(xi: np.ndarray) -> np.ndarray:
-        return J.T @ (np.repeat(xi, 2)[:, None] * J)
     names = list(targets)
     G = gradients(model, p, keys, names) / np.array([targets[q] for q in names])[:, None]  # rows g_i / t_i
-    xi = np.full(n, 1.0 / n)
-    lam = np.full(len(names), 1.0 / len(names))
-    best_lower, best_upper = 0.0, np.inf
-    best_xi = xi
-    for _ in range(rounds):
-        L = G.T @ (lam[:, None] * G)
-        for _ in range(inner):
-            Minv = np.linalg.inv(info(xi))
-            d = np.sum((J @ (Minv @ L @ Minv)) * J, axis=1).reshape(n, 2).sum(1)
-            phi = float(np.sum(xi * d))
-            best_lower = max(best_lower, 2 * phi - float(d.max()))
-            xi = xi * np.sqrt(np.clip(d, 0.0, None) / phi)
-            xi /= xi.sum()
-        c = np.einsum("ik,kl,il->i", G, np.linalg.inv(info(xi)), G)
-        if c.max() < best_upper:
-            best_upper, best_xi = float(c.max()), xi.copy()
-        lam = lam * (c / c.max()) ** 4
-        lam /= lam.sum()
+    best_lower, best_upper, best_xi = minimax_shares(J, G, np.arange(n), rounds, inner)
     share = np.sort(best_xi)[::-1]
     support = int(np.searchsorted(np.cumsum(share), 0.99) + 1)
     return Bound(best_lower, best_upper, best_lower * frame_period_s, n, support, rounds, best_xi, lay)

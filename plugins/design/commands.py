@@ -19,6 +19,7 @@ from metrostand.errors import UserError
 
 FORMAT = "metrostand-design/1"
 DEFAULT_MARGIN = 0.8
+SWEEP_BOUND_ROUNDS = 10  # its certified lower value moves by < 0.1 % from 10 to 25 rounds on the paper's stand
 
 
 def _positive(text: str) -> float:
@@ -126,6 +127,7 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     from . import search as S
     from .allocation import evaluate_allocation
     from .bound import POOL, information_bound
+    from .sweep_bound import sweep_bound
     from .sweeps import SweepCandidate, sweep_layout
     from .tracks import PAPER, layout
 
@@ -152,6 +154,7 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     if sweep_best is not None:  # its figures with every frame its own row, not the search's grouped frames
         sweep_best = S.sweep_exact(problem, sweep_best)
     bound = information_bound(setup.nominal, setup.sigma_px, problem.targets, setup.timing.frame_period_s, pool, rounds)
+    lines = sweep_bound(setup.nominal, setup.sigma_px, problem.targets, setup.timing.frame_period_s, min(rounds, SWEEP_BOUND_ROUNDS))
     allocated, alloc_layout = evaluate_allocation(problem, bound, settle_s)
     ranked = sorted((e for e in (grid_best, allocated, sweep_best) if e is not None and e.feasible), key=lambda e: e.seconds)
     if not ranked:
@@ -178,6 +181,8 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
                    "lab_time_over_paper": best.seconds / paper_s, "sigma": {k: best.sigma[k] for k in problem.targets},
                    "sigma_over_paper": ratio, "significance": best.significance},
         "bound": {**bound.to_json(), "over_paper": bound.seconds_lower / paper_s},
+        "sweep_bound": {**lines, "over_paper": lines["seconds_lower"] / paper_s,
+                        "over_stop_and_stare": None if stop is None else lines["seconds_lower"] / stop.seconds},
         "not_revealable": {k: {"significance_on_pool": on_pool[k], "why": "its first-order signature lies in the span of the base "
                                                                         "parameters at the nominal values on every candidate point"}
                            for k in blind},
@@ -205,7 +210,9 @@ def _least(evals: list[Any]) -> Any:
 
 
 def _family(ev: Any) -> str:
-    return "sweep" if getattr(ev.candidate, "kind", "") == "sweep" else "stop_and_stare"
+    from .sweeps import SweepCandidate
+
+    return "sweep" if isinstance(ev.candidate, SweepCandidate) else "stop_and_stare"
 
 
 def _frames(ev: Any) -> int:

@@ -42,17 +42,24 @@ def families_line(fam: dict[str, Any]) -> str:
 
 
 def report_markdown(doc: dict[str, Any]) -> str:
-    d, p, b = doc["design"], doc["paper"], doc["bound"]
+    d, p, b, sb = doc["design"], doc["paper"], doc["bound"], doc["sweep_bound"]
     lines = ["# Designed calibration track", "",
              f"Stand `{doc['stand']}`, centroid σ {doc['sigma_px']:g} px per frame, frame period {doc['frame_period_s']:g} s.", "",
              f"**Track** ({d['family'].replace('_', '-')}): {describe(d['candidate'], d['points'])}", "",
              f"**Stop and stare against sweeps**: {families_line(doc['families'])} A swept line spends its frames evenly "
              "along it; the bound's design puts them on few points (image corners, edges, centre), so the frames a "
-             "family needs over the bound's measure how well it can follow the information.", "",
+             f"family needs over the bound's measure how well it can follow the information. Whatever their rates, passes "
+             f"and order, tracks swept along whole lines of the pool need at least {sb['frames_lower']:.0f} frames "
+             f"({_h(sb['seconds_lower'])} of exposures"
+             + ("" if sb["over_stop_and_stare"] is None else f", {sb['over_stop_and_stare']:.3f} of the best stop-and-stare "
+                                                               "track's lab time")
+             + ").", "",
              "| | lab time | of the paper's |", "| --- | --- | --- |",
              f"| paper's protocol (33 × 33 × 30 frames) | {_h(p['lab_time_s'])} | 1 |",
              f"| designed track | {_h(d['lab_time_s'])} | {d['lab_time_over_paper']:.3f} |",
-             f"| information bound (continuous relaxation, exposures only) | {_h(b['seconds_lower'])} | {b['over_paper']:.3f} |", "",
+             f"| information bound (continuous relaxation, exposures only) | {_h(b['seconds_lower'])} | {b['over_paper']:.3f} |",
+             f"| swept tracks' bound (the relaxation over {sb['lines']} whole lines, exposures only) | {_h(sb['seconds_lower'])} | "
+             f"{sb['over_paper']:.3f} |", "",
              "Lab time: the dry run's model (trapezoidal moves at the stand's rate and acceleration limits, the axes' "
              "settle, the procedure's settle, frames × frame period). The bound is the certified least number of frames "
              f"({b['frames_lower']:.0f}; the best continuous design found needs {b['frames_design']:.0f}, on {b['support']} of "

@@ -33,7 +33,7 @@ MIN_SIGNIFICANCE = 5.0
 MAX_FRAMES = 2000  # frames per point beyond which a candidate is not worth a lab's time (a 200 s dwell)
 GRID = {"half_width_deg": (4.0, 4.25, 4.5, 4.75, 5.0), "side": (5, 7, 9, 11, 13, 17), "inner_stations": (1, 2, 3, 4),
         "order": ("zigzag", "shuffled")}
-SWEEP_GRID = {"axis": ("outer", "middle"), "half_width_deg": (4.5, 4.75), "lines": (2, 3, 4, 5, 7), "inner_stations": (1, 2, 3, 4),
+SWEEP_GRID = {"axis": ("outer", "middle"), "half_width_deg": (4.5, 4.75), "lines": (3, 4, 5, 7), "inner_stations": (1, 2, 3, 4),
               "passes": (1, 2)}
 START_RATE_DEG_S = 0.1
 MIN_RATE_DEG_S = 0.002  # slower, a line of 9° takes over an hour: not worth a lab's time
@@ -138,11 +138,12 @@ def predicted_sweep(problem: Problem, lay: SW.SweepLayout, cand: SW.SweepCandida
     return pred, sig, len(fr.fov), fr.seconds
 
 
-def _rate_factor(problem: Problem, pred: inf.Prediction, sig: dict[str, float]) -> float:
-    """How much faster (> 1) or slower (< 1) the sweep may run: σ² ∝ rate, significance² ∝ 1/rate (to first order)."""
+def shortfall(problem: Problem, pred: inf.Prediction, sig: dict[str, float]) -> float:
+    """By how much the information must grow (≤ 1: it meets the targets and every effect): σ² ∝ 1/information,
+    significance² ∝ information (to first order)."""
     need = max((pred.sigma[k] / t) ** 2 for k, t in problem.targets.items())
     weak = min(sig.values(), default=math.inf)
-    return min(1.0 / need, (weak / problem.min_significance) ** 2)
+    return max(need, math.inf if weak <= 0 else (problem.min_significance / weak) ** 2)
 
 
 def evaluate_sweep(job: tuple[Problem, SW.SweepCandidate], exact: bool = False) -> Evaluation:
@@ -159,7 +160,7 @@ def evaluate_sweep(job: tuple[Problem, SW.SweepCandidate], exact: bool = False) 
             return Evaluation(c, math.inf, {}, {}, False, 0, f"needs a rate below {MIN_RATE_DEG_S:g} deg/s")
         try:
             pred, sig, n, seconds = predicted_sweep(problem, lay, c, exact)
-            f = _rate_factor(problem, pred, sig)
+            f = 1.0 / shortfall(problem, pred, sig)  # a sweep's information is ∝ 1/rate
         except (np.linalg.LinAlgError, ValueError):
             f = math.nan
         if not (math.isfinite(f) and f > 0):

@@ -1,0 +1,58 @@
+"""The information bound of swept tracks: the fewest frames any track swept along a fine pool of lines could need.
+
+The relaxation of :mod:`.bound`, over lines instead of points: every line of :data:`LINE_POOL` (along outer and
+along middle, 9 a raster, at 6 inner-axis stations, each cut to the image), a frame of a line taken at one of its
+points evenly (its information the mean of its samples', :data:`SAMPLE_DEG` apart; a real sweep's frames at a
+constant rate are spread so), whatever share of the frames each line gets, at rest (no smear: a real sweep's σ
+only grows with it). The certified N*_lines × frame period is the least exposure time of any track made of those
+lines, whatever its rates, passes and order; when it exceeds the stop-and-stare design's lab time, no such swept
+track can beat it.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from metrostand.plugins.multifov.model import Observations
+
+from . import information as inf
+from .bound import gradients, minimax_shares
+from .sweeps import SweepCandidate, SweepLayout, sweep_layout
+from .tracks import nominal_model
+
+LINE_POOL = (SweepCandidate("outer", 4.75, 9, 6), SweepCandidate("middle", 4.75, 9, 6))
+SAMPLE_DEG = 0.25
+
+
+def line_pool(nominal: dict[str, Any]) -> list[SweepLayout]:
+    """The pool's rasters (:data:`LINE_POOL`) for the FOVs of a nominal block."""
+    return [sweep_layout(nominal, c) for c in LINE_POOL]
+
+
+def sweep_bound(nominal: dict[str, Any], sigma_px: float, targets: dict[str, float], frame_period_s: float,
+                rounds: int = 25, inner: int = 60) -> dict[str, Any]:
+    """The swept tracks' bound for ``targets`` (σ per quantity, model units) with ``sigma_px`` per frame: certified
+    least frames, the best continuous line design's frames, the least exposure time (s), lines in the pool and
+    holding 99 % of that design's frames."""
+    model, p = nominal_model(nominal)
+    fov, ang, group = [], [], []
+    for lay in line_pool(nominal):
+        for fid, starts, axis, ends in zip(lay.fovs, lay.starts, lay.axis, lay.ends):
+            for s, j, e in zip(starts, axis, ends):
+                t = np.linspace(0.0, 1.0, max(2, int(abs(e - s[j]) / SAMPLE_DEG) + 1))
+                a = np.tile(s, (len(t), 1))
+                a[:, j] = s[j] + t * (e - s[j])
+                fov.append(np.full(len(t), fid))
+                ang.append(a)
+                group.append(np.full(len(t), len(group)))
+    fov = np.concatenate(fov)
+    obs = Observations(fov, np.vstack(ang), np.zeros(len(fov)))
+    keys = inf.base_keys(model)
+    J = inf.unit_jacobian(model, p, obs)[:, :, [model.layout.index[k] for k in keys]] / sigma_px
+    names = list(targets)
+    G = gradients(model, p, keys, names) / np.array([targets[q] for q in names])[:, None]
+    lower, upper, xi = minimax_shares(J.reshape(-1, len(keys)), G, np.concatenate(group), rounds, inner)
+    share = np.sort(xi)[::-1]
+    return {"frames_lower": lower, "frames_design": upper, "seconds_lower": lower * frame_period_s, "lines": len(xi),
+            "support": int(np.searchsorted(np.cumsum(share), 0.99) + 1), "rounds": rounds}
