@@ -12,7 +12,8 @@ whatever the iteration count. λ is moved towards the binding quantities between
 max_i c_i(ξ)/t_i² is what the continuous design reaches.
 
 Exposures only: moves and settles take time on top, so no track of those points can take less than
-N*·frame period; the bound holds for stop-and-stare and sweeps alike.
+N*·frame period; the bound holds for stop-and-stare and sweeps alike (:mod:`.sweep_bound` solves the same
+problem over swept lines, with :func:`minimax_shares`).
 """
 from __future__ import annotations
 
