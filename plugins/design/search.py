@@ -85,16 +85,21 @@ def predicted(problem: Problem, cand: Candidate) -> tuple[inf.Prediction, dict[s
 
 def predicted_layout(problem: Problem, lay: Any, cand: Any) -> tuple[inf.Prediction, dict[str, float], int, float]:
     """:func:`predicted` of the points of a layout with ``cand``'s frames per point and settle."""
-    model, p = nominal_model(problem.nominal)
     track, seconds = timed_track(lay, cand, problem.timing)
     obs, frames = point_obs(track)
+    return (*_predict(problem, obs, frames), len(obs), seconds)
+
+
+def _predict(problem: Problem, obs: Observations, frames: np.ndarray, smear_px: np.ndarray | None = None
+             ) -> tuple[inf.Prediction, dict[str, float]]:
+    """σ prediction and each effect's significance from rows ``obs`` of ``frames`` frames each (smear (n, 2) px)."""
+    model, p = nominal_model(problem.nominal)
     keys = inf.base_keys(model)
-    A = inf.information(inf.unit_jacobian(model, p, obs), frames, problem.sigma_px, [model.layout.index[k] for k in keys])
-    pred = inf.predict_sigma(model, p, A, keys)
+    A = inf.information(inf.unit_jacobian(model, p, obs), frames, problem.sigma_px, [model.layout.index[k] for k in keys], smear_px)
     sig = {inf.effect_label(e): inf.effect_significance(model, p, obs, frames, problem.sigma_px, e,
-                                                        problem.effect_scale.get(inf.effect_label(e), 1.0))["significance"]
+                                                        problem.effect_scale.get(inf.effect_label(e), 1.0), smear_px)["significance"]
            for e in problem.effects}
-    return pred, sig, len(obs), seconds
+    return inf.predict_sigma(model, p, A, keys), sig
 
 
 def evaluate(job: tuple[Problem, Candidate]) -> Evaluation:
@@ -124,18 +129,10 @@ def predicted_sweep(problem: Problem, lay: SW.SweepLayout, cand: SW.SweepCandida
                     ) -> tuple[inf.Prediction, dict[str, float], int, float]:
     """σ prediction and effect significances of a swept layout at ``cand``'s rate (every frame its own row if
     ``exact``, else :func:`.sweeps.grouped`), its number of frames and lab time (s)."""
-    model, p = nominal_model(problem.nominal)
-    period = problem.timing.frame_period_s
     fr = SW.swept_frames(lay, cand, problem.timing)
     obs, frames, lead = SW.grouped(fr, 1 if exact else SW.rows_per_line(len(fr.fov), lay.lines()))
-    smear = SW.smear_px(problem.nominal, obs, SW.frame_axes(lay, fr)[lead], cand.rate_deg_s, period)
-    keys = inf.base_keys(model)
-    A = inf.information(inf.unit_jacobian(model, p, obs), frames, problem.sigma_px, [model.layout.index[k] for k in keys], smear)
-    pred = inf.predict_sigma(model, p, A, keys)
-    sig = {inf.effect_label(e): inf.effect_significance(model, p, obs, frames, problem.sigma_px, e,
-                                                        problem.effect_scale.get(inf.effect_label(e), 1.0), smear)["significance"]
-           for e in problem.effects}
-    return pred, sig, len(fr.fov), fr.seconds
+    smear = SW.smear_px(problem.nominal, obs, SW.frame_axes(lay, fr)[lead], cand.rate_deg_s, problem.timing.frame_period_s)
+    return (*_predict(problem, obs, frames, smear), len(fr.fov), fr.seconds)
 
 
 def shortfall(problem: Problem, pred: inf.Prediction, sig: dict[str, float]) -> float:
