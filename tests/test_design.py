@@ -117,6 +117,27 @@ def test_lab_time_of_a_written_sweep_procedure_is_the_dry_runs(setup, tmp_path) 
     assert labtime.plan_seconds(path, STAND) == pytest.approx(swept_frames(lay, cand, setup.timing).seconds, rel=1e-9)
 
 
+def test_a_written_sweep_procedure_runs_the_designs_frames(setup, tmp_path) -> None:
+    """The designed sweeps run on the simulated stand: each frame its own point, at the angles (latched at mid-exposure)
+    and in the order the design computed its information from."""
+    from metrostand.plugins.multifov.dataset import dataset_from_runlog
+    from metrostand.session import run_procedure
+
+    cand = SweepCandidate("outer", 4.5, 3, 2, 1, 1.5)
+    lay = sweep_layout(setup.nominal, cand)
+    frames = swept_frames(lay, cand, setup.timing)
+    path = tmp_path / "track.yaml"
+    path.write_text(procedure_yaml(lay, cand, "designed_sweeps", "a test design").replace(
+        '  - analysis: {name: multifov_calibration, json: "${result}"}\n', ""))
+    _, log = run_procedure(path, STAND, out=tmp_path / "run.mcap", seed=2, echo=lambda s: None)
+    got, track = dataset_from_runlog(log).frames, frames.track()
+    assert len(track.fov) * 0.99 < len(got.fov) <= len(track.fov)  # frames whose star left the image hold no spot
+    row = {(f, p): i for i, (f, p) in enumerate(zip(track.fov.tolist(), track.point.tolist()))}
+    mine = np.array([row[(f, p)] for f, p in zip(got.fov.tolist(), got.point.tolist())])
+    assert np.all(np.diff(mine) > 0)  # in the design's order
+    assert np.max(np.abs(got.angles_deg - track.angles_deg[mine])) <= 1.1e-5  # the encoder's 1e-5 deg step
+
+
 def test_smear_lowers_the_information_along_the_motion_only() -> None:
     rng = np.random.default_rng(5)
     J = rng.normal(size=(4, 2, 3))
