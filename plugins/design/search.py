@@ -78,27 +78,29 @@ def point_obs(track: Any) -> tuple[Observations, np.ndarray]:
     return Observations(track.fov, track.angles_deg, track.frame_t.mean(1), t0_fov=track.t0_fov()), np.full(len(track.fov), nf)
 
 
-def predicted(problem: Problem, cand: Candidate) -> tuple[inf.Prediction, dict[str, float], int, float]:
-    """σ prediction and effect significances of ``cand`` as given (its frames), the number of points, lab time (s)."""
-    return predicted_layout(problem, layout(problem.nominal, cand), cand)
+def predicted(problem: Problem, cand: Candidate, effects: bool = True) -> tuple[inf.Prediction, dict[str, float], int, float]:
+    """σ prediction and effect significances (``effects``; else none) of ``cand`` as given (its frames), the number of
+    points, lab time (s)."""
+    return predicted_layout(problem, layout(problem.nominal, cand), cand, effects)
 
 
-def predicted_layout(problem: Problem, lay: Any, cand: Any) -> tuple[inf.Prediction, dict[str, float], int, float]:
+def predicted_layout(problem: Problem, lay: Any, cand: Any, effects: bool = True) -> tuple[inf.Prediction, dict[str, float], int, float]:
     """:func:`predicted` of the points of a layout with ``cand``'s frames per point and settle."""
     track, seconds = timed_track(lay, cand, problem.timing)
     obs, frames = point_obs(track)
-    return (*_predict(problem, obs, frames), len(obs), seconds)
+    return (*_predict(problem, obs, frames, None, effects), len(obs), seconds)
 
 
-def _predict(problem: Problem, obs: Observations, frames: np.ndarray, smear_px: np.ndarray | None = None
-             ) -> tuple[inf.Prediction, dict[str, float]]:
-    """σ prediction and each effect's significance from rows ``obs`` of ``frames`` frames each (smear (n, 2) px)."""
+def _predict(problem: Problem, obs: Observations, frames: np.ndarray, smear_px: np.ndarray | None = None,
+             effects: bool = True) -> tuple[inf.Prediction, dict[str, float]]:
+    """σ prediction and (``effects``) each effect's significance from rows ``obs`` of ``frames`` frames each (smear
+    (n, 2) px)."""
     model, p = nominal_model(problem.nominal)
     keys = inf.base_keys(model)
     A = inf.information(inf.unit_jacobian(model, p, obs), frames, problem.sigma_px, [model.layout.index[k] for k in keys], smear_px)
     sig = {inf.effect_label(e): inf.effect_significance(model, p, obs, frames, problem.sigma_px, e,
                                                         problem.effect_scale.get(inf.effect_label(e), 1.0), smear_px)["significance"]
-           for e in problem.effects}
+           for e in (problem.effects if effects else ())}
     return inf.predict_sigma(model, p, A, keys), sig
 
 
@@ -108,7 +110,7 @@ def evaluate(job: tuple[Problem, Candidate]) -> Evaluation:
     if isinstance(cand, SW.SweepCandidate):
         return evaluate_sweep(job)
     try:
-        pred, _, _, _ = predicted(problem, cand.with_frames(1))
+        pred, _, _, _ = predicted(problem, cand.with_frames(1), effects=False)
     except np.linalg.LinAlgError:
         return Evaluation(cand, math.inf, {}, {}, False, 0, "the track cannot determine the base parameters")
     need = max((pred.sigma[k] / t) ** 2 for k, t in problem.targets.items())
@@ -125,14 +127,14 @@ def evaluate(job: tuple[Problem, Candidate]) -> Evaluation:
                       f"{min(sig, key=sig.get)} below {problem.min_significance:g}σ")
 
 
-def predicted_sweep(problem: Problem, lay: SW.SweepLayout, cand: SW.SweepCandidate, exact: bool = False
+def predicted_sweep(problem: Problem, lay: SW.SweepLayout, cand: SW.SweepCandidate, exact: bool = False, effects: bool = True
                     ) -> tuple[inf.Prediction, dict[str, float], int, float]:
-    """σ prediction and effect significances of a swept layout at ``cand``'s rate (every frame its own row if
-    ``exact``, else :func:`.sweeps.grouped`), its number of frames and lab time (s)."""
+    """σ prediction and (``effects``) effect significances of a swept layout at ``cand``'s rate (every frame its own
+    row if ``exact``, else :func:`.sweeps.grouped`), its number of frames and lab time (s)."""
     fr = SW.swept_frames(lay, cand, problem.timing)
     obs, frames, lead = SW.grouped(fr, 1 if exact else SW.rows_per_line(len(fr.fov), lay.lines()))
     smear = SW.smear_px(problem.nominal, obs, SW.frame_axes(lay, fr)[lead], cand.rate_deg_s, problem.timing.frame_period_s)
-    return (*_predict(problem, obs, frames, smear), len(fr.fov), fr.seconds)
+    return (*_predict(problem, obs, frames, smear, effects), len(fr.fov), fr.seconds)
 
 
 def shortfall(problem: Problem, pred: inf.Prediction, sig: dict[str, float]) -> float:
@@ -144,28 +146,32 @@ def shortfall(problem: Problem, pred: inf.Prediction, sig: dict[str, float]) -> 
 
 
 def evaluate_sweep(job: tuple[Problem, SW.SweepCandidate], exact: bool = False) -> Evaluation:
-    """The fastest rate of a raster that meets the targets and the effects, and what it then gives."""
+    """The fastest rate of a raster that meets the targets and the effects, and what it then gives: the rate is
+    iterated on the targets alone, then with the effects (a sweep's information is ∝ 1/rate, to first order)."""
     problem, cand = job
     lay = SW.sweep_layout(problem.nominal, cand)
     if not lay.lines():
         return Evaluation(cand, math.inf, {}, {}, False, 0, "no line of the raster stays inside the image")
     cap = min(problem.timing.limits[cand.axis].max_rate_deg_s, lay.shortest_deg() / problem.timing.frame_period_s)
-    rate, best = min(cand.rate_deg_s, cap), None
-    for _ in range(8):
+    rate, best, effects = min(cand.rate_deg_s, cap), None, False
+    for _ in range(10):
         c = cand.with_rate(rate)
         if rate < MIN_RATE_DEG_S:
             return Evaluation(c, math.inf, {}, {}, False, 0, f"needs a rate below {MIN_RATE_DEG_S:g} deg/s")
         try:
-            pred, sig, n, seconds = predicted_sweep(problem, lay, c, exact)
-            f = 1.0 / shortfall(problem, pred, sig)  # a sweep's information is ∝ 1/rate
+            pred, sig, n, seconds = predicted_sweep(problem, lay, c, exact, effects)
+            f = 1.0 / shortfall(problem, pred, sig)
         except (np.linalg.LinAlgError, ValueError):
             f = math.nan
         if not (math.isfinite(f) and f > 0):
             return Evaluation(c, math.inf, {}, {}, False, 0, "the track cannot determine the base parameters")
-        if f >= 1.0 and (best is None or seconds < best.seconds):
+        if effects and f >= 1.0 and (best is None or seconds < best.seconds):
             best = Evaluation(c, seconds, pred.sigma, sig, True, n)
-        if 1.0 <= f <= 1.01 or (f >= 1.0 and rate >= cap):
-            break
+        if f >= 1.0 and (f <= 1.01 or rate >= cap):
+            if effects:
+                break
+            effects = True  # the same rate, now with the effects
+            continue
         rate = min(cap, rate * f * (0.997 if f < 1 else 0.999))
     return best or Evaluation(c, math.inf, pred.sigma, sig, False, n, "no rate meets the targets and the effects")
 
