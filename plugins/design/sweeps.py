@@ -3,13 +3,13 @@
 A :class:`SweepCandidate` names the sweep axis (outer or middle), the raster's half width (the lines run over
 ±``half_width_deg`` of the sweep axis about the FOV's station, ``lines`` of them evenly spaced over ±half width of
 the other axis), the inner-axis stations (as :mod:`.tracks`), the passes over the raster (each pass after the
-first runs the lines in reverse order and direction: revisits that decorrelate time from position for the drifts)
-and the rate (deg/s); each line is swept in the same direction on every pass (boustrophedon on the first), so a
-pass begins with a move back along its first line (a sweep never starts exactly where the last one stopped, which
-would make the dry run's settle depend on rounding). Each line is cut to the part whose star stays ``margin_px`` inside the image at the nominal
-values. A line from A to B at rate R captures N = ⌊T / P⌋ frames (T = |B − A| / |R|, P the frame period; the
-``sweep`` step's default), frame k from k·T/N after A; its angles and time are those of its exposure's mid-time,
-A + sign·|R|·(k·T/N + P/2).
+first runs the lines in reverse order: revisits that decorrelate time from position, for the drifts) and the rate
+(deg/s). Each line keeps its direction on every pass (alternating from line to line), so a pass begins with a
+move back along its first line: a sweep never starts exactly where the last one stopped (the dry run would then
+count a settle or not by rounding). Each line is cut to the part whose star stays ``margin_px`` inside the image
+at the nominal values. A line from A to B at rate R captures N = ⌊T / P⌋ frames (T = |B − A| / |R|, P the frame
+period; the ``sweep`` step's default), frame k from k·T/N after A; its angles and time are those of its
+exposure's mid-time, A + sign·|R|·(k·T/N + P/2).
 
 Angles deg (outer, middle, inner), the inner angle folded into [−180, 180); times s.
 """
@@ -23,9 +23,10 @@ import numpy as np
 
 from metrostand.plugins.multifov.model import Observations
 from metrostand.plugins.multifov.track import Track, station_centre
+from metrostand.steps import wrap_deg
 
 from .labtime import AXES, StandTiming
-from .tracks import MARGIN_PX, _wrap, nominal_model, timed_track
+from .tracks import MARGIN_PX, nominal_model, timed_track
 
 SAMPLE_DEG = 0.02  # spacing of the visibility test along a line
 
@@ -93,7 +94,7 @@ def sweep_layout(nominal: dict[str, Any], cand: SweepCandidate, margin_px: float
         starts, ends = [], []
         for s in range(cand.inner_stations):
             centre = np.array(station_centre(f, 360.0 * s / cand.inner_stations))
-            centre[2] = _wrap(centre[2])
+            centre[2] = wrap_deg(centre[2])
             spans = []
             for x in cross:
                 line = np.tile(centre, (len(along), 1))
@@ -113,7 +114,7 @@ def sweep_layout(nominal: dict[str, Any], cand: SweepCandidate, margin_px: float
                     ends.append(b if forward else a)
         o, m, i = station_centre(f, 0.0)
         out.fovs.append(fid)
-        out.stations.append(np.array([o, m, _wrap(i)]))
+        out.stations.append(np.array([o, m, wrap_deg(i)]))
         out.starts.append(np.array(starts).reshape(-1, 3))
         out.axis.append(np.full(len(starts), j))
         out.ends.append(np.array(ends, float))
