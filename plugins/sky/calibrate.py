@@ -69,6 +69,18 @@ class SkyCamera:
         uv = self.model.camera(ctx, Tangent(w, dw))
         return uv.value, uv.d[:, :, self.columns], uv.d[:, :, layout.n_local:]
 
+    def without_measurement_effects(self, values: np.ndarray) -> tuple["SkyCamera", np.ndarray]:
+        """This camera without its measurement-stage effects (hook ``measure``: errors of the centroiding, not of
+        the optics) and its values; ``self`` and ``values`` when it has none."""
+        from metrostand.plugins.multifov.model import Effect
+
+        keep = [e for e in self.effects if type(e).measure is Effect.measure]
+        if len(keep) == len(self.effects):
+            return self, values
+        other = SkyCamera(self.pixel_pitch_mm, self.image_size_px, keep)
+        by_name = dict(zip(self.names, values))
+        return other, np.array([by_name[n] for n in other.names])
+
     def backproject(self, values: np.ndarray, uv: np.ndarray) -> np.ndarray:
         """Unit directions in the camera frame whose centroid is ``uv`` (n, 2) px."""
         index = self.model.layout.index
@@ -314,13 +326,23 @@ def _sigma0_for_unit_chi2(r2: np.ndarray, s2: np.ndarray, dof: int) -> float:
 
 def pair_errors(fit: SkyFit, frames: Sequence[FrameMatches], camera: SkyCamera) -> list[np.ndarray]:
     """Per frame: for all pairs a < b of kept stars, back-projected angle minus the angle between their
-    apparent catalogue directions (the fit's sky effects applied), arcsec."""
+    apparent catalogue directions (the fit's sky effects applied), arcsec.
+
+    Measurement-stage effects (``centroid_pixel_phase``) are errors of the centroid as a function of the star's
+    true position: each centroid is corrected by the effect's shift at the model's *predicted* centroid and
+    back-projected through the camera without them — not by inverting the effect at the measured centroid,
+    whose noise (σ 0.1–0.2 px for faint stars) would scramble the phase the correction depends on (docs/sky.md).
+    """
     out = []
     n_cam = len(camera.names)
+    optics, optics_values = camera.without_measurement_effects(fit.values[:n_cam])
     for k, f in enumerate([f for f in frames if f.ok]):
         m = fit.kept[k]
-        w = camera.backproject(fit.values[:n_cam], np.column_stack([f.u[m], f.v[m]]))
         s = apparent_directions(f, fit.sky, fit.values[n_cam:])[0][m]
+        uv = np.column_stack([f.u[m], f.v[m]])
+        if optics is not camera:  # predicted centroid (measured − residual) minus its optics-only value
+            uv = uv - (uv - fit.residuals[k] - optics.project(optics_values, s @ fit.attitudes[k].T)[0])
+        w = optics.backproject(optics_values, uv)
         i, j = np.triu_indices(int(m.sum()), 1)
         measured = np.arccos(np.clip(np.sum(w[i] * w[j], axis=1), -1, 1))
         truth = np.arccos(np.clip(np.sum(s[i] * s[j], axis=1), -1, 1))
