@@ -54,6 +54,9 @@ def test_named_effects_are_significant_with_parameters_and_gain_on_held_out_fram
         g = c["gain"]
         assert g["heldout_gain_arcsec"] > g["heldout_gain_jackknife_arcsec"], c["effect"]  # ... by more than its jackknife error
         assert all(p["sigma"] > 0 for p in c["parameters"].values())
+    # the S-curve corrected at the predicted centroid (issue 15): 0.73 ± 0.04 arcsec held out (0.14 ± 0.11 inverted at the measured one)
+    g = causes["centroid_pixel_phase"]["gain"]
+    assert g["heldout_gain_arcsec"] > max(0.4, 5 * g["heldout_gain_jackknife_arcsec"])
     pp = causes["centroid_pixel_phase"]["parameters"]
     assert pp["amp_u"]["value"] < -5 * pp["amp_u"]["sigma"] and pp["amp_v"]["value"] < -5 * pp["amp_v"]["sigma"]  # towards the pixel centre
     r0 = causes["atmospheric_refraction"]["parameters"]["R0"]
@@ -72,13 +75,13 @@ def test_leave_one_frame_out_extended_model_wins_in_most_splits(run):
     assert len(base) == len(ext) == 6
     wins = sum(e["pair_rms_arcsec"] < b["pair_rms_arcsec"] for b, e in zip(base, ext))
     assert wins >= 4  # measured: 6 of 6
-    assert cv["extended"]["pair_rms_arcsec"] < cv["baseline"]["pair_rms_arcsec"] - 0.2  # 6.28 → 5.93 arcsec
+    assert cv["extended"]["pair_rms_arcsec"] < cv["baseline"]["pair_rms_arcsec"] - 0.8  # 6.28 → 5.13 arcsec
     chain = [c["pair_rms_arcsec"] for c in cv["chain"]]
     assert all(b < a for a, b in zip(chain, chain[1:]))  # every named effect lowers the held-out error
     assert doc["baseline"]["intra_fov_rad"]["1"] == pytest.approx(cv["baseline"]["pair_rms_arcsec"] * ARCSEC)
-    # the noise floor of the held-out stars: what their centroid σ alone gives (measured 4.34″; extended 1.37 × it)
+    # the noise floor of the held-out stars: what their centroid σ alone gives (measured 4.35″; extended 1.18 × it)
     floor = cv["extended"]["noise_floor_pair_rms_arcsec"]
-    assert 0 < floor < cv["extended"]["pair_rms_arcsec"] and cv["extended"]["to_noise_floor"] < 1.4
+    assert 0 < floor < cv["extended"]["pair_rms_arcsec"] and cv["extended"]["to_noise_floor"] < 1.25
 
 
 @needs_sky_frames

@@ -101,48 +101,6 @@ def pixel_integrated_gaussian(centre: np.ndarray, sigma: np.ndarray, grid: np.nd
     return e, de_dc, de_ds
 
 
-@dataclass(frozen=True)
-class Profile:
-    """A PSF's radial profile as concentric axis-aligned Gaussians: component c has the fraction ``weights[c]``
-    of the flux (they sum to 1) and the widths ``scales[c]`` × (σ_u, σ_v); one Gaussian is ``Profile()``.
-
-    A real undersampled PSF with a sharper core and wider wings than one Gaussian biases a one-Gaussian
-    centroid towards the pixel centre (docs/sky.md); a core plus a halo (:meth:`core_halo`) models it.
-    """
-
-    weights: tuple[float, ...] = (1.0,)
-    scales: tuple[float, ...] = (1.0,)
-
-    @classmethod
-    def core_halo(cls, halo_fraction: float, halo_scale: float) -> "Profile":
-        """Core of width σ with ``1 − halo_fraction`` of the flux, halo of width ``halo_scale`` σ."""
-        if halo_fraction <= 0.0:
-            return cls()
-        return cls((1.0 - halo_fraction, halo_fraction), (1.0, halo_scale))
-
-    @property
-    def rms_scale(self) -> float:
-        """The profile's RMS width (second moment, before pixel integration) in units of σ."""
-        return float(np.sqrt(np.dot(self.weights, np.square(self.scales))))
-
-    def integrated(self, centre: np.ndarray, sigma: np.ndarray, grid: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Per component (C, N, k): the pixel-integrated unit Gaussians of width ``scales[c] σ`` and their derivatives
-        with respect to the centre and to σ (:func:`pixel_integrated_gaussian`)."""
-        parts = [pixel_integrated_gaussian(centre, k * sigma, grid) for k in self.scales]
-        e, de_dc, de_ds = (np.stack(a) for a in zip(*parts))
-        return e, de_dc, de_ds * np.asarray(self.scales)[:, None, None]
-
-    def product(self, ey: np.ndarray, ex: np.ndarray) -> np.ndarray:
-        """(N, rows, columns) Σ_c w_c ey[c] ⊗ ex[c] of two :meth:`integrated` factors."""
-        return np.einsum("c,cni,cnj->nij", np.asarray(self.weights), ey, ex)
-
-    def to_json(self) -> dict:
-        return {"weights": list(self.weights), "scales": list(self.scales)}
-
-
-GAUSSIAN = Profile()
-
-
 def _stamps(data: np.ndarray, cu: np.ndarray, cv: np.ndarray, half: int) -> tuple[np.ndarray, ...]:
     """(N, k, k) stamps of ``data`` centred on integer pixels (cu, cv); ``inside`` False off the frame."""
     h, w = data.shape
@@ -157,22 +115,20 @@ def _stamps(data: np.ndarray, cu: np.ndarray, cv: np.ndarray, half: int) -> tupl
 def psf_fit(residual: np.ndarray, noise: np.ndarray, u0: np.ndarray, v0: np.ndarray, flux0: np.ndarray,
             width0: float | np.ndarray = 0.8, half: int = 4, bad: np.ndarray | None = None,
             gain: float | None = None, iterations: int = 30, max_shift_px: float = 2.0,
-            widths: str = "circular", profile: "Profile | None" = None) -> Centroids:
-    """Fit ``B + F · Σ_c w_c E(u; k_c σ_u) E(v; k_c σ_v)`` (pixel-integrated axis-aligned Gaussians of
-    :class:`Profile`, plus offset B) around each start (u0, v0).
+            widths: str = "circular") -> Centroids:
+    """Fit ``B + F · E(u; σ_u) E(v; σ_v)`` (pixel-integrated axis-aligned Gaussian, plus offset B) around each
+    start (u0, v0).
 
     ``residual``/``noise`` ADU maps, ``bad`` a mask of pixels to ignore (saturated, hot). Parameters per
     star: F (ADU), u, v (px), σ_u, σ_v (px), B (ADU); ``width0`` scalar, (N,) or (N, 2) start widths;
     ``widths``: ``"circular"`` (σ_u = σ_v fitted), ``"elliptical"`` (both fitted) or ``"fixed"`` (held at
-    ``width0``: one PSF shape per frame, :mod:`.psf_field`); ``profile``: the radial profile (default one
-    Gaussian; σ_u, σ_v scale every component of it). With fitted widths σ is the
+    ``width0``: one PSF shape per frame, :mod:`.psf_field`). With fitted widths σ is the
     covariance inflated by √max(1, χ²_red); with fixed widths it is the Cramér–Rao bound at the fitted
     parameters (inverse Fisher matrix of the noise model, shot noise included when ``gain`` is given). A
     fit fails (``ok`` False) when it does not converge, moves more than ``max_shift_px`` from its start, ends
     with a width outside 0.2 .. 3·half px, or with a centroid σ not below the PSF's width (no position
     information: a stamp mostly masked).
     """
-    profile = profile or GAUSSIAN
     n = u0.size
     if n == 0:
         e = np.zeros(0)
@@ -191,13 +147,13 @@ def psf_fit(residual: np.ndarray, noise: np.ndarray, u0: np.ndarray, v0: np.ndar
     moving = [i for i, c in enumerate(free) if c in (1, 2, 3, 4)]  # converged when position and widths stop moving
 
     def evaluate(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ex, dex_du, dex_ds = profile.integrated(p[:, 1], p[:, 3], gu)
-        ey, dey_dv, dey_ds = profile.integrated(p[:, 2], p[:, 4], gv)
+        ex, dex_du, dex_ds = pixel_integrated_gaussian(p[:, 1], p[:, 3], gu)
+        ey, dey_dv, dey_ds = pixel_integrated_gaussian(p[:, 2], p[:, 4], gv)
         f = p[:, 0, None, None]
-        psf = profile.product(ey, ex)
+        psf = ey[:, :, None] * ex[:, None, :]
         model = p[:, 5, None, None] + f * psf
-        j = np.stack([psf, f * profile.product(ey, dex_du), f * profile.product(dey_dv, ex),
-                      f * profile.product(ey, dex_ds), f * profile.product(dey_ds, ex),
+        j = np.stack([psf, f * ey[:, :, None] * dex_du[:, None, :], f * dey_dv[:, :, None] * ex[:, None, :],
+                      f * ey[:, :, None] * dex_ds[:, None, :], f * dey_ds[:, :, None] * ex[:, None, :],
                       np.ones_like(psf)], axis=-1)
         if circular:  # one σ for both axes: its derivative is the sum of the two
             j[..., 3] += j[..., 4]

@@ -7,7 +7,7 @@ from typing import Sequence
 import numpy as np
 
 from .background import Background, estimate_background
-from .centroid import GAUSSIAN, Centroids, Profile, psf_fit, weighted_centroid
+from .centroid import Centroids, psf_fit, weighted_centroid
 from .detect import Detections, detect
 from .gain import GainEstimate, estimate_gain
 from .hotpixels import hot_pixel_mask, repair
@@ -32,7 +32,6 @@ class PipelineConfig:
     hot_min_frames: int = 3
     psf_shape: str = "star"  # "star": one circular width fitted per star; "frame": one PSF shape per frame (.psf_field)
     shape_snr_min: float = 20.0  # stars that define the frame's PSF shape
-    psf_profile: Profile = GAUSSIAN  # radial profile of the PSF fit (.centroid.Profile)
 
 
 @dataclass(frozen=True)
@@ -122,7 +121,7 @@ def measure(image: Image, bad: np.ndarray | None = None, config: PipelineConfig 
     width0 = np.clip(np.where(np.isfinite(mom.width) & (mom.width > 0.3), mom.width, 0.8), 0.3, 2.0)
     flux0 = np.maximum(mom.flux, det.peak)
     free = psf_fit(residual, bg.noise, start_u, start_v, flux0, width0, config.psf_half_px, exclude, g,
-                   widths="elliptical" if config.psf_shape == "frame" else "circular", profile=config.psf_profile)
+                   widths="elliptical" if config.psf_shape == "frame" else "circular")
     vv, uu = np.nonzero(det.labels)
     ll = det.labels[vv, uu]
     var = np.bincount(ll, bg.noise[vv, uu] ** 2, n + 1)[1:]
@@ -140,7 +139,7 @@ def measure(image: Image, bad: np.ndarray | None = None, config: PipelineConfig 
             su, sv = np.where(free.ok, free.u, start_u), np.where(free.ok, free.v, start_v)
             shape = np.clip(psf_field(su, sv), 0.25, 3.0 * config.psf_half_px)
             fit = psf_fit(residual, bg.noise, su, sv, np.where(free.ok, free.flux, flux0), shape, config.psf_half_px,
-                          exclude, g, widths="fixed", profile=config.psf_profile)
+                          exclude, g, widths="fixed")
             psf_free = free
     return StarTable(image.name, image.shape, bg, det, mom, fit, snr, saturated,
                      int(bad.sum()) if bad is not None else 0, psf_free=psf_free, psf_field=psf_field, gain=gain)

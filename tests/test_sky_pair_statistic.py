@@ -1,0 +1,75 @@
+"""The held-out pair statistic against its noise floor on simulated frames with a known truth (issue 15).
+
+Stars spread over an 11° field, the camera of the real frames with a pixel-phase S-curve, centroids with
+the stated σ of faint and bright stars; the camera is fitted on four frames, the fifth evaluated with it
+fixed. A right model must leave the noise floor, whatever the S-curve does to the measured positions.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from metrostand.plugins.sky.calibrate import ARCSEC, SkyCamera, fit_sky, initial_camera, weighted_rms
+from metrostand.plugins.sky.identify import FrameMatches
+
+AMP = (-0.07, -0.055)  # px, the S-curve of the real frames' PSF fit (docs/sky.md)
+TRUE = {"f": 35.29, "x0": 514.0, "y0": 382.0, "q1": 9e-5, "q2": 0.0, "p1": 0.0, "p2": 0.0,
+        "centroid_pixel_phase.amp_u": AMP[0], "centroid_pixel_phase.amp_v": AMP[1]}
+
+
+def _camera(with_phase: bool) -> SkyCamera:
+    from metrostand.plugins.diagnosis.diagnose import registry_effects
+
+    return SkyCamera(0.0069, (1024, 768), [registry_effects()["centroid_pixel_phase"]()] if with_phase else [])
+
+
+def _frames(rng: np.random.Generator, n_frames: int = 5, stars: int = 300) -> list[FrameMatches]:
+    """Frames at random attitudes; centroids = the true camera (S-curve included) + noise of σ 0.05–0.2 px."""
+    from metrostand.plugins.multifov.rotations import rot
+
+    camera = _camera(True)
+    values = np.array([TRUE[n] for n in camera.names])
+    out = []
+    for k in range(n_frames):
+        axis = rng.normal(size=3)
+        a = rot(axis / np.linalg.norm(axis), rng.uniform(0, 2 * np.pi))
+        uv = rng.uniform([10, 10], [1014, 758], (stars, 2))
+        s = camera.backproject(values[:7], uv) @ a  # directions whose optics-only image is uv
+        sigma = np.exp(rng.uniform(np.log(0.05), np.log(0.2), stars))
+        meas = camera.project(values, s @ a.T)[0] + rng.normal(0, 1, (stars, 2)) * sigma[:, None]
+        out.append(FrameMatches(f"sim{k}", None, "ok", u=meas[:, 0], v=meas[:, 1], sigma=sigma, s=s,
+                                source=np.arange(stars), star=np.arange(stars), mag=np.zeros(stars), ids=np.arange(stars)))
+    return out
+
+
+def _inverted_pair_errors(ev, camera: SkyCamera, held: FrameMatches) -> np.ndarray:
+    """What the pair statistic did before issue 15: each measured centroid back-projected through the whole
+    camera, the S-curve inverted at the noisy measured position."""
+    w = camera.backproject(ev.values, np.column_stack([held.u, held.v])[ev.kept[0]])
+    s = held.s[ev.kept[0]]
+    i, j = np.triu_indices(len(w), 1)
+    return (np.arccos(np.clip(np.sum(w[i] * w[j], 1), -1, 1)) - np.arccos(np.clip(np.sum(s[i] * s[j], 1), -1, 1))) / ARCSEC
+
+
+def _held_out_ratio(frames: list[FrameMatches], with_phase: bool, inverted: bool = False) -> float:
+    """Leave one frame out: pooled held-out pair RMS over the pooled noise floor."""
+    camera = _camera(with_phase)
+    errors, noise = [], []
+    for k, held in enumerate(frames):
+        train = fit_sky([f for j, f in enumerate(frames) if j != k], camera, initial_camera(camera, 35.0))
+        ev = fit_sky([held], camera, train.values, free=[], sigma0=train.sigma0_px)
+        errors.append(_inverted_pair_errors(ev, camera, held) if inverted else ev.pair_errors_arcsec[0])
+        noise.append(ev.pair_noise_var_arcsec2[0])
+    ones = [np.ones(e.size) for e in errors]
+    return weighted_rms(errors, ones) / weighted_rms(noise, ones, squared=True)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_pixel_phase_model_leaves_the_noise_floor_on_held_out_pairs(seed):
+    frames = _frames(np.random.default_rng(seed))
+    right, base = _held_out_ratio(frames, True), _held_out_ratio(frames, False)
+    assert right == pytest.approx(1.0, abs=0.04)  # the S-curve evaluated at the predicted centroid: 0.98–1.01
+    assert base > right + 0.04  # without it the S-curve (0.045 px RMS per coordinate) stays in the pairs: 1.06–1.08
+    # the statistic before issue 15 inverted the S-curve at the noisy measured centroid: the right model then
+    # looked worse than none (1.07–1.10), which is how the pixel phase lost its held-out gain on faint stars
+    assert _held_out_ratio(frames, True, inverted=True) > base
