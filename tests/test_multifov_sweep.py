@@ -3,6 +3,7 @@ its replay, and the calibration on a sweep-only track (against the bias of the c
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ from metrostand.replay import replay
 from metrostand.runlog import RunLogReader
 from metrostand.session import prepare, run_procedure
 from metrostand.validation import ValidationFailed
+from test_rate_sim import CountingStage
 
 ROOT = Path(__file__).resolve().parents[1]
 STAND = ROOT / "procedures" / "stands" / "sim_paper_3fov.yaml"
@@ -106,6 +108,38 @@ def test_limits_cover_the_backed_off_start_and_the_ramp_down(reg, tmp_path, a, b
     with pytest.raises(LimitViolation, match=what):
         run_procedure(_proc(tmp_path, steps), STAND, registry=reg, out=out, echo=lambda s: None)
     assert not out.exists()  # refused before the stand was built: nothing moved, no run log
+
+
+class PlainStage(CountingStage):
+    """The counting sim turntable without its latch (as a polled controller that reports positions only) unless
+    ``latch``; ``accel`` overrides its limits' acceleration (a device that ramps otherwise than the stand file says)."""
+
+    def __init__(self, settings, ctx, accel=None, latch=False):
+        super().__init__(settings, ctx)
+        self.latch = latch
+        self.limits = {a: replace(lim, max_accel_deg_s2=accel or lim.max_accel_deg_s2) for a, lim in self.limits.items()}
+
+    def __getattr__(self, item):
+        if item == "position_at" and not self.__dict__.get("latch"):
+            raise AttributeError(item)
+        return super().__getattr__(item)
+
+
+@pytest.mark.parametrize("accel, what", [(None, "cannot report its angles at a past instant"),
+                                         (25.0, "ramps at 25 deg/s², the sweep's back-off assumed 50 deg/s²")])
+def test_a_stage_that_cannot_latch_or_ramps_otherwise_is_refused_before_anything_moves(reg, tmp_path, accel, what):
+    steps = [{"move": {"outer": 20.0, "middle": 0.0, "inner": 0.0}},
+             {"sweep": {"axis": "outer", "from_deg": 26, "to_deg": 34, "rate_deg_s": 1.0}}]
+    built = []
+
+    def factory(settings, ctx):
+        built.append(PlainStage(settings, ctx, accel, latch=accel is not None))  # with an accel: only that is off
+        return built[-1]
+
+    with pytest.raises(LimitViolation, match=what):
+        run_procedure(_proc(tmp_path, steps), STAND, registry=reg, out=tmp_path / "run.mcap", factories={"turntable": factory},
+                      echo=lambda s: None)
+    assert built and built[-1].motions == 0
 
 
 @pytest.fixture(scope="module")
@@ -207,3 +241,15 @@ def test_smear_of_the_sample_lines_does_not_bias_the_centroid(axis, start):
     smear_px = np.linalg.norm(at(ang(0.0)) - at(ang(EXPOSURE_S)), axis=1)
     assert smear_px.min() > 15.0
     assert np.abs(uv - at(ang(EXPOSURE_S / 2))).max() < 1e-3
+
+
+def test_a_sweep_on_the_emulated_scpi_turntable_is_refused_before_anything_moves(reg, tmp_path):
+    """The emulated controllers have a rate mode but no latch: the run refuses the sweep once the stand is built,
+    before any motion, and writes no run log."""
+    steps = [{"light": {"on": True, "level": 1.0}}, {"select_fov": {"fov": 1}},
+             {"sweep": {"axis": "outer", "from_deg": 29, "to_deg": 31, "rate_deg_s": 1.0}}]
+    out = tmp_path / "run.mcap"
+    with pytest.raises(LimitViolation, match="cannot report its angles at a past instant"):
+        run_procedure(_proc(tmp_path, steps), ROOT / "procedures" / "stands" / "emu_serial.yaml", registry=reg, out=out,
+                      echo=lambda s: None)
+    assert not out.exists()

@@ -12,7 +12,8 @@
   A; a ``sleep`` fills the gap when T/N exceeds the frame period): each frame its own point (``point_begin``,
   ``capture`` of 1 frame, ``sweep_angle``, ``point_end``), then ``rate_hold`` T s and ``rate_stop`` (ramp down).
 
-N defaults to floor(T / frame period); more does not fit between A and B. The frames' points carry the tag
+N defaults to floor(T / frame period); more does not fit between A and B. ``test_every``: every n-th point of the
+FOV (counted across lines and other steps, as a grid counts) is a test point. The frames' points carry the tag
 ``sweep: "<axis> <signed rate> deg/s"`` (their ``index`` counts on among the points of the FOV; the line is the
 point's ``step_path``). ``sweep_angle`` replaces the point's angles (core's capture reads them at the capture's
 start: the run log keeps that read) by the stage's angles latched at the frame's exposure mid-time
@@ -21,7 +22,10 @@ t_s + exposure/2 (``t_s``: the reading's exposure start on the stand clock), log
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Iterator
+
+import numpy as np
 
 from metrostand.devices import AxisLimits, LatchingStage
 from metrostand.hooks import MessageCommand, StepType
@@ -38,17 +42,55 @@ SCHEMA = obj({"axis": {"enum": list(AXES)}, "from_deg": NUM, "to_deg": NUM, "rat
 
 def axis_accel(spec: Any, stage: str, axis: str) -> float:
     """The acceleration (deg/s²) the stage ramps ``axis`` with, from the stand file: the lowest of the device's own
-    setting (``axes`` or ``limits``) and the safety block's; the default of :class:`AxisLimits` when none is given."""
+    setting (the simulated table's ``axes.<axis>``, a hardware table's ``limits.<axis>``) and the safety block's; the
+    default of :class:`AxisLimits` when none is given."""
     settings = spec.devices[stage].get("settings") or {}
-    given = [((settings.get(k) or {}).get(axis) or {}).get("max_accel_deg_s2") for k in ("axes", "limits")]
-    given.append(spec.safety_limits(stage).get(axis, {}).get("max_accel_deg_s2"))
-    given = [float(v) for v in given if v is not None]
+    blocks = [(settings.get(k) or {}).get(axis) for k in ("axes", "limits")] + [spec.safety_limits(stage).get(axis)]
+    given = [float(b["max_accel_deg_s2"]) for b in blocks if isinstance(b, dict) and "max_accel_deg_s2" in b]
     return min(given) if given else AxisLimits().max_accel_deg_s2
 
 
 def frame_period(spec: Any, sensor: str) -> float:
     """The sensor's exposure time (s) from the stand file (``exposure_s``), frames back to back (the plan's period)."""
     return float((spec.devices[sensor].get("settings") or {}).get("exposure_s", DEFAULT_FRAME_PERIOD_S))
+
+
+@dataclass(frozen=True)
+class Line:
+    """One sweep line's timing: from ``from_deg`` to ``to_deg`` (deg) at ``rate_deg_s`` (signed, deg/s), ``frames``
+    exposures of ``frame_period_s`` (s) spread evenly over it (the design's lab-time and information models use it too)."""
+
+    from_deg: float
+    to_deg: float
+    rate_deg_s: float
+    frame_period_s: float
+    frames: int
+
+    @staticmethod
+    def fitting(from_deg: float, to_deg: float, speed: float, period: float) -> int:
+        """The most frames of ``period`` s that fit the line at ``speed`` deg/s (the default N)."""
+        return math.floor(abs(to_deg - from_deg) / speed / period + 1e-9)
+
+    @property
+    def seconds(self) -> float:
+        """T: the time from A to B at the rate (s)."""
+        return abs(self.to_deg - self.from_deg) / abs(self.rate_deg_s)
+
+    @property
+    def spacing_s(self) -> float:
+        return self.seconds / self.frames
+
+    def start_deg(self, accel_deg_s2: float) -> float:
+        """The backed-off start: A less the ramp distance R²/(2a) along the motion (deg)."""
+        return self.from_deg - math.copysign(self.rate_deg_s ** 2 / (2.0 * accel_deg_s2), self.rate_deg_s)
+
+    def starts_s(self) -> np.ndarray:
+        """Each frame's exposure start, s after the axis passed A."""
+        return self.spacing_s * np.arange(self.frames)
+
+    def mid_deg(self) -> np.ndarray:
+        """Each frame's angle at its exposure mid-time (deg): A + R·(k·T/N + E/2)."""
+        return self.from_deg + self.rate_deg_s * (self.starts_s() + 0.5 * self.frame_period_s)
 
 
 def _sweep(body: dict[str, Any], ctx: Any) -> Iterator[Msg]:
@@ -61,24 +103,22 @@ def _sweep(body: dict[str, Any], ctx: Any) -> Iterator[Msg]:
         raise ctx.error(f"at: gives the swept axis {axis}; its angles are from_deg and to_deg")
     if speed == 0.0 or a == b:
         raise ctx.error(f"a sweep needs rate_deg_s other than 0 and from_deg other than to_deg, got {speed:g} and {a:g}..{b:g}")
-    rate = math.copysign(speed, b - a)
     accel, period = axis_accel(ctx.stand, stage, axis), frame_period(ctx.stand, sensor)
-    seconds = abs(b - a) / speed
-    fit = math.floor(seconds / period + 1e-9)
+    fit = Line.fitting(a, b, speed, period)
     frames = num(ctx, body.get("frames", fit), "frames", int)
     test_every = num(ctx, body.get("test_every", 0), "test_every", int)
     if not 1 <= frames <= fit:
-        raise ctx.error(f"frames: {frames} frames of {period:g} s do not fit the {seconds:g} s from {a:g} to {b:g} deg at "
-                        f"{speed:g} deg/s (at most {fit}): lower the rate, lengthen the line or give fewer frames")
-    label = f"{axis} {rate:+g} deg/s"
-    yield ctx.msg("sweep", stage=stage, sensor=sensor, axis=axis, from_deg=a, to_deg=b, rate_deg_s=rate, frames=frames,
-                  accel_deg_s2=accel, frame_period_s=period)
-    yield ctx.msg("move", stage, targets={**ctx.station, **at, axis: a - rate * rate / (2.0 * accel) * math.copysign(1.0, rate)})
-    yield ctx.msg("rate_start", stage, rates={axis: rate})
-    spacing = seconds / frames
+        raise ctx.error(f"frames: {frames} frames of {period:g} s do not fit the {abs(b - a) / speed:g} s from {a:g} to {b:g} "
+                        f"deg at {speed:g} deg/s (at most {fit}): lower the rate, lengthen the line or give fewer frames")
+    line = Line(a, b, math.copysign(speed, b - a), period, frames)
+    label = f"{axis} {line.rate_deg_s:+g} deg/s"
+    yield ctx.msg("sweep", stage=stage, sensor=sensor, axis=axis, from_deg=a, to_deg=b, rate_deg_s=line.rate_deg_s,
+                  frames=frames, accel_deg_s2=accel, frame_period_s=period)
+    yield ctx.msg("move", stage, targets={**ctx.station, **at, axis: line.start_deg(accel)})
+    yield ctx.msg("rate_start", stage, rates={axis: line.rate_deg_s})
     for k in range(frames):
-        if k and spacing - period > 1e-9:
-            yield ctx.msg("sleep", seconds=spacing - period)
+        if k and line.spacing_s - period > 1e-9:
+            yield ctx.msg("sleep", seconds=line.spacing_s - period)
         seq, tags = ctx.new_point(test_every)
         ctx.point = seq
         yield ctx.msg("point_begin", tags={**tags, "sweep": label})
@@ -86,7 +126,7 @@ def _sweep(body: dict[str, Any], ctx: Any) -> Iterator[Msg]:
         yield ctx.msg("sweep_angle", stage, exposure_s=period)
         yield ctx.msg("point_end")
         ctx.point = None
-    yield ctx.msg("rate_hold", stage, seconds=seconds)
+    yield ctx.msg("rate_hold", stage, seconds=line.seconds)
     yield ctx.msg("rate_stop", stage, axes=[axis])
 
 
