@@ -181,6 +181,7 @@ def test_an_aborted_run_whose_archive_step_fails_reports_both_and_exits_as_abort
 
     from test_hw_run_transient import GRID
 
+    from metrostand.errors import UserError
     from metrostand.runlog import RunLogReader
 
     (tmp_path / "grid.yaml").write_text(GRID.replace("half_width_deg: 0.5", "half_width_deg: 5.0"))  # 441 points
@@ -189,8 +190,14 @@ def test_an_aborted_run_whose_archive_step_fails_reports_both_and_exits_as_abort
     proc = subprocess.Popen([sys.executable, "-m", "metrostand.cli", "run", str(tmp_path / "grid.yaml"), "--stand",
                              str(stand), "--out", str(log), "--serial", "TS-7", "--archive", str(db), "--no-progress"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    def past_first_point() -> bool:  # registered, and its runner past its first point (the log is being written)
+        try:
+            return bool(RunLogReader(log).points())
+        except UserError:  # not there yet, empty, or no header yet
+            return False
+
     try:
-        while not (log.exists() and RunLogReader(log).points()):  # registered, and its runner past its first point
+        while not past_first_point():
             assert proc.poll() is None, proc.communicate()
             time.sleep(0.05)
         db.write_bytes(b"not a database\n" * 64)
