@@ -76,38 +76,32 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     return parser, commands
 
 
-def stdout_closed() -> bool:
-    """Whether standard output is a pipe or socket whose reader has gone (``metrostand … | head``): its descriptor
-    polls as an error or a hang-up. A file, a terminal or a captured stream (no descriptor) is never closed."""
-    import select
-
-    try:
-        poll = select.poll()
-        poll.register(sys.stdout.fileno(), select.POLLOUT)
-        return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in poll.poll(0))
-    except (AttributeError, OSError, ValueError):  # no poll (Windows), no descriptor
-        return False
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run one command: the one place where errors become what the user sees (see :mod:`metrostand.errors`).
 
-    A reader that closed standard output early is no error of the command: the rest of the output goes to
-    the null device and the status is :data:`~metrostand.errors.EXIT_PIPE` (Python docs, "Note on SIGPIPE")."""
+    A reader that closed standard output early is no error of the command (:mod:`metrostand.output`): the rest of
+    the output goes to the null device and the status is the command's when it ended with one other than 0,
+    else :data:`~metrostand.errors.EXIT_PIPE` (Python docs, "Note on SIGPIPE")."""
     from .errors import EXIT_PIPE
+    from .output import DROPPED, stdout_closed
 
+    DROPPED.clear()
+    status, lost = EXIT_PIPE, False
     try:
         try:
-            return _command(argv)
+            status = _command(argv)
         finally:
             sys.stdout.flush()  # a reader gone before the last output shows here, not at the interpreter's exit
     except BrokenPipeError:
         if not stdout_closed():
             raise
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        os.close(devnull)
-        return EXIT_PIPE
+        lost = True
+    if not (lost or DROPPED):
+        return status
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+    return status or EXIT_PIPE
 
 
 def _command(argv: list[str] | None) -> int:
@@ -122,6 +116,7 @@ def _command(argv: list[str] | None) -> int:
         parser.print_help()
         return 0
     from .errors import EXIT_BUG, as_user_error
+    from .output import stdout_closed
 
     name = " ".join(filter(None, (args.command, getattr(args, f"{args.command}_command", None))))
     try:

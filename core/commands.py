@@ -13,6 +13,7 @@ from pathlib import Path
 
 from .errors import EXIT_ERROR, EXIT_FAIL, EXIT_USER
 from .hooks import Command
+from .output import say
 
 
 def _err(text: str) -> None:
@@ -174,7 +175,7 @@ def _run_run(args: argparse.Namespace) -> int:
     if path is None:
         return 0
     _verdict(args, result.verdict, path)
-    print(f"run log: {path} ({len(result.points)} points)")
+    say(f"run log: {path} ({len(result.points)} points)")
     if result.teardown is not None and not result.teardown.ok:
         _err(result.teardown.line())
         return 4
@@ -205,7 +206,7 @@ def _verdict(args: argparse.Namespace, record: dict | None, path: Path | None) -
     from .verdict import table
 
     if record["measurements"] or record["outcome"] != "pass":
-        print(table(record))
+        say(table(record))
     if args.junit:
         from .junit import write_junit
 

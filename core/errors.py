@@ -9,7 +9,8 @@ traceback), 2 an expected error (bad input, bad file, unknown name, target beyon
 aborted by the operator or a calibration that fails its checks, 4 device fault during a run, 5 replay
 divergence, 6 a run whose verdict is FAIL (a measurement outside its limits), 7 a run whose verdict is ERROR
 (a measurement could not be made: its analysis raised), 141 (128 + SIGPIPE, what a shell reports for a tool
-killed by SIGPIPE) standard output closed by its reader before the output ended (``metrostand … | head``).
+killed by SIGPIPE) standard output closed by its reader before the output ended (``metrostand … | head``) by a
+command that would have ended with 0 or stopped there (a run keeps its 3, 4, 6, 7: :mod:`metrostand.output`).
 """
 from __future__ import annotations
 

@@ -22,6 +22,7 @@ from typing import Any, Callable
 from .devices import Checkpointable, LightSource, RateStage, RotaryStage
 from .errors import UserError
 from .messages import Msg
+from .output import say
 from .readings import Channel, conform, encode_capture
 from .records import AnalysisContext, PointRecord
 from .registry import PluginError, Registry
@@ -457,8 +458,7 @@ class Runner:
     def _report(self, m: Msg) -> None:
         text = summary(self.result, m.args.get("title") or "run summary", self.registry)
         self.result.reports.append(text)
-        with contextlib.suppress(BrokenPipeError):  # its reader gone (| head) ends no run: the CLI drops the output
-            print(text)
+        say(text)  # its reader gone (| head) ends no run
         if m.args.get("path"):
             path = Path(m.args["path"])
             path = path if path.is_absolute() else self.out_dir / path

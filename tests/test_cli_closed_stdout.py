@@ -1,6 +1,6 @@
 """A reader that closes ``metrostand``'s standard output early (``metrostand run … | head``) is no device fault:
-the rest of the output is dropped, nothing is printed about it, the status is 141 (README, exit statuses), and a
-run goes on to its end. The reader is a real process that has closed its end of the pipe before metrostand
+the rest of the output is dropped, nothing is printed about it, the status is 141 (README, exit statuses) unless
+the command ends with another (a device fault keeps its 4), and a run goes on to its end. The reader is a real process that has closed its end of the pipe before metrostand
 writes (deterministic: every write finds the pipe closed)."""
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 from metrostand.errors import EXIT_PIPE
 from metrostand.runlog import RunLogReader
@@ -50,14 +52,19 @@ def test_any_command_piped_into_a_closed_reader_exits_quietly(tmp_path):
     assert (out.returncode, out.stderr) == (EXIT_PIPE, "")
 
 
-def test_a_device_whose_connection_breaks_is_still_a_device_fault(tmp_path):
+@pytest.mark.parametrize("stdout", ["read", "closed"])
+def test_a_device_whose_connection_breaks_is_still_a_device_fault(stdout, tmp_path):
     """The emulated SCPI table drops every connection after its 40th request: the driver's reconnects fail and the
-    run ends with a device fault (4), the CLI's line naming the lost connection."""
+    run ends with a device fault (4), the CLI's line naming the lost connection; with its output read, or with
+    its reader gone (the fault keeps its status and its line, not 141)."""
     proc, stand = _files(tmp_path, "serial", "turntable", [{"kind": "drop_connection", "count": None, "after": 40}],
                          quick=("turntable",))
-    out = subprocess.run([sys.executable, "-m", "metrostand.cli", "run", str(proc), "--stand", str(stand), "--out",
-                          str(tmp_path / "run.mcap"), "--seed", "1", "--no-progress"], capture_output=True, text=True,
-                         timeout=120)
+    args = ["run", str(proc), "--stand", str(stand), "--out", str(tmp_path / "run.mcap"), "--seed", "1", "--no-progress"]
+    if stdout == "closed":
+        out = _into_closed_reader(args, tmp_path)
+    else:
+        out = subprocess.run([sys.executable, "-m", "metrostand.cli", *args], capture_output=True, text=True, timeout=120)
+        assert out.stdout.startswith("measurement  value")  # the verdict table
     assert out.returncode == 4, out.stderr
     line = out.stderr.strip().splitlines()[-1]
     assert line.startswith("device fault: turntable: ") and "connection lost" in line, line
