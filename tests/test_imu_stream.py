@@ -130,7 +130,7 @@ def test_free_running_counter_wraps_without_a_gap():
     tape = SimpleNamespace(transport=[("rx", wire[i:i + 20]) for i in range(0, len(wire), 20)], device="imu")
     ctx, events = recording_context("imu")
     imu = SerialImu({"url": "replay"}, ctx)
-    imu.stream._port = ChunkPort(tape)
+    imu.stream.use_port(ChunkPort(tape))
     (r,) = imu.capture(5)
     assert r.counter.tolist() == [2**32 - 2, 2**32 - 1, 2**32, 2**32 + 1, 2**32 + 3]
     assert imu.counters["dropped"] == 1 and [f["count"] for k, f in events if k == "dropped_frames"] == [1]

@@ -1,4 +1,4 @@
-"""No plugin module reaches into another module's private names (CONTRIBUTING: small modules, public APIs):
+"""No module of core or the plugins reaches into another module's private names (CONTRIBUTING: small modules, public APIs):
 no ``from .other import _name`` and no ``obj._name`` unless the module itself defines ``_name`` (its own
 class's attribute or method)."""
 from __future__ import annotations
@@ -30,9 +30,15 @@ def foreign_private_uses(path: Path) -> list[str]:
     return out
 
 
-def test_no_plugin_uses_another_modules_private_names():
-    found = [hit for p in sorted((ROOT / "plugins").rglob("*.py")) for hit in foreign_private_uses(p)]
-    assert not found, "\n".join(found)
+# (file, use) of a third party's private name: pyserial's socket:// port, whose socket closed directly skips the
+# 0.3 s pause pyserial's close() makes
+THIRD_PARTY = {("core/transport/serial_line.py", "uses ._socket of port")}
+
+
+def test_no_module_uses_another_modules_private_names():
+    found = [hit for d in ("core", "plugins") for p in sorted((ROOT / d).rglob("*.py")) for hit in foreign_private_uses(p)]
+    ours = [h for h in found if (h.split(":")[0], h.split(": ", 1)[1]) not in THIRD_PARTY]
+    assert ours == [], "\n".join(ours)
 
 
 def test_the_check_sees_a_foreign_private_attribute(tmp_path):

@@ -60,6 +60,11 @@ class FrameStream:
     def where(self) -> str:
         return self.udp or self.url or ""
 
+    def use_port(self, port: Any) -> None:
+        """Read the stream from ``port``, an open pyserial-like port, instead of opening ``url`` (a replay feeds the
+        recorded bytes this way: :class:`~metrostand.transport.replaying.ChunkPort`)."""
+        self._port = port
+
     def frames(self, count: int) -> list[Any]:
         """The next ``count`` good frames after the call (earlier input flushed, numbered first under ``sync``)."""
         self._flush()

@@ -188,7 +188,8 @@ def replayed_stream(make: Callable[[dict[str, Any]], Any], settings: Mapping[str
     settings the driver derived from its emulator), reads the recorded stream one recorded read at a time."""
     sync = settings.get("sync", "emulator" in settings) and not settings.get("udp")
     driver = make({**{k: v for k, v in offline(settings).items() if k != "udp"}, "url": "replay", "sync": sync, **extra})
-    driver.stream._port = port = ChunkPort(tape)
+    port = ChunkPort(tape)
+    driver.stream.use_port(port)
     return ReplayedSensor(driver, tape, lambda: port.done)
 
 
