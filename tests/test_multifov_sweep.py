@@ -253,3 +253,20 @@ def test_a_sweep_on_the_emulated_scpi_turntable_is_refused_before_anything_moves
         run_procedure(_proc(tmp_path, steps), ROOT / "procedures" / "stands" / "emu_serial.yaml", registry=reg, out=out,
                       echo=lambda s: None)
     assert not out.exists()
+
+
+def test_pairwise_errors_in_blocks_equal_the_whole_matrix(monkeypatch):
+    """Section 6 over many points (a swept track's test frames) is computed in blocks of rows: the same RMS as in one
+    block (the whole pair matrix), for blocks of one row and of a few rows."""
+    from metrostand.plugins.multifov import metrics
+    from metrostand.plugins.multifov.simulate import simulate_dataset
+
+    nominal, truth = protocols.builtin("paper3")
+    res = calibrate(simulate_dataset(nominal, truth, frames_per_point=1, step_deg=1.0, seed=2))
+    whole = res.metrics()
+    assert whole["points"] > 30 and set(whole["inter_fov_rad"]) == {"1-2", "1-3", "2-3"}
+    for block in (1, 50):
+        monkeypatch.setattr(metrics, "PAIR_BLOCK", block)
+        blocked = res.metrics()
+        for kind in ("intra_fov_rad", "inter_fov_rad"):
+            assert blocked[kind] == pytest.approx(whole[kind], rel=1e-12)

@@ -47,10 +47,29 @@ def measured_directions(model: MultiFovModel, p: np.ndarray, obs: Observations) 
     return out
 
 
+PAIR_BLOCK = 2_000_000  # pairs evaluated at once: bounds the memory of the pairwise angles (~50 MB a block)
+
+
 def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angles (rad) between every row of a and every row of b, stable for small angles."""
     cross = np.linalg.norm(np.cross(a[:, None, :], b[None, :, :]), axis=-1)
     return np.arctan2(cross, a @ b.T)
+
+
+def _pair_rms(meas: tuple[np.ndarray, np.ndarray], ref: tuple[np.ndarray, np.ndarray], upper: bool) -> float | None:
+    """RMS over point pairs (every row of the first against every row of the second; ``upper``: same set, each pair
+    once) of the measured minus the reference angle, in blocks of rows so that memory stays bounded when points are
+    many (a swept track: every frame a point). None without a pair."""
+    (ma, mb), (ra, rb) = meas, ref
+    step = max(1, PAIR_BLOCK // max(len(mb), 1))
+    total, count = 0.0, 0
+    for s in range(0, len(ma), step):
+        d = _angles(ma[s:s + step], mb) - _angles(ra[s:s + step], rb)
+        if upper:
+            d = d[np.arange(s, s + len(d))[:, None] < np.arange(len(mb))[None, :]]
+        total += float(np.sum(d ** 2))
+        count += d.size
+    return float(np.sqrt(total / count)) if count else None
 
 
 def angular_distance_errors(model: MultiFovModel, p: np.ndarray, obs: Observations,
@@ -68,11 +87,9 @@ def angular_distance_errors(model: MultiFovModel, p: np.ndarray, obs: Observatio
     ids = sorted(meas)
     intra, inter = {}, {}
     for a, j in enumerate(ids):
-        iu = np.triu_indices(len(meas[j]), 1)
-        if len(iu[0]):
-            d = (_angles(meas[j], meas[j]) - _angles(ref[j], ref[j]))[iu]
-            intra[str(j)] = float(np.sqrt(np.mean(d ** 2)))
+        rms = _pair_rms((meas[j], meas[j]), (ref[j], ref[j]), upper=True)
+        if rms is not None:
+            intra[str(j)] = rms
         for k in ids[a + 1:]:
-            d = _angles(meas[j], meas[k]) - _angles(ref[j], ref[k])
-            inter[f"{j}-{k}"] = float(np.sqrt(np.mean(d ** 2)))
+            inter[f"{j}-{k}"] = _pair_rms((meas[j], meas[k]), (ref[j], ref[k]), upper=False)
     return {"intra_fov_rad": intra, "inter_fov_rad": inter, "points": int(len(obs))}
