@@ -3,7 +3,8 @@
 Points (``point_begin`` .. ``point_end``) are the unit of checkpointing: at each ``point_end`` the
 point record (with every ``Checkpointable`` device's snapshot and the clock) goes to ``/run/point``
 and the log is flushed. ``resume`` skips the messages of completed points, restores the snapshots
-of the last one and continues. Ctrl-C asks pause/resume/abort at the next message boundary (abort
+of the last one and continues; when that point lies inside a rate segment whose ``rate_start`` came before
+it (points during constant-rate motion, such as a sweep's frames), the stage is spun up again first. Ctrl-C asks pause/resume/abort at the next message boundary (abort
 when stdin is not a terminal). The teardown always runs: stages stopped (spinning axes of a rate
 segment included), light sources off, run log closed.
 """
@@ -157,13 +158,20 @@ class Runner:
         old_handler = self._install_sigint()
         self.event("run_start", points=total, resumed_after=last if done else None)
         failure: BaseException | None = None
+        spinning: dict[str, Msg] = {}  # while resuming: rate segments skipped whose rate_stop is still to come
         try:
             for m in messages:
                 if restore is not None:
                     if self._skip(m, last, done):
+                        if m.command == "rate_start":
+                            spinning[m.device] = m
+                        elif m.command == "rate_stop":
+                            spinning.pop(m.device, None)
                         if m.command == "point_end" and m.point == last:
                             self._restore(restore)
                             restore = None
+                            for rs in spinning.values():  # the resume point lies inside a rate segment: spin up again
+                                self._handlers["rate_start"](rs)
                         continue
                 if self.on_message is not None:
                     self.on_message(m)

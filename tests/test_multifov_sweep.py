@@ -270,3 +270,32 @@ def test_pairwise_errors_in_blocks_equal_the_whole_matrix(monkeypatch):
         blocked = res.metrics()
         for kind in ("intra_fov_rad", "inter_fov_rad"):
             assert blocked[kind] == pytest.approx(whole[kind], rel=1e-12)
+
+
+def test_a_run_resumed_inside_a_sweep_spins_up_again(reg, tmp_path):
+    """Ctrl-C after the 15th frame of a line, then --resume: the stage (restored at rest) is spun up again before the
+    remaining frames, so they are swept too (each latched angle R·E/2 past its capture-start read)."""
+    import os
+    import signal
+
+    from metrostand.runner import RunAborted
+
+    steps = [{"light": {"on": True, "level": 1.0}}, {"select_fov": {"fov": 1}},
+             {"sweep": {"axis": "outer", "from_deg": 28, "to_deg": 32, "rate_deg_s": 2.0}}]
+    proc = _proc(tmp_path, steps)
+
+    def progress(done, total):
+        if done == 15:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(RunAborted):
+        run_procedure(proc, STAND, registry=reg, out=tmp_path / "cut.mcap", progress=progress, echo=lambda s: None)
+    assert len(RunLogReader(tmp_path / "cut.mcap").points()) == 15
+    result, out = run_procedure(proc, STAND, registry=reg, out=tmp_path / "resumed.mcap", resume=tmp_path / "cut.mcap",
+                                echo=lambda s: None)
+    assert len(result.points) == 20
+    starts, latched = _reads(Path(out), "position"), _reads(Path(out), "position_at")
+    after = [p for p in result.points if p.seq >= 15]
+    assert len(after) == 5 and all(p.seq in latched for p in after)
+    lag = [p.angles_deg["outer"] - starts[p.seq]["angles_deg"]["outer"] for p in after]
+    assert lag == pytest.approx([2.0 * EXPOSURE_S / 2] * 5, abs=1.1e-5)
