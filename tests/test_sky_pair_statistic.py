@@ -73,3 +73,26 @@ def test_pixel_phase_model_leaves_the_noise_floor_on_held_out_pairs(seed):
     # the statistic before issue 15 inverted the S-curve at the noisy measured centroid: the right model then
     # looked worse than none (1.07–1.10), which is how the pixel phase lost its held-out gain on faint stars
     assert _held_out_ratio(frames, True, inverted=True) > base
+
+
+def test_outliers_are_clipped_at_the_tail_of_a_one_dimensional_5_sigma():
+    """A star 5.6 σ off (2-D tail 1.5e-7) is dropped, one 5.1 σ off (tail 2.3e-6) kept: the clip radius has the
+    tail of a one-dimensional 5 σ (5.7e-7); ``clip · √2`` (7.07 σ, before issue 15) kept both."""
+    from dataclasses import replace
+
+    from metrostand.plugins.sky.calibrate import clip_radius
+
+    assert clip_radius(5.0) == pytest.approx(5.361, abs=1e-3)
+    rng = np.random.default_rng(3)
+    frames = _frames(rng, n_frames=1, stars=300)
+    camera = _camera(True)
+    truth = np.array([TRUE[n] for n in camera.names])
+    f = frames[0]
+    clean = fit_sky(frames, camera, truth, sigma0=0.0)  # noise as stated: nothing beyond the radius
+    assert clean.kept[0].all()
+    pred = np.column_stack([f.u, f.v]) - clean.residuals[0]
+    u, v = f.u.copy(), f.v.copy()
+    for k, n_sigma in ((0, 5.6), (1, 5.1)):  # two stars moved n σ (their own, σ0 = 0) off along u
+        u[k], v[k] = pred[k, 0] + n_sigma * f.sigma[k], pred[k, 1]
+    fit = fit_sky([replace(f, u=u, v=v)], camera, truth, sigma0=0.0)
+    assert not fit.kept[0][0] and fit.kept[0][1] and fit.kept[0][2:].all()

@@ -9,8 +9,9 @@ multiplicatively (``A_k ← Rot(δ_k) A_k``), by Levenberg–Marquardt on the we
 
 Weights: ``1 / (σ_i² + σ_0²)`` per coordinate, with ``σ_i`` each centroid's uncertainty from the image
 pipeline and ``σ_0`` (px) the scatter that it does not explain (atmospheric seeing, PSF shape, catalogue),
-set so that χ²/dof = 1; the parameter σ come from the covariance at that weighting. Residuals beyond
-``clip`` normalised σ are dropped and the fit repeated. Angular-distance errors: for every pair of stars
+set so that χ²/dof = 1; the parameter σ come from the covariance at that weighting. Stars whose normalised
+2-D residual has the tail probability of a one-dimensional ``clip`` σ or less (:func:`clip_radius`) are
+dropped and the fit repeated. Angular-distance errors: for every pair of stars
 of a frame, the angle between their back-projected centroids minus the angle between their apparent
 catalogue directions (the pair angles do not depend on the attitude).
 """
@@ -214,6 +215,7 @@ def fit_sky(frames: Sequence[FrameMatches], camera: SkyCamera, start: np.ndarray
     for f in frames:
         w0 = camera.backproject(values[:n_cam], np.column_stack([f.u, f.v]))
         attitudes.append(_kabsch(w0, apparent_directions(f, sky, values[n_cam:])[0]))
+    radius = clip_radius(clip)
     fixed_keep = keep is not None
     keep = [np.asarray(k, bool).copy() for k in keep] if fixed_keep else [np.ones(f.u.size, bool) for f in frames]
     fixed_sigma0 = sigma0 is not None
@@ -289,7 +291,7 @@ def fit_sky(frames: Sequence[FrameMatches], camera: SkyCamera, start: np.ndarray
                 w = apparent_directions(f, sky, values[n_cam:])[0] @ attitudes[k].T
                 uv = camera.project(values[:n_cam], w)[0]
                 norm = np.hypot(*(np.column_stack([f.u, f.v]) - uv).T) / np.sqrt(f.sigma**2 + sigma0**2)
-                new_keep = norm < clip * np.sqrt(2)
+                new_keep = norm < radius
                 changed |= bool(np.any(new_keep != keep[k]))
                 keep[k] = new_keep
         if not changed:
@@ -308,6 +310,15 @@ def fit_sky(frames: Sequence[FrameMatches], camera: SkyCamera, start: np.ndarray
     fit.pair_errors_arcsec = pair_errors(fit, frames, camera)
     fit.pair_noise_var_arcsec2, fit.pair_weights = pair_noise(fit, frames, camera, pair_sigma0)
     return fit
+
+
+def clip_radius(clip: float) -> float:
+    """The normalised 2-D residual |r| / σ beyond which a star is an outlier at ``clip`` σ: the radius whose χ²
+    (2 dof) tail probability is that of a one-dimensional ``clip`` σ (two-sided), 5.36 for 5σ (before issue 15
+    ``clip`` √2 = 7.07, a tail of 1.4e-11 instead of 5.7e-7)."""
+    from scipy.stats import norm
+
+    return float(np.sqrt(-2.0 * np.log(2.0 * norm.sf(clip))))
 
 
 def _sigma0_for_unit_chi2(r2: np.ndarray, s2: np.ndarray, dof: int) -> float:
