@@ -1,9 +1,16 @@
-"""The search: the stop-and-stare track of least lab time that meets the σ targets and reveals every effect.
+"""The search: the track of least lab time that meets the σ targets and reveals every effect.
 
-For each candidate geometry (:class:`.tracks.Candidate` without its frame count) the information of one
-frame per point fixes the frames per point the σ targets need (σ ∝ 1/√frames); the effects' significance
-(∝ √frames, and growing with the run's duration for drifts) may ask for more. The lab time of the result
-is the dry run's (:mod:`.labtime`). Candidates are evaluated in parallel (:func:`metrostand.parallel.map_trials`:
+Stop and stare: for each candidate geometry (:class:`.tracks.Candidate` without its frame count) the information
+of one frame per point fixes the frames per point the σ targets need (σ ∝ 1/√frames); the effects' significance
+(∝ √frames, and growing with the run's duration for drifts) may ask for more.
+
+Sweeps: for each raster (:class:`.sweeps.SweepCandidate` without its rate) the rate is the unknown: the frames of
+a line are ∝ 1/rate, so σ² ∝ rate but for the smear's growth of σ (:func:`.information.smear_factor`); the rate is
+iterated to the fastest one that meets the targets and the effects. The search's information of a line sums
+groups of consecutive frames at their mean angles and time (:func:`.sweeps.grouped`, about 40 a line); the
+winner's figures are recomputed with every frame its own row (:func:`sweep_exact`).
+
+The lab time of every result is the dry run's (:mod:`.labtime`). Candidates are evaluated in parallel (:func:`metrostand.parallel.map_trials`:
 local processes, or a dask.distributed cluster).
 """
 from __future__ import annotations
@@ -19,12 +26,17 @@ from metrostand.plugins.multifov.model import Effect, Observations
 
 from . import information as inf
 from .labtime import StandTiming
+from . import sweeps as SW
 from .tracks import PAPER, Candidate, layout, nominal_model, timed_track
 
 MIN_SIGNIFICANCE = 5.0
 MAX_FRAMES = 2000  # frames per point beyond which a candidate is not worth a lab's time (a 200 s dwell)
 GRID = {"half_width_deg": (4.0, 4.25, 4.5, 4.75, 5.0), "side": (5, 7, 9, 11, 13, 17), "inner_stations": (1, 2, 3, 4),
         "order": ("zigzag", "shuffled")}
+SWEEP_GRID = {"axis": ("outer", "middle"), "half_width_deg": (4.5, 4.75), "lines": (3, 4, 5, 7), "inner_stations": (1, 2, 3, 4),
+              "passes": (1, 2)}
+START_RATE_DEG_S = 0.1
+MIN_RATE_DEG_S = 0.002  # slower, a line of 9° takes over an hour: not worth a lab's time
 
 
 @dataclass
@@ -66,30 +78,39 @@ def point_obs(track: Any) -> tuple[Observations, np.ndarray]:
     return Observations(track.fov, track.angles_deg, track.frame_t.mean(1), t0_fov=track.t0_fov()), np.full(len(track.fov), nf)
 
 
-def predicted(problem: Problem, cand: Candidate) -> tuple[inf.Prediction, dict[str, float], int, float]:
-    """σ prediction and effect significances of ``cand`` as given (its frames), the number of points, lab time (s)."""
-    return predicted_layout(problem, layout(problem.nominal, cand), cand)
+def predicted(problem: Problem, cand: Candidate, effects: bool = True) -> tuple[inf.Prediction, dict[str, float], int, float]:
+    """σ prediction and effect significances (``effects``; else none) of ``cand`` as given (its frames), the number of
+    points, lab time (s)."""
+    return predicted_layout(problem, layout(problem.nominal, cand), cand, effects)
 
 
-def predicted_layout(problem: Problem, lay: Any, cand: Any) -> tuple[inf.Prediction, dict[str, float], int, float]:
+def predicted_layout(problem: Problem, lay: Any, cand: Any, effects: bool = True) -> tuple[inf.Prediction, dict[str, float], int, float]:
     """:func:`predicted` of the points of a layout with ``cand``'s frames per point and settle."""
-    model, p = nominal_model(problem.nominal)
     track, seconds = timed_track(lay, cand, problem.timing)
     obs, frames = point_obs(track)
+    return (*_predict(problem, obs, frames, None, effects), len(obs), seconds)
+
+
+def _predict(problem: Problem, obs: Observations, frames: np.ndarray, smear_px: np.ndarray | None = None,
+             effects: bool = True) -> tuple[inf.Prediction, dict[str, float]]:
+    """σ prediction and (``effects``) each effect's significance from rows ``obs`` of ``frames`` frames each (smear
+    (n, 2) px)."""
+    model, p = nominal_model(problem.nominal)
     keys = inf.base_keys(model)
-    A = inf.information(inf.unit_jacobian(model, p, obs), frames, problem.sigma_px, [model.layout.index[k] for k in keys])
-    pred = inf.predict_sigma(model, p, A, keys)
+    A = inf.information(inf.unit_jacobian(model, p, obs), frames, problem.sigma_px, [model.layout.index[k] for k in keys], smear_px)
     sig = {inf.effect_label(e): inf.effect_significance(model, p, obs, frames, problem.sigma_px, e,
-                                                        problem.effect_scale.get(inf.effect_label(e), 1.0))["significance"]
-           for e in problem.effects}
-    return pred, sig, len(obs), seconds
+                                                        problem.effect_scale.get(inf.effect_label(e), 1.0), smear_px)["significance"]
+           for e in (problem.effects if effects else ())}
+    return inf.predict_sigma(model, p, A, keys), sig
 
 
 def evaluate(job: tuple[Problem, Candidate]) -> Evaluation:
-    """The frames ``cand`` needs for the targets and the effects, and what it then gives."""
+    """The frames ``cand`` needs for the targets and the effects (a sweep: its rate), and what it then gives."""
     problem, cand = job
+    if isinstance(cand, SW.SweepCandidate):
+        return evaluate_sweep(job)
     try:
-        pred, _, _, _ = predicted(problem, cand.with_frames(1))
+        pred, _, _, _ = predicted(problem, cand.with_frames(1), effects=False)
     except np.linalg.LinAlgError:
         return Evaluation(cand, math.inf, {}, {}, False, 0, "the track cannot determine the base parameters")
     need = max((pred.sigma[k] / t) ** 2 for k, t in problem.targets.items())
@@ -104,6 +125,66 @@ def evaluate(job: tuple[Problem, Candidate]) -> Evaluation:
         frames = math.ceil(frames * (problem.min_significance / max(weak, 1e-9)) ** 2 * 1.01)
     return Evaluation(cand.with_frames(frames), math.inf, pred.sigma, sig, False, n,
                       f"{min(sig, key=sig.get)} below {problem.min_significance:g}σ")
+
+
+def predicted_sweep(problem: Problem, lay: SW.SweepLayout, cand: SW.SweepCandidate, exact: bool = False, effects: bool = True
+                    ) -> tuple[inf.Prediction, dict[str, float], int, float]:
+    """σ prediction and (``effects``) effect significances of a swept layout at ``cand``'s rate (every frame its own
+    row if ``exact``, else :func:`.sweeps.grouped`), its number of frames and lab time (s)."""
+    fr = SW.swept_frames(lay, cand, problem.timing)
+    obs, frames, lead = SW.grouped(fr, 1 if exact else SW.rows_per_line(len(fr.fov), lay.lines()))
+    smear = SW.smear_px(problem.nominal, obs, SW.frame_axes(lay, fr)[lead], cand.rate_deg_s, problem.timing.frame_period_s)
+    return (*_predict(problem, obs, frames, smear, effects), len(fr.fov), fr.seconds)
+
+
+def shortfall(problem: Problem, pred: inf.Prediction, sig: dict[str, float]) -> float:
+    """By how much the information must grow (≤ 1: it meets the targets and every effect): σ² ∝ 1/information,
+    significance² ∝ information (to first order)."""
+    need = max((pred.sigma[k] / t) ** 2 for k, t in problem.targets.items())
+    weak = min(sig.values(), default=math.inf)
+    return max(need, math.inf if weak <= 0 else (problem.min_significance / weak) ** 2)
+
+
+def evaluate_sweep(job: tuple[Problem, SW.SweepCandidate], exact: bool = False) -> Evaluation:
+    """The fastest rate of a raster that meets the targets and the effects, and what it then gives: the rate is
+    iterated on the targets alone, then with the effects (a sweep's information is ∝ 1/rate, to first order)."""
+    problem, cand = job
+    lay = SW.sweep_layout(problem.nominal, cand)
+    if not lay.lines():
+        return Evaluation(cand, math.inf, {}, {}, False, 0, "no line of the raster stays inside the image")
+    cap = min(problem.timing.limits[cand.axis].max_rate_deg_s, lay.shortest_deg() / problem.timing.frame_period_s)
+    rate, best, effects = min(cand.rate_deg_s, cap), None, False
+    for _ in range(10):
+        c = cand.with_rate(rate)
+        if rate < MIN_RATE_DEG_S:
+            return Evaluation(c, math.inf, {}, {}, False, 0, f"needs a rate below {MIN_RATE_DEG_S:g} deg/s")
+        try:
+            pred, sig, n, seconds = predicted_sweep(problem, lay, c, exact, effects)
+            f = 1.0 / shortfall(problem, pred, sig)
+        except (np.linalg.LinAlgError, ValueError):
+            f = math.nan
+        if not (math.isfinite(f) and f > 0):
+            return Evaluation(c, math.inf, {}, {}, False, 0, "the track cannot determine the base parameters")
+        if effects and f >= 1.0 and (best is None or seconds < best.seconds):
+            best = Evaluation(c, seconds, pred.sigma, sig, True, n)
+        if f >= 1.0 and (f <= 1.01 or rate >= cap):
+            if effects:
+                break
+            effects = True  # the same rate, now with the effects
+            continue
+        rate = min(cap, rate * f * (0.997 if f < 1 else 0.999))
+    return best or Evaluation(c, math.inf, pred.sigma, sig, False, n, "no rate meets the targets and the effects")
+
+
+def sweep_exact(problem: Problem, ev: Evaluation) -> Evaluation:
+    """A sweep's evaluation redone with every frame its own row (its rate lowered further if that needs it)."""
+    return evaluate_sweep((problem, ev.candidate), exact=True)
+
+
+def sweep_candidates(grid: dict[str, Sequence[Any]] | None = None) -> list[SW.SweepCandidate]:
+    g = {**SWEEP_GRID, **(grid or {})}
+    return [SW.SweepCandidate(a, h, n, k, r, START_RATE_DEG_S) for a, h, n, k, r in
+            itertools.product(g["axis"], g["half_width_deg"], g["lines"], g["inner_stations"], g["passes"])]
 
 
 def candidates(settle_s: float, grid: dict[str, Sequence[Any]] | None = None) -> list[Candidate]:
