@@ -1,0 +1,138 @@
+"""Where the held-out pair error exceeds its noise floor on the six sky frames (issue 15; docs/sky.md).
+
+Hipparcos 2 stars, PSF shape per frame, gain from the backgrounds. Prints, from the held-out residuals of
+the model with the pixel phase and the three sky effects (leave one frame out):
+
+- residual RMS against the centroid σ in classes of σ, and the pulls with 0.04 px added;
+- per frame, the v-scale minus the u-scale of a linear field fitted to the held-out residuals of the model
+  with the pixel phase alone (refraction's signature, 1e-4);
+- the pull spread of synthetic stars (pixel-integrated Gaussian, σ 0.55 px) injected into the real frames
+  and measured by the pipeline: is the centroid σ (Cramér–Rao bound) right on the real backgrounds?
+
+    .venv/bin/python benchmarks/bench_sky_excess.py [--data ../shared/data/sky]
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+GEOMETRY = (0.0069, (1024, 768))
+
+
+def held_out(frames, camera_ids, sky):
+    """Per frame: the held-out fit (camera and effects from the other frames)."""
+    from metrostand.plugins.diagnosis.diagnose import registry_effects
+    from metrostand.plugins.sky.calibrate import SkyCamera, fit_sky, initial_camera
+    from metrostand.plugins.sky.diagnosis import evaluate_frame, fit_stage
+
+    factories = registry_effects()
+    camera = SkyCamera(*GEOMETRY)
+    base = fit_sky(frames, camera, initial_camera(camera, 35.0))
+    out = []
+    for k, held in enumerate(frames):
+        stage = fit_stage([f for j, f in enumerate(frames) if j != k], *GEOMETRY, [factories[e]() for e in camera_ids], sky, base)
+        out.append(evaluate_frame(stage, held, stage.fit.sigma0_px))
+    return out
+
+
+def excess_by_sigma(frames, fits) -> None:
+    r = np.concatenate([ev.residuals[0] for ev in fits])
+    s = np.concatenate([f.sigma[ev.kept[0]] for f, ev in zip(frames, fits)])
+    print(f"{'centroid σ px':>14s} {'stars':>5s} {'rms':>7s} {'σ rms':>7s} {'ratio':>6s} {'excess':>7s} {'pull, 0.04 px added':>20s}")
+    for lo, hi in zip([0, 0.02, 0.04, 0.06, 0.08, 0.1, 0.15, 0.2], [0.02, 0.04, 0.06, 0.08, 0.1, 0.15, 0.2, 1.0]):
+        b = (s >= lo) & (s < hi)
+        if b.sum() < 3:
+            continue
+        ms, ss = np.mean(r[b] ** 2), np.mean(s[b] ** 2)
+        pull = np.std(r[b] / np.sqrt(s[b, None] ** 2 + 0.04**2))
+        print(f"{lo:6.2f}–{hi:<6.2f} {b.sum():5d} {np.sqrt(ms):7.3f} {np.sqrt(ss):7.3f} {np.sqrt(ms / ss):6.2f} "
+              f"{np.sqrt(max(ms - ss, 0)):7.3f} {pull:20.2f}")
+
+
+def anisotropy(frames, fits) -> None:
+    for f, ev in zip(frames, fits):
+        m = ev.kept[0]
+        x, y, r = f.u[m] - 512, f.v[m] - 384, ev.residuals[0]
+        w = np.sqrt(1 / (f.sigma[m] ** 2 + 0.06**2))[:, None]
+        a = np.column_stack([x, y, np.ones_like(x)]) * w
+        cu, cv = (np.linalg.lstsq(a, r[:, i] * w[:, 0], rcond=None)[0] for i in range(2))
+        sig = np.sqrt(2 * np.linalg.inv(a.T @ a)[1, 1])
+        print(f"{f.name:46s} v-scale − u-scale {1e4 * (cv[1] - cu[0]):+6.2f} ± {1e4 * sig:.2f} (1e-4)")
+
+
+def injected_pulls(frames, fluxes=(120.0, 200.0, 400.0, 1500.0), psf_sigma=0.55, gain=2.82, seed=1) -> None:
+    import cv2
+
+    from metrostand.plugins.imaging.image import read_image
+    from metrostand.plugins.imaging.pipeline import PipelineConfig, measure_frames
+    from metrostand.plugins.imaging.simulate import render_stars
+
+    rng = np.random.default_rng(seed)
+    images, truth = [], []
+    for f in frames:
+        im = read_image(f.path)
+        h, w = im.shape
+        gv, gu = np.mgrid[20:h - 20:24, 20:w - 20:24]
+        u, v = gu.ravel() + rng.uniform(-0.5, 0.5, gu.size), gv.ravel() + rng.uniform(-0.5, 0.5, gu.size)
+        near = cv2.dilate((f.table.detections.labels > 0).astype(np.uint8), np.ones((13, 13), np.uint8)).astype(bool)
+        free = ~near[np.round(v).astype(int), np.round(u).astype(int)]  # away from the real sources
+        u, v = u[free], v[free]
+        flux = rng.choice(fluxes, u.size)
+        signal = render_stars(im.shape, u, v, flux, psf_sigma)
+        data = np.round(im.data + signal + rng.normal(0, 1, signal.shape) * np.sqrt(signal / gain))
+        images.append(dataclasses.replace(im, data=np.clip(data, 0, 2**im.bits - 1)))
+        truth.append((u, v, flux))
+    err, sig, fl = [], [], []
+    for t, (u, v, flux) in zip(measure_frames(images, PipelineConfig(gain="auto", psf_shape="frame")), truth):
+        c, ok = t.psf, t.usable("psf")
+        d = np.hypot(c.u[ok][None, :] - u[:, None], c.v[ok][None, :] - v[:, None])
+        j = np.argmin(d, 1)
+        found = d[np.arange(u.size), j] < 1.5
+        err.append(np.column_stack([c.u[ok][j] - u, c.v[ok][j] - v])[found])
+        sig.append(np.column_stack([c.sigma_u[ok][j], c.sigma_v[ok][j]])[found])
+        fl.append(flux[found])
+    err, sig, fl = (np.concatenate(a) for a in (err, sig, fl))
+    for x in fluxes:
+        b = fl == x
+        pull = np.std(err[b] / sig[b], axis=0)
+        print(f"flux {x:6.0f} ADU: {b.sum():5d} stars, error RMS {np.sqrt(np.mean(err[b] ** 2)):.4f} px, "
+              f"reported σ {np.sqrt(np.mean(sig[b] ** 2)):.4f} px, pull std u {pull[0]:.3f} v {pull[1]:.3f}")
+
+
+def main() -> None:
+    from shared_data import SKY
+
+    from metrostand.plugins.imaging.pipeline import PipelineConfig
+    from metrostand.plugins.sky.catalog import default_catalog
+    from metrostand.plugins.sky.identify import IdentifyConfig, identify_frames
+    from metrostand.plugins.sky.workflow import estimate_site, sky_effects
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", default=str(SKY))
+    a = ap.parse_args()
+    paths = sorted(str(p) for p in Path(a.data).glob("*.tiff"))
+    frames = [f for f in identify_frames(paths, IdentifyConfig(fov_deg=11.4, fov_max_error_deg=1.14, catalog="hip2"),
+                                         PipelineConfig(gain="auto", psf_shape="frame")) if f.ok]
+    phase = held_out(frames, ["centroid_pixel_phase"], [])
+    from metrostand.plugins.sky.calibrate import SkyCamera, fit_sky, initial_camera
+
+    camera = SkyCamera(*GEOMETRY)
+    site = estimate_site(frames, fit_sky(frames, camera, initial_camera(camera, 35.0)))
+    sky = sky_effects(frames, ["atmospheric_refraction", "proper_motion", "stellar_aberration"], site,
+                      default_catalog().epoch_proper_motion)[0]
+    full = held_out(frames, ["centroid_pixel_phase"], sky)
+    print(f"== held-out residuals, pixel phase + refraction + proper motion + aberration, {sum(int(e.kept[0].sum()) for e in full)} stars")
+    excess_by_sigma(frames, full)
+    print("\n== refraction's signature per frame (model with the pixel phase alone)")
+    anisotropy(frames, phase)
+    print("\n== synthetic stars injected into the real frames, measured by the pipeline (PSF per frame, gain auto)")
+    injected_pulls(frames)
+
+
+if __name__ == "__main__":
+    main()
