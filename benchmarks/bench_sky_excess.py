@@ -99,9 +99,11 @@ def injected_pulls(frames, fluxes=(120.0, 200.0, 400.0, 1500.0), psf_sigma=0.55,
     err, sig, fl = (np.concatenate(a) for a in (err, sig, fl))
     for x in fluxes:
         b = fl == x
-        pull = np.std(err[b] / sig[b], axis=0)
+        z = err[b] / sig[b]
+        pull, robust = np.std(z, axis=0), 1.4826 * np.median(np.abs(z))
         print(f"flux {x:6.0f} ADU: {b.sum():5d} stars, error RMS {np.sqrt(np.mean(err[b] ** 2)):.4f} px, "
-              f"reported σ {np.sqrt(np.mean(sig[b] ** 2)):.4f} px, pull std u {pull[0]:.3f} v {pull[1]:.3f}")
+              f"reported σ {np.sqrt(np.mean(sig[b] ** 2)):.4f} px, pull std u {pull[0]:.3f} v {pull[1]:.3f}, "
+              f"robust {robust:.3f}, beyond 4σ {np.mean(np.abs(z) > 4):.4f} (Gaussian 0.0001)")
 
 
 def main() -> None:
