@@ -139,7 +139,7 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
 
     in_place = reader is not None and (out is None or Path(out).resolve() == Path(resume).resolve())
     target = Path(resume) if in_place else Path(out) if out is not None else default_out(prep)
-    if not target.suffix:  # the results folder is named for the log without its suffix: the log's own path
+    if not target.suffix and not target.exists():  # (an existing path is refused below) the results folder is named for the log without its suffix: the log's own path
         raise UserError("a run log needs a suffix: its result files go into the folder named for it without one",
                         file=target, hint=f"give --out {target.name}.mcap (nothing has run)")
     done_points = None

@@ -35,6 +35,10 @@ def bad(tmp_path_factory) -> Path:
     (d / "empty.mcap").write_bytes(b"")
     log = (FILES / "runs" / "paper3_small.mcap").read_bytes()
     (d / "cut.mcap").write_bytes(log[: len(log) // 2])  # a run killed half way: no summary, no end
+    (d / "headless.mcap").write_bytes(log[:64])  # a run killed before its header was written
+    (d / "imu_inputs_stand.yaml").write_text("name: imu_inputs\ndevices:\n  turntable: {kind: turntable, plugin: sim}\n"
+                                             "uncertainty:\n  inputs:\n    - {id: g, quantity: gravity, distribution: normal, "
+                                             "standard_uncertainty: 200, unit: mGal, source: normal gravity formula}\n")
     (d / "binary.tiff").write_bytes(b"\x00\x01garbage" * 10)
     (d / "junk.json").write_text('{"format": "something else"}')
     text = PAPER_PROC.read_text()
@@ -112,6 +116,7 @@ CASES: list[tuple[list[str], str]] = [
      "sim_paper_3fov.yaml: --serial OTHER-1 differs from the serial SIM-MFOV-1 that device 'sensor' reports — nothing moved"),
     (["run", "{proc}", "--stand", "{stand}", "--junit", "{d}"], "is a folder — give --junit the XML file to write"),
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/nosuffix"], "nosuffix: a run log needs a suffix"),
+    (["run", "{proc}", "--stand", "{stand}", "--out", "{d}"], "exists already, and a run log is never overwritten"),
     # validate
     (["validate", "{d}/imu_bad_rate.yaml"], "imu_bad_rate.yaml:22:16: devices.imu.settings.rate_hz: -5 is less than or equal to the minimum of 0"),
     (["validate", "{d}/imu_bad_nominal.yaml"], "imu_bad_nominal.yaml:62:16: nominal.imu.mount_deg: [0, 0] is too short"),
@@ -152,6 +157,8 @@ CASES: list[tuple[list[str], str]] = [
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/badq_stand.yaml", "--json", "{d}/b.json"], "quantity 'wobbel' is not one"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/nohw_stand.yaml", "--json", "{d}/b.json"], "a rectangular distribution needs half_width"),
     (["budget", "{d}/nosuch.yaml", "--stand", "{paper_stand}", "--json", "{d}/b.json"], "nosuch.yaml: no such file"),
+    (["budget", "{d}/headless.mcap", "--stand", "{d}/imu_inputs_stand.yaml", "--json", "{d}/b.json"],
+     "headless.mcap: ends before its run header was written"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{paper_stand}", "--json", "{d}/b.json", "--mc-batch", "0"], "--mc-batch"),
     # certificate (budget document, lab profile, customer file)
     (["certificate", "{d}/nosuch.json", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"], "nosuch.json: no such file"),
