@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from metrostand import cli
+from metrostand.errors import UserError
 from metrostand.plugins.imu.budget import load, scaled_rows
 from metrostand.plugins.imu.calibrate import fit
 from metrostand.plugins.uncertainty.inputs import from_entry
@@ -99,3 +100,8 @@ def test_imu_run_log_budget(imu, tmp_path):
         assert s["type_b"][0]["sensitivity"] == pytest.approx(s["value"] / g, rel=1e-6)
         assert s["combined_standard_uncertainty"] == pytest.approx(
             math.hypot(s["type_a"]["standard_uncertainty"], s["value"] / g * 2e-3), rel=1e-9)
+    cut = tmp_path / "cut.mcap"  # a run killed after its first positions: too few to calibrate
+    cut.write_bytes(run.read_bytes()[: run.stat().st_size // 10])
+    with pytest.raises(UserError, match="the data cannot determine acc.s_") as info:
+        cli.main(["budget", str(cut), "--stand", str(imu / "stand.yaml"), "--json", str(tmp_path / "c.json"), "--debug"])
+    assert info.value.file == cut and "a budget needs a calibration" in str(info.value)

@@ -114,9 +114,15 @@ class ImuBudget:
 def load(path: str, warn: Any = None) -> ImuBudget:
     """The budget problem of IMU data (an ``imu-dataset/1`` data set or an IMU run log): its base calibration as
     ``metrostand calibrate`` fits it (a run log's undetermined parameters held, :func:`.runlog.held`), linearised."""
+    from metrostand.errors import UserError
+    from metrostand.plugins.multifov.estimator import UndeterminedParametersError
+
     from .calibrate import to_json
     from .runlog import imu_data
 
     ds, held = imu_data(path, warn)
-    res = fit_dataset(ds, fixed=held)
+    try:
+        res = fit_dataset(ds, fixed=held)
+    except UndeterminedParametersError as exc:
+        raise UserError(str(exc), file=ds.path, hint="a budget needs a calibration: add positions or rates that reveal them") from None
     return ImuBudget(ds, res, {"result": to_json(ds, res)})

@@ -57,6 +57,8 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     from . import budget as B
     from .inputs import stand_inputs
 
+    if Path(data).suffix.lower() == ".mcap":
+        RunLogReader(data).require_run()  # a log without its header says so, before its format is guessed
     registry = default_registry()
     stand = load_stand(stand_path, registry)
     models = registry.all("uncertainty_models")
