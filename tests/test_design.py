@@ -75,14 +75,14 @@ def test_designed_track_meets_its_targets_in_less_time_with_every_effect_detecta
 def _rate_segments(lay, cand, timing) -> str:
     """A procedure of core steps timed as the design's sweeps: per line a ``move`` to its backed-off start and a
     ``rate`` segment of |B − A|/|R| s capturing the line's frames."""
-    from metrostand.plugins.design.sweeps import line_frames
+    from metrostand.plugins.design.sweeps import lines_of
 
     out = ["name: sweeps_as_rate_segments", "steps:", "  - light: {on: true, level: 1.0}"]
     for fid, starts, axis, ends in zip(lay.fovs, lay.starts, lay.axis, lay.ends):
         out.append(f"  - select_fov: {{fov: {fid}}}")
         rate = np.full(len(starts), cand.rate_deg_s)
         back, _ = timing.sweep_ends(starts, axis, ends, rate)
-        frames = line_frames(starts, axis, ends, cand.rate_deg_s, timing.frame_period_s)
+        frames = [ln.frames for ln in lines_of(starts, axis, ends, cand.rate_deg_s, timing.frame_period_s)]
         for b, a, j, e, n in zip(back, starts, axis, ends, frames):
             name = labtime.AXES[j]
             out.append("  - move: {" + ", ".join(f"{k}: {float(v)!r}" for k, v in zip(labtime.AXES, b)) + "}")

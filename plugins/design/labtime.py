@@ -7,7 +7,8 @@ settle (a ``sleep``) and ``frames`` exposures of the sensor's frame period.
 Sweep (a rate segment): the move to the line's start backed off by the ramp distance R²/(2a), the ramp up to
 the rate R (|R|/a, a the axis' effective acceleration limit, :class:`~metrostand.kinematics.RateRamp`), the
 constant rate from A to B (|B − A|/|R|, or the frames' exposures if they take longer), the ramp down and
-the axis' settle; the axis ends R²/(2a) beyond B.
+the axis' settle; the axis ends R²/(2a) beyond B (a vectorised form of the ``sweep`` step's
+:class:`~metrostand.plugins.multifov.sweep.Line`, whose frames and mid-exposure angles :mod:`.sweeps` takes).
 
 The search evaluates thousands of candidate tracks with this vectorised form; :func:`plan_seconds` gives the
 dry run's figure of a written procedure, and a test checks that the two agree.

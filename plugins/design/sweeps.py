@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from metrostand.plugins.multifov.model import Observations
+from metrostand.plugins.multifov.sweep import Line
 from metrostand.plugins.multifov.track import Track, station_centre
 from metrostand.steps import wrap_deg
 
@@ -121,10 +122,11 @@ def sweep_layout(nominal: dict[str, Any], cand: SweepCandidate, margin_px: float
     return out
 
 
-def line_frames(start: np.ndarray, axis: np.ndarray, end: np.ndarray, rate: float, period: float) -> np.ndarray:
-    """Frames per line: ⌊|B − A| / (|R|·P)⌋ (the ``sweep`` step's default)."""
-    length = np.abs(end - start[np.arange(len(start)), axis])
-    return np.floor(length / abs(rate) / period + 1e-9).astype(int)
+def lines_of(starts: np.ndarray, axis: np.ndarray, ends: np.ndarray, rate: float, period: float) -> list[Line]:
+    """The sweep step's timing of each line (:class:`~..multifov.sweep.Line`, its default frames)."""
+    speed = abs(rate)
+    return [Line(float(s[j]), float(e), math.copysign(speed, e - s[j]), period, Line.fitting(s[j], e, speed, period))
+            for s, j, e in zip(starts, axis, ends)]
 
 
 @dataclass
@@ -154,7 +156,8 @@ def swept_frames(lay: SweepLayout, cand: SweepCandidate, timing: StandTiming) ->
     for fid, station, starts, axis, ends in zip(lay.fovs, lay.stations, lay.starts, lay.axis, lay.ends):
         if here is not None:
             t += float(timing.move_seconds(here[None], station[None])[0])
-        nf = line_frames(starts, axis, ends, rate, period)
+        lines = lines_of(starts, axis, ends, rate, period)
+        nf = np.array([ln.frames for ln in lines], int)
         r = np.full(len(starts), rate)
         _, rest = timing.sweep_ends(starts, axis, ends, r)
         lead, dur = timing.sweep_seconds(np.vstack([station[None], rest[:-1]]), starts, axis, ends, r, nf)
@@ -162,12 +165,9 @@ def swept_frames(lay: SweepLayout, cand: SweepCandidate, timing: StandTiming) ->
         t += float(dur.sum())
         here = rest[-1] if len(starts) else station
         rows = np.repeat(np.arange(len(starts)), nf)
-        length = np.abs(ends - starts[np.arange(len(starts)), axis])
-        # frame k of a line starts k·T/N after A (T = |B − A|/|R|, the sweep step spreads its N frames over T)
-        mid = np.concatenate([np.arange(n) for n in nf]) * (length / rate / np.maximum(nf, 1))[rows] + 0.5 * period
-        sign = np.sign(ends - starts[np.arange(len(starts)), axis])[rows]
         a = starts[rows].copy()
-        a[np.arange(len(rows)), axis[rows]] += sign * rate * mid
+        a[np.arange(len(rows)), axis[rows]] = np.concatenate([ln.mid_deg() for ln in lines])
+        mid = np.concatenate([ln.starts_s() for ln in lines]) + 0.5 * period  # after the axis passed A
         fov.append(np.full(len(rows), fid))
         ang.append(a)
         ts.append(begin[rows] + lead[rows] + mid)
