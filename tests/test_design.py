@@ -72,6 +72,26 @@ def test_designed_track_meets_its_targets_in_less_time_with_every_effect_detecta
         assert labtime.plan_seconds(path, STAND) == pytest.approx(d["lab_time_s"], rel=1e-12)
 
 
+def test_sweeps_win_when_every_stop_costs_a_long_settle(setup, tmp_path) -> None:
+    """With a 5 s settle after each move (a table that rings long), the swept raster wins; the design is written with
+    ``sweep`` steps whose dry run is its lab time, and its Monte Carlo simulates the sweep frame by frame."""
+    d = design(STAND, grid=SMALL_GRID, sweep_grid=SMALL_SWEEPS, pool=SMALL_POOL, rounds=6, workers=1, settle_s=5.0)
+    fam = d["families"]
+    assert d["design"]["family"] == fam["winner"] == "sweep"
+    assert fam["stop_and_stare"]["lab_time_s"] == pytest.approx(fam["other_over_winner"] * d["design"]["lab_time_s"], rel=1e-12)
+    assert all(d["design"]["sigma"][q] <= t * (1 + 1e-9) for q, t in d["targets"].items())
+    assert min(d["design"]["significance"].values()) >= 5.0
+    path = tmp_path / "track.yaml"
+    text = procedure_yaml(d["layout"], d["track"], "designed", "a test design")
+    assert "  - sweep: {axis: " in text and "  - track:" not in text
+    path.write_text(text)
+    assert labtime.plan_seconds(path, STAND) == pytest.approx(d["design"]["lab_time_s"], rel=1e-9)
+    track, seconds = track_of(d["layout"], d["track"], setup.timing)
+    assert seconds == d["design"]["lab_time_s"] and len(track.fov) == d["design"]["points"]
+    (err,) = verify.run(setup.nominal, setup.truth, track, setup.sigma_px, 1, 3, workers=1)
+    assert all(abs(e) < 5 * s for e, s in err.values())  # one swept trial: errors within 5σ of its own CRB
+
+
 def _rate_segments(lay, cand, timing) -> str:
     """A procedure of core steps timed as the design's sweeps: per line a ``move`` to its backed-off start and a
     ``rate`` segment of |B − A|/|R| s capturing the line's frames."""
