@@ -138,8 +138,8 @@ def test_lab_time_of_a_written_sweep_procedure_is_the_dry_runs(setup, tmp_path) 
 
 
 def test_a_written_sweep_procedure_runs_the_designs_frames(setup, tmp_path) -> None:
-    """The designed sweeps run on the simulated stand: each frame its own point, at the angles (latched at mid-exposure)
-    and in the order the design computed its information from."""
+    """The designed sweeps run on the simulated stand: each frame its own point, at the angles (latched at mid-exposure),
+    in the order and at the times the design computed its information and lab time from."""
     from metrostand.plugins.multifov.dataset import dataset_from_runlog
     from metrostand.session import run_procedure
 
@@ -156,6 +156,11 @@ def test_a_written_sweep_procedure_runs_the_designs_frames(setup, tmp_path) -> N
     mine = np.array([row[(f, p)] for f, p in zip(got.fov.tolist(), got.point.tolist())])
     assert np.all(np.diff(mine) > 0)  # in the design's order
     assert np.max(np.abs(got.angles_deg - track.angles_deg[mine])) <= 1.1e-5  # the encoder's 1e-5 deg step
+    # and at the design's times: the run's clock is the design's timeline but for the first move (from wherever the
+    # table rests: the dry run, not knowing it, counts none)
+    lag = got.t_s - track.frame_t[mine, 0]
+    print(f"run's exposure starts - design's: {lag.min():.9f} .. {lag.max():.9f} s")
+    assert np.ptp(lag) < 1e-6
 
 
 def test_smear_lowers_the_information_along_the_motion_only() -> None:

@@ -8,8 +8,8 @@ first runs the lines in reverse order: revisits that decorrelate time from posit
 move back along its first line: a sweep never starts exactly where the last one stopped (the dry run would then
 count a settle or not by rounding). Each line is cut to the part whose star stays ``margin_px`` inside the image
 at the nominal values. A line from A to B at rate R captures N = ⌊T / P⌋ frames (T = |B − A| / |R|, P the frame
-period; the ``sweep`` step's default), frame k from k·T/N after A; its angles and time are those of its
-exposure's mid-time, A + sign·|R|·(k·T/N + P/2).
+period; the ``sweep`` step's default), frame k from k·T/N after A; its angles are those of its exposure's
+mid-time, A + sign·|R|·(k·T/N + P/2), its time the exposure's start (as the data set of a swept run holds them).
 
 Angles deg (outer, middle, inner), the inner angle folded into [−180, 180); times s.
 """
@@ -131,8 +131,8 @@ def lines_of(starts: np.ndarray, axis: np.ndarray, ends: np.ndarray, rate: float
 
 @dataclass
 class SweptFrames:
-    """Every frame of a swept track: FOV, mid-exposure angles (n, 3) deg and time (s), the smear (n, 2) px over
-    its exposure at the nominal values; ``seconds`` the track's lab time."""
+    """Every frame of a swept track: FOV, mid-exposure angles (n, 3) deg, exposure start (s), its line (index over
+    the track); ``seconds`` the track's lab time."""
 
     fov: np.ndarray
     angles_deg: np.ndarray
@@ -141,7 +141,7 @@ class SweptFrames:
     seconds: float
 
     def track(self) -> Track:
-        """Each frame its own point (one frame a point at its mid-exposure angles and time)."""
+        """Each frame its own point (one frame a point at its mid-exposure angles)."""
         point = np.concatenate([np.arange(np.sum(self.fov == f)) for f in dict.fromkeys(self.fov.tolist())])
         return Track(self.fov, point, self.angles_deg, self.t_s[:, None], np.zeros(len(self.fov), bool))
 
@@ -167,10 +167,10 @@ def swept_frames(lay: SweepLayout, cand: SweepCandidate, timing: StandTiming) ->
         rows = np.repeat(np.arange(len(starts)), nf)
         a = starts[rows].copy()
         a[np.arange(len(rows)), axis[rows]] = np.concatenate([ln.mid_deg() for ln in lines])
-        mid = np.concatenate([ln.starts_s() for ln in lines]) + 0.5 * period  # after the axis passed A
+        exposed = np.concatenate([ln.starts_s() for ln in lines])  # exposure starts after the axis passed A
         fov.append(np.full(len(rows), fid))
         ang.append(a)
-        ts.append(begin[rows] + lead[rows] + mid)
+        ts.append(begin[rows] + lead[rows] + exposed)
         line.append(rows + n_line)
         n_line += len(starts)
     cat = (lambda x, shape: np.concatenate(x) if x else np.zeros(shape))
