@@ -72,17 +72,37 @@ def test_designed_track_meets_its_targets_in_less_time_with_every_effect_detecta
         assert labtime.plan_seconds(path, STAND) == pytest.approx(d["lab_time_s"], rel=1e-12)
 
 
+def test_sweeps_win_when_every_stop_costs_a_long_settle(setup, tmp_path) -> None:
+    """With a 5 s settle after each move (a table that rings long), the swept raster wins; the design is written with
+    ``sweep`` steps whose dry run is its lab time, and its Monte Carlo simulates the sweep frame by frame."""
+    d = design(STAND, grid=SMALL_GRID, sweep_grid=SMALL_SWEEPS, pool=SMALL_POOL, rounds=6, workers=1, settle_s=5.0)
+    fam = d["families"]
+    assert d["design"]["family"] == fam["winner"] == "sweep"
+    assert fam["stop_and_stare"]["lab_time_s"] == pytest.approx(fam["other_over_winner"] * d["design"]["lab_time_s"], rel=1e-12)
+    assert all(d["design"]["sigma"][q] <= t * (1 + 1e-9) for q, t in d["targets"].items())
+    assert min(d["design"]["significance"].values()) >= 5.0
+    path = tmp_path / "track.yaml"
+    text = procedure_yaml(d["layout"], d["track"], "designed", "a test design")
+    assert "  - sweep: {axis: " in text and "  - track:" not in text
+    path.write_text(text)
+    assert labtime.plan_seconds(path, STAND) == pytest.approx(d["design"]["lab_time_s"], rel=1e-9)
+    track, seconds = track_of(d["layout"], d["track"], setup.timing)
+    assert seconds == d["design"]["lab_time_s"] and len(track.fov) == d["design"]["points"]
+    (err,) = verify.run(setup.nominal, setup.truth, track, setup.sigma_px, 1, 3, workers=1)
+    assert all(abs(e) < 5 * s for e, s in err.values())  # one swept trial: errors within 5σ of its own CRB
+
+
 def _rate_segments(lay, cand, timing) -> str:
     """A procedure of core steps timed as the design's sweeps: per line a ``move`` to its backed-off start and a
     ``rate`` segment of |B − A|/|R| s capturing the line's frames."""
-    from metrostand.plugins.design.sweeps import line_frames
+    from metrostand.plugins.design.sweeps import lines_of
 
     out = ["name: sweeps_as_rate_segments", "steps:", "  - light: {on: true, level: 1.0}"]
     for fid, starts, axis, ends in zip(lay.fovs, lay.starts, lay.axis, lay.ends):
         out.append(f"  - select_fov: {{fov: {fid}}}")
         rate = np.full(len(starts), cand.rate_deg_s)
         back, _ = timing.sweep_ends(starts, axis, ends, rate)
-        frames = line_frames(starts, axis, ends, cand.rate_deg_s, timing.frame_period_s)
+        frames = [ln.frames for ln in lines_of(starts, axis, ends, cand.rate_deg_s, timing.frame_period_s)]
         for b, a, j, e, n in zip(back, starts, axis, ends, frames):
             name = labtime.AXES[j]
             out.append("  - move: {" + ", ".join(f"{k}: {float(v)!r}" for k, v in zip(labtime.AXES, b)) + "}")
@@ -118,8 +138,8 @@ def test_lab_time_of_a_written_sweep_procedure_is_the_dry_runs(setup, tmp_path) 
 
 
 def test_a_written_sweep_procedure_runs_the_designs_frames(setup, tmp_path) -> None:
-    """The designed sweeps run on the simulated stand: each frame its own point, at the angles (latched at mid-exposure)
-    and in the order the design computed its information from."""
+    """The designed sweeps run on the simulated stand: each frame its own point, at the angles (latched at mid-exposure),
+    in the order and at the times the design computed its information and lab time from."""
     from metrostand.plugins.multifov.dataset import dataset_from_runlog
     from metrostand.session import run_procedure
 
@@ -136,6 +156,11 @@ def test_a_written_sweep_procedure_runs_the_designs_frames(setup, tmp_path) -> N
     mine = np.array([row[(f, p)] for f, p in zip(got.fov.tolist(), got.point.tolist())])
     assert np.all(np.diff(mine) > 0)  # in the design's order
     assert np.max(np.abs(got.angles_deg - track.angles_deg[mine])) <= 1.1e-5  # the encoder's 1e-5 deg step
+    # and at the design's times: the run's clock is the design's timeline but for the first move (from wherever the
+    # table rests: the dry run, not knowing it, counts none)
+    lag = got.t_s - track.frame_t[mine, 0]
+    print(f"run's exposure starts - design's: {lag.min():.9f} .. {lag.max():.9f} s")
+    assert np.ptp(lag) < 1e-6
 
 
 def test_smear_lowers_the_information_along_the_motion_only() -> None:

@@ -8,8 +8,8 @@ first runs the lines in reverse order: revisits that decorrelate time from posit
 move back along its first line: a sweep never starts exactly where the last one stopped (the dry run would then
 count a settle or not by rounding). Each line is cut to the part whose star stays ``margin_px`` inside the image
 at the nominal values. A line from A to B at rate R captures N = ⌊T / P⌋ frames (T = |B − A| / |R|, P the frame
-period; the ``sweep`` step's default), frame k from k·T/N after A; its angles and time are those of its
-exposure's mid-time, A + sign·|R|·(k·T/N + P/2).
+period; the ``sweep`` step's default), frame k from k·T/N after A; its angles are those of its exposure's
+mid-time, A + sign·|R|·(k·T/N + P/2), its time the exposure's start (as the data set of a swept run holds them).
 
 Angles deg (outer, middle, inner), the inner angle folded into [−180, 180); times s.
 """
@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from metrostand.plugins.multifov.model import Observations
+from metrostand.plugins.multifov.sweep import Line
 from metrostand.plugins.multifov.track import Track, station_centre
 from metrostand.steps import wrap_deg
 
@@ -121,16 +122,17 @@ def sweep_layout(nominal: dict[str, Any], cand: SweepCandidate, margin_px: float
     return out
 
 
-def line_frames(start: np.ndarray, axis: np.ndarray, end: np.ndarray, rate: float, period: float) -> np.ndarray:
-    """Frames per line: ⌊|B − A| / (|R|·P)⌋ (the ``sweep`` step's default)."""
-    length = np.abs(end - start[np.arange(len(start)), axis])
-    return np.floor(length / abs(rate) / period + 1e-9).astype(int)
+def lines_of(starts: np.ndarray, axis: np.ndarray, ends: np.ndarray, rate: float, period: float) -> list[Line]:
+    """The sweep step's timing of each line (:class:`~..multifov.sweep.Line`, its default frames)."""
+    speed = abs(rate)
+    return [Line(float(s[j]), float(e), math.copysign(speed, e - s[j]), period, Line.fitting(s[j], e, speed, period))
+            for s, j, e in zip(starts, axis, ends)]
 
 
 @dataclass
 class SweptFrames:
-    """Every frame of a swept track: FOV, mid-exposure angles (n, 3) deg and time (s), the smear (n, 2) px over
-    its exposure at the nominal values; ``seconds`` the track's lab time."""
+    """Every frame of a swept track: FOV, mid-exposure angles (n, 3) deg, exposure start (s), its line (index over
+    the track); ``seconds`` the track's lab time."""
 
     fov: np.ndarray
     angles_deg: np.ndarray
@@ -139,7 +141,7 @@ class SweptFrames:
     seconds: float
 
     def track(self) -> Track:
-        """Each frame its own point (one frame a point at its mid-exposure angles and time)."""
+        """Each frame its own point (one frame a point at its mid-exposure angles)."""
         point = np.concatenate([np.arange(np.sum(self.fov == f)) for f in dict.fromkeys(self.fov.tolist())])
         return Track(self.fov, point, self.angles_deg, self.t_s[:, None], np.zeros(len(self.fov), bool))
 
@@ -154,7 +156,8 @@ def swept_frames(lay: SweepLayout, cand: SweepCandidate, timing: StandTiming) ->
     for fid, station, starts, axis, ends in zip(lay.fovs, lay.stations, lay.starts, lay.axis, lay.ends):
         if here is not None:
             t += float(timing.move_seconds(here[None], station[None])[0])
-        nf = line_frames(starts, axis, ends, rate, period)
+        lines = lines_of(starts, axis, ends, rate, period)
+        nf = np.array([ln.frames for ln in lines], int)
         r = np.full(len(starts), rate)
         _, rest = timing.sweep_ends(starts, axis, ends, r)
         lead, dur = timing.sweep_seconds(np.vstack([station[None], rest[:-1]]), starts, axis, ends, r, nf)
@@ -162,15 +165,12 @@ def swept_frames(lay: SweepLayout, cand: SweepCandidate, timing: StandTiming) ->
         t += float(dur.sum())
         here = rest[-1] if len(starts) else station
         rows = np.repeat(np.arange(len(starts)), nf)
-        length = np.abs(ends - starts[np.arange(len(starts)), axis])
-        # frame k of a line starts k·T/N after A (T = |B − A|/|R|, the sweep step spreads its N frames over T)
-        mid = np.concatenate([np.arange(n) for n in nf]) * (length / rate / np.maximum(nf, 1))[rows] + 0.5 * period
-        sign = np.sign(ends - starts[np.arange(len(starts)), axis])[rows]
         a = starts[rows].copy()
-        a[np.arange(len(rows)), axis[rows]] += sign * rate * mid
+        a[np.arange(len(rows)), axis[rows]] = np.concatenate([ln.mid_deg() for ln in lines])
+        exposed = np.concatenate([ln.starts_s() for ln in lines])  # exposure starts after the axis passed A
         fov.append(np.full(len(rows), fid))
         ang.append(a)
-        ts.append(begin[rows] + lead[rows] + mid)
+        ts.append(begin[rows] + lead[rows] + exposed)
         line.append(rows + n_line)
         n_line += len(starts)
     cat = (lambda x, shape: np.concatenate(x) if x else np.zeros(shape))
