@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .errors import EXIT_ERROR, EXIT_FAIL, EXIT_USER
+from .errors import EXIT_ERROR, EXIT_FAIL, EXIT_USER, as_user_error
 from .hooks import Command
 from .output import say
 
@@ -186,8 +186,6 @@ def _finish_options(options: list, log: Path, completed: bool) -> None:
     """Each run option's ``finished(value, log)``. After a run that ended early (aborted, device fault, an error)
     an option's failure is one more line after the run's own, whose status stands; after a completed run it is the
     command's error."""
-    from .errors import as_user_error
-
     for opt, value in options:
         try:
             opt.finished(value, log)

@@ -6,14 +6,13 @@ command's status, or 141 (:data:`metrostand.errors.EXIT_PIPE`) when that was 0 o
 """
 from __future__ import annotations
 
+import select
 import sys
 
 
 def stdout_closed() -> bool:
     """Whether standard output is a pipe or socket whose reader has gone: its descriptor polls as an error or a
     hang-up. A file, a terminal or a captured stream (no descriptor) is never closed."""
-    import select
-
     try:
         poll = select.poll()
         poll.register(sys.stdout.fileno(), select.POLLOUT)
