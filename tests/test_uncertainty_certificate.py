@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from metrostand import cli
-from metrostand.plugins.uncertainty.certificate import SECTIONS
+from metrostand.plugins.uncertainty.certificate import SECTIONS, variance_shares
 
 pdfium = pytest.importorskip("pypdfium2", reason="pypdfium2 (test extra) renders the certificate PDF")
 html5lib = pytest.importorskip("html5lib", reason="html5lib (test extra) validates the certificate HTML")
@@ -47,6 +47,15 @@ tolerances:
   "f[2]": {{upper: {{placeholder}}}}
 """)
     return p
+
+
+def test_budget_figure_shares_are_of_the_combined_variance(budget):
+    """Figure 1's shares: of u_c² (they sum to 1), an input already in Type A (per-point resolution, divergence) none."""
+    doc = json.loads(budget.read_text())
+    shares = variance_shares(doc)
+    np.testing.assert_allclose(shares.sum(axis=1), 1.0, rtol=1e-12)
+    in_a = [j for j, c in enumerate(doc["measurands"][0]["type_b"], start=1) if c["in_type_a"]]
+    assert in_a and not shares[:, in_a].any()
 
 
 def test_certificate_pdf_and_html(budget, tmp_path):

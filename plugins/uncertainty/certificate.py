@@ -207,14 +207,22 @@ def content(budget: dict[str, Any], lab: dict[str, Any], customer: dict[str, Any
 
 
 # -- plots ------------------------------------------------------------------------------------------
+def variance_shares(budget: dict[str, Any]) -> np.ndarray:
+    """Per measurand (rows): the share of u_c² of Type A, then of each input in ``budget["inputs"]`` order, (c·u)²/u_c².
+    An input whose contribution is already part of Type A (``in_type_a``) has no share of its own."""
+    return np.array([[m["type_a"]["standard_uncertainty"] ** 2]
+                     + [0.0 if c["in_type_a"] else c["contribution"] ** 2 for c in m["type_b"]]
+                     for m in budget["measurands"]]) / np.array([[m["combined_standard_uncertainty"] ** 2]
+                                                                  for m in budget["measurands"]])
+
+
 def budget_figure(budget: dict[str, Any]) -> Any:
     """Stacked horizontal bars: each input's share (c·u)²/u_c² of every measurand's combined variance."""
     import matplotlib.pyplot as plt
 
     ms = budget["measurands"]
     names = ["Type A"] + [x["id"] for x in budget["inputs"]]
-    shares = np.array([[m["type_a"]["standard_uncertainty"] ** 2] + [c["contribution"] ** 2 for c in m["type_b"]] for m in ms])
-    shares = shares / shares.sum(axis=1, keepdims=True)
+    shares = variance_shares(budget)
     fig, ax = plt.subplots(figsize=(7.5, max(3.0, 0.22 * len(ms) + 1.6)))
     left = np.zeros(len(ms))
     cmap = plt.get_cmap("tab20")
