@@ -5,7 +5,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .ingest import sha256_of
+from metrostand.runlog import sha256_of
+
 from .models import Certificate, Run
 
 

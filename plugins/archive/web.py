@@ -15,9 +15,10 @@ import socket
 from typing import Any
 from urllib.parse import quote
 
+from metrostand.runlog import sha256_of
+
 from .db import Archive
 from .history import K_FLAG, history
-from .ingest import sha256_of
 from .models import Certificate, Run, Sensor
 
 _STYLE = """body{font-family:sans-serif;margin:1.5em;color:#222}table{border-collapse:collapse;margin:.5em 0 1.5em}
