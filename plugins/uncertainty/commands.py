@@ -10,7 +10,6 @@ from typing import Any
 from metrostand.errors import UserError
 from metrostand.hooks import Command
 from metrostand.options import integer
-from metrostand.runlog import RunLogReader, sha256_of
 from metrostand.validation import schema_format
 
 FORMAT = schema_format("metrostand-budget-1.schema.json")  # metrostand-budget/1, stated in its schema only
@@ -20,6 +19,8 @@ DEFAULT_FORMAT = "multifov-dataset/1"  # run logs and data sets without a format
 def provenance(path: str | Path) -> dict[str, Any]:
     """What the budget records of its data: path, SHA-256 and, for a run log, the run's metadata and the
     devices' identities as they reported them."""
+    from metrostand.runlog import RunLogReader, sha256_of
+
     p = Path(path)
     out: dict[str, Any] = {"path": str(p), "sha256": sha256_of(p if p.is_file() else p / "dataset.yaml"),
                            "kind": "run_log" if p.suffix.lower() == ".mcap" else "dataset"}
@@ -51,6 +52,7 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     """The ``metrostand-budget/1`` document of ``data`` with the Type B inputs of the stand at ``stand_path``."""
     from metrostand.formats import data_format, run_log_formats
     from metrostand.registry import default_registry
+    from metrostand.runlog import RunLogReader, sha256_of
     from metrostand.session import versions
     from metrostand.stand import load_stand
 
