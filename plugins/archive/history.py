@@ -3,7 +3,7 @@ the combined uncertainty of that difference, flagged beyond k = 2.
 
 For calibrations i−1 and i of a parameter with values x and combined standard uncertainties u (independent
 calibrations), ``z_i = (x_i − x_{i−1}) / sqrt(u_i² + u_{i−1}²)``; ``|z_i| > 2`` is flagged. Where no budget
-exists u is the fit's σ (Type A only, see :func:`.results.uncertainty_of`). Each comparison at k = 2 has a
+exists u is the fit's σ (Type A only, see :class:`.results.Quantity`). Each comparison at k = 2 has a
 false-alarm probability of 4.6 % for normal errors, so a history of many parameters shows some flags by
 chance (docs/archive.md).
 """
