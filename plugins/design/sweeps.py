@@ -27,7 +27,7 @@ from metrostand.plugins.multifov.track import Track, station_centre
 from metrostand.steps import wrap_deg
 
 from .labtime import AXES, StandTiming
-from .tracks import MARGIN_PX, nominal_model, timed_track
+from .tracks import MARGIN_PX, nominal_model, timed_track, visible
 
 SAMPLE_DEG = 0.02  # spacing of the visibility test along a line
 
@@ -76,9 +76,7 @@ class SweepLayout:
 
 def _visible_span(model: Any, p: np.ndarray, fid: int, line: np.ndarray, j: int, margin_px: float) -> tuple[float, float] | None:
     """The first and last angle (deg) of axis ``j`` along ``line`` (samples (n, 3)) whose star is inside the image."""
-    uv, _ = model.predict(p, Observations(np.full(len(line), fid), line, np.zeros(len(line))))
-    w, h = model.geometry.image_size_px
-    inside = np.flatnonzero(np.all((uv >= margin_px) & (uv <= np.array([w, h]) - margin_px), axis=1))
+    inside = np.flatnonzero(visible(model, p, fid, line, margin_px))
     return None if len(inside) < 2 else (float(line[inside[0], j]), float(line[inside[-1], j]))
 
 

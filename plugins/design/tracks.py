@@ -74,12 +74,18 @@ class Layout:
         return np.concatenate([np.full(len(p), f) for f, p in zip(self.fovs, self.points)])
 
 
+def visible(model: MultiFovModel, p: np.ndarray, fid: int, angles: np.ndarray, margin_px: float) -> np.ndarray:
+    """Which rows of ``angles`` (n, 3) deg put FOV ``fid``'s star at least ``margin_px`` inside the image (values ``p``)."""
+    uv, _ = model.predict(p, Observations(np.full(len(angles), fid), angles, np.zeros(len(angles))))
+    w, h = model.geometry.image_size_px
+    return np.all((uv >= margin_px) & (uv <= np.array([w, h]) - margin_px), axis=1)
+
+
 def layout(nominal: dict[str, Any], cand: Candidate, seed: int = 0, margin_px: float = MARGIN_PX) -> Layout:
     """The visible points of ``cand`` for the FOVs of a nominal block (``seed`` draws the shuffled order)."""
     rng = np.random.default_rng(seed)
     model, p = nominal_model(nominal)
     grid = zigzag_grid(cand.half_width_deg, cand.step_deg)
-    w, h = model.geometry.image_size_px
     out = Layout([], [], [])
     for f in nominal["sensor"]["fovs"]:
         fid = int(f["id"])
@@ -87,9 +93,7 @@ def layout(nominal: dict[str, Any], cand: Candidate, seed: int = 0, margin_px: f
         for j in range(cand.inner_stations):
             o, m, i = station_centre(f, 360.0 * j / cand.inner_stations)
             pts = np.column_stack([o + grid[:, 0], m + grid[:, 1], np.full(len(grid), _wrap(i))])
-            uv, _ = model.predict(p, Observations(np.full(len(pts), fid), pts, np.zeros(len(pts))))
-            inside = np.all((uv >= margin_px) & (uv <= np.array([w, h]) - margin_px), axis=1)
-            pts = pts[inside]
+            pts = pts[visible(model, p, fid, pts, margin_px)]
             parts.append(pts[rng.permutation(len(pts))] if cand.order == "shuffled" else pts)
         o, m, i = station_centre(f, 0.0)
         out.fovs.append(fid)
