@@ -13,7 +13,7 @@ max_i c_i(ξ)/t_i² is what the continuous design reaches.
 
 Exposures only: moves and settles take time on top, so no track of those points can take less than
 N*·frame period; the bound holds for stop-and-stare and sweeps alike (:mod:`.sweep_bound` solves the same
-problem over swept lines, with :func:`minimax_shares`).
+problem over swept lines, with :func:`bound_on`).
 """
 from __future__ import annotations
 
@@ -103,19 +103,27 @@ def minimax_shares(J: np.ndarray, G: np.ndarray, group: np.ndarray, rounds: int,
     return best_lower, best_upper, best_xi
 
 
+def bound_on(model: MultiFovModel, p: np.ndarray, obs: Observations, group: np.ndarray, sigma_px: float,
+             targets: dict[str, float], rounds: int, inner: int) -> tuple[float, float, np.ndarray, int]:
+    """:func:`minimax_shares` for ``targets`` (σ per quantity, model units) over the rows ``obs`` in groups ``group``
+    with ``sigma_px`` per frame: the certified lower N*, the best design's frames, its shares per group and the
+    groups holding 99 % of its frames."""
+    keys = inf.base_keys(model)
+    J = inf.unit_jacobian(model, p, obs)[:, :, [model.layout.index[k] for k in keys]] / sigma_px
+    J = J.reshape(-1, len(keys))  # rows u, v of each row of obs
+    names = list(targets)
+    G = gradients(model, p, keys, names) / np.array([targets[q] for q in names])[:, None]  # rows g_i / t_i
+    lower, upper, xi = minimax_shares(J, G, group, rounds, inner)
+    support = int(np.searchsorted(np.cumsum(np.sort(xi)[::-1]), 0.99) + 1)
+    return lower, upper, xi, support
+
+
 def information_bound(nominal: dict[str, Any], sigma_px: float, targets: dict[str, float], frame_period_s: float,
                       pool: Candidate = POOL, rounds: int = 25, inner: int = 60) -> Bound:
     """The bound for ``targets`` (σ per quantity, model units) with ``sigma_px`` per frame over ``pool``'s points."""
     model, p = nominal_model(nominal)
     lay = layout(nominal, pool)
-    obs = Observations(lay.fov(), lay.angles(), np.zeros(len(lay.fov())))
-    keys = inf.base_keys(model)
-    J = inf.unit_jacobian(model, p, obs)[:, :, [model.layout.index[k] for k in keys]] / sigma_px
-    n = len(J)
-    J = J.reshape(2 * n, len(keys))  # rows u, v of each point
-    names = list(targets)
-    G = gradients(model, p, keys, names) / np.array([targets[q] for q in names])[:, None]  # rows g_i / t_i
-    best_lower, best_upper, best_xi = minimax_shares(J, G, np.arange(n), rounds, inner)
-    share = np.sort(best_xi)[::-1]
-    support = int(np.searchsorted(np.cumsum(share), 0.99) + 1)
+    n = len(lay.fov())
+    obs = Observations(lay.fov(), lay.angles(), np.zeros(n))
+    best_lower, best_upper, best_xi, support = bound_on(model, p, obs, np.arange(n), sigma_px, targets, rounds, inner)
     return Bound(best_lower, best_upper, best_lower * frame_period_s, n, support, rounds, best_xi, lay)

@@ -16,8 +16,7 @@ import numpy as np
 
 from metrostand.plugins.multifov.model import Observations
 
-from . import information as inf
-from .bound import gradients, minimax_shares
+from .bound import bound_on
 from .sweeps import SweepCandidate, SweepLayout, sweep_layout
 from .tracks import nominal_model
 
@@ -48,11 +47,6 @@ def sweep_bound(nominal: dict[str, Any], sigma_px: float, targets: dict[str, flo
                 group.append(np.full(len(t), len(group)))
     fov = np.concatenate(fov)
     obs = Observations(fov, np.vstack(ang), np.zeros(len(fov)))
-    keys = inf.base_keys(model)
-    J = inf.unit_jacobian(model, p, obs)[:, :, [model.layout.index[k] for k in keys]] / sigma_px
-    names = list(targets)
-    G = gradients(model, p, keys, names) / np.array([targets[q] for q in names])[:, None]
-    lower, upper, xi = minimax_shares(J.reshape(-1, len(keys)), G, np.concatenate(group), rounds, inner)
-    share = np.sort(xi)[::-1]
+    lower, upper, xi, support = bound_on(model, p, obs, np.concatenate(group), sigma_px, targets, rounds, inner)
     return {"frames_lower": lower, "frames_design": upper, "seconds_lower": lower * frame_period_s, "lines": len(xi),
-            "support": int(np.searchsorted(np.cumsum(share), 0.99) + 1), "rounds": rounds}
+            "support": support, "rounds": rounds}
