@@ -30,8 +30,7 @@ def simulate_with_errors(nominal: dict[str, Any], truth: dict[str, Any], inputs:
     clean = simulate_dataset(nominal, truth, seed=seed, sigma_px=0.0, **track)
     fr = clean.frames
     model, p = truth_model(geometry_of(nominal), truth)
-    keys = fr.fov.astype(np.int64) * 1_000_000 + fr.point
-    _, first, of_point = np.unique(keys, return_index=True, return_inverse=True)
+    first, of_point = clean.point_index()
     pert = AnglePerturbations(model.geometry.axes, model.star_direction(p), fr.angles_deg[first])
     dtheta = pert.apply({x: x.sample(rng, pert.draw_size(x)) for x in inputs})[of_point]
     seen = Observations(fr.fov, fr.angles_deg + np.rad2deg(dtheta), fr.t_s)
