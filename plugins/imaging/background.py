@@ -36,8 +36,8 @@ def _middle(sorted_: np.ndarray, lo: np.ndarray, count: np.ndarray) -> np.ndarra
     return np.where(count > 0, 0.5 * (a + b), np.nan)
 
 
-def _clipped_cells(cells: np.ndarray, clip: float, iterations: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sigma-clipped median and MAD-σ over the last axis (NaN = excluded).
+def _clipped_cells(cells: np.ndarray, clip: float, iterations: int) -> np.ndarray:
+    """Sigma-clipped median over the last axis (NaN = excluded; the clip's σ from the MAD).
 
     Sorting once makes every clipped set a contiguous index range [lo, hi) of the sorted values.
     """
@@ -45,19 +45,17 @@ def _clipped_cells(cells: np.ndarray, clip: float, iterations: int) -> tuple[np.
     lo = np.zeros(s.shape[:-1], np.int64)
     hi = np.isfinite(s).sum(axis=-1)
     index = np.arange(s.shape[-1])
-    for it in range(iterations + 1):
+    for _ in range(iterations):
         med = _middle(s, lo, hi - lo)
         dev = np.abs(s - med[..., None])
         dev[(index < lo[..., None]) | (index >= hi[..., None]) | np.isnan(dev)] = np.inf
         dev.sort(axis=-1)
         sig = MAD_TO_SIGMA * _middle(dev, np.zeros_like(lo), hi - lo)
-        if it == iterations:
-            break
         band = clip * np.maximum(sig, 1e-12)
         with np.errstate(invalid="ignore"):
             lo = (s < (med - band)[..., None]).sum(axis=-1)
             hi = (s <= (med + band)[..., None]).sum(axis=-1)
-    return med, sig
+    return _middle(s, lo, hi - lo)
 
 
 def difference_variance(cells: np.ndarray, clip: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
@@ -96,7 +94,7 @@ def estimate_background(data: np.ndarray, cell_px: int = 32, clip: float = 3.0, 
         padded[:h, :w][exclude] = np.nan
     cells = padded.reshape(ny, cell_px, nx, cell_px).transpose(0, 2, 1, 3).reshape(ny, nx, -1)
     valid = np.isfinite(cells).sum(axis=-1)
-    level = _clipped_cells(cells, clip, iterations)[0]
+    level = _clipped_cells(cells, clip, iterations)
     noise = np.sqrt(difference_variance(cells.reshape(ny, nx, cell_px, cell_px))[0])
     sparse = valid < cell_px * cell_px // 4
     if sparse.all():
