@@ -171,6 +171,13 @@ class SkyFit:
         return float(sum(w.sum() for w in self.pair_weights))
 
 
+def pooled_pairs(fits: Sequence[SkyFit]) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """The pair errors (arcsec), noise variances (arcsec²) and weights (1/arcsec²) of ``fits``, each a list over
+    all their frames (for :func:`weighted_rms`)."""
+    return ([a for f in fits for a in f.pair_errors_arcsec], [a for f in fits for a in f.pair_noise_var_arcsec2],
+            [a for f in fits for a in f.pair_weights])
+
+
 def weighted_rms(values: Sequence[np.ndarray], weights: Sequence[np.ndarray], squared: bool = False) -> float:
     """``sqrt(Σ w e² / Σ w)`` over the concatenated arrays (``squared``: the values are e² already); NaN if empty."""
     e, w = np.concatenate(list(values) or [np.zeros(0)]), np.concatenate(list(weights) or [np.zeros(0)])

@@ -27,7 +27,7 @@ import numpy as np
 
 from metrostand.plugins.diagnosis.selection import Scored, forward_select
 
-from .calibrate import ARCSEC, SkyCamera, SkyFit, apparent_directions, fit_sky, weighted_rms
+from .calibrate import ARCSEC, SkyCamera, SkyFit, apparent_directions, fit_sky, pooled_pairs, weighted_rms
 from .effects import SkyEffect, apparent
 
 CAMERA_EFFECT_IDS = ("centroid_pixel_phase", "detector_tilt", "radial_distortion_high_order")
@@ -94,8 +94,7 @@ def cross_validate(frames: Sequence[Any], make: Callable[[Sequence[Any]], SkySta
         rows.append({"held_out": held.name, "pair_rms_arcsec": ev.pair_rms_arcsec(), "pairs": int(ev.pair_errors_arcsec[0].size),
                      "weight": ev.pair_weight(), "noise_floor_pair_rms_arcsec": ev.noise_floor_pair_rms_arcsec(),
                      "residual_rms_px": ev.residual_rms_px(), "stars": int(ev.kept[0].sum())})
-    errors, noise, weights = ([a for f in fits for a in getattr(f, key)]
-                              for key in ("pair_errors_arcsec", "pair_noise_var_arcsec2", "pair_weights"))
+    errors, noise, weights = pooled_pairs(fits)
     rms, nf = weighted_rms(errors, weights), weighted_rms(noise, weights, squared=True)
     return {"splits": rows, "pair_rms_arcsec": rms, "pairs": int(sum(r["pairs"] for r in rows)),
             "stars": int(sum(r["stars"] for r in rows)), "noise_floor_pair_rms_arcsec": nf, "to_noise_floor": rms / nf,

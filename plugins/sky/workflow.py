@@ -6,7 +6,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .calibrate import SkyCamera, SkyFit, fit_sky, initial_camera, weighted_rms
+from .calibrate import SkyCamera, SkyFit, fit_sky, initial_camera, pooled_pairs, weighted_rms
 from .effects import SkyEffect, atmospheric_refraction, proper_motion, stellar_aberration
 from .site import SiteFit, fit_site
 
@@ -107,8 +107,7 @@ def evaluate(frames: Sequence[Any], doc: dict[str, Any]) -> dict[str, Any]:
             per_frame[f.name][key] = {"pair_rms_arcsec": ev.pair_rms_arcsec(), "pairs": int(ev.pair_errors_arcsec[0].size),
                                       "stars": int(ev.kept[0].sum()), "residual_rms_px": ev.residual_rms_px(),
                                       "noise_floor_pair_rms_arcsec": ev.noise_floor_pair_rms_arcsec()}
-        errors, noise, weights = ([a for f in fits for a in getattr(f, k)]
-                                  for k in ("pair_errors_arcsec", "pair_noise_var_arcsec2", "pair_weights"))
+        errors, noise, weights = pooled_pairs(fits)
         pairs = int(sum(e.size for e in errors))
         out[key] = {"effects": m["camera_effects"] + m["sky_effects"],
                     "pair_rms_arcsec": weighted_rms(errors, weights) if pairs else None, "pairs": pairs,
