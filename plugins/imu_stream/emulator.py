@@ -70,7 +70,7 @@ class ImuEmulator:
     None)`` noise-free at times ``t`` (s of ``clock``), ``noise(index) -> (n, 6)``."""
 
     def __init__(self, outputs: Callable[[np.ndarray], Outputs], noise: Callable[[np.ndarray], np.ndarray],
-                 settings: Mapping[str, Any] | None = None, clock: Callable[[], float] | None = None):
+                 settings: Mapping[str, Any] | None, clock: Callable[[], float]):
         s = dict(settings or {})
         self.outputs, self.noise = outputs, noise
         self.rate_hz = float(s.get("rate_hz", 200.0))
@@ -80,8 +80,7 @@ class ImuEmulator:
         self.faults = FaultPlan(s.get("faults", ()))
         self.counter = int(s.get("counter0", 0)) & 0xFFFFFFFF
         self.sent = 0  # frames handed to the link (not dropped by a fault)
-        self._t0 = time.monotonic()
-        self.clock = clock or (lambda: time.monotonic() - self._t0)
+        self.clock = clock
         self.link = StreamLink("imu-emu", PTY_FIFO)
         self._held: list[bytes] = []
         self._hold_until = 0.0
