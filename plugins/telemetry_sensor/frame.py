@@ -28,7 +28,6 @@ _STAR = struct.Struct("<Bddf")
 
 SET_COUNTER = b"\xeb\x91"
 _COUNTER = struct.Struct("<I")
-SET_COUNTER_SIZE = len(SET_COUNTER) + _COUNTER.size
 
 
 def set_counter(n: int) -> bytes:
