@@ -34,6 +34,18 @@ def parse_listen(listen: str | None, default_port: int = 0) -> tuple[str, int]:
     return host or "127.0.0.1", int(port)
 
 
+def accept_clients(listener: socket.socket, stop: threading.Event, on_client: Callable[[socket.socket], None]) -> None:
+    """Accept TCP clients on ``listener`` (which has a timeout) until ``stop`` is set; each goes to ``on_client``
+    with TCP_NODELAY set."""
+    while not stop.is_set():
+        try:
+            conn, _ = listener.accept()
+        except (socket.timeout, OSError):
+            continue
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        on_client(conn)
+
+
 class LineServer:
     """Serves ``handle`` to one client at a time; :meth:`start_tcp` or :meth:`start_pty`, then :meth:`stop`."""
 
@@ -108,14 +120,11 @@ class LineServer:
     # -- serving ---------------------------------------------------------------------------------
     def _accept_loop(self) -> None:
         assert self._listener is not None
-        while not self._stop.is_set():
-            try:
-                conn, _ = self._listener.accept()
-            except (socket.timeout, OSError):
-                continue
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._conns.append(conn)
-            self._spawn(self._conn_loop, conn)
+        accept_clients(self._listener, self._stop, self._serve)
+
+    def _serve(self, conn: socket.socket) -> None:
+        self._conns.append(conn)
+        self._spawn(self._conn_loop, conn)
 
     def _conn_loop(self, conn: socket.socket) -> None:
         conn.settimeout(0.1)

@@ -15,7 +15,7 @@ import threading
 import tty
 from typing import Any, Callable
 
-from .line_server import parse_listen
+from .line_server import accept_clients, parse_listen
 
 
 class StreamLink:
@@ -60,7 +60,8 @@ class StreamLink:
         self._sock.bind((host, port))
         self._sock.listen(2)
         self._sock.settimeout(0.05)
-        self._threads.append(threading.Thread(target=self._accept, daemon=True, name=f"{self.name}-accept"))
+        self._threads.append(threading.Thread(target=accept_clients, args=(self._sock, self._stop, self.clients.append),
+                                              daemon=True, name=f"{self.name}-accept"))
         self._threads[-1].start()
         return {"url": f"socket://{host}:{self._sock.getsockname()[1]}"}
 
@@ -75,15 +76,6 @@ class StreamLink:
         for fd in self._fds:
             os.close(fd)
         self._fds = []
-
-    def _accept(self) -> None:
-        while not self._stop.is_set():
-            try:
-                conn, _ = self._sock.accept()
-            except (socket.timeout, OSError):
-                continue
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self.clients.append(conn)
 
     @property
     def connected(self) -> bool:
