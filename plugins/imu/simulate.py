@@ -66,6 +66,11 @@ def design(name: str, *, static_s: float = 10.0, rate_s: float = 5.0, rates: Seq
 DESIGNS = ("positions24_rates", "positions24", "faces6_rates", "faces6", "single")
 
 
+def noise_state() -> dict[str, list[list[float]]]:
+    """A fresh ``state`` for :meth:`Noise.series` of the two triads (acc, gyr): no bias instability nor random walk yet."""
+    return {"gm": [[0.0] * 3, [0.0] * 3], "rw": [[0.0] * 3, [0.0] * 3]}
+
+
 @dataclass
 class Noise:
     """Per-sample noise of one triad (SI): white σ, bias instability (σ, correlation time s), random walk K /√s."""

@@ -21,7 +21,7 @@ import numpy as np
 
 from .effects import EFFECTS
 from .model import BASE_NAMES, ImuModel, table_rows
-from .simulate import SITE, Noise
+from .simulate import SITE, Noise, noise_state
 
 AXES = ("outer", "middle", "inner")
 UNSUPPORTED = {"segment_orientation": "a table with encoders knows its positions (hand-held sessions only)",
@@ -108,7 +108,7 @@ class ImuSource:
         self._specs = [dict(e) for e in self.effects]
         self._model = ImuModel([EFFECTS[e["id"]]() for e in self._specs])
         self._noise = (_noise(self.noise.get("acc"), 0.005), _noise(self.noise.get("gyr"), 2e-4))
-        self.state: dict[str, list[list[float]]] = {"gm": [[0.0] * 3, [0.0] * 3], "rw": [[0.0] * 3, [0.0] * 3]}
+        self.state = noise_state()
 
     @property
     def noise_models(self) -> tuple[Noise, Noise]:

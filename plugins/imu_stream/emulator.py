@@ -38,8 +38,10 @@ class BlockNoise:
     """Noise of sample ``index`` as a function of (seed, index): per triad :class:`Noise` series in blocks."""
 
     def __init__(self, noise: tuple[Any, Any], rate_hz: float, seed: int):
+        from metrostand.plugins.imu.simulate import noise_state
+
         self.noise, self.rate_hz, self.seed = noise, rate_hz, seed
-        self._start_state: dict[int, dict[str, list[list[float]]]] = {0: {"gm": [[0.0] * 3, [0.0] * 3], "rw": [[0.0] * 3, [0.0] * 3]}}
+        self._start_state: dict[int, dict[str, list[list[float]]]] = {0: noise_state()}
         self._cache: dict[int, np.ndarray] = {}
 
     def _block(self, b: int) -> np.ndarray:
