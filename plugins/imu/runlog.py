@@ -42,12 +42,10 @@ def _truth(stand: dict[str, Any], device: str | None) -> dict[str, Any] | None:
     dev = (stand.get("devices") or {}).get(device or "", {})
     if dev.get("plugin") != "sim_imu":
         return None
-    from .model import BASE_NAMES
     from .source import source_from_settings
 
     src = source_from_settings(dev.get("settings") or {})
-    return {"parameters": {k: float(src.truth.get(k, 1.0 if ".s_" in k else 0.0)) for k in BASE_NAMES},
-            "effects": [dict(e) for e in src.effects]}
+    return {"parameters": src.base_truth(), "effects": [dict(e) for e in src.effects]}
 
 
 def dataset_from_points(points: Sequence[Any], stand: dict[str, Any], nominal: dict[str, Any] | None, name: str, *,

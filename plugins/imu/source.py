@@ -120,8 +120,12 @@ class ImuSource:
         """White noise per sample (acc m/s², gyr rad/s)."""
         return self._noise[0].white, self._noise[1].white
 
+    def base_truth(self) -> dict[str, float]:
+        """Every base parameter's true value, in :data:`BASE_NAMES` order (missing in ``truth``: scale 1, others 0)."""
+        return {k: float(self.truth.get(k, 1.0 if ".s_" in k else 0.0)) for k in BASE_NAMES}
+
     def _vector(self, rows: Any) -> np.ndarray:
-        p = [float(self.truth.get(k, 1.0 if ".s_" in k else 0.0)) for k in BASE_NAMES]
+        p = list(self.base_truth().values())
         for eff, spec in zip(self._model.effects, self._specs):
             unknown = sorted(set(spec) - {"id"} - set(eff.names(rows)))
             if unknown:
