@@ -6,8 +6,8 @@ the other axis), the inner-axis stations (as :mod:`.tracks`), the passes over th
 first runs the lines in reverse order: revisits that decorrelate time from position, for the drifts) and the rate
 (deg/s). Each line keeps its direction on every pass (alternating from line to line), so a pass begins with a
 move back along its first line: a sweep never starts exactly where the last one stopped (the dry run would then
-count a settle or not by rounding). Each line is cut to the part whose star stays ``margin_px`` inside the image
-at the nominal values. A line from A to B at rate R captures N = ⌊T / P⌋ frames (T = |B − A| / |R|, P the frame
+count a settle or not by rounding). Each line is cut to the part whose star stays its a-priori margin (:mod:`.margin`) inside
+the image at the nominal values. A line from A to B at rate R captures N = ⌊T / P⌋ frames (T = |B − A| / |R|, P the frame
 period; the ``sweep`` step's default), frame k from k·T/N after A; its angles are those of its exposure's
 mid-time, A + sign·|R|·(k·T/N + P/2), its time the exposure's start (as the data set of a swept run holds them).
 
@@ -27,7 +27,8 @@ from metrostand.plugins.multifov.track import Track, station_centre
 from metrostand.steps import wrap_deg
 
 from .labtime import AXES, StandTiming
-from .tracks import MARGIN_PX, nominal_model, timed_track, visible
+from .margin import DEFAULT, APriori
+from .tracks import nominal_model, timed_track, visible
 
 SAMPLE_DEG = 0.02  # spacing of the visibility test along a line
 
@@ -74,13 +75,13 @@ class SweepLayout:
         return min(float(np.min(np.abs(e - s[np.arange(len(s)), a]))) for s, a, e in zip(self.starts, self.axis, self.ends) if len(s))
 
 
-def _visible_span(model: Any, p: np.ndarray, fid: int, line: np.ndarray, j: int, margin_px: float) -> tuple[float, float] | None:
+def _visible_span(model: Any, p: np.ndarray, fid: int, line: np.ndarray, j: int, prior: APriori) -> tuple[float, float] | None:
     """The first and last angle (deg) of axis ``j`` along ``line`` (samples (n, 3)) whose star is inside the image."""
-    inside = np.flatnonzero(visible(model, p, fid, line, margin_px))
+    inside = np.flatnonzero(visible(model, p, fid, line, prior))
     return None if len(inside) < 2 else (float(line[inside[0], j]), float(line[inside[-1], j]))
 
 
-def sweep_layout(nominal: dict[str, Any], cand: SweepCandidate, margin_px: float = MARGIN_PX) -> SweepLayout:
+def sweep_layout(nominal: dict[str, Any], cand: SweepCandidate, prior: APriori = DEFAULT) -> SweepLayout:
     """The visible lines of ``cand`` for the FOVs of a nominal block, in visiting order."""
     model, p = nominal_model(nominal)
     j, c = AXES.index(cand.axis), 1 - AXES.index(cand.axis)  # sweep axis, cross axis (outer <-> middle)
@@ -99,7 +100,7 @@ def sweep_layout(nominal: dict[str, Any], cand: SweepCandidate, margin_px: float
                 line = np.tile(centre, (len(along), 1))
                 line[:, j] += along
                 line[:, c] += x
-                span = _visible_span(model, p, fid, line, j, margin_px)
+                span = _visible_span(model, p, fid, line, j, prior)
                 if span is not None:
                     spans.append((line[0], span))
             for k in range(cand.passes):

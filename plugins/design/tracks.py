@@ -4,8 +4,8 @@ A :class:`Candidate` names the grid (half width, points per side), the inner-axi
 360°/k apart per FOV, outer/middle re-solved so that the nominal boresight sees the star:
 :func:`..multifov.track.station_centre`), the order within each station (zig-zag, or shuffled so that
 time and position decorrelate, which reveals drifts), the frames per point and the settle after each move
-(s). Points whose star would fall within ``margin_px`` of the image edge at the nominal values are left
-out. Angles are deg (outer, middle, inner), the inner angle folded into [−180, 180).
+(s). Points whose star would fall within the a-priori edge margin of the image (:mod:`.margin`: k σ of where the
+spot may lie, from what is not known before a calibration) at the nominal values are left out. Angles are deg (outer, middle, inner), the inner angle folded into [−180, 180).
 """
 from __future__ import annotations
 
@@ -20,8 +20,7 @@ from metrostand.plugins.multifov.simulate import geometry_of
 from metrostand.plugins.multifov.track import Track, station_centre, zigzag_grid
 
 from .labtime import StandTiming
-
-MARGIN_PX = 40.0  # nominal principal point and focal length may be off by tens of px: keep the star inside
+from .margin import DEFAULT, APriori, margin_px
 
 
 @dataclass(frozen=True)
@@ -74,14 +73,17 @@ class Layout:
         return np.concatenate([np.full(len(p), f) for f, p in zip(self.fovs, self.points)])
 
 
-def visible(model: MultiFovModel, p: np.ndarray, fid: int, angles: np.ndarray, margin_px: float) -> np.ndarray:
-    """Which rows of ``angles`` (n, 3) deg put FOV ``fid``'s star at least ``margin_px`` inside the image (values ``p``)."""
-    uv, _ = model.predict(p, Observations(np.full(len(angles), fid), angles, np.zeros(len(angles))))
+def visible(model: MultiFovModel, p: np.ndarray, fid: int, angles: np.ndarray, prior: APriori = DEFAULT) -> np.ndarray:
+    """Which rows of ``angles`` (n, 3) deg put FOV ``fid``'s star at least its a-priori margin
+    (:func:`.margin.margin_px`) inside the image (values ``p``)."""
+    obs = Observations(np.full(len(angles), fid), angles, np.zeros(len(angles)))
+    uv, _ = model.predict(p, obs)
+    m = margin_px(model, p, obs, prior)
     w, h = model.geometry.image_size_px
-    return np.all((uv >= margin_px) & (uv <= np.array([w, h]) - margin_px), axis=1)
+    return np.all((uv >= m) & (uv <= np.array([w, h]) - m), axis=1)
 
 
-def layout(nominal: dict[str, Any], cand: Candidate, seed: int = 0, margin_px: float = MARGIN_PX) -> Layout:
+def layout(nominal: dict[str, Any], cand: Candidate, seed: int = 0, prior: APriori = DEFAULT) -> Layout:
     """The visible points of ``cand`` for the FOVs of a nominal block (``seed`` draws the shuffled order)."""
     rng = np.random.default_rng(seed)
     model, p = nominal_model(nominal)
@@ -93,7 +95,7 @@ def layout(nominal: dict[str, Any], cand: Candidate, seed: int = 0, margin_px: f
         for j in range(cand.inner_stations):
             o, m, i = station_centre(f, 360.0 * j / cand.inner_stations)
             pts = np.column_stack([o + grid[:, 0], m + grid[:, 1], np.full(len(grid), _wrap(i))])
-            pts = pts[visible(model, p, fid, pts, margin_px)]
+            pts = pts[visible(model, p, fid, pts, prior)]
             parts.append(pts[rng.permutation(len(pts))] if cand.order == "shuffled" else pts)
         o, m, i = station_centre(f, 0.0)
         out.fovs.append(fid)
