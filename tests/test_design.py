@@ -21,7 +21,7 @@ STAND = REPO / "procedures" / "stands" / "sim_paper_3fov.yaml"
 PAPER_PROC = REPO / "procedures" / "multi_fov_calibration.yaml"
 SMALL_GRID = {"half_width_deg": (4.75,), "side": (5,), "inner_stations": (1, 4), "order": ("zigzag", "shuffled")}
 SMALL_POOL = Candidate(half_width_deg=5.0, side=9, inner_stations=4)
-SMALL_SWEEPS = {"axis": ("middle",), "half_width_deg": (4.75,), "lines": (4,), "inner_stations": (2, 4), "passes": (1, 2)}
+SMALL_SWEEPS = {"axis": ("middle",), "half_width_deg": (4.25,), "lines": (4,), "inner_stations": (2, 4), "passes": (1, 2)}
 
 
 @pytest.fixture(scope="module")
@@ -242,3 +242,35 @@ def test_effects_the_papers_track_hides_are_named_on_the_designed_track(eid, doc
     r = check(setup.nominal, setup.truth, track, setup.sigma_px, {"id": eid, **HIDDEN[eid]}, seed=21)
     assert r["named"], r["causes"]
     assert r["within_2sigma"], r["structure_z"]
+
+
+def test_designed_points_stay_on_the_image_at_the_truth_and_the_prediction_holds_there(doc, setup) -> None:
+    """The a-priori edge margin (plugins/design/margin.py) covers the simulated truth's offsets from the nominal values
+    (star, install, mounting, principal point, focal length): no designed point of any FOV puts its star off the image
+    (with the former fixed 40 px: 3 of FOV 1's and 3 of FOV 3's), and the design's predicted σ over the paper's holds
+    at the truth: the Monte Carlo's Cramér–Rao σ, design over paper, within 2/√200 (what the issue's 200-trial Monte
+    Carlo resolves of an RMSE ratio) of the prediction (before: q2[1] 28 % off), and its errors at those σ (pooled over
+    quantities, within 3 standard errors of the trials' own scatter)."""
+    from metrostand.plugins.multifov.model import Observations
+    from metrostand.plugins.multifov.simulate import geometry_of, truth_model, visible
+
+    model, p = truth_model(geometry_of(setup.nominal), setup.truth)
+    track, _ = track_of(doc["layout"], doc["track"], setup.timing)
+    obs = Observations(track.fov, track.angles_deg, np.zeros(len(track.fov)))
+    uv, _ = model.predict(p, obs)
+    lost = {int(f): int(np.sum(~visible(model, p, obs, uv)[track.fov == f])) for f in np.unique(track.fov)}
+    assert set(lost) == {1, 2, 3} and not any(lost.values()), lost
+    trials = 20
+    paper, _ = timed_track(layout(setup.nominal, PAPER), PAPER, setup.timing)
+    mc = {name: verify.run(setup.nominal, setup.truth, t, setup.sigma_px, trials, 5, workers=2)
+          for name, t in (("design", track), ("paper", paper))}
+    crb = {name: verify.summarise(r) for name, r in mc.items()}
+    predicted = doc["design"]["sigma_over_paper"]
+    off = {q: crb["design"][q]["crb"] / crb["paper"][q]["crb"] / predicted[q] - 1 for q in predicted}
+    worst = max(off, key=lambda q: abs(off[q]))
+    print(f"Cramér–Rao σ design / paper at the truth over the predicted ratio - 1: worst {off[worst]:+.4f} ({worst})")
+    assert abs(off[worst]) < 2 / np.sqrt(200), off
+    for name, res in mc.items():  # per trial the mean of (error / its Cramér–Rao σ)² over the quantities
+        z2 = np.array([np.mean([r[q][0] ** 2 / r[q][1] ** 2 for q in predicted]) for r in res])
+        print(f"{name}: RMSE over Cramér–Rao σ pooled over {len(predicted)} quantities, {trials} trials: {np.sqrt(z2.mean()):.3f}")
+        assert abs(z2.mean() - 1) < 3 * z2.std(ddof=1) / np.sqrt(trials)

@@ -33,7 +33,9 @@ MIN_SIGNIFICANCE = 5.0
 MAX_FRAMES = 2000  # frames per point beyond which a candidate is not worth a lab's time (a 200 s dwell)
 GRID = {"half_width_deg": (4.0, 4.25, 4.5, 4.75, 5.0), "side": (5, 7, 9, 11, 13, 17), "inner_stations": (1, 2, 3, 4),
         "order": ("zigzag", "shuffled")}
-SWEEP_GRID = {"axis": ("outer", "middle"), "half_width_deg": (4.5, 4.75), "lines": (3, 4, 5, 7), "inner_stations": (1, 2, 3, 4),
+# half widths: the a-priori edge margin (:mod:`.margin`, 140-160 px here) leaves about ±4.3° of the image; lines
+# farther out are cut to little (measured on the paper's stand: 4.25° best, 4.75° 5 % slower, 4.0° 23 % slower)
+SWEEP_GRID = {"axis": ("outer", "middle"), "half_width_deg": (4.25, 4.5), "lines": (3, 4, 5, 7), "inner_stations": (1, 2, 3, 4),
               "passes": (1, 2)}
 START_RATE_DEG_S = 0.1
 MIN_RATE_DEG_S = 0.002  # slower, a line of 9° takes over an hour: not worth a lab's time
