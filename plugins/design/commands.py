@@ -181,6 +181,7 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
                    "lab_time_over_paper": best.seconds / paper_s, "sigma": {k: best.sigma[k] for k in problem.targets},
                    "sigma_over_paper": ratio, "significance": best.significance},
         "bound": {**bound.to_json(), "over_paper": bound.seconds_lower / paper_s},
+        "edge_margin": edge_margin(setup.nominal, bound.pool),
         "sweep_bound": {**lines, "over_paper": lines["seconds_lower"] / paper_s,
                         "over_stop_and_stare": None if stop is None else lines["seconds_lower"] / stop.seconds},
         "not_revealable": {k: {"significance_on_pool": on_pool[k], "why": "its first-order signature lies in the span of the base "
@@ -202,6 +203,14 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
         "track": best.candidate,
     }
     return doc
+
+
+def edge_margin(nominal: dict[str, Any], pool: Any) -> dict[str, Any]:
+    """The a-priori edge margin (:mod:`.margin`) over the bound's pool of points (the whole reachable image)."""
+    from .margin import summary
+    from .tracks import nominal_model
+
+    return summary(*nominal_model(nominal), pool.fovs, pool.points)
 
 
 def _least(evals: list[Any]) -> Any:

@@ -81,3 +81,15 @@ def spot_sigma(model: MultiFovModel, p: np.ndarray, obs: Observations, prior: AP
 def margin_px(model: MultiFovModel, p: np.ndarray, obs: Observations, prior: APriori = DEFAULT) -> np.ndarray:
     """The edge margin (n, 2) px each row's nominal spot needs: ``k`` a-priori σ per axis, at least :data:`FLOOR_PX`."""
     return np.maximum(prior.k * spot_sigma(model, p, obs, prior), FLOOR_PX)
+
+
+def summary(model: MultiFovModel, p: np.ndarray, fovs: list[int], points: list[np.ndarray], prior: APriori = DEFAULT
+            ) -> dict[str, Any]:
+    """The a-priori inputs and, per FOV, the least and largest margin (px, per image axis) over its points (n_f, 3) deg."""
+    out: dict[str, Any] = {"a_priori": prior.to_json(), "floor_px": FLOOR_PX, "fovs": {}}
+    for fid, pts in zip(fovs, points):
+        if len(pts):
+            m = margin_px(model, p, Observations(np.full(len(pts), fid), pts, np.zeros(len(pts))), prior)
+            out["fovs"][str(fid)] = {"u_px": [float(m[:, 0].min()), float(m[:, 0].max())],
+                                     "v_px": [float(m[:, 1].min()), float(m[:, 1].max())]}
+    return out

@@ -41,6 +41,16 @@ def families_line(fam: dict[str, Any]) -> str:
     return "; ".join(parts) + f". Winner: {win}{tail}."
 
 
+def margin_line(m: dict[str, Any]) -> str:
+    """The a-priori edge margin of the design's points, per FOV."""
+    a = m["a_priori"]
+    per = "; ".join(f"FOV {f}: u {v['u_px'][0]:.0f}–{v['u_px'][1]:.0f} px, v {v['v_px'][0]:.0f}–{v['v_px'][1]:.0f} px"
+                    for f, v in m["fovs"].items())
+    return (f"**Edge margin**: a point is kept only if its star's nominal spot lies {a['k']:g} a-priori σ inside the image "
+            f"(star ±{a['star_deg']:g}°, install ±{a['install_deg']:g}°, mounting ±{a['mount_deg']:g}°, principal point "
+            f"±{a['principal_point_px']:g} px, focal length ±{a['focal_mm']:g} mm, rectangular; at least {m['floor_px']:g} px): {per}.")
+
+
 def report_markdown(doc: dict[str, Any]) -> str:
     d, p, b, sb = doc["design"], doc["paper"], doc["bound"], doc["sweep_bound"]
     lines = ["# Designed calibration track", "",
@@ -64,6 +74,7 @@ def report_markdown(doc: dict[str, Any]) -> str:
              "settle, the procedure's settle, frames × frame period). The bound is the certified least number of frames "
              f"({b['frames_lower']:.0f}; the best continuous design found needs {b['frames_design']:.0f}, on {b['support']} of "
              f"{b['points']} candidate points) times the frame period: no track on this stand meets the targets in less time.", "",
+             margin_line(doc["edge_margin"]), "",
              "## Predicted σ (Fisher information at the nominal values)", "",
              "| quantity | paper's σ | target | design σ | design / paper |", "| --- | --- | --- | --- | --- |"]
     for q, t in doc["targets"].items():
