@@ -67,13 +67,13 @@ class StandTiming:
         end[rows, ax] = to_deg + sign * r * r / (2 * acc)
         return back, end
 
-    def sweep_seconds(self, here: np.ndarray, start: np.ndarray, axis: np.ndarray, to_deg: np.ndarray, rate: np.ndarray,
-                      frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per row the sweep of :meth:`sweep_ends` capturing ``frames`` exposures from A, the stage coming from
-        ``here`` (n, 3) deg: the time from the sweep's begin to A (move and ramp up, s) and its duration (s)."""
+    def sweep_seconds(self, here: np.ndarray, back: np.ndarray, start: np.ndarray, axis: np.ndarray, to_deg: np.ndarray,
+                      rate: np.ndarray, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per row the sweep of :meth:`sweep_ends` (``back``: where it begins) capturing ``frames`` exposures from A, the
+        stage coming from ``here`` (n, 3) deg: the time from the sweep's begin to A (move and ramp up, s) and its
+        duration (s)."""
         rows, ax = np.arange(len(start)), np.asarray(axis, int)
         r, acc = np.abs(np.asarray(rate, float)), self.accel(ax)
-        back, _ = self.sweep_ends(start, ax, to_deg, rate)
         settle = np.array([self.axes[a].settle_s for a in AXES])[ax]
         lead = self.move_seconds(here, back) + r / acc
         hold = np.maximum(np.abs(np.asarray(to_deg, float) - start[rows, ax]) / r, np.asarray(frames, float) * self.frame_period_s)

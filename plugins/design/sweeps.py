@@ -158,8 +158,8 @@ def swept_frames(lay: SweepLayout, cand: SweepCandidate, timing: StandTiming) ->
         lines = lines_of(starts, axis, ends, rate, period)
         nf = np.array([ln.frames for ln in lines], int)
         r = np.full(len(starts), rate)
-        _, rest = timing.sweep_ends(starts, axis, ends, r)
-        lead, dur = timing.sweep_seconds(np.vstack([station[None], rest[:-1]]), starts, axis, ends, r, nf)
+        back, rest = timing.sweep_ends(starts, axis, ends, r)
+        lead, dur = timing.sweep_seconds(np.vstack([station[None], rest[:-1]]), back, starts, axis, ends, r, nf)
         begin = t + np.concatenate([[0.0], np.cumsum(dur)[:-1]])
         t += float(dur.sum())
         here = rest[-1] if len(starts) else station
