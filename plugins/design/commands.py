@@ -187,7 +187,8 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
         "not_revealable": {k: {"significance_on_pool": on_pool[k], "why": "its first-order signature lies in the span of the base "
                                                                         "parameters at the nominal values on every candidate point"}
                            for k in blind},
-        "families": {"stop_and_stare": _summary(stop, paper_s, bound), "sweep": _summary(sweep_best, paper_s, bound),
+        "families": {"stop_and_stare": _summary(stop, paper_s, bound, setup.timing.frame_period_s),
+                     "sweep": _summary(sweep_best, paper_s, bound, setup.timing.frame_period_s),
                      "winner": _family(best), "other_over_winner": None if other is None else other.seconds / best.seconds},
         "search": {"candidates": len(evals), "sweep_candidates": sum(swept), "feasible": sum(e.feasible for e in evals),
                    "seconds": time.perf_counter() - t0,
@@ -229,13 +230,14 @@ def _frames(ev: Any) -> int:
     return ev.points if _family(ev) == "sweep" else ev.points * ev.candidate.frames
 
 
-def _summary(ev: Any, paper_s: float, bound: Any) -> dict[str, Any] | None:
-    """A family's best track: lab time (s, and over the paper's), its frames and their number over the bound's N*."""
+def _summary(ev: Any, paper_s: float, bound: Any, frame_period_s: float) -> dict[str, Any] | None:
+    """A family's best track: lab time (s, and over the paper's), its frames and their number over the bound's N*, and
+    the share of its lab time spent exposing (frames × the frame period, s)."""
     if ev is None or not ev.feasible:
         return None
     return {"candidate": ev.candidate.to_json(), "lab_time_s": ev.seconds, "over_paper": ev.seconds / paper_s,
             "frames": _frames(ev), "frames_over_bound": _frames(ev) / bound.frames_lower,
-            "exposure_share": _frames(ev) * bound.seconds_lower / bound.frames_lower / ev.seconds}
+            "exposure_share": _frames(ev) * frame_period_s / ev.seconds}
 
 
 def pool_significance(problem: Any, pool: Any) -> dict[str, float]:
