@@ -129,12 +129,13 @@ def _command(argv: list[str] | None) -> int:
         err = as_user_error(exc)
         if err is None:
             first = (str(exc).strip().splitlines() or [""])[0]
-            print(f"metrostand {name}: internal error {type(exc).__name__}: {first} — this is a bug in metrostand "
-                  "or a plugin; run again with --debug for the traceback and report it", file=sys.stderr)
-            return EXIT_BUG
-        for line in err.lines():
+            lines = [f"internal error {type(exc).__name__}: {first} — this is a bug in metrostand "
+                     "or a plugin; run again with --debug for the traceback and report it"]
+        else:
+            lines = err.lines()
+        for line in lines + list(getattr(exc, "__notes__", ())):  # notes: later failures the command added (run --archive)
             print(f"metrostand {name}: {line}", file=sys.stderr)
-        return err.status
+        return EXIT_BUG if err is None else err.status
 
 
 if __name__ == "__main__":

@@ -145,7 +145,7 @@ def _run_run(args: argparse.Namespace) -> int:
         for opt, value in options:
             opt.started(value, path)
 
-    completed = False
+    completed, failure = False, None
     try:
         if args.rerun:
             from .liveview import LiveView
@@ -165,13 +165,16 @@ def _run_run(args: argparse.Namespace) -> int:
         _verdict(args, getattr(exc, "verdict", None), None)
         _err(f"device fault: {exc} ({_teardown_line(exc)})")
         return 4
+    except Exception as exc:  # the CLI reports it, with the options' failures after it (their notes)
+        failure = exc
+        raise
     finally:
         if progress is not None:
             progress.close()
         if live is not None:
             live.close()
         if logs:
-            _finish_options(options, logs[0], completed)
+            _finish_options(options, logs[0], completed, failure)
     if path is None:
         return 0
     _verdict(args, result.verdict, path)
@@ -182,10 +185,10 @@ def _run_run(args: argparse.Namespace) -> int:
     return {"fail": EXIT_FAIL, "error": EXIT_ERROR}.get(result.verdict.get("outcome", "pass"), 0)
 
 
-def _finish_options(options: list, log: Path, completed: bool) -> None:
-    """Each run option's ``finished(value, log)``. After a run that ended early (aborted, device fault, an error)
-    an option's failure is one more line after the run's own, whose status stands; after a completed run it is the
-    command's error."""
+def _finish_options(options: list, log: Path, completed: bool, failure: Exception | None) -> None:
+    """Each run option's ``finished(value, log)``. After a run that ended early an option's failure is one more line
+    after the run's own, whose status stands: printed after the abort or device fault line already printed, or a
+    note of the run's error ``failure`` (which the CLI prints after it); after a completed run it is the command's error."""
     for opt, value in options:
         try:
             opt.finished(value, log)
@@ -194,7 +197,10 @@ def _finish_options(options: list, log: Path, completed: bool) -> None:
             if completed or err is None:
                 raise
             for line in err.lines():
-                _err(f"metrostand run: {line}")
+                if failure is not None:
+                    failure.add_note(line)
+                else:
+                    _err(f"metrostand run: {line}")
 
 
 def _verdict(args: argparse.Namespace, record: dict | None, path: Path | None) -> None:

@@ -211,6 +211,22 @@ def test_an_aborted_run_whose_archive_step_fails_reports_both_and_exits_as_abort
     assert lines[1].startswith(f"metrostand run: cannot open the archive sqlite:///{db}: file is not a database"), lines
 
 
+def test_a_run_failing_with_a_user_error_whose_archive_step_fails_reports_the_run_error_first(tmp_path, capsys):
+    """A run on the simulated stand that ends with an expected error of its own (its report's path is a folder:
+    status 2) and whose archive became unreadable meanwhile (the calibration's JSON was written over the SQLite
+    file): the run's error, then the archive's failure, and the run's status 2 (before, the archive's line came first)."""
+    db, log = tmp_path / "lab.sqlite", tmp_path / "r.mcap"
+    (tmp_path / "r" / "report.md").mkdir(parents=True)
+    argv = ["run", PROCEDURE, "--stand", STAND, "--out", log, "--seed", "3", "--archive", db, "--no-progress",
+            "--set", f"result={db}"] + [a for k, v in SMALL.items() for a in ("--set", f"{k}={v}")]
+    code, _, err = _main(capsys, *argv)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 2, err
+    assert lines[0] == f"metrostand run: {tmp_path / 'r' / 'report.md'}: is a folder, expected a file — check the path", lines
+    assert lines[1].startswith(f"metrostand run: cannot open the archive sqlite:///{db}: file is not a database"), lines
+    assert json.loads(db.read_text())["format"]  # the archive file holds the calibration: what made its step fail
+
+
 def _sensor_of(url, log):
     from metrostand.plugins.archive.db import open_archive
     from metrostand.plugins.archive.models import Run
