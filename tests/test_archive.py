@@ -309,6 +309,33 @@ def test_a_budget_gives_its_calibration_the_combined_and_expanded_uncertainties(
     assert code == 2 and "is the budget of another run log" in err
 
 
+def test_a_budget_without_its_run_log_files_its_own_calibration_under_the_serial(same_noise, tmp_path, capsys):
+    """A budget whose run log is gone (not beside it, its recorded path vanished, no registered run has its SHA-256):
+    its calibration result is registered under ``--serial`` with the budget's u, and is that budget's calibration."""
+    log = Path(shutil.copy(same_noise[0], tmp_path / "gone.mcap"))
+    budget = tmp_path / "budget.json"
+    assert cli.main(["budget", str(log), "--stand", str(STAND), "--json", str(budget)]) == 0
+    log.unlink()
+    capsys.readouterr()
+    doc, db = json.loads(budget.read_text()), tmp_path / "l.sqlite"
+    code, out, err = _main(capsys, "archive", "add", budget, "--db", db, "--serial", "LOOSE-1")
+    assert code == 0, err
+    assert out.strip() == f"{budget.resolve()}: calibration #1 of star_sensor LOOSE-1, 38 quantities"
+    assert _main(capsys, "archive", "add", budget, "--db", db)[1].strip() == f"{budget.resolve()}: already registered as calibration #1"
+
+    from metrostand.plugins.archive.db import open_archive
+    from metrostand.plugins.archive.models import Calibration
+
+    archive = open_archive(str(db))
+    with archive.session() as s:
+        cal = s.get(Calibration, 1)
+        budgeted = {r.parameter: r.u for r in cal.results if r.u_source == "budget"}
+        source = (cal.run_id, cal.budget_source, cal.sensor.serial)
+    archive.close()
+    assert budgeted == {m["key"]: m["combined_standard_uncertainty"] for m in doc["measurands"]}
+    assert source == (None, str(budget.resolve()), "LOOSE-1")
+
+
 def test_an_archive_made_at_the_first_migration_is_brought_forward_on_open(same_noise, tmp_path):
     from alembic import command
     from sqlalchemy import create_engine, text

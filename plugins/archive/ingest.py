@@ -86,7 +86,7 @@ def register_run(session: Any, path: Path, *, serial: str | None = None, operato
     lines = [f"{path}: run #{run.id} ({run.status}, {run.points} points, stand {run.stand}, "
              f"sensor {sensor.type} {sensor.serial})" if sensor else f"{path}: run #{run.id} ({run.status}, no sensor)"]
     for topic, doc in _analysis_documents(reader):
-        lines.append(register_calibration(session, doc, f"{key}#{topic}", run=run, sensor=sensor))
+        lines.append(register_calibration(session, doc, f"{key}#{topic}", run=run, sensor=sensor)[1])
     return run, lines
 
 
@@ -155,13 +155,13 @@ def _utc_ns(ns: Any) -> datetime | None:
 # -- calibrations ------------------------------------------------------------------------------
 
 def register_calibration(session: Any, doc: dict[str, Any], source: str, *, run: Run | None, sensor: Sensor | None,
-                         when: datetime | None = None, budget: dict[str, Any] | None = None) -> str:
+                         when: datetime | None = None, budget: dict[str, Any] | None = None) -> tuple[Calibration, str]:
     """Register one calibration document with its quantities, uncertainties from ``budget`` where it has them
-    (once: a document already there is named)."""
+    (once: a document already there is named); returns its row (the one already there) and a line saying what was done."""
     digest = doc_hash(doc)
     old = session.query(Calibration).filter_by(doc_sha256=digest).one_or_none()
     if old is not None:
-        return f"{source}: already registered as calibration #{old.id}"
+        return old, f"{source}: already registered as calibration #{old.id}"
     if sensor is None:
         raise UserError("no sensor to file it under", file=source.partition("#")[0], hint="give the item's serial with --serial")
     cal = Calibration(format=doc["format"], doc_sha256=digest, source=source, run=run, sensor=sensor, registered_at=now(),
@@ -170,7 +170,7 @@ def register_calibration(session: Any, doc: dict[str, Any], source: str, *, run:
                           expanded=q.expanded, k=q.k) for q in quantities(doc, budget)]
     session.add(cal)
     session.flush()
-    return f"{source}: calibration #{cal.id} of {sensor.type} {sensor.serial}, {len(cal.results)} quantities"
+    return cal, f"{source}: calibration #{cal.id} of {sensor.type} {sensor.serial}, {len(cal.results)} quantities"
 
 
 def register_calibration_file(session: Any, path: Path, *, serial: str | None, sensor_type: str | None,
@@ -194,7 +194,7 @@ def register_calibration_file(session: Any, path: Path, *, serial: str | None, s
     if sensor is None and serial:
         sensor = sensor_row(session, sensor_type or SENSOR_TYPES[doc["format"]], serial)
     when = datetime.fromtimestamp(path.stat().st_mtime, timezone.utc)
-    return lines + [register_calibration(session, doc, str(path.resolve()), run=row, sensor=sensor, when=when)]
+    return lines + [register_calibration(session, doc, str(path.resolve()), run=row, sensor=sensor, when=when)[1]]
 
 
 def register_budget_file(session: Any, path: Path, doc: dict[str, Any], *, serial: str | None, run: str | None) -> list[str]:
@@ -220,8 +220,8 @@ def register_budget_file(session: Any, path: Path, doc: dict[str, Any], *, seria
     if not cals:
         sensor = row.sensor if row is not None else sensor_row(session, SENSOR_TYPES[result["format"]], serial) if serial else None
         when = datetime.fromtimestamp(path.stat().st_mtime, timezone.utc)
-        lines.append(register_calibration(session, result, str(path.resolve()), run=row, sensor=sensor, when=when, budget=doc))
-        cal = session.query(Calibration).filter_by(doc_sha256=doc_hash(result)).one()
+        cal, line = register_calibration(session, result, str(path.resolve()), run=row, sensor=sensor, when=when, budget=doc)
+        lines.append(line)
     else:
         cal = max(cals, key=lambda c: c.id)
         if cal.budget_sha256 == digest:
