@@ -12,6 +12,7 @@ import datetime as dt
 import io
 import math
 import textwrap
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -87,9 +88,30 @@ def _value(x: float, u: float) -> str:
     return f"{x:.{dec}f}" if dec < 15 else f"{x:.6e}"
 
 
-def check_budget(budget: Any) -> None:
-    """UserError (naming the first wrong field) unless ``budget`` is a ``metrostand-budget/1`` document
-    (schemas/metrostand-budget-1.schema.json)."""
+@dataclass(frozen=True)
+class CheckedBudget:
+    """A ``metrostand-budget/1`` document that passed :func:`check_budget` (which makes it)."""
+
+    doc: dict[str, Any]
+
+    def for_customer(self, customer: dict[str, Any] | None) -> Certifiable:
+        """With its :func:`conformity` to the ``customer``'s tolerances (a UserError when they name other measurands)."""
+        return Certifiable(self.doc, customer, conformity(self.doc, customer))
+
+
+@dataclass(frozen=True)
+class Certifiable:
+    """What :func:`write_certificate` writes, checked once: a checked budget, the customer (None: none given) and
+    the budget's conformity to its tolerances (None: none given); made by :meth:`CheckedBudget.for_customer`."""
+
+    budget: dict[str, Any]
+    customer: dict[str, Any] | None
+    conformity: dict[str, Any] | None
+
+
+def check_budget(budget: Any) -> CheckedBudget:
+    """``budget`` as a :class:`CheckedBudget`; a UserError (naming the first wrong field) unless it is a
+    ``metrostand-budget/1`` document (schemas/metrostand-budget-1.schema.json)."""
     import jsonschema
 
     from metrostand.validation import load_schema
@@ -102,6 +124,7 @@ def check_budget(budget: Any) -> None:
     if err is not None:
         where = ".".join(str(x) for x in err.absolute_path) or "(top)"
         raise UserError(f"{where}: {err.message}", hint="give the JSON that metrostand budget wrote")
+    return CheckedBudget(budget)
 
 
 def conformity(budget: dict[str, Any], customer: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -138,9 +161,9 @@ def _identity(budget: dict[str, Any], lab: dict[str, Any]) -> list[list[str]]:
             ["identity", "not reported by the device (data set input: the identity is the data set's)"]]
 
 
-def content(budget: dict[str, Any], lab: dict[str, Any], customer: dict[str, Any] | None, number: str,
-            issued: dt.date) -> list[dict[str, Any]]:
+def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date) -> list[dict[str, Any]]:
     """The certificate's sections: ``{"title", "paragraphs": [...], "tables": [{"header", "rows"}], "figures": [...]}``."""
+    budget, customer = cert.budget, cert.customer
     data, run = budget["data"], budget["data"].get("run") or {}
     L = lab["lab"]
     proc = lab.get("procedure") or {}
@@ -188,7 +211,7 @@ def content(budget: dict[str, Any], lab: dict[str, Any], customer: dict[str, Any
                                                                  x["source"], x["certificate"] or "-"] for x in budget["inputs"]]}])
     sec("Raw data", [f"The results were computed from {'the run log' if data['kind'] == 'run_log' else 'the data set'} "
                      f"{Path(data['path']).name}, SHA-256 {data['sha256']}."])
-    conf = conformity(budget, customer)
+    conf = cert.conformity
     if conf is None:
         sec("Statement of conformity", ["No tolerances were given: no statement of conformity is made."])
     else:
@@ -390,16 +413,16 @@ def write_html(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], 
     path.write_text(env.from_string(HTML).render(title=title, sections=secs, figures=figures), encoding="utf-8")
 
 
-def write_certificate(budget: dict[str, Any], lab: dict[str, Any], customer: dict[str, Any] | None, out: str | Path,
-                      issued: dt.date | None = None) -> dict[str, Path]:
-    """certificate.pdf and certificate.html in ``out``; returns their paths."""
+def write_certificate(cert: Certifiable, lab: dict[str, Any], out: str | Path, issued: dt.date | None = None) -> dict[str, Path]:
+    """certificate.pdf and certificate.html of ``cert`` (checked: ``check_budget(doc).for_customer(customer)``) in
+    ``out``; returns their paths."""
     import matplotlib
 
     matplotlib.use("Agg")
-    check_budget(budget)
+    budget = cert.budget
     issued = issued or dt.datetime.now(dt.timezone.utc).date()
     number = f"{lab['lab'].get('certificate_prefix', 'CAL-')}{issued:%Y%m%d}-{budget['data']['sha256'][:8]}"
-    secs = content(budget, lab, customer, number, issued)
+    secs = content(cert, lab, number, issued)
     rfig = residual_figure(budget)
     figures = {"budget": _png(budget_figure(budget)), "residuals": _png(rfig) if rfig is not None else ""}
     title = f"Calibration certificate {number}"

@@ -111,7 +111,7 @@ def _certificate_configure(p: argparse.ArgumentParser) -> None:
 
 
 def _certificate_run(args: argparse.Namespace) -> int:
-    from .certificate import CUSTOMER_SCHEMA, LAB_SCHEMA, check_budget, conformity, read_profile, write_certificate
+    from .certificate import CUSTOMER_SCHEMA, LAB_SCHEMA, check_budget, read_profile, write_certificate
 
     try:
         budget = json.loads(Path(args.budget).read_text(encoding="utf-8"))
@@ -121,18 +121,18 @@ def _certificate_run(args: argparse.Namespace) -> int:
         raise UserError(f"not JSON: {exc.msg}", file=args.budget, line=exc.lineno, col=exc.colno,
                         hint="give the JSON that metrostand budget wrote") from None
     try:
-        check_budget(budget)
+        checked = check_budget(budget)
     except UserError as exc:
         exc.file = args.budget
         raise
     lab = read_profile(args.lab, LAB_SCHEMA)
     customer = read_profile(args.customer, CUSTOMER_SCHEMA) if args.customer else None
     try:
-        conformity(budget, customer)  # the customer's tolerances name the budget's measurands
+        cert = checked.for_customer(customer)  # the customer's tolerances name the budget's measurands
     except UserError as exc:
         exc.file = args.customer
         raise
-    paths = write_certificate(budget, lab, customer, args.out)
+    paths = write_certificate(cert, lab, args.out)
     print(f"certificate -> {paths['pdf']}, {paths['html']}")
     return 0
 
