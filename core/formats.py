@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Mapping, TypeVar
+
+T = TypeVar("T")
 
 
 def data_format(path: str | Path) -> str | None:
@@ -51,15 +53,17 @@ def run_log_formats(path: str | Path) -> list[str]:
     return [f"runlog:{k}" for k in dict.fromkeys(kinds)]
 
 
+def first_known(path: str | Path, table: Mapping[str, T], prefix: str = "") -> T | None:
+    """The entry of ``table`` (a registry category, keyed ``prefix + format``) for the data at ``path``: its data set's
+    ``format:``, or the first of a run log's :func:`run_log_formats` the table has; None if none."""
+    fmt = data_format(path)
+    formats = [fmt] if fmt is not None else run_log_formats(path)
+    return next((table[f"{prefix}{f}"] for f in formats if f"{prefix}{f}" in table), None)
+
+
 def handler(command: str, path: str | Path) -> Callable[[argparse.Namespace], int] | None:
-    """The registered handler of ``command`` for the format of the data at ``path`` (a data set's ``format:``,
-    or the first of a run log's :func:`run_log_formats` a plugin handles), if any."""
+    """The registered handler of ``command`` for the format of the data at ``path`` (:func:`first_known`), if any."""
     from .registry import default_registry
 
-    fmt = data_format(path)
-    handlers = default_registry().all("data_handlers")
-    for f in [fmt] if fmt is not None else run_log_formats(path):
-        found = handlers.get(f"{command}/{f}")
-        if found:
-            return found.run
-    return None
+    found = first_known(path, default_registry().all("data_handlers"), f"{command}/")
+    return found.run if found else None

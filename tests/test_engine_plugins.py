@@ -163,3 +163,23 @@ def test_a_message_command_no_plugin_handles_is_refused_before_the_run(tmp_path)
     reg = Registry(extra_plugins=[engine_fakes, _OnlyStep])
     with pytest.raises(LimitViolation, match="no installed plugin handles the message command 'chime'"):
         run_procedure(proc, HERE / "engine_files/stand_fake_3fov.yaml", registry=reg, dry_run=True, seed=1, echo=lambda s: None)
+
+
+def test_the_format_of_data_picks_a_plugin_entry_the_same_way_for_every_table(tmp_path):
+    """``formats.first_known``: a data set's ``format:`` line, else the first kind of a run log's stand a table has
+    (``metrostand calibrate``'s handlers, ``metrostand budget``'s models)."""
+    from metrostand.formats import first_known
+    from metrostand.runlog import RunLog
+
+    table = {"calibrate/imu-dataset/1": "imu data set", "calibrate/runlog:imu": "imu", "calibrate/runlog:turntable": "stage"}
+    (tmp_path / "ds.yaml").write_text("format: imu-dataset/1\n")
+    (tmp_path / "other.yaml").write_text("format: other/1\n")
+    (tmp_path / "none.yaml").write_text("name: no format line\n")
+    assert first_known(tmp_path / "ds.yaml", table, "calibrate/") == "imu data set"
+    assert first_known(tmp_path / "other.yaml", table, "calibrate/") is None
+    assert first_known(tmp_path / "none.yaml", table, "calibrate/") is None
+    log = RunLog(tmp_path / "r.mcap")
+    log.attach("stand", b"devices:\n  light: {kind: light}\n  table: {kind: turntable}\n  unit: {kind: imu}\n")
+    log.close()
+    assert first_known(tmp_path / "r.mcap", table, "calibrate/") == "stage"  # the stand file's order
+    assert first_known(tmp_path / "r.mcap", {"runlog:imu": 1}) == 1 and first_known(tmp_path / "r.mcap", {}) is None

@@ -50,7 +50,7 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
                     n_dig: int = 2, seed: int = 0, workers: int | None = None,
                     warn: Any = None) -> dict[str, Any]:
     """The ``metrostand-budget/1`` document of ``data`` with the Type B inputs of the stand at ``stand_path``."""
-    from metrostand.formats import data_format, run_log_formats
+    from metrostand.formats import data_format, first_known
     from metrostand.registry import default_registry
     from metrostand.runlog import RunLogReader, sha256_of
     from metrostand.session import versions
@@ -64,15 +64,17 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     registry = default_registry()
     stand = load_stand(stand_path, registry)
     models = registry.all("uncertainty_models")
-    fmt = data_format(data) or next((f for f in run_log_formats(data) if f in models), DEFAULT_FORMAT)
-    model = models.get(fmt)
-    if model is None:
-        known = ", ".join(sorted(models)) or "none"
-        raise UserError(f"no installed plugin computes the budget of {fmt} data (known: {known})", file=data)
+    model = first_known(data, models)
+    if model is None:  # a data set of a format no plugin budgets, or data that names none: the default
+        fmt = data_format(data) or DEFAULT_FORMAT
+        model = models.get(fmt)
+        if model is None:
+            known = ", ".join(sorted(models)) or "none"
+            raise UserError(f"no installed plugin computes the budget of {fmt} data (known: {known})", file=data)
     inputs = stand_inputs(stand, model.quantities)
     problem = model.load(data, warn)
     linear = B.linear_budget(problem, inputs)
-    doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data), "format": fmt},
+    doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data), "format": model.format},
                            "stand": {"path": str(stand.path), "name": stand.name, "sha256": sha256_of(stand.path)},
                            "inputs": [x.as_dict() for x in inputs], "coverage_probability": B.COVERAGE,
                            "measurands": linear, "analysis": problem.describe(), "software": versions(registry),
