@@ -31,17 +31,17 @@ def data_format(path: str | Path) -> str | None:
     return doc.get("format") if isinstance(doc, dict) else None
 
 
-def run_log_formats(path: str | Path) -> list[str]:
+def run_log_formats(path: str | Path, stand: bytes | None = None) -> list[str]:
     """The formats a run log (``.mcap``) holds data of: ``runlog:<kind>`` for the kind of every device of the
     stand it recorded, in the stand file's order (a plugin registers its handlers for its device kind's);
-    empty for anything else."""
+    empty for anything else. ``stand``: the log's stand attachment, when the caller has read the log already."""
     if Path(path).suffix.lower() != ".mcap":
         return []
     import yaml
 
     from .runlog import read_attachment
 
-    stand = read_attachment(path, "stand")
+    stand = read_attachment(path, "stand") if stand is None else stand
     try:
         doc = yaml.safe_load(stand) if stand else None
     except yaml.YAMLError:
@@ -53,11 +53,11 @@ def run_log_formats(path: str | Path) -> list[str]:
     return [f"runlog:{k}" for k in dict.fromkeys(kinds)]
 
 
-def first_known(path: str | Path, table: Mapping[str, T], prefix: str = "") -> T | None:
+def first_known(path: str | Path, table: Mapping[str, T], prefix: str = "", stand: bytes | None = None) -> T | None:
     """The entry of ``table`` (a registry category, keyed ``prefix + format``) for the data at ``path``: its data set's
-    ``format:``, or the first of a run log's :func:`run_log_formats` the table has; None if none."""
+    ``format:``, or the first of a run log's :func:`run_log_formats` the table has (``stand`` as there); None if none."""
     fmt = data_format(path)
-    formats = [fmt] if fmt is not None else run_log_formats(path)
+    formats = [fmt] if fmt is not None else run_log_formats(path, stand)
     return next((table[f"{prefix}{f}"] for f in formats if f"{prefix}{f}" in table), None)
 
 

@@ -167,7 +167,7 @@ def test_a_message_command_no_plugin_handles_is_refused_before_the_run(tmp_path)
 
 def test_the_format_of_data_picks_a_plugin_entry_the_same_way_for_every_table(tmp_path):
     """``formats.first_known``: a data set's ``format:`` line, else the first kind of a run log's stand a table has
-    (``metrostand calibrate``'s handlers, ``metrostand budget``'s models)."""
+    (``metrostand calibrate``'s handlers, ``metrostand budget``'s models); a stand read already is not read again."""
     from metrostand.formats import first_known
     from metrostand.runlog import RunLog
 
@@ -182,4 +182,5 @@ def test_the_format_of_data_picks_a_plugin_entry_the_same_way_for_every_table(tm
     log.attach("stand", b"devices:\n  light: {kind: light}\n  table: {kind: turntable}\n  unit: {kind: imu}\n")
     log.close()
     assert first_known(tmp_path / "r.mcap", table, "calibrate/") == "stage"  # the stand file's order
+    assert first_known(tmp_path / "r.mcap", table, "calibrate/", stand=b"devices: {unit: {kind: imu}}\n") == "imu"
     assert first_known(tmp_path / "r.mcap", {"runlog:imu": 1}) == 1 and first_known(tmp_path / "r.mcap", {}) is None

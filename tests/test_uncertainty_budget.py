@@ -67,6 +67,27 @@ def test_budget_command_document(tmp_path):
     assert max(c["contribution"] for c in col) < 1e-3 * max(m["combined_standard_uncertainty"] for m in doc["measurands"])
 
 
+def test_the_budget_of_a_run_log_reads_its_header_once(tmp_path, monkeypatch):
+    """A recorded run log: the budget takes the run's header (its check, provenance and stand for the format) from one
+    read, the analysis reads the log its own way: two reads of the file in all (before, four)."""
+    import metrostand.runlog as runlog
+
+    run = REPO / "tests" / "engine_files" / "runs" / "paper3_small.mcap"
+    opened, real = [], runlog._open_mcap
+
+    def counting(path):
+        opened.append(Path(path))
+        return real(path)
+
+    monkeypatch.setattr(runlog, "_open_mcap", counting)
+    out = tmp_path / "b.json"
+    assert cli.main(["budget", str(run), "--stand", str(PAPER_STAND), "--json", str(out)]) == 0
+    assert opened == [run, run]
+    data = json.loads(out.read_text())["data"]
+    assert (data["kind"], data["format"], data["devices"]["sensor"]["serial"]) == ("run_log", "multifov-dataset/1", "SIM-MFOV-1")
+    assert data["run"]["stand_name"] == "sim_paper_3fov" and data["run"]["seed"] is not None
+
+
 @pytest.mark.parametrize("quantity,varies,axis", [("turntable_angle", "harmonic", "inner"), ("turntable_wobble", "harmonic", "outer"),
                                                   ("star_direction", "harmonic", "middle"), ("turntable_angle", "harmonic", "outer")])
 def test_sensitivities_match_the_estimator(small, quantity, varies, axis):

@@ -16,19 +16,30 @@ FORMAT = schema_format("metrostand-budget-1.schema.json")  # metrostand-budget/1
 DEFAULT_FORMAT = "multifov-dataset/1"  # run logs and data sets without a format line: the flagship analysis
 
 
-def provenance(path: str | Path) -> dict[str, Any]:
-    """What the budget records of its data: path, SHA-256 and, for a run log, the run's metadata and the
-    devices' identities as they reported them."""
-    from metrostand.runlog import RunLogReader, sha256_of
+def provenance(path: str | Path, metadata: dict[str, dict[str, str]] | None) -> dict[str, Any]:
+    """What the budget records of its data: path, SHA-256 and, for a run log (``metadata``: its metadata, as
+    :func:`run_header` read it), the run's metadata and the devices' identities as they reported them."""
+    from metrostand.runlog import sha256_of
 
     p = Path(path)
     out: dict[str, Any] = {"path": str(p), "sha256": sha256_of(p if p.is_file() else p / "dataset.yaml"),
                            "kind": "run_log" if p.suffix.lower() == ".mcap" else "dataset"}
     if out["kind"] == "run_log":
-        meta = RunLogReader(p).metadata
+        meta = metadata or {}
         out["run"] = {k: json.loads(v) for k, v in meta.get("run", {}).items()}
         out["devices"] = {k: json.loads(v).get("identity", {}) for k, v in meta.get("devices", {}).items()}
     return out
+
+
+def run_header(path: str | Path) -> tuple[dict[str, dict[str, str]], bytes]:
+    """A run log's metadata and stand attachment, from one read of it (a log without its header says so, before
+    its format is guessed). The reader holds the whole log: it is let go here, before the analysis reads the data
+    its own way and the Monte Carlo runs."""
+    from metrostand.runlog import RunLogReader
+
+    reader = RunLogReader(path)
+    reader.require_run()
+    return reader.metadata, reader.attachments["stand"]
 
 
 # -- budget -----------------------------------------------------------------------------------------
@@ -52,19 +63,18 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     """The ``metrostand-budget/1`` document of ``data`` with the Type B inputs of the stand at ``stand_path``."""
     from metrostand.formats import data_format, first_known
     from metrostand.registry import default_registry
-    from metrostand.runlog import RunLogReader, sha256_of
+    from metrostand.runlog import sha256_of
     from metrostand.session import versions
     from metrostand.stand import load_stand
 
     from . import budget as B
     from .inputs import stand_inputs
 
-    if Path(data).suffix.lower() == ".mcap":
-        RunLogReader(data).require_run()  # a log without its header says so, before its format is guessed
+    metadata, stand_file = run_header(data) if Path(data).suffix.lower() == ".mcap" else (None, None)
     registry = default_registry()
     stand = load_stand(stand_path, registry)
     models = registry.all("uncertainty_models")
-    model = first_known(data, models)
+    model = first_known(data, models, stand=stand_file)
     if model is None:  # a data set of a format no plugin budgets, or data that names none: the default
         fmt = data_format(data) or DEFAULT_FORMAT
         model = models.get(fmt)
@@ -74,7 +84,7 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     inputs = stand_inputs(stand, model.quantities)
     problem = model.load(data, warn)
     linear = B.linear_budget(problem, inputs)
-    doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data), "format": model.format},
+    doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data, metadata), "format": model.format},
                            "stand": {"path": str(stand.path), "name": stand.name, "sha256": sha256_of(stand.path)},
                            "inputs": [x.as_dict() for x in inputs], "coverage_probability": B.COVERAGE,
                            "measurands": linear, "analysis": problem.describe(), "software": versions(registry),
