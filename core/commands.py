@@ -96,14 +96,11 @@ def _run_configure(p: argparse.ArgumentParser) -> None:
 
 
 def _run_options(args: argparse.Namespace) -> list[tuple]:
-    """``(option, value)`` of the plugins' run options given, each checked before anything is built."""
+    """``(option, state)`` of the plugins' run options given, each opened (its value checked) before anything is built."""
     from .registry import default_registry
 
     given = [(o, getattr(args, f"run_option_{o.name}", None)) for o in default_registry().all("run_options").values()]
-    given = [(o, v) for o, v in given if v is not None]
-    for opt, value in given:
-        opt.check(value)
-    return given
+    return [(o, o.open(v)) for o, v in given if v is not None]
 
 
 class _Progress:
@@ -142,8 +139,8 @@ def _run_run(args: argparse.Namespace) -> int:
 
     def on_log(path: Path) -> None:
         logs.append(path)
-        for opt, value in options:
-            opt.started(value, path)
+        for opt, state in options:
+            opt.started(state, path)
 
     completed, failure = False, None
     try:
@@ -173,8 +170,12 @@ def _run_run(args: argparse.Namespace) -> int:
             progress.close()
         if live is not None:
             live.close()
-        if logs:
-            _finish_options(options, logs[0], completed, failure)
+        try:
+            if logs:
+                _finish_options(options, logs[0], completed, failure)
+        finally:
+            for opt, state in options:
+                opt.close(state)
     if path is None:
         return 0
     _verdict(args, result.verdict, path)
@@ -186,12 +187,12 @@ def _run_run(args: argparse.Namespace) -> int:
 
 
 def _finish_options(options: list, log: Path, completed: bool, failure: Exception | None) -> None:
-    """Each run option's ``finished(value, log)``. After a run that ended early an option's failure is one more line
+    """Each run option's ``finished(state, log)``. After a run that ended early an option's failure is one more line
     after the run's own, whose status stands: printed after the abort or device fault line already printed, or a
     note of the run's error ``failure`` (which the CLI prints after it); after a completed run it is the command's error."""
-    for opt, value in options:
+    for opt, state in options:
         try:
-            opt.finished(value, log)
+            opt.finished(state, log)
         except Exception as exc:
             err = as_user_error(exc)
             if completed or err is None:

@@ -183,16 +183,18 @@ class Command:
 
 @dataclass
 class RunOption:
-    """An option a plugin adds to ``metrostand run`` (``--<name> VALUE``): ``check(value)`` before the stand is
-    built (a bad value is a UserError, nothing moved), ``started(value, log_path)`` once the run log holds its
-    header, ``finished(value, log_path)`` when the run ended, however it ended (the log says how)."""
+    """An option a plugin adds to ``metrostand run`` (``--<name> VALUE``): ``open(value)`` before the stand is
+    built (a bad value is a UserError, nothing moved) returns the option's state for the run (an open archive, ...),
+    which ``started(state, log_path)`` gets once the run log holds its header, ``finished(state, log_path)`` when
+    the run ended, however it ended (the log says how), and ``close(state)`` when the command ends."""
 
     name: str
     help: str
     metavar: str
-    check: Callable[[str], None]
-    started: Callable[[str, Path], None]
-    finished: Callable[[str, Path], None]
+    open: Callable[[str], Any]
+    started: Callable[[Any, Path], None]
+    finished: Callable[[Any, Path], None]
+    close: Callable[[Any], None]
 
 
 @dataclass

@@ -127,23 +127,27 @@ def test_history_with_independent_noise(fresh_noise, tmp_path, capsys):
 
 
 def test_run_with_archive_registers_it_as_it_runs(tmp_path, capsys, monkeypatch):
+    """Registered at its start and brought up to date at its end, the archive opened (and migrated) once for both."""
     monkeypatch.chdir(tmp_path)
-    seen = []
+    seen, migrations = [], []
+    import metrostand.plugins.archive.db as archive_db
     import metrostand.plugins.archive.live as live
 
-    real = live._register
+    real, migrate = live._register, archive_db._migrate
 
-    def spy(url, log, status):  # what the archive holds right after each registration
-        real(url, log, status)
-        seen.append(_status_in(url, log))
+    def spy(archive, log, status):  # what the archive holds right after each registration
+        real(archive, log, status)
+        seen.append(_status_in(db, log))
 
     monkeypatch.setattr(live, "_register", spy)
+    monkeypatch.setattr(archive_db, "_migrate", lambda conn: (migrations.append(1), migrate(conn)))
     db = tmp_path / "lab.sqlite"
     argv = ["run", PROCEDURE, "--stand", STAND, "--out", tmp_path / "r.mcap", "--seed", "3", "--archive", db, "--no-progress"]
     argv += [a for k, v in SMALL.items() for a in ("--set", f"{k}={v}")]
     code, out, err = _main(capsys, *argv)
     assert code == 0, err
     assert seen == [("running", 0), ("completed", 75)]  # registered at its start, brought up to date at its end
+    assert len(migrations) == 1  # before, the run opened the archive three times (check, start, end)
     code, out, _ = _main(capsys, "archive", "list", "--db", db)
     assert "completed, verdict pass 75 points, multi_fov_calibration on sim_paper_3fov" in out and out.count("\ncalibration #1 ") == 1
     assert _main(capsys, "archive", "verify", "--db", db)[0] == 0
@@ -156,17 +160,17 @@ def test_run_serial_files_the_running_run_of_a_sensor_without_one(tmp_path, caps
 
     import metrostand.plugins.archive.live as live
 
-    seen, real = [], live._register
+    seen, real, db = [], live._register, tmp_path / "lab.sqlite"
 
-    def spy(url, log, status):
-        real(url, log, status)
-        seen.append(_sensor_of(url, log))
+    def spy(archive, log, status):
+        real(archive, log, status)
+        seen.append(_sensor_of(db, log))
 
     monkeypatch.setattr(live, "_register", spy)
     (tmp_path / "grid.yaml").write_text(GRID)
     stand = Path(__file__).resolve().parents[1] / "procedures" / "stands" / "emu_serial.yaml"
     code, _, err = _main(capsys, "run", tmp_path / "grid.yaml", "--stand", stand, "--out", tmp_path / "r.mcap",
-                         "--serial", "TS-7", "--archive", tmp_path / "lab.sqlite", "--no-progress")
+                         "--serial", "TS-7", "--archive", db, "--no-progress")
     assert code == 0, err
     assert seen == [("running", "star_sensor", "TS-7"), ("completed", "star_sensor", "TS-7")]
 
@@ -231,7 +235,7 @@ def _sensor_of(url, log):
     from metrostand.plugins.archive.db import open_archive
     from metrostand.plugins.archive.models import Run
 
-    archive = open_archive(str(url))
+    archive = open_archive(str(url), read_only=True)
     with archive.session() as s:
         row = s.query(Run).filter_by(log_path=str(Path(log).resolve())).one()
         out = (row.status, row.sensor.type, row.sensor.serial)
@@ -243,7 +247,7 @@ def _status_in(url, log):
     from metrostand.plugins.archive.db import open_archive
     from metrostand.plugins.archive.models import Run
 
-    archive = open_archive(str(url))
+    archive = open_archive(str(url), read_only=True)
     with archive.session() as s:
         row = s.query(Run).filter_by(log_path=str(Path(log).resolve())).one_or_none()
         out = (row.status, row.points) if row else None

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from metrostand.errors import UserError
 
@@ -73,15 +74,21 @@ def open_archive(db: str | None = None, *, read_only: bool = False) -> Archive:
                 _check_current(conn, shown)
             else:
                 _migrate(conn)
-    except DBAPIError as exc:  # the server or file refused: unreachable, no such database, not a database file
+    except DBAPIError as exc:
         engine.dispose()
-        first = (str(exc.orig).strip().splitlines() or [type(exc.orig).__name__])[0]
-        raise UserError(f"cannot open the archive {shown}: {first}",
-                        hint="check the URL (user, host, port, database) and that its server runs, or the SQLite file") from None
+        raise refused(shown, exc) from None
     except SQLAlchemyError as exc:
         engine.dispose()
         raise UserError(f"cannot open the archive {shown}: {type(exc).__name__}: {str(exc).splitlines()[0]}", hint=hint) from None
     return Archive(engine, shown)
+
+
+def refused(shown: str, exc: Any) -> UserError:
+    """The server or file refusing (unreachable, no such database, not a database file), a DBAPIError, as the
+    UserError that names the archive ``shown``."""
+    first = (str(exc.orig).strip().splitlines() or [type(exc.orig).__name__])[0]
+    return UserError(f"cannot open the archive {shown}: {first}",
+                     hint="check the URL (user, host, port, database) and that its server runs, or the SQLite file")
 
 
 def _config(conn):  # noqa: ANN001, ANN202 - alembic Config bound to a connection

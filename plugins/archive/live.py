@@ -6,24 +6,25 @@ from pathlib import Path
 
 from metrostand.hooks import RunOption
 
-
-def _check(url: str) -> None:
-    from .db import open_archive
-
-    open_archive(url).close()
+from .db import Archive, open_archive, refused  # light: SQLAlchemy loads on opening
 
 
-def _register(url: str, log: Path, status: str | None) -> None:
-    from .db import open_archive
+def _register(archive: Archive, log: Path, status: str | None) -> None:
+    """Register or update the run; the archive keeps no connection open while the run goes on (a server may close
+    an idle one), and one refusing it now (gone, no longer a database) is a UserError as on opening."""
+    from sqlalchemy.exc import DBAPIError
+
     from .ingest import register_run
 
-    archive = open_archive(url)
     try:
         with archive.session() as s, s.begin():
             register_run(s, log, status=status, update=True)
+    except DBAPIError as exc:
+        raise refused(archive.url, exc) from None
     finally:
-        archive.close()
+        archive.engine.dispose()
 
 
 RUN_OPTION = RunOption("archive", "register the run in this archive as it runs (SQLite file or URL, see `metrostand archive`)",
-                       "URL", _check, lambda url, log: _register(url, log, "running"), lambda url, log: _register(url, log, None))
+                       "URL", open_archive, lambda archive, log: _register(archive, log, "running"),
+                       lambda archive, log: _register(archive, log, None), Archive.close)
