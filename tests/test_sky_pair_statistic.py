@@ -11,36 +11,9 @@ import pytest
 
 from metrostand.plugins.sky.calibrate import ARCSEC, SkyCamera, fit_sky, initial_camera, weighted_rms
 from metrostand.plugins.sky.identify import FrameMatches
-
-AMP = (-0.07, -0.055)  # px, the S-curve of the real frames' PSF fit (docs/sky.md)
-TRUE = {"f": 35.29, "x0": 514.0, "y0": 382.0, "q1": 9e-5, "q2": 0.0, "p1": 0.0, "p2": 0.0,
-        "centroid_pixel_phase.amp_u": AMP[0], "centroid_pixel_phase.amp_v": AMP[1]}
-
-
-def _camera(with_phase: bool) -> SkyCamera:
-    from metrostand.plugins.diagnosis.diagnose import registry_effects
-
-    return SkyCamera(0.0069, (1024, 768), [registry_effects()["centroid_pixel_phase"]()] if with_phase else [])
-
-
-def _frames(rng: np.random.Generator, n_frames: int = 5, stars: int = 300) -> list[FrameMatches]:
-    """Frames at random attitudes; centroids = the true camera (S-curve included) + noise of σ 0.05–0.2 px."""
-    from metrostand.plugins.multifov.rotations import rot
-
-    camera = _camera(True)
-    values = np.array([TRUE[n] for n in camera.names])
-    out = []
-    for k in range(n_frames):
-        axis = rng.normal(size=3)
-        a = rot(axis / np.linalg.norm(axis), rng.uniform(0, 2 * np.pi))
-        uv = rng.uniform([10, 10], [1014, 758], (stars, 2))
-        s = camera.backproject(values[:7], uv) @ a  # directions whose optics-only image is uv
-        sigma = np.exp(rng.uniform(np.log(0.05), np.log(0.2), stars))
-        meas = camera.project(values, s @ a.T)[0] + rng.normal(0, 1, (stars, 2)) * sigma[:, None]
-        out.append(FrameMatches(f"sim{k}", None, "ok", u=meas[:, 0], v=meas[:, 1], sigma=sigma, s=s,
-                                source=np.arange(stars), star=np.arange(stars), mag=np.zeros(stars), ids=np.arange(stars)))
-    return out
-
+from sky_sim import TRUE
+from sky_sim import camera as _camera
+from sky_sim import frames as _frames
 
 def _inverted_pair_errors(ev, camera: SkyCamera, held: FrameMatches) -> np.ndarray:
     """What the pair statistic did before issue 15: each measured centroid back-projected through the whole
