@@ -42,6 +42,28 @@ def test_base_model_fails_chi2_and_its_residuals_follow_subpixel_phase(run):
 
 
 @needs_sky_frames
+def test_the_extended_model_is_tested_like_the_base_and_what_is_left_is_unexplained(run, tmp_path):
+    """Issue 15 item 1 on real frames: the four named effects leave structure no catalogue effect takes."""
+    from metrostand.plugins.sky.report import consistency_line, write_report
+
+    frames, diag, doc = run
+    ext, u = doc["extended"], doc["unexplained"]
+    c2 = ext["centroid_chi2"]
+    assert not ext["consistent"] and c2["chi2_dof"] > c2["chi2_dof_band"][1]  # 2.4 against the centroid σ alone
+    n = len(ext["residual_tests"])
+    failing = {t["variable"] for t in ext["failing_tests"]}
+    assert failing == {t["variable"] for t in ext["residual_tests"] if t["p_value"] < 0.01 / n}
+    assert "magnitude" not in failing and "image_position" in failing  # a field pattern of 0.025 px
+    assert u["variable"] == ext["variable"] == ext["failing_tests"][0]["variable"] and u["structure_px"] > 0.01
+    assert u["hidden_bias"]["pair_rms_arcsec"] > 0 and u["sigma0_px"] > 0.02
+    assert all(b["survives"] for b in doc["backward_elimination"]) and not any(c["provisional"] for c in doc["causes"])
+    assert consistency_line(doc).startswith("extended model NOT consistent with the centroid noise")
+    files = write_report(doc, diag.baseline.fit, [f for f in frames if f.ok], tmp_path, diag)
+    assert tmp_path / "unexplained_structure.png" in files
+    assert "NOT consistent" in (tmp_path / "summary.md").read_text(encoding="utf-8")
+
+
+@needs_sky_frames
 def test_named_effects_are_significant_with_parameters_and_gain_on_held_out_frames(run):
     _, _, doc = run
     causes = {c["effect"]: c for c in doc["causes"]}

@@ -13,6 +13,8 @@ from metrostand.errors import UserError, read_text
 from metrostand.options import integer, number
 from metrostand.plugins.diagnosis.selection import alpha_argument
 
+from .report import consistency_line
+
 
 def _write_json(doc: dict[str, Any], path: str) -> None:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -206,9 +208,11 @@ def _calibrate_run(args: argparse.Namespace) -> int:
         print(f"{name:3s} = {p['value']:.6g} ± {p['sigma']:.2g} {p['unit']}")
     print(f"residual rms {doc['fit']['residual_rms_px']:.3f} px, pair rms {doc['fit']['pair_rms_arcsec']:.2f} arcsec, "
           f"sigma0 {doc['fit']['sigma0_px']:.3f} px over {doc['fit']['stars']} stars")
+    print(consistency_line(doc))
     for c in doc["causes"]:
         pars = ", ".join(f"{k} = {v['value']:.4g} ± {v['sigma']:.2g} {v['unit']}" for k, v in c["parameters"].items())
-        print(f"cause: {c['effect']} ({pars}); {c['evidence']}")
+        provisional = " (provisional: does not survive the joint refit)" if c.get("provisional") else ""
+        print(f"cause: {c['effect']}{provisional} ({pars}); {c['evidence']}")
     ext = doc["extended"]
     print(f"held-out pair rms (leave one frame out): base {doc['baseline']['heldout_pair_rms_arcsec']:.3f}, "
           f"extended {ext['heldout_pair_rms_arcsec']:.3f} arcsec, noise floor {ext['heldout_noise_floor_pair_rms_arcsec']:.3f} "

@@ -161,9 +161,28 @@ def _interleave(cu: np.ndarray, cv: np.ndarray) -> np.ndarray:
     return X
 
 
-def residual_tests(stage: SkyStage, frames: Sequence[Any], sky_candidates: Sequence[SkyEffect]) -> list[dict]:
-    """Residual structure of a fit against image position, radius, sub-pixel phase, magnitude and the sky
-    effects' own fields, its Jacobian projected out (``structure.explained``)."""
+def _frame_plate_scale(uv_centred: np.ndarray, frame_of: np.ndarray, n_frames: int) -> np.ndarray:
+    """Per frame, a linear plate change over its stars (2n, 3 per frame): isotropic scale (du, dv) = (x, y),
+    anisotropic (x, −y) and shear (y, x), x and y from the principal point in units of 500 px. The common
+    part the camera model holds (f, distortion) is projected out with the fit's Jacobian; a rotation is
+    the attitude's."""
+    d = uv_centred / 500.0
+    cols = []
+    for k in range(n_frames):
+        on = (frame_of == k).astype(float)
+        for du, dv in ((d[:, 0], d[:, 1]), (d[:, 0], -d[:, 1]), (d[:, 1], d[:, 0])):
+            c = np.zeros(2 * len(on))
+            c[0::2], c[1::2] = du * on, dv * on
+            cols.append(c)
+    return np.column_stack(cols)
+
+
+def residual_tests(stage: SkyStage, frames: Sequence[Any], sky_candidates: Sequence[SkyEffect], signals: bool = False
+                   ) -> list[dict]:
+    """Residual structure of a fit against image position, radius, sub-pixel phase, magnitude, each frame's
+    plate scale (with two frames or more) and the sky effects' own fields, its Jacobian projected out
+    (``structure.explained``); ``size_px`` the RMS per coordinate of the structure the basis fits (``signals``:
+    also that structure, (2n,) px, under ``signal``)."""
     from metrostand.plugins.diagnosis import structure
     from metrostand.plugins.diagnosis.diagnose import log_sf
 
@@ -184,13 +203,21 @@ def residual_tests(stage: SkyStage, frames: Sequence[Any], sky_candidates: Seque
              "subpixel_phase": _interleave(np.column_stack([np.sin(ph[:, 0]), np.cos(ph[:, 0])]),
                                            np.column_stack([np.sin(ph[:, 1]), np.cos(ph[:, 1])])),
              "magnitude": _interleave(structure.legendre(mag, 3), structure.legendre(mag, 3))}
+    if len(frames) > 1:
+        frame_of = np.concatenate([np.full(int(m.sum()), k) for k, m in enumerate(fit.kept)])
+        tests["frame_plate_scale"] = _frame_plate_scale(d, frame_of, len(frames))
     for e in sky_candidates:
         tests[e.id] = signature(stage, frames, None, e)[0]
     scale = max(1.0, fit.chi2_dof)
     out = []
     for name, X in tests.items():
-        stat, dof, _ = structure.explained(r, X * w[:, None], Q)
-        out.append({"variable": name, "statistic": stat / scale, "dof": dof, "p_value": float(np.exp(log_sf(stat / scale, dof)))})
+        stat, dof, fitted = structure.explained(r, X * w[:, None], Q)
+        shift = fitted / w
+        row = {"variable": name, "statistic": stat / scale, "dof": dof, "p_value": float(np.exp(log_sf(stat / scale, dof))),
+               "size_px": float(np.sqrt(np.mean(shift**2)))}
+        if signals:
+            row["signal"] = shift
+        out.append(row)
     return out
 
 
@@ -219,8 +246,14 @@ def detectability(stage: SkyStage, frames: Sequence[Any], cols_px: np.ndarray, a
 def hidden_bias(stage: SkyStage, frames: Sequence[Any], camera_effect: Any | None, sky: SkyEffect | None) -> dict[str, float]:
     """Pair-angle error (arcsec) left when the stage's model absorbs the effect at its stated magnitude:
     noise-free centroids with the effect, the model refitted, angles against the true apparent directions."""
-    cols, stated = signature(stage, frames, camera_effect, sky)
-    shifted = predict(stage, frames, stage.fit.values) + cols.sum(axis=1)
+    return absorbed_bias(stage, frames, signature(stage, frames, camera_effect, sky)[0].sum(axis=1), sky)
+
+
+def absorbed_bias(stage: SkyStage, frames: Sequence[Any], shift_px: np.ndarray, sky: SkyEffect | None = None) -> dict[str, float]:
+    """Pair-angle error (arcsec) left when the stage's model absorbs a centroid shift (2n,) px, rows as the
+    fit's (of the effect ``sky`` on the directions, if given): noise-free centroids with the shift, the model
+    refitted, angles against the true apparent directions."""
+    shifted = predict(stage, frames, stage.fit.values) + shift_px
     fake, i = [], 0
     for f, m in zip(frames, stage.fit.kept):
         n = int(m.sum())
@@ -250,6 +283,7 @@ class SkyDiagnosis:
     baseline: SkyStage
     extended: SkyStage
     cv: dict[str, dict] = field(default_factory=dict)
+    unexplained_px: np.ndarray | None = None  # (2n,) the worst failing test's structure on the extended model's stars
 
 
 def _summary(stage: SkyStage, cv: dict | None) -> dict[str, Any]:
@@ -291,8 +325,6 @@ def diagnose_sky(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tu
                  not_built: dict[str, str] | None = None, pair_weights: bool = False) -> SkyDiagnosis:
     """Forward selection over the camera-stage catalogue effects and the sky effects on solved ``frames``;
     ``pair_weights``: the held-out pair statistics weighted with the base fit's σ0 (:func:`.calibrate.pair_noise`)."""
-    from scipy.stats import chi2 as chi2_dist
-
     from metrostand.plugins.diagnosis.diagnose import log_sf, registry_effects
 
     frames = [f for f in frames if f.ok]
@@ -306,14 +338,7 @@ def diagnose_sky(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tu
     def make(cam_ids: Sequence[str], sky: Sequence[SkyEffect], start: SkyFit, **opt: Any) -> Callable:
         return lambda fr: fit_stage(fr, *geometry, [factories[e]() for e in cam_ids], sky, start, **opt)
 
-    # χ² of the base model against the centroid σ alone
-    r2 = np.concatenate([np.sum(r**2, 1) for r in base.residuals])
-    s2 = np.concatenate([f.sigma[m] ** 2 for f, m in zip(frames, keep)])
-    chi2_raw = float(np.sum(r2 / s2))
-    chi2_test = {"chi2": chi2_raw, "dof": base.dof, "chi2_dof": chi2_raw / base.dof,
-                 "p_value": float(chi2_dist.sf(chi2_raw, base.dof)), "sigma_px": float(np.median(np.sqrt(s2))),
-                 "sigma_source": "image_pipeline", "sigma0_px": sigma0}
-    chi2_test["consistent"] = chi2_test["p_value"] > alpha
+    chi2_test = centroid_chi2(base, frames, alpha)
     tests = residual_tests(base_stage, frames, sky_candidates)
 
     by_sky = {e.id: e for e in sky_candidates}
@@ -360,9 +385,16 @@ def diagnose_sky(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tu
                "hidden_bias": hidden_bias(extended, frames, cam_eff, sky_eff),
                "reveal_hint": sky_eff.reveal if sky_eff else cam_eff.reveal}
         observ.append(row)
+    check = consistency(extended, frames, alpha)
+    backward = [] if check["consistent"] else backward_elimination(extended, frames, [s.candidate.effect for s in sel.chosen], alpha)
+    for c, b in zip(causes, backward):
+        c["provisional"] = not b["survives"]
     result = {
         "chi2_test": chi2_test, "residual_tests": tests,
-        "baseline": _summary(base_stage, cv_base), "extended": _summary(extended, cv_cur),
+        "baseline": _summary(base_stage, cv_base),
+        "extended": {**_summary(extended, cv_cur), **{k: v for k, v in check.items() if k != "signal"}},
+        "unexplained": None if check["consistent"] else unexplained(extended, frames, check, [r for r in table if r["status"] == STATUS["not confirmed"]]),
+        "backward_elimination": backward,
         "causes": causes, "candidates": table, "observability": observ,
         "unobservable": sorted({o["effect"] for o in observ if o["unobservable"]}),
         "absorption": absorption(base_stage, frames, sky_candidates, alpha, family),
@@ -371,7 +403,80 @@ def diagnose_sky(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tu
         "selection": {"alpha": alpha, "test": "likelihood ratio (Δχ² / max(1, χ²/dof)) at the base fit's weighting, Bonferroni over "
                       "the candidates of each step; named only if the held-out pair error drops", "family_size_last_step": family},
     }
-    return SkyDiagnosis(result, base_stage, extended, {"baseline": cv_base, "extended": cv_cur})
+    return SkyDiagnosis(result, base_stage, extended, {"baseline": cv_base, "extended": cv_cur}, check["signal"])
+
+
+def centroid_chi2(fit: SkyFit, frames: Sequence[Any], alpha: float) -> dict[str, Any]:
+    """χ² of a fit's kept residuals against the centroid σ alone (σ0 left out), its p value and whether it is
+    inside the two-sided (1 − α) band of χ²/dof."""
+    from scipy.stats import chi2
+
+    r2 = np.concatenate([np.sum(r**2, 1) for r in fit.residuals])
+    s2 = np.concatenate([f.sigma[m] ** 2 for f, m in zip(frames, fit.kept)])
+    value = float(np.sum(r2 / s2))
+    band = [float(chi2.ppf(alpha / 2, fit.dof) / fit.dof), float(chi2.isf(alpha / 2, fit.dof) / fit.dof)]
+    return {"chi2": value, "dof": fit.dof, "chi2_dof": value / fit.dof, "chi2_dof_band": band,
+            "p_value": float(chi2.sf(value, fit.dof)), "sigma_px": float(np.median(np.sqrt(s2))),
+            "sigma_source": "image_pipeline", "sigma0_px": fit.sigma0_px,
+            "consistent": bool(band[0] <= value / fit.dof <= band[1])}
+
+
+def consistency(stage: SkyStage, frames: Sequence[Any], alpha: float) -> dict[str, Any]:
+    """The base model's tests on the extended model (issue 15): χ² against the centroid σ alone inside its
+    (1 − α) band (a σ0 > 0 is scatter the centroid σ do not explain) and no residual test failing at α / number
+    of tests; the failing tests with the size of their structure (px), worst first, and its variable."""
+    chi2 = centroid_chi2(stage.fit, frames, alpha)
+    tests = residual_tests(stage, frames, [], signals=True)
+    failing = sorted((t for t in tests if t["p_value"] < alpha / len(tests)), key=lambda t: t["p_value"])
+    return {"consistent": bool(chi2["consistent"] and not failing), "chi2_dof_band": chi2["chi2_dof_band"],
+            "centroid_chi2": chi2, "residual_tests": [{k: v for k, v in t.items() if k != "signal"} for t in tests],
+            "failing_tests": [{k: v for k, v in t.items() if k != "signal"} for t in failing],
+            "variable": failing[0]["variable"] if failing else None,
+            "structure_px": failing[0]["size_px"] if failing else None,
+            "signal": failing[0]["signal"] if failing else None}
+
+
+def unexplained(stage: SkyStage, frames: Sequence[Any], check: dict[str, Any], unconfirmed: Sequence[dict] = ()) -> dict[str, Any]:
+    """What no named effect explains in an inconsistent extended model: the worst failing residual test, the
+    size of its structure, the pair-angle bias it leaves when the model absorbs it, the scatter σ0 (px per
+    coordinate) that the centroid σ do not explain, and the catalogue effects that were significant but not
+    confirmed on held-out frames (``unconfirmed`` candidate rows: they may explain a part of it)."""
+    seen: dict[str, dict] = {}
+    for r in unconfirmed:  # the last step's row of each
+        seen[r["effect"]] = {"effect": r["effect"], "step": r["step"], "delta_chi2": r["delta_chi2"],
+                             "heldout_gain_arcsec": r.get("heldout_gain_arcsec")}
+    out: dict[str, Any] = {"variable": check["variable"], "test": check["failing_tests"][0] if check["failing_tests"] else None,
+                           "structure_px": check["structure_px"], "sigma0_px": stage.fit.sigma0_px,
+                           "centroid_chi2_dof": check["centroid_chi2"]["chi2_dof"], "chi2_dof_band": check["chi2_dof_band"],
+                           "significant_not_confirmed": list(seen.values())}
+    if check["signal"] is None:
+        out["note"] = ("no residual test points at a variable: the scatter is per star (σ0), as if the centroid σ were "
+                       "too small or the stars moved at random")
+        return out
+    out["hidden_bias"] = absorbed_bias(stage, frames, check["signal"])
+    return out
+
+
+def backward_elimination(stage: SkyStage, frames: Sequence[Any], causes: Sequence[str], alpha: float) -> list[dict[str, Any]]:
+    """Each named cause refitted out of the extended model with the others kept (joint refit, the extended
+    model's σ0 and stars): its Δχ² / max(1, χ²/dof) on its parameters, Bonferroni over the causes. A cause
+    that no longer holds is provisional."""
+    from scipy.stats import chi2
+
+    from metrostand.plugins.diagnosis.diagnose import registry_effects
+
+    factories, out = registry_effects(), []
+    geometry = (stage.camera.pixel_pitch_mm, stage.camera.image_size_px)
+    for eid in causes:
+        cam = [factories[e.id]() for e in stage.camera.effects if e.id != eid]
+        without = fit_stage(frames, *geometry, cam, [e for e in stage.sky if e.id != eid], stage.fit,
+                            sigma0=stage.fit.sigma0_px, keep=stage.fit.kept)
+        dof = len(stage.fit.free) - len(without.fit.free)
+        stat = max(without.fit.chi2 - stage.fit.chi2, 0.0) / max(1.0, stage.fit.chi2_dof)
+        p_adj = min(1.0, float(chi2.sf(stat, dof)) * len(causes)) if dof else 1.0
+        out.append({"effect": eid, "delta_chi2": without.fit.chi2 - stage.fit.chi2, "dof": dof, "p_adjusted": p_adj,
+                    "survives": p_adj < alpha})
+    return out
 
 
 def absorption(base: SkyStage, frames: Sequence[Any], sky: Sequence[SkyEffect], alpha: float, family: int) -> list[dict]:

@@ -88,16 +88,81 @@ def _diagnosis_plots(d, frames, out: Path, plt) -> list[Path]:
     files.append(out / "residual_vs_subpixel_phase.png")
     fig.savefig(files[-1], dpi=100)
     plt.close(fig)
+    if d.unexplained_px is not None:
+        files.append(_unexplained_plot(d, frames, out, plt))
     return files
 
 
+def _unexplained_plot(d, frames, out: Path, plt) -> Path:
+    """The extended model's remaining structure that no catalogue effect explains (the worst failing residual
+    test's fit to the residuals): over the image, and its RMS per frame."""
+    var = d.result["unexplained"]["variable"]
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(14, 5), gridspec_kw={"width_ratios": [2, 1]})
+    w, h = d.extended.camera.image_size_px
+    i, rms = 0, []
+    for k, (f, m, r) in enumerate(zip(frames, d.extended.fit.kept, d.extended.fit.residuals)):
+        n = int(m.sum())
+        s = d.unexplained_px[i: i + 2 * n].reshape(-1, 2)
+        i += 2 * n
+        uv = np.column_stack([f.u[m], f.v[m]]) - r
+        ax.quiver(uv[:, 0], uv[:, 1], s[:, 0] * 2000, s[:, 1] * 2000, angles="xy", scale_units="xy", scale=1, width=0.002,
+                  color=f"C{k}", label=f.name)
+        rms.append(float(np.sqrt(np.mean(s**2))))
+    ax.set(xlim=(0, w), ylim=(h, 0), aspect="equal", title=f"extended model: structure vs {var} × 2000 (unexplained)")
+    bx.barh(range(len(rms)), rms, color=[f"C{k}" for k in range(len(rms))])
+    bx.set(yticks=range(len(rms)), yticklabels=[f.name for f in frames], xlabel="structure RMS px per coordinate")
+    bx.invert_yaxis()
+    fig.tight_layout()
+    path = out / "unexplained_structure.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def consistency_line(doc: dict[str, Any]) -> str:
+    """The diagnosis' first line: whether the extended model is consistent with the centroid noise, and if not,
+    what is left that no catalogue effect explains."""
+    ext = doc["extended"]
+    c2 = ext["centroid_chi2"]
+    head = (f"χ²/dof {c2['chi2_dof']:.3f} against the centroid σ alone (99 % band {c2['chi2_dof_band'][0]:.3f}–"
+            f"{c2['chi2_dof_band'][1]:.3f})")
+    if ext["consistent"]:
+        return f"extended model consistent with the centroid noise: {head}"
+    u = doc["unexplained"]
+    left = [f"σ0 {u['sigma0_px']:.3f} px per star"] if u["sigma0_px"] > 0 else []
+    failing = ext["failing_tests"]
+    left += [f"residual structure vs {t['variable']} ({t['size_px']:.3g} px RMS, p = {t['p_value']:.2g})" for t in failing[:2]]
+    more = f" and {len(failing) - 2} more residual tests (JSON extended.failing_tests)" if len(failing) > 2 else ""
+    maybe = [c["effect"] for c in u.get("significant_not_confirmed", [])]
+    tail = f"; significant but not confirmed on held-out frames: {', '.join(maybe)}" if maybe else ""
+    return f"extended model NOT consistent with the centroid noise: {head}; unexplained: {', '.join(left)}{more}{tail}"
+
+
 def diagnosis_lines(doc: dict[str, Any]) -> list[str]:
-    """Markdown: causes, candidates, cross-validation, unobservable effects."""
+    """Markdown: the extended model's consistency, causes, its residual tests, candidates, cross-validation,
+    unobservable effects."""
     lines = ["", "## Diagnosis", "", f"χ²/dof against the centroid σ alone: {doc['chi2_test']['chi2_dof']:.2f} "
              f"(p = {doc['chi2_test']['p_value']:.2g}); σ0 = {doc['chi2_test']['sigma0_px']:.3f} px unexplained.", ""]
+    lines += [f"**{consistency_line(doc)}**", ""]
     for c in doc["causes"] or [{"effect": "none", "parameters": {}, "evidence": "the base model explains the data"}]:
         pars = ", ".join(f"{k} = {v['value']:.4g} ± {v['sigma']:.2g} {v.get('unit', '')}" for k, v in c["parameters"].items())
-        lines.append(f"- **{c['effect']}** {pars} — {c['evidence']}")
+        tag = " (provisional: does not survive the joint refit)" if c.get("provisional") else ""
+        lines.append(f"- **{c['effect']}**{tag} {pars} — {c['evidence']}")
+    ext = doc["extended"]
+    lines += ["", "Residual tests on the extended model (its Jacobian projected out; failing below α / number of tests):", "",
+              "| variable | statistic | dof | p | structure px | |", "|---|---|---|---|---|---|"]
+    failing = {t["variable"] for t in ext["failing_tests"]}
+    for t in ext["residual_tests"]:
+        lines.append(f"| {t['variable']} | {t['statistic']:.1f} | {t['dof']} | {t['p_value']:.2g} | {t['size_px']:.4f} | "
+                     f"{'**fails**' if t['variable'] in failing else ''} |")
+    u = doc.get("unexplained")
+    if u and u.get("hidden_bias"):
+        lines += ["", f"Absorbed by the model, the structure vs {u['variable']} would leave a pair-angle error of "
+                  f"{u['hidden_bias']['pair_rms_arcsec']:.2f}″ RMS (unexplained_structure.png)."]
+    for c in (u or {}).get("significant_not_confirmed", []):
+        g = c["heldout_gain_arcsec"]
+        lines.append(f"- {c['effect']} may explain a part of it: significant (Δχ² {c['delta_chi2']:.1f} at step {c['step']}) but its "
+                     f"held-out gain {g[0]:.3f} ± {g[1]:.3f}″ is not above its jackknife error, so it is not named.")
     lines += ["", "| step | effect | dof | Δχ² | p adjusted | status | held-out pair rms ″ |", "|---|---|---|---|---|---|---|"]
     for c in doc["candidates"]:
         cv = c.get("heldout_pair_rms_arcsec")
