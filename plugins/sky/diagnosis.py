@@ -387,8 +387,8 @@ def diagnose_sky(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tu
         observ.append(row)
     check = consistency(extended, frames, alpha)
     backward = [] if check["consistent"] else backward_elimination(extended, frames, [s.candidate.effect for s in sel.chosen], alpha)
-    for c, b in zip(causes, backward):
-        c["provisional"] = not b["survives"]
+    for c in causes:  # a cause is provisional when it does not survive the joint refit of an inconsistent model
+        c["provisional"] = any(b["effect"] == c["effect"] and not b["survives"] for b in backward)
     result = {
         "chi2_test": chi2_test, "residual_tests": tests,
         "baseline": _summary(base_stage, cv_base),
