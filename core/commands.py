@@ -96,14 +96,11 @@ def _run_configure(p: argparse.ArgumentParser) -> None:
 
 
 def _run_options(args: argparse.Namespace) -> list[tuple]:
-    """``(option, value)`` of the plugins' run options given, each checked before anything is built."""
+    """``(option, state)`` of the plugins' run options given, each opened (its value checked) before anything is built."""
     from .registry import default_registry
 
     given = [(o, getattr(args, f"run_option_{o.name}", None)) for o in default_registry().all("run_options").values()]
-    given = [(o, v) for o, v in given if v is not None]
-    for opt, value in given:
-        opt.check(value)
-    return given
+    return [(o, o.open(v)) for o, v in given if v is not None]
 
 
 class _Progress:
@@ -142,10 +139,10 @@ def _run_run(args: argparse.Namespace) -> int:
 
     def on_log(path: Path) -> None:
         logs.append(path)
-        for opt, value in options:
-            opt.started(value, path)
+        for opt, state in options:
+            opt.started(state, path)
 
-    completed = False
+    completed, failure = False, None
     try:
         if args.rerun:
             from .liveview import LiveView
@@ -165,13 +162,20 @@ def _run_run(args: argparse.Namespace) -> int:
         _verdict(args, getattr(exc, "verdict", None), None)
         _err(f"device fault: {exc} ({_teardown_line(exc)})")
         return 4
+    except Exception as exc:  # the CLI reports it, with the options' failures after it (their notes)
+        failure = exc
+        raise
     finally:
         if progress is not None:
             progress.close()
         if live is not None:
             live.close()
-        if logs:
-            _finish_options(options, logs[0], completed)
+        try:
+            if logs:
+                _finish_options(options, logs[0], completed, failure)
+        finally:
+            for opt, state in options:
+                opt.close(state)
     if path is None:
         return 0
     _verdict(args, result.verdict, path)
@@ -182,19 +186,22 @@ def _run_run(args: argparse.Namespace) -> int:
     return {"fail": EXIT_FAIL, "error": EXIT_ERROR}.get(result.verdict.get("outcome", "pass"), 0)
 
 
-def _finish_options(options: list, log: Path, completed: bool) -> None:
-    """Each run option's ``finished(value, log)``. After a run that ended early (aborted, device fault, an error)
-    an option's failure is one more line after the run's own, whose status stands; after a completed run it is the
-    command's error."""
-    for opt, value in options:
+def _finish_options(options: list, log: Path, completed: bool, failure: Exception | None) -> None:
+    """Each run option's ``finished(state, log)``. After a run that ended early an option's failure is one more line
+    after the run's own, whose status stands: printed after the abort or device fault line already printed, or a
+    note of the run's error ``failure`` (which the CLI prints after it); after a completed run it is the command's error."""
+    for opt, state in options:
         try:
-            opt.finished(value, log)
+            opt.finished(state, log)
         except Exception as exc:
             err = as_user_error(exc)
             if completed or err is None:
                 raise
             for line in err.lines():
-                _err(f"metrostand run: {line}")
+                if failure is not None:
+                    failure.add_note(line)
+                else:
+                    _err(f"metrostand run: {line}")
 
 
 def _verdict(args: argparse.Namespace, record: dict | None, path: Path | None) -> None:

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Mapping, TypeVar
+
+T = TypeVar("T")
 
 
 def data_format(path: str | Path) -> str | None:
@@ -29,17 +31,17 @@ def data_format(path: str | Path) -> str | None:
     return doc.get("format") if isinstance(doc, dict) else None
 
 
-def run_log_formats(path: str | Path) -> list[str]:
+def run_log_formats(path: str | Path, stand: bytes | None = None) -> list[str]:
     """The formats a run log (``.mcap``) holds data of: ``runlog:<kind>`` for the kind of every device of the
     stand it recorded, in the stand file's order (a plugin registers its handlers for its device kind's);
-    empty for anything else."""
+    empty for anything else. ``stand``: the log's stand attachment, when the caller has read the log already."""
     if Path(path).suffix.lower() != ".mcap":
         return []
     import yaml
 
     from .runlog import read_attachment
 
-    stand = read_attachment(path, "stand")
+    stand = read_attachment(path, "stand") if stand is None else stand
     try:
         doc = yaml.safe_load(stand) if stand else None
     except yaml.YAMLError:
@@ -51,15 +53,17 @@ def run_log_formats(path: str | Path) -> list[str]:
     return [f"runlog:{k}" for k in dict.fromkeys(kinds)]
 
 
+def first_known(path: str | Path, table: Mapping[str, T], prefix: str = "", stand: bytes | None = None) -> T | None:
+    """The entry of ``table`` (a registry category, keyed ``prefix + format``) for the data at ``path``: its data set's
+    ``format:``, or the first of a run log's :func:`run_log_formats` the table has (``stand`` as there); None if none."""
+    fmt = data_format(path)
+    formats = [fmt] if fmt is not None else run_log_formats(path, stand)
+    return next((table[f"{prefix}{f}"] for f in formats if f"{prefix}{f}" in table), None)
+
+
 def handler(command: str, path: str | Path) -> Callable[[argparse.Namespace], int] | None:
-    """The registered handler of ``command`` for the format of the data at ``path`` (a data set's ``format:``,
-    or the first of a run log's :func:`run_log_formats` a plugin handles), if any."""
+    """The registered handler of ``command`` for the format of the data at ``path`` (:func:`first_known`), if any."""
     from .registry import default_registry
 
-    fmt = data_format(path)
-    handlers = default_registry().all("data_handlers")
-    for f in [fmt] if fmt is not None else run_log_formats(path):
-        found = handlers.get(f"{command}/{f}")
-        if found:
-            return found.run
-    return None
+    found = first_known(path, default_registry().all("data_handlers"), f"{command}/")
+    return found.run if found else None

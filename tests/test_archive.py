@@ -127,23 +127,27 @@ def test_history_with_independent_noise(fresh_noise, tmp_path, capsys):
 
 
 def test_run_with_archive_registers_it_as_it_runs(tmp_path, capsys, monkeypatch):
+    """Registered at its start and brought up to date at its end, the archive opened (and migrated) once for both."""
     monkeypatch.chdir(tmp_path)
-    seen = []
+    seen, migrations = [], []
+    import metrostand.plugins.archive.db as archive_db
     import metrostand.plugins.archive.live as live
 
-    real = live._register
+    real, migrate = live._register, archive_db._migrate
 
-    def spy(url, log, status):  # what the archive holds right after each registration
-        real(url, log, status)
-        seen.append(_status_in(url, log))
+    def spy(archive, log, status):  # what the archive holds right after each registration
+        real(archive, log, status)
+        seen.append(_status_in(db, log))
 
     monkeypatch.setattr(live, "_register", spy)
+    monkeypatch.setattr(archive_db, "_migrate", lambda conn: (migrations.append(1), migrate(conn)))
     db = tmp_path / "lab.sqlite"
     argv = ["run", PROCEDURE, "--stand", STAND, "--out", tmp_path / "r.mcap", "--seed", "3", "--archive", db, "--no-progress"]
     argv += [a for k, v in SMALL.items() for a in ("--set", f"{k}={v}")]
     code, out, err = _main(capsys, *argv)
     assert code == 0, err
     assert seen == [("running", 0), ("completed", 75)]  # registered at its start, brought up to date at its end
+    assert len(migrations) == 1  # before, the run opened the archive three times (check, start, end)
     code, out, _ = _main(capsys, "archive", "list", "--db", db)
     assert "completed, verdict pass 75 points, multi_fov_calibration on sim_paper_3fov" in out and out.count("\ncalibration #1 ") == 1
     assert _main(capsys, "archive", "verify", "--db", db)[0] == 0
@@ -156,17 +160,17 @@ def test_run_serial_files_the_running_run_of_a_sensor_without_one(tmp_path, caps
 
     import metrostand.plugins.archive.live as live
 
-    seen, real = [], live._register
+    seen, real, db = [], live._register, tmp_path / "lab.sqlite"
 
-    def spy(url, log, status):
-        real(url, log, status)
-        seen.append(_sensor_of(url, log))
+    def spy(archive, log, status):
+        real(archive, log, status)
+        seen.append(_sensor_of(db, log))
 
     monkeypatch.setattr(live, "_register", spy)
     (tmp_path / "grid.yaml").write_text(GRID)
     stand = Path(__file__).resolve().parents[1] / "procedures" / "stands" / "emu_serial.yaml"
     code, _, err = _main(capsys, "run", tmp_path / "grid.yaml", "--stand", stand, "--out", tmp_path / "r.mcap",
-                         "--serial", "TS-7", "--archive", tmp_path / "lab.sqlite", "--no-progress")
+                         "--serial", "TS-7", "--archive", db, "--no-progress")
     assert code == 0, err
     assert seen == [("running", "star_sensor", "TS-7"), ("completed", "star_sensor", "TS-7")]
 
@@ -211,11 +215,27 @@ def test_an_aborted_run_whose_archive_step_fails_reports_both_and_exits_as_abort
     assert lines[1].startswith(f"metrostand run: cannot open the archive sqlite:///{db}: file is not a database"), lines
 
 
+def test_a_run_failing_with_a_user_error_whose_archive_step_fails_reports_the_run_error_first(tmp_path, capsys):
+    """A run on the simulated stand that ends with an expected error of its own (its report's path is a folder:
+    status 2) and whose archive became unreadable meanwhile (the calibration's JSON was written over the SQLite
+    file): the run's error, then the archive's failure, and the run's status 2 (before, the archive's line came first)."""
+    db, log = tmp_path / "lab.sqlite", tmp_path / "r.mcap"
+    (tmp_path / "r" / "report.md").mkdir(parents=True)
+    argv = ["run", PROCEDURE, "--stand", STAND, "--out", log, "--seed", "3", "--archive", db, "--no-progress",
+            "--set", f"result={db}"] + [a for k, v in SMALL.items() for a in ("--set", f"{k}={v}")]
+    code, _, err = _main(capsys, *argv)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 2, err
+    assert lines[0] == f"metrostand run: {tmp_path / 'r' / 'report.md'}: is a folder, expected a file — check the path", lines
+    assert lines[1].startswith(f"metrostand run: cannot open the archive sqlite:///{db}: file is not a database"), lines
+    assert json.loads(db.read_text())["format"]  # the archive file holds the calibration: what made its step fail
+
+
 def _sensor_of(url, log):
     from metrostand.plugins.archive.db import open_archive
     from metrostand.plugins.archive.models import Run
 
-    archive = open_archive(str(url))
+    archive = open_archive(str(url), read_only=True)
     with archive.session() as s:
         row = s.query(Run).filter_by(log_path=str(Path(log).resolve())).one()
         out = (row.status, row.sensor.type, row.sensor.serial)
@@ -227,7 +247,7 @@ def _status_in(url, log):
     from metrostand.plugins.archive.db import open_archive
     from metrostand.plugins.archive.models import Run
 
-    archive = open_archive(str(url))
+    archive = open_archive(str(url), read_only=True)
     with archive.session() as s:
         row = s.query(Run).filter_by(log_path=str(Path(log).resolve())).one_or_none()
         out = (row.status, row.points) if row else None
@@ -291,6 +311,33 @@ def test_a_budget_gives_its_calibration_the_combined_and_expanded_uncertainties(
     other = Path(shutil.copy(same_noise[1], tmp_path / "c.mcap"))
     code, _, err = _main(capsys, "archive", "add", budget, "--run", other, "--db", tmp_path / "c.sqlite")
     assert code == 2 and "is the budget of another run log" in err
+
+
+def test_a_budget_without_its_run_log_files_its_own_calibration_under_the_serial(same_noise, tmp_path, capsys):
+    """A budget whose run log is gone (not beside it, its recorded path vanished, no registered run has its SHA-256):
+    its calibration result is registered under ``--serial`` with the budget's u, and is that budget's calibration."""
+    log = Path(shutil.copy(same_noise[0], tmp_path / "gone.mcap"))
+    budget = tmp_path / "budget.json"
+    assert cli.main(["budget", str(log), "--stand", str(STAND), "--json", str(budget)]) == 0
+    log.unlink()
+    capsys.readouterr()
+    doc, db = json.loads(budget.read_text()), tmp_path / "l.sqlite"
+    code, out, err = _main(capsys, "archive", "add", budget, "--db", db, "--serial", "LOOSE-1")
+    assert code == 0, err
+    assert out.strip() == f"{budget.resolve()}: calibration #1 of star_sensor LOOSE-1, 38 quantities"
+    assert _main(capsys, "archive", "add", budget, "--db", db)[1].strip() == f"{budget.resolve()}: already registered as calibration #1"
+
+    from metrostand.plugins.archive.db import open_archive
+    from metrostand.plugins.archive.models import Calibration
+
+    archive = open_archive(str(db))
+    with archive.session() as s:
+        cal = s.get(Calibration, 1)
+        budgeted = {r.parameter: r.u for r in cal.results if r.u_source == "budget"}
+        source = (cal.run_id, cal.budget_source, cal.sensor.serial)
+    archive.close()
+    assert budgeted == {m["key"]: m["combined_standard_uncertainty"] for m in doc["measurands"]}
+    assert source == (None, str(budget.resolve()), "LOOSE-1")
 
 
 def test_an_archive_made_at_the_first_migration_is_brought_forward_on_open(same_noise, tmp_path):
