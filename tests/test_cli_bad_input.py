@@ -201,6 +201,7 @@ CASES: list[tuple[list[str], str]] = [
     (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--targets", "f"], "argument --targets: expected NAME=VALUE"),
     (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--targets", "g[1]=1e-4"], "--targets g[1]: no such quantity"),
     (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--effect-scale", "nosuch=2"], "--effect-scale nosuch: no such effect"),
+    (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--a-priori", "yaw=0.1"], "--a-priori yaw: no such input"),
     (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--trials", "-1"], "--trials -1: must be >= 0"),
     # sky
     (["sky", "solve", "{d}/nosuch.tiff"], "nosuch.tiff: no such file — no frame solved, nothing to solve"),

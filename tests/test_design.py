@@ -274,3 +274,23 @@ def test_designed_points_stay_on_the_image_at_the_truth_and_the_prediction_holds
         z2 = np.array([np.mean([r[q][0] ** 2 / r[q][1] ** 2 for q in predicted]) for r in res])
         print(f"{name}: RMSE over Cramér–Rao σ pooled over {len(predicted)} quantities, {trials} trials: {np.sqrt(z2.mean()):.3f}")
         assert abs(z2.mean() - 1) < 3 * z2.std(ddof=1) / np.sqrt(trials)
+
+
+def test_the_edge_margin_follows_the_stated_a_priori_uncertainty(setup) -> None:
+    """``--a-priori`` (design's ``a_priori``) replaces the defaults: a measured principal point and an aligned collimator
+    narrow every FOV's margin and keep more of the image; twice the k, twice the margin (above its floor)."""
+    from metrostand.plugins.design.margin import DEFAULT, given, summary
+    from metrostand.plugins.design.tracks import nominal_model
+
+    tight = given([("star_deg", 0.05), ("principal_point_px", 5.0)])
+    pool = Candidate(5.0, 9, 2)
+    lays = {name: layout(setup.nominal, pool, prior=prior) for name, prior in (("default", DEFAULT), ("tight", tight))}
+    assert len(lays["tight"].angles()) > len(lays["default"].angles())
+    model, p = nominal_model(setup.nominal)
+    at = lays["default"]
+    m = {name: summary(model, p, at.fovs, at.points, prior)["fovs"] for name, prior in
+         (("default", DEFAULT), ("tight", tight), ("k6", given([("k", 6.0)])))}
+    for f in m["default"]:
+        for ax in ("u_px", "v_px"):
+            assert m["tight"][f][ax][1] < m["default"][f][ax][0]
+            assert m["k6"][f][ax] == pytest.approx([2 * v for v in m["default"][f][ax]], rel=1e-12)

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .bound import Bound
+from .margin import DEFAULT, APriori
 from .tracks import Candidate, Layout, layout
 
 CHUNK_FRAMES = 100  # 10 s at 10 Hz: the settle after a revisit's move costs 5 % of a chunk
@@ -68,11 +69,11 @@ def allocated_layout(bound: Bound, alloc: Allocation) -> Layout:
     return out
 
 
-def with_complement(lay: Layout, nominal: dict[str, Any], grid: Candidate | None) -> Layout:
-    """``lay`` with each FOV's points of ``grid`` (if any) after its own."""
+def with_complement(lay: Layout, nominal: dict[str, Any], grid: Candidate | None, prior: APriori = DEFAULT) -> Layout:
+    """``lay`` with each FOV's points of ``grid`` (if any, inside the edge margin of ``prior``) after its own."""
     if grid is None:
         return lay
-    extra = layout(nominal, grid)
+    extra = layout(nominal, grid, prior=prior)
     return Layout(lay.fovs, lay.stations, [np.vstack([a, b]) for a, b in zip(lay.points, extra.points)])
 
 
@@ -89,7 +90,7 @@ def _evaluate(problem: Any, bound: Bound, settle_s: float, grid: Candidate | Non
 
     alloc = Allocation(int(math.ceil(bound.frames_design)), CHUNK_FRAMES, settle_s, complement=grid)
     for _ in range(6):
-        lay = with_complement(allocated_layout(bound, alloc), problem.nominal, grid)
+        lay = with_complement(allocated_layout(bound, alloc), problem.nominal, grid, problem.prior)
         pred, sig, n, seconds = predicted_layout(problem, lay, alloc)
         grow = shortfall(problem, pred, sig)
         if grow <= 1.0:

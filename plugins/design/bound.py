@@ -26,6 +26,7 @@ from metrostand.plugins.multifov.calibration import structure_angles
 from metrostand.plugins.multifov.model import MultiFovModel, Observations
 
 from . import information as inf
+from .margin import DEFAULT, APriori
 from .tracks import Candidate, layout, nominal_model
 
 POOL = Candidate(half_width_deg=5.0, side=17, inner_stations=6)
@@ -119,10 +120,11 @@ def bound_on(model: MultiFovModel, p: np.ndarray, obs: Observations, group: np.n
 
 
 def information_bound(nominal: dict[str, Any], sigma_px: float, targets: dict[str, float], frame_period_s: float,
-                      pool: Candidate = POOL, rounds: int = 25, inner: int = 60) -> Bound:
-    """The bound for ``targets`` (σ per quantity, model units) with ``sigma_px`` per frame over ``pool``'s points."""
+                      pool: Candidate = POOL, rounds: int = 25, inner: int = 60, prior: APriori = DEFAULT) -> Bound:
+    """The bound for ``targets`` (σ per quantity, model units) with ``sigma_px`` per frame over ``pool``'s points (those
+    inside the edge margin of ``prior``)."""
     model, p = nominal_model(nominal)
-    lay = layout(nominal, pool)
+    lay = layout(nominal, pool, prior=prior)
     n = len(lay.fov())
     obs = Observations(lay.fov(), lay.angles(), np.zeros(n))
     best_lower, best_upper, best_xi, support = bound_on(model, p, obs, np.arange(n), sigma_px, targets, rounds, inner)

@@ -49,6 +49,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help=f"default targets as a fraction of the paper protocol's σ (default {DEFAULT_MARGIN})")
     p.add_argument("--effect-scale", nargs="*", type=_pair, default=[], metavar="EFFECT=SCALE",
                    help="size each effect must be detected at (≥ 5σ), as a multiple of its stated size (default 1)")
+    p.add_argument("--a-priori", nargs="*", type=_pair, default=[], metavar="INPUT=HALF_WIDTH",
+                   help="a-priori half-widths of what moves a spot, setting each point's edge margin: star_deg, install_deg, "
+                        "mount_deg, principal_point_px, focal_mm, and k (σ of the margin); default: the paper's sensors' largest "
+                        "deviations (docs/design.md, Edge margin)")
     p.add_argument("--settle", type=float, default=0.5, help="settle after each move before capturing, s (default 0.5, the paper's)")
     p.add_argument("--trials", type=int, default=0, help="Monte Carlo trials of the designed track and the paper's (default 0: none)")
     p.add_argument("--seed", type=int, default=1, help="Monte Carlo seed (default 1)")
@@ -117,16 +121,18 @@ def resolve_targets(paper: dict[str, float], given: list[tuple[str, float]], mar
 def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: float = DEFAULT_MARGIN,
            effect_scale: list[tuple[str, float]] = (), settle_s: float = 0.5, workers: int | None = None,
            scheduler: str | None = None, grid: dict[str, Any] | None = None, sweep_grid: dict[str, Any] | None = None,
-           pool: Any = None, rounds: int = 25) -> dict[str, Any]:
+           pool: Any = None, rounds: int = 25, a_priori: list[tuple[str, float]] = ()) -> dict[str, Any]:
     """The design document (``metrostand-design/1``) of a stand; ``grid`` and ``sweep_grid`` narrow the candidate
     families (stop-and-stare grids, swept rasters), ``pool`` (the bound's candidate points, default
-    :data:`.bound.POOL`) and ``rounds`` (of the bound's λ) make the bound coarser."""
+    :data:`.bound.POOL`) and ``rounds`` (of the bound's λ) make the bound coarser; ``a_priori`` replaces half-widths
+    of :class:`.margin.APriori` (the points' edge margin)."""
     from metrostand.plugins.diagnosis.diagnose import registry_effects
 
     from . import information as inf
     from . import search as S
     from .allocation import evaluate_allocation
     from .bound import POOL, information_bound
+    from .margin import given
     from .sweep_bound import sweep_bound
     from .sweeps import SweepCandidate, sweep_layout
     from .tracks import PAPER, layout
@@ -139,7 +145,8 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
         if name not in labels:
             raise UserError(f"--effect-scale {name}: no such effect", hint=f"effects: {', '.join(sorted(labels))}")
     scale = {inf.effect_label(e): dict(effect_scale).get(inf.effect_label(e), dict(effect_scale).get(e.id, 1.0)) for e in effects}
-    problem = S.Problem(setup.nominal, setup.timing, setup.sigma_px, {}, effects, scale, settle_s)
+    prior = given(list(a_priori))
+    problem = S.Problem(setup.nominal, setup.timing, setup.sigma_px, {}, effects, scale, settle_s, prior=prior)
     paper_pred, paper_sig, paper_points, paper_s = S.paper_reference(problem)
     problem.targets = resolve_targets(paper_pred.targeted(), list(targets), margin)
     # effects whose first-order signature the base parameters absorb on every candidate track: no track reveals them
@@ -153,8 +160,9 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     sweep_best = _least([e for e, s in zip(evals, swept) if s])
     if sweep_best is not None:  # its figures with every frame its own row, not the search's grouped frames
         sweep_best = S.sweep_exact(problem, sweep_best)
-    bound = information_bound(setup.nominal, setup.sigma_px, problem.targets, setup.timing.frame_period_s, pool, rounds)
-    lines = sweep_bound(setup.nominal, setup.sigma_px, problem.targets, setup.timing.frame_period_s, min(rounds, SWEEP_BOUND_ROUNDS))
+    bound = information_bound(setup.nominal, setup.sigma_px, problem.targets, setup.timing.frame_period_s, pool, rounds, prior=prior)
+    lines = sweep_bound(setup.nominal, setup.sigma_px, problem.targets, setup.timing.frame_period_s, min(rounds, SWEEP_BOUND_ROUNDS),
+                        prior=prior)
     allocated, alloc_layout = evaluate_allocation(problem, bound, settle_s)
     ranked = sorted((e for e in (grid_best, allocated, sweep_best) if e is not None and e.feasible), key=lambda e: e.seconds)
     if not ranked:
@@ -164,9 +172,9 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     if best is allocated:
         lay = alloc_layout
     elif best is sweep_best:
-        lay = sweep_layout(setup.nominal, best.candidate)
+        lay = sweep_layout(setup.nominal, best.candidate, prior)
     else:
-        lay = layout(setup.nominal, best.candidate)
+        lay = layout(setup.nominal, best.candidate, prior=prior)
     ratio = {k: best.sigma[k] / paper_pred.sigma[k] for k in problem.targets}
     stop = _least([e for e in (grid_best, allocated) if e is not None])
     other = sweep_best if _family(best) == "stop_and_stare" else stop
@@ -181,7 +189,7 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
                    "lab_time_over_paper": best.seconds / paper_s, "sigma": {k: best.sigma[k] for k in problem.targets},
                    "sigma_over_paper": ratio, "significance": best.significance},
         "bound": {**bound.to_json(), "over_paper": bound.seconds_lower / paper_s},
-        "edge_margin": edge_margin(setup.nominal, bound.pool),
+        "edge_margin": edge_margin(setup.nominal, bound.pool, prior),
         "sweep_bound": {**lines, "over_paper": lines["seconds_lower"] / paper_s,
                         "over_stop_and_stare": None if stop is None else lines["seconds_lower"] / stop.seconds},
         "not_revealable": {k: {"significance_on_pool": on_pool[k], "why": "its first-order signature lies in the span of the base "
@@ -206,12 +214,12 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     return doc
 
 
-def edge_margin(nominal: dict[str, Any], pool: Any) -> dict[str, Any]:
+def edge_margin(nominal: dict[str, Any], pool: Any, prior: Any) -> dict[str, Any]:
     """The a-priori edge margin (:mod:`.margin`) over the bound's pool of points (the whole reachable image)."""
     from .margin import summary
     from .tracks import nominal_model
 
-    return summary(*nominal_model(nominal), pool.fovs, pool.points)
+    return summary(*nominal_model(nominal), pool.fovs, pool.points, prior)
 
 
 def _least(evals: list[Any]) -> Any:
@@ -248,7 +256,7 @@ def pool_significance(problem: Any, pool: Any) -> dict[str, float]:
 
     model, p = nominal_model(problem.nominal)
     pool = pool.with_frames(30)
-    track, _ = timed_track(layout(problem.nominal, pool), pool, problem.timing)
+    track, _ = timed_track(layout(problem.nominal, pool, prior=problem.prior), pool, problem.timing)
     obs, frames = point_obs(track)
     return {inf.effect_label(e): inf.effect_significance(model, p, obs, frames, problem.sigma_px, e,
                                                          problem.effect_scale.get(inf.effect_label(e), 1.0))["significance"]
@@ -260,6 +268,7 @@ def run(args: argparse.Namespace) -> int:
     from .procedure import procedure_yaml
     from .report import describe, families_line, report_markdown
     from .sweeps import track_of
+    from .margin import APriori
     from .tracks import PAPER, layout
 
     if args.trials < 0:
@@ -268,7 +277,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--settle {args.settle}: must be a finite number >= 0")
     out = Path(args.out)
     doc = design(args.stand, targets=args.targets, margin=args.margin, effect_scale=args.effect_scale, settle_s=args.settle,
-                 workers=args.workers, scheduler=args.scheduler)
+                 workers=args.workers, scheduler=args.scheduler, a_priori=args.a_priori)
     lay, cand = doc.pop("layout"), doc.pop("track")
     d = doc["design"]
     out.mkdir(parents=True, exist_ok=True)
@@ -279,7 +288,8 @@ def run(args: argparse.Namespace) -> int:
     if args.trials:
         setup = stand_setup(args.stand)
         mc = {}
-        for name, c, lay_ in (("design", cand, lay), ("paper", PAPER, layout(setup.nominal, PAPER))):
+        paper = layout(setup.nominal, PAPER, prior=APriori(**doc["edge_margin"]["a_priori"]))
+        for name, c, lay_ in (("design", cand, lay), ("paper", PAPER, paper)):
             track, _ = track_of(lay_, c, setup.timing)
             mc[name] = verify.summarise(verify.run(setup.nominal, setup.truth, track, setup.sigma_px, args.trials, args.seed,
                                                    args.workers, args.scheduler))

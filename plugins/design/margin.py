@@ -14,11 +14,12 @@ the analytic derivatives of :func:`..multifov.rotations.fov_rotation` (exact in 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 
+from metrostand.errors import UserError
 from metrostand.plugins.multifov import rotations as rz
 from metrostand.plugins.multifov.model import MultiFovModel, Observations
 
@@ -93,3 +94,12 @@ def summary(model: MultiFovModel, p: np.ndarray, fovs: list[int], points: list[n
             out["fovs"][str(fid)] = {"u_px": [float(m[:, 0].min()), float(m[:, 0].max())],
                                      "v_px": [float(m[:, 1].min()), float(m[:, 1].max())]}
     return out
+
+
+def given(values: list[tuple[str, float]], base: APriori = DEFAULT) -> APriori:
+    """``base`` with the named half-widths (or ``k``) replaced: ``--a-priori principal_point_px=5``."""
+    known = set(asdict(base))
+    for name, _ in values:
+        if name not in known:
+            raise UserError(f"--a-priori {name}: no such input", hint=f"inputs: {', '.join(sorted(known))}")
+    return replace(base, **dict(values))

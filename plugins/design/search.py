@@ -26,6 +26,7 @@ from metrostand.plugins.multifov.model import Effect, Observations
 
 from . import information as inf
 from .labtime import StandTiming
+from .margin import DEFAULT, APriori
 from . import sweeps as SW
 from .tracks import PAPER, Candidate, layout, nominal_model, timed_track
 
@@ -44,7 +45,8 @@ MIN_RATE_DEG_S = 0.002  # slower, a line of 9° takes over an hour: not worth a 
 @dataclass
 class Problem:
     """What the search needs: the nominal block, the stand's timing, the centroid σ per frame (px), the σ targets
-    per quantity (model units), the effects to reveal with the scale of their stated size, the settle (s)."""
+    per quantity (model units), the effects to reveal with the scale of their stated size, the settle (s), the a-priori
+    uncertainty that sets the points' edge margin."""
 
     nominal: dict[str, Any]
     timing: StandTiming
@@ -54,6 +56,7 @@ class Problem:
     effect_scale: dict[str, float] = field(default_factory=dict)  # by effect label, default 1 (the stated size)
     settle_s: float = 0.5
     min_significance: float = MIN_SIGNIFICANCE
+    prior: APriori = DEFAULT  # what moves a spot before a calibration: each point's edge margin (:mod:`.margin`)
 
 
 @dataclass
@@ -83,7 +86,7 @@ def point_obs(track: Any) -> tuple[Observations, np.ndarray]:
 def predicted(problem: Problem, cand: Candidate, effects: bool = True) -> tuple[inf.Prediction, dict[str, float], int, float]:
     """σ prediction and effect significances (``effects``; else none) of ``cand`` as given (its frames), the number of
     points, lab time (s)."""
-    return predicted_layout(problem, layout(problem.nominal, cand), cand, effects)
+    return predicted_layout(problem, layout(problem.nominal, cand, prior=problem.prior), cand, effects)
 
 
 def predicted_layout(problem: Problem, lay: Any, cand: Any, effects: bool = True) -> tuple[inf.Prediction, dict[str, float], int, float]:
@@ -151,7 +154,7 @@ def evaluate_sweep(job: tuple[Problem, SW.SweepCandidate], exact: bool = False) 
     """The fastest rate of a raster that meets the targets and the effects, and what it then gives: the rate is
     iterated on the targets alone, then with the effects (a sweep's information is ∝ 1/rate, to first order)."""
     problem, cand = job
-    lay = SW.sweep_layout(problem.nominal, cand)
+    lay = SW.sweep_layout(problem.nominal, cand, problem.prior)
     if not lay.lines():
         return Evaluation(cand, math.inf, {}, {}, False, 0, "no line of the raster stays inside the image")
     cap = min(problem.timing.limits[cand.axis].max_rate_deg_s, lay.shortest_deg() / problem.timing.frame_period_s)

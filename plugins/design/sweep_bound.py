@@ -17,6 +17,7 @@ import numpy as np
 from metrostand.plugins.multifov.model import Observations
 
 from .bound import bound_on
+from .margin import DEFAULT, APriori
 from .sweeps import SweepCandidate, SweepLayout, sweep_layout
 from .tracks import nominal_model
 
@@ -24,19 +25,19 @@ LINE_POOL = (SweepCandidate("outer", 4.75, 9, 6), SweepCandidate("middle", 4.75,
 SAMPLE_DEG = 0.25
 
 
-def line_pool(nominal: dict[str, Any]) -> list[SweepLayout]:
-    """The pool's rasters (:data:`LINE_POOL`) for the FOVs of a nominal block."""
-    return [sweep_layout(nominal, c) for c in LINE_POOL]
+def line_pool(nominal: dict[str, Any], prior: APriori = DEFAULT) -> list[SweepLayout]:
+    """The pool's rasters (:data:`LINE_POOL`) for the FOVs of a nominal block (cut to the edge margin of ``prior``)."""
+    return [sweep_layout(nominal, c, prior) for c in LINE_POOL]
 
 
 def sweep_bound(nominal: dict[str, Any], sigma_px: float, targets: dict[str, float], frame_period_s: float,
-                rounds: int = 25, inner: int = 60) -> dict[str, Any]:
+                rounds: int = 25, inner: int = 60, prior: APriori = DEFAULT) -> dict[str, Any]:
     """The swept tracks' bound for ``targets`` (σ per quantity, model units) with ``sigma_px`` per frame: certified
     least frames, the best continuous line design's frames, the least exposure time (s), lines in the pool and
     holding 99 % of that design's frames."""
     model, p = nominal_model(nominal)
     fov, ang, group = [], [], []
-    for lay in line_pool(nominal):
+    for lay in line_pool(nominal, prior):
         for fid, starts, axis, ends in zip(lay.fovs, lay.starts, lay.axis, lay.ends):
             for s, j, e in zip(starts, axis, ends):
                 t = np.linspace(0.0, 1.0, max(2, int(abs(e - s[j]) / SAMPLE_DEG) + 1))
