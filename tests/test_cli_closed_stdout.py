@@ -15,7 +15,7 @@ from metrostand.errors import EXIT_PIPE
 from metrostand.runlog import RunLogReader
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_hw_run_transient import _files  # noqa: E402
+from emulated_grid import grid_files  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,8 +57,8 @@ def test_a_device_whose_connection_breaks_is_still_a_device_fault(stdout, tmp_pa
     """The emulated SCPI table drops every connection after its 40th request: the driver's reconnects fail and the
     run ends with a device fault (4), the CLI's line naming the lost connection; with its output read, or with
     its reader gone (the fault keeps its status and its line, not 141)."""
-    proc, stand = _files(tmp_path, "serial", "turntable", [{"kind": "drop_connection", "count": None, "after": 40}],
-                         quick=("turntable",))
+    proc, stand = grid_files(tmp_path, "serial", "turntable", [{"kind": "drop_connection", "count": None, "after": 40}],
+                             quick=("turntable",))
     args = ["run", str(proc), "--stand", str(stand), "--out", str(tmp_path / "run.mcap"), "--seed", "1", "--no-progress"]
     if stdout == "closed":
         out = _into_closed_reader(args, tmp_path)

@@ -27,7 +27,7 @@ from metrostand.plugins.modbus_turntable.emulator import ModbusTurntableEmulator
 from metrostand.runlog import RunLogReader
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_hw_run_transient import FRAMES, GRID, POINTS, STANDS  # noqa: E402
+from emulated_grid import FRAMES, GRID, POINTS, STANDS  # noqa: E402
 
 AT = 4
 

@@ -18,7 +18,7 @@ from metrostand.conformance.runs import run_emulated
 from metrostand.runlog import RunLogReader
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_hw_run_transient import FRAMES, POINTS, _files  # noqa: E402
+from emulated_grid import FRAMES, POINTS, grid_files  # noqa: E402
 
 AT = 4
 CASES = [  # stand, device, fault kind, inject params, what the error says
@@ -50,7 +50,7 @@ def _inject(device, kind, params):
 
 
 def faulted_run(tmp_path, stand, device, kind, params):
-    proc, path = _files(tmp_path, stand, quick=(device,) if kind == "no_reply" else ())
+    proc, path = grid_files(tmp_path, stand, quick=(device,) if kind == "no_reply" else ())
     run = run_emulated(proc, path, tmp_path / "run.mcap", at_point={AT: _inject(device, kind, params)})
     return proc, path, run
 

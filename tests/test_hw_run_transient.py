@@ -7,53 +7,15 @@ capture).
 The run must finish with every point and every frame in the MCAP log, and the recording must replay
 through the drivers without divergence (a late reply arrives late again).
 """
-import json
-from pathlib import Path
-
 import pytest
-import yaml
 
+from emulated_grid import FRAMES, POINTS, TIMEOUT_S, grid_files
 from metrostand.conformance.runs import run_emulated
 from metrostand.replay import replay
 from metrostand.plugins.multifov.spots import frames_of
 from metrostand.runlog import RunLogReader
 
-STANDS = Path(__file__).resolve().parents[1] / "procedures" / "stands"
 TRANSIENT = ["no_reply", "delayed_reply", "corrupt", "drop_connection"]
-FRAMES = 4
-GRID = f"""name: fault_grid
-parameters: {{}}
-steps:
-  - light: {{on: true, level: 1.0}}
-  - select_fov: {{fov: 1}}
-  - grid: {{half_width_deg: 0.5, step_deg: 0.5, frames: {FRAMES}, settle_s: 0.0, test_every: 0}}
-  - light: {{on: false}}
-"""
-POINTS = 9
-# The stands' own reply timeout (1 s) is kept: the emulators' threads share the interpreter with the driver and
-# a 1 kHz telemetry stream, and on a loaded host their answers came 0.3-0.5 s late; with the 0.2 s these tests
-# once cut to, three late answers in a row after the injected fault exhausted the retries
-# ([modbus_rtu-corrupt] failed about once in ten under a parallel suite; RTU passes each exchange through a
-# pty relay thread as well).
-TIMEOUT_S = 1.0
-QUICK_TIMEOUT_S = 0.2  # for a device that fails for good (its every attempt times out): the fault shows quicker
-
-
-def _files(tmp_path, stand, device=None, schedule=(), quick=()):
-    """The grid procedure and a copy of ``emu_<stand>.yaml`` with ``schedule`` in ``device``'s emulator settings
-    and the reply timeouts of the devices in ``quick`` cut to 0.2 s."""
-    proc = tmp_path / "grid.yaml"
-    proc.write_text(GRID)
-    data = yaml.safe_load((STANDS / f"emu_{stand}.yaml").read_text())
-    for name, dev in data["devices"].items():
-        assert dev["settings"]["timeout_s"] == TIMEOUT_S, (stand, name)
-        if name in quick:
-            dev["settings"]["timeout_s"] = QUICK_TIMEOUT_S
-    if device:
-        data["devices"][device]["settings"]["emulator"]["faults"] = list(schedule)
-    path = tmp_path / f"emu_{stand}.yaml"
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
-    return proc, path
 
 
 def _params(kind):
@@ -80,7 +42,7 @@ def assert_complete(run, device, kind):
 @pytest.mark.parametrize("kind", TRANSIENT)
 @pytest.mark.parametrize("stand", ["serial", "modbus", "modbus_rtu", "canopen"])
 def test_turntable_transient_fault_is_retried(stand, kind, tmp_path):
-    proc, path = _files(tmp_path, stand, "turntable", [{"kind": kind, "after": 40, **_params(kind)}])
+    proc, path = grid_files(tmp_path, stand, "turntable", [{"kind": kind, "after": 40, **_params(kind)}])
     run = run_emulated(proc, path, tmp_path / "run.mcap")
     events = assert_complete(run, "turntable", kind)
     assert {"retry", "reconnect"} & set(events), events
@@ -88,7 +50,7 @@ def test_turntable_transient_fault_is_retried(stand, kind, tmp_path):
 
 @pytest.mark.parametrize("kind", TRANSIENT)
 def test_light_source_transient_fault_is_retried(kind, tmp_path):
-    proc, path = _files(tmp_path, "serial", "star", [{"kind": kind, "after": 1, **_params(kind)}])
+    proc, path = grid_files(tmp_path, "serial", "star", [{"kind": kind, "after": 1, **_params(kind)}])
     run = run_emulated(proc, path, tmp_path / "run.mcap")
     events = assert_complete(run, "star", kind)
     assert {"retry", "reconnect"} & set(events), events
@@ -114,7 +76,7 @@ def _after_request(kind):
 @pytest.mark.parametrize("kind,event", [("no_reply", "dropped_frames"), ("delayed_reply", "retry"),
                                         ("corrupt", "corrupted_frames"), ("drop_connection", "reconnect")])
 def test_sensor_stream_transient_fault_loses_no_point(kind, event, tmp_path):
-    proc, path = _files(tmp_path, "serial")
+    proc, path = grid_files(tmp_path, "serial")
     run = run_emulated(proc, path, tmp_path / "run.mcap", at_point={4: _after_request(kind)})
     events = assert_complete(run, "sensor", kind)
     assert event in events, events

@@ -15,7 +15,7 @@ import yaml
 from metrostand.runlog import RunLogReader
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_hw_run_transient import GRID, POINTS, STANDS  # noqa: E402
+from emulated_grid import GRID, POINTS, STANDS  # noqa: E402
 
 
 def _stand(tmp_path):
