@@ -26,7 +26,7 @@ def test_scpi_move_poll_and_stop_bytes():
     stage = ScpiTurntable({"axes": {"outer": 1}, "poll_s": 0.0}, ctx, transport=io)
     assert stage.identify().serial == "42"
     stage.move_to({"outer": 10.5}).wait(1)
-    stage._halt("outer")
+    stage.stop()  # its one axis, outer
     assert port.done
 
 
@@ -41,9 +41,9 @@ def test_scpi_error_bit_reads_error_queue():
 def test_garbled_reply_is_retried_then_fails_with_device_name():
     io, port, ctx, events = _io([(b":read:pos? 3;:read:stat? 3;*stb?\n", b"1.0;x;0\n"),
                                  (b":read:pos? 3;:read:stat? 3;*stb?\n", b"12;2;0\n")], name="table7")
-    stage = ScpiTurntable({}, ctx, transport=io)
+    stage = ScpiTurntable({"axes": {"inner": 3}}, ctx, transport=io)
     with pytest.raises(DeviceError, match="table7.*garbled"):
-        stage._read("inner")
+        stage.position()
     assert [k for k, _ in events] == ["retry"]
 
 
