@@ -51,7 +51,7 @@ def test_stale_input_is_flushed_before_a_command():
     io, port, ctx, _ = _io([(b":outp 1;*stb?\n", b"0\n"), (b":outp?;:lev?;*stb?\n", b"1;0.2500;0\n")])
     light = StarSimulator({}, ctx, transport=io)
     light.set_on(True)
-    port._rx += b"0;0.9999;0\n"  # a late reply to an earlier command
+    port.arrive(b"0;0.9999;0\n")  # a late reply to an earlier command
     assert light.state().level == 0.25
     assert (("rx", b"0;0.9999;0\n")) in ctx.raw
 

@@ -68,6 +68,10 @@ class ScriptedPort:
                 raise self.mismatch(f"driver wrote {self._tx!r} after the end of the script")
         return len(data)
 
+    def arrive(self, data: bytes) -> None:
+        """``data`` arrives unasked (a late reply to an earlier command, line noise): the next read finds it."""
+        self._rx += data
+
     def read(self, size: int = 1) -> bytes:
         self._arrived()
         out = bytes(self._rx[:size])
