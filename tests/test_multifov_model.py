@@ -36,8 +36,7 @@ def test_jacobian_matches_central_differences(name):
 def test_closed_form_chain_equals_tangent_chain(name):
     model, p, obs = _problem(name)
     uv, J = model.predict(p, obs, jac=True)
-    general = MultiFovModel(model.geometry)
-    general._fast = False
+    general = MultiFovModel(model.geometry, closed_form=False)
     uv2, J2 = general.predict(p, obs, jac=True)
     assert np.max(np.abs(uv - uv2)) < 1e-9
     assert np.max(np.abs(J - J2)) <= 1e-12 * np.max(np.abs(J))

@@ -351,10 +351,13 @@ def chain_basis(axes: tuple[tuple[float, ...], ...]) -> np.ndarray:
 
 
 class MultiFovModel:
-    """Predicts centroids (px) of the star seen by each FOV; optionally their Jacobian."""
+    """Predicts centroids (px) of the star seen by each FOV; optionally their Jacobian. ``closed_form``: without
+    effect hooks the base chain runs in closed form (False: the general tangent chain always, to check one
+    against the other)."""
 
-    def __init__(self, geometry: Geometry, effects: Iterable[Effect] = ()):
+    def __init__(self, geometry: Geometry, effects: Iterable[Effect] = (), closed_form: bool = True):
         self.geometry = geometry
+        self.closed_form = closed_form
         self.effects: list[Effect] = list(effects)
         self.layout = ParamLayout(geometry, self.effects)
         self._hooks = {h: [e for e in self.effects if _overrides(e, h)] for h in _HOOKS}
@@ -402,7 +405,6 @@ class MultiFovModel:
                 J[np.ix_(np.arange(len(obs))[rows], [0, 1], cols)] = d.transpose(2, 1, 0)
         return uv, J
 
-    _fast = True  # tests switch this off to compare the closed-form chain with the general one
     _last: tuple | None = None  # (observations, (jac, p bytes), blocks) of the last closed-form evaluation
 
     def blocks(self, p: np.ndarray, obs: Observations, jac: bool = False
@@ -415,7 +417,7 @@ class MultiFovModel:
         same observations and parameters returns the same arrays: treat them as read-only); with
         effects the general tangent chain runs, so that their hooks see every stage.
         """
-        if self._fast and not any(self._hooks.values()):
+        if self.closed_form and not any(self._hooks.values()):
             # the last evaluation is kept: a fit's next stage starts where the previous one ended
             key = (jac, np.asarray(p, float).tobytes())
             if self._last is None or self._last[0] is not obs or self._last[1] != key:
