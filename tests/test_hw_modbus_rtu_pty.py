@@ -186,13 +186,13 @@ def test_an_rtu_reply_that_cannot_answer_the_request_is_a_late_one():
     """RTU has no transaction ids: what a reply tells (function, register count, address) must fit its request."""
     from pymodbus.pdu.register_message import ReadInputRegistersResponse, WriteSingleRegisterResponse
 
-    from metrostand.plugins.modbus_turntable.driver import _not_the_answer
+    from metrostand.plugins.modbus_turntable.driver import not_the_answer
 
     write = WriteSingleRegisterResponse(address=102, registers=[2])
     read = ReadInputRegistersResponse(address=100, registers=[0, 4500, 2])
-    assert _not_the_answer(write, "read_input_registers", (100,), {"count": 3}) == "function code 6, asked 4"
-    assert _not_the_answer(ReadInputRegistersResponse(registers=[2]), "read_input_registers", (102,), {"count": 3}) == \
+    assert not_the_answer(write, "read_input_registers", (100,), {"count": 3}) == "function code 6, asked 4"
+    assert not_the_answer(ReadInputRegistersResponse(registers=[2]), "read_input_registers", (102,), {"count": 3}) == \
         "1 registers, asked 3"
-    assert _not_the_answer(write, "write_register", (202, 2), {}) == "address 102, asked 202"
-    assert _not_the_answer(read, "read_input_registers", (100,), {"count": 3}) == ""
-    assert _not_the_answer(write, "write_register", (102, 2), {}) == ""
+    assert not_the_answer(write, "write_register", (202, 2), {}) == "address 102, asked 202"
+    assert not_the_answer(read, "read_input_registers", (100,), {"count": 3}) == ""
+    assert not_the_answer(write, "write_register", (102, 2), {}) == ""

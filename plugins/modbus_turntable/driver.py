@@ -49,8 +49,9 @@ FUNCTION = {"read_holding_registers": 3, "read_input_registers": 4, "write_coil"
             "write_registers": 16, "read_device_information": 0x2B}
 
 
-def _not_the_answer(result: Any, method: str, args: tuple, kw: dict) -> str:
-    """Why an RTU reply cannot answer this request (another function code, register count or address), or "".
+def not_the_answer(result: Any, method: str, args: tuple, kw: dict) -> str:
+    """Why an RTU reply ``result`` cannot answer the request ``method(*args, **kw)`` of the pymodbus client (another
+    function code, register count or address), or "".
 
     RTU replies carry no transaction id: a reply later than the driver waited for comes back as the answer
     of the next request. What the reply tells is checked; two reads of the same length stay indistinguishable."""
@@ -108,7 +109,7 @@ class ModbusTurntable(PolledRateStage):
             if result.isError():
                 code = getattr(result, "exception_code", None)
                 raise Refused(self.name, f"{what}: Modbus exception {code} ({EXCEPTIONS.get(code, 'unknown')})", code)
-            if self.rtu and (why := _not_the_answer(result, method, args, kw)):
+            if self.rtu and (why := not_the_answer(result, method, args, kw)):
                 self._outwait_late_reply()
                 raise Transient(f"a late reply to an earlier request ({why})")
             return result
