@@ -2,8 +2,8 @@
 
 Each fault (no reply once, a delayed reply, a corrupted frame, one dropped connection) is armed by
 schedule in the ``emulator:`` settings of a copy of the stand file (turntables, star simulator) or, for the sensor's
-free-running stream, on command just after a capture asked the sensor to number its frames (so that it hits the
-capture).
+free-running stream, on command from the request by which a capture asks the sensor to number its frames (so that
+it hits the capture).
 The run must finish with every point and every frame in the MCAP log, and the recording must replay
 through the drivers without divergence (a late reply arrives late again).
 """
@@ -57,27 +57,17 @@ def test_light_source_transient_fault_is_retried(kind, tmp_path):
     assert run.emulator("star").on is False
 
 
-def _after_request(kind):
-    """An action arming ``kind`` on the sensor's stream right after the point's capture has asked the sensor to
-    number its next frames (the frames before that request are not the capture's)."""
-    def action(devices):
-        sensor, stream = devices["sensor"], devices["sensor"].stream
-        request = stream._number_frames
-
-        def request_then_fault():
-            mark = request()
-            stream._number_frames = request
-            sensor.emulator.faults.inject(kind, 1, after=2, **_params(kind))
-            return mark
-        stream._number_frames = request_then_fault
-    return action
+def _in_capture(kind):
+    """An action arming ``kind`` on the sensor's stream from the point's capture's request to number its frames (the
+    frames before that request are not the capture's)."""
+    return lambda devices: devices["sensor"].emulator.faults.inject_on_request(kind, 1, after=2, **_params(kind))
 
 
 @pytest.mark.parametrize("kind,event", [("no_reply", "dropped_frames"), ("delayed_reply", "retry"),
                                         ("corrupt", "corrupted_frames"), ("drop_connection", "reconnect")])
 def test_sensor_stream_transient_fault_loses_no_point(kind, event, tmp_path):
     proc, path = grid_files(tmp_path, "serial")
-    run = run_emulated(proc, path, tmp_path / "run.mcap", at_point={4: _after_request(kind)})
+    run = run_emulated(proc, path, tmp_path / "run.mcap", at_point={4: _in_capture(kind)})
     events = assert_complete(run, "sensor", kind)
     assert event in events, events
     reader = RunLogReader(run.path)

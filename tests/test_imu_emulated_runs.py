@@ -67,7 +67,7 @@ def test_stream_faults_during_an_emulated_run_are_logged_and_the_run_replays(tmp
     request): the run completes, the run log names every loss, the lost samples are gaps (never filled), and the run
     replays from its bytes with no divergence."""
     def arm(kind, count, **params):
-        return lambda devices: devices["imu"].emulator.inject_on_request(kind, count, after=20, **params)
+        return lambda devices: devices["imu"].emulator.faults.inject_on_request(kind, count, after=20, **params)
 
     proc, sets = PROCEDURES["multiposition"]
     run = run_emulated(proc, EMU, tmp_path / "faults.mcap", sets=sets + ["set=faces6"], seed=5,

@@ -184,7 +184,7 @@ def _inject(imu, link: str, kind: str, count: int, **params) -> None:
     if link == "udp":
         imu.emulator.faults.inject(kind, count, after=200, **params)
     else:
-        imu.emulator.inject_on_request(kind, count, after=20, **params)
+        imu.emulator.faults.inject_on_request(kind, count, after=20, **params)
 
 
 def _gaps(counter: np.ndarray) -> list[int]:

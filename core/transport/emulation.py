@@ -11,8 +11,9 @@ Fault kinds (the same names in every emulator, the conformance kit and the stand
 - ``stuck_axis``      an axis holds its angle and ignores motion (``axis``: its name, default the first)
 - ``interlock``       the safety interlock opens: every axis stops, moves are refused until cleared
 
-A fault is armed ``on command`` (:meth:`FaultPlan.inject`) or ``by schedule`` (``after`` requests,
-from the emulator's settings); ``count`` is how many requests it hits (``None``: until cleared).
+A fault is armed ``on command`` (:meth:`FaultPlan.inject`), ``by schedule`` (``after`` requests,
+from the emulator's settings) or, in a streaming emulator, ``on the next counter request``
+(:meth:`FaultPlan.inject_on_request`); ``count`` is how many requests it hits (``None``: until cleared).
 """
 from __future__ import annotations
 
@@ -58,6 +59,7 @@ class FaultPlan:
     def __init__(self, schedule: Iterable[Mapping[str, Any]] = (), on_state: Callable[[Fault, bool], None] | None = None):
         self._lock = threading.Lock()
         self._armed: list[Fault] = []
+        self._on_request: list[Fault] = []
         self.on_state = on_state
         self.log: list[tuple[str, dict[str, Any]]] = []  # (kind, params) of every fault that fired
         for item in schedule:
@@ -74,6 +76,22 @@ class FaultPlan:
             return
         with self._lock:
             self._armed.append(fault)
+
+    def inject_on_request(self, kind: str, count: int | None = 1, after: int = 0, **params: Any) -> None:
+        """Arm a fault (:meth:`inject`) when a client next asks the streaming emulator to number its frames
+        (:meth:`counter_requested`): it hits the ``after``-th frame of the numbered burst on (a capture's frames,
+        whatever the timing)."""
+        if kind not in REQUEST_FAULTS:
+            raise ValueError(f"{kind!r} is no fault of a frame (known: {', '.join(sorted(REQUEST_FAULTS))})")
+        with self._lock:
+            self._on_request.append(Fault(kind, count, int(after), params))
+
+    def counter_requested(self) -> None:
+        """Called by a streaming emulator when a counter request arrives: arms what :meth:`inject_on_request` holds."""
+        with self._lock:
+            armed, self._on_request = self._on_request, []
+        for f in armed:
+            self.inject(f.kind, f.count, f.after, **f.params)
 
     def clear(self, kind: str | None = None) -> None:
         """Disarm faults (all, or of one kind) and undo state faults."""

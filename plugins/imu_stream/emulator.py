@@ -12,7 +12,7 @@ Noise is keyed on the sample's index (the counter without its top bit): blocks o
 drawn from (seed, block) and continuing the bias-instability and random-walk state of the block before, so
 a numbered capture's noise depends on the seed and its place in the run, not on the stream's timing.
 
-Faults per frame (``faults`` schedule, :attr:`faults`, or :meth:`ImuEmulator.inject_on_request`): ``no_reply`` drops it (a counter gap), ``corrupt``
+Faults per frame (``faults`` schedule, :attr:`faults`, or :meth:`FaultPlan.inject_on_request`): ``no_reply`` drops it (a counter gap), ``corrupt``
 flips a byte (bad CRC), ``delayed_reply`` holds it and the frames after it back for ``delay_s`` (sampling goes
 on: they arrive late, in a burst), ``drop_connection`` closes the TCP clients (over a pty or UDP: the frame is lost).
 """
@@ -86,12 +86,6 @@ class ImuEmulator:
         self.link = StreamLink("imu-emu", PTY_FIFO)
         self._held: list[bytes] = []
         self._hold_until = 0.0
-        self._on_request: list[tuple[str, int | None, int, dict[str, Any]]] = []
-
-    def inject_on_request(self, kind: str, count: int | None = 1, after: int = 0, **params: Any) -> None:
-        """Arm a fault (:meth:`FaultPlan.inject`) when the next counter request arrives: it hits the ``after``-th
-        frame of the numbered burst on (a capture's frames, whatever the timing)."""
-        self._on_request.append((kind, count, after, params))
 
     def start(self, listen: str | None = None, udp_to: str | None = None) -> dict[str, Any]:
         """Stream to ``udp_to`` (host:port) over UDP, on a pty (``listen: pty``), else over TCP on ``listen``;
@@ -115,9 +109,7 @@ class ImuEmulator:
                 self.link.clear()  # a fresh burst: the output FIFO's stale frames go
                 self.counter = asked[-1]
                 next_t = self.clock()
-                armed, self._on_request = self._on_request, []
-                for kind, count, after, params in armed:
-                    self.faults.inject(kind, count, after, **params)
+                self.faults.counter_requested()
             now = self.clock()
             if next_t > now:
                 self._release()

@@ -2,7 +2,8 @@
 
 ``scene(t_s, counter) -> list[Spot]`` is injected (:func:`.scene.multifov_scene` sees the star through
 the multi-FOV model, with noise keyed on the frame counter). A client's counter request (:func:`.frame.set_counter`)
-numbers the next frame, so that a capture's frames, and so their noise, do not depend on the stream's timing. Faults per frame: ``no_reply`` drops it (a counter gap), ``corrupt`` flips a byte
+numbers the next frame, so that a capture's frames, and so their noise, do not depend on the stream's timing. Faults per frame
+(``faults`` schedule, :attr:`faults`, or from the next counter request :meth:`FaultPlan.inject_on_request`): ``no_reply`` drops it (a counter gap), ``corrupt`` flips a byte
 (bad CRC), ``delayed_reply`` pauses the stream for ``delay_s``, ``drop_connection`` closes the TCP clients (the frame is lost).
 """
 from __future__ import annotations
@@ -47,6 +48,7 @@ class TelemetryEmulator:
             asked = counter_requests(self.link.requests())  # the next frame gets the last number asked for
             if asked:
                 self.counter = asked[-1]
+                self.faults.counter_requested()
             t = time.monotonic() - self._t0
             data = encode(self.counter, t, self.scene(t, self.counter))
             self.counter += 1
