@@ -33,7 +33,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, BinaryIO, Iterator
 
 from .errors import UserError
 from .readings import (MESSAGE_ENCODING, Channel, Reading, channels_of_schema, decode_capture, decode_header, legacy_readings,
@@ -236,7 +236,7 @@ class RunLogReader:
         self._described: dict[str, list[Channel]] = {}
         topics: dict[int, str] = {}
         schemas: dict[int, Schema] = {}
-        with _open_mcap(self.path) as f:
+        with open_mcap(self.path) as f:
             try:
                 for rec in StreamReader(f).records:
                     if isinstance(rec, Message):
@@ -356,8 +356,9 @@ class RunLogReader:
         return self.messages[: last + 1]
 
 
-def _open_mcap(path: Path) -> Any:
-    """``path`` opened for reading, after checking that it exists and starts with the MCAP magic."""
+def open_mcap(path: Path) -> BinaryIO:
+    """``path`` opened for reading (binary), after checking that it exists and starts with the MCAP magic (else a
+    UserError saying what it is): every read of a run log opens it with this, a plugin reading one its own way too."""
     hint = "give a run log written by `metrostand run` (an .mcap file)"
     try:
         f = open(path, "rb")
@@ -386,7 +387,7 @@ def read_attachment(path: str | Path, name: str) -> bytes | None:
     from mcap.stream_reader import StreamReader
 
     try:
-        with _open_mcap(Path(path)) as f:
+        with open_mcap(Path(path)) as f:
             for rec in StreamReader(f).records:
                 if isinstance(rec, Attachment) and rec.name == name:
                     return bytes(rec.data)

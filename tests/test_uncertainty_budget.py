@@ -73,13 +73,13 @@ def test_the_budget_of_a_run_log_reads_its_header_once(tmp_path, monkeypatch):
     import metrostand.runlog as runlog
 
     run = REPO / "tests" / "engine_files" / "runs" / "paper3_small.mcap"
-    opened, real = [], runlog._open_mcap
+    opened, real = [], runlog.open_mcap
 
     def counting(path):
         opened.append(Path(path))
         return real(path)
 
-    monkeypatch.setattr(runlog, "_open_mcap", counting)
+    monkeypatch.setattr(runlog, "open_mcap", counting)
     out = tmp_path / "b.json"
     assert cli.main(["budget", str(run), "--stand", str(PAPER_STAND), "--json", str(out)]) == 0
     assert opened == [run, run]
