@@ -344,13 +344,13 @@ def test_an_archive_made_at_the_first_migration_is_brought_forward_on_open(same_
     from alembic import command
     from sqlalchemy import create_engine, text
 
-    from metrostand.plugins.archive.db import _config, open_archive
+    from metrostand.plugins.archive.db import alembic_config, open_archive
     from metrostand.plugins.archive.models import Calibration
 
     db = tmp_path / "old.sqlite"
     engine = create_engine(f"sqlite:///{db}")
     with engine.begin() as conn:
-        command.upgrade(_config(conn), "0001")
+        command.upgrade(alembic_config(conn), "0001")
         conn.execute(text("insert into sensors (type, serial) values ('star_sensor', 'OLD-1')"))
         conn.execute(text("insert into calibrations (sensor_id, format, doc_sha256, source, calibrated_at, registered_at) "
                           "values (1, 'multifov-calibration/1', 'abc', 'x.json', '2020-01-01', '2020-01-01')"))

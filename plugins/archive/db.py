@@ -91,7 +91,9 @@ def refused(shown: str, exc: Any) -> UserError:
                      hint="check the URL (user, host, port, database) and that its server runs, or the SQLite file")
 
 
-def _config(conn):  # noqa: ANN001, ANN202 - alembic Config bound to a connection
+def alembic_config(conn):  # noqa: ANN001, ANN201 - an alembic Config
+    """The Alembic configuration of the archive's migrations, bound to the SQLAlchemy connection ``conn`` (for
+    ``alembic.command``: bring an archive to a given migration, say which one it is at)."""
     from alembic.config import Config
 
     cfg = Config()
@@ -103,7 +105,7 @@ def _config(conn):  # noqa: ANN001, ANN202 - alembic Config bound to a connectio
 def _migrate(conn) -> None:  # noqa: ANN001
     from alembic import command
 
-    command.upgrade(_config(conn), "head")
+    command.upgrade(alembic_config(conn), "head")
 
 
 def _check_current(conn, shown: str) -> None:  # noqa: ANN001
@@ -111,7 +113,7 @@ def _check_current(conn, shown: str) -> None:  # noqa: ANN001
     from alembic.runtime.migration import MigrationContext
     from alembic.script import ScriptDirectory
 
-    head = ScriptDirectory.from_config(_config(conn)).get_current_head()
+    head = ScriptDirectory.from_config(alembic_config(conn)).get_current_head()
     current = MigrationContext.configure(conn).get_current_revision()
     if current != head:
         raise UserError(f"the archive {shown} is at migration {current or 'none'}, this metrostand needs {head}",
