@@ -156,7 +156,7 @@ def test_run_with_archive_registers_it_as_it_runs(tmp_path, capsys, monkeypatch)
 def test_run_serial_files_the_running_run_of_a_sensor_without_one(tmp_path, capsys, monkeypatch):
     """The emulated stand's telemetry sensor reports no serial: ``run --serial`` names the unit from the start, so
     the run is filed under it while it runs (before, the start's registration asked for the --serial it was given)."""
-    from test_hw_run_transient import GRID
+    from emulated_grid import GRID
 
     import metrostand.plugins.archive.live as live
 
@@ -183,7 +183,7 @@ def test_an_aborted_run_whose_archive_step_fails_reports_both_and_exits_as_abort
     import sys
     import time
 
-    from test_hw_run_transient import GRID
+    from emulated_grid import GRID
 
     from metrostand.errors import UserError
     from metrostand.runlog import RunLogReader
