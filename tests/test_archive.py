@@ -126,22 +126,27 @@ def test_history_with_independent_noise(fresh_noise, tmp_path, capsys):
     assert len(others) <= 0.15 * len(zs)
 
 
+def _after_registrations(monkeypatch, observe):
+    """``observe(log)`` after each of ``run --archive``'s registrations (its RunOption's started and finished), in a list."""
+    from metrostand.plugins.archive.live import RUN_OPTION
+
+    seen = []
+    for hook in ("started", "finished"):
+        def spy(archive, log, real=getattr(RUN_OPTION, hook)):
+            real(archive, log)
+            seen.append(observe(log))
+        monkeypatch.setattr(RUN_OPTION, hook, spy)
+    return seen
+
+
 def test_run_with_archive_registers_it_as_it_runs(tmp_path, capsys, monkeypatch):
     """Registered at its start and brought up to date at its end, the archive opened (and migrated) once for both."""
+    from alembic import command
+
     monkeypatch.chdir(tmp_path)
-    seen, migrations = [], []
-    import metrostand.plugins.archive.db as archive_db
-    import metrostand.plugins.archive.live as live
-
-    real, migrate = live._register, archive_db._migrate
-
-    def spy(archive, log, status):  # what the archive holds right after each registration
-        real(archive, log, status)
-        seen.append(_status_in(db, log))
-
-    monkeypatch.setattr(live, "_register", spy)
-    monkeypatch.setattr(archive_db, "_migrate", lambda conn: (migrations.append(1), migrate(conn)))
-    db = tmp_path / "lab.sqlite"
+    db, migrations, upgrade = tmp_path / "lab.sqlite", [], command.upgrade
+    seen = _after_registrations(monkeypatch, lambda log: _status_in(db, log))  # what the archive holds right after each
+    monkeypatch.setattr(command, "upgrade", lambda config, revision: (migrations.append(revision), upgrade(config, revision)))
     argv = ["run", PROCEDURE, "--stand", STAND, "--out", tmp_path / "r.mcap", "--seed", "3", "--archive", db, "--no-progress"]
     argv += [a for k, v in SMALL.items() for a in ("--set", f"{k}={v}")]
     code, out, err = _main(capsys, *argv)
@@ -158,15 +163,8 @@ def test_run_serial_files_the_running_run_of_a_sensor_without_one(tmp_path, caps
     the run is filed under it while it runs (before, the start's registration asked for the --serial it was given)."""
     from emulated_grid import GRID
 
-    import metrostand.plugins.archive.live as live
-
-    seen, real, db = [], live._register, tmp_path / "lab.sqlite"
-
-    def spy(archive, log, status):
-        real(archive, log, status)
-        seen.append(_sensor_of(db, log))
-
-    monkeypatch.setattr(live, "_register", spy)
+    db = tmp_path / "lab.sqlite"
+    seen = _after_registrations(monkeypatch, lambda log: _sensor_of(db, log))
     (tmp_path / "grid.yaml").write_text(GRID)
     stand = Path(__file__).resolve().parents[1] / "procedures" / "stands" / "emu_serial.yaml"
     code, _, err = _main(capsys, "run", tmp_path / "grid.yaml", "--stand", stand, "--out", tmp_path / "r.mcap",
