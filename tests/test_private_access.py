@@ -1,6 +1,7 @@
-"""No module of core or the plugins reaches into another module's private names (CONTRIBUTING: small modules, public APIs):
-no ``from .other import _name`` and no ``obj._name`` unless the module itself defines ``_name`` (its own
-class's attribute or method)."""
+"""No module of core, the plugins or the tests reaches into another module's private names (CONTRIBUTING: small
+modules, public APIs): no ``from .other import _name`` and no ``obj._name`` unless the module itself defines
+``_name`` (its own class's attribute or method). A test observes what the code offers publicly; helpers tests
+share live in public helper modules of tests/ (``archive_support``, ``emulated_grid``)."""
 from __future__ import annotations
 
 import ast
@@ -31,12 +32,15 @@ def foreign_private_uses(path: Path) -> list[str]:
 
 
 # (file, use) of a third party's private name: pyserial's socket:// port, whose socket closed directly skips the
-# 0.3 s pause pyserial's close() makes
-THIRD_PARTY = {("core/transport/serial_line.py", "uses ._socket of port")}
+# 0.3 s pause pyserial's close() makes; argparse, which has no public way to list a parser's sub-commands (the test
+# that every command has a bad-input case walks them)
+THIRD_PARTY = {("core/transport/serial_line.py", "uses ._socket of port"),
+               ("tests/test_cli_bad_input.py", "uses ._actions of parser"),
+               ("tests/test_cli_bad_input.py", "uses ._SubParsersAction of argparse")}
 
 
 def test_no_module_uses_another_modules_private_names():
-    found = [hit for d in ("core", "plugins") for p in sorted((ROOT / d).rglob("*.py")) for hit in foreign_private_uses(p)]
+    found = [hit for d in ("core", "plugins", "tests") for p in sorted((ROOT / d).rglob("*.py")) for hit in foreign_private_uses(p)]
     ours = [h for h in found if (h.split(":")[0], h.split(": ", 1)[1]) not in THIRD_PARTY]
     assert ours == [], "\n".join(ours)
 
