@@ -294,3 +294,20 @@ def test_the_edge_margin_follows_the_stated_a_priori_uncertainty(setup) -> None:
         for ax in ("u_px", "v_px"):
             assert m["tight"][f][ax][1] < m["default"][f][ax][0]
             assert m["k6"][f][ax] == pytest.approx([2 * v for v in m["default"][f][ax]], rel=1e-12)
+
+
+def test_a_raster_that_cannot_determine_the_parameters_is_refused_not_a_nan(setup) -> None:
+    """3 lines along middle over ±4.5° at two stations: the edge margin leaves one line a station, whose information is singular
+    to working precision (some variances came out negative, σ NaN); the search refuses it instead of comparing NaNs."""
+    import warnings
+
+    from metrostand.plugins.design import search as S
+
+    problem = S.Problem(setup.nominal, setup.timing, setup.sigma_px, {}, [], {}, 0.5)
+    problem.targets = {k: 0.8 * v for k, v in S.paper_reference(problem)[0].targeted().items()}
+    cand = SweepCandidate("middle", 4.5, 3, 2, 1, S.START_RATE_DEG_S)
+    assert sweep_layout(setup.nominal, cand).lines() == 6  # one line a station of each FOV
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ev = S.evaluate((problem, cand))
+    assert not ev.feasible and ev.why == "the track cannot determine the base parameters"

@@ -74,8 +74,11 @@ class Prediction:
 
 
 def predict_sigma(model: MultiFovModel, p: np.ndarray, A: np.ndarray, keys: Sequence[str]) -> Prediction:
-    """σ of the base parameters ``keys`` and of the structure angles from the information ``A`` over ``keys``."""
+    """σ of the base parameters ``keys`` and of the structure angles from the information ``A`` over ``keys``
+    (``LinAlgError`` if ``A`` is singular to working precision: a variance that comes out ≤ 0 or not finite)."""
     C = np.linalg.inv(A)
+    if not np.all(np.isfinite(np.diag(C)) & (np.diag(C) > 0)):
+        raise np.linalg.LinAlgError("the information matrix is singular to working precision")
     idx = [model.layout.index[k] for k in keys]
     full = np.zeros((model.layout.size, model.layout.size))
     full[np.ix_(idx, idx)] = C
