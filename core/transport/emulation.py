@@ -94,9 +94,10 @@ class FaultPlan:
             self.inject(f.kind, f.count, f.after, **f.params)
 
     def clear(self, kind: str | None = None) -> None:
-        """Disarm faults (all, or of one kind) and undo state faults."""
+        """Disarm faults (all, or of one kind; those held for the next counter request too) and undo state faults."""
         with self._lock:
             self._armed = [f for f in self._armed if kind is not None and f.kind != kind]
+            self._on_request = [f for f in self._on_request if kind is not None and f.kind != kind]
         if self.on_state is not None:
             for k in STATE_FAULTS if kind is None else {kind} & STATE_FAULTS:
                 self.on_state(Fault(k), False)
