@@ -160,6 +160,7 @@ class CanopenTurntableEmulator:
         self.drives: dict[str, Drive] = {}
         self.network: Any = None
         self._mute = False  # responses are dropped while set (no_reply)
+        self._delayed: list[threading.Timer] = []  # delayed replies still to come; cancelled on stop
 
     def _on_state(self, fault: Fault, active: bool) -> None:
         if fault.kind == "interlock" and active:
@@ -191,8 +192,10 @@ class CanopenTurntableEmulator:
             self.network.send_message(node.sdo.tx_cobid, b"\xff" * 8)
             return
         if "delayed_reply" in kinds:
-            threading.Timer(float(kinds["delayed_reply"].params.get("delay_s", 0.5)), node.sdo.on_request,
-                            (can_id, data, timestamp)).start()
+            timer = threading.Timer(float(kinds["delayed_reply"].params.get("delay_s", 0.5)), node.sdo.on_request,
+                                    (can_id, data, timestamp))
+            self._delayed = [t for t in self._delayed if t.is_alive()] + [timer]
+            timer.start()
             return
         node.sdo.on_request(can_id, data, timestamp)
 
@@ -215,6 +218,9 @@ class CanopenTurntableEmulator:
         return {"interface": self.interface, "channel": self.channel, "nodes": self.nodes}
 
     def stop(self) -> None:
+        for timer in self._delayed:  # a reply due after the bus is gone would raise in its thread
+            timer.cancel()
+        self._delayed = []
         if self.network is not None:
             self.network.disconnect()
             self.network = None
