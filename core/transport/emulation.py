@@ -88,10 +88,9 @@ class FaultPlan:
 
     def counter_requested(self) -> None:
         """Called by a streaming emulator when a counter request arrives: arms what :meth:`inject_on_request` holds."""
-        with self._lock:
-            armed, self._on_request = self._on_request, []
-        for f in armed:
-            self.inject(f.kind, f.count, f.after, **f.params)
+        with self._lock:  # frame faults only (checked on holding): armed as they are, no state fault to fire
+            self._armed += self._on_request
+            self._on_request = []
 
     def clear(self, kind: str | None = None) -> None:
         """Disarm faults (all, or of one kind; those held for the next counter request too) and undo state faults."""
