@@ -161,12 +161,12 @@ def test_run_with_archive_registers_it_as_it_runs(tmp_path, capsys, monkeypatch)
 def test_run_serial_files_the_running_run_of_a_sensor_without_one(tmp_path, capsys, monkeypatch):
     """The emulated stand's telemetry sensor reports no serial: ``run --serial`` names the unit from the start, so
     the run is filed under it while it runs (before, the start's registration asked for the --serial it was given)."""
-    from emulated_grid import GRID
+    from emulated_grid import GRID, STANDS
 
     db = tmp_path / "lab.sqlite"
     seen = _after_registrations(monkeypatch, lambda log: _sensor_of(db, log))
     (tmp_path / "grid.yaml").write_text(GRID)
-    stand = Path(__file__).resolve().parents[1] / "procedures" / "stands" / "emu_serial.yaml"
+    stand = STANDS / "emu_serial.yaml"
     code, _, err = _main(capsys, "run", tmp_path / "grid.yaml", "--stand", stand, "--out", tmp_path / "r.mcap",
                          "--serial", "TS-7", "--archive", db, "--no-progress")
     assert code == 0, err
@@ -181,13 +181,13 @@ def test_an_aborted_run_whose_archive_step_fails_reports_both_and_exits_as_abort
     import sys
     import time
 
-    from emulated_grid import GRID
+    from emulated_grid import GRID, STANDS
 
     from metrostand.errors import UserError
     from metrostand.runlog import RunLogReader
 
     (tmp_path / "grid.yaml").write_text(GRID.replace("half_width_deg: 0.5", "half_width_deg: 5.0"))  # 441 points
-    stand = Path(__file__).resolve().parents[1] / "procedures" / "stands" / "emu_serial.yaml"
+    stand = STANDS / "emu_serial.yaml"
     db, log = tmp_path / "lab.sqlite", tmp_path / "r.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "metrostand.cli", "run", str(tmp_path / "grid.yaml"), "--stand",
                              str(stand), "--out", str(log), "--serial", "TS-7", "--archive", str(db), "--no-progress"],
