@@ -463,12 +463,10 @@ def backward_elimination(stage: SkyStage, frames: Sequence[Any], causes: Sequenc
     that no longer holds is provisional."""
     from scipy.stats import chi2
 
-    from metrostand.plugins.diagnosis.diagnose import registry_effects
-
-    factories, out = registry_effects(), []
+    out = []
     geometry = (stage.camera.pixel_pitch_mm, stage.camera.image_size_px)
     for eid in causes:
-        cam = [factories[e.id]() for e in stage.camera.effects if e.id != eid]
+        cam = [e for e in stage.camera.effects if e.id != eid]
         without = fit_stage(frames, *geometry, cam, [e for e in stage.sky if e.id != eid], stage.fit,
                             sigma0=stage.fit.sigma0_px, keep=stage.fit.kept)
         dof = len(stage.fit.free) - len(without.fit.free)
