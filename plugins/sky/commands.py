@@ -13,8 +13,6 @@ from metrostand.errors import UserError, read_text
 from metrostand.options import integer, number
 from metrostand.plugins.diagnosis.selection import alpha_argument
 
-from .report import consistency_line
-
 
 def _write_json(doc: dict[str, Any], path: str) -> None:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -191,6 +189,7 @@ def _calibrate_configure(p: argparse.ArgumentParser) -> None:
 
 
 def _calibrate_run(args: argparse.Namespace) -> int:
+    from .report import consistency_line
     from .workflow import calibrate_and_diagnose, output_document
 
     frames = _identify(args)
