@@ -243,12 +243,6 @@ def detectability(stage: SkyStage, frames: Sequence[Any], cols_px: np.ndarray, a
             "unobservable": pmax < 0.5, "partly_unobservable": pmin < 0.5 <= pmax}
 
 
-def hidden_bias(stage: SkyStage, frames: Sequence[Any], camera_effect: Any | None, sky: SkyEffect | None) -> dict[str, float]:
-    """Pair-angle error (arcsec) left when the stage's model absorbs the effect at its stated magnitude:
-    noise-free centroids with the effect, the model refitted, angles against the true apparent directions."""
-    return absorbed_bias(stage, frames, signature(stage, frames, camera_effect, sky)[0].sum(axis=1), sky)
-
-
 def absorbed_bias(stage: SkyStage, frames: Sequence[Any], shift_px: np.ndarray, sky: SkyEffect | None = None) -> dict[str, float]:
     """Pair-angle error (arcsec) left when the stage's model absorbs a centroid shift (2n,) px, rows as the
     fit's (of the effect ``sky`` on the directions, if given): noise-free centroids with the shift, the model
@@ -382,7 +376,7 @@ def diagnose_sky(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tu
         cols, stated = signature(extended, frames, cam_eff, sky_eff)
         row = {"effect": eid, "settings": {}, "stated": {k.split(".", 1)[1]: v for k, v in stated.items()},
                **detectability(extended, frames, cols, alpha, family),
-               "hidden_bias": hidden_bias(extended, frames, cam_eff, sky_eff),
+               "hidden_bias": absorbed_bias(extended, frames, cols.sum(axis=1), sky_eff),  # the effect at its stated magnitude
                "reveal_hint": sky_eff.reveal if sky_eff else cam_eff.reveal}
         observ.append(row)
     check = consistency(extended, frames, alpha)
