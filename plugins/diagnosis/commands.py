@@ -74,14 +74,15 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
     """What the diagnosis found, first line first: whether the extended model is itself consistent with the
     noise, then the causes (provisional ones and period ambiguities marked), the unexplained and unobservable."""
     ext, lines = result["extended"], []
+    band = f"{100 * (1 - result['selection']['alpha']):g} %"  # the band of the diagnosis' α
     if ext.get("consistent", True):
         lines.append(f"extended model consistent with the noise: χ²/dof {ext['chi2_dof']:.3f} "
-                     f"(99 % band {ext['chi2_dof_band'][0]:.3f}–{ext['chi2_dof_band'][1]:.3f})")
+                     f"({band} band {ext['chi2_dof_band'][0]:.3f}–{ext['chi2_dof_band'][1]:.3f})")
     else:
         u = result.get("unexplained") or {}
         where = (f"residual structure vs {u['variable']} ({u['structure_px']:.3g} px RMS) that no catalogue effect explains"
                  if u.get("variable") else "no residual test points at a variable (is the centroid σ right?)")
-        lines.append(f"extended model NOT consistent with the noise: χ²/dof {ext['chi2_dof']:.3f} (99 % band "
+        lines.append(f"extended model NOT consistent with the noise: χ²/dof {ext['chi2_dof']:.3f} ({band} band "
                      f"{ext['chi2_dof_band'][0]:.3f}–{ext['chi2_dof_band'][1]:.3f}); unexplained: {where}")
     named = []
     for c in result["causes"]:

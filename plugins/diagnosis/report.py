@@ -83,7 +83,8 @@ def write_report(d: Any, out: Path) -> Path:
     u = res.get("unexplained")
     if u:
         lines += ["", "## Unexplained", "",
-                  f"The extended model is not consistent with the noise (χ²/dof {u['chi2_dof']:.3f}, 99 % band "
+                  f"The extended model is not consistent with the noise (χ²/dof {u['chi2_dof']:.3f}, "
+                  f"{100 * (1 - res['selection']['alpha']):g} % band "
                   f"{u['chi2_dof_band'][0]:.3f}–{u['chi2_dof_band'][1]:.3f})."]
         if u.get("variable"):
             t, hb = u["test"], u.get("hidden_bias", {})

@@ -124,7 +124,8 @@ def consistency_line(doc: dict[str, Any]) -> str:
     what is left that no catalogue effect explains."""
     ext = doc["extended"]
     c2 = ext["centroid_chi2"]
-    head = (f"χ²/dof {c2['chi2_dof']:.3f} against the centroid σ alone (99 % band {c2['chi2_dof_band'][0]:.3f}–"
+    head = (f"χ²/dof {c2['chi2_dof']:.3f} against the centroid σ alone ({100 * (1 - doc['selection']['alpha']):g} % band "
+            f"{c2['chi2_dof_band'][0]:.3f}–"
             f"{c2['chi2_dof_band'][1]:.3f})")
     if ext["consistent"]:
         return f"extended model consistent with the centroid noise: {head}"
