@@ -114,8 +114,9 @@ def evaluate(job: tuple[Problem, Candidate]) -> Evaluation:
     problem, cand = job
     if isinstance(cand, SW.SweepCandidate):
         return evaluate_sweep(job)
+    lay = layout(problem.nominal, cand, prior=problem.prior)  # its points do not depend on the frames per point
     try:
-        pred, _, _, _ = predicted(problem, cand.with_frames(1), effects=False)
+        pred, _, _, _ = predicted_layout(problem, lay, cand.with_frames(1), effects=False)
     except np.linalg.LinAlgError:
         return Evaluation(cand, math.inf, {}, {}, False, 0, "the track cannot determine the base parameters")
     need = max((pred.sigma[k] / t) ** 2 for k, t in problem.targets.items())
@@ -123,7 +124,7 @@ def evaluate(job: tuple[Problem, Candidate]) -> Evaluation:
     for _ in range(3):  # the effects may ask for more (drift significance also grows with the run's duration)
         if frames > MAX_FRAMES:
             return Evaluation(cand.with_frames(frames), math.inf, {}, {}, False, 0, f"needs {frames} frames per point")
-        pred, sig, n, seconds = predicted(problem, cand.with_frames(frames))
+        pred, sig, n, seconds = predicted_layout(problem, lay, cand.with_frames(frames))
         weak = min(sig.values(), default=math.inf)
         if weak >= problem.min_significance:
             return Evaluation(cand.with_frames(frames), seconds, pred.sigma, sig, True, n)
