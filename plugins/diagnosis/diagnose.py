@@ -592,6 +592,23 @@ def _clustered(obs: Observations, rejected: np.ndarray | None) -> bool:
     return bool(neighbour[bad].mean() >= 0.5)
 
 
+def chi2_dof_band(dof: int, alpha: float) -> list[float]:
+    """The two-sided (1 − α) band of χ²/dof on ``dof`` degrees of freedom."""
+    from scipy.stats import chi2
+
+    return [float(chi2.ppf(alpha / 2, dof) / dof), float(chi2.isf(alpha / 2, dof) / dof)]
+
+
+def refit_row(effect: str, delta_chi2: float, chi2_dof: float, dof: int, causes: int, alpha: float) -> dict[str, Any]:
+    """A cause's row of the backward step: the refit without it raised χ² by ``delta_chi2`` on its ``dof``
+    parameters; scaled by max(1, χ²/dof) of the full model, Bonferroni over ``causes``, it survives below α."""
+    from scipy.stats import chi2
+
+    stat = max(delta_chi2, 0.0) / max(1.0, chi2_dof)
+    p_adj = min(1.0, float(chi2.sf(stat, dof)) * causes) if dof else 1.0
+    return {"effect": effect, "delta_chi2": delta_chi2, "dof": dof, "p_adjusted": p_adj, "survives": p_adj < alpha}
+
+
 def consistency(stage: Stage, alpha: float) -> dict[str, Any]:
     """The base model's tests on a fitted stage: χ²/dof inside its two-sided (1 − α) band and no residual
     test failing at α / number of tests; the failing tests (with the size of their structure, px) and the
@@ -599,7 +616,7 @@ def consistency(stage: Stage, alpha: float) -> dict[str, Any]:
     from scipy.stats import chi2
 
     fit = stage.fit
-    band = [float(chi2.ppf(alpha / 2, fit.dof) / fit.dof), float(chi2.isf(alpha / 2, fit.dof) / fit.dof)]
+    band = chi2_dof_band(fit.dof, alpha)
     tests = stage_tests(stage)
     failing = sorted((t for t in tests if t.p_value < alpha / len(tests)), key=lambda t: t.p_value)
     in_band = band[0] <= fit.chi2_dof <= band[1]
@@ -614,8 +631,6 @@ def consistency(stage: Stage, alpha: float) -> dict[str, Any]:
 def backward_elimination(problem: Problem, stage: Stage, chosen: list, alpha: float) -> list[dict[str, Any]]:
     """Each named cause refitted out of the final model with the others kept (joint refit): its Δχ² / max(1,
     χ²/dof) on its parameters, Bonferroni over the causes. A cause that no longer holds is provisional."""
-    from scipy.stats import chi2
-
     out = []
     n = max(len(chosen), 1)
     for s in chosen:
@@ -629,11 +644,8 @@ def backward_elimination(problem: Problem, stage: Stage, chosen: list, alpha: fl
         except UndeterminedParametersError:
             out.append({"effect": eff.id, "survives": False, "note": "the model without it is undetermined"})
             continue
-        dof = len(stage.free) - len(without.free)
-        stat = max(without.fit.chi2 - stage.fit.chi2, 0.0) / max(1.0, stage.fit.chi2_dof)
-        p_adj = min(1.0, float(chi2.sf(stat, dof)) * n) if dof else 1.0
-        out.append({"effect": eff.id, "delta_chi2": without.fit.chi2 - stage.fit.chi2, "dof": dof, "p_adjusted": p_adj,
-                    "survives": p_adj < alpha})
+        out.append(refit_row(eff.id, without.fit.chi2 - stage.fit.chi2, stage.fit.chi2_dof,
+                             len(stage.free) - len(without.free), n, alpha))
     return out
 
 

@@ -405,10 +405,12 @@ def centroid_chi2(fit: SkyFit, frames: Sequence[Any], alpha: float) -> dict[str,
     inside the two-sided (1 − α) band of χ²/dof."""
     from scipy.stats import chi2
 
+    from metrostand.plugins.diagnosis.diagnose import chi2_dof_band
+
     r2 = np.concatenate([np.sum(r**2, 1) for r in fit.residuals])
     s2 = np.concatenate([f.sigma[m] ** 2 for f, m in zip(frames, fit.kept)])
     value = float(np.sum(r2 / s2))
-    band = [float(chi2.ppf(alpha / 2, fit.dof) / fit.dof), float(chi2.isf(alpha / 2, fit.dof) / fit.dof)]
+    band = chi2_dof_band(fit.dof, alpha)
     return {"chi2": value, "dof": fit.dof, "chi2_dof": value / fit.dof, "chi2_dof_band": band,
             "p_value": float(chi2.sf(value, fit.dof)), "sigma_px": float(np.median(np.sqrt(s2))),
             "sigma_source": "image_pipeline", "sigma0_px": fit.sigma0_px,
@@ -455,7 +457,7 @@ def backward_elimination(stage: SkyStage, frames: Sequence[Any], causes: Sequenc
     """Each named cause refitted out of the extended model with the others kept (joint refit, the extended
     model's σ0 and stars): its Δχ² / max(1, χ²/dof) on its parameters, Bonferroni over the causes. A cause
     that no longer holds is provisional."""
-    from scipy.stats import chi2
+    from metrostand.plugins.diagnosis.diagnose import refit_row
 
     out = []
     geometry = (stage.camera.pixel_pitch_mm, stage.camera.image_size_px)
@@ -463,11 +465,8 @@ def backward_elimination(stage: SkyStage, frames: Sequence[Any], causes: Sequenc
         cam = [e for e in stage.camera.effects if e.id != eid]
         without = fit_stage(frames, *geometry, cam, [e for e in stage.sky if e.id != eid], stage.fit,
                             sigma0=stage.fit.sigma0_px, keep=stage.fit.kept)
-        dof = len(stage.fit.free) - len(without.fit.free)
-        stat = max(without.fit.chi2 - stage.fit.chi2, 0.0) / max(1.0, stage.fit.chi2_dof)
-        p_adj = min(1.0, float(chi2.sf(stat, dof)) * len(causes)) if dof else 1.0
-        out.append({"effect": eid, "delta_chi2": without.fit.chi2 - stage.fit.chi2, "dof": dof, "p_adjusted": p_adj,
-                    "survives": p_adj < alpha})
+        out.append(refit_row(eid, without.fit.chi2 - stage.fit.chi2, stage.fit.chi2_dof,
+                             len(stage.fit.free) - len(without.fit.free), len(causes), alpha))
     return out
 
 
