@@ -61,9 +61,12 @@ def angle_covariance(model: MultiFovModel, p: np.ndarray, fid: int, prior: APrio
     return s_install ** 2 * to_angles @ to_angles.T + s_mount ** 2 * np.eye(3)
 
 
-def spot_sigma(model: MultiFovModel, p: np.ndarray, obs: Observations, prior: APriori) -> np.ndarray:
-    """A-priori σ (n, 2) px of each row's spot, per image axis (u, v), at the values ``p``."""
-    _, jac = model.predict(p, obs, jac=True)
+def spot_sigma(model: MultiFovModel, p: np.ndarray, obs: Observations, prior: APriori, jac: np.ndarray | None = None
+               ) -> np.ndarray:
+    """A-priori σ (n, 2) px of each row's spot, per image axis (u, v), at the values ``p`` (``jac``: the model's
+    Jacobian (n, 2, P) there, if the caller has it)."""
+    if jac is None:
+        _, jac = model.predict(p, obs, jac=True)
     out = np.zeros((len(obs), 2))
     s_star = math.radians(prior.star_deg) / math.sqrt(3.0)
     for fid in np.unique(obs.fov):
@@ -79,9 +82,11 @@ def spot_sigma(model: MultiFovModel, p: np.ndarray, obs: Observations, prior: AP
     return out
 
 
-def margin_px(model: MultiFovModel, p: np.ndarray, obs: Observations, prior: APriori = DEFAULT) -> np.ndarray:
-    """The edge margin (n, 2) px each row's nominal spot needs: ``k`` a-priori σ per axis, at least :data:`FLOOR_PX`."""
-    return np.maximum(prior.k * spot_sigma(model, p, obs, prior), FLOOR_PX)
+def margin_px(model: MultiFovModel, p: np.ndarray, obs: Observations, prior: APriori = DEFAULT,
+              jac: np.ndarray | None = None) -> np.ndarray:
+    """The edge margin (n, 2) px each row's nominal spot needs: ``k`` a-priori σ per axis, at least :data:`FLOOR_PX`
+    (``jac`` as :func:`spot_sigma`)."""
+    return np.maximum(prior.k * spot_sigma(model, p, obs, prior, jac), FLOOR_PX)
 
 
 def summary(model: MultiFovModel, p: np.ndarray, fovs: list[int], points: list[np.ndarray], prior: APriori = DEFAULT

@@ -75,10 +75,10 @@ class Layout:
 
 def visible(model: MultiFovModel, p: np.ndarray, fid: int, angles: np.ndarray, prior: APriori = DEFAULT) -> np.ndarray:
     """Which rows of ``angles`` (n, 3) deg put FOV ``fid``'s star at least its a-priori margin
-    (:func:`.margin.margin_px`) inside the image (values ``p``)."""
+    (:func:`.margin.margin_px`) inside the image (values ``p``; one projection serves the spot and its margin)."""
     obs = Observations(np.full(len(angles), fid), angles, np.zeros(len(angles)))
-    uv, _ = model.predict(p, obs)
-    m = margin_px(model, p, obs, prior)
+    uv, jac = model.predict(p, obs, jac=True)
+    m = margin_px(model, p, obs, prior, jac)
     w, h = model.geometry.image_size_px
     return np.all((uv >= m) & (uv <= np.array([w, h]) - m), axis=1)
 
