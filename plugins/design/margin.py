@@ -61,41 +61,55 @@ def angle_covariance(model: MultiFovModel, p: np.ndarray, fid: int, prior: APrio
     return s_install ** 2 * to_angles @ to_angles.T + s_mount ** 2 * np.eye(3)
 
 
-def spot_sigma(model: MultiFovModel, p: np.ndarray, obs: Observations, prior: APriori, jac: np.ndarray | None = None
-               ) -> np.ndarray:
-    """A-priori σ (n, 2) px of each row's spot, per image axis (u, v), at the values ``p`` (``jac``: the model's
-    Jacobian (n, 2, P) there, if the caller has it)."""
-    if jac is None:
-        _, jac = model.predict(p, obs, jac=True)
-    out = np.zeros((len(obs), 2))
-    s_star = math.radians(prior.star_deg) / math.sqrt(3.0)
-    for fid in np.unique(obs.fov):
-        rows = obs.fov == fid
-        cols = [model.layout.index[k] for k in ("star_xi", "star_eta")] + [model.layout.index[f"{k}[{int(fid)}]"] for k in FOV_KEYS]
-        cov = np.zeros((len(cols), len(cols)))
-        cov[[0, 1], [0, 1]] = s_star ** 2
-        cov[2:5, 2:5] = angle_covariance(model, p, int(fid), prior)
-        cov[5, 5] = (prior.focal_mm / math.sqrt(3.0)) ** 2
-        cov[[6, 7], [6, 7]] = (prior.principal_point_px / math.sqrt(3.0)) ** 2
-        j = jac[rows][:, :, cols]
-        out[rows] = np.sqrt(np.einsum("nia,ab,nib->ni", j, cov, j))
-    return out
+class EdgeMargin:
+    """The edge margin of one model at the values ``p`` under ``prior``: each FOV's a-priori covariance of what moves
+    its spot is computed once, at its first row, and serves every row asked about after (its inputs do not change)."""
 
+    def __init__(self, model: MultiFovModel, p: np.ndarray, prior: APriori = DEFAULT) -> None:
+        self.model, self.p, self.prior = model, p, prior
+        self._cov: dict[int, tuple[list[int], np.ndarray]] = {}
 
-def margin_px(model: MultiFovModel, p: np.ndarray, obs: Observations, prior: APriori = DEFAULT,
-              jac: np.ndarray | None = None) -> np.ndarray:
-    """The edge margin (n, 2) px each row's nominal spot needs: ``k`` a-priori σ per axis, at least :data:`FLOOR_PX`
-    (``jac`` as :func:`spot_sigma`)."""
-    return np.maximum(prior.k * spot_sigma(model, p, obs, prior, jac), FLOOR_PX)
+    def covariance(self, fid: int) -> tuple[list[int], np.ndarray]:
+        """FOV ``fid``'s columns of the star (ξ, η) and of its :data:`FOV_KEYS`, and their a-priori covariance (8, 8)
+        (rad², mm², px²)."""
+        if fid not in self._cov:
+            index, prior = self.model.layout.index, self.prior
+            cols = [index[k] for k in ("star_xi", "star_eta")] + [index[f"{k}[{fid}]"] for k in FOV_KEYS]
+            cov = np.zeros((len(cols), len(cols)))
+            cov[[0, 1], [0, 1]] = (math.radians(prior.star_deg) / math.sqrt(3.0)) ** 2
+            cov[2:5, 2:5] = angle_covariance(self.model, self.p, fid, prior)
+            cov[5, 5] = (prior.focal_mm / math.sqrt(3.0)) ** 2
+            cov[[6, 7], [6, 7]] = (prior.principal_point_px / math.sqrt(3.0)) ** 2
+            self._cov[fid] = cols, cov
+        return self._cov[fid]
+
+    def spot_sigma(self, obs: Observations, jac: np.ndarray | None = None) -> np.ndarray:
+        """A-priori σ (n, 2) px of each row's spot, per image axis (u, v) (``jac``: the model's Jacobian (n, 2, P) at
+        ``obs``, if the caller has it)."""
+        if jac is None:
+            _, jac = self.model.predict(self.p, obs, jac=True)
+        out = np.zeros((len(obs), 2))
+        for fid in np.unique(obs.fov):
+            rows = obs.fov == fid
+            cols, cov = self.covariance(int(fid))
+            j = jac[rows][:, :, cols]
+            out[rows] = np.sqrt(np.einsum("nia,ab,nib->ni", j, cov, j))
+        return out
+
+    def px(self, obs: Observations, jac: np.ndarray | None = None) -> np.ndarray:
+        """The edge margin (n, 2) px each row's nominal spot needs: ``k`` a-priori σ per axis, at least
+        :data:`FLOOR_PX` (``jac`` as :meth:`spot_sigma`)."""
+        return np.maximum(self.prior.k * self.spot_sigma(obs, jac), FLOOR_PX)
 
 
 def summary(model: MultiFovModel, p: np.ndarray, fovs: list[int], points: list[np.ndarray], prior: APriori = DEFAULT
             ) -> dict[str, Any]:
     """The a-priori inputs and, per FOV, the least and largest margin (px, per image axis) over its points (n_f, 3) deg."""
     out: dict[str, Any] = {"a_priori": prior.to_json(), "floor_px": FLOOR_PX, "fovs": {}}
+    margin = EdgeMargin(model, p, prior)
     for fid, pts in zip(fovs, points):
         if len(pts):
-            m = margin_px(model, p, Observations(np.full(len(pts), fid), pts, np.zeros(len(pts))), prior)
+            m = margin.px(Observations(np.full(len(pts), fid), pts, np.zeros(len(pts))))
             out["fovs"][str(fid)] = {"u_px": [float(m[:, 0].min()), float(m[:, 0].max())],
                                      "v_px": [float(m[:, 1].min()), float(m[:, 1].max())]}
     return out

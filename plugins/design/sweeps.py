@@ -27,7 +27,7 @@ from metrostand.plugins.multifov.track import Track, station_centre
 from metrostand.steps import wrap_deg
 
 from .labtime import AXES, StandTiming
-from .margin import DEFAULT, APriori
+from .margin import DEFAULT, APriori, EdgeMargin
 from .tracks import nominal_model, timed_track, visible
 
 SAMPLE_DEG = 0.02  # spacing of the visibility test along a line
@@ -75,15 +75,15 @@ class SweepLayout:
         return min(float(np.min(np.abs(e - s[np.arange(len(s)), a]))) for s, a, e in zip(self.starts, self.axis, self.ends) if len(s))
 
 
-def _visible_span(model: Any, p: np.ndarray, fid: int, line: np.ndarray, j: int, prior: APriori) -> tuple[float, float] | None:
+def _visible_span(margin: EdgeMargin, fid: int, line: np.ndarray, j: int) -> tuple[float, float] | None:
     """The first and last angle (deg) of axis ``j`` along ``line`` (samples (n, 3)) whose star is inside the image."""
-    inside = np.flatnonzero(visible(model, p, fid, line, prior))
+    inside = np.flatnonzero(visible(margin, fid, line))
     return None if len(inside) < 2 else (float(line[inside[0], j]), float(line[inside[-1], j]))
 
 
 def sweep_layout(nominal: dict[str, Any], cand: SweepCandidate, prior: APriori = DEFAULT) -> SweepLayout:
     """The visible lines of ``cand`` for the FOVs of a nominal block, in visiting order."""
-    model, p = nominal_model(nominal)
+    margin = EdgeMargin(*nominal_model(nominal), prior)  # each FOV's a-priori covariance once, for every line
     j, c = AXES.index(cand.axis), 1 - AXES.index(cand.axis)  # sweep axis, cross axis (outer <-> middle)
     h = cand.half_width_deg
     along = np.arange(-h, h + 1e-9, SAMPLE_DEG)
@@ -100,7 +100,7 @@ def sweep_layout(nominal: dict[str, Any], cand: SweepCandidate, prior: APriori =
                 line = np.tile(centre, (len(along), 1))
                 line[:, j] += along
                 line[:, c] += x
-                span = _visible_span(model, p, fid, line, j, prior)
+                span = _visible_span(margin, fid, line, j)
                 if span is not None:
                     spans.append((line[0], span))
             for k in range(cand.passes):

@@ -20,7 +20,7 @@ from metrostand.plugins.multifov.simulate import geometry_of
 from metrostand.plugins.multifov.track import Track, station_centre, zigzag_grid
 
 from .labtime import StandTiming
-from .margin import DEFAULT, APriori, margin_px
+from .margin import DEFAULT, APriori, EdgeMargin
 
 
 @dataclass(frozen=True)
@@ -73,20 +73,21 @@ class Layout:
         return np.concatenate([np.full(len(p), f) for f, p in zip(self.fovs, self.points)])
 
 
-def visible(model: MultiFovModel, p: np.ndarray, fid: int, angles: np.ndarray, prior: APriori = DEFAULT) -> np.ndarray:
+def visible(margin: EdgeMargin, fid: int, angles: np.ndarray) -> np.ndarray:
     """Which rows of ``angles`` (n, 3) deg put FOV ``fid``'s star at least its a-priori margin
-    (:func:`.margin.margin_px`) inside the image (values ``p``; one projection serves the spot and its margin)."""
+    (:meth:`.margin.EdgeMargin.px`) inside the image (the margin's model and values; one projection serves the spot
+    and its margin)."""
     obs = Observations(np.full(len(angles), fid), angles, np.zeros(len(angles)))
-    uv, jac = model.predict(p, obs, jac=True)
-    m = margin_px(model, p, obs, prior, jac)
-    w, h = model.geometry.image_size_px
+    uv, jac = margin.model.predict(margin.p, obs, jac=True)
+    m = margin.px(obs, jac)
+    w, h = margin.model.geometry.image_size_px
     return np.all((uv >= m) & (uv <= np.array([w, h]) - m), axis=1)
 
 
 def layout(nominal: dict[str, Any], cand: Candidate, seed: int = 0, prior: APriori = DEFAULT) -> Layout:
     """The visible points of ``cand`` for the FOVs of a nominal block (``seed`` draws the shuffled order)."""
     rng = np.random.default_rng(seed)
-    model, p = nominal_model(nominal)
+    margin = EdgeMargin(*nominal_model(nominal), prior)
     grid = zigzag_grid(cand.half_width_deg, cand.step_deg)
     out = Layout([], [], [])
     for f in nominal["sensor"]["fovs"]:
@@ -95,7 +96,7 @@ def layout(nominal: dict[str, Any], cand: Candidate, seed: int = 0, prior: APrio
         for j in range(cand.inner_stations):
             o, m, i = station_centre(f, 360.0 * j / cand.inner_stations)
             pts = np.column_stack([o + grid[:, 0], m + grid[:, 1], np.full(len(grid), _wrap(i))])
-            pts = pts[visible(model, p, fid, pts, prior)]
+            pts = pts[visible(margin, fid, pts)]
             parts.append(pts[rng.permutation(len(pts))] if cand.order == "shuffled" else pts)
         o, m, i = station_centre(f, 0.0)
         out.fovs.append(fid)
