@@ -54,16 +54,16 @@ def main() -> None:
     print(f"designed ({d['family']}): {d['candidate']}, {d['points']} points, {d['lab_time_s']:.0f} s = {d['lab_time_over_paper']:.3f} "
           f"of the paper's {doc['paper']['lab_time_s']:.0f} s; bound {doc['bound']['seconds_lower']:.0f} s ({doc['bound']['over_paper']:.3f})")
     print(families_line(doc["families"]))
-    out.update(search_walls_s=walls, design={k: v for k, v in doc.items() if k not in ("layout", "track")})
+    out.update(search_walls_s=walls, design={k: v for k, v in doc.items() if k not in ("layout", "track", "prior")})
 
     setup = stand_setup(STAND)
     design_track, _ = track_of(doc["layout"], doc["track"], setup.timing)
-    paper_track, _ = timed_track(layout(setup.nominal, PAPER), PAPER, setup.timing)
+    paper_track, _ = timed_track(layout(setup.nominal, PAPER, prior=doc["prior"]), PAPER, setup.timing)
     tracks = {"design": design_track, "paper": paper_track}
     sweep = doc["families"]["sweep"]
     if d["family"] != "sweep" and sweep is not None:  # the losing family's best: does its prediction hold too?
         cand = SweepCandidate(**{k: v for k, v in sweep["candidate"].items() if k != "spacing_deg"})
-        tracks["best_sweep"], _ = track_of(sweep_layout(setup.nominal, cand), cand, setup.timing)
+        tracks["best_sweep"], _ = track_of(sweep_layout(setup.nominal, cand, doc["prior"]), cand, setup.timing)
     mc = {}
     for name, track in tracks.items():
         t0 = time.perf_counter()

@@ -125,7 +125,8 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     """The design document (``metrostand-design/1``) of a stand; ``grid`` and ``sweep_grid`` narrow the candidate
     families (stop-and-stare grids, swept rasters), ``pool`` (the bound's candidate points, default
     :data:`.bound.POOL`) and ``rounds`` (of the bound's λ) make the bound coarser; ``a_priori`` replaces half-widths
-    of :class:`.margin.APriori` (the points' edge margin)."""
+    of :class:`.margin.APriori` (the points' edge margin). Beside the JSON, ``layout``, ``track`` and ``prior`` hold the
+    designed layout, its candidate and the :class:`.margin.APriori` the search used (objects, for the Monte Carlo)."""
     from metrostand.plugins.diagnosis.diagnose import registry_effects
 
     from . import information as inf
@@ -210,6 +211,7 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
                                  "points": allocated.points, "feasible": allocated.feasible}},
         "layout": lay,
         "track": best.candidate,
+        "prior": prior,
     }
     return doc
 
@@ -268,7 +270,6 @@ def run(args: argparse.Namespace) -> int:
     from .procedure import procedure_yaml
     from .report import describe, families_line, report_markdown
     from .sweeps import track_of
-    from .margin import APriori
     from .tracks import PAPER, layout
 
     if args.trials < 0:
@@ -278,7 +279,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     doc = design(args.stand, targets=args.targets, margin=args.margin, effect_scale=args.effect_scale, settle_s=args.settle,
                  workers=args.workers, scheduler=args.scheduler, a_priori=args.a_priori)
-    lay, cand = doc.pop("layout"), doc.pop("track")
+    lay, cand, prior = doc.pop("layout"), doc.pop("track"), doc.pop("prior")
     d = doc["design"]
     out.mkdir(parents=True, exist_ok=True)
     text = procedure_yaml(lay, cand, "designed_track",
@@ -288,7 +289,7 @@ def run(args: argparse.Namespace) -> int:
     if args.trials:
         setup = stand_setup(args.stand)
         mc = {}
-        paper = layout(setup.nominal, PAPER, prior=APriori(**doc["edge_margin"]["a_priori"]))
+        paper = layout(setup.nominal, PAPER, prior=prior)  # inside the margin the search kept
         for name, c, lay_ in (("design", cand, lay), ("paper", PAPER, paper)):
             track, _ = track_of(lay_, c, setup.timing)
             mc[name] = verify.summarise(verify.run(setup.nominal, setup.truth, track, setup.sigma_px, args.trials, args.seed,
