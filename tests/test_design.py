@@ -311,3 +311,26 @@ def test_a_raster_that_cannot_determine_the_parameters_is_refused_not_a_nan(setu
         warnings.simplefilter("error")
         ev = S.evaluate((problem, cand))
     assert not ev.feasible and ev.why == "the track cannot determine the base parameters"
+
+
+def test_a_tighter_a_priori_lets_the_search_try_and_pick_a_wider_raster(setup) -> None:
+    """The rasters' half widths follow the usable field the edge margin leaves: at the default a-priori the search's
+    4.25° and 4.5°; a measured principal point and an aligned collimator leave more of the image, so it tries a wider
+    raster too, and among outer-axis rasters of 4 lines at 4 stations picks it, faster than any the default widths give."""
+    from metrostand.plugins.design import search as S
+    from metrostand.plugins.design.margin import DEFAULT, given
+    from metrostand.plugins.design.sweeps import field_half_width
+
+    tight = given([("star_deg", 0.05), ("principal_point_px", 5.0)])
+    field = {name: field_half_width(setup.nominal, prior) for name, prior in (("default", DEFAULT), ("tight", tight))}
+    widths = {name: S.sweep_half_widths(f) for name, f in field.items()}
+    print(f"usable half field {field}; half widths tried {widths}")
+    assert widths["default"] == (4.25, 4.5)  # the grid the default results were measured with
+    assert field["tight"] > field["default"] and max(widths["tight"]) > max(widths["default"])
+    problem = S.Problem(setup.nominal, setup.timing, setup.sigma_px, {}, [], {}, 0.5, prior=tight)
+    problem.targets = {k: 0.8 * v for k, v in S.paper_reference(problem)[0].targeted().items()}
+    rasters = {"axis": ("outer",), "lines": (4,), "inner_stations": (4,), "passes": (1,)}
+    best = {name: S.search(problem, S.sweep_candidates(f, rasters), workers=1)[0] for name, f in field.items()}
+    print({name: (b.candidate.half_width_deg, round(b.seconds)) for name, b in best.items()})
+    assert best["tight"].candidate.half_width_deg == max(widths["tight"])
+    assert best["tight"].seconds < best["default"].seconds

@@ -135,7 +135,7 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     from .bound import POOL, information_bound
     from .margin import given
     from .sweep_bound import sweep_bound
-    from .sweeps import SweepCandidate, sweep_layout
+    from .sweeps import SweepCandidate, field_half_width, sweep_layout
     from .tracks import PAPER, layout
 
     t0 = time.perf_counter()
@@ -155,7 +155,8 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     on_pool = pool_significance(problem, pool)
     blind = sorted(k for k, v in on_pool.items() if v < problem.min_significance)
     problem.effects = [e for e in effects if inf.effect_label(e) not in blind]
-    _, evals = S.search(problem, S.candidates(settle_s, grid) + S.sweep_candidates(sweep_grid), workers, scheduler)
+    field = field_half_width(setup.nominal, prior)  # the rasters' half widths follow what the edge margin leaves
+    _, evals = S.search(problem, S.candidates(settle_s, grid) + S.sweep_candidates(field, sweep_grid), workers, scheduler)
     swept = [isinstance(e.candidate, SweepCandidate) for e in evals]
     grid_best = _least([e for e, s in zip(evals, swept) if not s])
     sweep_best = _least([e for e, s in zip(evals, swept) if s])

@@ -34,10 +34,12 @@ MIN_SIGNIFICANCE = 5.0
 MAX_FRAMES = 2000  # frames per point beyond which a candidate is not worth a lab's time (a 200 s dwell)
 GRID = {"half_width_deg": (4.0, 4.25, 4.5, 4.75, 5.0), "side": (5, 7, 9, 11, 13, 17), "inner_stations": (1, 2, 3, 4),
         "order": ("zigzag", "shuffled")}
-# half widths: the a-priori edge margin (:mod:`.margin`, 140-160 px here) leaves about ±4.3° of the image; lines
-# farther out are cut to little (measured on the paper's stand: 4.25° best, 4.75° 5 % slower, 4.0° 23 % slower)
-SWEEP_GRID = {"axis": ("outer", "middle"), "half_width_deg": (4.25, 4.5), "lines": (3, 4, 5, 7), "inner_stations": (1, 2, 3, 4),
-              "passes": (1, 2)}
+SWEEP_GRID = {"axis": ("outer", "middle"), "lines": (3, 4, 5, 7), "inner_stations": (1, 2, 3, 4), "passes": (1, 2)}
+# the rasters' half widths follow the usable half field (:func:`.sweeps.field_half_width`: what the a-priori edge margin,
+# :mod:`.margin`, leaves of the image): the first multiple of the step at or beyond it, and the next ones; lines farther out
+# are cut to little (measured on the paper's stand at the default margin, field 4.225°, so 4.25° and 4.5°: 4.25° best,
+# 4.75° 5 % slower, 4.0° 23 % slower)
+SWEEP_WIDTH_STEP_DEG, SWEEP_WIDTHS = 0.25, 2
 START_RATE_DEG_S = 0.1
 MIN_RATE_DEG_S = 0.002  # slower, a line of 9° takes over an hour: not worth a lab's time
 
@@ -187,8 +189,17 @@ def sweep_exact(problem: Problem, ev: Evaluation) -> Evaluation:
     return evaluate_sweep((problem, ev.candidate), exact=True)
 
 
-def sweep_candidates(grid: dict[str, Sequence[Any]] | None = None) -> list[SW.SweepCandidate]:
-    g = {**SWEEP_GRID, **(grid or {})}
+def sweep_half_widths(field_deg: float) -> tuple[float, ...]:
+    """The raster half widths (deg) the search tries for a usable half field of ``field_deg``: :data:`SWEEP_WIDTHS`
+    multiples of :data:`SWEEP_WIDTH_STEP_DEG`, the first at or beyond the field."""
+    first = math.ceil(field_deg / SWEEP_WIDTH_STEP_DEG - 1e-9)
+    return tuple((first + i) * SWEEP_WIDTH_STEP_DEG for i in range(SWEEP_WIDTHS))
+
+
+def sweep_candidates(field_deg: float, grid: dict[str, Sequence[Any]] | None = None) -> list[SW.SweepCandidate]:
+    """The swept rasters of :data:`SWEEP_GRID` at the half widths of a usable half field of ``field_deg``
+    (:func:`sweep_half_widths`), ``grid`` replacing any of them."""
+    g = {"half_width_deg": sweep_half_widths(field_deg), **SWEEP_GRID, **(grid or {})}
     return [SW.SweepCandidate(a, h, n, k, r, START_RATE_DEG_S) for a, h, n, k, r in
             itertools.product(g["axis"], g["half_width_deg"], g["lines"], g["inner_stations"], g["passes"])]
 

@@ -31,6 +31,7 @@ from .margin import DEFAULT, APriori, EdgeMargin
 from .tracks import nominal_model, timed_track, visible
 
 SAMPLE_DEG = 0.02  # spacing of the visibility test along a line
+FIELD_SCAN_DEG, FIELD_SAMPLE_DEG = 10.0, 0.005  # the field's scan (twice the paper's FOVs' half field: a wider one counts as 10°), its step
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,24 @@ def _visible_span(margin: EdgeMargin, fid: int, line: np.ndarray, j: int) -> tup
     """The first and last angle (deg) of axis ``j`` along ``line`` (samples (n, 3)) whose star is inside the image."""
     inside = np.flatnonzero(visible(margin, fid, line))
     return None if len(inside) < 2 else (float(line[inside[0], j]), float(line[inside[-1], j]))
+
+
+def field_half_width(nominal: dict[str, Any], prior: APriori = DEFAULT) -> float:
+    """The usable half field (deg): the least, over the FOVs and both sweep axes, half extent of the line through the
+    FOV's station (inner axis at 0) whose star stays its a-priori edge margin inside the image (cut as a raster's line
+    is); the narrower side of the image after the margin (0 where a station's star is not inside)."""
+    margin = EdgeMargin(*nominal_model(nominal), prior)
+    along = np.arange(-FIELD_SCAN_DEG, FIELD_SCAN_DEG + 1e-9, FIELD_SAMPLE_DEG)
+    least = math.inf
+    for f in nominal["sensor"]["fovs"]:
+        centre = np.array(station_centre(f, 0.0))
+        centre[2] = wrap_deg(centre[2])
+        for j in range(2):
+            line = np.tile(centre, (len(along), 1))
+            line[:, j] += along
+            span = _visible_span(margin, int(f["id"]), line, j)
+            least = min(least, 0.0 if span is None else max(0.0, min(centre[j] - span[0], span[1] - centre[j])))
+    return least
 
 
 def sweep_layout(nominal: dict[str, Any], cand: SweepCandidate, prior: APriori = DEFAULT) -> SweepLayout:
