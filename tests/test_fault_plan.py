@@ -5,7 +5,7 @@ from metrostand.transport.emulation import FaultPlan
 
 
 def _hits(plan: FaultPlan, frames: int) -> list[list[str]]:
-    return [[f.kind for f in plan.take()] for _ in range(frames)]
+    return [list(plan.take()) for _ in range(frames)]
 
 
 def test_a_fault_on_request_counts_its_frames_from_the_request():

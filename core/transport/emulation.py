@@ -28,6 +28,7 @@ from ..kinematics import AxisKinematics
 FAULT_KINDS = ("no_reply", "delayed_reply", "corrupt", "protocol_error", "drop_connection", "stuck_axis", "interlock")
 REQUEST_FAULTS = frozenset(FAULT_KINDS[:5])  # act on one request's answer
 STATE_FAULTS = frozenset(FAULT_KINDS[5:])  # change the emulated device's state
+DEFAULT_DELAY_S = 0.5  # how late a ``delayed_reply`` answers without a ``delay_s`` (s)
 
 
 class ScaledClock:
@@ -51,6 +52,23 @@ class Fault:
     count: int | None = 1
     after: int = 0
     params: dict[str, Any] = field(default_factory=dict)
+
+
+class Hits(dict[str, Fault]):
+    """The request faults that hit one request, by kind (:meth:`FaultPlan.take`)."""
+
+    @property
+    def delay_s(self) -> float | None:
+        """How late the answer is due (s): the ``delayed_reply``'s ``delay_s``, ``None`` when none hit."""
+        fault = self.get("delayed_reply")
+        return None if fault is None else float(fault.params.get("delay_s", DEFAULT_DELAY_S))
+
+
+def flip_byte(data: bytes, i: int, mask: int = 0x5A) -> bytes:
+    """``data`` with byte ``i`` XOR ``mask``: a ``corrupt`` fault's frame, whose check sum no longer matches."""
+    b = bytearray(data)
+    b[i] ^= mask
+    return bytes(b)
 
 
 class FaultPlan:
@@ -101,9 +119,9 @@ class FaultPlan:
             for k in STATE_FAULTS if kind is None else {kind} & STATE_FAULTS:
                 self.on_state(Fault(k), False)
 
-    def take(self) -> list[Fault]:
+    def take(self) -> Hits:
         """Called once per request: the request faults that hit it (state faults due now are applied)."""
-        hits: list[Fault] = []
+        hits = Hits()
         due_state: list[Fault] = []
         with self._lock:
             keep: list[Fault] = []
@@ -115,14 +133,14 @@ class FaultPlan:
                 if f.kind in STATE_FAULTS:
                     due_state.append(f)
                     continue
-                if not any(h.kind == f.kind for h in hits):
-                    hits.append(f)
+                if f.kind not in hits:
+                    hits[f.kind] = f
                     if f.count is not None:
                         f.count -= 1
                 if f.count is None or f.count > 0:
                     keep.append(f)
             self._armed = keep
-            self.log.extend((f.kind, dict(f.params)) for f in hits)
+            self.log.extend((f.kind, dict(f.params)) for f in hits.values())
         for f in due_state:
             self._fire_state(f)
         return hits

@@ -171,17 +171,17 @@ class LineServer:
 
     def _answer(self, raw: bytes, send: Callable[[bytes], None]) -> bool:
         """Answer one line; False when the connection is to be dropped."""
-        kinds = {f.kind: f for f in self.faults.take()}
-        if "drop_connection" in kinds:
+        hits = self.faults.take()
+        if "drop_connection" in hits:
             return False
-        reply = self.handle(raw.decode("ascii", "replace").strip(), "protocol_error" in kinds)
-        if reply is None or "no_reply" in kinds:
+        reply = self.handle(raw.decode("ascii", "replace").strip(), "protocol_error" in hits)
+        if reply is None or "no_reply" in hits:
             return True
         data = reply.encode("ascii") + self.eol
-        if "corrupt" in kinds:
+        if "corrupt" in hits:
             data = garble(data)
-        if "delayed_reply" in kinds:
-            time.sleep(float(kinds["delayed_reply"].params.get("delay_s", 0.5)))
+        if hits.delay_s is not None:
+            time.sleep(hits.delay_s)
         send(data)
         return True
 

@@ -168,32 +168,31 @@ class CanopenTurntableEmulator:
                 d.fault(o.EMCY_INTERLOCK)
 
     def _on_sdo(self, drive: Drive, can_id: int, data: bytes, timestamp: float) -> None:
-        kinds = {f.kind: f for f in self.table.faults.take()}
+        hits = self.table.faults.take()
         node = drive.node
-        if "drop_connection" in kinds:
+        if "drop_connection" in hits:
             for d in self.drives.values():
                 d.reset_communication()
             return
-        if "no_reply" in kinds:  # the drive acts on the request, its response is lost
+        if "no_reply" in hits:  # the drive acts on the request, its response is lost
             self._mute = True
             try:
                 node.sdo.on_request(can_id, data, timestamp)
             finally:
                 self._mute = False
             return
-        if "protocol_error" in kinds:
-            if kinds["protocol_error"].params.get("emcy"):
+        if "protocol_error" in hits:
+            if hits["protocol_error"].params.get("emcy"):
                 drive.fault(o.EMCY_INJECTED)
             else:
                 index, sub = struct.unpack_from("<HB", data, 1)
                 self.network.send_message(node.sdo.tx_cobid, struct.pack("<BHBL", 0x80, index, sub, ABORT_CANNOT_TRANSFER))
                 return
-        if "corrupt" in kinds:
+        if "corrupt" in hits:
             self.network.send_message(node.sdo.tx_cobid, b"\xff" * 8)
             return
-        if "delayed_reply" in kinds:
-            timer = threading.Timer(float(kinds["delayed_reply"].params.get("delay_s", 0.5)), node.sdo.on_request,
-                                    (can_id, data, timestamp))
+        if hits.delay_s is not None:
+            timer = threading.Timer(hits.delay_s, node.sdo.on_request, (can_id, data, timestamp))
             self._delayed = [t for t in self._delayed if t.is_alive()] + [timer]
             timer.start()
             return

@@ -23,7 +23,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from metrostand.transport.emulation import FaultPlan, serve_until_interrupted
+from metrostand.transport.emulation import FaultPlan, flip_byte, serve_until_interrupted
 from metrostand.transport.frame_stream import INDEX_MASK
 from metrostand.transport.stream_link import StreamLink
 
@@ -141,15 +141,15 @@ class ImuEmulator:
         for k in range(len(t)):
             data = fr.encode(int(c[k]), float(t[k]), tuple(a[k].tolist()), tuple(g[k].tolist()), int(status[k]),
                              tuple(angles[k].tolist()))
-            kinds = {f.kind: f for f in self.faults.take()}
-            if "no_reply" in kinds or ("drop_connection" in kinds and not self.link.connected):
+            hits = self.faults.take()
+            if "no_reply" in hits or ("drop_connection" in hits and not self.link.connected):
                 continue
-            if "corrupt" in kinds:
-                data = data[:20] + bytes([data[20] ^ 0x5A]) + data[21:]
-            if "delayed_reply" in kinds:
+            if "corrupt" in hits:
+                data = flip_byte(data, 20)
+            if hits.delay_s is not None:
                 self._release()
-                self._hold_until = time.monotonic() + float(kinds["delayed_reply"].params.get("delay_s", 0.5))
-            if "drop_connection" in kinds:
+                self._hold_until = time.monotonic() + hits.delay_s
+            if "drop_connection" in hits:
                 self.link.drop_clients()
                 continue
             self._held.append(data)

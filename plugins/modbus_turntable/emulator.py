@@ -19,7 +19,7 @@ import time
 from typing import Any, Mapping
 
 from metrostand.devices import AxisLimits
-from metrostand.transport.emulation import EmulatedTable, Fault, serve_until_interrupted
+from metrostand.transport.emulation import EmulatedTable, Hits, flip_byte, serve_until_interrupted
 from metrostand.transport.line_server import parse_listen
 
 from .regmap import EXAMPLE_MAP, RegisterMap, parse_map
@@ -46,7 +46,7 @@ class ModbusTurntableEmulator:
                                            "MajorMinorRevision": "1.0", "UserApplicationName": "MB0001"})
         self.targets = {a: 0.0 for a in self.map.axes}
         self.rate_targets = {a: 0.0 for a in self.map.axes}
-        self._pending: dict[str, Fault] = {}
+        self._pending = Hits()  # the faults of the request being answered, for its packet trace
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self.server: Any = None
@@ -74,11 +74,11 @@ class ModbusTurntableEmulator:
 
         if values is None and fc not in FC_READ:
             return None  # the read-back of a write: same request, no new faults
-        kinds = {f.kind: f for f in self.table.faults.take()}
-        self._pending.update(kinds)
-        if "delayed_reply" in kinds and self.framer == "rtu":  # RTU (no transaction ids): the late answer in order
-            await asyncio.sleep(float(kinds["delayed_reply"].params.get("delay_s", 0.5)))
-        if "protocol_error" in kinds:
+        hits = self.table.faults.take()
+        self._pending.update(hits)
+        if hits.delay_s is not None and self.framer == "rtu":  # RTU (no transaction ids): the late answer in order
+            await asyncio.sleep(hits.delay_s)
+        if "protocol_error" in hits:
             return ExcCodes.DEVICE_FAILURE
         if values is None:
             self._refresh(FC_READ[fc], start, registers)
@@ -138,23 +138,20 @@ class ModbusTurntableEmulator:
     def _trace(self, sending: bool, packet: bytes) -> bytes:
         if not sending:
             return packet
-        kinds, self._pending = self._pending, {}
-        if "drop_connection" in kinds:
+        hits, self._pending = self._pending, Hits()
+        if "drop_connection" in hits:
             if self.serial_port is None:  # on a serial port only the answer is lost (a closed port stays closed)
                 for conn in list(self.server.active_connections.values()):
                     conn.close()
             return b""
-        if "no_reply" in kinds:
+        if "no_reply" in hits:
             return b""
-        if "delayed_reply" in kinds and self.framer != "rtu":
+        if hits.delay_s is not None and self.framer != "rtu":
             # Modbus TCP: the device is slow and serves nothing else meanwhile (pymodbus' server, left to run
             # requests concurrently, answers the late request with the next request's transaction id)
-            time.sleep(float(kinds["delayed_reply"].params.get("delay_s", 0.5)))
-        if "corrupt" in kinds:  # RTU: the CRC no longer matches; TCP: the MBAP length is wrong
-            b = bytearray(packet)
-            i = len(b) - 1 if self.framer == "rtu" else 5
-            b[i] ^= 0x55
-            return bytes(b)
+            time.sleep(hits.delay_s)
+        if "corrupt" in hits:  # RTU: the CRC no longer matches; TCP: the MBAP length is wrong
+            return flip_byte(packet, len(packet) - 1 if self.framer == "rtu" else 5, 0x55)
         return packet
 
     # -- running ---------------------------------------------------------------------------------

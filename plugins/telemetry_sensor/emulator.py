@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from typing import Any, Mapping
 
-from metrostand.transport.emulation import FaultPlan, serve_until_interrupted
+from metrostand.transport.emulation import FaultPlan, flip_byte, serve_until_interrupted
 from metrostand.transport.stream_link import StreamLink
 
 from .frame import counter_requests, encode
@@ -52,15 +52,15 @@ class TelemetryEmulator:
             t = time.monotonic() - self._t0
             data = encode(self.counter, t, self.scene(t, self.counter))
             self.counter += 1
-            kinds = {f.kind: f for f in self.faults.take()}
-            if "no_reply" in kinds:
+            hits = self.faults.take()
+            if "no_reply" in hits:
                 continue
-            if "corrupt" in kinds:
-                data = data[:-3] + bytes([data[-3] ^ 0x5A]) + data[-2:]
-            if "delayed_reply" in kinds:
-                time.sleep(float(kinds["delayed_reply"].params.get("delay_s", 0.5)))
+            if "corrupt" in hits:
+                data = flip_byte(data, -3)
+            if hits.delay_s is not None:
+                time.sleep(hits.delay_s)
                 next_t = time.monotonic()
-            if "drop_connection" in kinds:
+            if "drop_connection" in hits:
                 self.link.drop_clients()
                 continue
             self.link.send([data])
