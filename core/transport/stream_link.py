@@ -2,7 +2,7 @@
 
 :meth:`StreamLink.start` opens the link, runs the emulator's loop in a thread and returns the driver's connection settings (``udp`` or ``url``);
 :meth:`send` hands frames over (one datagram each over UDP); :meth:`requests` returns what the clients wrote
-back (counter requests). On a pty the link keeps up to ``fifo`` bytes of output while the line's input queue
+back (counter requests); :meth:`faulted` applies the request faults that hit a frame. On a pty the link keeps up to ``fifo`` bytes of output while the line's input queue
 is full (the device's output buffer); older bytes are lost, as on a line. The pty's slave stays open, so the
 driver may close and re-open it.
 """
@@ -15,6 +15,7 @@ import threading
 import tty
 from typing import Any, Callable
 
+from .emulation import Hits, flip_byte
 from .line_server import accept_clients, parse_listen
 
 
@@ -131,6 +132,20 @@ class StreamLink:
     def clear(self) -> None:
         """Forget the output not yet written (a pty's)."""
         self._out.clear()
+
+    def faulted(self, hits: Hits, frame: bytes, corrupt_at: int, delay: Callable[[float], None]) -> bytes | None:
+        """``frame`` as the faults that hit it leave it: ``None`` when lost (``no_reply``; ``drop_connection``, which
+        closes the TCP clients, and over a pty or UDP, with no connection to drop, only loses the frame), byte
+        ``corrupt_at`` flipped for ``corrupt``; a ``delayed_reply`` calls ``delay(delay_s)`` first (how the stream is
+        late is the emulator's)."""
+        if "no_reply" in hits or ("drop_connection" in hits and not self.connected):
+            return None
+        if hits.delay_s is not None:
+            delay(hits.delay_s)
+        if "drop_connection" in hits:
+            self.drop_clients()
+            return None
+        return flip_byte(frame, corrupt_at) if "corrupt" in hits else frame
 
     def drop_clients(self) -> None:
         for c in list(self.clients):

@@ -23,7 +23,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from metrostand.transport.emulation import FaultPlan, flip_byte, serve_until_interrupted
+from metrostand.transport.emulation import FaultPlan, serve_until_interrupted
 from metrostand.transport.frame_stream import INDEX_MASK
 from metrostand.transport.stream_link import StreamLink
 
@@ -141,19 +141,15 @@ class ImuEmulator:
         for k in range(len(t)):
             data = fr.encode(int(c[k]), float(t[k]), tuple(a[k].tolist()), tuple(g[k].tolist()), int(status[k]),
                              tuple(angles[k].tolist()))
-            hits = self.faults.take()
-            if "no_reply" in hits or ("drop_connection" in hits and not self.link.connected):
-                continue
-            if "corrupt" in hits:
-                data = flip_byte(data, 20)
-            if hits.delay_s is not None:
-                self._release()
-                self._hold_until = time.monotonic() + hits.delay_s
-            if "drop_connection" in hits:
-                self.link.drop_clients()
-                continue
-            self._held.append(data)
+            data = self.link.faulted(self.faults.take(), data, 20, self._hold)
+            if data is not None:
+                self._held.append(data)
         self._release()
+
+    def _hold(self, delay_s: float) -> None:
+        """A delayed frame: what is held goes now, this frame and those after it are held for ``delay_s``."""
+        self._release()
+        self._hold_until = time.monotonic() + delay_s
 
     def _release(self) -> None:
         """Send the frames held back by a delay once it is over."""

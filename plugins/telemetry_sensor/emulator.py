@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from typing import Any, Mapping
 
-from metrostand.transport.emulation import FaultPlan, flip_byte, serve_until_interrupted
+from metrostand.transport.emulation import FaultPlan, serve_until_interrupted
 from metrostand.transport.stream_link import StreamLink
 
 from .frame import counter_requests, encode
@@ -27,6 +27,7 @@ class TelemetryEmulator:
         self.counter = 0
         self._t0 = time.monotonic()
         self.link = StreamLink("telemetry")
+        self._next_t = 0.0  # when the next frame is due (time.monotonic)
 
     def start(self, listen: str | None = None, udp_to: str | None = None) -> dict[str, Any]:
         """Stream to ``udp_to`` (host:port) over UDP, on a pty (``listen: pty``), else serve a TCP stream on ``listen``;
@@ -39,10 +40,10 @@ class TelemetryEmulator:
 
     def _stream(self) -> None:
         period = 1.0 / self.rate_hz
-        next_t = time.monotonic()
+        self._next_t = time.monotonic()
         while not self.link.stopped:
-            next_t += period
-            delay = next_t - time.monotonic()
+            self._next_t += period
+            delay = self._next_t - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
             asked = counter_requests(self.link.requests())  # the next frame gets the last number asked for
@@ -52,18 +53,14 @@ class TelemetryEmulator:
             t = time.monotonic() - self._t0
             data = encode(self.counter, t, self.scene(t, self.counter))
             self.counter += 1
-            hits = self.faults.take()
-            if "no_reply" in hits:
-                continue
-            if "corrupt" in hits:
-                data = flip_byte(data, -3)
-            if hits.delay_s is not None:
-                time.sleep(hits.delay_s)
-                next_t = time.monotonic()
-            if "drop_connection" in hits:
-                self.link.drop_clients()
-                continue
-            self.link.send([data])
+            data = self.link.faulted(self.faults.take(), data, -3, self._pause)
+            if data is not None:
+                self.link.send([data])
+
+    def _pause(self, delay_s: float) -> None:
+        """A delayed frame: the stream stops for ``delay_s``, its period runs on from then."""
+        time.sleep(delay_s)
+        self._next_t = time.monotonic()
 
 
 def serve(listen: str | None, settings: dict[str, Any]) -> None:
