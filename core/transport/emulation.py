@@ -275,20 +275,25 @@ class EmulatedTable:
             return self.axes[axis].on_target(self.now(), tolerance_deg)
 
 
-def start_requested_emulator(settings: Mapping[str, Any], ctx: Any, start: Callable[[dict[str, Any]], tuple[Any, dict[str, Any]]]) -> tuple[dict[str, Any], Any]:
+def with_requested_emulator(settings: Mapping[str, Any], ctx: Any, start: Callable[[dict[str, Any]], tuple[Any, dict[str, Any]]],
+                            make: Callable[[dict[str, Any], Any], Any]) -> Any:
     """Honour a device's ``emulator:`` setting: start the emulator in-process, stop it with the device.
 
-    ``start(emulator_settings)`` returns (emulator, connection settings to use); the result is the
-    device's settings with those merged in (and ``emulator`` removed), plus the emulator (or ``None``).
+    ``start(emulator_settings)`` returns (emulator, connection settings to use); ``make(settings, emulator)``
+    builds the driver on the device's settings with those merged in (and ``emulator`` removed), ``emulator``
+    ``None`` without one. The driver is returned with the emulator as its ``emulator``.
     """
     settings = dict(settings)
     emu_settings = settings.pop("emulator", None)
-    if emu_settings is None:
-        return settings, None
-    emulator, connection = start(dict(emu_settings))
-    ctx.on_close.append(emulator.stop)
-    ctx.record_event("emulator", {"device": ctx.name, **{k: str(v) for k, v in connection.items()}})
-    return {**settings, **connection}, emulator
+    emulator = None
+    if emu_settings is not None:
+        emulator, connection = start(dict(emu_settings))
+        ctx.on_close.append(emulator.stop)
+        ctx.record_event("emulator", {"device": ctx.name, **{k: str(v) for k, v in connection.items()}})
+        settings.update(connection)
+    device = make(settings, emulator)
+    device.emulator = emulator
+    return device
 
 
 def serve_until_interrupted(stop: Callable[[], None], banner: str) -> None:

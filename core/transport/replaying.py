@@ -193,6 +193,15 @@ def replayed_stream(make: Callable[[dict[str, Any]], Any], settings: Mapping[str
     return ReplayedSensor(driver, tape, lambda: port.done)
 
 
+def replayed_line(make: Callable[[dict[str, Any], Any], Any], wrap: Callable[[Any, Any, Callable[[], bool]], _Replayed],
+                  settings: Mapping[str, Any], ctx: Any, tape: Any) -> _Replayed:
+    """A line-protocol device replayed: its driver, ``make(settings, transport)``, on :func:`scripted_line`'s
+    transport, wrapped in ``wrap`` (:class:`ReplayedStage`, :class:`ReplayedLight`); it is finished when the
+    recorded replies are all read."""
+    io, port = scripted_line(settings, ctx, tape)
+    return wrap(make(offline(settings), io), tape, lambda: port.done)
+
+
 def scripted_line(settings: Mapping[str, Any], ctx: Any, tape: Any) -> tuple[Any, Any]:
     """A LineTransport answering each recorded command with its recorded reply; returns (transport, port)."""
     from .scripted import ScriptedPort, dialogue_from_records

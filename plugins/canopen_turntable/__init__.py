@@ -22,7 +22,7 @@ _buses = itertools.count()  # each in-process emulator on its own virtual bus
 
 
 def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
-    from metrostand.transport.emulation import start_requested_emulator
+    from metrostand.transport.emulation import with_requested_emulator
 
     from .driver import CanopenTurntable
     from .emulator import CanopenTurntableEmulator
@@ -32,10 +32,7 @@ def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
         e = CanopenTurntableEmulator({k: settings[k] for k in keys if k in settings} | {"channel": settings.get("channel", f"emu-{ctx.name}-{next(_buses)}")} | emu)
         return e, e.start()
 
-    settings, emulator = start_requested_emulator(settings, ctx, start)
-    stage = CanopenTurntable(settings, ctx)
-    stage.emulator = emulator
-    return stage
+    return with_requested_emulator(settings, ctx, start, lambda s, _: CanopenTurntable(s, ctx))
 
 
 def replay_turntable(settings: dict[str, Any], ctx: DeviceContext, tape: Any):

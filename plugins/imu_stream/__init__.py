@@ -34,7 +34,7 @@ SCHEMA = {"type": "object", "additionalProperties": False,
 
 def make_imu(settings: dict[str, Any], ctx: DeviceContext) -> Any:
     from metrostand.errors import UserError
-    from metrostand.transport.emulation import start_requested_emulator
+    from metrostand.transport.emulation import with_requested_emulator
 
     from .driver import SerialImu
     from .emulator import make_emulator
@@ -50,12 +50,12 @@ def make_imu(settings: dict[str, Any], ctx: DeviceContext) -> Any:
             raise UserError(f"device {ctx.name!r}: emulator: {exc}") from None
         return e, e.start(emu.get("listen"), settings.get("udp"))
 
-    emulator_settings = settings.get("emulator")
-    settings, emulator = start_requested_emulator(settings, ctx, start)
-    own = {"sync": True, "encoder_latch": "stage" in (emulator_settings or {})} if emulator is not None else {}
-    imu = SerialImu({**own, **settings}, ctx)
-    imu.emulator = emulator
-    return imu
+    latch = "stage" in (settings.get("emulator") or {})
+
+    def make(s: dict[str, Any], emulator: Any) -> SerialImu:
+        return SerialImu({**({"sync": True, "encoder_latch": latch} if emulator is not None else {}), **s}, ctx)
+
+    return with_requested_emulator(settings, ctx, start, make)
 
 
 def replay_imu(settings: dict[str, Any], ctx: DeviceContext, tape: Any) -> Any:

@@ -55,7 +55,7 @@ SCHEMA["allOf"] = [
 
 def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
     from metrostand.status import DeviceError
-    from metrostand.transport.emulation import start_requested_emulator
+    from metrostand.transport.emulation import with_requested_emulator
 
     from .driver import ModbusTurntable
     from .emulator import ModbusTurntableEmulator
@@ -67,10 +67,7 @@ def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
         except RuntimeError as exc:  # a port that does not open, a TCP port in use
             raise DeviceError(ctx.name, str(exc)) from None
 
-    settings, emulator = start_requested_emulator(settings, ctx, start)
-    stage = ModbusTurntable(settings, ctx)
-    stage.emulator = emulator
-    return stage
+    return with_requested_emulator(settings, ctx, start, lambda s, _: ModbusTurntable(s, ctx))
 
 
 def replay_turntable(settings: dict[str, Any], ctx: DeviceContext, tape: Any):

@@ -17,7 +17,7 @@ SCHEMA["anyOf"] = [{"required": ["url"]}, {"required": ["emulator"]}]
 
 
 def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
-    from metrostand.transport.emulation import start_requested_emulator
+    from metrostand.transport.emulation import with_requested_emulator
 
     from .driver import ScpiTurntable
     from .emulator import ScpiTurntableEmulator
@@ -26,20 +26,16 @@ def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
         e = ScpiTurntableEmulator({"limits": settings.get("limits", {}), **emu})
         return e, {"url": e.start(emu.get("listen"))}
 
-    settings, emulator = start_requested_emulator(settings, ctx, start)
-    stage = ScpiTurntable(settings, ctx)
-    stage.emulator = emulator
-    return stage
+    return with_requested_emulator(settings, ctx, start, lambda s, _: ScpiTurntable(s, ctx))
 
 
 def replay_turntable(settings: dict[str, Any], ctx: DeviceContext, tape: Any):
     """The driver re-parsing the run log's recorded bytes (``metrostand replay``)."""
-    from metrostand.transport.replaying import ReplayedStage, offline, scripted_line
+    from metrostand.transport.replaying import ReplayedStage, replayed_line
 
     from .driver import ScpiTurntable
 
-    io, port = scripted_line(settings, ctx, tape)
-    return ReplayedStage(ScpiTurntable(offline(settings), ctx, transport=io), tape, lambda: port.done)
+    return replayed_line(lambda s, io: ScpiTurntable(s, ctx, transport=io), ReplayedStage, settings, ctx, tape)
 
 
 def _serve(listen: str | None, settings: dict[str, Any]) -> None:

@@ -15,7 +15,7 @@ SCHEMA = {"type": "object", "additionalProperties": False, "anyOf": [{"required"
 
 
 def make_light(settings: dict[str, Any], ctx: DeviceContext):
-    from metrostand.transport.emulation import start_requested_emulator
+    from metrostand.transport.emulation import with_requested_emulator
 
     from .driver import StarSimulator
     from .emulator import StarSimulatorEmulator
@@ -24,20 +24,16 @@ def make_light(settings: dict[str, Any], ctx: DeviceContext):
         e = StarSimulatorEmulator(emu)
         return e, {"url": e.start(emu.get("listen"))}
 
-    settings, emulator = start_requested_emulator(settings, ctx, start)
-    light = StarSimulator(settings, ctx)
-    light.emulator = emulator
-    return light
+    return with_requested_emulator(settings, ctx, start, lambda s, _: StarSimulator(s, ctx))
 
 
 def replay_light(settings: dict[str, Any], ctx: DeviceContext, tape: Any):
     """The driver re-parsing the run log's recorded bytes (``metrostand replay``)."""
-    from metrostand.transport.replaying import ReplayedLight, offline, scripted_line
+    from metrostand.transport.replaying import ReplayedLight, replayed_line
 
     from .driver import StarSimulator
 
-    io, port = scripted_line(settings, ctx, tape)
-    return ReplayedLight(StarSimulator(offline(settings), ctx, transport=io), tape, lambda: port.done)
+    return replayed_line(lambda s, io: StarSimulator(s, ctx, transport=io), ReplayedLight, settings, ctx, tape)
 
 
 def _serve(listen: str | None, settings: dict[str, Any]) -> None:

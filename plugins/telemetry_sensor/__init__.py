@@ -32,7 +32,7 @@ SCHEMA = {"type": "object", "additionalProperties": False,
 
 
 def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
-    from metrostand.transport.emulation import start_requested_emulator
+    from metrostand.transport.emulation import with_requested_emulator
 
     from .driver import TelemetrySensor
     from .emulator import TelemetryEmulator
@@ -49,10 +49,8 @@ def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
         e = TelemetryEmulator(multifov_scene(truth, angles, ctx.seed, lit), emu)
         return e, e.start(emu.get("listen"), emu.get("udp_to"))
 
-    settings, emulator = start_requested_emulator(settings, ctx, start)
-    sensor = TelemetrySensor({"sync": True, **settings} if emulator is not None else settings, ctx)
-    sensor.emulator = emulator
-    return sensor
+    return with_requested_emulator(settings, ctx, start,
+                                   lambda s, emulator: TelemetrySensor({"sync": True, **s} if emulator is not None else s, ctx))
 
 
 def replay_sensor(settings: dict[str, Any], ctx: DeviceContext, tape: Any):
