@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence, TypeVar
 
 import numpy as np
 
@@ -599,6 +599,15 @@ def chi2_dof_band(dof: int, alpha: float) -> list[float]:
     return [float(chi2.ppf(alpha / 2, dof) / dof), float(chi2.isf(alpha / 2, dof) / dof)]
 
 
+T = TypeVar("T")
+
+
+def failing_tests(tests: Sequence[T], alpha: float, p_value: Callable[[T], float] = lambda t: t.p_value) -> list[T]:
+    """The residual tests that fail at α / number of tests (Bonferroni over ``tests``), worst (least p) first;
+    ``p_value(test)`` reads a test's p value (a :class:`~.structure.StructureTest`'s attribute by default)."""
+    return sorted((t for t in tests if p_value(t) < alpha / len(tests)), key=p_value)
+
+
 def refit_row(effect: str, delta_chi2: float, chi2_dof: float, dof: int, causes: int, alpha: float) -> dict[str, Any]:
     """A cause's row of the backward step: the refit without it raised χ² by ``delta_chi2`` on its ``dof``
     parameters; scaled by max(1, χ²/dof) of the full model, Bonferroni over ``causes``, it survives below α."""
@@ -618,7 +627,7 @@ def consistency(stage: Stage, alpha: float) -> dict[str, Any]:
     fit = stage.fit
     band = chi2_dof_band(fit.dof, alpha)
     tests = stage_tests(stage)
-    failing = sorted((t for t in tests if t.p_value < alpha / len(tests)), key=lambda t: t.p_value)
+    failing = failing_tests(tests, alpha)
     in_band = band[0] <= fit.chi2_dof <= band[1]
     return {"consistent": bool(in_band and not failing), "chi2_dof_band": band, "chi2_in_band": bool(in_band),
             "p_value": float(chi2.sf(fit.chi2, fit.dof)), "residual_tests": [t.to_json() for t in tests],

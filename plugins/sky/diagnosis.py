@@ -421,9 +421,11 @@ def consistency(stage: SkyStage, frames: Sequence[Any], alpha: float) -> dict[st
     """The base model's tests on the extended model (issue 15): χ² against the centroid σ alone inside its
     (1 − α) band (a σ0 > 0 is scatter the centroid σ do not explain) and no residual test failing at α / number
     of tests; the failing tests with the size of their structure (px), worst first, and its variable."""
+    from metrostand.plugins.diagnosis.diagnose import failing_tests
+
     chi2 = centroid_chi2(stage.fit, frames, alpha)
     tests = residual_tests(stage, frames, [], signals=True)
-    failing = sorted((t for t in tests if t["p_value"] < alpha / len(tests)), key=lambda t: t["p_value"])
+    failing = failing_tests(tests, alpha, lambda t: t["p_value"])
     return {"consistent": bool(chi2["consistent"] and not failing), "chi2_dof_band": chi2["chi2_dof_band"],
             "centroid_chi2": chi2, "residual_tests": [{k: v for k, v in t.items() if k != "signal"} for t in tests],
             "failing_tests": [{k: v for k, v in t.items() if k != "signal"} for t in failing],
