@@ -6,6 +6,9 @@ the model with the pixel phase and the three sky effects (leave one frame out):
 - residual RMS against the centroid σ in classes of σ, and the pulls with 0.04 px added;
 - per frame, the v-scale minus the u-scale of a linear field fitted to the held-out residuals of the model
   with the pixel phase alone (refraction's signature, 1e-4);
+- the held-out gain (± jackknife) of refraction and of aberration, each with and without the other in the model
+  (pixel phase and proper motion always in): does a joint, backward step keep refraction?
+- per frame, the PSF shape's widths at the field's median (does the plate-scale anomaly follow a focus change?);
 - the pull spread of synthetic stars (pixel-integrated Gaussian, σ 0.55 px) injected into the real frames
   and measured by the pipeline: is the centroid σ (Cramér–Rao bound) right on the real backgrounds?
 
@@ -65,6 +68,32 @@ def anisotropy(frames, fits) -> None:
         print(f"{f.name:46s} v-scale − u-scale {1e4 * (cv[1] - cu[0]):+6.2f} ± {1e4 * sig:.2f} (1e-4)")
 
 
+def joint_gains(frames, base, sky) -> None:
+    from metrostand.plugins.diagnosis.diagnose import registry_effects
+    from metrostand.plugins.sky.diagnosis import cross_validate, fit_stage, heldout_gain
+
+    phase, by_id = registry_effects()["centroid_pixel_phase"], {e.id: e for e in sky}
+
+    def cv(ids):
+        return cross_validate(frames, lambda train: fit_stage(train, *GEOMETRY, [phase()], [by_id[i] for i in ids], base))
+
+    pm, pm_r, pm_a = cv(["proper_motion"]), cv(["proper_motion", "atmospheric_refraction"]), cv(["proper_motion", "stellar_aberration"])
+    full = cv(["proper_motion", "atmospheric_refraction", "stellar_aberration"])
+    for before, after, what in ((pm, pm_r, "refraction | pixel phase, proper motion"), (pm_a, full, "refraction | ... + aberration"),
+                                (pm, pm_a, "aberration | pixel phase, proper motion"), (pm_r, full, "aberration | ... + refraction")):
+        gain, jackknife = heldout_gain(before, after)
+        per_frame = ", ".join(f"{p['pair_rms_arcsec'] - q['pair_rms_arcsec']:+.2f}" for p, q in zip(before["splits"], after["splits"]))
+        print(f"{what:42s} held-out gain {gain:.3f} ± {jackknife:.3f}″ (per frame {per_frame})")
+
+
+def psf_widths(frames) -> None:
+    for f in frames:
+        pf = f.table.psf_field
+        gv, gu = np.mgrid[80:700:76, 100:930:103]
+        s = np.median(pf(gu.ravel().astype(float), gv.ravel().astype(float)), axis=0)
+        print(f"{f.name:46s} σ_u {s[0]:.3f} σ_v {s[1]:.3f} px, v/u {s[1] / s[0]:.3f}")
+
+
 def injected_pulls(frames, fluxes=(120.0, 200.0, 400.0, 1500.0), psf_sigma=0.55, gain=2.82, seed=1) -> None:
     import cv2
 
@@ -110,6 +139,7 @@ def main() -> None:
     from shared_data import SKY
 
     from metrostand.plugins.imaging.pipeline import PipelineConfig
+    from metrostand.plugins.sky.calibrate import SkyCamera, fit_sky, initial_camera
     from metrostand.plugins.sky.catalog import default_catalog
     from metrostand.plugins.sky.identify import IdentifyConfig, identify_frames
     from metrostand.plugins.sky.workflow import estimate_site, sky_effects
@@ -121,10 +151,9 @@ def main() -> None:
     frames = [f for f in identify_frames(paths, IdentifyConfig(fov_deg=11.4, fov_max_error_deg=1.14, catalog="hip2"),
                                          PipelineConfig(gain="auto", psf_shape="frame")) if f.ok]
     phase = held_out(frames, ["centroid_pixel_phase"], [])
-    from metrostand.plugins.sky.calibrate import SkyCamera, fit_sky, initial_camera
-
     camera = SkyCamera(*GEOMETRY)
-    site = estimate_site(frames, fit_sky(frames, camera, initial_camera(camera, 35.0)))
+    base = fit_sky(frames, camera, initial_camera(camera, 35.0))
+    site = estimate_site(frames, base)
     sky = sky_effects(frames, ["atmospheric_refraction", "proper_motion", "stellar_aberration"], site,
                       default_catalog().epoch_proper_motion)[0]
     full = held_out(frames, ["centroid_pixel_phase"], sky)
@@ -132,6 +161,10 @@ def main() -> None:
     excess_by_sigma(frames, full)
     print("\n== refraction's signature per frame (model with the pixel phase alone)")
     anisotropy(frames, phase)
+    print("\n== a joint step: refraction and aberration, each with and without the other")
+    joint_gains(frames, base, sky)
+    print("\n== the PSF shape per frame (field median)")
+    psf_widths(frames)
     print("\n== synthetic stars injected into the real frames, measured by the pipeline (PSF per frame, gain auto)")
     injected_pulls(frames)
 
