@@ -96,11 +96,41 @@ def _run_configure(p: argparse.ArgumentParser) -> None:
 
 
 def _run_options(args: argparse.Namespace) -> list[tuple]:
-    """``(option, state)`` of the plugins' run options given, each opened (its value checked) before anything is built."""
+    """``(option, state)`` of the plugins' run options given, each opened (its value checked) before anything is built;
+    when one's ``open`` fails, those opened before it are closed (:func:`_close_options`) and its error propagates."""
     from .registry import default_registry
 
     given = [(o, getattr(args, f"run_option_{o.name}", None)) for o in default_registry().all("run_options").values()]
-    return [(o, o.open(v)) for o, v in given if v is not None]
+    opened: list[tuple] = []
+    try:
+        for o, v in given:
+            if v is not None:
+                opened.append((o, o.open(v)))
+    except BaseException as exc:
+        _close_options(opened, exc)
+        raise
+    return opened
+
+
+def _close_options(options: list[tuple], failure: BaseException | None) -> None:
+    """Each run option's ``close(state)``, the last opened first, every one even when one raises. The first error wins:
+    ``failure`` (the one propagating already, if any) or else the first ``close``'s, raised here after the rest
+    closed; every later one becomes a note of it (which the CLI prints after it)."""
+    first: Exception | None = None
+    for opt, state in reversed(options):
+        try:
+            opt.close(state)
+        except Exception as exc:
+            if failure is None and first is None:
+                first = exc
+                continue
+            err = as_user_error(exc)
+            text = (str(exc).strip().splitlines() or [""])[0]
+            lines = err.lines() if err is not None else [f"closing --{opt.name}: internal error {type(exc).__name__}: {text}"]
+            for line in lines:
+                (failure or first).add_note(line)
+    if first is not None:
+        raise first
 
 
 class _Progress:
@@ -170,12 +200,7 @@ def _run_run(args: argparse.Namespace) -> int:
             progress.close()
         if live is not None:
             live.close()
-        try:
-            if logs:
-                _finish_options(options, logs[0], completed, failure)
-        finally:
-            for opt, state in options:
-                opt.close(state)
+        _end_options(options, logs[0] if logs else None, completed, failure)
     if path is None:
         return 0
     _verdict(args, result.verdict, path)
@@ -184,6 +209,18 @@ def _run_run(args: argparse.Namespace) -> int:
         _err(result.teardown.line())
         return 4
     return {"fail": EXIT_FAIL, "error": EXIT_ERROR}.get(result.verdict.get("outcome", "pass"), 0)
+
+
+def _end_options(options: list, log: Path | None, completed: bool, failure: Exception | None) -> None:
+    """The run options' ``finished`` (:func:`_finish_options`, when the run log was begun: ``log``), then their
+    ``close`` (:func:`_close_options`), whatever ``finished`` did: the first error propagates."""
+    try:
+        if log is not None:
+            _finish_options(options, log, completed, failure)
+    except Exception as exc:
+        _close_options(options, exc)
+        raise
+    _close_options(options, failure)
 
 
 def _finish_options(options: list, log: Path, completed: bool, failure: Exception | None) -> None:

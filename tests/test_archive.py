@@ -12,6 +12,7 @@ import pytest
 
 from archive_support import PROCEDURE, SERIAL, SMALL, STAND, calibration_runs, schema_differences
 from metrostand import cli
+from metrostand.hooks import RunOption, hookimpl
 
 
 @pytest.fixture(scope="module")
@@ -227,6 +228,76 @@ def test_a_run_failing_with_a_user_error_whose_archive_step_fails_reports_the_ru
     assert lines[0] == f"metrostand run: {tmp_path / 'r' / 'report.md'}: is a folder, expected a file — check the path", lines
     assert lines[1].startswith(f"metrostand run: cannot open the archive sqlite:///{db}: file is not a database"), lines
     assert json.loads(db.read_text())["format"]  # the archive file holds the calibration: what made its step fail
+
+
+class _Probe:
+    """A second run option, ``--probe VALUE``, registered through the plugin manager as a plugin's would be: its
+    ``open`` refuses ``bad``; its ``close`` fails for a state opened from ``sticky``."""
+
+    @staticmethod
+    @hookimpl
+    def metrostand_run_options():
+        from metrostand.errors import UserError
+
+        def open_probe(value):
+            if value == "bad":
+                raise UserError("--probe bad: refused", hint="give good or sticky")
+            return value
+
+        def close_probe(state):
+            if state == "sticky":
+                raise UserError("--probe sticky: cannot let go", hint="nothing to do")
+
+        return [RunOption("probe", "a test's run option", "VALUE", open_probe, lambda s, log: None, lambda s, log: None,
+                          close_probe)]
+
+
+def _with_probe(monkeypatch) -> list:
+    """Make ``--probe`` a run option after ``--archive``; the engines the archive's ``close`` disposes (SQLAlchemy's
+    engine_disposed event of the engine it opened), one entry per disposal."""
+    from sqlalchemy import event
+
+    import metrostand.registry as registry_mod
+    from metrostand.plugins.archive.live import RUN_OPTION
+    from metrostand.registry import Registry
+
+    reg = Registry(extra_plugins=[_Probe])
+    assert list(reg.all("run_options")) == ["archive", "probe"]  # opened in this order
+    monkeypatch.setattr(registry_mod, "default_registry", lambda: reg)
+    disposed = []
+
+    def spy(value, real=RUN_OPTION.open):
+        archive = real(value)
+        event.listen(archive.engine, "engine_disposed", disposed.append)
+        return archive
+
+    monkeypatch.setattr(RUN_OPTION, "open", spy)
+    return disposed
+
+
+def test_a_run_option_that_fails_to_open_closes_the_archive_opened_before_it(tmp_path, capsys, monkeypatch):
+    """``--archive`` opened, then ``--probe`` refusing its value: the archive is closed (its engine disposed) before the
+    refusal reaches the user as the command's one line (status 2); nothing ran (before, the archive stayed open)."""
+    disposed = _with_probe(monkeypatch)
+    code, _, err = _main(capsys, "run", PROCEDURE, "--stand", STAND, "--out", tmp_path / "r.mcap", "--archive",
+                         tmp_path / "lab.sqlite", "--probe", "bad", "--no-progress")
+    assert (code, err) == (2, "metrostand run: --probe bad: refused — give good or sticky\n")
+    assert len(disposed) == 1 and not (tmp_path / "r.mcap").exists()
+
+
+def test_every_run_option_is_closed_when_one_close_fails_and_the_first_error_wins(tmp_path, capsys, monkeypatch):
+    """A run that fails (no such procedure) with ``--probe`` whose ``close`` fails, closed before the archive (the last
+    opened first): the run's error, then the probe's as a note; the archive closed all the same (before, the probe's
+    error replaced the run's)."""
+    disposed = _with_probe(monkeypatch)
+    proc = tmp_path / "nosuch.yaml"
+    code, _, err = _main(capsys, "run", proc, "--stand", STAND, "--out", tmp_path / "r.mcap", "--archive",
+                         tmp_path / "lab.sqlite", "--probe", "sticky", "--no-progress")
+    lines = err.splitlines()
+    assert code == 2 and len(lines) == 2, err
+    assert lines[0].startswith(f"metrostand run: {proc}: ") and "no such file" in lines[0], lines
+    assert lines[1] == "metrostand run: --probe sticky: cannot let go — nothing to do"
+    assert len(disposed) == 1
 
 
 def _sensor_of(url, log):
