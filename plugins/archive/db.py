@@ -43,6 +43,7 @@ class Archive:
         return Session(self.engine, expire_on_commit=False)
 
     def close(self) -> None:
+        """Close the engine's pooled connections (``Engine.dispose``); a later ``session()`` connects again."""
         self.engine.dispose()
 
 

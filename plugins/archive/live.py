@@ -22,7 +22,7 @@ def _register(archive: Archive, log: Path, status: str | None) -> None:
     except DBAPIError as exc:
         raise refused(archive.url, exc) from None
     finally:
-        archive.engine.dispose()
+        archive.close()
 
 
 RUN_OPTION = RunOption("archive", "register the run in this archive as it runs (SQLite file or URL, see `metrostand archive`)",
