@@ -9,26 +9,36 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Callable, Mapping, TypeVar
+from typing import Any, Callable, Mapping, TypeVar
 
 T = TypeVar("T")
+
+
+def descriptor(path: str | Path) -> tuple[Path, Any]:
+    """A data set descriptor's file (``path``, or the ``dataset.yaml`` of the folder ``path``) and its YAML, read once;
+    the YAML is None for anything else (run logs, which their commands read themselves)."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "dataset.yaml"
+    if p.suffix not in (".yaml", ".yml") or not p.is_file():
+        return p, None
+    import yaml
+
+    try:
+        return p, yaml.safe_load(p.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, yaml.YAMLError):
+        return p, None  # not readable as YAML: the command's own reader says where and why
+
+
+def format_named(doc: Any) -> str | None:
+    """The ``format:`` a descriptor's YAML ``doc`` (:func:`descriptor`) names; None if none."""
+    return doc.get("format") if isinstance(doc, dict) else None
 
 
 def data_format(path: str | Path) -> str | None:
     """The ``format:`` of a data set descriptor (a ``.yaml`` file, or a folder holding ``dataset.yaml``);
     None for anything else (run logs, which their commands read themselves)."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / "dataset.yaml"
-    if p.suffix not in (".yaml", ".yml") or not p.is_file():
-        return None
-    import yaml
-
-    try:
-        doc = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, yaml.YAMLError):
-        return None  # not readable as YAML: the command's own reader says where and why
-    return doc.get("format") if isinstance(doc, dict) else None
+    return format_named(descriptor(path)[1])
 
 
 def run_log_formats(path: str | Path, stand: bytes | None = None) -> list[str]:

@@ -88,6 +88,22 @@ def test_the_budget_of_a_run_log_reads_its_header_once(tmp_path, monkeypatch):
     assert data["run"]["stand_name"] == "sim_paper_3fov" and data["run"]["seed"] is not None
 
 
+def test_the_budget_reads_a_data_set_descriptor_once_to_find_its_model(tmp_path, monkeypatch, capsys):
+    """A descriptor of a format no plugin budgets: its ``format:`` line read once (before, again for the error)."""
+    desc = tmp_path / "other.yaml"
+    desc.write_text("format: other/1\n")
+    reads, real = [], Path.read_text
+
+    def counting(self, *args, **kwargs):
+        reads.append(self)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "read_text", counting)
+    assert cli.main(["budget", str(desc), "--stand", str(PAPER_STAND), "--json", str(tmp_path / "b.json")]) == 2
+    assert reads.count(desc) == 1
+    assert capsys.readouterr().err.startswith(f"metrostand budget: {desc}: no installed plugin computes the budget of other/1 data")
+
+
 @pytest.mark.parametrize("quantity,varies,axis", [("turntable_angle", "harmonic", "inner"), ("turntable_wobble", "harmonic", "outer"),
                                                   ("star_direction", "harmonic", "middle"), ("turntable_angle", "harmonic", "outer")])
 def test_sensitivities_match_the_estimator(small, quantity, varies, axis):

@@ -61,7 +61,6 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
                     n_dig: int = 2, seed: int = 0, workers: int | None = None,
                     warn: Any = None) -> dict[str, Any]:
     """The ``metrostand-budget/1`` document of ``data`` with the Type B inputs of the stand at ``stand_path``."""
-    from metrostand.formats import data_format, first_known
     from metrostand.registry import default_registry
     from metrostand.runlog import sha256_of
     from metrostand.session import versions
@@ -70,17 +69,11 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     from . import budget as B
     from .inputs import stand_inputs
 
-    metadata, stand_file = run_header(data) if Path(data).suffix.lower() == ".mcap" else (None, None)
+    is_log = Path(data).suffix.lower() == ".mcap"
+    metadata, stand_file = run_header(data) if is_log else (None, None)
     registry = default_registry()
     stand = load_stand(stand_path, registry)
-    models = registry.all("uncertainty_models")
-    model = first_known(data, models, stand=stand_file)
-    if model is None:  # a data set of a format no plugin budgets, or data that names none: the default
-        fmt = data_format(data) or DEFAULT_FORMAT
-        model = models.get(fmt)
-        if model is None:
-            known = ", ".join(sorted(models)) or "none"
-            raise UserError(f"no installed plugin computes the budget of {fmt} data (known: {known})", file=data)
+    model = _model(data, registry.all("uncertainty_models"), stand_file)
     inputs = stand_inputs(stand, model.quantities)
     problem = model.load(data, warn)
     linear = B.linear_budget(problem, inputs)
@@ -94,6 +87,24 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
                                                     seed=seed, workers=workers)
         doc["comparison"] = B.compare(linear, doc["monte_carlo"])
     return doc
+
+
+def _model(data: str, models: dict[str, Any], stand_file: bytes | None) -> Any:
+    """The uncertainty model of ``data``: a data set's by its descriptor's ``format:`` (read once), a run log's
+    (``stand_file``: its stand attachment; None for a data set) by its stand's device kinds
+    (:func:`metrostand.formats.first_known`); :data:`DEFAULT_FORMAT`'s for data that names none."""
+    from metrostand.formats import descriptor, first_known, format_named
+
+    if stand_file is not None:
+        fmt = DEFAULT_FORMAT
+        model = first_known(data, models, stand=stand_file) or models.get(fmt)
+    else:
+        fmt = format_named(descriptor(data)[1]) or DEFAULT_FORMAT
+        model = models.get(fmt)
+    if model is None:
+        known = ", ".join(sorted(models)) or "none"
+        raise UserError(f"no installed plugin computes the budget of {fmt} data (known: {known})", file=data)
+    return model
 
 
 def _budget_run(args: argparse.Namespace) -> int:
