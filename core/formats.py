@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping, TypeVar
 
 T = TypeVar("T")
+RUN_LOG = "runlog:"  # the formats of a run log: this and a device kind of its stand (:func:`run_log_formats`)
 
 
 def descriptor(path: str | Path) -> tuple[Path, Any]:
@@ -60,7 +61,7 @@ def run_log_formats(path: str | Path, stand: bytes | None = None) -> list[str]:
     if not isinstance(devices, dict):
         return []
     kinds = [d.get("kind") for d in devices.values() if isinstance(d, dict) and isinstance(d.get("kind"), str)]
-    return [f"runlog:{k}" for k in dict.fromkeys(kinds)]
+    return [f"{RUN_LOG}{k}" for k in dict.fromkeys(kinds)]
 
 
 def first_known(path: str | Path, table: Mapping[str, T], prefix: str = "", stand: bytes | None = None) -> T | None:

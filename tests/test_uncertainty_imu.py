@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -52,6 +53,21 @@ def test_imu_budget_command(imu):
             math.hypot(s["type_a"]["standard_uncertainty"], s["value"] / g * 2e-3), rel=1e-9)
     for key in ("acc.b_x", "acc.n_xy", "gyr.b_z"):  # biases and misalignments do not see either input
         assert all(c["contribution"] < 1e-6 * m[key]["combined_standard_uncertainty"] for c in m[key]["type_b"])
+
+
+def test_a_data_set_that_names_no_format_is_refused_not_budgeted_as_a_star_sensor(imu, capsys):
+    """An IMU data set whose descriptor lost its ``format:`` line: refused at the descriptor, naming the data set formats
+    the plugins budget (before, it went to the star sensor's model, which refused the stand's IMU inputs instead)."""
+    desc = imu / "nofmt" / "dataset.yaml"
+    shutil.copytree(imu / "ds", desc.parent)
+    text = (imu / "ds" / "dataset.yaml").read_text()
+    desc.write_text(text.replace("format: imu-dataset/1\n", "", 1))
+    assert "format:" not in desc.read_text()
+    code = cli.main(["budget", str(desc.parent), "--stand", str(imu / "stand.yaml"), "--json", str(imu / "n.json")])
+    assert (code, capsys.readouterr().err) == (2, f"metrostand budget: {desc}:1:1: format: the data set names no format "
+                                                  "(known: imu-dataset/1, multifov-dataset/1) — add the line 'format: FORMAT', "
+                                                  "FORMAT its data's format (one of the known)\n")
+    assert not (imu / "n.json").exists()
 
 
 def test_imu_sensitivity_matches_the_estimator(imu):

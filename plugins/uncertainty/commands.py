@@ -13,7 +13,7 @@ from metrostand.options import integer
 from metrostand.validation import schema_format
 
 FORMAT = schema_format("metrostand-budget-1.schema.json")  # metrostand-budget/1, stated in its schema only
-DEFAULT_FORMAT = "multifov-dataset/1"  # run logs and data sets without a format line: the flagship analysis
+DEFAULT_FORMAT = "multifov-dataset/1"  # run logs of no device kind a model budgets: the flagship analysis
 
 
 def provenance(path: str | Path, metadata: dict[str, dict[str, str]] | None) -> dict[str, Any]:
@@ -92,14 +92,21 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
 def _model(data: str, models: dict[str, Any], stand_file: bytes | None) -> Any:
     """The uncertainty model of ``data``: a data set's by its descriptor's ``format:`` (read once), a run log's
     (``stand_file``: its stand attachment; None for a data set) by its stand's device kinds
-    (:func:`metrostand.formats.first_known`); :data:`DEFAULT_FORMAT`'s for data that names none."""
-    from metrostand.formats import descriptor, first_known, format_named
+    (:func:`metrostand.formats.first_known`), :data:`DEFAULT_FORMAT`'s for a run log of no kind a model budgets; a
+    data set whose descriptor names no format is refused, listing the data set formats known."""
+    from metrostand.formats import RUN_LOG, descriptor, first_known, format_named
 
     if stand_file is not None:
         fmt = DEFAULT_FORMAT
         model = first_known(data, models, stand=stand_file) or models.get(fmt)
     else:
-        fmt = format_named(descriptor(data)[1]) or DEFAULT_FORMAT
+        file, doc = descriptor(data)
+        fmt = format_named(doc)
+        if not fmt and isinstance(doc, dict):  # a descriptor naming none is refused: any model's guess would be a wrong one
+            known = ", ".join(sorted(f for f in models if not f.startswith(RUN_LOG))) or "none"
+            raise UserError(f"format: the data set names no format (known: {known})", file=file, line=1, col=1,
+                            hint="add the line 'format: FORMAT', FORMAT its data's format (one of the known)")
+        fmt = fmt or DEFAULT_FORMAT  # not a descriptor readable as YAML: the default's reader says where and why
         model = models.get(fmt)
     if model is None:
         known = ", ".join(sorted(models)) or "none"
