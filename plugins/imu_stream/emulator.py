@@ -141,19 +141,15 @@ class ImuEmulator:
         for k in range(len(t)):
             data = fr.encode(int(c[k]), float(t[k]), tuple(a[k].tolist()), tuple(g[k].tolist()), int(status[k]),
                              tuple(angles[k].tolist()))
-            kinds = {f.kind: f for f in self.faults.take()}
-            if "no_reply" in kinds or ("drop_connection" in kinds and not self.link.connected):
-                continue
-            if "corrupt" in kinds:
-                data = data[:20] + bytes([data[20] ^ 0x5A]) + data[21:]
-            if "delayed_reply" in kinds:
-                self._release()
-                self._hold_until = time.monotonic() + float(kinds["delayed_reply"].params.get("delay_s", 0.5))
-            if "drop_connection" in kinds:
-                self.link.drop_clients()
-                continue
-            self._held.append(data)
+            data = self.link.faulted(self.faults.take(), data, 20, self._hold)
+            if data is not None:
+                self._held.append(data)
         self._release()
+
+    def _hold(self, delay_s: float) -> None:
+        """A delayed frame: what is held goes now, this frame and those after it are held for ``delay_s``."""
+        self._release()
+        self._hold_until = time.monotonic() + delay_s
 
     def _release(self) -> None:
         """Send the frames held back by a delay once it is over."""

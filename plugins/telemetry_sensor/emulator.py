@@ -27,6 +27,7 @@ class TelemetryEmulator:
         self.counter = 0
         self._t0 = time.monotonic()
         self.link = StreamLink("telemetry")
+        self._next_t = 0.0  # when the next frame is due (time.monotonic)
 
     def start(self, listen: str | None = None, udp_to: str | None = None) -> dict[str, Any]:
         """Stream to ``udp_to`` (host:port) over UDP, on a pty (``listen: pty``), else serve a TCP stream on ``listen``;
@@ -39,10 +40,10 @@ class TelemetryEmulator:
 
     def _stream(self) -> None:
         period = 1.0 / self.rate_hz
-        next_t = time.monotonic()
+        self._next_t = time.monotonic()
         while not self.link.stopped:
-            next_t += period
-            delay = next_t - time.monotonic()
+            self._next_t += period
+            delay = self._next_t - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
             asked = counter_requests(self.link.requests())  # the next frame gets the last number asked for
@@ -52,18 +53,14 @@ class TelemetryEmulator:
             t = time.monotonic() - self._t0
             data = encode(self.counter, t, self.scene(t, self.counter))
             self.counter += 1
-            kinds = {f.kind: f for f in self.faults.take()}
-            if "no_reply" in kinds:
-                continue
-            if "corrupt" in kinds:
-                data = data[:-3] + bytes([data[-3] ^ 0x5A]) + data[-2:]
-            if "delayed_reply" in kinds:
-                time.sleep(float(kinds["delayed_reply"].params.get("delay_s", 0.5)))
-                next_t = time.monotonic()
-            if "drop_connection" in kinds:
-                self.link.drop_clients()
-                continue
-            self.link.send([data])
+            data = self.link.faulted(self.faults.take(), data, -3, self._pause)
+            if data is not None:
+                self.link.send([data])
+
+    def _pause(self, delay_s: float) -> None:
+        """A delayed frame: the stream stops for ``delay_s``, its period runs on from then."""
+        time.sleep(delay_s)
+        self._next_t = time.monotonic()
 
 
 def serve(listen: str | None, settings: dict[str, Any]) -> None:

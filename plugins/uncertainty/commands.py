@@ -13,7 +13,7 @@ from metrostand.options import integer
 from metrostand.validation import schema_format
 
 FORMAT = schema_format("metrostand-budget-1.schema.json")  # metrostand-budget/1, stated in its schema only
-DEFAULT_FORMAT = "multifov-dataset/1"  # run logs and data sets without a format line: the flagship analysis
+DEFAULT_FORMAT = "multifov-dataset/1"  # run logs of no device kind a model budgets: the flagship analysis
 
 
 def provenance(path: str | Path, metadata: dict[str, dict[str, str]] | None) -> dict[str, Any]:
@@ -61,7 +61,6 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
                     n_dig: int = 2, seed: int = 0, workers: int | None = None,
                     warn: Any = None) -> dict[str, Any]:
     """The ``metrostand-budget/1`` document of ``data`` with the Type B inputs of the stand at ``stand_path``."""
-    from metrostand.formats import data_format, first_known
     from metrostand.registry import default_registry
     from metrostand.runlog import sha256_of
     from metrostand.session import versions
@@ -70,17 +69,11 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     from . import budget as B
     from .inputs import stand_inputs
 
-    metadata, stand_file = run_header(data) if Path(data).suffix.lower() == ".mcap" else (None, None)
+    is_log = Path(data).suffix.lower() == ".mcap"
+    metadata, stand_file = run_header(data) if is_log else (None, None)
     registry = default_registry()
     stand = load_stand(stand_path, registry)
-    models = registry.all("uncertainty_models")
-    model = first_known(data, models, stand=stand_file)
-    if model is None:  # a data set of a format no plugin budgets, or data that names none: the default
-        fmt = data_format(data) or DEFAULT_FORMAT
-        model = models.get(fmt)
-        if model is None:
-            known = ", ".join(sorted(models)) or "none"
-            raise UserError(f"no installed plugin computes the budget of {fmt} data (known: {known})", file=data)
+    model = _model(data, registry.all("uncertainty_models"), stand_file)
     inputs = stand_inputs(stand, model.quantities)
     problem = model.load(data, warn)
     linear = B.linear_budget(problem, inputs)
@@ -94,6 +87,31 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
                                                     seed=seed, workers=workers)
         doc["comparison"] = B.compare(linear, doc["monte_carlo"])
     return doc
+
+
+def _model(data: str, models: dict[str, Any], stand_file: bytes | None) -> Any:
+    """The uncertainty model of ``data``: a data set's by its descriptor's ``format:`` (read once), a run log's
+    (``stand_file``: its stand attachment; None for a data set) by its stand's device kinds
+    (:func:`metrostand.formats.first_known`), :data:`DEFAULT_FORMAT`'s for a run log of no kind a model budgets; a
+    data set whose descriptor names no format is refused, listing the data set formats known."""
+    from metrostand.formats import RUN_LOG, descriptor, first_known, format_named
+
+    if stand_file is not None:
+        fmt = DEFAULT_FORMAT
+        model = first_known(data, models, stand=stand_file) or models.get(fmt)
+    else:
+        file, doc = descriptor(data)
+        fmt = format_named(doc)
+        if not fmt and isinstance(doc, dict):  # a descriptor naming none is refused: any model's guess would be a wrong one
+            known = ", ".join(sorted(f for f in models if not f.startswith(RUN_LOG))) or "none"
+            raise UserError(f"format: the data set names no format (known: {known})", file=file, line=1, col=1,
+                            hint="add the line 'format: FORMAT', FORMAT its data's format (one of the known)")
+        fmt = fmt or DEFAULT_FORMAT  # not a descriptor readable as YAML: the default's reader says where and why
+        model = models.get(fmt)
+    if model is None:
+        known = ", ".join(sorted(models)) or "none"
+        raise UserError(f"no installed plugin computes the budget of {fmt} data (known: {known})", file=data)
+    return model
 
 
 def _budget_run(args: argparse.Namespace) -> int:
