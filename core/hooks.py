@@ -222,12 +222,15 @@ class DataHandler:
 class UncertaintyModel:
     """The uncertainty budget of one data format (docs/uncertainty.md): ``load(path, warn)`` returns an object
     implementing ``metrostand.plugins.uncertainty.budget.BudgetProblem`` for the data at ``path`` (a data set
-    descriptor of that format, or a run log); ``quantities`` names the Type B quantities it can propagate."""
+    descriptor of that format, or a run log); ``quantities`` names the Type B quantities it can propagate.
+    ``takes_reader``: ``load`` also takes ``reader=``, a run log at ``path`` as the command read it already (its
+    :class:`metrostand.runlog.RunLogReader`, run header checked), not to parse the log again; else it reads it."""
 
     format: str
-    load: Callable[[str, Callable[[str], None] | None], Any]
+    load: Callable[..., Any]
     quantities: tuple[str, ...] = ()
     description: str = ""
+    takes_reader: bool = False
 
 
 @dataclass

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 from metrostand import cli
+from metrostand.hooks import UncertaintyModel, hookimpl
+from metrostand.plugins.multifov import BUDGET_QUANTITIES
 from metrostand.plugins.multifov import protocols
 from metrostand.plugins.multifov.budget import MultiFovBudget
 from metrostand.plugins.multifov.estimator import calibrate, fit
@@ -67,12 +69,13 @@ def test_budget_command_document(tmp_path):
     assert max(c["contribution"] for c in col) < 1e-3 * max(m["combined_standard_uncertainty"] for m in doc["measurands"])
 
 
-def test_the_budget_of_a_run_log_reads_its_header_once(tmp_path, monkeypatch):
-    """A recorded run log: the budget takes the run's header (its check, provenance and stand for the format) from one
-    read, the analysis reads the log its own way: two reads of the file in all (before, four)."""
+RUN = REPO / "tests" / "engine_files" / "runs" / "paper3_small.mcap"
+
+
+def _opened(monkeypatch) -> list[Path]:
+    """The files the run log reader opens from now on, in order."""
     import metrostand.runlog as runlog
 
-    run = REPO / "tests" / "engine_files" / "runs" / "paper3_small.mcap"
     opened, real = [], runlog.open_mcap
 
     def counting(path):
@@ -80,12 +83,47 @@ def test_the_budget_of_a_run_log_reads_its_header_once(tmp_path, monkeypatch):
         return real(path)
 
     monkeypatch.setattr(runlog, "open_mcap", counting)
+    return opened
+
+
+def test_the_budget_of_a_run_log_reads_it_once(tmp_path, monkeypatch):
+    """A recorded run log: the budget takes the run's header (its check, provenance and stand for the format) and the
+    analysis its data from one read of the file (before, two: the analysis read it again; before that, four)."""
+    opened = _opened(monkeypatch)
     out = tmp_path / "b.json"
-    assert cli.main(["budget", str(run), "--stand", str(PAPER_STAND), "--json", str(out)]) == 0
-    assert opened == [run, run]
+    assert cli.main(["budget", str(RUN), "--stand", str(PAPER_STAND), "--json", str(out)]) == 0
+    assert opened == [RUN]
     data = json.loads(out.read_text())["data"]
     assert (data["kind"], data["format"], data["devices"]["sensor"]["serial"]) == ("run_log", "multifov-dataset/1", "SIM-MFOV-1")
     assert data["run"]["stand_name"] == "sim_paper_3fov" and data["run"]["seed"] is not None
+
+
+class _PathOnlyModel:
+    """A third party's uncertainty model of the paper stand's turntable run logs whose ``load(path, warn)`` takes no
+    reader (no ``takes_reader``): the star sensor's budget, reached through the path alone."""
+
+    @staticmethod
+    @hookimpl
+    def metrostand_uncertainty_models():
+        from metrostand.plugins.multifov.budget import load
+
+        return [UncertaintyModel("runlog:turntable", lambda path, warn: load(path, warn), BUDGET_QUANTITIES)]
+
+
+def test_a_model_whose_load_takes_no_reader_reads_the_run_log_itself(tmp_path, monkeypatch):
+    """The same log budgeted by :class:`_PathOnlyModel`: its ``load`` gets the path and reads the log (a second read),
+    to the same measurands as the star sensor's model that takes the reader."""
+    import metrostand.registry as registry_mod
+
+    reg = registry_mod.Registry(extra_plugins=[_PathOnlyModel])
+    assert cli.main(["budget", str(RUN), "--stand", str(PAPER_STAND), "--json", str(tmp_path / "own.json")]) == 0
+    monkeypatch.setattr(registry_mod, "default_registry", lambda: reg)
+    opened = _opened(monkeypatch)
+    assert cli.main(["budget", str(RUN), "--stand", str(PAPER_STAND), "--json", str(tmp_path / "path.json")]) == 0
+    assert opened == [RUN, RUN]
+    own, path_only = (json.loads((tmp_path / f).read_text()) for f in ("own.json", "path.json"))
+    assert (own["data"]["format"], path_only["data"]["format"]) == ("multifov-dataset/1", "runlog:turntable")
+    assert path_only["measurands"] == own["measurands"]
 
 
 def test_the_budget_reads_a_data_set_descriptor_once_to_find_its_model(tmp_path, monkeypatch, capsys):

@@ -116,13 +116,13 @@ def metrostand_commands() -> list[Command]:
     return COMMANDS
 
 
-def _load_budget(path: str, warn: Any) -> Any:
+def _load_budget(path: str, warn: Any, reader: Any = None) -> Any:
     from .budget import load
 
-    return load(path, warn)
+    return load(path, warn, reader)
 
 
 @hookimpl
 def metrostand_uncertainty_models() -> list[UncertaintyModel]:
-    return [UncertaintyModel(fmt, _load_budget, BUDGET_QUANTITIES, "the 24 base parameters of imu-calibration/1")
-            for fmt in (DATASET_FORMAT, RUNLOG_FORMAT)]
+    return [UncertaintyModel(fmt, _load_budget, BUDGET_QUANTITIES, "the 24 base parameters of imu-calibration/1",
+                             takes_reader=True) for fmt in (DATASET_FORMAT, RUNLOG_FORMAT)]

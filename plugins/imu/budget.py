@@ -111,16 +111,17 @@ class ImuBudget:
                 "type_a": "fit covariance (imu-calibration/1)"}
 
 
-def load(path: str, warn: Any = None) -> ImuBudget:
-    """The budget problem of IMU data (an ``imu-dataset/1`` data set or an IMU run log): its base calibration as
-    ``metrostand calibrate`` fits it (a run log's undetermined parameters held, :func:`.runlog.held`), linearised."""
+def load(path: str, warn: Any = None, reader: Any = None) -> ImuBudget:
+    """The budget problem of IMU data (an ``imu-dataset/1`` data set or an IMU run log; ``reader``: the log as read
+    already): its base calibration as ``metrostand calibrate`` fits it (a run log's undetermined parameters held,
+    :func:`.runlog.held`), linearised."""
     from metrostand.errors import UserError
     from metrostand.plugins.multifov.estimator import UndeterminedParametersError
 
     from .calibrate import to_json
     from .runlog import imu_data
 
-    ds, held = imu_data(path, warn)
+    ds, held = imu_data(path, warn, reader)
     try:
         res = fit_dataset(ds, fixed=held)
     except UndeterminedParametersError as exc:

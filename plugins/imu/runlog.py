@@ -96,16 +96,17 @@ def dataset_from_points(points: Sequence[Any], stand: dict[str, Any], nominal: d
                       np.concatenate(ang), np.concatenate(rat), yy, role, nominal.get("noise"), _truth(stand, device))
 
 
-def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = None) -> Any:
+def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = None, reader: Any = None) -> Any:
     """The IMU data set of a run log (a UserError for a log that is not a run log or holds no IMU sample; a
-    partial log is used as it is, after ``warn`` got one line saying so)."""
+    partial log is used as it is, after ``warn`` got one line saying so); ``reader``: the log's
+    :class:`~metrostand.runlog.RunLogReader` when the caller read it already (else it is read here)."""
     import yaml
 
     from metrostand.errors import UserError
     from metrostand.readings import channels_of_schema
     from metrostand.runlog import RunLogReader
 
-    reader = RunLogReader(path)
+    reader = RunLogReader(path) if reader is None else reader
     reader.require_run()
     partial = reader.partial()
     points = reader.points()
@@ -124,11 +125,12 @@ def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = N
     return ds
 
 
-def imu_data(path: str | Path, warn: Callable[[str], None] | None = None) -> tuple[Any, list[str]]:
-    """The IMU data at ``path`` (an ``imu-dataset/1`` descriptor, or a run log's IMU samples) and the base
-    parameters it cannot determine (run logs: :func:`held`; a data set names what it holds itself)."""
+def imu_data(path: str | Path, warn: Callable[[str], None] | None = None, reader: Any = None) -> tuple[Any, list[str]]:
+    """The IMU data at ``path`` (an ``imu-dataset/1`` descriptor, or a run log's IMU samples; ``reader`` as in
+    :func:`dataset_from_runlog`) and the base parameters it cannot determine (run logs: :func:`held`; a data set
+    names what it holds itself)."""
     if str(path).lower().endswith(".mcap"):
-        ds = dataset_from_runlog(path, warn=warn)
+        ds = dataset_from_runlog(path, warn=warn, reader=reader)
         return ds, held(ds)
     from .dataset import read_dataset
 

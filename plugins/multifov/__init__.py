@@ -102,13 +102,13 @@ def metrostand_live_renderers() -> list[LiveRenderer]:
     return [LiveRenderer("multifov", _fov_view, "mean centroid per FOV image plane, analysis residual arrows")]
 
 
-def _load_budget(path: str, warn: Any) -> Any:
+def _load_budget(path: str, warn: Any, reader: Any = None) -> Any:
     from .budget import load
 
-    return load(path, warn)
+    return load(path, warn, reader)
 
 
 @hookimpl
 def metrostand_uncertainty_models() -> list[UncertaintyModel]:
     return [UncertaintyModel(DATASET_FORMAT, _load_budget, BUDGET_QUANTITIES,
-                             "two-stage calibration: f, x0, y0, distortion per FOV, structure angles")]
+                             "two-stage calibration: f, x0, y0, distortion per FOV, structure angles", takes_reader=True)]

@@ -249,12 +249,13 @@ def _axis(inp: TypeBInput) -> str:
     return inp.axis
 
 
-def load(path: str, warn: Any = None) -> MultiFovBudget:
-    """The budget problem of a data set descriptor or run log: its two-stage calibration, linearised."""
+def load(path: str, warn: Any = None, reader: Any = None) -> MultiFovBudget:
+    """The budget problem of a data set descriptor or run log (``reader``: the log as read already): its two-stage
+    calibration, linearised."""
     from .dataset import load_any
     from .estimator import calibrate
 
-    ds = load_any(path, warn)
+    ds = load_any(path, warn, reader)
     res = calibrate(ds)
     return MultiFovBudget(res, {"dataset": ds.summary(), "analysis": "multifov two-stage calibration",
                                 "result": res.to_json_dict(), "residual_map": residual_map(res)})

@@ -353,9 +353,10 @@ def dataset_from_run(points: Sequence[Any], ctx: Any, analysis: str) -> Dataset:
     return dataset_from_points(points, nominal, str((ctx.stand or {}).get("name", "run")))
 
 
-def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = None) -> Dataset:
+def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = None, reader: Any = None) -> Dataset:
     """A data set from a run log: its ``/run/point`` records and the stand's ``nominal.multifov`` section
-    (``dataset_nominal`` in logs written before it).
+    (``dataset_nominal`` in logs written before it); ``reader``: the log's :class:`~metrostand.runlog.RunLogReader`
+    when the caller read it already (else it is read here).
 
     A log that is not MCAP, not a run log or holds no point is a UserError; a partial one (truncated,
     or fewer points than its run planned) is used as it is, after ``warn`` got one line saying so with
@@ -368,7 +369,7 @@ def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = N
 
     from .nominal import of_stand
 
-    reader = RunLogReader(path)
+    reader = RunLogReader(path) if reader is None else reader
     reader.require_run()
     partial = reader.partial()
     points = reader.points()
@@ -394,9 +395,9 @@ def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = N
     return ds
 
 
-def load_any(path: str | Path, warn: Callable[[str], None] | None = None) -> Dataset:
-    """A data set descriptor (.yaml/.yml) or a run log (.mcap; ``warn`` as in :func:`dataset_from_runlog`)."""
+def load_any(path: str | Path, warn: Callable[[str], None] | None = None, reader: Any = None) -> Dataset:
+    """A data set descriptor (.yaml/.yml) or a run log (.mcap; ``warn`` and ``reader`` as in :func:`dataset_from_runlog`)."""
     path = Path(path)
     if path.suffix.lower() == ".mcap":
-        return dataset_from_runlog(path, warn)
+        return dataset_from_runlog(path, warn, reader)
     return read_dataset(path)

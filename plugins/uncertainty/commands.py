@@ -18,7 +18,7 @@ DEFAULT_FORMAT = "multifov-dataset/1"  # run logs of no device kind a model budg
 
 def provenance(path: str | Path, metadata: dict[str, dict[str, str]] | None) -> dict[str, Any]:
     """What the budget records of its data: path, SHA-256 and, for a run log (``metadata``: its metadata, as
-    :func:`run_header` read it), the run's metadata and the devices' identities as they reported them."""
+    :func:`run_log` read it), the run's metadata and the devices' identities as they reported them."""
     from metrostand.runlog import sha256_of
 
     p = Path(path)
@@ -31,15 +31,16 @@ def provenance(path: str | Path, metadata: dict[str, dict[str, str]] | None) -> 
     return out
 
 
-def run_header(path: str | Path) -> tuple[dict[str, dict[str, str]], bytes]:
-    """A run log's metadata and stand attachment, from one read of it (a log without its header says so, before
-    its format is guessed). The reader holds the whole log: it is let go here, before the analysis reads the data
-    its own way and the Monte Carlo runs."""
+def run_log(path: str | Path) -> Any:
+    """The run log at ``path`` read once (its :class:`~metrostand.runlog.RunLogReader`), its run header checked (a log
+    without one says so, before its format is guessed): its metadata, its stand for the format, and for a model that
+    takes it (``UncertaintyModel.takes_reader``) the data. The reader holds the whole log: the budget lets it go
+    once the model has its data, before the Monte Carlo runs."""
     from metrostand.runlog import RunLogReader
 
     reader = RunLogReader(path)
     reader.require_run()
-    return reader.metadata, reader.attachments["stand"]
+    return reader
 
 
 # -- budget -----------------------------------------------------------------------------------------
@@ -69,13 +70,16 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     from . import budget as B
     from .inputs import stand_inputs
 
-    is_log = Path(data).suffix.lower() == ".mcap"
-    metadata, stand_file = run_header(data) if is_log else (None, None)
+    reader = run_log(data) if Path(data).suffix.lower() == ".mcap" else None
+    metadata, stand_file = (reader.metadata, reader.attachments["stand"]) if reader is not None else (None, None)
     registry = default_registry()
     stand = load_stand(stand_path, registry)
     model = _model(data, registry.all("uncertainty_models"), stand_file)
     inputs = stand_inputs(stand, model.quantities)
-    problem = model.load(data, warn)
+    if not model.takes_reader:
+        reader = None  # let go before the model reads the log itself
+    problem = model.load(data, warn, reader=reader) if reader is not None else model.load(data, warn)
+    reader = None  # the model has its data: the log is let go before the Monte Carlo
     linear = B.linear_budget(problem, inputs)
     doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data, metadata), "format": model.format},
                            "stand": {"path": str(stand.path), "name": stand.name, "sha256": sha256_of(stand.path)},
