@@ -134,6 +134,15 @@ class Runner:
             t = self._topics[key] = f"/{prefix}/{device}/{leaf}"
         return t
 
+    @staticmethod
+    def _head(m: Msg, op: str, /, **fields: Any) -> dict[str, Any]:
+        """A device record of the run log: ``op``, its fields, and where in the procedure (step path, point)."""
+        return {"op": op, **fields, "step_path": m.step_path, "point": m.point}
+
+    def _record(self, prefix: str, device: str, leaf: str, m: Msg, op: str, /, **fields: Any) -> None:
+        """Log a device record (:meth:`_head`) on ``/prefix/device/leaf``, now."""
+        self.log.write(self.topic(prefix, device, leaf), self._head(m, op, **fields), self.clock.now())
+
     def event(self, event: str, **fields: Any) -> None:
         self.log.write("/procedure/events", {"event": event, **fields}, self.clock.now())
 
@@ -314,9 +323,7 @@ class Runner:
     def _move(self, m: Msg) -> None:
         stage = self.stages[m.device]
         targets = m.args["targets"]
-        now = self.clock.now()
-        self.log.write(self.topic("stage", m.device, "command"),
-                       {"op": "move", "targets": targets, "step_path": m.step_path, "point": m.point}, now)
+        self._record("stage", m.device, "command", m, "move", targets=targets)
         stage.move_to(targets).wait(None)
         if self._cur is not None:
             self._cur.commanded_deg.update(targets)
@@ -336,13 +343,11 @@ class Runner:
         """Ramp to the rates and wait until each axis runs at its rate; the rates it then reports are logged."""
         stage = self._rate_stage(m)
         rates = m.args["rates"]
-        self.log.write(self.topic("stage", m.device, "command"),
-                       {"op": "rate_start", "rates": rates, "step_path": m.step_path, "point": m.point}, self.clock.now())
+        self._record("stage", m.device, "command", m, "rate_start", rates=rates)
         stage.start_rate(rates).wait(None)
         self._at_rate[m.device] = self.clock.now()
         actual = stage.rate()
-        self.log.write(self.topic("stage", m.device, "state"),
-                       {"op": "rate", "rates_deg_s": actual, "step_path": m.step_path, "point": m.point}, self.clock.now())
+        self._record("stage", m.device, "state", m, "rate", rates_deg_s=actual)
 
     def _rate_hold(self, m: Msg) -> None:
         """Wait until the stage has run ``seconds`` at its rates (nothing if its captures took longer)."""
@@ -353,8 +358,7 @@ class Runner:
     def _rate_stop(self, m: Msg) -> None:
         stage = self._rate_stage(m)
         axes = m.args["axes"]
-        self.log.write(self.topic("stage", m.device, "command"),
-                       {"op": "rate_stop", "axes": axes, "step_path": m.step_path, "point": m.point}, self.clock.now())
+        self._record("stage", m.device, "command", m, "rate_stop", axes=axes)
         stage.stop_rate(axes).wait(None)
         self._at_rate.pop(m.device, None)
 
@@ -362,8 +366,7 @@ class Runner:
         angles: dict[str, float] = {}
         for name, st in self.stages.items():
             pos = st.position()
-            self.log.write(self.topic("stage", name, "state"),
-                           {"op": "position", "angles_deg": pos, "step_path": m.step_path, "point": m.point}, self.clock.now())
+            self._record("stage", name, "state", m, "position", angles_deg=pos)
             angles.update(pos)
         return angles
 
@@ -382,7 +385,7 @@ class Runner:
             readings = [conform(r, channels, m.device) for r in self.devices[m.device].capture(m.args["frames"])]
         except ValueError as exc:
             raise DeviceError(m.device, str(exc)) from None
-        head = {"op": "capture", "n": m.args["frames"], "step_path": m.step_path, "point": m.point}
+        head = self._head(m, "capture", n=m.args["frames"])
         self.log.write_bytes(self.topic("sensor", m.device, "readings"), encode_capture(channels, readings, head), self.clock.now())
         if self._cur is not None:
             self._cur.angles_deg = angles
@@ -392,9 +395,7 @@ class Runner:
 
     def _log_light(self, name: str, light: Any, args: dict[str, Any], m: Msg) -> None:
         st = light.state()
-        self.log.write(self.topic("light", name, "state"),
-                       {"op": "set", **args, "state": {"on": st.on, "level": st.level}, "step_path": m.step_path, "point": m.point},
-                       self.clock.now())
+        self._record("light", name, "state", m, "set", **args, state={"on": st.on, "level": st.level})
 
     def _light(self, m: Msg) -> None:
         light = self.lights[m.device]
