@@ -10,9 +10,11 @@ point. Identity is the recorded one: the run identified its devices before its l
 """
 from __future__ import annotations
 
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, TypeVar
 
 from ..devices import Identity, LightState
+
+T = TypeVar("T")
 
 
 def divergence(tape: Any, what: str) -> Exception:
@@ -47,6 +49,13 @@ class _Replayed:
         if diffs:
             raise divergence(self.tape, f"the driver parsed {what} differently from the recorded bytes: {'; '.join(diffs[:3])}")
 
+    def _read(self, op: str, what: str, read: Callable[[], T]) -> T:
+        """The driver's ``read()`` where the run recorded ``op``: it must parse ``what`` as recorded."""
+        ex = self.tape.expect(op)
+        got = read()
+        self._same(what, ex.response, got)
+        return got
+
     def close(self) -> None:
         self.driver.close()
         if not self._finished():
@@ -67,10 +76,7 @@ class ReplayedStage(_Replayed):
         return self.driver.move_to(targets)
 
     def position(self) -> dict[str, float]:
-        ex = self.tape.expect("position")
-        got = self.driver.position()
-        self._same("the position", ex.response, got)
-        return got
+        return self._read("position", "the position", self.driver.position)
 
     def stop(self) -> None:
         self.tape.expect("stop")
@@ -88,10 +94,7 @@ class ReplayedStage(_Replayed):
         return self.driver.start_rate(rates)
 
     def rate(self) -> dict[str, float]:
-        ex = self.tape.expect("rate")
-        got = self.driver.rate()
-        self._same("the rates", ex.response, got)
-        return got
+        return self._read("rate", "the rates", self.driver.rate)
 
     def stop_rate(self, axes: list[str]) -> Any:
         self.tape.expect("rate_stop", {"axes": list(axes)})
