@@ -75,6 +75,15 @@ def _validate_run(args: argparse.Namespace) -> int:
 
 # -- run -----------------------------------------------------------------------------------------
 
+def _rerun_target(text: str) -> str:
+    from .liveview import check_target
+
+    try:
+        return check_target(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _run_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("procedure", metavar="PROCEDURE", help="procedure YAML file")
     p.add_argument("--stand", required=True, help="stand YAML file")
@@ -82,7 +91,7 @@ def _run_configure(p: argparse.ArgumentParser) -> None:
                                  "the folder beside it named for it")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE", help="parameter override (typed)")
     p.add_argument("--dry-run", action="store_true", help="print the planned moves and duration; reject out-of-limit targets")
-    p.add_argument("--rerun", metavar="spawn|serve|save:PATH", help="live view with rerun")
+    p.add_argument("--rerun", metavar="spawn|serve|save:PATH", type=_rerun_target, help="live view with rerun")
     p.add_argument("--resume", metavar="RUN.mcap", help="continue a run after its last completed point, in RUN.mcap itself "
                                                           "unless --out names a new file (recorded seed and parameters)")
     p.add_argument("--seed", type=int, help="noise seed of simulated devices (default: random, recorded)")

@@ -66,6 +66,21 @@ def read_text(path: str | Path, what: str = "text") -> str:
                         col=col, hint=f"give the {what} file, not a binary one") from None
 
 
+def read_document(path: str | Path, fmt: str, hint: str) -> tuple[dict, str]:
+    """The JSON document of format ``fmt`` in ``path`` and its text; a missing, binary or non-JSON file or one of
+    another format is a :class:`UserError` naming it (``hint``: what to give instead)."""
+    import json
+
+    text = read_text(path, "JSON")
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UserError(f"not JSON ({exc.msg})", file=path, line=exc.lineno, col=exc.colno, hint=hint) from None
+    if not isinstance(doc, dict) or doc.get("format") != fmt:
+        raise UserError(f"not a {fmt} document", file=path, hint=hint)
+    return doc, text
+
+
 def as_user_error(exc: BaseException) -> UserError | None:
     """The expected error ``exc`` is, or ``None`` when it is a bug.
 

@@ -26,11 +26,21 @@ MAX_SCALARS = 16
 """Channels with more values per sample (images, spectra) are not plotted as scalars."""
 
 
+def check_target(target: str) -> str:
+    """``target`` when it is one :class:`LiveView` takes (``spawn``, ``serve``, ``save:PATH``, ``memory``), else
+    ``ValueError`` naming the accepted forms (``run --rerun`` checks it so before anything starts)."""
+    if target in ("spawn", "serve", "memory") or (target.startswith("save:") and target[5:]):
+        return target
+    raise ValueError(f"expected spawn, serve or save:PATH, got {target!r}")
+
+
 class LiveView:
     """Sends a run to rerun. ``target``: ``spawn``, ``serve``, ``save:PATH`` or ``memory`` (tests)."""
 
     def __init__(self, target: str):
         import rerun as rr
+
+        check_target(target)
 
         self.rr = rr
         self.rec = rr.RecordingStream("metrostand")
@@ -42,10 +52,8 @@ class LiveView:
             rr.serve_web_viewer(open_browser=False, connect_to=self.rec.serve_grpc())
         elif target.startswith("save:"):
             self.rec.save(target[5:])
-        elif target == "memory":
+        else:  # memory
             self.memory = self.rec.memory_recording()
-        else:
-            raise ValueError(f"--rerun: expected spawn, serve or save:PATH, got {target!r}")
         self.renderers: list[Any] = []
 
     def bind(self, registry: Any) -> None:

@@ -81,21 +81,14 @@ class AnalysisContext:
         analysis compares a run with it, and ``{path, sha256}`` to record which one; a UserError naming the file
         when it is missing, not JSON or of another format."""
         import hashlib
-        import json
         from pathlib import Path
 
-        from .errors import UserError, read_text
+        from .errors import UserError, read_document
 
         if key not in self.args:
             raise UserError(f"{analysis} needs args.{key}: the {fmt} file to compare the run with")
         path = Path(self.args[key])
         path = path if path.is_absolute() else Path(self.base_dir or ".") / path
-        text = read_text(path, "JSON")
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise UserError(f"not JSON ({exc.msg})", file=path, line=exc.lineno, col=exc.colno) from None
-        if not isinstance(doc, dict) or doc.get("format") != fmt:
-            raise UserError(f"not a {fmt} document", file=path, hint=f"give args.{key} a {fmt} file, relative to the procedure")
+        doc, text = read_document(path, fmt, f"give args.{key} a {fmt} file, relative to the procedure")
         return doc, {"path": str(self.args[key]), "sha256": hashlib.sha256(text.encode("utf-8")).hexdigest()}
 __all__ = ["PointRecord", "AnalysisContext"]

@@ -341,7 +341,7 @@ def test_an_imu_calibration_is_filed_under_the_serial_given(tmp_path, capsys):
     free = [k for k, v in doc["parameters"].items() if not v["fixed"]]
     assert out.strip().endswith(f"calibration #1 of imu IMU-42, {len(free)} quantities") and len(free) >= 24
     code, out, _ = _main(capsys, "history", "IMU-42", "--db", db)
-    assert code == 0 and out.startswith("imu IMU-42: 1 calibrations")
+    assert code == 0 and out.startswith("imu IMU-42: 1 calibration #1 ")
     k = free[0]
     assert f"  {k} [{doc['parameters'][k]['unit']}]: {doc['parameters'][k]['value']:.9g} ± {doc['parameters'][k]['sigma']:.3g} (u from sigma), first" in out
 
@@ -444,5 +444,5 @@ def test_an_imu_run_registers_its_imu_and_calibration(tmp_path, capsys, monkeypa
     code, out, _ = _main(capsys, "archive", "list", "--db", db)
     doc = json.loads((tmp_path / "imu" / "calibration.json").read_text())
     free = sum(not v["fixed"] for v in doc["parameters"].values())
-    assert code == 0 and "\nsensor imu SIM-IMU-0001 (metrostand sim-imu): 1 runs, 1 calibrations" in out
+    assert code == 0 and "\nsensor imu SIM-IMU-0001 (metrostand sim-imu): 1 run, 1 calibration" in out
     assert f"imu-calibration/1 of SIM-IMU-0001, {free} quantities" in out

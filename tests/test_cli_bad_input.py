@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -75,6 +76,8 @@ def bad(tmp_path_factory) -> Path:
     (d / "lab_noaddress.yaml").write_text("lab:\n  name: Lab\n")
     (d / "customer_badkey.yaml").write_text("customer: {name: C}\ntolerances:\n  nosuch: {lower: 1}\n")
     assert cli.main(["simulate", str(d / "ds"), "--frames", "2", "--half-width", "0.5", "--step", "0.25"]) == 0
+    assert cli.main(["imu", "simulate", str(d / "imu_ds"), "--design", "single", "--static-s", "2", "--rate-hz", "50"]) == 0
+    (d / "imu_cal_cut.json").write_text('{"format": "imu-calibration/1", "parameters": {}}')
     csv = d / "ds" / "observations.csv"
     for name, edit in {"nan_cell": lambda rows: rows[:3] + [",".join(rows[3].split(",")[:8] + ["abc", "cal"])] + rows[4:],
                        "no_column": lambda rows: [rows[0].replace("u_px", "uu_px")] + rows[1:]}.items():
@@ -117,6 +120,9 @@ CASES: list[tuple[list[str], str]] = [
     (["run", "{proc}", "--stand", "{stand}", "--junit", "{d}"], "is a folder — give --junit the XML file to write"),
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/nosuffix"], "nosuffix: a run log needs a suffix"),
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}"], "exists already, and a run log is never overwritten"),
+    (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/rerun.mcap", "--rerun", "bogus"],
+     "argument --rerun: expected spawn, serve or save:PATH, got 'bogus'"),
+    (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/rerun.mcap", "--rerun", "save:"], "expected spawn, serve or save:PATH"),
     # validate
     (["validate", "{d}/imu_bad_rate.yaml"], "imu_bad_rate.yaml:22:16: devices.imu.settings.rate_hz: -5 is less than or equal to the minimum of 0"),
     (["validate", "{d}/imu_bad_nominal.yaml"], "imu_bad_nominal.yaml:62:16: nominal.imu.mount_deg: [0, 0] is too short"),
@@ -150,8 +156,18 @@ CASES: list[tuple[list[str], str]] = [
     (["imu", "simulate", "{d}/imu_sim", "--effect", "nosuch:x=1"], "--effect nosuch: not an IMU effect"),
     (["imu", "allan", "{d}/nosuch.yaml", "--json", "{d}/a.json"], "nosuch.yaml: no such data set descriptor"),
     (["imu", "montecarlo", "--trials", "x"], "argument --trials: invalid int value"),
+    (["imu", "simulate", "{d}/imu_sim", "--design", "bogus"], "argument --design: invalid choice: 'bogus' (choose from 'positions24_rates'"),
+    (["imu", "allan", "{d}/imu_ds/dataset.yaml", "--json", "{d}/a.json", "--segment", "bogus"],
+     "imu_ds/dataset.yaml: --segment bogus: no static segment of that name (static: p00) — give --segment"),
+    (["imu", "allan", "{d}/imu_ds/dataset.yaml", "--json", "{d}/a.json", "--calibration", "{d}/junk.json"],
+     "junk.json: not a imu-calibration/1 document — give --calibration the imu-calibration/1 JSON"),
+    (["imu", "allan", "{d}/imu_ds/dataset.yaml", "--json", "{d}/a.json", "--calibration", "{d}/binary.yaml"], "binary.yaml:1:1: not a JSON file"),
+    (["imu", "allan", "{d}/imu_ds/dataset.yaml", "--json", "{d}/a.json", "--calibration", "{d}/imu_cal_cut.json"],
+     "imu_cal_cut.json: parameters: no acc.s_x (and 23 more of the base parameters)"),
     # calibrate and diagnose (data sets, effects)
     (["calibrate", "{d}/nosuch.yaml", "--json", "{d}/c.json"], "nosuch.yaml: no such file"),
+    (["calibrate", "{d}/ds/dataset.yaml", "--json", "{d}/c.json", "--loss", "bogus"],
+     "argument --loss: invalid choice: 'bogus' (choose from 'linear', 'soft_l1', 'huber', 'cauchy', 'arctan')"),
     # budget (Type B inputs from the stand file)
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{stand}", "--json", "{d}/b.json"], "declares no Type B inputs"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/badq_stand.yaml", "--json", "{d}/b.json"], "quantity 'wobbel' is not one"),
@@ -215,6 +231,13 @@ CASES: list[tuple[list[str], str]] = [
     (["emulate", "nosuch"], "unknown emulator 'nosuch'"),
     (["emulate", "modbus_turntable", "--settings", "{d}/binary.yaml"], "binary.yaml:1:1: not a YAML file"),
     (["emulate", "modbus_turntable", "--settings", "{d}/nosuch.yaml"], "nosuch.yaml: no such file"),
+    (["emulate", "scpi_turntable", "--listen", "{busy}"], "--listen {busy}: cannot listen there: Address already in use — give --listen another"),
+    (["emulate", "star_simulator", "--listen", "{busy}"], "--listen {busy}: cannot listen there: Address already in use — give --listen another"),
+    (["emulate", "modbus_turntable", "--listen", "{busy}"], "--listen {busy}: cannot listen there: Address already in use — give --listen another"),
+    (["emulate", "telemetry_sensor", "--listen", "{busy}"], "--listen {busy}: cannot listen there: Address already in use — give --listen another"),
+    (["emulate", "imu", "--listen", "{busy}"], "--listen {busy}: cannot listen there: Address already in use — give --listen another"),
+    (["emulate", "scpi_turntable", "--listen", "abc"], "--listen abc: expected host:port with a port number 0..65535, got 'abc'"),
+    (["emulate", "imu", "--listen", "127.0.0.1:99999"], "expected host:port with a port number 0..65535"),
     (["plugins", "--nosuch"], "unrecognized arguments: --nosuch"),
     # archive, history (plugins/archive)
     (["archive", "add", "{d}/nosuch.mcap", "--db", "{d}/a.sqlite"], "nosuch.mcap: no such file"),
@@ -230,9 +253,18 @@ CASES: list[tuple[list[str], str]] = [
 ]
 
 
-def _argv(template: list[str], d: Path) -> list[str]:
+@pytest.fixture(scope="module")
+def busy() -> str:
+    """``host:port`` of a real listening TCP socket, held for the module: an address an emulator cannot take."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        yield f"127.0.0.1:{s.getsockname()[1]}"
+
+
+def _argv(template: list[str], d: Path, busy: str = "") -> list[str]:
     return [a.format(d=d, proc=PROC, stand=STAND, paper_proc=PAPER_PROC, paper_stand=PAPER_STAND, accept=ACCEPT, imu_proc=IMU_PROC,
-                     imu_stand=IMU_STAND) for a in template]
+                     imu_stand=IMU_STAND, busy=busy) for a in template]
 
 
 def _name(argv: list[str]) -> str:
@@ -250,15 +282,15 @@ def _check(argv: list[str], code: int, out: str, err: str, expected: str) -> Non
 
 
 @pytest.mark.parametrize("template,expected", CASES, ids=[" ".join(t[:2]) + f" #{i}" for i, (t, _) in enumerate(CASES)])
-def test_bad_input_is_one_line_and_status_2(template, expected, bad, capsys, monkeypatch):
+def test_bad_input_is_one_line_and_status_2(template, expected, bad, busy, capsys, monkeypatch):
     monkeypatch.chdir(bad)  # a default output path would land here, never in the repository
-    argv = _argv(template, bad)
+    argv = _argv(template, bad, busy)
     try:
         code = cli.main(argv)
     except SystemExit as exc:  # argparse's usage errors
         code = exc.code
     out, err = capsys.readouterr()
-    _check(argv, code, out, err, expected)
+    _check(argv, code, out, err, expected.replace("{busy}", busy))
     assert not (bad / "dead.mcap").exists()  # a stand that does not start leaves no run log
 
 
@@ -289,9 +321,10 @@ def _entry_point() -> list[str]:
     (["simulate", "{d}/s", "--effect", "detector_tilt:tau_x=abc"], "tau_x: expected a finite number"),
     (["validate", "{d}/binary.yaml"], "not a YAML file"),
     (["run", "{d}/power.yaml", "--stand", "{paper_stand}", "--dry-run"], "exponent"),
+    (["emulate", "modbus_turntable", "--listen", "{busy}"], "cannot listen there: Address already in use"),
 ])
-def test_the_installed_command_prints_one_line(template, expected, bad):
-    argv = _argv(template, bad)
+def test_the_installed_command_prints_one_line(template, expected, bad, busy):
+    argv = _argv(template, bad, busy)
     r = subprocess.run(_entry_point() + argv, capture_output=True, text=True, stdin=subprocess.DEVNULL, cwd=bad, timeout=300)
     _check(argv, r.returncode, r.stdout, r.stderr, expected)
 

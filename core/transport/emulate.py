@@ -6,6 +6,14 @@ emulator settings (speed, faults schedule, register map, sensor model ...).
 from __future__ import annotations
 
 import argparse
+import errno
+import socket
+
+from .line_server import parse_listen
+
+LISTEN_ERRNOS = (errno.EADDRINUSE, errno.EADDRNOTAVAIL, errno.EACCES)
+"""The errors of listening on an address that the user fixes with another ``--listen`` (busy, not this host's, a
+privileged port)."""
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -32,5 +40,18 @@ def run(args: argparse.Namespace) -> int:
         settings = load_yaml(args.settings)[0] or {}
         if not isinstance(settings, dict):
             raise UserError(f"expected a mapping of emulator settings, got {type(settings).__name__}", file=args.settings)
-    emu.serve(args.listen or emu.default_listen, settings)
+    listen = args.listen or emu.default_listen
+    where = f"--listen {listen}" if args.listen else f"{listen} (the default --listen of {args.name})"
+    if listen and listen != "pty":
+        try:
+            parse_listen(listen)
+        except ValueError as exc:
+            raise UserError(f"{where}: {exc}", hint="give --listen HOST:PORT (port 0: any free one) or pty") from None
+    try:
+        emu.serve(listen, settings)
+    except OSError as exc:
+        if not isinstance(exc, socket.gaierror) and exc.errno not in LISTEN_ERRNOS:
+            raise
+        raise UserError(f"{where}: cannot listen there: {exc.strerror}",
+                        hint="give --listen another address (HOST:PORT, port 0: any free one) or stop what holds it") from None
     return 0

@@ -298,8 +298,8 @@ def with_requested_emulator(settings: Mapping[str, Any], ctx: Any, start: Callab
 
 def serve_until_interrupted(stop: Callable[[], None], banner: str) -> None:
     """Foreground part of ``metrostand emulate``: print ``banner``, wait for Ctrl-C, then ``stop()``."""
-    print(f"{banner} (Ctrl-C to stop)", flush=True)
-    try:
+    try:  # the banner inside: a Ctrl-C right after it is written (a script that waits for it) is caught too
+        print(f"{banner} (Ctrl-C to stop)", flush=True)
         threading.Event().wait()
     except KeyboardInterrupt:
         pass

@@ -15,7 +15,7 @@ import time
 import tty
 from typing import Callable
 
-from .emulation import FaultPlan
+from .emulation import FaultPlan, serve_until_interrupted
 
 Handler = Callable[[str, bool], "str | None"]
 
@@ -31,7 +31,18 @@ def parse_listen(listen: str | None, default_port: int = 0) -> tuple[str, int]:
     if not listen:
         return "127.0.0.1", default_port
     host, _, port = listen.rpartition(":")
+    if not port.isdigit() or int(port) > 65535:
+        raise ValueError(f"expected host:port with a port number 0..65535, got {listen!r}")
     return host or "127.0.0.1", int(port)
+
+
+def probe_listen(host: str, port: int) -> None:
+    """Raise the operating system's error (``OSError``: address in use, not this host's, no such host) that
+    listening on ``host:port`` would meet, before a server that reports it less clearly tries (pymodbus)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        probe.bind((host, port))
+        probe.listen(1)
 
 
 def accept_clients(listener: socket.socket, stop: threading.Event, on_client: Callable[[socket.socket], None]) -> None:
@@ -101,16 +112,6 @@ class LineServer:
                 os.close(fd)
             except OSError:
                 pass
-
-    def serve_forever(self) -> None:
-        """Block until interrupted (``metrostand emulate``)."""
-        try:
-            while not self._stop.wait(0.5):
-                pass
-        except KeyboardInterrupt:
-            pass
-        finally:
-            self.stop()
 
     def _spawn(self, target: Callable, *args) -> None:
         t = threading.Thread(target=target, args=args, name=f"{self.name}-{target.__name__}", daemon=True)
@@ -189,5 +190,4 @@ class LineServer:
 def serve_line_emulator(emulator: object, listen: str | None, title: str) -> None:
     """Run an emulator with ``start(listen)`` and a ``server`` LineServer in the foreground."""
     address = emulator.start(listen)  # type: ignore[attr-defined]
-    print(f"{title} at {address} (Ctrl-C to stop)", flush=True)
-    emulator.server.serve_forever()  # type: ignore[attr-defined]
+    serve_until_interrupted(emulator.server.stop, f"{title} at {address}")  # type: ignore[attr-defined]

@@ -68,13 +68,18 @@ def _add(archive, args: argparse.Namespace) -> int:  # noqa: ANN001
     return 0
 
 
+def _count(n: int, noun: str) -> str:
+    """``1 run``, ``2 runs``: ``n`` and the noun, plural unless one."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 def _list(archive, args: argparse.Namespace) -> int:  # noqa: ANN001
     from .models import Calibration, Certificate, Run, Sensor
 
     with archive.session() as s:
         print(f"archive {archive.url}")
         for x in s.query(Sensor).order_by(Sensor.type, Sensor.serial):
-            print(f"sensor {x.type} {x.serial} ({x.vendor or '?'} {x.model or '?'}): {len(x.runs)} runs, {len(x.calibrations)} calibrations")
+            print(f"sensor {x.type} {x.serial} ({x.vendor or '?'} {x.model or '?'}): {_count(len(x.runs), 'run')}, {_count(len(x.calibrations), 'calibration')}")
         for r in s.query(Run).order_by(Run.id):
             who = f"sensor {r.sensor.serial}" if r.sensor else "no sensor"
             verdict = next((f", verdict {v.outcome}" for v in r.verdicts if v.name == "run"), "")
@@ -103,7 +108,7 @@ def _verify(archive, args: argparse.Namespace) -> int:  # noqa: ANN001
 def _serve(archive, args: argparse.Namespace) -> int:  # noqa: ANN001
     from .web import serve
 
-    serve(archive, args.port, echo=lambda line: print(line, flush=True))
+    serve(archive, args.port)
     return 0
 
 
@@ -126,7 +131,7 @@ def _history_run(args: argparse.Namespace) -> int:
             h = history(s, find_sensor(s, args.serial, args.sensor_type))
     finally:
         archive.close()
-    print(f"{h.sensor.type} {h.sensor.serial}: {len(h.calibrations)} calibrations "
+    print(f"{h.sensor.type} {h.sensor.serial}: {_count(len(h.calibrations), 'calibration')} "
           + ", ".join(f"#{c.id} {c.calibrated_at:%Y-%m-%d %H:%M}" for c in h.calibrations))
     for parameter, entries in h.parameters.items():
         last = entries[-1]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import html
 import io
 import socket
+import threading
 from typing import Any
 from urllib.parse import quote
 
@@ -120,9 +121,12 @@ def make_app(archive: Archive) -> Any:
     return Starlette(routes=routes)
 
 
-def serve(archive: Archive, port: int, echo: Any = print) -> None:
-    """Serve on 127.0.0.1:``port`` (0: a free port) until interrupted; prints the address first."""
+def serve(archive: Archive, port: int) -> None:
+    """Serve on 127.0.0.1:``port`` (0: a free port) until interrupted (Ctrl-C: a clean stop, as ``metrostand
+    emulate``); prints the address first. uvicorn runs in a thread, where it leaves the signals to the main one."""
     import uvicorn
+
+    from metrostand.transport.emulation import serve_until_interrupted
 
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -133,9 +137,17 @@ def serve(archive: Archive, port: int, echo: Any = print) -> None:
 
         raise UserError(f"--port {port}: cannot listen on 127.0.0.1:{port} ({exc.strerror})",
                         hint="give another --port (0: any free one)") from None
-    echo(f"serving {archive.url} read-only at http://127.0.0.1:{sock.getsockname()[1]}/ (Ctrl-C stops)")
-    server = uvicorn.Server(uvicorn.Config(make_app(archive), log_level="warning"))
-    server.run(sockets=[sock])
+    config = uvicorn.Config(make_app(archive), log_level="warning")
+    sock.listen(config.backlog)  # clients queue from the banner on, before the thread's server accepts them
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, name="archive-web", daemon=True)
+    thread.start()
+
+    def stop() -> None:
+        server.should_exit = True
+        thread.join()
+
+    serve_until_interrupted(stop, f"serving {archive.url} read-only at http://127.0.0.1:{sock.getsockname()[1]}/")
 
 
 def _history_table(parameter: str, entries: list) -> str:

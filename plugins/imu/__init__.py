@@ -19,6 +19,7 @@ from metrostand.hooks import Analysis, Command, DataHandler, DeviceKind, Nominal
 DATASET_FORMAT = "imu-dataset/1"  # here, not in .dataset: the CLI registers the handlers without loading numpy
 RUNLOG_FORMAT = "runlog:imu"  # run logs of stands with a device of kind imu (metrostand.formats)
 BUDGET_QUANTITIES = ("gravity", "rate_scale")  # Type B inputs of .budget
+DESIGNS = ("positions24_rates", "positions24", "faces6_rates", "faces6", "single")  # of .simulate, here for the CLI
 
 
 def _make_sim_imu(settings: dict[str, Any], ctx: Any) -> Any:

@@ -65,6 +65,9 @@ def allan_report(ds: ImuDataset, segment: str | None = None, p: np.ndarray | Non
         raise ValueError(f"{ds.path or ds.name}: no static segment for an Allan deviation")
     labels, counts = np.unique(ds.segment[static], return_counts=True)
     label = segment or str(labels[np.argmax(counts)])
+    if label not in labels:
+        raise ValueError(f"{ds.path or ds.name}: --segment {label}: no static segment of that name "
+                         f"(static: {', '.join(map(str, labels))})")
     rows = ds.segment == label
     y = calibrated(ds, p)[rows] if p is not None else ds.y[rows] / ds.nominal_scales.ravel()
     fs = ds.sample_rate_hz

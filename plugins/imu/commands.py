@@ -12,7 +12,7 @@ from metrostand.errors import UserError
 from metrostand.hooks import Command, DataHandler
 
 from . import DATASET_FORMAT as FORMAT
-from . import RUNLOG_FORMAT
+from . import DESIGNS, RUNLOG_FORMAT
 
 
 def _write_json(doc: dict[str, Any], path: str | Path) -> None:
@@ -110,7 +110,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
     imp.add_argument("--out", required=True, help="write DIR/dataset.yaml and DIR/samples.csv")
     sim = sub.add_parser("simulate", help="simulate a turntable procedure's IMU data set")
     sim.add_argument("directory")
-    sim.add_argument("--design", default="positions24_rates", help="positions24[_rates], faces6[_rates], single")
+    sim.add_argument("--design", default="positions24_rates", choices=DESIGNS, help="orientations and rate segments "
+                     "(default positions24_rates)")
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--rate-hz", type=float, default=200.0)
     sim.add_argument("--static-s", type=float, default=10.0)
@@ -178,12 +179,21 @@ def _allan(args: argparse.Namespace) -> int:
     ds = read_dataset(args.data)
     p = None
     if args.calibration:
-        doc = json.loads(Path(args.calibration).read_text(encoding="utf-8"))
+        from metrostand.errors import read_document
+
+        from .calibrate import FORMAT as CALIBRATION
+
+        hint = f"give --calibration the {CALIBRATION} JSON of 'metrostand calibrate'"
+        doc = read_document(args.calibration, CALIBRATION, hint)[0]
+        missing = [k for k in BASE_NAMES if not isinstance(doc.get("parameters", {}).get(k), dict)]
+        if missing:
+            raise UserError(f"parameters: no {missing[0]} (and {len(missing) - 1} more of the base parameters)"
+                            if len(missing) > 1 else f"parameters: no {missing[0]}", file=args.calibration, hint=hint)
         p = np.array([doc["parameters"][k]["value"] for k in BASE_NAMES])
     try:
         rep = allan_report(ds, args.segment, p)
     except ValueError as exc:
-        raise UserError(str(exc)) from None
+        raise UserError(str(exc), hint="give --segment a static segment of the data set, or none for its longest") from None
     _write_json(rep, args.json)
     if args.plot:
         from .report import plot_allan

@@ -19,6 +19,8 @@ import numpy as np
 
 from metrostand.plugins.multifov import rotations as rz
 
+from . import DESIGNS
+
 from .dataset import ImuDataset
 from .effects import EFFECTS
 from .model import BASE_NAMES, ImuModel
@@ -56,14 +58,13 @@ class Design:
 
 
 def design(name: str, *, static_s: float = 10.0, rate_s: float = 5.0, rates: Sequence[float] = RATES_DPS) -> Design:
-    """``positions24``, ``faces6``, either + ``_rates``; ``single`` (one level position)."""
+    """``positions24``, ``faces6``, either + ``_rates``; ``single`` (one level position): one of :data:`DESIGNS`."""
+    if name not in DESIGNS:
+        raise ValueError(f"unknown design {name!r} (known: {', '.join(DESIGNS)})")
     base, _, extra = name.partition("_")
     positions = {"positions24": cube_positions(24), "faces6": cube_positions(6), "single": [(0.0, 0.0, 0.0)]}[base]
     rate_list = [(axis, s * r) for axis in range(3) for r in rates for s in (1, -1)] if extra == "rates" else []
     return Design(positions, rate_list, static_s, rate_s)
-
-
-DESIGNS = ("positions24_rates", "positions24", "faces6_rates", "faces6", "single")
 
 
 def noise_state() -> dict[str, list[list[float]]]:

@@ -20,7 +20,7 @@ from typing import Any, Mapping
 
 from metrostand.devices import AxisLimits
 from metrostand.transport.emulation import EmulatedTable, Hits, flip_byte, serve_until_interrupted
-from metrostand.transport.line_server import parse_listen
+from metrostand.transport.line_server import parse_listen, probe_listen
 
 from .regmap import EXAMPLE_MAP, RegisterMap, parse_map
 
@@ -176,6 +176,8 @@ class ModbusTurntableEmulator:
         ready = threading.Event()
         failed: list[Exception] = []
         host, port = parse_listen(None if serial else listen)
+        if not serial:
+            probe_listen(host, port)  # a busy address as the OSError itself, not pymodbus' log line and bare error
 
         async def run() -> None:
             if serial_port:

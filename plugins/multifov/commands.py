@@ -51,6 +51,7 @@ def warner(command: str) -> Any:
 
 # -- calibrate --------------------------------------------------------------------------------------
 SUSPECT_STATUS = 3  # calibrate's exit status when the result is written but fails its checks (.checks); 2: bad input
+LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")  # scipy.optimize.least_squares' losses (stage 2)
 def _calibrate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", help="data set descriptor (.yaml) or run log (.mcap); the analysis follows its format")
     p.add_argument("--json", required=True, help="write the calibration document here (multifov-calibration/1, imu-calibration/1)")
@@ -58,7 +59,7 @@ def _calibrate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--effect", action="append", type=parse_effect, default=[], metavar="ID[:SETTING=VALUE,...]",
                    help="also fit this catalogue effect in stage 2 (repeatable)")
     p.add_argument("--fixed", action="append", default=[], metavar="KEY", help="hold this parameter at its start value")
-    p.add_argument("--loss", default="linear", help="stage-2 loss (linear, soft_l1, huber, cauchy, ...)")
+    p.add_argument("--loss", default="linear", choices=LOSSES, help="stage-2 loss (default linear)")
 
 
 def _calibrate_run(args: argparse.Namespace) -> int:
