@@ -64,6 +64,42 @@ def test_add_list_and_verify_report_a_tampered_and_a_vanished_log(same_noise, tm
     assert code == 2 and "changed since it was registered as run #2" in err
 
 
+LAB = "lab: {name: Example Metrology Lab, address: \"1 Test Road, Testville\"}\n"
+
+
+def test_a_certificate_pdf_is_filed_under_the_run_it_names_and_one_add_registers_the_log_first(same_noise, tmp_path, capsys):
+    log = Path(shutil.copy(same_noise[0], tmp_path / "run.mcap"))
+    budget, lab, cert = tmp_path / "budget.json", tmp_path / "lab.yaml", tmp_path / "CERT"  # CERT: not run/'s results folder
+    assert cli.main(["budget", str(log), "--stand", str(STAND), "--json", str(budget)]) == 0
+    lab.write_text(LAB)
+    assert cli.main(["certificate", str(budget), "--lab", str(lab), "--out", str(cert)]) == 0
+    capsys.readouterr()
+    # the certificates before their run log on the command line, into a new archive: the log is registered first
+    db = tmp_path / "one.sqlite"
+    code, out, err = _main(capsys, "archive", "add", cert / "certificate.pdf", cert / "certificate.html", log, "--db", db)
+    assert code == 0, err
+    assert f"{cert / 'certificate.pdf'}: certificate #1 of run #1, calibration #1" in out.splitlines()
+    assert f"{cert / 'certificate.html'}: certificate #2 of run #1, calibration #1" in out.splitlines()
+    # the PDF alone, its run registered before
+    db = tmp_path / "two.sqlite"
+    assert _main(capsys, "archive", "add", log, "--db", db)[0] == 0
+    code, out, err = _main(capsys, "archive", "add", cert / "certificate.pdf", "--db", db)
+    assert (code, out) == (0, f"{cert / 'certificate.pdf'}: certificate #1 of run #1, calibration #1\n"), err
+    # its run not registered: refused, saying which run log it names
+    code, _, err = _main(capsys, "archive", "add", cert / "certificate.pdf", "--db", tmp_path / "three.sqlite")
+    digest = json.loads(budget.read_text())["data"]["sha256"]
+    assert code == 2 and f"certifies the run log with SHA-256 {digest[:12]}…, which is not registered — register" in err
+
+
+def test_a_missing_sqlite_archive_is_refused_by_the_read_commands_and_not_created(tmp_path, capsys):
+    db = tmp_path / "typo.sqlite"
+    for argv in (["archive", "list"], ["archive", "verify"], ["history", SERIAL]):
+        code, out, err = _main(capsys, *argv, "--db", db)
+        assert (code, out) == (2, ""), err
+        assert f"{db}: no archive at this path — create it with `metrostand archive add" in err
+        assert not db.exists()
+
+
 def test_a_calibration_file_is_the_calibration_of_its_run(same_noise, tmp_path, capsys):
     """calibration.json in the run's results folder: one calibration, filed under the run and its sensor."""
     db = tmp_path / "a.sqlite"

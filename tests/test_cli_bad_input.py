@@ -72,6 +72,9 @@ def bad(tmp_path_factory) -> Path:
                         "expanded_uncertainty": 0.22}]}))
     (d / "budget_cut.json").write_text('{"format": "metrostand-budget/1", "measurands": []}')
     (d / "lab.yaml").write_text("lab: {name: Lab, address: Road 1}\n")
+    from metrostand.plugins.archive.db import open_archive
+
+    open_archive(str(d / "a.sqlite")).close()  # an empty archive (the read commands refuse a missing one)
     (d / "lab_noaddress.yaml").write_text("lab:\n  name: Lab\n")
     (d / "customer_badkey.yaml").write_text("customer: {name: C}\ntolerances:\n  nosuch: {lower: 1}\n")
     assert cli.main(["simulate", str(d / "ds"), "--frames", "2", "--half-width", "0.5", "--step", "0.25"]) == 0
@@ -223,7 +226,10 @@ CASES: list[tuple[list[str], str]] = [
     (["archive", "add", "{d}/binary.yaml", "--db", "{d}/a.sqlite"], "neither a run log, a calibration document nor a certificate"),
     (["archive", "list", "--db", "nosuch://x"], "'nosuch://x' is not a database URL"),
     (["archive", "verify", "--db", "{d}/binary.yaml"], "cannot open the archive sqlite:///"),
-    (["archive", "serve", "--db", "{d}/nosuch.sqlite"], "nosuch.sqlite: no such archive"),
+    (["archive", "serve", "--db", "{d}/nosuch.sqlite"], "nosuch.sqlite: no archive at this path — create it with `metrostand archive add"),
+    (["archive", "list", "--db", "{d}/nosuch.sqlite"], "nosuch.sqlite: no archive at this path — create it with `metrostand archive add"),
+    (["archive", "verify", "--db", "{d}/nosuch.sqlite"], "nosuch.sqlite: no archive at this path — create it with `metrostand archive add"),
+    (["history", "SN1", "--db", "{d}/nosuch.sqlite"], "nosuch.sqlite: no archive at this path — create it with `metrostand archive add"),
     (["archive", "serve", "--port", "70000"], "argument --port: expected a port number 0..65535, got '70000'"),
     (["history", "NOSUCH", "--db", "{d}/a.sqlite"], "no sensor with serial 'NOSUCH' in the archive"),
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/dead.mcap", "--archive", "nosuch://x"], "'nosuch://x' is not a database URL"),

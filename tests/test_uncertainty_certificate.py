@@ -72,6 +72,8 @@ def test_certificate_pdf_and_html(budget, tmp_path):
     # PDF: render every page to PNG, read the text back
     pdf = pdfium.PdfDocument(str(out / "certificate.pdf"))
     assert len(pdf) >= 3
+    # the run log's SHA-256 in the document information, where the archive reads it (no text extraction)
+    assert pdf.get_metadata_dict()["Keywords"] == f"metrostand-run-sha256:{doc['data']['sha256']}"
     text = ""
     for i, page in enumerate(pdf):
         img = page.render(scale=1.0).to_pil()

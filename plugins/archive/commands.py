@@ -51,7 +51,7 @@ def _archive_run(args: argparse.Namespace) -> int:
     from .db import open_archive
 
     read_only = args.archive_command == "serve"
-    archive = open_archive(args.db, read_only=read_only)
+    archive = open_archive(args.db, read_only=read_only, create=args.archive_command == "add")
     try:
         return {"add": _add, "list": _list, "verify": _verify, "serve": _serve}[args.archive_command](archive, args)
     finally:
@@ -59,10 +59,10 @@ def _archive_run(args: argparse.Namespace) -> int:
 
 
 def _add(archive, args: argparse.Namespace) -> int:  # noqa: ANN001
-    from .ingest import add_file
+    from .ingest import add_file, registration_order
 
     with archive.session() as s, s.begin():  # all files or none
-        lines = [line for f in args.files for line in add_file(s, f, serial=args.serial, sensor_type=args.sensor_type,
+        lines = [line for f in registration_order(args.files) for line in add_file(s, f, serial=args.serial, sensor_type=args.sensor_type,
                                                               run=args.run, operator=args.operator)]
     print("\n".join(lines))
     return 0
@@ -120,7 +120,7 @@ def _history_run(args: argparse.Namespace) -> int:
     from .db import open_archive
     from .history import K_FLAG, find_sensor, history, plot_all
 
-    archive = open_archive(args.db)
+    archive = open_archive(args.db, create=False)
     try:
         with archive.session() as s:
             h = history(s, find_sensor(s, args.serial, args.sensor_type))

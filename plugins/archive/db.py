@@ -47,8 +47,9 @@ class Archive:
         self.engine.dispose()
 
 
-def open_archive(db: str | None = None, *, read_only: bool = False) -> Archive:
-    """Open (creating an SQLite file and its folder if needed) and migrate the archive at ``db``."""
+def open_archive(db: str | None = None, *, read_only: bool = False, create: bool = True) -> Archive:
+    """Open and migrate the archive at ``db``; ``create``: make a missing SQLite file (and its folder), else (the
+    read commands, and always with ``read_only``) a missing SQLite file is a UserError."""
     from sqlalchemy import create_engine, event
     from sqlalchemy.engine import make_url
     from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError, SQLAlchemyError
@@ -58,8 +59,10 @@ def open_archive(db: str | None = None, *, read_only: bool = False) -> Archive:
     try:
         url = make_url(text)
         if url.get_backend_name() == "sqlite" and url.database and url.database != ":memory:":
-            if read_only and not Path(url.database).is_file():
-                raise UserError("no such archive", file=url.database, hint="register something first: metrostand archive add FILE")
+            if (read_only or not create) and not Path(url.database).is_file():
+                raise UserError("no archive at this path", file=url.database,
+                                hint="create it with `metrostand archive add FILE... --db PATH` (or `metrostand run ... "
+                                     "--archive PATH`), or check the path")
             Path(url.database).parent.mkdir(parents=True, exist_ok=True)
         engine = create_engine(url)
     except (ArgumentError, NoSuchModuleError, ValueError) as exc:

@@ -5,12 +5,15 @@ reported at the start, ``devices`` metadata), stand, procedure, operator, times,
 and registers the calibration results its analyses wrote (``/analysis/<name>``). A calibration file or a
 certificate belongs to the run whose results folder holds it (``runs/a/calibration.json`` → ``runs/a.mcap``,
 registered with it), else to the run named by ``--run``, else (certificates) to the registered run whose
-SHA-256 it quotes; a calibration without a run needs ``--serial``. Registering a file again changes nothing;
+SHA-256 it quotes (:data:`QUOTED_RUN`, which the certificate writer puts into a PDF's document information and an
+HTML's ``<meta name="keywords">``); a calibration without a run needs ``--serial``. One ``add`` of several files
+registers the run logs first (:func:`registration_order`). Registering a file again changes nothing;
 a run log that changed since it was registered is refused (``archive verify`` reports it).
 """
 from __future__ import annotations
 
 import json
+import re
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -23,11 +26,22 @@ from .models import Calibration, Certificate, Result, Run, Sensor, Verdict
 from .results import SENSOR_TYPES, doc_hash, quantities
 
 MEDIA_TYPES = {".pdf": "application/pdf", ".html": "text/html", ".htm": "text/html"}
+QUOTED_RUN = re.compile(rb"metrostand-run-sha256:([0-9a-f]{64})")  # the run log a certificate names (docs/archive.md)
 BUDGET_FORMAT = schema_format("metrostand-budget-1.schema.json")  # the uncertainty plugin's FORMAT, from their schema
 
 
 def now() -> datetime:
     return datetime.now(timezone.utc)
+
+
+def registration_order(paths: list[str]) -> list[str]:
+    """``paths`` with the run logs first, then calibrations and budgets, then certificates (each keeps its order):
+    what a certificate or calibration belongs to is registered before it."""
+    def rank(p: str) -> int:
+        suffix = Path(p).suffix.lower()
+        return 0 if suffix == ".mcap" else 2 if suffix in MEDIA_TYPES else 1
+
+    return sorted(paths, key=rank)
 
 
 def add_file(session: Any, path: str | Path, *, serial: str | None = None, sensor_type: str | None = None,
@@ -276,7 +290,17 @@ def register_certificate(session: Any, path: Path, *, run: str | None) -> str:
 
 
 def _run_quoted_in(session: Any, path: Path) -> Run | None:
+    """The registered run whose log's SHA-256 the certificate ``path`` names (:data:`QUOTED_RUN`; an older
+    certificate without it: whose SHA-256 appears in its bytes), None if none."""
     data = path.read_bytes()
+    named = QUOTED_RUN.search(data)
+    if named:
+        digest = named.group(1).decode("ascii")
+        row = session.query(Run).filter_by(sha256=digest).first()
+        if row is None:
+            raise UserError(f"certifies the run log with SHA-256 {digest[:12]}…, which is not registered", file=path,
+                            hint="register that run log first (give it in the same archive add) or give it with --run")
+        return row
     for row in session.query(Run).filter(Run.sha256.is_not(None)):
         if row.sha256.encode() in data:
             return row

@@ -4,6 +4,10 @@ One content model (:func:`content`: sections of paragraphs, tables and figures) 
 through matplotlib's PDF backend (A4 pages of text, tables and the plots; TrueType fonts, so the text
 stays extractable), the HTML through a Jinja2 template (the plots embedded as PNG). Library choice:
 matplotlib is already a dependency and draws the plots; Jinja2 escapes every value it inserts.
+
+A certificate of a run log names the log's SHA-256 where a program reads it without extracting text
+(:data:`RUN_HASH_MARK` + the hex digest): in the PDF's document information (``Keywords``, an uncompressed
+ASCII string) and in the HTML's ``<meta name="keywords">``; the archive files it under that run (docs/archive.md).
 """
 from __future__ import annotations
 
@@ -23,6 +27,7 @@ from metrostand.limits import RULES, Limit
 
 from .commands import FORMAT
 
+RUN_HASH_MARK = "metrostand-run-sha256:"  # + 64 hex digits: the run log a certificate certifies
 RULE_TEXT = {  # the rules of metrostand.limits, as the certificate states them; the guard band is the result's U
     "simple_acceptance": "simple acceptance (ILAC-G8:09/2019 §4.2.1, guard band w = 0): pass if the measured value is within "
                          "the tolerance limits; the risk of a false accept can reach 50 % near a limit",
@@ -351,13 +356,15 @@ class _Pages:
             self.fig = None
 
 
-def write_pdf(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], title: str) -> None:
+def write_pdf(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], title: str, keywords: str = "") -> None:
+    """The certificate PDF; ``keywords`` (ASCII) go into its document information dictionary."""
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib.backends.backend_pdf import PdfPages
 
-    with matplotlib.rc_context({"pdf.fonttype": 42}), PdfPages(path, metadata={"Title": title, "Creator": "metrostand"}) as pdf:
+    metadata = {"Title": title, "Creator": "metrostand"} | ({"Keywords": keywords} if keywords else {})
+    with matplotlib.rc_context({"pdf.fonttype": 42}), PdfPages(path, metadata=metadata) as pdf:
         pages = _Pages(pdf, title)
         pages.text(title, 15, True)
         for i, s in enumerate(secs, 1):
@@ -379,7 +386,8 @@ HTML = """<!DOCTYPE html>
 <head>
 <meta charset="utf-8">
 <title>{{ title }}</title>
-<style>
+{% if keywords %}<meta name="keywords" content="{{ keywords }}">
+{% endif %}<style>
 body { font-family: sans-serif; max-width: 60em; margin: 2em auto; }
 table { border-collapse: collapse; font-size: 0.85em; }
 td, th { border: 1px solid #999; padding: 0.15em 0.5em; text-align: left; }
@@ -406,11 +414,13 @@ img { max-width: 100%; }
 """
 
 
-def write_html(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], title: str) -> None:
+def write_html(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], title: str, keywords: str = "") -> None:
+    """The certificate HTML; ``keywords`` go into its ``<meta name="keywords">``."""
     import jinja2
 
     env = jinja2.Environment(autoescape=True)
-    path.write_text(env.from_string(HTML).render(title=title, sections=secs, figures=figures), encoding="utf-8")
+    path.write_text(env.from_string(HTML).render(title=title, sections=secs, figures=figures, keywords=keywords),
+                    encoding="utf-8")
 
 
 def write_certificate(cert: Certifiable, lab: dict[str, Any], out: str | Path, issued: dt.date | None = None) -> dict[str, Path]:
@@ -429,6 +439,8 @@ def write_certificate(cert: Certifiable, lab: dict[str, Any], out: str | Path, i
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"pdf": out / "certificate.pdf", "html": out / "certificate.html"}
-    write_pdf(paths["pdf"], secs, figures, title)
-    write_html(paths["html"], secs, figures, title)
+    data = budget["data"]
+    keywords = RUN_HASH_MARK + data["sha256"] if data["kind"] == "run_log" else ""
+    write_pdf(paths["pdf"], secs, figures, title, keywords)
+    write_html(paths["html"], secs, figures, title, keywords)
     return paths
