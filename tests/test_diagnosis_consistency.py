@@ -78,3 +78,16 @@ def test_an_effect_outside_the_catalogue_is_unexplained_not_forced_in(seed: int)
     assert u["variable"] == "time" and u["structure_px"] > 0.01
     assert u["hidden_bias"]["inter_fov_rad"] > 0
     assert summary_lines(res)[0].startswith("extended model NOT consistent") and "vs time" in summary_lines(res)[0]
+
+
+def test_failing_tests_are_bonferroni_at_alpha_over_the_tests_worst_first() -> None:
+    from metrostand.plugins.diagnosis.diagnose import failing_tests
+    from metrostand.plugins.diagnosis.structure import StructureTest
+
+    ps = {"radius": 0.003, "image_position": 1e-6, "magnitude": 0.004, "subpixel_phase": 0.02}  # α / 4 = 0.0025 at α 0.01
+    rows = [{"variable": v, "p_value": p} for v, p in ps.items()]
+    assert [r["variable"] for r in failing_tests(rows, 0.01, lambda r: r["p_value"])] == ["image_position"]
+    assert [r["variable"] for r in failing_tests(rows, 0.02, lambda r: r["p_value"])] == ["image_position", "radius", "magnitude"]
+    tests = [StructureTest(v, 0.0, 1, p, {}) for v, p in ps.items()]  # the turntable's tests: the same selection
+    assert [t.variable for t in failing_tests(tests, 0.02)] == ["image_position", "radius", "magnitude"]
+    assert failing_tests([], 0.01) == []
