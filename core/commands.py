@@ -196,11 +196,13 @@ def _run_run(args: argparse.Namespace) -> int:
         failure = exc
         raise
     finally:
-        if progress is not None:
-            progress.close()
-        if live is not None:
-            live.close()
-        _end_options(options, logs[0] if logs else None, completed, failure)
+        try:
+            if progress is not None:
+                progress.close()
+            if live is not None:
+                live.close()
+        finally:  # the run options finish and close even when the viewer fails to close (the archive still registers the run)
+            _end_options(options, logs[0] if logs else None, completed, failure)
     if path is None:
         return 0
     _verdict(args, result.verdict, path)
