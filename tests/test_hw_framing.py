@@ -51,9 +51,14 @@ def test_telemetry_counts_dropped_and_corrupted(link):
     try:
         frames = frames_of(sensor.capture(3))
         assert all(f.spots and f.spots[0].fov == 1 for f in frames)
-        sensor.emulator.faults.inject("corrupt", 2, after=2)
-        sensor.emulator.faults.inject("no_reply", 3, after=6)
-        frames = frames_of(sensor.capture(30))
+        faults = sensor.emulator.faults
+        if link == "tcp":  # armed by the capture's counter request: its frames, whatever the timing
+            faults.inject_on_request("corrupt", 2, after=2)
+            faults.inject_on_request("no_reply", 3, after=6)
+        else:  # UDP carries no request: armed now, 0.1 s into the stream (a capture clears what came before it)
+            faults.inject("corrupt", 2, after=100)
+            faults.inject("no_reply", 3, after=104)
+        frames = frames_of(sensor.capture(300 if link == "udp" else 30))
         assert sensor.counters["corrupted"] == 2
         assert sensor.counters["dropped"] >= 3
         assert {"corrupted_frames", "dropped_frames"} <= {k for k, _ in events}
