@@ -13,6 +13,8 @@ import pytest
 
 from metrostand import cli
 
+RUN_LOG = Path(__file__).resolve().parent / "engine_files" / "runs" / "paper3_small.mcap"
+
 
 def _command() -> list[str]:
     script = Path(sys.executable).with_name("metrostand")
@@ -42,7 +44,7 @@ def _interrupt(argv: list[str]) -> tuple[str, int, str]:
 def test_ctrl_c_stops_a_foreground_server_with_status_0(argv, tmp_path, capsys):
     if argv[0] == "archive":
         db = tmp_path / "a.sqlite"
-        assert cli.main(["archive", "list", "--db", str(db)]) == 0  # an empty archive to serve
+        assert cli.main(["archive", "add", str(RUN_LOG), "--db", str(db)]) == 0  # a run and its calibration to serve
         capsys.readouterr()
         argv = argv + ["--db", str(db)]
     line, code, err = _interrupt(argv)
