@@ -60,7 +60,8 @@ def _validate_run(args: argparse.Namespace) -> int:
             elif kind == "procedure":
                 proc = load_procedure(file, reg)
                 proc.resolve(args.sets)
-                print(f"{file}: ok, procedure {proc.name!r} with {len(proc.parameters)} parameters")
+                print(f"{file}: ok, procedure {proc.name!r} with {len(proc.parameters)} parameters (its devices, compiled "
+                      "steps and targets against the stage limits need the stand: --stand STAND)")
             else:
                 raise UserError("neither a stand file (with 'devices') nor a procedure file (with 'steps') nor a data sheet "
                                 "(with 'limits')", file=file, line=1, col=1, hint="a stand file has 'devices', a procedure "

@@ -6,6 +6,7 @@ degrees), rates in deg/s, times in seconds of the device's clock; a sensor's uni
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping, Protocol, Sequence, runtime_checkable
 
@@ -41,7 +42,13 @@ class AxisLimits:
     continuous: bool = False
 
     def contains(self, angle_deg: float) -> bool:
-        return self.min_deg <= angle_deg <= self.max_deg
+        """Whether ``angle_deg`` lies in [min_deg, max_deg]; never for a non-finite angle or position limit (a NaN
+        or infinite limit is a broken limit, never "no limit")."""
+        return self.finite() and math.isfinite(angle_deg) and self.min_deg <= angle_deg <= self.max_deg
+
+    def finite(self) -> bool:
+        """Whether both position limits are finite numbers."""
+        return math.isfinite(self.min_deg) and math.isfinite(self.max_deg)
 
 
 @runtime_checkable

@@ -84,13 +84,16 @@ class Measurement:
 class StepType:
     """A procedure step type: ``compile(step, ctx)`` yields plain engine messages.
 
-    ``measurements``: what its messages' handlers measure (reported with ``Runner.measure``)."""
+    ``measurements``: what its messages' handlers measure (reported with ``Runner.measure``). ``check(body,
+    registry)``: checks of a schema-valid body that need no stand (names of other plugins' parts), run when the
+    procedure loads (``validate`` without ``--stand`` too): ``(path within the body, problem)`` each."""
 
     name: str
     schema: dict[str, Any]
     compile: Callable[[dict[str, Any], Any], Iterator[Any]]
     description: str = ""
     measurements: tuple[Measurement, ...] = ()
+    check: Callable[[dict[str, Any], Any], list[tuple[tuple, str]]] | None = None
 
 
 @dataclass

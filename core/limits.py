@@ -108,7 +108,9 @@ def parse_limits(entries: Mapping[str, Any], marks: Marks, base: tuple) -> tuple
             continue
         low, high, problem = _zone(entry)
         rule, band = entry.get("decision_rule", "simple_acceptance"), float(entry.get("guard_band", 0.0))
-        if not problem and "guard_band" in entry and "decision_rule" not in entry:
+        if not problem and not all(math.isfinite(v) for v in (low, high, band) if v is not None):
+            problem = "a limit and its guard band must be finite numbers (leave a side out for no limit there)"
+        elif not problem and "guard_band" in entry and "decision_rule" not in entry:
             problem = "a guard band needs its decision rule named: decision_rule: guarded_acceptance (ILAC-G8)"
         elif not problem and rule == "guarded_acceptance" and "guard_band" not in entry:
             problem = "decision_rule guarded_acceptance needs a guard_band (in the limit's unit)"

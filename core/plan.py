@@ -14,6 +14,7 @@ needs a known start angle (a ``move`` before it) on a limited axis. Ramps are at
 """
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from typing import Any, Collection, Mapping
@@ -44,6 +45,11 @@ class Violation:
             what = self.text
         elif self.limits is None:
             what = f"stage {dev!r} has no axis {self.axis!r}"
+        elif not self.limits.finite():
+            what = (f"stage {dev!r} axis {self.axis} has soft limits [{self.limits.min_deg:g}, {self.limits.max_deg:g}] deg "
+                    f"that are not finite numbers, so no target can be checked: fix the stand file's limits")
+        elif not math.isfinite(self.target_deg):
+            what = f"stage {dev!r} axis {self.axis} target {self.target_deg:g} deg is not a finite number"
         else:
             what = (f"stage {dev!r} axis {self.axis} target {self.target_deg:g} deg outside the soft "
                     f"limits [{self.limits.min_deg:g}, {self.limits.max_deg:g}] deg")
@@ -218,8 +224,8 @@ def make_plan(messages: list[Msg], limits: Mapping[str, Mapping[str, AxisLimits]
         if sp.angle is not None:
             pos.setdefault(dev, {})[axis] = sp.angle
             s.extend(axis, sp.lo, sp.hi)
-        if lim is not None and not lim.continuous and sp.lo is not None and (sp.lo < lim.min_deg or sp.hi > lim.max_deg):
-            far = sp.lo if sp.lo < lim.min_deg else sp.hi
+        if lim is not None and not lim.continuous and sp.lo is not None and not (lim.contains(sp.lo) and lim.contains(sp.hi)):
+            far = sp.hi if lim.contains(sp.lo) else sp.lo
             refuse(sp.start, axis, f"stage {dev!r} axis {axis} would turn to {far:g} deg during the rate segment (ramps "
                                    f"included), outside the soft limits [{lim.min_deg:g}, {lim.max_deg:g}] deg — shorten "
                                    f"the segment (duration_s, angle_deg), start it elsewhere, or declare the axis continuous "
@@ -314,7 +320,7 @@ def _start_spins(m: Msg, lim: Mapping[str, AxisLimits], stage: Any, here: Mappin
         if stage is not None and axis not in stage.rate_axes:
             refuse(m, axis, f"stage {dev!r} axis {axis} has no rate mode (its rate axes: {', '.join(stage.rate_axes) or 'none'}) "
                             f"— spin one of those")
-        if abs(rate) > al.max_rate_deg_s:
+        if not abs(rate) <= al.max_rate_deg_s:  # also a NaN rate or limit
             refuse(m, axis, f"stage {dev!r} axis {axis} rate {rate:g} deg/s above the limit of {al.max_rate_deg_s:g} deg/s "
                             f"— lower the rate", lim=al)
         # the device ramps at its own acceleration: the effective limit (the stand refuses a device configured above its

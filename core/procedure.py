@@ -153,6 +153,7 @@ def step_issues(steps: list[Any], base: tuple, registry: Any, marks: Marks) -> l
         issues += found
         if found or not isinstance(body, dict):
             continue
+        issues += [marks.issue(path + sub, text) for sub, text in (st.check(body, registry) if st.check else [])]
         for key, sub in st.schema.get("properties", {}).items():
             if sub.get("x-steps") and isinstance(body.get(key), list):
                 issues += step_issues(body[key], path + (key,), registry, marks)

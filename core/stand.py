@@ -10,6 +10,7 @@ simulated runs on one :class:`SimClock`; otherwise on wall time.
 """
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -18,7 +19,7 @@ from typing import Any, Callable, Mapping
 from .clock import Clock, SimClock, WallClock
 from .devices import AxisLimits
 from .hooks import DeviceContext
-from .validation import Marks, ValidationFailed, load_schema, load_yaml, load_yaml_text, schema_issues
+from .validation import Marks, ValidationFailed, load_schema, load_yaml, load_yaml_text, nonfinite_issues, schema_issues
 
 
 
@@ -94,7 +95,7 @@ def load_stand(path: str | Path, registry: Any, text: str | None = None) -> Stan
     else:
         data, marks = load_yaml_text(text, str(path))
     issues = nominal_issues(data, registry, marks, path)
-    issues += schema_issues(data, load_schema("stand.schema.json"), marks)
+    issues += schema_issues(data, load_schema("stand.schema.json"), marks) + nonfinite_issues(data, marks)
     spec = StandSpec(path, text, data, marks)
     devices = data.get("devices") if isinstance(data, dict) else None
     for name, dev in (devices.items() if isinstance(devices, dict) else ()):
@@ -192,13 +193,19 @@ def effective_limits(own: dict[str, AxisLimits], safety: dict[str, dict[str, flo
         lim = own.get(axis, AxisLimits())
         s = safety.get(axis, {})
         out[axis] = AxisLimits(
-            min_deg=max(lim.min_deg, s.get("min_deg", lim.min_deg)),
-            max_deg=min(lim.max_deg, s.get("max_deg", lim.max_deg)),
-            max_rate_deg_s=min(lim.max_rate_deg_s, s.get("max_rate_deg_s", lim.max_rate_deg_s)),
-            max_accel_deg_s2=min(lim.max_accel_deg_s2, s.get("max_accel_deg_s2", lim.max_accel_deg_s2)),
+            min_deg=_narrower(max, lim.min_deg, s.get("min_deg", lim.min_deg)),
+            max_deg=_narrower(min, lim.max_deg, s.get("max_deg", lim.max_deg)),
+            max_rate_deg_s=_narrower(min, lim.max_rate_deg_s, s.get("max_rate_deg_s", lim.max_rate_deg_s)),
+            max_accel_deg_s2=_narrower(min, lim.max_accel_deg_s2, s.get("max_accel_deg_s2", lim.max_accel_deg_s2)),
             continuous=bool(s.get("continuous", False)),
         )
     return out
+
+
+def _narrower(pick: Callable[[float, float], float], own: float, safety: float) -> float:
+    """``pick`` (min or max) of two limits, NaN if either is NaN: ``min(60, nan)`` is 60 but ``min(nan, 60)`` NaN, and
+    a NaN limit must not vanish (the plan refuses every target against it, :meth:`AxisLimits.contains`)."""
+    return math.nan if math.isnan(own) or math.isnan(safety) else pick(own, safety)
 
 
 def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str, bytes], None] | None = None,
@@ -271,7 +278,7 @@ def check_safety_rates(spec: StandSpec, own_limits: dict[str, Mapping[str, AxisL
                 continue
             for key, unit in (("max_rate_deg_s", "deg/s"), ("max_accel_deg_s2", "deg/s²")):
                 allowed, configured = lim.get(key), getattr(own[axis], key)
-                if allowed is not None and configured > allowed:
+                if allowed is not None and not configured <= allowed:  # also a NaN limit
                     issues.append(spec.marks.issue(
                         ("safety", name, axis, key),
                         f"stage {name!r} axis {axis} is configured for {configured:g} {unit}, above this safety "

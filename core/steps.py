@@ -26,6 +26,7 @@ EXPR = {"type": "string", "pattern": r"^\s*\$\{.*\}\s*$"}
 NUM = {"anyOf": [{"type": "number"}, EXPR]}
 INT = {"anyOf": [{"type": "integer"}, EXPR]}
 BOOL = {"anyOf": [{"type": "boolean"}, EXPR]}
+LEVEL = {"anyOf": [{"type": "number", "minimum": 0, "maximum": 1}, EXPR]}  # a light source's relative output (LightSource)
 STEPS = {"type": "array", "items": {"type": "object", "minProperties": 1, "maxProperties": 1}, "x-steps": True}
 ANGLES = {"type": "object", "additionalProperties": NUM}
 CAPTURE = {"type": "object", "properties": {"sensor": {"type": "string"}, "frames": INT}, "additionalProperties": False}
@@ -160,6 +161,8 @@ def _light(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
         args["on"] = on
     if "level" in body:
         args["level"] = num(ctx, body["level"], "level")
+        if not 0.0 <= args["level"] <= 1.0:
+            raise ctx.error(f"level: expected a relative output in 0..1 (metrostand.devices.LightSource), got {args['level']:g}")
     yield Msg("light", ctx.device("light", body.get("source")), args, ctx.label, ctx.point)
 
 
@@ -183,13 +186,18 @@ def _checkpoint(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
     yield ctx.msg("checkpoint", label=ctx.eval(body.get("label", "")))
 
 
-def _analysis(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
+def _analysis_check(body: dict[str, Any], registry: Any) -> list[tuple[tuple, str]]:
+    """The analysis named is installed (checked when the procedure loads, so compiling can rely on it)."""
     from .registry import PluginError
 
     try:
-        ctx.registry.analysis(body["name"])
+        registry.analysis(body["name"])
     except PluginError as exc:
-        raise ctx.error(str(exc)) from None
+        return [(("name",), str(exc))]
+    return []
+
+
+def _analysis(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
     yield ctx.msg("analysis", name=body["name"], json=ctx.eval(body.get("json")), args=ctx.eval(body.get("args", {})))
 
 
@@ -211,13 +219,13 @@ BUILTIN_STEPS = [
                            "settle_s": NUM, "capture": CAPTURE, "do": STEPS}, ("axes",)), _rate,
              "rate segment: spin axes at constant rates {axis: deg/s} for duration_s (or angle_deg of the fastest axis) "
              "at the rate, capturing during it (capture, do), then ramp down to rest"),
-    StepType("light", obj({"source": {"type": "string"}, "on": BOOL, "level": NUM}), _light, "light source on/off and level 0..1"),
+    StepType("light", obj({"source": {"type": "string"}, "on": BOOL, "level": LEVEL}), _light, "light source on/off and level 0..1"),
     StepType("loop", obj({"over": {"anyOf": [{"type": "array"}, {"type": "string"}]}, "as": {"type": "string"}, "steps": STEPS},
                           ("over", "steps")), _loop, "repeat steps over a list (or a list parameter), binding 'as'"),
     StepType("checkpoint", obj({"label": {"type": "string"}}), _checkpoint,
              "flush the run log and mark a resumable boundary"),
     StepType("analysis", obj({"name": {"type": "string"}, "json": {"type": "string"}, "args": {"type": "object"}}, ("name",)),
-             _analysis, "run a registered Analysis on the points so far; json: write its result there"),
+             _analysis, "run a registered Analysis on the points so far; json: write its result there", check=_analysis_check),
     StepType("report", obj({"path": {"type": "string"}, "title": {"type": "string"}}), _report,
              "print (and write to path) a summary of the run and its analyses"),
 ]

@@ -7,6 +7,7 @@ are mapped back onto them.
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass
 from importlib import resources
@@ -194,8 +195,9 @@ def schema_issues(data: Any, schema: dict[str, Any], marks: Marks, base: PathT =
     issues = []
     for err in validator.iter_errors(data):
         leaf = err
-        if err.context:  # oneOf/anyOf: the best-matching branch's error
-            leaf = jsonschema.exceptions.best_match(err.context)
+        if err.context:  # oneOf/anyOf: the best-matching branch's error, one of a branch of the value's type if any
+            typed = [e for e in err.context if e.validator != "type"]
+            leaf = jsonschema.exceptions.best_match(typed or err.context)
         described = _describe(leaf)
         if described is None:
             continue
@@ -203,6 +205,21 @@ def schema_issues(data: Any, schema: dict[str, Any], marks: Marks, base: PathT =
         path = base + tuple(leaf.absolute_path) + extra
         issues.append(marks.issue(path, message, key=at_key))
     return sorted(set(issues), key=lambda i: (i.line, i.col, i.message))
+
+
+def nonfinite_issues(data: Any, marks: Marks, base: PathT = ()) -> list[Issue]:
+    """Every number of ``data`` that is not finite (YAML ``.nan``, ``.inf``, ``-.inf``), located.
+
+    No schema of a stand, procedure or data sheet file allows one (an infinite or undefined angle, time,
+    level or uncertainty means nothing on a stand, and every comparison with NaN is false, so a NaN limit
+    would silently vanish): they are refused where the file is read, whatever the schema says."""
+    if isinstance(data, dict):
+        return [i for k, v in data.items() for i in nonfinite_issues(v, marks, base + (k,))]
+    if isinstance(data, list):
+        return [i for k, v in enumerate(data) for i in nonfinite_issues(v, marks, base + (k,))]
+    if isinstance(data, float) and not math.isfinite(data):
+        return [marks.issue(base, f"{data!r} is not a finite number — write a finite value (no .nan, .inf)")]
+    return []
 
 
 def detect_kind(data: Any) -> str:
@@ -224,7 +241,7 @@ def load_validated(path: str | Path, schema_name: str, text: str | None = None) 
         data, marks = load_yaml_text(text, str(path))
     if data is None:
         raise ValidationFailed([Issue(str(path), 1, 1, "", "the file is empty (expected a YAML mapping)")])
-    issues = schema_issues(data, load_schema(schema_name), marks)
+    issues = schema_issues(data, load_schema(schema_name), marks) + nonfinite_issues(data, marks)
     if issues:
-        raise ValidationFailed(issues)
+        raise ValidationFailed(sorted(set(issues), key=lambda i: (i.line, i.col, i.message)))
     return data, marks, text

@@ -59,6 +59,9 @@ def bad(tmp_path_factory) -> Path:
     (d / "imu_tilt.yaml").write_text(imu.replace("      rate_hz: 200\n", "      rate_hz: 200\n      effects: [{id: segment_orientation}]\n", 1))
     (d / "imu_bad_rate.yaml").write_text(imu.replace("      rate_hz: 200\n", "      rate_hz: -5\n", 1))
     (d / "imu_bad_nominal.yaml").write_text(imu.replace("    mount_deg: [0, 0, 0]\n", "    mount_deg: [0, 0]\n", 1))
+    (d / "nan_safety.yaml").write_text(PAPER_STAND.read_text().replace("outer: {min_deg: -60, max_deg: 60,", "outer: {min_deg: -60, max_deg: .nan,", 1))
+    (d / "level7.yaml").write_text(text.replace("level: 1.0}", "level: 7.0}", 1))
+    (d / "analysis_typo.yaml").write_text(text.replace("name: multifov_calibration", "name: multifov_calibraton", 1))
     (d / "no_capture.yaml").write_text("name: no_capture\nsteps:\n  - move: {outer: 10}\n")
     assert cli.main(["run", str(d / "no_capture.yaml"), "--stand", str(IMU_STAND), "--out", str(d / "imu_empty.mcap"), "--seed", "1"]) == 0
     paper_stand = PAPER_STAND.read_text()
@@ -117,7 +120,13 @@ CASES: list[tuple[list[str], str]] = [
     (["run", "{proc}", "--stand", "{stand}", "--junit", "{d}"], "is a folder — give --junit the XML file to write"),
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/nosuffix"], "nosuffix: a run log needs a suffix"),
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}"], "exists already, and a run log is never overwritten"),
+    (["run", "{paper_proc}", "--stand", "{d}/nan_safety.yaml", "--set", "half_width_deg=40", "--set", "step_deg=5", "--out", "{d}/dead.mcap"],
+     "nan_safety.yaml:39:36: safety.turntable.outer.max_deg: nan is not a finite number"),
+    (["run", "{d}/level7.yaml", "--stand", "{paper_stand}", "--out", "{d}/dead.mcap"], "level7.yaml:18:30: steps[0].light.level: 7.0 is greater"),
     # validate
+    (["validate", "{d}/nan_safety.yaml"], "nan_safety.yaml:39:36: safety.turntable.outer.max_deg: nan is not a finite number — write a finite"),
+    (["validate", "{d}/level7.yaml"], "level7.yaml:18:30: steps[0].light.level: 7.0 is greater than the maximum of 1"),
+    (["validate", "{d}/analysis_typo.yaml"], "analysis_typo.yaml:32:22: steps[3].analysis.name: unknown analysis 'multifov_calibraton'"),
     (["validate", "{d}/imu_bad_rate.yaml"], "imu_bad_rate.yaml:22:16: devices.imu.settings.rate_hz: -5 is less than or equal to the minimum of 0"),
     (["validate", "{d}/imu_bad_nominal.yaml"], "imu_bad_nominal.yaml:62:16: nominal.imu.mount_deg: [0, 0] is too short"),
     (["validate", "{d}/binary.yaml"], "binary.yaml:1:1: not a YAML file (byte 0x89 is not UTF-8 text)"),

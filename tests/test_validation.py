@@ -119,11 +119,12 @@ def test_bad_default_and_expression(tmp_path, reg):
 def test_validate_command_reports_and_accepts(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text(PROC.replace("name: small_grid", "name: [small]"))
-    r = subprocess.run([sys.executable, "-m", "metrostand.cli", "validate", str(bad), str(FILES / "small_grid.yaml")],
+    # small_grid's analysis is the test plugin's (not installed for the command): a file of installed parts is ok
+    r = subprocess.run([sys.executable, "-m", "metrostand.cli", "validate", str(bad), str(FILES / "track_only.yaml")],
                        capture_output=True, text=True)
     assert r.returncode == 2  # bad input: one line per problem, status 2
     assert f"{bad}:1:7: name: expected string" in r.stderr
-    assert "small_grid.yaml: ok, procedure 'small_grid'" in r.stdout
+    assert "track_only.yaml: ok, procedure 'track_only'" in r.stdout
 
 
 def test_schema_error_and_unknown_plugin_are_reported_together(tmp_path, reg):
