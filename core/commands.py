@@ -13,6 +13,7 @@ from pathlib import Path
 
 from .errors import EXIT_ERROR, EXIT_FAIL, EXIT_USER, as_user_error
 from .hooks import Command
+from .options import integer, output_file
 from .output import say
 
 
@@ -79,17 +80,17 @@ def _validate_run(args: argparse.Namespace) -> int:
 def _run_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("procedure", metavar="PROCEDURE", help="procedure YAML file")
     p.add_argument("--stand", required=True, help="stand YAML file")
-    p.add_argument("--out", help="run log, a new file (default runs/<procedure>-<timestamp>.mcap); result files go into "
+    p.add_argument("--out", type=output_file, help="run log, a new file (default runs/<procedure>-<timestamp>.mcap); result files go into "
                                  "the folder beside it named for it")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE", help="parameter override (typed)")
     p.add_argument("--dry-run", action="store_true", help="print the planned moves and duration; reject out-of-limit targets")
     p.add_argument("--rerun", metavar="spawn|serve|save:PATH", help="live view with rerun")
     p.add_argument("--resume", metavar="RUN.mcap", help="continue a run after its last completed point, in RUN.mcap itself "
                                                           "unless --out names a new file (recorded seed and parameters)")
-    p.add_argument("--seed", type=int, help="noise seed of simulated devices (default: random, recorded)")
+    p.add_argument("--seed", type=integer(0), help="noise seed of simulated devices (default: random, recorded)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--serial", help="serial number of the unit under test (default: the one its device reports)")
-    p.add_argument("--junit", metavar="FILE", help="write the verdict as JUnit XML (one test case per measurement)")
+    p.add_argument("--junit", type=output_file, metavar="FILE", help="write the verdict as JUnit XML (one test case per measurement)")
     from .registry import default_registry
 
     for opt in default_registry().all("run_options").values():  # plugins' options (e.g. --archive URL)
@@ -162,8 +163,6 @@ def _run_run(args: argparse.Namespace) -> int:
     from .session import run_procedure
     from .status import DeviceError
 
-    if args.junit and Path(args.junit).is_dir():
-        raise UserError("is a folder", file=args.junit, hint="give --junit the XML file to write (nothing has run)")
     live = progress = None
     options = [] if args.dry_run else _run_options(args)
     logs: list[Path] = []
@@ -267,7 +266,7 @@ def _teardown_line(exc: BaseException) -> str:
 def _replay_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_log", metavar="RUN.mcap")
     p.add_argument("--procedure", help="an edited procedure to replay instead of the recorded one")
-    p.add_argument("--out", help="write the replay's own run log here")
+    p.add_argument("--out", type=output_file, help="write the replay's own run log here")
 
 
 def _replay_run(args: argparse.Namespace) -> int:
@@ -290,7 +289,7 @@ def _replay_run(args: argparse.Namespace) -> int:
 
 def _recover_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_log", metavar="RUN.mcap")
-    p.add_argument("--out", help="the repaired file (default RUN-recovered.mcap)")
+    p.add_argument("--out", type=output_file, help="the repaired file (default RUN-recovered.mcap)")
 
 
 def _recover_run(args: argparse.Namespace) -> int:

@@ -1,4 +1,5 @@
-"""``argparse`` types that check a command-line value where it is given (finite, in range).
+"""``argparse`` types that check a command-line value where it is given (finite, in range, an output path that can be
+written).
 
 A bad value then ends as argparse's one line ``metrostand CMD: argument --step: expected a number > 0,
 got '0'`` with status 2, before any work starts.
@@ -7,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import tempfile
+from pathlib import Path
 from typing import Callable
 
 
@@ -56,3 +59,41 @@ def integers(low: int | None = None, high: int | None = None) -> Callable[[str],
 
     parse.__name__ = "integers"
     return parse
+
+
+def _creatable(path: Path) -> str:
+    """Why ``path`` cannot be created ('' if it can): its nearest existing ancestor must be a folder a file can be
+    made in (tried with a temporary file, removed at once: permission bits say nothing for root or /proc)."""
+    for parent in path.absolute().parents:
+        if not parent.exists():
+            continue
+        if not parent.is_dir():
+            return f"{parent} is a file, not a folder"
+        try:
+            with tempfile.TemporaryFile(dir=parent):
+                return ""
+        except OSError as exc:
+            return f"cannot create a file in {parent} ({exc.strerror})"
+    return ""
+
+
+def output_file(text: str) -> str:
+    """An argparse type: the path of a file a command will write, checked before any work starts (not a folder, not
+    below a file, in a folder that exists or can be made and can be written)."""
+    path = Path(text)
+    problem = "is a folder, expected the file to write" if path.is_dir() else _creatable(path)
+    if problem:
+        raise argparse.ArgumentTypeError(f"{text}: {problem}")
+    return text
+
+
+def output_folder(text: str) -> str:
+    """An argparse type: a folder a command will write files into, checked like :func:`output_file`."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        problem = "is a file, expected a folder to write into"
+    else:
+        problem = _creatable(path / "x")
+    if problem:
+        raise argparse.ArgumentTypeError(f"{text}: {problem}")
+    return text

@@ -7,14 +7,14 @@ import time
 from pathlib import Path
 
 from metrostand.hooks import Command
-from metrostand.options import integer, number
+from metrostand.options import integer, number, output_file
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--geometry", default="paper3", choices=["paper3", "dual"], help="built-in sensor (default paper3)")
     p.add_argument("--trials", type=integer(1), default=20, help="trials: lab noise and one night each (default 20)")
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--json", help="write the metrostand-compare-methods/1 document here")
+    p.add_argument("--seed", type=integer(0), default=1)
+    p.add_argument("--json", type=output_file, help="write the metrostand-compare-methods/1 document here")
     p.add_argument("--workers", type=integer(1), default=None, help="processes (default: all cores)")
     lab = p.add_argument_group("lab protocol (both methods)")
     lab.add_argument("--frames", type=integer(1), default=30, help="frames per point (default 30)")

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from metrostand.errors import UserError
+from metrostand.options import integer, number, output_folder
 
 FORMAT = "metrostand-design/1"
 DEFAULT_MARGIN = 0.8
@@ -41,7 +42,7 @@ def _pair(text: str) -> tuple[str, float]:
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stand", required=True, help="stand file (its stage limits, sensor frame period, nominal.multifov)")
-    p.add_argument("--out", required=True, help="folder for track.yaml, design.json and report.md (created)")
+    p.add_argument("--out", type=output_folder, required=True, help="folder for track.yaml, design.json and report.md (created)")
     p.add_argument("--targets", nargs="*", type=_pair, default=[], metavar="Q=SIGMA",
                    help="σ targets in model units (rad, mm, px) by quantity: f[1]=1e-4, f=1e-4 (every FOV), "
                         "2->1.yaw=4e-5, structure=4e-5 (every structure angle); others: --margin × the paper's σ")
@@ -53,10 +54,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="a-priori half-widths of what moves a spot, setting each point's edge margin: star_deg, install_deg, "
                         "mount_deg, principal_point_px, focal_mm, and k (σ of the margin); default: the paper's sensors' largest "
                         "deviations (docs/design.md, Edge margin)")
-    p.add_argument("--settle", type=float, default=0.5, help="settle after each move before capturing, s (default 0.5, the paper's)")
+    p.add_argument("--settle", type=number(0), default=0.5, help="settle after each move before capturing, s (default 0.5, the paper's)")
     p.add_argument("--trials", type=int, default=0, help="Monte Carlo trials of the designed track and the paper's (default 0: none)")
-    p.add_argument("--seed", type=int, default=1, help="Monte Carlo seed (default 1)")
-    p.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    p.add_argument("--seed", type=integer(0), default=1, help="Monte Carlo seed (default 1)")
+    p.add_argument("--workers", type=integer(1), default=None, help="local processes (default: all cores)")
     p.add_argument("--scheduler", default=None, help="run candidates and trials on this dask.distributed scheduler (tcp://HOST:PORT)")
 
 

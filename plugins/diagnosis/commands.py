@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from metrostand.errors import UserError
+from metrostand.options import output_file, output_folder
 from metrostand.plugins.diagnosis.selection import alpha_argument
 
 FORMAT = "multifov-diagnosis/1"
@@ -48,8 +49,8 @@ def run_diagnosis(ds: Any, report_dir: str | Path | None = None, alpha: float = 
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", help="data set descriptor (.yaml) or run log (.mcap); the analysis follows its format")
-    p.add_argument("--json", required=True, help="write the diagnosis here (multifov-diagnosis/1, imu-diagnosis/1)")
-    p.add_argument("--report", help="write plots and a Markdown summary into this folder")
+    p.add_argument("--json", type=output_file, required=True, help="write the diagnosis here (multifov-diagnosis/1, imu-diagnosis/1)")
+    p.add_argument("--report", type=output_folder, help="write plots and a Markdown summary into this folder")
     p.add_argument("--alpha", type=alpha_argument, default=0.01, help="family-wise false-alarm level per step (default 0.01)")
 
 

@@ -16,6 +16,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from metrostand.plugins.multifov.estimator import check_fixed
+
 from .dataset import ImuDataset, first_samples
 from .model import BASE_NAMES, Effect, ImuModel, Rows, base_units, inverse, triad_matrix
 
@@ -193,6 +195,7 @@ def fit_dataset(ds: ImuDataset, effects: Sequence[Effect] = (), *, keep: np.ndar
     model = ImuModel(list(effects))
     p0 = start_vector(model, rows, y, ds.nominal_scales, {**effect_init(effects, ds), **(p_start or {})})
     keys = model.keys(rows)
+    check_fixed(fixed, keys)
     free = np.array([k not in fixed for k in keys])
     return fit(model, rows, y, sigma, p0, free, known_sigma=source == "descriptor")
 

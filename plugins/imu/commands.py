@@ -10,6 +10,7 @@ from typing import Any
 
 from metrostand.errors import UserError
 from metrostand.hooks import Command, DataHandler
+from metrostand.options import integer, number, output_file, output_folder
 
 from . import DATASET_FORMAT as FORMAT
 from . import RUNLOG_FORMAT
@@ -104,33 +105,33 @@ def _configure(p: argparse.ArgumentParser) -> None:
     imp = sub.add_parser("import", help="a hand-held Ferraris session (imucal's layouts) as an imu-dataset/1 data set")
     imp.add_argument("session", help="CSV of samples (acc_x..gyr_z, optional n_samples, optional part column)")
     imp.add_argument("--sections", help="JSON of section ranges {x_p: {start, end}, ...} (else the CSV's part column)")
-    imp.add_argument("--sample-rate-hz", type=float, required=True)
+    imp.add_argument("--sample-rate-hz", type=number(0, low_open=True), required=True)
     imp.add_argument("--units", choices=["si", "counts"], default="si", help="si: m/s² and deg/s (default); counts: raw")
-    imp.add_argument("--g", type=float, default=9.81, help="local gravity, m/s² (default 9.81, as imucal)")
-    imp.add_argument("--out", required=True, help="write DIR/dataset.yaml and DIR/samples.csv")
+    imp.add_argument("--g", type=number(0, low_open=True), default=9.81, help="local gravity, m/s² (default 9.81, as imucal)")
+    imp.add_argument("--out", type=output_folder, required=True, help="write DIR/dataset.yaml and DIR/samples.csv")
     sim = sub.add_parser("simulate", help="simulate a turntable procedure's IMU data set")
-    sim.add_argument("directory")
+    sim.add_argument("directory", type=output_folder)
     sim.add_argument("--design", default="positions24_rates", help="positions24[_rates], faces6[_rates], single")
-    sim.add_argument("--seed", type=int, default=0)
-    sim.add_argument("--rate-hz", type=float, default=200.0)
-    sim.add_argument("--static-s", type=float, default=10.0)
-    sim.add_argument("--rate-s", type=float, default=5.0)
-    sim.add_argument("--sigma-acc", type=float, default=0.005, help="white noise per sample, m/s²")
-    sim.add_argument("--sigma-gyr", type=float, default=2e-4, help="white noise per sample, rad/s")
+    sim.add_argument("--seed", type=integer(0), default=0)
+    sim.add_argument("--rate-hz", type=number(0, low_open=True), default=200.0)
+    sim.add_argument("--static-s", type=number(0, low_open=True), default=10.0)
+    sim.add_argument("--rate-s", type=number(0, low_open=True), default=5.0)
+    sim.add_argument("--sigma-acc", type=number(0, low_open=True), default=0.005, help="white noise per sample, m/s²")
+    sim.add_argument("--sigma-gyr", type=number(0, low_open=True), default=2e-4, help="white noise per sample, rad/s")
     sim.add_argument("--effect", action="append", default=[], metavar="ID:NAME=VALUE,...", help="hide a catalogue effect")
     al = sub.add_parser("allan", help="Allan deviation of a static record with the IEEE 952 noise terms")
     al.add_argument("data", help="imu-dataset/1 descriptor")
     al.add_argument("--segment", help="static segment (default: the longest)")
     al.add_argument("--calibration", help="imu-calibration/1 JSON: use calibrated outputs")
-    al.add_argument("--json", required=True)
-    al.add_argument("--plot", help="write the log-log plot here (PNG)")
+    al.add_argument("--json", type=output_file, required=True)
+    al.add_argument("--plot", type=output_file, help="write the log-log plot here (PNG)")
     mc = sub.add_parser("montecarlo", help="Monte Carlo of the base fit against the Cramér-Rao bound")
-    mc.add_argument("--trials", type=int, default=4000, help="4000: the binomial σ of a coverage is 0.74 %%")
+    mc.add_argument("--trials", type=integer(1), default=4000, help="4000: the binomial σ of a coverage is 0.74 %%")
     mc.add_argument("--sigma-source", choices=["descriptor", "static_scatter"], default="descriptor",
                     help="the stated noise, or the noise estimated from the statics' scatter")
-    mc.add_argument("--seed", type=int, default=1)
-    mc.add_argument("--workers", type=int, default=None)
-    mc.add_argument("--json")
+    mc.add_argument("--seed", type=integer(0), default=1)
+    mc.add_argument("--workers", type=integer(1), default=None)
+    mc.add_argument("--json", type=output_file)
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from metrostand.hooks import Command
-from metrostand.options import integer, integers, number
+from metrostand.options import integer, integers, number, output_file, output_folder
 
 
 def parse_effect(text: str) -> dict[str, Any]:
@@ -53,8 +53,8 @@ def warner(command: str) -> Any:
 SUSPECT_STATUS = 3  # calibrate's exit status when the result is written but fails its checks (.checks); 2: bad input
 def _calibrate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", help="data set descriptor (.yaml) or run log (.mcap); the analysis follows its format")
-    p.add_argument("--json", required=True, help="write the calibration document here (multifov-calibration/1, imu-calibration/1)")
-    p.add_argument("--report", help="write PNG plots and summary.md into this directory")
+    p.add_argument("--json", type=output_file, required=True, help="write the calibration document here (multifov-calibration/1, imu-calibration/1)")
+    p.add_argument("--report", type=output_folder, help="write PNG plots and summary.md into this directory")
     p.add_argument("--effect", action="append", type=parse_effect, default=[], metavar="ID[:SETTING=VALUE,...]",
                    help="also fit this catalogue effect in stage 2 (repeatable)")
     p.add_argument("--fixed", action="append", default=[], metavar="KEY", help="hold this parameter at its start value")
@@ -98,7 +98,7 @@ def _calibrate_run(args: argparse.Namespace) -> int:
 # -- export -----------------------------------------------------------------------------------------
 def _export_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", help="run log (.mcap)")
-    p.add_argument("directory", help="write the data set here (multifov-dataset/1, or the format of the run's sensor type: imu-dataset/1)")
+    p.add_argument("directory", type=output_folder, help="write the data set here (multifov-dataset/1, or the format of the run's sensor type: imu-dataset/1)")
 
 
 def _export_run(args: argparse.Namespace) -> int:
@@ -123,11 +123,11 @@ def _simulate_configure(p: argparse.ArgumentParser) -> None:
 
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.epilog = effects_help(default_registry().all("model_extensions"))
-    p.add_argument("directory", help="write the data set here")
+    p.add_argument("directory", type=output_folder, help="write the data set here")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--builtin", default="paper3", choices=["paper3", "dual"], help="built-in sensor (default paper3)")
     src.add_argument("--stand", help="stand file: nominal.multifov and the sim_multifov device's truth and effects")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=integer(0), default=0)
     p.add_argument("--frames", type=integer(1), default=30, help="frames per point (default 30)")
     p.add_argument("--half-width", type=number(0), default=4.0, help="grid half width, deg (default 4)")
     p.add_argument("--step", type=number(0, low_open=True), default=0.25, help="grid step, deg (default 0.25)")
@@ -190,11 +190,11 @@ def _montecarlo_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--builtin", default="paper3", choices=["paper3", "dual"])
     p.add_argument("--frames", type=integers(1), default="10,20,30,40,50", help="frame counts per point, comma-separated")
     p.add_argument("--trials", type=integer(1), default=20, help="trials per frame count (default 20)")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--seed", type=integer(0), default=1)
     p.add_argument("--workers", type=integer(1), default=None, help="processes (default: all cores)")
-    p.add_argument("--json", help="write the full summary here")
+    p.add_argument("--json", type=output_file, help="write the full summary here")
     p.add_argument("--table", help="write the Markdown table here")
-    p.add_argument("--plot", help="write the PNG plot here")
+    p.add_argument("--plot", type=output_file, help="write the PNG plot here")
 
 
 def _montecarlo_run(args: argparse.Namespace) -> int:

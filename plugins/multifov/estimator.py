@@ -103,6 +103,15 @@ class UndeterminedParametersError(UserError, ValueError):
         super().__init__(message)
 
 
+def check_fixed(fixed: Iterable[str], keys: Sequence[str]) -> None:
+    """Refuse a parameter to hold fixed (``--fixed``, an analysis' ``fixed``) that the model does not have (``keys``),
+    naming the known ones: a misspelt or out-of-range name must not be ignored."""
+    unknown = [k for k in dict.fromkeys(fixed) if k not in set(keys)]
+    if unknown:
+        raise UserError(f"--fixed {unknown[0]}: the model has no such parameter (known: {', '.join(keys)})",
+                        hint="give --fixed (or the analysis' fixed) one of those names")
+
+
 @dataclass
 class FitResult:
     """One LM stage. ``p`` full vector; ``cov`` (k, k) over the free parameters (σ² from residuals, n − k,
@@ -538,10 +547,11 @@ def calibrate(data: Dataset | tuple, effects: Sequence[Effect] = (), *, extra_fr
     nominal = {fid: v for fid, v in (nominal or {}).items() if fid in geometry.fov_ids}
     m1 = MultiFovModel(geometry)
     p0 = m1.vector(fovs=nominal)
+    m2 = MultiFovModel(geometry, effects) if effects else m1  # one model: stage 2 starts at stage 1's last evaluation
+    check_fixed(fixed, m2.layout.keys)
     fixed = set(fixed)
     s1 = fit(m1, obs, p0, [k for k in stage_keys(m1, PINHOLE_FOV_NAMES) if k not in fixed], max_iter=max_iter,
              use_known_sigma=use_known_sigma, step_sigma_tol=STAGE1_STEP_SIGMA_TOL)
-    m2 = MultiFovModel(geometry, effects) if effects else m1  # one model: stage 2 starts at stage 1's last evaluation
     p2 = np.array([s.default for s in m2.layout.specs], float)
     for i, k in enumerate(m2.layout.keys):
         if k in m1.layout.index:

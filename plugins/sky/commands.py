@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from metrostand.errors import UserError, read_text
-from metrostand.options import integer, number
+from metrostand.options import integer, number, output_file, output_folder
 from metrostand.plugins.diagnosis.selection import alpha_argument
 
 
@@ -91,7 +91,7 @@ def _print_table(frames, what: str) -> list:
 
 def _solve_configure(p: argparse.ArgumentParser) -> None:
     _add_identify_options(p)
-    p.add_argument("--json", help="write the sky-identification/1 document here")
+    p.add_argument("--json", type=output_file, help="write the sky-identification/1 document here")
 
 
 def _solve_run(args: argparse.Namespace) -> int:
@@ -108,7 +108,7 @@ def _accuracy_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--size", type=integer(16, 16384), default=1024, help="simulated frame side in px (default 1024)")
     p.add_argument("--gain", type=number(0, low_open=True), help="e-/ADU for shot noise, simulated and fitted (default: none, background-limited)")
     p.add_argument("--psf-shape", choices=("star", "frame"), default="star", help="PSF fit: width per star (default) or one shape per frame")
-    p.add_argument("--json", help="write the rows here")
+    p.add_argument("--json", type=output_file, help="write the rows here")
 
 
 def _accuracy_run(args: argparse.Namespace) -> int:
@@ -179,8 +179,8 @@ def calibration_document(frames, fit, camera) -> dict[str, Any]:
 
 def _calibrate_configure(p: argparse.ArgumentParser) -> None:
     _add_identify_options(p)
-    p.add_argument("--json", required=True, help="write the sky-calibration/1 document here")
-    p.add_argument("--report", help="write PNG plots and summary.md into this directory")
+    p.add_argument("--json", type=output_file, required=True, help="write the sky-calibration/1 document here")
+    p.add_argument("--report", type=output_folder, help="write PNG plots and summary.md into this directory")
     p.add_argument("--pixel-pitch-mm", type=number(0, low_open=True), default=0.0069, help="detector pixel pitch (default 0.0069)")
     p.add_argument("--focal-mm", type=number(0, low_open=True), default=35.0, help="nominal focal length, the fit's start (default 35)")
     p.add_argument("--alpha", type=alpha_argument, default=0.01, help="family-wise significance of the effect selection (default 0.01)")
@@ -226,7 +226,7 @@ def _calibrate_run(args: argparse.Namespace) -> int:
 def _evaluate_configure(p: argparse.ArgumentParser) -> None:
     _add_identify_options(p)
     p.add_argument("--model", required=True, help="OUT.json of 'sky calibrate'")
-    p.add_argument("--json", required=True, help="write the sky-evaluation/1 document here")
+    p.add_argument("--json", type=output_file, required=True, help="write the sky-evaluation/1 document here")
 
 
 def _evaluate_run(args: argparse.Namespace) -> int:

@@ -9,7 +9,7 @@ from typing import Any
 
 from metrostand.errors import UserError
 from metrostand.hooks import Command
-from metrostand.options import integer
+from metrostand.options import integer, output_file, output_folder
 from metrostand.validation import schema_format
 
 FORMAT = schema_format("metrostand-budget-1.schema.json")  # metrostand-budget/1, stated in its schema only
@@ -47,7 +47,7 @@ def run_log(path: str | Path) -> Any:
 def _budget_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", help="data set descriptor (.yaml) or run log (.mcap); the analysis follows its format")
     p.add_argument("--stand", required=True, help="stand file declaring the Type B inputs (uncertainty.inputs)")
-    p.add_argument("--json", required=True, help="write the budget document here (metrostand-budget/1)")
+    p.add_argument("--json", type=output_file, required=True, help="write the budget document here (metrostand-budget/1)")
     p.add_argument("--mc", action="store_true", help="also propagate by adaptive Monte Carlo (JCGM 101 §7.9) and compare")
     p.add_argument("--mc-batch", type=integer(1), default=10_000, metavar="N",
                    help="trials per batch of the adaptive procedure (JCGM 101: 10000)")
@@ -141,7 +141,7 @@ def _certificate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("budget", help="budget document (metrostand budget --json)")
     p.add_argument("--lab", required=True, help="lab profile (YAML: lab, signatory, procedure; docs/uncertainty.md)")
     p.add_argument("--customer", help="customer file (YAML: customer, tolerances, decision_rule)")
-    p.add_argument("--out", required=True, help="write certificate.pdf and certificate.html into this directory")
+    p.add_argument("--out", type=output_folder, required=True, help="write certificate.pdf and certificate.html into this directory")
 
 
 def _certificate_run(args: argparse.Namespace) -> int:
