@@ -128,6 +128,7 @@ def serve(archive: Archive, port: int, echo: Any = print) -> None:
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         sock.bind(("127.0.0.1", port))
+        sock.listen(128)  # before the address is printed: a client that connects on reading it is not refused
     except OSError as exc:
         from metrostand.errors import UserError
 
