@@ -236,9 +236,12 @@ class RunLogReader:
         self._described: dict[str, list[Channel]] = {}
         topics: dict[int, str] = {}
         schemas: dict[int, Schema] = {}
+        self.damaged_at: int | None = None
         with open_mcap(self.path) as f:
+            size, good = os.fstat(f.fileno()).st_size, len(MAGIC)  # good: where the record being read starts
             try:
-                for rec in StreamReader(f).records:
+                for rec in StreamReader(f, validate_crcs=True).records:
+                    good = f.tell()
                     if isinstance(rec, Message):
                         self.messages.append((topics[rec.channel_id], rec.log_time, rec.data))
                     elif isinstance(rec, McapChannel):
@@ -256,6 +259,9 @@ class RunLogReader:
                         self.truncated = False
             except Exception as exc:  # noqa: BLE001 - a truncated tail ends the readable part, whatever breaks
                 self.error = f"{type(exc).__name__}: {exc}"
+                cause = _damage(f, good, size, exc)
+                if cause is not None:
+                    self.damaged_at, self.error = good, cause
             f.seek(-len(MAGIC), os.SEEK_END)
             if not self.truncated and f.read() != MAGIC:
                 self.truncated, self.error = True, "no MCAP magic after the footer"
@@ -307,7 +313,10 @@ class RunLogReader:
         return {k: json.loads(v) for k, v in self.metadata.get("run", {}).items()}
 
     def require_run(self) -> dict[str, Any]:
-        """The ``run`` metadata of a metrostand run log with its stand and procedure attached (else a UserError)."""
+        """The ``run`` metadata of a metrostand run log with its stand and procedure attached (else a UserError;
+        a damaged log, :meth:`damage`, is one too: nothing of it is used)."""
+        if self.damaged_at is not None:
+            raise self.damage()  # type: ignore[misc]
         info = self.run_info()
         if not info or not {"stand", "procedure"} <= set(self.attachments):
             if self.truncated:
@@ -329,7 +338,13 @@ class RunLogReader:
         return starts[-1] if starts else None
 
     def damage(self) -> UserError | None:
-        """A log without its end, as the error to raise or the warning to print; None when it ends properly."""
+        """A log without its end, as the error to raise or the warning to print; None when it ends properly.
+        A damaged log (``damaged_at``: a record that is all in the file, or a file that ends as a complete one
+        does, fails its CRC, decompression or parsing) is told from one that simply ends early (a killed run)."""
+        if self.damaged_at is not None:
+            return UserError(f"damaged at byte {self.damaged_at} ({self.error})", file=self.path,
+                             hint=f"the {self.point_count()} points before it read, the rest does not, so it is not used: "
+                                  "restore the log from the archive (or another copy of it)")
         if not self.truncated:
             return None
         why = "" if self.error.startswith(("EndOfFile", "error:")) or not self.error else f"; unreadable after that: {self.error}"
@@ -354,6 +369,25 @@ class RunLogReader:
         """The messages up to and including the last completed point's record (what a resume keeps)."""
         last = max((i for i, (t, _, _) in enumerate(self.messages) if t == "/run/point"), default=-1)
         return self.messages[: last + 1]
+
+
+def _damage(f: BinaryIO, start: int, size: int, exc: Exception) -> str | None:
+    """Why reading the record at byte ``start`` of a file of ``size`` bytes failed with ``exc``, when the file is
+    damaged (a CRC; a record wholly in the file; a file that ends with the MCAP magic, as a complete one does),
+    None when it was cut short."""
+    from mcap.opcode import Opcode
+    from mcap.stream_reader import CRCValidationError
+
+    f.seek(start)
+    head = f.read(9)  # opcode, record length (uint64 LE)
+    what = "chunk" if head[:1] == bytes([Opcode.CHUNK]) else "record"
+    if isinstance(exc, CRCValidationError):
+        return f"{'chunk' if what == 'chunk' else type(exc.record).__name__} CRC mismatch"
+    f.seek(max(size - len(MAGIC), 0))
+    whole = len(head) == 9 and start + 9 + int.from_bytes(head[1:], "little") <= size
+    if f.read() != MAGIC and not whole:
+        return None
+    return f"{'a chunk that does not decompress or parse' if what == 'chunk' else 'an unreadable record'}: {type(exc).__name__}"
 
 
 def open_mcap(path: Path) -> BinaryIO:

@@ -250,3 +250,66 @@ def test_a_run_log_without_points_is_one_line_on_calibrate(tmp_path):
     header_only = _prefix(PAPER, 0, tmp_path / "header_only.mcap")
     line = one_line_error(cli("export", header_only, tmp_path / "ds"), "export")
     assert f"{header_only}: holds no completed point (ends after point 0 (the run was interrupted?))" in line
+
+
+# -- a damaged (not truncated) log -------------------------------------------------------------------
+
+def _chunk_holding(log: Path, offset: int) -> tuple[int, int]:
+    """(start byte, points before it) of the chunk of the intact ``log`` that holds byte ``offset``."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    with open(log, "rb") as f:
+        start, points = 8, 0
+        for rec in StreamReader(f, emit_chunks=True).records:
+            end = f.tell()
+            if isinstance(rec, Chunk):
+                if start <= offset < end:
+                    return start, points
+                points += sum(1 for r in breakup_chunk(rec) if getattr(r, "channel_id", None) == point_channel(log))
+            start = end
+    raise AssertionError(f"no chunk holds byte {offset}")
+
+
+def point_channel(log: Path) -> int:
+    from mcap.reader import make_reader
+
+    with open(log, "rb") as f:
+        return next(c.id for c in make_reader(f).get_summary().channels.values() if c.topic == "/run/point")
+
+
+@pytest.fixture(scope="module", params=["overwritten", "one_bit"])
+def damaged(request, tmp_path_factory) -> tuple[Path, str]:
+    """A copy of the complete calibration log with 5 kB in its middle overwritten (or one bit flipped there), and the
+    error every command gives for it: the damaged chunk's start byte and the points before it, read from the intact file."""
+    data = bytearray(PAPER.read_bytes())
+    mid = len(data) // 2
+    if request.param == "overwritten":
+        data[mid:mid + 5000] = bytes((i * 7919 + 13) % 251 for i in range(5000))
+        cause = "a chunk that does not decompress or parse: ZstdError"
+    else:
+        data[mid] ^= 0x10
+        cause = "chunk CRC mismatch"
+    log = tmp_path_factory.mktemp("damaged") / "RUN.mcap"
+    log.write_bytes(bytes(data))
+    start, points = _chunk_holding(PAPER, mid)
+    assert 0 < points < 147
+    return log, (f"{log}: damaged at byte {start} ({cause}) — the {points} points before it read, the rest does not, "
+                 "so it is not used: restore the log from the archive (or another copy of it)")
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_a_damaged_log_is_refused_by_every_command_saying_where(tmp_path, damaged, command):
+    log, expected = damaged
+    assert one_line_error(cli(*COMMANDS[command](log, tmp_path)), command) == f"metrostand {command}: {expected}"
+    assert not (tmp_path / OUTPUTS.get(command, "none")).exists()
+
+
+def test_a_damaged_log_is_not_registered_nor_resumed(tmp_path, damaged):
+    log, expected = damaged
+    db = tmp_path / "a.sqlite"
+    line = one_line_error(cli("archive", "add", log, "--db", db), "archive add")
+    assert line == f"metrostand archive add: {expected}"
+    line = one_line_error(cli("run", ROOT / "procedures/multi_fov_calibration.yaml", "--stand",
+                              ROOT / "procedures/stands/sim_paper_3fov.yaml", "--resume", log), "run")
+    assert line == f"metrostand run: {expected}"
