@@ -59,6 +59,9 @@ def bad(tmp_path_factory) -> Path:
     (d / "imu_tilt.yaml").write_text(imu.replace("      rate_hz: 200\n", "      rate_hz: 200\n      effects: [{id: segment_orientation}]\n", 1))
     (d / "imu_bad_rate.yaml").write_text(imu.replace("      rate_hz: 200\n", "      rate_hz: -5\n", 1))
     (d / "imu_bad_nominal.yaml").write_text(imu.replace("    mount_deg: [0, 0, 0]\n", "    mount_deg: [0, 0]\n", 1))
+    (d / "nan_safety.yaml").write_text(PAPER_STAND.read_text().replace("outer: {min_deg: -60, max_deg: 60,", "outer: {min_deg: -60, max_deg: .nan,", 1))
+    (d / "level7.yaml").write_text(text.replace("level: 1.0}", "level: 7.0}", 1))
+    (d / "analysis_typo.yaml").write_text(text.replace("name: multifov_calibration", "name: multifov_calibraton", 1))
     (d / "no_capture.yaml").write_text("name: no_capture\nsteps:\n  - move: {outer: 10}\n")
     assert cli.main(["run", str(d / "no_capture.yaml"), "--stand", str(IMU_STAND), "--out", str(d / "imu_empty.mcap"), "--seed", "1"]) == 0
     paper_stand = PAPER_STAND.read_text()
@@ -108,7 +111,7 @@ CASES: list[tuple[list[str], str]] = [
      "track_only.yaml:6:5: step steps[1].track, point 1: stage 'turntable' axis outer target 12 deg outside the soft limits [-10, 10] deg"),
     (["run", "{paper_proc}", "--stand", "{d}/dead_stand.yaml", "--out", "{d}/dead.mcap"], "dead_stand.yaml: cannot start the stand: turntable:"),
     (["run", "{proc}", "--stand", "{stand}", "--resume", "{d}/nosuch.mcap"], "nosuch.mcap: no such file"),
-    (["run", "{proc}", "--stand", "{stand}", "--seed", "x"], "argument --seed: invalid int value"),
+    (["run", "{proc}", "--stand", "{stand}", "--seed", "x"], "argument --seed: expected an integer >= 0, got 'x'"),
     (["run", "{imu_proc}", "--stand", "{imu_stand}", "--dry-run", "--set", "set=cube"], "imu_multiposition.yaml:15:20: "
      "steps[0].imu_positions: set: expected one of faces6, positions24, got 'cube'"),
     (["run", "{imu_proc}", "--stand", "{d}/imu_bad_effect.yaml", "--dry-run"], "device 'imu': settings: unknown IMU effect 'nosuch'"),
@@ -117,10 +120,19 @@ CASES: list[tuple[list[str], str]] = [
      "limits.nosuch_px: limit on an unknown measurement 'nosuch_px': the procedure's analyses and steps measure inter_fov_error_arcsec"),
     (["run", "{accept}", "--stand", "{paper_stand}", "--serial", "OTHER-1", "--out", "{d}/serial.mcap"],
      "sim_paper_3fov.yaml: --serial OTHER-1 differs from the serial SIM-MFOV-1 that device 'sensor' reports — nothing moved"),
-    (["run", "{proc}", "--stand", "{stand}", "--junit", "{d}"], "is a folder — give --junit the XML file to write"),
+    (["run", "{proc}", "--stand", "{stand}", "--junit", "{d}"], "bad0: is a folder, expected the file to write — see 'metrostand run --help'"),
+    (["run", "{accept}", "--stand", "{paper_stand}", "--junit", "/proc/x.xml"], "argument --junit: /proc/x.xml: cannot create a file in /proc"),
+    (["run", "{proc}", "--stand", "{stand}", "--junit", "{d}/ds/dataset.yaml/x.xml"], "ds/dataset.yaml is a file, not a folder"),
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/nosuffix"], "nosuffix: a run log needs a suffix"),
-    (["run", "{proc}", "--stand", "{stand}", "--out", "{d}"], "exists already, and a run log is never overwritten"),
+    (["run", "{proc}", "--stand", "{stand}", "--out", "{d}"], "is a folder, expected the file to write"),
+    (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/tiny.mcap"], "exists already, and a run log is never overwritten"),
+    (["run", "{paper_proc}", "--stand", "{d}/nan_safety.yaml", "--set", "half_width_deg=40", "--set", "step_deg=5", "--out", "{d}/dead.mcap"],
+     "nan_safety.yaml:39:36: safety.turntable.outer.max_deg: nan is not a finite number"),
+    (["run", "{d}/level7.yaml", "--stand", "{paper_stand}", "--out", "{d}/dead.mcap"], "level7.yaml:18:30: steps[0].light.level: 7.0 is greater"),
     # validate
+    (["validate", "{d}/nan_safety.yaml"], "nan_safety.yaml:39:36: safety.turntable.outer.max_deg: nan is not a finite number — write a finite"),
+    (["validate", "{d}/level7.yaml"], "level7.yaml:18:30: steps[0].light.level: 7.0 is greater than the maximum of 1"),
+    (["validate", "{d}/analysis_typo.yaml"], "analysis_typo.yaml:32:22: steps[3].analysis.name: unknown analysis 'multifov_calibraton'"),
     (["validate", "{d}/imu_bad_rate.yaml"], "imu_bad_rate.yaml:22:16: devices.imu.settings.rate_hz: -5 is less than or equal to the minimum of 0"),
     (["validate", "{d}/imu_bad_nominal.yaml"], "imu_bad_nominal.yaml:62:16: nominal.imu.mount_deg: [0, 0] is too short"),
     (["validate", "{d}/binary.yaml"], "binary.yaml:1:1: not a YAML file (byte 0x89 is not UTF-8 text)"),
@@ -152,9 +164,20 @@ CASES: list[tuple[list[str], str]] = [
     (["imu", "import", "{d}/nosuch.csv", "--sample-rate-hz", "100", "--out", "{d}/imu"], "nosuch.csv: no such session file"),
     (["imu", "simulate", "{d}/imu_sim", "--effect", "nosuch:x=1"], "--effect nosuch: not an IMU effect"),
     (["imu", "allan", "{d}/nosuch.yaml", "--json", "{d}/a.json"], "nosuch.yaml: no such data set descriptor"),
-    (["imu", "montecarlo", "--trials", "x"], "argument --trials: invalid int value"),
+    (["imu", "montecarlo", "--trials", "x"], "argument --trials: expected an integer >= 1, got 'x'"),
+    (["imu", "import", "{d}/nosuch.csv", "--sample-rate-hz", "-5", "--out", "{d}/imu"], "argument --sample-rate-hz: expected a finite number > 0, got '-5'"),
+    (["imu", "import", "{d}/nosuch.csv", "--sample-rate-hz", "nan", "--out", "{d}/imu"], "argument --sample-rate-hz: expected a finite number > 0, got 'nan'"),
+    (["imu", "simulate", "{d}/imu_sim", "--static-s", "inf"], "argument --static-s: expected a finite number > 0, got 'inf'"),
+    (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--settle", "nan"], "argument --settle: expected a finite number >= 0"),
+    (["run", "{proc}", "--stand", "{stand}", "--seed", "-1"], "argument --seed: expected an integer >= 0, got '-1'"),
     # calibrate and diagnose (data sets, effects)
     (["calibrate", "{d}/nosuch.yaml", "--json", "{d}/c.json"], "nosuch.yaml: no such file"),
+    (["calibrate", "{d}/ds/dataset.yaml", "--json", "{d}/ds/dataset.yaml/x.json"],
+     "/ds/dataset.yaml is a file, not a folder — see 'metrostand calibrate --help'"),
+    (["calibrate", "{d}/ds/dataset.yaml", "--json", "{d}/c.json", "--report", "{d}/ds/dataset.yaml"], "ds/dataset.yaml: is a file, expected a folder to write into"),
+    (["calibrate", "{d}/ds/dataset.yaml", "--json", "{d}/c.json", "--fixed", "bogus"],
+     "--fixed bogus: the model has no such parameter (known: star_xi, star_eta, yaw[1],"),
+    (["calibrate", "{d}/ds/dataset.yaml", "--json", "{d}/c.json", "--fixed", "f[9]"], "--fixed f[9]: the model has no such parameter"),
     # budget (Type B inputs from the stand file)
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{stand}", "--json", "{d}/b.json"], "declares no Type B inputs"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/badq_stand.yaml", "--json", "{d}/b.json"], "quantity 'wobbel' is not one"),
