@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from metrostand.plugins.telemetry_sensor.emulator import SERIAL as EMU_SERIAL
 from metrostand.replay import replay
 from metrostand.runlog import RunLogReader
 from metrostand.session import run_procedure
@@ -61,15 +62,15 @@ def test_a_replay_with_other_limits_reports_the_verdict_it_no_longer_reproduces(
 
 def test_the_emulated_stand_passes_the_calibrated_sensor_and_fails_the_tilted_one(tmp_path):
     sets = {"step_deg": 4.0, "frames": 5}
-    good = accept(tmp_path, "emu_serial", sets=sets, serial="MFOV3-0042")
+    good = accept(tmp_path, "emu_serial", sets=sets)  # the emulated sensor reports its serial (its emulator's default)
     assert good["outcome"] == "pass", [m["message"] for m in good["measurements"]]
-    assert good["unit_under_test"]["serial"] == "MFOV3-0042" and good["unit_under_test"]["source"] == "--serial"
-    bad = accept(tmp_path, "emu_serial_tilted", sets=sets, serial="MFOV3-0042")
+    assert good["unit_under_test"]["serial"] == EMU_SERIAL and good["unit_under_test"]["source"] == "identity of device sensor"
+    bad = accept(tmp_path, "emu_serial_tilted", sets=sets, serial=EMU_SERIAL)
     assert bad["outcome"] == "fail" and failing(bad) == FAILING
     rep = replay(tmp_path / "emu_serial_tilted.mcap")  # the recorded bytes through the real drivers
     assert rep.ok and rep.verdict == "fail", (rep.divergence, rep.verdict_diffs)
     info = RunLogReader(tmp_path / "emu_serial_tilted.mcap").metadata["verdict"]
-    assert (info["outcome"], info["serial"], info["fail"]) == ("fail", "MFOV3-0042", "3")
+    assert (info["outcome"], info["serial"], info["fail"]) == ("fail", EMU_SERIAL, "3")
 
 
 def test_the_live_view_marks_the_failing_measurements(tmp_path):

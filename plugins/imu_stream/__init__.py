@@ -10,7 +10,8 @@ from typing import Any
 from metrostand.hooks import DeviceContext, DeviceKind, Emulator, ReplayFactory, hookimpl
 
 _EMULATOR = {"type": "object", "description": "start the emulator in-process: stage (the emulated turntable it is mounted "
-             "on; without one: angles_deg), listen (pty, default: TCP on loopback), rate_hz, faults, seed, counter0, batch_s, and "
+             "on; without one: angles_deg), listen (pty, default: TCP on loopback), rate_hz, faults, seed, counter0, batch_s, serial "
+             "(the serial it reports, default EMU-IMU-0001), and "
              "the hidden IMU as the simulated IMU's settings (truth, truth_seed, effects, noise, site, axes, mount_deg)"}
 SCHEMA = {"type": "object", "additionalProperties": False,
           "anyOf": [{"required": ["udp"]}, {"required": ["url"]}, {"required": ["emulator"]}],
@@ -23,7 +24,8 @@ SCHEMA = {"type": "object", "additionalProperties": False,
                          "discard_first": {"type": "integer", "minimum": 0},
                          "acc_lsb": {"type": "number", "exclusiveMinimum": 0, "description": "m/s² per count"},
                          "gyr_lsb": {"type": "number", "exclusiveMinimum": 0, "description": "rad/s per count"},
-                         "serial": {"type": "string"},
+                         "serial": {"type": "string", "description": "the IMU's serial, for a stream that does not "
+                                    "report one (an in-process emulator reports its own)"},
                          "encoder_latch": {"type": "boolean", "description": "frames carry the table angles latched at "
                                            "each sample: readings get a table_deg channel (default: on with an in-process "
                                            "emulator on a turntable)"},
@@ -53,19 +55,22 @@ def make_imu(settings: dict[str, Any], ctx: DeviceContext) -> Any:
     latch = "stage" in (settings.get("emulator") or {})
 
     def make(s: dict[str, Any], emulator: Any) -> SerialImu:
-        return SerialImu({**({"sync": True, "encoder_latch": latch} if emulator is not None else {}), **s}, ctx)
+        return SerialImu({**({"sync": True, "encoder_latch": latch} if emulator is not None else {}), **s,
+                          **({"serial": emulator.serial} if emulator is not None else {})}, ctx)
 
     return with_requested_emulator(settings, ctx, start, make)
 
 
 def replay_imu(settings: dict[str, Any], ctx: DeviceContext, tape: Any) -> Any:
     """The real frame parser fed the run log's recorded bytes, one recorded read at a time (``metrostand replay``)."""
+    from metrostand.transport.emulation import emulated_serial
     from metrostand.transport.replaying import replayed_stream
 
     from .driver import SerialImu
+    from .emulator import SERIAL
 
     latch = settings.get("encoder_latch", "stage" in (settings.get("emulator") or {}))  # as the recorded driver had it
-    return replayed_stream(lambda s: SerialImu(s, ctx), settings, tape, encoder_latch=latch)
+    return replayed_stream(lambda s: SerialImu(s, ctx), settings, tape, encoder_latch=latch, **emulated_serial(settings, SERIAL))
 
 
 def _serve(listen: str | None, settings: dict[str, Any]) -> None:

@@ -30,6 +30,7 @@ from metrostand.transport.stream_link import StreamLink
 from . import frame as fr
 
 BLOCK = 1024  # samples per noise block
+SERIAL = "EMU-IMU-0001"  # the serial it reports without a ``serial`` setting
 PTY_FIFO = 65536  # bytes of the IMU's output FIFO on a pty (1200 frames, 1.2 s at 1 kHz) while the line's queue is full
 Outputs = tuple[np.ndarray, np.ndarray, "np.ndarray | None"]
 
@@ -81,6 +82,7 @@ class ImuEmulator:
         self.gyr_lsb = float(s.get("gyr_lsb", fr.GYR_LSB))
         self.faults = FaultPlan(s.get("faults", ()))
         self.counter = int(s.get("counter0", 0)) & 0xFFFFFFFF
+        self.serial = str(s.get("serial", SERIAL))  # what it reports as its identity (the driver's identify)
         self.sent = 0  # frames handed to the link (not dropped by a fault)
         self.clock = clock
         self.link = StreamLink("imu-emu", PTY_FIFO)

@@ -24,11 +24,13 @@ SCHEMA = {"type": "object", "additionalProperties": False,
                          "retries": {"type": "integer", "minimum": 0},
                          "sync": {"type": "boolean", "description": "each capture asks the sensor to number its frames "
                                   "(a byte stream only; default: on with an in-process emulator, which supports it)"},
+                         "serial": {"type": "string", "description": "the sensor's serial, for a stream that does not "
+                                    "report one (an in-process emulator reports its own)"},
                          "sensor": SENSOR,
                          "emulator": {"type": "object", "description": "start the emulator in-process: rate_hz, faults, stage (peer "
                                       "turntable whose emulated angles it sees), light (peer star simulator: dark when off), "
                                       "builtin, truth, effects, centroid_sigma_px, fov_ids (the hidden truth and effects, as "
-                                      "star_sensor/sim_multifov)"}}}
+                                      "star_sensor/sim_multifov), serial (the serial it reports, default EMU-MFOV-0001)"}}}
 
 
 def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
@@ -50,16 +52,19 @@ def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
         return e, e.start(emu.get("listen"), emu.get("udp_to"))
 
     return with_requested_emulator(settings, ctx, start,
-                                   lambda s, emulator: TelemetrySensor({"sync": True, **s} if emulator is not None else s, ctx))
+                                   lambda s, emulator: TelemetrySensor({"sync": True, **s, "serial": emulator.serial}
+                                                                       if emulator is not None else s, ctx))
 
 
 def replay_sensor(settings: dict[str, Any], ctx: DeviceContext, tape: Any):
     """The real frame parser fed the run log's recorded bytes, one recorded read at a time (``metrostand replay``)."""
+    from metrostand.transport.emulation import emulated_serial
     from metrostand.transport.replaying import replayed_stream
 
     from .driver import TelemetrySensor
+    from .emulator import SERIAL
 
-    return replayed_stream(lambda s: TelemetrySensor(s, ctx), settings, tape)
+    return replayed_stream(lambda s: TelemetrySensor(s, ctx), settings, tape, **emulated_serial(settings, SERIAL))
 
 
 def _serve(listen: str | None, settings: dict[str, Any]) -> None:

@@ -32,11 +32,12 @@ class TelemetrySensor:
         self.image_size_px = tuple(sensor.get("image_size_px", settings.get("image_size_px", (2048, 2048))))
         self.pixel_pitch_mm = float(sensor.get("pixel_pitch_mm", settings.get("pixel_pitch_mm", 0.0055)))
         self.discard_first = int(settings.get("discard_first", 1))
+        self.serial = str(settings.get("serial", ""))
         self.stream = FrameStream(ctx, dict(settings), reader(), decode, set_counter, "receive telemetry")
         self.counters = self.stream.counters
 
     def identify(self) -> Identity:
-        return Identity("telemetry", "multi-FOV star sensor stream", "", "frame v1")
+        return Identity("telemetry", "multi-FOV star sensor stream", self.serial, "frame v1")
 
     def describe(self) -> list:
         return [SPOTS]

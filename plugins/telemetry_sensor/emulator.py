@@ -18,10 +18,14 @@ from .frame import counter_requests, encode
 from .scene import Scene
 
 
+SERIAL = "EMU-MFOV-0001"  # the serial it reports without a ``serial`` setting
+
+
 class TelemetryEmulator:
     def __init__(self, scene: Scene, settings: Mapping[str, Any] | None = None):
         s = dict(settings or {})
         self.scene = scene
+        self.serial = str(s.get("serial", SERIAL))  # what it reports as its identity (the driver's identify)
         self.rate_hz = float(s.get("rate_hz", 200.0))
         self.faults = FaultPlan(s.get("faults", ()))
         self.counter = 0
