@@ -195,15 +195,27 @@ def test_run_with_archive_registers_it_as_it_runs(tmp_path, capsys, monkeypatch)
     assert _main(capsys, "archive", "verify", "--db", db)[0] == 0
 
 
+def _serial_less_emu_stand(folder: Path) -> Path:
+    """emu_serial.yaml with its emulated telemetry sensor reporting no serial (``emulator: {serial: ""}``)."""
+    import yaml
+    from emulated_grid import STANDS
+
+    stand = yaml.safe_load((STANDS / "emu_serial.yaml").read_text())
+    stand["devices"]["sensor"]["settings"]["emulator"]["serial"] = ""
+    path = folder / "emu_serial_no_serial.yaml"
+    path.write_text(yaml.safe_dump(stand, sort_keys=False))
+    return path
+
+
 def test_run_serial_files_the_running_run_of_a_sensor_without_one(tmp_path, capsys, monkeypatch):
-    """The emulated stand's telemetry sensor reports no serial: ``run --serial`` names the unit from the start, so
+    """An emulated telemetry sensor that reports no serial: ``run --serial`` names the unit from the start, so
     the run is filed under it while it runs (before, the start's registration asked for the --serial it was given)."""
-    from emulated_grid import GRID, STANDS
+    from emulated_grid import GRID
 
     db = tmp_path / "lab.sqlite"
     seen = _after_registrations(monkeypatch, lambda log: _sensor_of(db, log))
     (tmp_path / "grid.yaml").write_text(GRID)
-    stand = STANDS / "emu_serial.yaml"
+    stand = _serial_less_emu_stand(tmp_path)
     code, _, err = _main(capsys, "run", tmp_path / "grid.yaml", "--stand", stand, "--out", tmp_path / "r.mcap",
                          "--serial", "TS-7", "--archive", db, "--no-progress")
     assert code == 0, err
@@ -218,13 +230,13 @@ def test_an_aborted_run_whose_archive_step_fails_reports_both_and_exits_as_abort
     import sys
     import time
 
-    from emulated_grid import GRID, STANDS
+    from emulated_grid import GRID
 
     from metrostand.errors import UserError
     from metrostand.runlog import RunLogReader
 
     (tmp_path / "grid.yaml").write_text(GRID.replace("half_width_deg: 0.5", "half_width_deg: 5.0"))  # 441 points
-    stand = STANDS / "emu_serial.yaml"
+    stand = _serial_less_emu_stand(tmp_path)
     db, log = tmp_path / "lab.sqlite", tmp_path / "r.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "metrostand.cli", "run", str(tmp_path / "grid.yaml"), "--stand",
                              str(stand), "--out", str(log), "--serial", "TS-7", "--archive", str(db), "--no-progress"],
