@@ -60,6 +60,8 @@ def bad(tmp_path_factory) -> Path:
     (d / "imu_bad_rate.yaml").write_text(imu.replace("      rate_hz: 200\n", "      rate_hz: -5\n", 1))
     (d / "imu_bad_nominal.yaml").write_text(imu.replace("    mount_deg: [0, 0, 0]\n", "    mount_deg: [0, 0]\n", 1))
     (d / "nan_safety.yaml").write_text(PAPER_STAND.read_text().replace("outer: {min_deg: -60, max_deg: 60,", "outer: {min_deg: -60, max_deg: .nan,", 1))
+    (d / "inf_half_width.yaml").write_text(PAPER_STAND.read_text().replace("half_width: 0.7", "half_width: .inf", 1))
+    (d / "nan_exposure.yaml").write_text(PAPER_STAND.read_text().replace("exposure_s: 0.1", "exposure_s: .nan", 1))
     (d / "level7.yaml").write_text(text.replace("level: 1.0}", "level: 7.0}", 1))
     (d / "analysis_typo.yaml").write_text(text.replace("name: multifov_calibration", "name: multifov_calibraton", 1))
     (d / "no_capture.yaml").write_text("name: no_capture\nsteps:\n  - move: {outer: 10}\n")
@@ -128,6 +130,7 @@ CASES: list[tuple[list[str], str]] = [
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/tiny.mcap"], "exists already, and a run log is never overwritten"),
     (["run", "{paper_proc}", "--stand", "{d}/nan_safety.yaml", "--set", "half_width_deg=40", "--set", "step_deg=5", "--out", "{d}/dead.mcap"],
      "nan_safety.yaml:39:36: safety.turntable.outer.max_deg: nan is not a finite number"),
+    (["run", "{accept}", "--stand", "{d}/nan_exposure.yaml", "--dry-run"], "nan_exposure.yaml:23:19: devices.sensor.settings.exposure_s: nan is not"),
     (["run", "{d}/level7.yaml", "--stand", "{paper_stand}", "--out", "{d}/dead.mcap"], "level7.yaml:18:30: steps[0].light.level: 7.0 is greater"),
     # validate
     (["validate", "{d}/nan_safety.yaml"], "nan_safety.yaml:39:36: safety.turntable.outer.max_deg: nan is not a finite number — write a finite"),
@@ -182,6 +185,8 @@ CASES: list[tuple[list[str], str]] = [
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{stand}", "--json", "{d}/b.json"], "declares no Type B inputs"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/badq_stand.yaml", "--json", "{d}/b.json"], "quantity 'wobbel' is not one"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/nohw_stand.yaml", "--json", "{d}/b.json"], "a rectangular distribution needs half_width"),
+    (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/inf_half_width.yaml", "--json", "{d}/b.json"],
+     "inf_half_width.yaml:58:47: uncertainty.inputs[0].half_width: inf is not a finite number"),
     (["budget", "{d}/nosuch.yaml", "--stand", "{paper_stand}", "--json", "{d}/b.json"], "nosuch.yaml: no such file"),
     (["budget", "{d}/headless.mcap", "--stand", "{d}/imu_inputs_stand.yaml", "--json", "{d}/b.json"],
      "headless.mcap: ends before its run header was written"),

@@ -1,5 +1,6 @@
 """Command options are checked where they are given, before any work: output paths that cannot be written,
-numbers that are not finite or out of range, and parameter names to hold fixed that the model does not have."""
+numbers that are not finite or out of range, and parameter names to hold fixed that the model does not have;
+a data set descriptor with a number that is not finite is refused where it is read."""
 from __future__ import annotations
 
 import argparse
@@ -75,3 +76,17 @@ def test_imu_calibrate_refuses_an_unknown_fixed_parameter(tmp_path, capsys):
     code, err = _main(["calibrate", ds / "dataset.yaml", "--json", tmp_path / "c.json", "--fixed", "acc.s_q"], capsys)
     assert code == 2 and "--fixed acc.s_q: the model has no such parameter (known: acc.s_x, acc.s_y, acc.s_z," in err, err
     assert not (tmp_path / "c.json").exists()
+
+
+def test_an_imu_data_set_with_a_non_finite_sample_rate_is_refused_at_its_descriptor(tmp_path, capsys):
+    ds = tmp_path / "imu"
+    assert cli.main(["imu", "simulate", str(ds), "--design", "faces6", "--static-s", "2", "--rate-hz", "50"]) == 0
+    capsys.readouterr()
+    desc = ds / "dataset.yaml"
+    text = desc.read_text()
+    assert "  sample_rate_hz: 50.0\n" in text
+    desc.write_text(text.replace("  sample_rate_hz: 50.0\n", "  sample_rate_hz: .nan\n"))
+    line = text[:text.index("sample_rate_hz")].count("\n") + 1
+    code, err = _main(["calibrate", desc, "--json", tmp_path / "c.json"], capsys)
+    assert code == 2 and err == f"metrostand calibrate: {desc}:{line}:19: sensor.sample_rate_hz: nan is not a finite number — write a " \
+                                "finite value (no .nan, .inf)\n", err

@@ -274,6 +274,7 @@ def read_dataset(path: str | Path) -> ImuDataset:
                            mark.line + 1 if mark else None) from None
     if doc.get("format") != FORMAT:
         raise DatasetError(f"format is {doc.get('format')!r}, expected {FORMAT!r}", desc, column="format")
+    _refuse_nonfinite(doc, desc)
     sensor = dict(doc.get("sensor") or {})
     units = dict(sensor.get("units") or {})
     for t, allowed in (("acc", ("m/s^2", "counts")), ("gyr", ("deg/s", "rad/s", "counts"))):
@@ -294,6 +295,14 @@ def read_dataset(path: str | Path) -> ImuDataset:
     ds._cache.update({k: v for k, v in cols.items() if k.startswith("codes_")})
     _check_segments(ds, csv, desc)
     return ds
+
+
+def _refuse_nonfinite(doc: Any, desc: Path) -> None:
+    """Refuse a descriptor with a number that is not finite (``sample_rate_hz: .nan``), located in it."""
+    from metrostand.validation import Marks, ValidationFailed, load_yaml_text, nonfinite_issues
+
+    if nonfinite_issues(doc, Marks(str(desc))):  # rare: only then parse again for the lines and columns
+        raise ValidationFailed(nonfinite_issues(doc, load_yaml_text(desc.read_text(encoding="utf-8"), str(desc))[1]))
 
 
 def _read_csv(csv: Path) -> dict[str, np.ndarray]:
