@@ -29,9 +29,12 @@ BOOL = {"anyOf": [{"type": "boolean"}, EXPR]}
 LEVEL = {"anyOf": [{"type": "number", "minimum": 0, "maximum": 1}, EXPR]}  # a light source's relative output (LightSource)
 STEPS = {"type": "array", "items": {"type": "object", "minProperties": 1, "maxProperties": 1}, "x-steps": True}
 ANGLES = {"type": "object", "additionalProperties": NUM}
-CAPTURE = {"type": "object", "properties": {"sensor": {"type": "string"}, "frames": INT}, "additionalProperties": False}
-_POINT_PROPS = {"stage": {"type": "string"}, "sensor": {"type": "string"}, "frames": INT, "settle_s": NUM,
-                "test_every": INT, "do": STEPS}
+FRAMES = {"anyOf": [{"type": "integer", "minimum": 1}, EXPR]}  # expressions: checked by num(..., low=) when compiled
+SECONDS = {"anyOf": [{"type": "number", "minimum": 0}, EXPR]}
+EVERY = {"anyOf": [{"type": "integer", "minimum": 0}, EXPR]}
+CAPTURE = {"type": "object", "properties": {"sensor": {"type": "string"}, "frames": FRAMES}, "additionalProperties": False}
+_POINT_PROPS = {"stage": {"type": "string"}, "sensor": {"type": "string"}, "frames": FRAMES, "settle_s": SECONDS,
+                "test_every": EVERY, "do": STEPS}
 
 
 def obj(props: dict[str, Any], required: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -43,10 +46,13 @@ def wrap_deg(angle: float) -> float:
     return (angle + 180.0) % 360.0 - 180.0
 
 
-def num(ctx: CompileContext, value: Any, what: str, kind: type = float) -> Any:
+def num(ctx: CompileContext, value: Any, what: str, kind: type = float, low: float | None = None) -> Any:
+    """``value`` evaluated: a finite number (``kind`` int: an integer), at least ``low`` if given."""
     v = ctx.eval(value)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (kind is int and v != int(v)):
-        raise ctx.error(f"{what}: expected {'an integer' if kind is int else 'a finite number'}, got {v!r}")
+    want = ("an integer" if kind is int else "a finite number") + ("" if low is None else f" >= {low:g}")
+    if (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (kind is int and v != int(v))
+            or (low is not None and v < low)):
+        raise ctx.error(f"{what}: expected {want}, got {v!r}")
     return kind(v)
 
 
@@ -56,12 +62,12 @@ def _angles(ctx: CompileContext, values: dict[str, Any]) -> dict[str, float]:
 
 def _points(targets: Iterator[dict[str, float]], body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
     stage = ctx.device("stage", body.get("stage"))
-    test_every = num(ctx, body.get("test_every", 0), "test_every", int)
+    test_every = num(ctx, body.get("test_every", 0), "test_every", int, low=0)
     do = body.get("do")
     if do is None:
         sensor = ctx.device("sensor", body.get("sensor"))
-        frames = num(ctx, body.get("frames", 1), "frames", int)
-        settle = num(ctx, body.get("settle_s", 0.0), "settle_s")
+        frames = num(ctx, body.get("frames", 1), "frames", int, low=1)
+        settle = num(ctx, body.get("settle_s", 0.0), "settle_s", low=0)
     for target in targets:
         seq, tags = ctx.new_point(test_every)
         ctx.point = seq
@@ -110,11 +116,11 @@ def _track(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
 
 
 def _settle(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
-    yield ctx.msg("sleep", seconds=num(ctx, body["seconds"], "seconds"))
+    yield ctx.msg("sleep", seconds=num(ctx, body["seconds"], "seconds", low=0))
 
 
 def _capture(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
-    yield ctx.msg("capture", ctx.device("sensor", body.get("sensor")), frames=num(ctx, body.get("frames", 1), "frames", int))
+    yield ctx.msg("capture", ctx.device("sensor", body.get("sensor")), frames=num(ctx, body.get("frames", 1), "frames", int, low=1))
 
 
 def _rate(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
@@ -213,7 +219,7 @@ BUILTIN_STEPS = [
              _grid, "zig-zag square grid of points over two axes (default outer, middle) around centre (default: the station)"),
     StepType("track", obj({**_POINT_PROPS, "points": {"anyOf": [{"type": "array", "items": ANGLES}, EXPR]}}, ("points",)),
              _track, "a list of points {axis: deg}"),
-    StepType("settle", obj({"seconds": NUM}, ("seconds",)), _settle, "wait on the stand clock (s)"),
+    StepType("settle", obj({"seconds": SECONDS}, ("seconds",)), _settle, "wait on the stand clock (s)"),
     StepType("capture", CAPTURE, _capture, "capture n frames"),
     StepType("rate", obj({"stage": {"type": "string"}, "axes": {**ANGLES, "minProperties": 1}, "duration_s": NUM, "angle_deg": NUM,
                            "settle_s": NUM, "capture": CAPTURE, "do": STEPS}, ("axes",)), _rate,

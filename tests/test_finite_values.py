@@ -122,3 +122,23 @@ def test_a_light_level_from_an_expression_is_checked_before_anything_moves(tmp_p
 def test_validate_of_a_procedure_alone_says_what_needs_the_stand(capsys):
     code, out, _ = _main(["validate", PROC], capsys)
     assert code == 0 and "need the stand: --stand STAND" in out
+
+
+@pytest.mark.parametrize("old,new,where", [
+    ('frames: "${frames}"', "frames: -2", ":27:21: steps[1].loop.steps[1].grid.frames: -2 is less than the minimum of 1"),
+    ('settle_s: "${settle_s}"', "settle_s: -1", ":28:23: steps[1].loop.steps[1].grid.settle_s: -1 is less than the minimum of 0"),
+    ('test_every: "${test_every}"', "test_every: -1", ":29:25: steps[1].loop.steps[1].grid.test_every: -1 is less than the minimum of 0"),
+])
+def test_a_point_value_out_of_its_range_is_refused_by_validate(old, new, where, tmp_path, capsys):
+    proc = _edit(PROC, old, new, tmp_path / "proc.yaml")
+    code, _, err = _main(["validate", proc], capsys)
+    assert code == 2 and f"{proc}{where}" in err, err
+
+
+def test_a_frame_count_from_an_expression_is_checked_before_anything_moves(tmp_path, capsys):
+    """A parameter without a ``min`` gives ``frames: -2``: refused when compiled (it used to be a device fault mid-run)."""
+    proc = _edit(PROC, 'frames: "${frames}"', 'frames: "${frames - 3}"', tmp_path / "proc.yaml")
+    log = tmp_path / "run.mcap"
+    code, _, err = _main(["run", proc, "--stand", STAND, "--set", "frames=1", "--set", "half_width_deg=0", "--out", log], capsys)
+    assert code == 2 and "steps[1].loop.steps[1].grid: frames: expected an integer >= 1, got -2" in err, err
+    assert not log.exists()
