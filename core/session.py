@@ -142,6 +142,9 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
     if not target.suffix and not target.exists():  # (an existing path is refused below) the results folder is named for the log without its suffix: the log's own path
         raise UserError("a run log needs a suffix: its result files go into the folder named for it without one",
                         file=target, hint=f"give --out {target.name}.mcap (nothing has run)")
+    if results_dir(target).is_file():  # checked now: its files are written only after the run's motion
+        raise UserError("is a file, but the run's result files go into the folder of that name", file=results_dir(target),
+                        hint="move it away or give another --out (nothing has run)")
     done_points = None
     if reader is not None:
         total = sum(1 for m in prep.messages if m.command == "point_begin")

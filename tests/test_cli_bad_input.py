@@ -62,6 +62,7 @@ def bad(tmp_path_factory) -> Path:
     (d / "nan_safety.yaml").write_text(PAPER_STAND.read_text().replace("outer: {min_deg: -60, max_deg: 60,", "outer: {min_deg: -60, max_deg: .nan,", 1))
     (d / "inf_half_width.yaml").write_text(PAPER_STAND.read_text().replace("half_width: 0.7", "half_width: .inf", 1))
     (d / "nan_exposure.yaml").write_text(PAPER_STAND.read_text().replace("exposure_s: 0.1", "exposure_s: .nan", 1))
+    (d / "taken").write_text("")  # where a run log taken.mcap would put its result files
     (d / "level7.yaml").write_text(text.replace("level: 1.0}", "level: 7.0}", 1))
     (d / "analysis_typo.yaml").write_text(text.replace("name: multifov_calibration", "name: multifov_calibraton", 1))
     (d / "no_capture.yaml").write_text("name: no_capture\nsteps:\n  - move: {outer: 10}\n")
@@ -128,6 +129,7 @@ CASES: list[tuple[list[str], str]] = [
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/nosuffix"], "nosuffix: a run log needs a suffix"),
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}"], "is a folder, expected the file to write"),
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/tiny.mcap"], "exists already, and a run log is never overwritten"),
+    (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/taken.mcap"], "taken: is a file, but the run's result files go into the folder of that name"),
     (["run", "{paper_proc}", "--stand", "{d}/nan_safety.yaml", "--set", "half_width_deg=40", "--set", "step_deg=5", "--out", "{d}/dead.mcap"],
      "nan_safety.yaml:39:36: safety.turntable.outer.max_deg: nan is not a finite number"),
     (["run", "{accept}", "--stand", "{d}/nan_exposure.yaml", "--dry-run"], "nan_exposure.yaml:23:19: devices.sensor.settings.exposure_s: nan is not"),
