@@ -2,12 +2,13 @@
 migrations on open, add, list, verify of a tampered log, history, and the schema the models declare."""
 from __future__ import annotations
 
+import re
 import shutil
 from pathlib import Path
 
 import pytest
 
-from archive_support import SERIAL, calibration_runs, postgresql_server, schema_differences
+from archive_support import SERIAL, STAND, calibration_runs, postgresql_server, schema_differences
 from metrostand import cli
 
 
@@ -46,6 +47,20 @@ def test_add_verify_and_history_on_postgresql(pg_url, logs, tmp_path, capsys):
     assert cli.main(["archive", "verify", "--db", pg_url]) == 3
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith(f"CHANGED run #5: {Path(copies[4]).resolve()}") and out[-1] == "5 files checked: 4 unchanged, 1 changed or vanished"
+
+
+def test_a_certificate_pdf_given_before_its_log_is_filed_under_it_on_postgresql(pg_url, logs, tmp_path, capsys):
+    log = Path(shutil.copy(logs[3], tmp_path / "cert_run.mcap"))
+    budget, lab = tmp_path / "budget.json", tmp_path / "lab.yaml"
+    assert cli.main(["budget", str(log), "--stand", str(STAND), "--json", str(budget)]) == 0
+    lab.write_text("lab: {name: Lab, address: Road 1}\n")
+    assert cli.main(["certificate", str(budget), "--lab", str(lab), "--out", str(tmp_path / "CERT")]) == 0
+    capsys.readouterr()
+    pdf = tmp_path / "CERT" / "certificate.pdf"
+    assert cli.main(["archive", "add", str(pdf), str(log), "--db", pg_url]) == 0, capsys.readouterr().err
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith(f"{log}: run #")  # registered first, though given last
+    assert re.fullmatch(rf"{re.escape(str(pdf))}: certificate #\d+ of run #\d+, calibration #\d+", lines[-1]), lines
 
 
 def test_models_and_migrations_agree_on_postgresql(pg_url):
