@@ -36,7 +36,7 @@ GRID = {"half_width_deg": (4.0, 4.25, 4.5, 4.75, 5.0), "side": (5, 7, 9, 11, 13,
         "order": ("zigzag", "shuffled")}
 SWEEP_GRID = {"axis": ("outer", "middle"), "lines": (3, 4, 5, 7), "inner_stations": (1, 2, 3, 4), "passes": (1, 2)}
 # the rasters' half widths follow the usable half field (:func:`.sweeps.field_half_width`: what the a-priori edge margin,
-# :mod:`.margin`, leaves of the image): the first multiple of the step at or beyond it, and the next ones; lines farther out
+# :mod:`.margin`, leaves of the image): the first multiple of the step at or beyond it, and the next; lines farther out
 # are cut to little (measured on the paper's stand at the default margin, field 4.225°, so 4.25° and 4.5°: 4.25° best,
 # 4.75° 5 % slower, 4.0° 23 % slower)
 SWEEP_WIDTH_STEP_DEG, SWEEP_WIDTHS = 0.25, 2

@@ -31,7 +31,8 @@ from .margin import DEFAULT, APriori, EdgeMargin
 from .tracks import nominal_model, timed_track, visible
 
 SAMPLE_DEG = 0.02  # spacing of the visibility test along a line
-FIELD_SCAN_DEG, FIELD_SAMPLE_DEG = 10.0, 0.005  # the field's scan (twice the paper's FOVs' half field: a wider one counts as 10°), its step
+# the field's scan, ± twice the paper's FOVs' half field (a wider field counts as 10°), and its step
+FIELD_SCAN_DEG, FIELD_SAMPLE_DEG = 10.0, 0.005
 
 
 @dataclass(frozen=True)
