@@ -72,9 +72,33 @@ def first_known(path: str | Path, table: Mapping[str, T], prefix: str = "", stan
     return next((table[f"{prefix}{f}"] for f in formats if f"{prefix}{f}" in table), None)
 
 
-def handler(command: str, path: str | Path) -> Callable[[argparse.Namespace], int] | None:
-    """The registered handler of ``command`` for the format of the data at ``path`` (:func:`first_known`), if any."""
+def handler(command: str, path: str | Path, own: str | None = None) -> Callable[[argparse.Namespace], int] | None:
+    """The registered handler of ``command`` for the format of the data at ``path`` (:func:`first_known`), if any.
+
+    ``own``: the data set format the command's default analysis reads; a descriptor naming a format neither it nor a
+    handler takes is then refused, listing the formats taken (before the default reader would only say it expected
+    ``own``)."""
     from .registry import default_registry
 
-    found = first_known(path, default_registry().all("data_handlers"), f"{command}/")
+    handlers = default_registry().all("data_handlers")
+    found = first_known(path, handlers, f"{command}/")
+    if found is None and own is not None:
+        file, doc = descriptor(path)
+        fmt = format_named(doc)
+        if fmt is not None and fmt != own:
+            from .errors import UserError
+
+            prefix = f"{command}/"
+            known = sorted({own} | {k[len(prefix):] for k in handlers if k.startswith(prefix) and RUN_LOG not in k})
+            raise UserError(f"format: {fmt!r} is no data set format that {command} takes (known: {', '.join(known)})",
+                            file=file, line=_key_line(file, "format"),
+                            hint=f"give a data set of a known format, or install the plugin that reads {fmt}")
     return found.run if found else None
+
+
+def _key_line(file: Path, key: str) -> int | None:
+    """The line (1-based) of the top-level ``key:`` in the YAML ``file``; None when it holds none such."""
+    for n, line in enumerate(file.read_text(encoding="utf-8").splitlines(), 1):
+        if line.startswith(f"{key}:"):
+            return n
+    return None

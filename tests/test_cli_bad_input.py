@@ -42,6 +42,8 @@ def bad(tmp_path_factory) -> Path:
                                              "standard_uncertainty: 200, unit: mGal, source: normal gravity formula}\n")
     (d / "binary.tiff").write_bytes(b"\x00\x01garbage" * 10)
     (d / "junk.json").write_text('{"format": "something else"}')
+    (d / "emu_fault.yaml").write_text("faults:\n  - {kind: bogus}\n")
+    (d / "emu_speed.yaml").write_text("speed: fast\n")
     text = PAPER_PROC.read_text()
     (d / "typo.yaml").write_text(text.replace("\nsteps:", "\nstesp:"))
     (d / "power.yaml").write_text(text.replace('frames: "${frames}"', 'frames: "${9**9**9}"'))
@@ -88,7 +90,12 @@ def bad(tmp_path_factory) -> Path:
     assert cli.main(["imu", "simulate", str(d / "imu_ds"), "--design", "single", "--static-s", "2", "--rate-hz", "50"]) == 0
     (d / "imu_cal_cut.json").write_text('{"format": "imu-calibration/1", "parameters": {}}')
     csv = d / "ds" / "observations.csv"
+    (d / "ds" / "other_format.yaml").write_text((d / "ds" / "dataset.yaml").read_text().replace("format: multifov-dataset/1",
+                                                                                              "format: other-dataset/1"))
+    few3 = lambda rows: [r for r in rows if not r.startswith("3,") or r.split(",")[1] in ("0", "1")]  # noqa: E731
     for name, edit in {"nan_cell": lambda rows: rows[:3] + [",".join(rows[3].split(",")[:8] + ["abc", "cal"])] + rows[4:],
+                       "nan_u": lambda rows: rows[:4] + [",".join(rows[4].split(",")[:7] + ["nan"] + rows[4].split(",")[8:])] + rows[5:],
+                       "few_fov3": few3,
                        "no_column": lambda rows: [rows[0].replace("u_px", "uu_px")] + rows[1:]}.items():
         (d / name).mkdir()
         (d / name / "dataset.yaml").write_text((d / "ds" / "dataset.yaml").read_text())
@@ -217,7 +224,19 @@ CASES: list[tuple[list[str], str]] = [
     (["certificate", "{d}/budget.json", "--lab", "{d}/lab_noaddress.yaml", "--out", "{d}/cert"], "lab_noaddress.yaml:2:3: lab: missing required field 'address'"),
     (["certificate", "{d}/budget.json", "--lab", "{d}/lab.yaml", "--customer", "{d}/customer_badkey.yaml", "--out", "{d}/cert"], "customer_badkey.yaml: tolerances for nosuch"),
     (["calibrate", "{d}/binary.yaml", "--json", "{d}/c.json"], "not a YAML file"),
-    (["calibrate", "{d}/nan_cell/dataset.yaml", "--json", "{d}/c.json"], "observations.csv:4:9: v_px: non-numeric value 'abc'"),
+    (["calibrate", "{d}/nan_cell/dataset.yaml", "--json", "{d}/c.json"], "observations.csv:4:9: v_px: non-numeric value 'abc' — write "
+     "the measured number there, or remove the row of a frame that has none"),
+    (["calibrate", "{d}/nan_u/dataset.yaml", "--json", "{d}/c.json"], "observations.csv:5:8: u_px: non-finite value nan — write the "
+     "measured number there, or remove the row of a frame that has none"),
+    (["calibrate", "{d}/few_fov3/dataset.yaml", "--json", "{d}/c.json"], "few_fov3/dataset.yaml: too few points to determine yaw[3], "
+     "pitch[3], roll[3], f[3], x0[3], y0[3] (points per FOV: {1: 20, 2: 20, 3: 2}) — the data set holds 2 calibration points of FOV 3 "
+     "(3 needed): add points of that FOV, or hold its parameters with --fixed"),
+    (["calibrate", "{d}/ds/other_format.yaml", "--json", "{d}/c.json"], "other_format.yaml:1: format: 'other-dataset/1' is no data set "
+     "format that calibrate takes (known: imu-dataset/1, multifov-dataset/1) — give a data set of a known format"),
+    (["diagnose", "{d}/ds/other_format.yaml", "--json", "{d}/g.json"], "is no data set format that diagnose takes (known: imu-dataset/1, "
+     "multifov-dataset/1)"),
+    (["imu", "import", "{d}/binary.yaml", "--sample-rate-hz", "100", "--out", "{d}/imu"], "binary.yaml:1:1: not a CSV file (byte 0x89 "
+     "is not UTF-8 text) — give the CSV file, not a binary one"),
     (["calibrate", "{d}/ds/dataset.yaml", "--json", "{d}/c.json", "--effect", "nosuch:x=1"], "unknown model extension 'nosuch'"),
     (["calibrate", "{d}/tiny.mcap", "--json", "{d}/c.json"], "tiny.mcap: is not an MCAP file"),
     (["diagnose", "{d}/nosuch.yaml", "--json", "{d}/g.json"], "nosuch.yaml: no such file"),
@@ -269,6 +288,10 @@ CASES: list[tuple[list[str], str]] = [
     (["emulate", "modbus_turntable", "--listen", "{busy}"], "--listen {busy}: cannot listen there: Address already in use — give --listen another"),
     (["emulate", "telemetry_sensor", "--listen", "{busy}"], "--listen {busy}: cannot listen there: Address already in use — give --listen another"),
     (["emulate", "imu", "--listen", "{busy}"], "--listen {busy}: cannot listen there: Address already in use — give --listen another"),
+    (["emulate", "scpi_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_fault.yaml"], "emu_fault.yaml: emulator settings: "
+     "unknown fault kind 'bogus' (known: no_reply, delayed_reply, corrupt, protocol_error, drop_connection, stuck_axis, interlock)"),
+    (["emulate", "modbus_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_speed.yaml"],
+     "emu_speed.yaml: emulator settings: could not convert string to float: 'fast' — fix that setting"),
     (["emulate", "scpi_turntable", "--listen", "abc"], "--listen abc: expected host:port with a port number 0..65535, got 'abc'"),
     (["emulate", "imu", "--listen", "127.0.0.1:99999"], "expected host:port with a port number 0..65535"),
     (["plugins", "--nosuch"], "unrecognized arguments: --nosuch"),
@@ -413,3 +436,18 @@ def test_limit_violations_once_per_step_with_a_count(capsys):
                         r"point \d+: stage 'turntable' axis outer target 62 deg outside the soft limits \[-60, 60\] deg "
                         r"\(and 204 more of this step\)", line), line
     assert "REJECTED: 615 violation(s) of the stand's limits in 3 step(s)" in out
+
+
+@pytest.mark.parametrize("command", ["calibrate", "diagnose"])
+def test_a_cut_run_log_without_a_fov_names_the_log_and_what_to_do(command, bad, capsys):
+    """A run killed in FOV 2 (no point of FOV 3): after the warning that it ends early, the one error line names the
+    run log, how many calibration points of FOV 3 it holds against those needed, and what to do."""
+    code = cli.main([command, str(bad / "cut.mcap"), "--json", str(bad / f"{command}-cut.json")])
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert code == 2 and "Traceback" not in out + err and len(lines) == 2, err
+    assert lines[0].startswith(f"metrostand {command}: warning: {bad / 'cut.mcap'}: ends after point 90"), lines[0]
+    assert lines[1] == (f"metrostand {command}: {bad / 'cut.mcap'}: too few points to determine yaw[3], pitch[3], roll[3], f[3], x0[3], "
+                        "y0[3] (no points in FOV 3; points per FOV: {1: 40, 2: 33, 3: 0}) — the run log holds 0 calibration points of "
+                        "FOV 3 (3 needed): recover or resume it if the run was cut short (metrostand recover / run … --resume), else "
+                        "re-run with more points of that FOV"), lines[1]

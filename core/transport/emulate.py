@@ -54,4 +54,9 @@ def run(args: argparse.Namespace) -> int:
             raise
         raise UserError(f"{where}: cannot listen there: {exc.strerror}",
                         hint="give --listen another address (HOST:PORT, port 0: any free one) or stop what holds it") from None
+    except ValueError as exc:  # an emulator refusing a value of the settings file (a bug without one)
+        if not args.settings:
+            raise
+        raise UserError(f"emulator settings: {exc}", file=args.settings,
+                        hint=f"fix that setting (the {args.name} emulator's settings: docs/hardware.md)") from None
     return 0

@@ -57,13 +57,19 @@ def configure(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from metrostand.formats import handler
 
-    other = handler("diagnose", args.data)  # another sensor type's data set (its format: line)
+    from metrostand.plugins.multifov.dataset import FORMAT as DATASET
+
+    other = handler("diagnose", args.data, DATASET)  # another sensor type's data set (its format: line)
     if other is not None:
         return other(args)
     from metrostand.plugins.multifov.commands import warner
     from metrostand.plugins.multifov.dataset import load_any
+    from metrostand.plugins.multifov.estimator import UndeterminedParametersError
 
-    result = run_diagnosis(load_any(args.data, warn=warner("diagnose")), args.report, args.alpha)
+    try:
+        result = run_diagnosis(load_any(args.data, warn=warner("diagnose")), args.report, args.alpha)
+    except UndeterminedParametersError as exc:
+        raise exc.of(args.data) from None
     Path(args.json).write_text(json.dumps(result, indent=1, default=float), encoding="utf-8")
     for line in summary_lines(result):
         print(line)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from metrostand.errors import UserError
+from metrostand.errors import UserError, read_text
 
 from .dataset import MIN_SAMPLES, SENSOR, ImuDataset
 
@@ -32,8 +32,10 @@ def _read_samples(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray | None]
 
     if not path.is_file():
         raise UserError("no such session file", file=path)
+    text = read_text(path, "CSV")  # a binary file is refused as the other commands refuse one, its bytes not echoed
     try:
-        table = pcsv.read_csv(path, convert_options=pcsv.ConvertOptions(column_types={"part": pa.string()}))
+        table = pcsv.read_csv(pa.py_buffer(text.encode("utf-8")),
+                              convert_options=pcsv.ConvertOptions(column_types={"part": pa.string()}))
     except pa.ArrowInvalid as exc:
         raise UserError(f"unreadable CSV ({exc})", file=path) from None
     missing = [c for c in SENSOR if c not in table.column_names]
@@ -56,9 +58,10 @@ def _read_samples(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray | None]
 
 def _labels_from_sections(n: int, sections_path: Path) -> np.ndarray:
     try:
-        doc = json.loads(sections_path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise UserError(f"unreadable section list ({exc})", file=sections_path) from None
+        doc = json.loads(read_text(sections_path, "JSON"))
+    except json.JSONDecodeError as exc:
+        raise UserError(f"not JSON ({exc.msg})", file=sections_path, line=exc.lineno, col=exc.colno,
+                        hint="give --sections a JSON object {section: {start, end}, ...}") from None
     labels = np.full(n, "", dtype=object)
     for name, rng in doc.items():
         if name not in STATICS and name not in TURNS:

@@ -65,15 +65,20 @@ def _calibrate_configure(p: argparse.ArgumentParser) -> None:
 def _calibrate_run(args: argparse.Namespace) -> int:
     from metrostand.formats import handler
 
-    other = handler("calibrate", args.data)  # another sensor type's data set (its format: line)
+    from .dataset import FORMAT
+
+    other = handler("calibrate", args.data, FORMAT)  # another sensor type's data set (its format: line)
     if other is not None:
         return other(args)
     from .dataset import load_any
-    from .estimator import calibrate
+    from .estimator import UndeterminedParametersError, calibrate
     from .sim_sensor import build_effects
 
     ds = load_any(args.data, warn=warner("calibrate"))
-    res = calibrate(ds, build_effects(args.effect), fixed=args.fixed, loss=args.loss)
+    try:
+        res = calibrate(ds, build_effects(args.effect), fixed=args.fixed, loss=args.loss)
+    except UndeterminedParametersError as exc:
+        raise exc.of(args.data) from None
     from .checks import check, headline
 
     doc = res.to_json_dict()

@@ -28,6 +28,7 @@ INTEGER = ("fov", "point", "frame")
 ANGLES = ("outer_deg", "middle_deg", "inner_deg")
 ANGLE_TOL_DEG = 1e-9
 DUPLICATES_NAMED = 5  # duplicated rows named in the rejection (their count is always given)
+CELL_HINT = "write the measured number there, or remove the row of a frame that has none"
 
 
 class DatasetError(UserError, ValueError):
@@ -186,12 +187,13 @@ def _locate_bad_cell(text: str, path: Path, header: list[str], cols: Sequence[in
             continue
         cells = ln.split(",")
         if len(cells) != len(header):
-            return DatasetError(f"expected {len(header)} fields, found {len(cells)}", path, lineno, None, None)
+            return DatasetError(f"expected {len(header)} fields, found {len(cells)}", path, lineno, None, None,
+                                hint="give the row one value per column of the header")
         for c in cols:
             try:
                 float(cells[c])
             except ValueError:
-                return DatasetError(f"non-numeric value {cells[c].strip()!r}", path, lineno, c + 1, header[c])
+                return DatasetError(f"non-numeric value {cells[c].strip()!r}", path, lineno, c + 1, header[c], hint=CELL_HINT)
     return DatasetError("cannot parse the table", path, None, None, None)
 
 
@@ -202,47 +204,50 @@ def read_frames(csv_path: Path, fov_ids: Sequence[int], image_size_px: tuple[int
     header = [h.strip() for h in head.split(",")]
     for name in NUMERIC:
         if name not in header:
-            raise DatasetError(f"missing column {name!r} (header: {', '.join(header)})", csv_path, 1, None, name)
+            raise DatasetError(f"missing column {name!r} (header: {', '.join(header)})", csv_path, 1, None, name,
+                               hint=f"give the header the columns {', '.join(NUMERIC)} (docs/conventions.md §7)")
     cols = [header.index(n) for n in NUMERIC]
     try:
         table = np.loadtxt(io.StringIO(body), delimiter=",", usecols=cols, ndmin=2, dtype=float, comments=None)
     except ValueError:
         raise _locate_bad_cell(text, csv_path, header, cols) from None
     if table.shape[0] == 0:
-        raise DatasetError("no observations", csv_path, 2, None, None)
+        raise DatasetError("no observations", csv_path, 2, None, None, hint="export or simulate the data set again")
     lines: np.ndarray | None = None
 
-    def reject(row: int, name: str, message: str) -> DatasetError:
+    def reject(row: int, name: str, message: str, hint: str) -> DatasetError:
         nonlocal lines
         if lines is None:
             lines = _line_numbers(text)
-        return DatasetError(message, csv_path, int(lines[row]), header.index(name) + 1, name)
+        return DatasetError(message, csv_path, int(lines[row]), header.index(name) + 1, name, hint=hint)
 
     bad = ~np.isfinite(table)
     if bad.any():
         row, c = np.argwhere(bad)[0]
-        raise reject(row, NUMERIC[c], f"non-finite value {table[row, c]!r}")
+        raise reject(row, NUMERIC[c], f"non-finite value {table[row, c]!r}", CELL_HINT)
     for name in INTEGER:
         v = table[:, NUMERIC.index(name)]
         nonint = np.flatnonzero(v != np.round(v))
         if len(nonint):
-            raise reject(nonint[0], name, f"expected an integer, got {v[nonint[0]]!r}")
+            raise reject(nonint[0], name, f"expected an integer, got {v[nonint[0]]!r}", f"write {name} as a whole number")
     fov = table[:, 0].astype(int)
     unknown = np.flatnonzero(~np.isin(fov, np.asarray(fov_ids)))
     if len(unknown):
-        raise reject(unknown[0], "fov", f"unknown FOV id {fov[unknown[0]]} (descriptor ids: {', '.join(map(str, fov_ids))})")
+        raise reject(unknown[0], "fov", f"unknown FOV id {fov[unknown[0]]} (descriptor ids: {', '.join(map(str, fov_ids))})",
+                     "fix the id, or describe that FOV in the descriptor's sensor.fovs")
     width, height = image_size_px
     for name, k, size in (("u_px", 7, width), ("v_px", 8, height)):
         out = np.flatnonzero((table[:, k] < 0) | (table[:, k] > size))
         if len(out):
-            raise reject(out[0], name, f"centroid {table[out[0], k]!r} outside the image (0 .. {size} px)")
+            raise reject(out[0], name, f"centroid {table[out[0], k]!r} outside the image (0 .. {size} px)",
+                         "check the centroid and the descriptor's sensor.image_size_px")
     test = np.zeros(len(table), bool)
     if "role" in header:
         ri = header.index("role")
         roles = np.array([ln.split(",")[ri].strip() for ln in body.split("\n") if ln.strip()])
         wrong = np.flatnonzero((roles != "cal") & (roles != "test"))
         if len(wrong):
-            raise reject(wrong[0], "role", f"role must be 'cal' or 'test', got {roles[wrong[0]]!r}")
+            raise reject(wrong[0], "role", f"role must be 'cal' or 'test', got {roles[wrong[0]]!r}", "write cal or test")
         test = roles == "test"
     point = table[:, 1].astype(int)
     key = fov.astype(np.int64) * (int(point.max(initial=0)) + 1) + point
@@ -256,7 +261,8 @@ def read_frames(csv_path: Path, fov_ids: Sequence[int], image_size_px: tuple[int
         more = f" and {len(dup) - DUPLICATES_NAMED} more" if len(dup) > DUPLICATES_NAMED else ""
         r = dup[0]
         raise reject(r, "frame", f"frame {frame[r]} of point {point[r]} of FOV {fov[r]} appears twice: {len(dup)} duplicated "
-                                 f"row{'s' * (len(dup) > 1)}, lines {named}{more} (fov, point, frame must be unique)")
+                                 f"row{'s' * (len(dup) > 1)}, lines {named}{more} (fov, point, frame must be unique)",
+                     "remove the repeated rows")
     angles = table[:, 4:7]
     diff = np.abs(angles - angles[first][inv]) > ANGLE_TOL_DEG
     if diff.any():
@@ -265,10 +271,12 @@ def read_frames(csv_path: Path, fov_ids: Sequence[int], image_size_px: tuple[int
         if lines is None:
             lines = _line_numbers(text)
         raise reject(row, ANGLES[c], f"frames of point {point[row]} of FOV {fov[row]} disagree on the turntable angles: "
-                                     f"{angles[row, c]!r} here, {angles[ref, c]!r} on line {lines[ref]}")
+                                     f"{angles[row, c]!r} here, {angles[ref, c]!r} on line {lines[ref]}",
+                     "give every frame of a point its angles, or number the frames at other angles as another point")
     mixed = np.flatnonzero(test != test[first][inv])
     if len(mixed):
-        raise reject(mixed[0], "role", f"frames of point {point[mixed[0]]} of FOV {fov[mixed[0]]} disagree on the role")
+        raise reject(mixed[0], "role", f"frames of point {point[mixed[0]]} of FOV {fov[mixed[0]]} disagree on the role",
+                     "give every frame of a point the same role")
     return Frames(fov, point, frame, table[:, 3], np.ascontiguousarray(angles),
                   np.ascontiguousarray(table[:, 7:9]), test)
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from functools import cached_property, partial
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Iterable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
@@ -96,11 +97,27 @@ class EstimatorModel(Protocol):
 
 
 class UndeterminedParametersError(UserError, ValueError):
-    """The data cannot determine some free parameters; ``names`` lists them."""
+    """The data cannot determine some free parameters; ``names`` lists them, ``short`` the FOVs with too few
+    calibration points for their own parameters: {FOV id: (points, points needed)}."""
 
-    def __init__(self, names: Sequence[str], message: str):
+    def __init__(self, names: Sequence[str], message: str, short: dict[int, tuple[int, int]] | None = None):
         self.names = list(names)
+        self.short = dict(short or {})
         super().__init__(message)
+
+    def of(self, source: str | Path) -> UndeterminedParametersError:
+        """This error naming the data set or run log ``source`` the points came from, with what to do about it."""
+        self.file = source
+        log = Path(source).suffix.lower() == ".mcap"
+        if not self.short:
+            self.hint = "widen the grid or add points, or hold these parameters with --fixed"
+            return self
+        held = "; ".join(f"{n} calibration point{'s' * (n != 1)} of FOV {fid} ({need} needed)"
+                         for fid, (n, need) in self.short.items())
+        todo = ("recover or resume it if the run was cut short (metrostand recover / run … --resume), else re-run with "
+                "more points of that FOV") if log else "add points of that FOV, or hold its parameters with --fixed"
+        self.hint = f"the {'run log' if log else 'data set'} holds {held}: {todo}"
+        return self
 
 
 def check_fixed(fixed: Iterable[str], keys: Sequence[str]) -> None:
@@ -301,17 +318,18 @@ def _check_counts(model: EstimatorModel, obs: Observations, free: np.ndarray) ->
     keys = model.layout.keys
     ng = model.layout.n_global
     counts = {fid: int(np.sum(obs.fov == fid)) for fid in model.geometry.fov_ids}
-    under = []
+    under, short = [], {}
     for fid, n in counts.items():
         cols = model.layout.local_columns(fid)[ng:]
         own = [keys[c] for c in cols if free[c]]
         if own and 2 * n < len(own):
             under += own
+            short[fid] = (n, -(-len(own) // 2))  # a point gives two residuals (u, v)
     if under:
         empty = [str(f) for f, n in counts.items() if n == 0]
         why = f"no points in FOV {', '.join(empty)}; " if empty else ""
         raise UndeterminedParametersError(under, f"too few points to determine {', '.join(under)} "
-                                          f"({why}points per FOV: {counts})")
+                                          f"({why}points per FOV: {counts})", short)
     k = int(free.sum())
     if 2 * len(obs) <= k:
         names = [keys[i] for i in np.flatnonzero(free)]
