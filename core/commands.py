@@ -133,28 +133,6 @@ def _close_options(options: list[tuple], failure: BaseException | None) -> None:
         raise first
 
 
-class _Progress:
-    """A rich progress bar of points (done, rate, time left); used only on a terminal."""
-
-    def __init__(self) -> None:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        self.bar = Progress(TextColumn("points"), BarColumn(), MofNCompleteColumn(),
-                            TextColumn("{task.fields[rate]:.1f}/s"), TimeRemainingColumn(), transient=True)
-        self.task = None
-
-    def __call__(self, done: int, total: int) -> None:
-        if self.task is None:
-            self.bar.start()
-            self.task = self.bar.add_task("points", total=total, rate=0.0)
-        t = self.bar.tasks[0]
-        self.bar.update(self.task, completed=done, rate=t.speed or 0.0)
-
-    def close(self) -> None:
-        if self.task is not None:
-            self.bar.stop()
-
-
 def _run_run(args: argparse.Namespace) -> int:
     from .errors import UserError
     from .runner import RunAborted
@@ -179,7 +157,9 @@ def _run_run(args: argparse.Namespace) -> int:
 
             live = LiveView(args.rerun)
         if not args.no_progress and not args.dry_run and sys.stderr.isatty():
-            progress = _Progress()
+            from .progress import Progress
+
+            progress = Progress("run")
         result, path = run_procedure(args.procedure, args.stand, out=args.out, sets=args.sets, seed=args.seed, dry_run=args.dry_run,
                                      resume=args.resume, live=live, progress=progress, serial=args.serial,
                                      on_log=on_log if options else None)

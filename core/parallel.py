@@ -8,7 +8,7 @@ with one BLAS thread too, so a trial gives the same numbers wherever it runs (sa
 from __future__ import annotations
 
 import os
-from typing import Callable, Sequence, TypeVar
+from typing import Callable, Iterable, Sequence, TypeVar
 
 J = TypeVar("J")
 R = TypeVar("R")
@@ -33,19 +33,30 @@ def _one_blas_thread() -> None:
     threadpool_limits(limits=1)
 
 
-def map_trials(fn: Callable[[J], R], jobs: Sequence[J], workers: int | None = None, scheduler: str | None = None) -> list[R]:
+def map_trials(fn: Callable[[J], R], jobs: Sequence[J], workers: int | None = None, scheduler: str | None = None,
+               progress: Callable[[int, int], None] | None = None) -> list[R]:
     """``[fn(j) for j in jobs]`` in order; on the dask.distributed cluster at ``scheduler`` (``tcp://HOST:PORT``)
     when given, else in ``workers`` processes (None: all cores), in this process when ``workers`` is 1 or
-    there is a single job."""
+    there is a single job. ``progress(done, total)`` is called as results come in (the results are the same)."""
     if scheduler is not None:
-        return _on_cluster(fn, jobs, scheduler)
+        return _on_cluster(fn, jobs, scheduler, progress)
     if workers == 1 or len(jobs) <= 1:
-        return [fn(j) for j in jobs]
+        return _counted((fn(j) for j in jobs), len(jobs), progress)
     from concurrent.futures import ProcessPoolExecutor  # not at import: the CLI imports this module at start-up
 
     n = workers or os.cpu_count() or 1
     with ProcessPoolExecutor(max_workers=n, initializer=_one_blas_thread) as pool:
-        return list(pool.map(fn, jobs, chunksize=max(1, len(jobs) // (4 * n))))
+        return _counted(pool.map(fn, jobs, chunksize=max(1, len(jobs) // (4 * n))), len(jobs), progress)
+
+
+def _counted(results: Iterable[R], total: int, progress: Callable[[int, int], None] | None) -> list[R]:
+    """The results in order, ``progress(done, total)`` after each."""
+    out = []
+    for r in results:
+        out.append(r)
+        if progress is not None:
+            progress(len(out), total)
+    return out
 
 
 CONNECT_TIMEOUT_S = 20
@@ -59,7 +70,7 @@ def _one_thread_call(fn: Callable[[J], R], job: J) -> R:
         return fn(job)
 
 
-def _on_cluster(fn: Callable[[J], R], jobs: Sequence[J], address: str) -> list[R]:
+def _on_cluster(fn: Callable[[J], R], jobs: Sequence[J], address: str, progress: Callable[[int, int], None] | None = None) -> list[R]:
     """The jobs on the cluster at ``address``, results in job order; an unreachable scheduler is a UserError."""
     from functools import partial
 
@@ -76,4 +87,8 @@ def _on_cluster(fn: Callable[[J], R], jobs: Sequence[J], address: str) -> list[R
                         hint="start one (dask scheduler, dask-jobqueue, Kubernetes) and give its tcp://HOST:PORT") from None
     with client:
         futures = client.map(partial(_one_thread_call, fn), list(jobs), pure=False)
+        if progress is not None:
+            from distributed import as_completed
+
+            _counted(as_completed(futures), len(futures), progress)
         return client.gather(futures)

@@ -334,3 +334,28 @@ def test_a_tighter_a_priori_lets_the_search_try_and_pick_a_wider_raster(setup) -
     print({name: (b.candidate.half_width_deg, round(b.seconds)) for name, b in best.items()})
     assert best["tight"].candidate.half_width_deg == max(widths["tight"])
     assert best["tight"].seconds < best["default"].seconds
+
+
+def test_progress_names_each_stage_and_counts_the_search_without_changing_the_design(doc, capsys) -> None:
+    """``metrostand design`` on a log (no terminal): one line per stage on stderr; the search's candidates counted."""
+    from metrostand.plugins.design.effects_check import hidden_scales
+    from metrostand.progress import Progress
+
+    class Counted(Progress):
+        def __call__(self, done: int, total: int) -> None:
+            counts.append((self.label, done, total))
+
+    counts: list[tuple[str, int, int]] = []
+    capsys.readouterr()
+    again = design(STAND, grid=SMALL_GRID, sweep_grid=SMALL_SWEEPS, pool=SMALL_POOL, rounds=6, workers=1,
+                   effect_scale=list(hidden_scales().items()), progress=Counted("design", bar=False))
+    lines = capsys.readouterr().err.splitlines()
+    n = again["search"]["candidates"]
+    assert [ln.split(" s: ", 1)[1] for ln in lines] == [
+        "effects on the pool", f"search: grids, sweeps ({n})", "best sweep, every frame", "information bound",
+        "swept tracks' bound", "allocation"]
+    assert all(ln.startswith("metrostand design: ") for ln in lines)
+    assert counts == [("search: grids, sweeps", k, n) for k in range(1, n + 1)]
+    same = {k: v for k, v in again.items() if k not in ("search", "layout", "track", "prior")}
+    assert same == {k: v for k, v in doc.items() if k not in ("search", "layout", "track", "prior")}
+    assert {k: v for k, v in again["search"].items() if k != "seconds"} == {k: v for k, v in doc["search"].items() if k != "seconds"}

@@ -27,3 +27,17 @@ def test_workers_use_one_blas_thread_also_for_libraries_they_load(tmp_path):
     run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env, timeout=120)
     assert run.returncode == 0, run.stderr
     assert run.stdout.strip() == "[[1], [1], [1], [1]]", run.stdout
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def test_progress_counts_the_results_in_order_and_leaves_them_unchanged():
+    from metrostand.parallel import map_trials
+
+    for workers in (1, 2):
+        calls: list[tuple[int, int]] = []
+        assert map_trials(_square, list(range(9)), workers=workers, progress=lambda d, t: calls.append((d, t))) == [
+            x * x for x in range(9)]
+        assert calls == [(k, 9) for k in range(1, 10)], workers

@@ -121,12 +121,14 @@ def resolve_targets(paper: dict[str, float], given: list[tuple[str, float]], mar
 def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: float = DEFAULT_MARGIN,
            effect_scale: list[tuple[str, float]] = (), settle_s: float = 0.5, workers: int | None = None,
            scheduler: str | None = None, grid: dict[str, Any] | None = None, sweep_grid: dict[str, Any] | None = None,
-           pool: Any = None, rounds: int = 25, a_priori: list[tuple[str, float]] = ()) -> dict[str, Any]:
+           pool: Any = None, rounds: int = 25, a_priori: list[tuple[str, float]] = (), progress: Any = None) -> dict[str, Any]:
     """The design document (``metrostand-design/1``) of a stand; ``grid`` and ``sweep_grid`` narrow the candidate
     families (stop-and-stare grids, swept rasters), ``pool`` (the bound's candidate points, default
     :data:`.bound.POOL`) and ``rounds`` (of the bound's λ) make the bound coarser; ``a_priori`` replaces half-widths
     of :class:`.margin.APriori` (the points' edge margin). Beside the JSON, ``layout``, ``track`` and ``prior`` hold the
-    designed layout, its candidate and the :class:`.margin.APriori` the search used (objects, for the Monte Carlo)."""
+    designed layout, its candidate and the :class:`.margin.APriori` the search used (objects, for the Monte Carlo).
+    ``progress`` (a :class:`metrostand.progress.Progress`) is told each stage once the inputs are checked, and the
+    search's candidates as they come in; the document does not depend on it."""
     from metrostand.plugins.diagnosis.diagnose import registry_effects
 
     from . import information as inf
@@ -150,21 +152,29 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     problem = S.Problem(setup.nominal, setup.timing, setup.sigma_px, {}, effects, scale, settle_s, prior=prior)
     paper_pred, paper_sig, paper_points, paper_s = S.paper_reference(problem)
     problem.targets = resolve_targets(paper_pred.targeted(), list(targets), margin)
+    stage = progress.stage if progress is not None else (lambda label, total=None: None)
+    stage("effects on the pool")
     # effects whose first-order signature the base parameters absorb on every candidate track: no track reveals them
     pool = pool or POOL
     on_pool = pool_significance(problem, pool)
     blind = sorted(k for k, v in on_pool.items() if v < problem.min_significance)
     problem.effects = [e for e in effects if inf.effect_label(e) not in blind]
     field = field_half_width(setup.nominal, prior)  # the rasters' half widths follow what the edge margin leaves
-    _, evals = S.search(problem, S.candidates(settle_s, grid) + S.sweep_candidates(field, sweep_grid), workers, scheduler)
+    cands = S.candidates(settle_s, grid) + S.sweep_candidates(field, sweep_grid)
+    stage("search: grids, sweeps", len(cands))
+    _, evals = S.search(problem, cands, workers, scheduler, progress)
     swept = [isinstance(e.candidate, SweepCandidate) for e in evals]
     grid_best = _least([e for e, s in zip(evals, swept) if not s])
     sweep_best = _least([e for e, s in zip(evals, swept) if s])
     if sweep_best is not None:  # its figures with every frame its own row, not the search's grouped frames
+        stage("best sweep, every frame")
         sweep_best = S.sweep_exact(problem, sweep_best)
+    stage("information bound")
     bound = information_bound(setup.nominal, setup.sigma_px, problem.targets, setup.timing.frame_period_s, pool, rounds, prior=prior)
+    stage("swept tracks' bound")
     lines = sweep_bound(setup.nominal, setup.sigma_px, problem.targets, setup.timing.frame_period_s, min(rounds, SWEEP_BOUND_ROUNDS),
                         prior=prior)
+    stage("allocation")
     allocated, alloc_layout = evaluate_allocation(problem, bound, settle_s)
     ranked = sorted((e for e in (grid_best, allocated, sweep_best) if e is not None and e.feasible), key=lambda e: e.seconds)
     if not ranked:
@@ -277,25 +287,32 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--trials {args.trials}: must be >= 0")
     if not math.isfinite(args.settle) or args.settle < 0:
         raise UserError(f"--settle {args.settle}: must be a finite number >= 0")
+    from metrostand.progress import Progress
+
     out = Path(args.out)
-    doc = design(args.stand, targets=args.targets, margin=args.margin, effect_scale=args.effect_scale, settle_s=args.settle,
-                 workers=args.workers, scheduler=args.scheduler, a_priori=args.a_priori)
-    lay, cand, prior = doc.pop("layout"), doc.pop("track"), doc.pop("prior")
-    d = doc["design"]
-    out.mkdir(parents=True, exist_ok=True)
-    text = procedure_yaml(lay, cand, "designed_track",
-                          f"Designed by metrostand design for {args.stand}: {describe(d['candidate'], d['points'])} "
-                          f"{d['lab_time_s'] / 3600:.2f} h on the stand ({d['lab_time_over_paper']:.3f} of the paper's protocol).")
-    (out / "track.yaml").write_text(text, encoding="utf-8")
-    if args.trials:
-        setup = stand_setup(args.stand)
-        mc = {}
-        paper = layout(setup.nominal, PAPER, prior=prior)  # inside the margin the search kept
-        for name, c, lay_ in (("design", cand, lay), ("paper", PAPER, paper)):
-            track, _ = track_of(lay_, c, setup.timing)
-            mc[name] = verify.summarise(verify.run(setup.nominal, setup.truth, track, setup.sigma_px, args.trials, args.seed,
-                                                   args.workers, args.scheduler))
-        doc["monte_carlo"] = {"trials": args.trials, "seed": args.seed, **mc}
+    progress = Progress("design", "design")
+    try:
+        doc = design(args.stand, targets=args.targets, margin=args.margin, effect_scale=args.effect_scale, settle_s=args.settle,
+                     workers=args.workers, scheduler=args.scheduler, a_priori=args.a_priori, progress=progress)
+        lay, cand, prior = doc.pop("layout"), doc.pop("track"), doc.pop("prior")
+        d = doc["design"]
+        out.mkdir(parents=True, exist_ok=True)
+        text = procedure_yaml(lay, cand, "designed_track",
+                              f"Designed by metrostand design for {args.stand}: {describe(d['candidate'], d['points'])} "
+                              f"{d['lab_time_s'] / 3600:.2f} h on the stand ({d['lab_time_over_paper']:.3f} of the paper's protocol).")
+        (out / "track.yaml").write_text(text, encoding="utf-8")
+        if args.trials:
+            setup = stand_setup(args.stand)
+            mc = {}
+            paper = layout(setup.nominal, PAPER, prior=prior)  # inside the margin the search kept
+            for name, c, lay_ in (("design", cand, lay), ("paper", PAPER, paper)):
+                track, _ = track_of(lay_, c, setup.timing)
+                progress.stage(f"Monte Carlo, {name} track", args.trials)
+                mc[name] = verify.summarise(verify.run(setup.nominal, setup.truth, track, setup.sigma_px, args.trials, args.seed,
+                                                       args.workers, args.scheduler, progress))
+            doc["monte_carlo"] = {"trials": args.trials, "seed": args.seed, **mc}
+    finally:
+        progress.close()
     (out / "design.json").write_text(json.dumps(doc, indent=1, default=float), encoding="utf-8")
     (out / "report.md").write_text(report_markdown(doc), encoding="utf-8")
     print(f"designed track ({d['family'].replace('_', '-')}): {describe(d['candidate'], d['points'])} "

@@ -18,7 +18,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -210,12 +210,13 @@ def candidates(settle_s: float, grid: dict[str, Sequence[Any]] | None = None) ->
             itertools.product(g["half_width_deg"], g["side"], g["inner_stations"], g["order"])]
 
 
-def search(problem: Problem, cands: Sequence[Candidate], workers: int | None = None, scheduler: str | None = None
-           ) -> tuple[Evaluation | None, list[Evaluation]]:
-    """Every candidate evaluated; the feasible one of least lab time (None if none is)."""
+def search(problem: Problem, cands: Sequence[Candidate], workers: int | None = None, scheduler: str | None = None,
+           progress: Callable[[int, int], None] | None = None) -> tuple[Evaluation | None, list[Evaluation]]:
+    """Every candidate evaluated (``progress(done, total)`` as they come in); the feasible one of least lab time
+    (None if none is)."""
     from metrostand.parallel import map_trials
 
-    evals = map_trials(evaluate, [(problem, c) for c in cands], workers, scheduler=scheduler)
+    evals = map_trials(evaluate, [(problem, c) for c in cands], workers, scheduler=scheduler, progress=progress)
     ok = [e for e in evals if e.feasible]
     return (min(ok, key=lambda e: e.seconds) if ok else None), evals
 

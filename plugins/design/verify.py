@@ -6,7 +6,7 @@ pool or on a dask.distributed cluster (:func:`metrostand.parallel.map_trials`).
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -29,10 +29,11 @@ def trial(job: tuple[dict[str, Any], dict[str, Any], Track, float, int]) -> dict
 
 
 def run(nominal: dict[str, Any], truth: dict[str, Any], track: Track, sigma_px: float, trials: int, seed: int,
-        workers: int | None = None, scheduler: str | None = None) -> list[dict[str, tuple[float, float]]]:
-    """``trials`` trials with seeds ``seed·1000003 + t``."""
+        workers: int | None = None, scheduler: str | None = None, progress: Callable[[int, int], None] | None = None
+        ) -> list[dict[str, tuple[float, float]]]:
+    """``trials`` trials with seeds ``seed·1000003 + t`` (``progress(done, total)`` as they come in)."""
     jobs = [(nominal, truth, track, sigma_px, seed * 1_000_003 + t) for t in range(trials)]
-    return map_trials(trial, jobs, workers, scheduler=scheduler)
+    return map_trials(trial, jobs, workers, scheduler=scheduler, progress=progress)
 
 
 def summarise(results: Sequence[dict[str, tuple[float, float]]]) -> dict[str, dict[str, float]]:

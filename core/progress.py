@@ -1,0 +1,58 @@
+"""Progress of a long command on stderr: a rich bar on a terminal, else one line per stage.
+
+A :class:`Progress` is called as ``progress(done, total)`` within the current stage (``run``: the points of a
+procedure) and told of a new stage by :meth:`Progress.stage` (``design``: the search, the bounds, the Monte
+Carlo). On a terminal the bar shows the stage, its count, the rate and the time left, and disappears when
+closed; otherwise (a log file, a pipe, CI) each stage is one line when it begins, with the seconds since
+the command began, and the counts are not printed.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+
+class Progress:
+    """Stages and counts of a command ``command`` on stderr; ``bar``: a rich bar (default: stderr is a terminal)."""
+
+    def __init__(self, command: str, label: str = "points", bar: bool | None = None) -> None:
+        self.command, self.label = command, label
+        self.bar = None
+        self.task = None
+        self.total: int | None = None
+        self.t0 = time.perf_counter()
+        if sys.stderr.isatty() if bar is None else bar:
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
+            from rich.progress import Progress as Bar
+
+            self.bar = Bar(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                           TextColumn("{task.fields[rate]:.1f}/s"), TimeRemainingColumn(), transient=True,
+                           console=Console(file=sys.stderr))
+
+    def stage(self, label: str, total: int | None = None) -> None:
+        """A new stage ``label`` of ``total`` items (None: not counted)."""
+        self.label, self.total = label, total
+        if self.bar is None:
+            count = f" ({total})" if total is not None else ""
+            print(f"metrostand {self.command}: {time.perf_counter() - self.t0:.0f} s: {label}{count}", file=sys.stderr, flush=True)
+            return
+        if self.task is None:
+            self.bar.start()
+        else:
+            self.bar.remove_task(self.task)
+        self.task = self.bar.add_task(label, total=total, rate=0.0)
+
+    def __call__(self, done: int, total: int) -> None:
+        """``done`` of ``total`` items of the current stage (the first call begins the stage if none has)."""
+        if self.bar is None:
+            return
+        if self.task is None:
+            self.stage(self.label, total)
+        elapsed = self.bar.tasks[-1].elapsed  # the mean rate of the stage: results may come in chunks
+        self.bar.update(self.task, total=total, completed=done, rate=done / elapsed if elapsed else 0.0)
+
+    def close(self) -> None:
+        """Remove the bar (a terminal's); nothing otherwise."""
+        if self.bar is not None and self.task is not None:
+            self.bar.stop()
