@@ -28,12 +28,16 @@ def imported(tmp_path_factory):
     return read_dataset(out / "ds"), out
 
 
-def test_agrees_with_imucal_and_every_parameter_has_a_sigma(imported):
+def test_agrees_with_imucal_and_every_parameter_has_a_sigma(imported, capsys):
     pytest.importorskip("imucal")
     from metrostand.plugins.imu.ferraris import imucal_in_spec_terms, imucal_info, sections
 
     ds, out = imported
-    assert main(["calibrate", str(out / "ds"), "--json", str(out / "cal.json")]) == 0
+    capsys.readouterr()
+    # written, but suspect: the hand-held faces are not the nominal axes (acc χ²/dof 1430 against the statics' scatter)
+    assert main(["calibrate", str(out / "ds"), "--json", str(out / "cal.json")]) == 3
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith("metrostand calibrate: SUSPECT RESULT: acc χ²/dof 1430 outside its 99.9 % band") and "gyr χ²/dof" in first
     doc = json.loads((out / "cal.json").read_text())
     for k in BASE_NAMES:
         s = doc["parameters"][k]["sigma"]

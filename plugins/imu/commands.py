@@ -52,16 +52,24 @@ def calibrate_run(args: argparse.Namespace) -> int:
         res = fit_dataset(ds, effects, fixed=getattr(args, "fixed", []) or held)
     except UndeterminedParametersError as exc:
         raise UserError(str(exc), file=ds.path, hint="add positions or rates that reveal them, or hold them with --fixed") from None
+    from metrostand.plugins.multifov.commands import SUSPECT_STATUS
+
+    from .checks import check, headline
+
     doc = to_json(ds, res, effects)
+    doc["checks"] = check(ds, res, effects)
     _write_json(doc, args.json)
     if getattr(args, "report", None):
         from .report import write_report
 
         write_report(ds, res, doc, args.report)
+    flagged = headline(doc["checks"], args.data)
+    if flagged:
+        print(f"metrostand calibrate: {flagged}")
     m = doc["metrics"]
     print(f"{ds.name}: χ²/dof acc {m['chi2_dof']['acc']:.3f}, gyr {m['chi2_dof']['gyr']:.3f}; static specific force rms "
           f"{m['static_specific_force_rms_mps2']['cal']:.3g} m/s², solve {doc['solver']['solve_seconds'] * 1e3:.0f} ms -> {args.json}")
-    return 0
+    return SUSPECT_STATUS if flagged else 0
 
 
 def diagnose_run(args: argparse.Namespace) -> int:

@@ -105,6 +105,15 @@ def _where(f: dict[str, Any], csv: str | None) -> str:
     return f"FOV {f['fov']} point {f['point']} frame {f['frame']}{at} {np.hypot(f['du_px'], f['dv_px']):.3g} px = {f['z']:.1f}σ"
 
 
+def chi2_phrase(c: dict[str, Any], below: str) -> str:
+    """What a failed χ² check (a ``chi2`` block with ``chi2_dof``, ``band``, ``dof``) found; ``below``: what a χ²/dof
+    under the band means."""
+    lo, hi = c["band"]
+    side = ("above: the model does not describe the data (an unmodelled effect, outliers, wrong columns?)"
+            if c["chi2_dof"] > hi else f"below: {below}")
+    return f"χ²/dof {_num(c['chi2_dof'])} outside its 99.9 % band {lo:.3f}–{hi:.3f} (dof {c['dof']}), {side}"
+
+
 def headline(checks: dict[str, Any], data: str | Path) -> str | None:
     """The first line of ``calibrate``'s output for a flagged result (None when both checks pass):
     what is off, the rows to look at (frames, with their line in the observations CSV) and the
@@ -115,10 +124,7 @@ def headline(checks: dict[str, Any], data: str | Path) -> str | None:
     parts = []
     c = checks["chi2"]
     if not c["ok"]:
-        lo, hi = c["band"]
-        side = ("above: the model does not describe the data (an unmodelled effect, outliers, wrong columns?)"
-                if c["chi2_dof"] > hi else "below: the stated centroid σ is too large")
-        parts.append(f"χ²/dof {_num(c['chi2_dof'])} outside its 99.9 % band {lo:.3f}–{hi:.3f} (dof {c['dof']}), {side}")
+        parts.append(chi2_phrase(c, "the stated centroid σ is too large"))
     o = checks["outliers"]
     named = "; ".join(_where(f, csv) for f in o["frames"][:min(NAMED, o["count"] or NAMED)])
     if not o["ok"]:
