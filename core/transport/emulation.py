@@ -305,8 +305,8 @@ def emulated_serial(settings: Mapping[str, Any], default: str) -> dict[str, str]
 
 def serve_until_interrupted(stop: Callable[[], None], banner: str) -> None:
     """Foreground part of ``metrostand emulate``: print ``banner``, wait for Ctrl-C, then ``stop()``."""
-    print(f"{banner} (Ctrl-C to stop)", flush=True)
-    try:
+    try:  # the banner inside: a Ctrl-C right after it is written (a script that waits for it) is caught too
+        print(f"{banner} (Ctrl-C to stop)", flush=True)
         threading.Event().wait()
     except KeyboardInterrupt:
         pass
