@@ -4,7 +4,7 @@ A :class:`Progress` is called as ``progress(done, total)`` within the current st
 procedure) and told of a new stage by :meth:`Progress.stage` (``design``: the search, the bounds, the Monte
 Carlo). On a terminal the bar shows the stage, its count, the rate and the time left, and disappears when
 closed; otherwise (a log file, a pipe, CI) each stage is one line when it begins, with the seconds since
-the command began, and the counts are not printed.
+the command began and its count when it has one; the counts within it are not printed.
 """
 from __future__ import annotations
 
@@ -19,7 +19,6 @@ class Progress:
         self.command, self.label = command, label
         self.bar = None
         self.task = None
-        self.total: int | None = None
         self.t0 = time.perf_counter()
         if sys.stderr.isatty() if bar is None else bar:
             from rich.console import Console
@@ -32,7 +31,7 @@ class Progress:
 
     def stage(self, label: str, total: int | None = None) -> None:
         """A new stage ``label`` of ``total`` items (None: not counted)."""
-        self.label, self.total = label, total
+        self.label = label
         if self.bar is None:
             count = f" ({total})" if total is not None else ""
             print(f"metrostand {self.command}: {time.perf_counter() - self.t0:.0f} s: {label}{count}", file=sys.stderr, flush=True)
