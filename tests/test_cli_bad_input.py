@@ -451,3 +451,22 @@ def test_a_cut_run_log_without_a_fov_names_the_log_and_what_to_do(command, bad, 
                         "y0[3] (no points in FOV 3; points per FOV: {1: 40, 2: 33, 3: 0}) — the run log holds 0 calibration points of "
                         "FOV 3 (3 needed): recover or resume it if the run was cut short (metrostand recover / run … --resume), else "
                         "re-run with more points of that FOV"), lines[1]
+
+
+def test_emulate_on_its_busy_default_port_says_so(bad):
+    """`metrostand emulate scpi_turntable` (no --listen) while its default port 5025 is taken: one line naming the
+    address as the default and the way out, status 2 (the installed command; 5025 held here unless already in use)."""
+    holder = socket.socket()
+    holder.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the emulator: a TIME_WAIT left on 5025 does not count
+    try:
+        holder.bind(("127.0.0.1", 5025))
+        holder.listen(1)
+    except OSError:  # taken already by another program: busy all the same
+        pass
+    try:
+        argv = ["emulate", "scpi_turntable"]
+        r = subprocess.run(_entry_point() + argv, capture_output=True, text=True, stdin=subprocess.DEVNULL, cwd=bad, timeout=300)
+    finally:
+        holder.close()
+    _check(argv, r.returncode, r.stdout, r.stderr, "127.0.0.1:5025 (the default --listen of scpi_turntable): cannot listen there: "
+           "Address already in use — give --listen another address")
