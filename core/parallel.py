@@ -70,6 +70,22 @@ def _one_thread_call(fn: Callable[[J], R], job: J) -> R:
         return fn(job)
 
 
+def scheduler_address(text: str) -> str:
+    """``text`` when it is a dask scheduler address (``tcp://HOST:PORT``), else ``argparse.ArgumentTypeError`` saying
+    why: an argparse type for ``--scheduler``, so that a malformed one is refused before any work (and not after
+    dask's connect timeout)."""
+    import argparse
+
+    from distributed.comm import parse_address
+    from distributed.comm.addressing import parse_host_port
+
+    try:
+        parse_host_port(parse_address(text)[1])
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected tcp://HOST:PORT, got {text!r} ({exc})") from None
+    return text
+
+
 def _on_cluster(fn: Callable[[J], R], jobs: Sequence[J], address: str, progress: Callable[[int, int], None] | None = None) -> list[R]:
     """The jobs on the cluster at ``address``, results in job order; an unreachable scheduler is a UserError."""
     from functools import partial

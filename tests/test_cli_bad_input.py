@@ -271,6 +271,9 @@ CASES: list[tuple[list[str], str]] = [
     (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--effect-scale", "nosuch=2"], "--effect-scale nosuch: no such effect"),
     (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--a-priori", "yaw=0.1"], "--a-priori yaw: no such input"),
     (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--trials", "-1"], "--trials -1: must be >= 0"),
+    (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--scheduler", "bogus"],
+     "argument --scheduler: expected tcp://HOST:PORT, got 'bogus' (missing port number in address 'bogus')"),
+    (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--scheduler", "tcp://h:x"], "argument --scheduler: expected tcp://HOST:PORT"),
     # sky
     (["sky", "solve", "{d}/nosuch.tiff"], "nosuch.tiff: no such file — no frame solved, nothing to solve"),
     (["sky", "solve", "{d}/binary.tiff", "--fov-deg", "-1"], "argument --fov-deg: expected a finite number > 0 and <= 180"),

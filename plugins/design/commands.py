@@ -17,6 +17,7 @@ from typing import Any
 
 from metrostand.errors import UserError
 from metrostand.options import integer, number, output_folder
+from metrostand.parallel import scheduler_address
 
 FORMAT = "metrostand-design/1"
 DEFAULT_MARGIN = 0.8
@@ -58,7 +59,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=int, default=0, help="Monte Carlo trials of the designed track and the paper's (default 0: none)")
     p.add_argument("--seed", type=integer(0), default=1, help="Monte Carlo seed (default 1)")
     p.add_argument("--workers", type=integer(1), default=None, help="local processes (default: all cores)")
-    p.add_argument("--scheduler", default=None, help="run candidates and trials on this dask.distributed scheduler (tcp://HOST:PORT)")
+    p.add_argument("--scheduler", default=None, type=scheduler_address, help="run candidates and trials on this dask.distributed scheduler (tcp://HOST:PORT)")
 
 
 @dataclass
