@@ -90,6 +90,9 @@ def bad(tmp_path_factory) -> Path:
         (d / name).mkdir()
         (d / name / "dataset.yaml").write_text((d / "ds" / "dataset.yaml").read_text())
         (d / name / "observations.csv").write_text("\n".join(edit(csv.read_text().splitlines())) + "\n")
+    desc = (d / "ds" / "dataset.yaml").read_text()
+    assert "  pixel_pitch_mm: " in desc
+    (d / "ds" / "nan_pitch.yaml").write_text(re.sub(r"(?m)^  pixel_pitch_mm: .*$", "  pixel_pitch_mm: .nan", desc))
     return d
 
 
@@ -177,6 +180,7 @@ CASES: list[tuple[list[str], str]] = [
     (["run", "{proc}", "--stand", "{stand}", "--seed", "-1"], "argument --seed: expected an integer >= 0, got '-1'"),
     # calibrate and diagnose (data sets, effects)
     (["calibrate", "{d}/nosuch.yaml", "--json", "{d}/c.json"], "nosuch.yaml: no such file"),
+    (["calibrate", "{d}/ds/nan_pitch.yaml", "--json", "{d}/c.json"], "nan_pitch.yaml:4:19: sensor.pixel_pitch_mm: nan is not a finite number"),
     (["calibrate", "{d}/ds/dataset.yaml", "--json", "{d}/ds/dataset.yaml/x.json"],
      "/ds/dataset.yaml is a file, not a folder — see 'metrostand calibrate --help'"),
     (["calibrate", "{d}/ds/dataset.yaml", "--json", "{d}/c.json", "--report", "{d}/ds/dataset.yaml"], "ds/dataset.yaml: is a file, expected a folder to write into"),

@@ -147,7 +147,7 @@ class Dataset:
 # --------------------------------------------------------------------------------------------------
 def read_dataset(path: str | Path) -> Dataset:
     """Read and check a ``multifov-dataset/1`` descriptor and its CSV; :class:`DatasetError` on rejection."""
-    from metrostand.validation import ValidationFailed, load_schema, load_yaml, schema_issues
+    from metrostand.validation import ValidationFailed, load_schema, load_yaml, nonfinite_issues, schema_issues
 
     path = Path(path)
     try:
@@ -155,9 +155,9 @@ def read_dataset(path: str | Path) -> Dataset:
     except ValidationFailed as exc:
         i = exc.issues[0]
         raise DatasetError(i.message, i.file, i.line or None, i.col or None, i.path or None) from None
-    issues = schema_issues(data, load_schema("multifov-dataset-1.schema.json"), marks)
+    issues = schema_issues(data, load_schema("multifov-dataset-1.schema.json"), marks) + nonfinite_issues(data, marks)
     if issues:
-        i = issues[0]
+        i = min(issues, key=lambda i: (i.line, i.col))
         raise DatasetError(i.message, path, i.line, i.col, i.path or None)
     ids = [int(f["id"]) for f in data["sensor"]["fovs"]]
     for k, fid in enumerate(ids):
