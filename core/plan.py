@@ -47,7 +47,7 @@ class Violation:
             what = f"stage {dev!r} has no axis {self.axis!r}"
         elif not self.limits.finite():
             what = (f"stage {dev!r} axis {self.axis} has soft limits [{self.limits.min_deg:g}, {self.limits.max_deg:g}] deg "
-                    f"that are not finite numbers, so no target can be checked: fix the stand file's limits")
+                    f"that are not finite numbers, so no target can be checked: fix the limits (the stand file's or the device's own)")
         elif not math.isfinite(self.target_deg):
             what = f"stage {dev!r} axis {self.axis} target {self.target_deg:g} deg is not a finite number"
         else:

@@ -64,9 +64,9 @@ def test_a_nan_safety_limit_does_not_vanish_from_the_effective_limits():
 
 @pytest.mark.parametrize("limits,target,text", [
     (AxisLimits(-60.0, math.nan), 70.0, "axis outer has soft limits [-60, nan] deg that are not finite numbers, so no target "
-                                        "can be checked: fix the stand file's limits"),
+                                        "can be checked: fix the limits (the stand file's or the device's own)"),
     (AxisLimits(-60.0, math.inf), 70.0, "axis outer has soft limits [-60, inf] deg that are not finite numbers, so no target "
-                                        "can be checked: fix the stand file's limits"),
+                                        "can be checked: fix the limits (the stand file's or the device's own)"),
     (AxisLimits(-60.0, 60.0), math.nan, "axis outer target nan deg is not a finite number"),
 ])
 def test_the_plan_refuses_a_non_finite_limit_or_target(limits, target, text):
