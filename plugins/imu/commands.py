@@ -13,7 +13,7 @@ from metrostand.hooks import Command, DataHandler
 from metrostand.options import integer, number, output_file, output_folder
 
 from . import DATASET_FORMAT as FORMAT
-from . import RUNLOG_FORMAT
+from . import DESIGNS, RUNLOG_FORMAT
 
 
 def _write_json(doc: dict[str, Any], path: str | Path) -> None:
@@ -111,7 +111,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
     imp.add_argument("--out", type=output_folder, required=True, help="write DIR/dataset.yaml and DIR/samples.csv")
     sim = sub.add_parser("simulate", help="simulate a turntable procedure's IMU data set")
     sim.add_argument("directory", type=output_folder)
-    sim.add_argument("--design", default="positions24_rates", help="positions24[_rates], faces6[_rates], single")
+    sim.add_argument("--design", default="positions24_rates", choices=DESIGNS, help="orientations and rate segments "
+                     "(default positions24_rates)")
     sim.add_argument("--seed", type=integer(0), default=0)
     sim.add_argument("--rate-hz", type=number(0, low_open=True), default=200.0)
     sim.add_argument("--static-s", type=number(0, low_open=True), default=10.0)
@@ -179,12 +180,21 @@ def _allan(args: argparse.Namespace) -> int:
     ds = read_dataset(args.data)
     p = None
     if args.calibration:
-        doc = json.loads(Path(args.calibration).read_text(encoding="utf-8"))
+        from metrostand.errors import read_document
+
+        from .calibrate import FORMAT as CALIBRATION
+
+        hint = f"give --calibration the {CALIBRATION} JSON of 'metrostand calibrate'"
+        doc = read_document(args.calibration, CALIBRATION, hint)[0]
+        missing = [k for k in BASE_NAMES if not isinstance(doc.get("parameters", {}).get(k), dict)]
+        if missing:
+            raise UserError(f"parameters: no {missing[0]} (and {len(missing) - 1} more of the base parameters)"
+                            if len(missing) > 1 else f"parameters: no {missing[0]}", file=args.calibration, hint=hint)
         p = np.array([doc["parameters"][k]["value"] for k in BASE_NAMES])
     try:
         rep = allan_report(ds, args.segment, p)
     except ValueError as exc:
-        raise UserError(str(exc)) from None
+        raise UserError(str(exc), hint="give --segment a static segment of the data set, or none for its longest") from None
     _write_json(rep, args.json)
     if args.plot:
         from .report import plot_allan
