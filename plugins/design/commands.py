@@ -287,8 +287,6 @@ def run(args: argparse.Namespace) -> int:
 
     if args.trials < 0:
         raise UserError(f"--trials {args.trials}: must be >= 0")
-    if not math.isfinite(args.settle) or args.settle < 0:
-        raise UserError(f"--settle {args.settle}: must be a finite number >= 0")
     from metrostand.progress import Progress
 
     out = Path(args.out)
