@@ -123,7 +123,8 @@ class UndeterminedParametersError(UserError, ValueError):
 def check_fixed(fixed: Iterable[str], keys: Sequence[str]) -> None:
     """Refuse a parameter to hold fixed (``--fixed``, an analysis' ``fixed``) that the model does not have (``keys``),
     naming the known ones: a misspelt or out-of-range name must not be ignored."""
-    unknown = [k for k in dict.fromkeys(fixed) if k not in set(keys)]
+    known = set(keys)
+    unknown = [k for k in dict.fromkeys(fixed) if k not in known]
     if unknown:
         raise UserError(f"--fixed {unknown[0]}: the model has no such parameter (known: {', '.join(keys)})",
                         hint="give --fixed (or the analysis' fixed) one of those names")
