@@ -185,7 +185,6 @@ def residual_tests(stage: SkyStage, frames: Sequence[Any], sky_candidates: Seque
     plate scale (with two frames or more) and the sky effects' own fields, its Jacobian projected out
     (``structure.explained``); ``size_px`` the RMS per coordinate of the structure the basis fits (``signals``:
     also that structure, (2n,) px, under ``signal``)."""
-
     fit = stage.fit
     r, Q, w = fit.weighted_residuals, structure.projector(fit.jac), _row_weights(fit, frames)
     # the basis on the predicted positions: on the measured ones its linear part would hold the residuals
@@ -224,7 +223,6 @@ def residual_tests(stage: SkyStage, frames: Sequence[Any], sky_candidates: Seque
 def detectability(stage: SkyStage, frames: Sequence[Any], cols_px: np.ndarray, alpha: float, family: int) -> dict[str, Any]:
     """Power of the selection test for a signature (2n, k) px against the stage's free parameters."""
     from scipy.stats import chi2, ncx2
-
 
     w = _row_weights(stage.fit, frames)
     Q = structure.projector(stage.fit.jac)
@@ -318,7 +316,6 @@ def diagnose_sky(frames: Sequence[Any], pixel_pitch_mm: float, image_size_px: tu
                  not_built: dict[str, str] | None = None, pair_weights: bool = False) -> SkyDiagnosis:
     """Forward selection over the camera-stage catalogue effects and the sky effects on solved ``frames``;
     ``pair_weights``: the held-out pair statistics weighted with the base fit's σ0 (:func:`.calibrate.pair_noise`)."""
-
     frames = [f for f in frames if f.ok]
     factories = registry_effects()
     camera_ids = [e for e in CAMERA_EFFECT_IDS if e in factories]
@@ -403,7 +400,6 @@ def centroid_chi2(fit: SkyFit, frames: Sequence[Any], alpha: float) -> dict[str,
     inside the two-sided (1 − α) band of χ²/dof."""
     from scipy.stats import chi2
 
-
     r2 = np.concatenate([np.sum(r**2, 1) for r in fit.residuals])
     s2 = np.concatenate([f.sigma[m] ** 2 for f, m in zip(frames, fit.kept)])
     value = float(np.sum(r2 / s2))
@@ -418,7 +414,6 @@ def consistency(stage: SkyStage, frames: Sequence[Any], alpha: float) -> dict[st
     """The base model's tests on the extended model (issue 15): χ² against the centroid σ alone inside its
     (1 − α) band (a σ0 > 0 is scatter the centroid σ do not explain) and no residual test failing at α / number
     of tests; the failing tests with the size of their structure (px), worst first, and its variable."""
-
     chi2 = centroid_chi2(stage.fit, frames, alpha)
     tests = residual_tests(stage, frames, [], signals=True)
     failing = failing_tests(tests, alpha, lambda t: t["p_value"])
@@ -455,7 +450,6 @@ def backward_elimination(stage: SkyStage, frames: Sequence[Any], causes: Sequenc
     """Each named cause refitted out of the extended model with the others kept (joint refit, the extended
     model's σ0 and stars): its Δχ² / max(1, χ²/dof) on its parameters, Bonferroni over the causes. A cause
     that no longer holds is provisional."""
-
     out = []
     geometry = (stage.camera.pixel_pitch_mm, stage.camera.image_size_px)
     for eid in causes:
