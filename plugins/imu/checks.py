@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from metrostand.plugins.multifov.checks import FALSE_ALARM, LISTED, NAMED, chi2_band, chi2_phrase
+from metrostand.plugins.multifov.checks import FALSE_ALARM, LISTED, NAMED, chi2_phrase, chi2_result
 
 from .calibrate import ImuFit
 from .dataset import ImuDataset
@@ -31,11 +31,8 @@ def _chi2_check(res: ImuFit, t: int) -> dict[str, Any]:
     dof = int(res.dof[t])
     if dof < 1:
         return {"checked": False, "ok": True, "reason": f"no dof ({TRIADS[t]}: as many parameters as rows)"}
-    lo, hi = chi2_band(dof)
-    value = float(res.chi2[t]) / dof
-    return {"checked": True, "ok": bool(lo <= value <= hi), "chi2_dof": value, "band": [lo, hi], "dof": dof,
-            "probability": 1.0 - FALSE_ALARM,
-            "sigma_from": "descriptor noise" if res.known_sigma else "static scatter (no noise in the descriptor)"}
+    return chi2_result(float(res.chi2[t]), dof,
+                       "descriptor noise" if res.known_sigma else "static scatter (no noise in the descriptor)")
 
 
 def _outlier_check(ds: ImuDataset, res: ImuFit, effects: list[Any]) -> dict[str, Any]:

@@ -61,9 +61,15 @@ def _chi2_check(res: CalibrationResult, ds: Dataset, n_per_point: np.ndarray) ->
         r = fit.residuals_px
         chi2 = float(np.sum(r * r * (n_per_point[cal] / s**2)[:, None]))
         source = f"frame scatter {s:.4g} px (no stated centroid_sigma_px)"
-    lo, hi = chi2_band(fit.dof)
-    value = chi2 / fit.dof
-    return {"checked": True, "ok": bool(lo <= value <= hi), "chi2_dof": value, "band": [lo, hi], "dof": fit.dof,
+    return chi2_result(chi2, fit.dof, source)
+
+
+def chi2_result(chi2: float, dof: int, source: str) -> dict[str, Any]:
+    """A checked ``chi2`` block: χ²/dof of ``chi2`` on ``dof`` (≥ 1) against its :func:`chi2_band`, χ² in units of
+    the σ ``source`` names."""
+    lo, hi = chi2_band(dof)
+    value = chi2 / dof
+    return {"checked": True, "ok": bool(lo <= value <= hi), "chi2_dof": value, "band": [lo, hi], "dof": dof,
             "probability": 1.0 - FALSE_ALARM, "sigma_from": source}
 
 
