@@ -128,18 +128,17 @@ def serve(archive: Archive, port: int) -> None:
 
     from metrostand.transport.emulation import serve_until_interrupted
 
+    config = uvicorn.Config(make_app(archive), log_level="warning")
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         sock.bind(("127.0.0.1", port))
-        sock.listen(128)  # before the address is printed: a client that connects on reading it is not refused
+        sock.listen(config.backlog)  # before the banner: a client that connects on reading it queues, not refused
     except OSError as exc:
         from metrostand.errors import UserError
 
         raise UserError(f"--port {port}: cannot listen on 127.0.0.1:{port} ({exc.strerror})",
                         hint="give another --port (0: any free one)") from None
-    config = uvicorn.Config(make_app(archive), log_level="warning")
-    sock.listen(config.backlog)  # clients queue from the banner on, before the thread's server accepts them
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, name="archive-web", daemon=True)
     thread.start()
