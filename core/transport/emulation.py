@@ -296,13 +296,6 @@ def with_requested_emulator(settings: Mapping[str, Any], ctx: Any, start: Callab
     return device
 
 
-def emulated_serial(settings: Mapping[str, Any], default: str) -> dict[str, str]:
-    """``{"serial": S}``: the serial a device's in-process emulator (its ``emulator:`` setting) reports, its
-    ``serial`` setting or ``default``, for the replay of its run; ``{}`` for a device without one."""
-    emu = settings.get("emulator")
-    return {"serial": str(emu.get("serial", default))} if emu is not None else {}
-
-
 def serve_until_interrupted(stop: Callable[[], None], banner: str) -> None:
     """Foreground part of ``metrostand emulate``: print ``banner``, wait for Ctrl-C, then ``stop()``."""
     try:  # the banner inside: a Ctrl-C right after it is written (a script that waits for it) is caught too

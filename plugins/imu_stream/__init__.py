@@ -63,14 +63,12 @@ def make_imu(settings: dict[str, Any], ctx: DeviceContext) -> Any:
 
 def replay_imu(settings: dict[str, Any], ctx: DeviceContext, tape: Any) -> Any:
     """The real frame parser fed the run log's recorded bytes, one recorded read at a time (``metrostand replay``)."""
-    from metrostand.transport.emulation import emulated_serial
     from metrostand.transport.replaying import replayed_stream
 
     from .driver import SerialImu
-    from .emulator import SERIAL
 
     latch = settings.get("encoder_latch", "stage" in (settings.get("emulator") or {}))  # as the recorded driver had it
-    return replayed_stream(lambda s: SerialImu(s, ctx), settings, tape, encoder_latch=latch, **emulated_serial(settings, SERIAL))
+    return replayed_stream(lambda s: SerialImu(s, ctx), settings, tape, encoder_latch=latch)
 
 
 def _serve(listen: str | None, settings: dict[str, Any]) -> None:

@@ -58,13 +58,11 @@ def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
 
 def replay_sensor(settings: dict[str, Any], ctx: DeviceContext, tape: Any):
     """The real frame parser fed the run log's recorded bytes, one recorded read at a time (``metrostand replay``)."""
-    from metrostand.transport.emulation import emulated_serial
     from metrostand.transport.replaying import replayed_stream
 
     from .driver import TelemetrySensor
-    from .emulator import SERIAL
 
-    return replayed_stream(lambda s: TelemetrySensor(s, ctx), settings, tape, **emulated_serial(settings, SERIAL))
+    return replayed_stream(lambda s: TelemetrySensor(s, ctx), settings, tape)
 
 
 def _serve(listen: str | None, settings: dict[str, Any]) -> None:
