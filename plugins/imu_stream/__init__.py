@@ -55,8 +55,9 @@ def make_imu(settings: dict[str, Any], ctx: DeviceContext) -> Any:
     latch = "stage" in (settings.get("emulator") or {})
 
     def make(s: dict[str, Any], emulator: Any) -> SerialImu:
-        return SerialImu({**({"sync": True, "encoder_latch": latch} if emulator is not None else {}), **s,
-                          **({"serial": emulator.serial} if emulator is not None else {})}, ctx)
+        if emulator is None:
+            return SerialImu(s, ctx)
+        return SerialImu({"sync": True, "encoder_latch": latch, **s, "serial": emulator.serial}, ctx)
 
     return with_requested_emulator(settings, ctx, start, make)
 
