@@ -19,7 +19,7 @@ from typing import Any, Callable, Mapping
 from .clock import Clock, SimClock, WallClock
 from .devices import AxisLimits
 from .hooks import DeviceContext
-from .validation import Marks, ValidationFailed, load_schema, load_yaml, load_yaml_text, nonfinite_issues, schema_issues
+from .validation import Marks, ValidationFailed, in_file_order, load_schema, load_yaml, load_yaml_text, nonfinite_issues, schema_issues
 
 
 
@@ -118,7 +118,7 @@ def load_stand(path: str | Path, registry: Any, text: str | None = None) -> Stan
     if isinstance(uut, str) and isinstance(devices, dict) and uut not in devices:
         issues.append(marks.issue(("unit_under_test",), f"unknown device {uut!r} (devices: {', '.join(devices)})"))
     if issues:
-        raise ValidationFailed(sorted(set(issues), key=lambda i: (i.line, i.col, i.message)))
+        raise ValidationFailed(in_file_order(issues))
     return spec
 
 

@@ -187,6 +187,11 @@ def _describe(err: Any) -> tuple[str, bool, tuple] | None:
     return err.message, False, ()
 
 
+def in_file_order(issues: Iterable[Issue]) -> list[Issue]:
+    """``issues`` without repeats, in file order (line, column, then message)."""
+    return sorted(set(issues), key=lambda i: (i.line, i.col, i.message))
+
+
 def schema_issues(data: Any, schema: dict[str, Any], marks: Marks, base: PathT = ()) -> list[Issue]:
     """Validate ``data`` (found at ``base`` in the file) against ``schema``; located issues, file order."""
     import jsonschema
@@ -204,7 +209,7 @@ def schema_issues(data: Any, schema: dict[str, Any], marks: Marks, base: PathT =
         message, at_key, extra = described
         path = base + tuple(leaf.absolute_path) + extra
         issues.append(marks.issue(path, message, key=at_key))
-    return sorted(set(issues), key=lambda i: (i.line, i.col, i.message))
+    return in_file_order(issues)
 
 
 def nonfinite_issues(data: Any, marks: Marks, base: PathT = ()) -> list[Issue]:
@@ -243,5 +248,5 @@ def load_validated(path: str | Path, schema_name: str, text: str | None = None) 
         raise ValidationFailed([Issue(str(path), 1, 1, "", "the file is empty (expected a YAML mapping)")])
     issues = schema_issues(data, load_schema(schema_name), marks) + nonfinite_issues(data, marks)
     if issues:
-        raise ValidationFailed(sorted(set(issues), key=lambda i: (i.line, i.col, i.message)))
+        raise ValidationFailed(in_file_order(issues))
     return data, marks, text
