@@ -55,22 +55,21 @@ def make_imu(settings: dict[str, Any], ctx: DeviceContext) -> Any:
     latch = "stage" in (settings.get("emulator") or {})
 
     def make(s: dict[str, Any], emulator: Any) -> SerialImu:
-        return SerialImu({**({"sync": True, "encoder_latch": latch} if emulator is not None else {}), **s,
-                          **({"serial": emulator.serial} if emulator is not None else {})}, ctx)
+        if emulator is None:
+            return SerialImu(s, ctx)
+        return SerialImu({"sync": True, "encoder_latch": latch, **s, "serial": emulator.serial}, ctx)
 
     return with_requested_emulator(settings, ctx, start, make)
 
 
 def replay_imu(settings: dict[str, Any], ctx: DeviceContext, tape: Any) -> Any:
     """The real frame parser fed the run log's recorded bytes, one recorded read at a time (``metrostand replay``)."""
-    from metrostand.transport.emulation import emulated_serial
     from metrostand.transport.replaying import replayed_stream
 
     from .driver import SerialImu
-    from .emulator import SERIAL
 
     latch = settings.get("encoder_latch", "stage" in (settings.get("emulator") or {}))  # as the recorded driver had it
-    return replayed_stream(lambda s: SerialImu(s, ctx), settings, tape, encoder_latch=latch, **emulated_serial(settings, SERIAL))
+    return replayed_stream(lambda s: SerialImu(s, ctx), settings, tape, encoder_latch=latch)
 
 
 def _serve(listen: str | None, settings: dict[str, Any]) -> None:
