@@ -38,6 +38,20 @@ def _main(argv: list[str], capsys) -> tuple[int, str, str]:
     return code, out, err
 
 
+def _validate_refuses(file: Path, where: str, capsys) -> None:
+    """``validate FILE`` exits 2 with one line, at ``where`` (``:line:col: field: what``) in ``file``."""
+    code, _, err = _main(["validate", file], capsys)
+    assert code == 2 and f"{file}{where}" in err and len(err.splitlines()) == 1, err
+
+
+def _run_refuses(proc: Path, stand: Path, sets: list[str], text: str, tmp_path: Path, capsys) -> None:
+    """``run`` exits 2 saying ``text``, without a traceback, before anything moved: no run log."""
+    log = tmp_path / "run.mcap"
+    code, _, err = _main(["run", proc, "--stand", stand, *(a for s in sets for a in ("--set", s)), "--out", log], capsys)
+    assert code == 2 and text in err and "Traceback" not in err, err
+    assert not log.exists()  # nothing moved, no run log
+
+
 @pytest.mark.parametrize("old,new,where", [
     ("outer: {min_deg: -60, max_deg: 60,", "outer: {min_deg: -60, max_deg: .nan,", ":39:36: safety.turntable.outer.max_deg: nan is not a finite"),
     ("outer: {min_deg: -90, max_deg: 90,", "outer: {min_deg: -90, max_deg: .nan,", ":12:40: devices.turntable.settings.axes.outer.max_deg: nan is not"),
@@ -46,12 +60,8 @@ def _main(argv: list[str], capsys) -> tuple[int, str, str]:
 ])
 def test_a_non_finite_stand_value_is_refused_by_validate_and_run(old, new, where, tmp_path, capsys):
     stand = _edit(STAND, old, new, tmp_path / "stand.yaml")
-    code, _, err = _main(["validate", stand], capsys)
-    assert code == 2 and f"{stand}{where}" in err and len(err.splitlines()) == 1, err
-    log = tmp_path / "run.mcap"
-    code, _, err = _main(["run", PROC, "--stand", stand, "--set", "half_width_deg=40", "--set", "step_deg=5", "--out", log], capsys)
-    assert code == 2 and where in err and "Traceback" not in err, err
-    assert not log.exists()  # nothing moved, no run log
+    _validate_refuses(stand, where, capsys)
+    _run_refuses(PROC, stand, ["half_width_deg=40", "step_deg=5"], where, tmp_path, capsys)
 
 
 def test_a_nan_safety_limit_does_not_vanish_from_the_effective_limits():
@@ -91,8 +101,7 @@ def test_a_non_finite_measurement_limit_is_refused(entry):
 def test_a_non_finite_data_sheet_value_is_refused(tmp_path, capsys):
     sheet = tmp_path / "sheet.yaml"
     sheet.write_text("name: s\nlimits:\n  spot_px: {max: .inf, unit: px}\n")
-    code, _, err = _main(["validate", sheet], capsys)
-    assert code == 2 and f"{sheet}:3:18: limits.spot_px.max: inf is not a finite number" in err, err
+    _validate_refuses(sheet, ":3:18: limits.spot_px.max: inf is not a finite number", capsys)
 
 
 @pytest.mark.parametrize("old,new,where", [
@@ -102,21 +111,15 @@ def test_a_non_finite_data_sheet_value_is_refused(tmp_path, capsys):
 ])
 def test_a_bad_procedure_value_is_refused_by_validate_as_by_run(old, new, where, tmp_path, capsys):
     proc = _edit(PROC, old, new, tmp_path / "proc.yaml")
-    code, _, err = _main(["validate", proc], capsys)
-    assert code == 2 and f"{proc}{where}" in err and len(err.splitlines()) == 1, err
-    log = tmp_path / "run.mcap"
-    code, _, err = _main(["run", proc, "--stand", STAND, "--set", "half_width_deg=0", "--out", log], capsys)
-    assert code == 2 and where in err, err
-    assert not log.exists()
+    _validate_refuses(proc, where, capsys)
+    _run_refuses(proc, STAND, ["half_width_deg=0"], where, tmp_path, capsys)
 
 
 def test_a_light_level_from_an_expression_is_checked_before_anything_moves(tmp_path, capsys):
     proc = _edit(PROC, "light: {on: true, level: 1.0}", 'light: {on: true, level: "${level}"}', tmp_path / "proc.yaml")
     _edit(proc, "parameters:\n", "parameters:\n  level: {type: float, default: 1.0}\n", proc)
-    log = tmp_path / "run.mcap"
-    code, _, err = _main(["run", proc, "--stand", STAND, "--set", "level=7", "--set", "half_width_deg=0", "--out", log], capsys)
-    assert code == 2 and "steps[0].light: level: expected a relative output in 0..1 (metrostand.devices.LightSource), got 7" in err, err
-    assert not log.exists()
+    _run_refuses(proc, STAND, ["level=7", "half_width_deg=0"],
+                 "steps[0].light: level: expected a relative output in 0..1 (metrostand.devices.LightSource), got 7", tmp_path, capsys)
 
 
 def test_validate_of_a_procedure_alone_says_what_needs_the_stand(capsys):
@@ -130,15 +133,11 @@ def test_validate_of_a_procedure_alone_says_what_needs_the_stand(capsys):
     ('test_every: "${test_every}"', "test_every: -1", ":29:25: steps[1].loop.steps[1].grid.test_every: -1 is less than the minimum of 0"),
 ])
 def test_a_point_value_out_of_its_range_is_refused_by_validate(old, new, where, tmp_path, capsys):
-    proc = _edit(PROC, old, new, tmp_path / "proc.yaml")
-    code, _, err = _main(["validate", proc], capsys)
-    assert code == 2 and f"{proc}{where}" in err, err
+    _validate_refuses(_edit(PROC, old, new, tmp_path / "proc.yaml"), where, capsys)
 
 
 def test_a_frame_count_from_an_expression_is_checked_before_anything_moves(tmp_path, capsys):
     """A parameter without a ``min`` gives ``frames: -2``: refused when compiled (it used to be a device fault mid-run)."""
     proc = _edit(PROC, 'frames: "${frames}"', 'frames: "${frames - 3}"', tmp_path / "proc.yaml")
-    log = tmp_path / "run.mcap"
-    code, _, err = _main(["run", proc, "--stand", STAND, "--set", "frames=1", "--set", "half_width_deg=0", "--out", log], capsys)
-    assert code == 2 and "steps[1].loop.steps[1].grid: frames: expected an integer >= 1, got -2" in err, err
-    assert not log.exists()
+    _run_refuses(proc, STAND, ["frames=1", "half_width_deg=0"],
+                 "steps[1].loop.steps[1].grid: frames: expected an integer >= 1, got -2", tmp_path, capsys)
