@@ -2,8 +2,9 @@
 
 The protocol logic is one callable ``handle(line, protocol_error) -> reply or None`` (no ``eol``);
 this module applies the transport faults of :mod:`~metrostand.transport.emulation`: no reply,
-delayed reply (``delay_s``), garbled line, dropped connection (TCP only; over a pty it acts as no
-reply: a pty cannot be re-opened under the same name), and passes ``protocol_error`` on to ``handle``.
+delayed reply (``delay_s``), garbled line, dropped connection (TCP: closed before the request is served; over a
+pty, which cannot be re-opened under the same name, it acts as no reply: the request is served, its answer
+is lost, as on a serial line), and passes ``protocol_error`` on to ``handle``.
 """
 from __future__ import annotations
 
@@ -141,7 +142,7 @@ class LineServer:
                 buf += data
                 while self.eol in buf:
                     line, buf = buf.split(self.eol, 1)
-                    if not self._answer(line, conn.sendall):
+                    if not self._answer(line, conn.sendall, can_drop=True):
                         conn.shutdown(socket.SHUT_RDWR)
                         return
         except OSError:
@@ -168,15 +169,16 @@ class LineServer:
             buf += data
             while self.eol in buf:
                 line, buf = buf.split(self.eol, 1)
-                self._answer(line, send)
+                self._answer(line, send, can_drop=False)
 
-    def _answer(self, raw: bytes, send: Callable[[bytes], None]) -> bool:
-        """Answer one line; False when the connection is to be dropped."""
+    def _answer(self, raw: bytes, send: Callable[[bytes], None], can_drop: bool) -> bool:
+        """Answer one line; False when the connection is to be dropped. Without a connection to drop
+        (``can_drop`` False: a pty) ``drop_connection`` is ``no_reply``."""
         hits = self.faults.take()
-        if "drop_connection" in hits:
+        if "drop_connection" in hits and can_drop:
             return False
         reply = self.handle(raw.decode("ascii", "replace").strip(), "protocol_error" in hits)
-        if reply is None or "no_reply" in hits:
+        if reply is None or "no_reply" in hits or "drop_connection" in hits:
             return True
         data = reply.encode("ascii") + self.eol
         if "corrupt" in hits:
