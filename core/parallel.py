@@ -59,7 +59,10 @@ def _counted(results: Iterable[R], total: int, progress: Callable[[int, int], No
     return out
 
 
-CONNECT_TIMEOUT_S = 20
+# How long a --scheduler address has to answer dask's handshake (s). A scheduler answers in milliseconds on a LAN and
+# a few seconds ride out a loaded host; dask retries a refused connection until this timeout (its own default, 30 s,
+# was how long a scheduler that is not there held the design command up before it said so).
+CONNECT_TIMEOUT_S = 5.0
 
 
 def _one_thread_call(fn: Callable[[J], R], job: J) -> R:
@@ -86,6 +89,34 @@ def scheduler_address(text: str) -> str:
     return text
 
 
+def _no_scheduler(address: str) -> Exception:
+    from .errors import UserError
+
+    host_port = address.split("://", 1)[-1]
+    host, _, port = host_port.rpartition(":")
+    return UserError(f"no dask scheduler answers at {address}",
+                     hint=f"start one with 'dask scheduler --host {host} --port {port}' (or dask-jobqueue, Kubernetes) "
+                          f"or leave --scheduler out")
+
+
+def check_scheduler(address: str) -> None:
+    """A UserError unless a dask scheduler at ``address`` answers dask's handshake within :data:`CONNECT_TIMEOUT_S`:
+    a command calls it before any work. No ``Client`` is made for the check (one whose connection fails prints
+    its ``__del__``'s traceback when it is collected)."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def handshake() -> None:
+        comm = await connect(address, timeout=CONNECT_TIMEOUT_S)
+        await comm.close()
+
+    try:
+        asyncio.run(handshake())
+    except Exception:  # refused, timed out, or something that is no dask scheduler answered (its bytes are no handshake)
+        raise _no_scheduler(address) from None
+
+
 def _on_cluster(fn: Callable[[J], R], jobs: Sequence[J], address: str, progress: Callable[[int, int], None] | None = None) -> list[R]:
     """The jobs on the cluster at ``address``, results in job order; an unreachable scheduler is a UserError."""
     from functools import partial
@@ -96,11 +127,11 @@ def _on_cluster(fn: Callable[[J], R], jobs: Sequence[J], address: str, progress:
         from distributed import Client
     except ImportError:  # pragma: no cover - a dependency; only a broken install lacks it
         raise UserError("--scheduler needs the dask.distributed package", hint="pip install -c requirements.lock -e .") from None
+    check_scheduler(address)
     try:
         client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise UserError(f"--scheduler {address}: cannot reach a dask scheduler there ({exc})",
-                        hint="start one (dask scheduler, dask-jobqueue, Kubernetes) and give its tcp://HOST:PORT") from None
+    except (OSError, TimeoutError, ValueError):  # it answered the check just now: gone since
+        raise _no_scheduler(address) from None
     with client:
         futures = client.map(partial(_one_thread_call, fn), list(jobs), pure=False)
         if progress is not None:

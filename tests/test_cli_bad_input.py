@@ -477,3 +477,17 @@ def test_emulate_on_its_busy_default_port_says_so(bad):
         holder.close()
     _check(argv, r.returncode, r.stdout, r.stderr, "127.0.0.1:5025 (the default --listen of scpi_turntable): cannot listen there: "
            "Address already in use — give --listen another address")
+
+
+def test_design_on_a_scheduler_nobody_serves_says_so(bad):
+    """`metrostand design --scheduler tcp://127.0.0.1:PORT` where nobody serves (a port held bound, not listening: each
+    connection is refused): one line before any work (no progress line), status 2, no traceback (dask's Client.__del__
+    printed one); dask retries a refused connection for parallel.CONNECT_TIMEOUT_S."""
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{held.getsockname()[1]}"
+        argv = ["design", "--stand", str(PAPER_STAND), "--out", str(bad / "dz"), "--scheduler", address]
+        r = subprocess.run(_entry_point() + argv, capture_output=True, text=True, stdin=subprocess.DEVNULL, cwd=bad, timeout=300)
+    _check(argv, r.returncode, r.stdout, r.stderr, f"no dask scheduler answers at {address} — start one with 'dask scheduler "
+           f"--host 127.0.0.1 --port {address.rsplit(':', 1)[1]}' (or dask-jobqueue, Kubernetes) or leave --scheduler out")
+    assert not (bad / "dz").exists()

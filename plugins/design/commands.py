@@ -17,7 +17,7 @@ from typing import Any
 
 from metrostand.errors import UserError
 from metrostand.options import integer, number, output_folder
-from metrostand.parallel import scheduler_address
+from metrostand.parallel import check_scheduler, scheduler_address
 
 FORMAT = "metrostand-design/1"
 DEFAULT_MARGIN = 0.8
@@ -287,6 +287,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.trials < 0:
         raise UserError(f"--trials {args.trials}: must be >= 0")
+    if args.scheduler is not None:
+        check_scheduler(args.scheduler)  # before any work: the search would meet it after the pool's effects
     from metrostand.progress import Progress
 
     out = Path(args.out)
