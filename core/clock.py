@@ -1,6 +1,7 @@
 """Clocks: wall time for hardware, a simulated clock for simulated stands (settles cost no wall time)."""
 from __future__ import annotations
 
+import threading
 import time
 from typing import Protocol
 
@@ -22,9 +23,13 @@ class WallClock:
     def now(self) -> float:
         return time.monotonic() - self._t0
 
-    def sleep(self, seconds: float) -> None:
+    def sleep(self, seconds: float, wake: threading.Event | None = None) -> None:
+        """Wait ``seconds``, less when ``wake`` is set (at once if it is set already)."""
         if seconds > 0:
-            time.sleep(seconds)
+            if wake is None:
+                time.sleep(seconds)
+            else:
+                wake.wait(seconds)
 
 
 class SimClock:

@@ -4,8 +4,8 @@ Points (``point_begin`` .. ``point_end``) are the unit of checkpointing: at each
 point record (with every ``Checkpointable`` device's snapshot and the clock) goes to ``/run/point``
 and the log is flushed. ``resume`` skips the messages of completed points, restores the snapshots
 of the last one and continues; when that point lies inside a rate segment whose ``rate_start`` came before
-it (points during constant-rate motion, such as a sweep's frames), the stage is spun up again first. Ctrl-C asks pause/resume/abort at the next message boundary (abort
-when stdin is not a terminal). The teardown always runs: stages stopped (spinning axes of a rate
+it (points during constant-rate motion, such as a sweep's frames), the stage is spun up again first. Ctrl-C asks pause/resume/abort at the next message boundary, or at once
+in a wait (abort when stdin is not a terminal); SIGTERM and SIGHUP abort there (:mod:`metrostand.signals`). The teardown always runs: stages stopped (spinning axes of a rate
 segment included), light sources off, run log closed.
 """
 from __future__ import annotations
@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from . import signals
+from .clock import WallClock
 from .devices import Checkpointable, LightSource, RateStage, RotaryStage
 from .errors import UserError
 from .messages import Msg
@@ -33,7 +35,7 @@ from .verdict import MeasurementVerdict, Verdicts, planned_steps
 
 
 class RunAborted(RuntimeError):
-    """The operator (or a non-interactive Ctrl-C) aborted the run; the teardown has run (``teardown``: its report)."""
+    """The operator (or a non-interactive Ctrl-C, a SIGTERM or SIGHUP) aborted the run; the teardown has run (``teardown``: its report)."""
 
     teardown: "TeardownReport | None" = None
 
@@ -111,7 +113,8 @@ class Runner:
         self.checkpointable = {n: d for n, d in self.devices.items() if isinstance(d, Checkpointable)}
         self._topics: dict[tuple[str, str], str] = {}
         self._channels: dict[str, list[Channel]] = {}
-        self._interrupted = threading.Event()
+        self._interrupted = threading.Event()  # a stop signal came (``_signal``: which), answered by _on_interrupt
+        self._signal: int = signal.SIGINT
         self.result = RunResult([])
         self._cur: PointRecord | None = None
         self._at_rate: dict[str, float] = {}  # stage -> clock time its last rate_start reached the rates
@@ -165,7 +168,7 @@ class Runner:
         self._total = total
         restore = self.result.points[-1].state if resume_points else None
         self.verdicts.planned = planned_steps(messages, self.registry) if self.registry is not None else []
-        old_handler = self._install_sigint()
+        restore_signals = signals.install(self._on_signal)
         self.event("run_start", points=total, resumed_after=last if done else None)
         failure: BaseException | None = None
         spinning: dict[str, Msg] = {}  # while resuming: rate segments skipped whose rate_stop is still to come
@@ -213,8 +216,7 @@ class Runner:
             if failure is not None:  # the CLI reports the teardown and the verdict with the error that ended the run
                 failure.teardown = self.result.teardown  # type: ignore[attr-defined]
                 failure.verdict = self.result.verdict  # type: ignore[attr-defined]
-            if old_handler is not None:
-                signal.signal(signal.SIGINT, old_handler)
+            restore_signals()
         return self.result
 
     def _write_verdict(self) -> None:
@@ -265,13 +267,16 @@ class Runner:
         return {"clock_s": self.clock.now(), "devices": {n: d.snapshot() for n, d in self.checkpointable.items()}}
 
     # -- interrupt --------------------------------------------------------------------------------
-    def _install_sigint(self) -> Any:
-        if threading.current_thread() is not threading.main_thread():
-            return None
-        return signal.signal(signal.SIGINT, lambda signum, frame: self._interrupted.set())
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        """A stop signal (:mod:`metrostand.signals`): noted, answered at the next message boundary or at once in a wait."""
+        self._signal = signum
+        self._interrupted.set()
 
     def _on_interrupt(self, m: Msg) -> None:
+        """Answer the signal noted: SIGTERM and SIGHUP abort (no one is there to ask), Ctrl-C asks when it can."""
         self._interrupted.clear()
+        if self._signal != signal.SIGINT:
+            raise RunAborted(f"stopped by {signals.name(self._signal)} at {m.where()}")
         ask = self.ask or (_ask_tty if _stdin_is_tty() else None)
         if ask is None:
             raise RunAborted(f"interrupted at {m.where()}")
@@ -331,7 +336,20 @@ class Runner:
             self.live.stage(self.clock.now(), m.device, targets)
 
     def _sleep(self, m: Msg) -> None:
-        self.clock.sleep(m.args["seconds"])
+        self._wait(m, m.args["seconds"])
+
+    def _wait(self, m: Msg, seconds: float) -> None:
+        """Let ``seconds`` pass on the stand's clock. On the wall clock a stop signal ends the wait at once and is
+        answered there (an abort stops a stage now, not at the end of a 60 s rate segment); after a resume the rest
+        of the wait passes."""
+        if not isinstance(self.clock, WallClock):
+            self.clock.sleep(seconds)
+            return
+        end = self.clock.now() + seconds
+        while (left := end - self.clock.now()) > 0:
+            self.clock.sleep(left, wake=self._interrupted)
+            if self._interrupted.is_set():
+                self._on_interrupt(m)
 
     def _rate_stage(self, m: Msg) -> Any:
         stage = self.stages[m.device]
@@ -353,7 +371,7 @@ class Runner:
         """Wait until the stage has run ``seconds`` at its rates (nothing if its captures took longer)."""
         left = self._at_rate.get(m.device, self.clock.now()) + m.args["seconds"] - self.clock.now()
         if left > 0:
-            self.clock.sleep(left)
+            self._wait(m, left)
 
     def _rate_stop(self, m: Msg) -> None:
         stage = self._rate_stage(m)

@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping
 
+from .. import signals
 from ..devices import AxisLimits
 from ..kinematics import AxisKinematics
 
@@ -297,11 +298,13 @@ def with_requested_emulator(settings: Mapping[str, Any], ctx: Any, start: Callab
 
 
 def serve_until_interrupted(stop: Callable[[], None], banner: str) -> None:
-    """Foreground part of ``metrostand emulate``: print ``banner``, wait for Ctrl-C, then ``stop()``."""
-    try:  # the banner inside: a Ctrl-C right after it is written (a script that waits for it) is caught too
+    """Foreground part of ``metrostand emulate`` and ``archive serve``: print ``banner``, wait for Ctrl-C (or SIGTERM,
+    SIGHUP: :mod:`metrostand.signals`), then ``stop()``."""
+    stopped = threading.Event()
+    restore = signals.install(lambda signum, frame: stopped.set())
+    try:  # the banner inside: a signal right after it is written (a script that waits for it) is caught too
         print(f"{banner} (Ctrl-C to stop)", flush=True)
-        threading.Event().wait()
-    except KeyboardInterrupt:
-        pass
+        stopped.wait()
     finally:
+        restore()
         stop()
