@@ -18,6 +18,7 @@ from pathlib import Path
 
 EXIT_BUG = 1
 EXIT_USER = 2
+EXIT_SUSPECT = 3
 EXIT_FAIL = 6
 EXIT_ERROR = 7
 EXIT_PIPE = 141
@@ -44,6 +45,13 @@ class UserError(Exception):
     def lines(self) -> list[str]:
         """The error as printed: one line (several only for independent problems, e.g. one per file issue)."""
         return [str(self)]
+
+
+class SuspectResult(UserError):
+    """A result its own checks reject (a calibration outside its χ² band or with gross outliers, a run log with
+    points missing) asked to be used further (a budget, a certificate) without the option that accepts it: exit 3."""
+
+    status = EXIT_SUSPECT
 
 
 def read_text(path: str | Path, what: str = "text") -> str:

@@ -78,7 +78,7 @@ def bad(tmp_path_factory) -> Path:
         "stand": {"path": "s.yaml", "name": "s", "sha256": "0" * 64}, "inputs": [], "coverage_probability": 0.95,
         "measurands": [{"key": "f[1]", "unit": "mm", "value": 1.0, "type_a": {"standard_uncertainty": 0.1, "dof": 10},
                         "type_b": [], "combined_standard_uncertainty": 0.1, "effective_dof": 10, "coverage_factor": 2.2,
-                        "expanded_uncertainty": 0.22}]}))
+                        "expanded_uncertainty": 0.22}], "suspect": None}))
     (d / "budget_cut.json").write_text('{"format": "metrostand-budget/1", "measurands": []}')
     (d / "lab.yaml").write_text("lab: {name: Lab, address: Road 1}\n")
     from metrostand.plugins.archive.db import open_archive

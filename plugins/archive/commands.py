@@ -132,7 +132,10 @@ def _history_run(args: argparse.Namespace) -> int:
     finally:
         archive.close()
     print(f"{h.sensor.type} {h.sensor.serial}: {_count(len(h.calibrations), 'calibration')} "
-          + ", ".join(f"#{c.id} {c.calibrated_at:%Y-%m-%d %H:%M}" for c in h.calibrations))
+          + ", ".join(f"#{c.id} {c.calibrated_at:%Y-%m-%d %H:%M}" + " SUSPECT" * bool(c.suspect) for c in h.calibrations))
+    for c in h.calibrations:
+        if c.suspect:
+            print(f"SUSPECT calibration #{c.id}: {c.suspect}")
     for parameter, entries in h.parameters.items():
         last = entries[-1]
         change = f"change {last.z:+.2f} u" if last.z is not None else "first"

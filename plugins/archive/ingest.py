@@ -168,6 +168,16 @@ def _utc_ns(ns: Any) -> datetime | None:
 
 # -- calibrations ------------------------------------------------------------------------------
 
+def suspect_of(doc: dict[str, Any], budget: dict[str, Any] | None = None) -> str | None:
+    """What a calibration's own checks reject: the statement of its budget made with ``--accept-suspect``, or that
+    the calibration document's ``checks`` failed (``calibrate``'s SUSPECT exit 3); None when neither."""
+    if budget is not None and budget.get("suspect"):
+        return str(budget["suspect"]["statement"])
+    if (doc.get("checks") or {}).get("ok") is False:
+        return "the calibration fails its checks (metrostand calibrate: SUSPECT RESULT; the document's checks)"
+    return None
+
+
 def register_calibration(session: Any, doc: dict[str, Any], source: str, *, run: Run | None, sensor: Sensor | None,
                          when: datetime | None = None, budget: dict[str, Any] | None = None) -> tuple[Calibration, str]:
     """Register one calibration document with its quantities, uncertainties from ``budget`` where it has them
@@ -179,7 +189,8 @@ def register_calibration(session: Any, doc: dict[str, Any], source: str, *, run:
     if sensor is None:
         raise UserError("no sensor to file it under", file=source.partition("#")[0], hint="give the item's serial with --serial")
     cal = Calibration(format=doc["format"], doc_sha256=digest, source=source, run=run, sensor=sensor, registered_at=now(),
-                      calibrated_at=(run.started_at if run is not None and run.started_at else None) or when or now())
+                      calibrated_at=(run.started_at if run is not None and run.started_at else None) or when or now(),
+                      suspect=suspect_of(doc, budget))
     cal.results = [Result(parameter=q.parameter, unit=q.unit, value=q.value, sigma=q.sigma, u=q.u, u_source=q.u_source,
                           expanded=q.expanded, k=q.k) for q in quantities(doc, budget)]
     session.add(cal)
@@ -241,6 +252,7 @@ def register_budget_file(session: Any, path: Path, doc: dict[str, Any], *, seria
         if cal.budget_sha256 == digest:
             return lines + [f"{path}: already registered as the budget of calibration #{cal.id}"]
         _apply_budget(cal, result, doc, path)
+        cal.suspect = suspect_of(result, doc) or cal.suspect
         n = sum(r.u_source == "budget" for r in cal.results)
         lines.append(f"{path}: budget of calibration #{cal.id}: u from the budget for {n} of {len(cal.results)} quantities")
     cal.budget_source, cal.budget_sha256 = str(path.resolve()), digest

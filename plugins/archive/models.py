@@ -65,6 +65,7 @@ class Calibration(Base):
     source: Mapped[str] = mapped_column(Text)  # the JSON file, or RUN.mcap#/analysis/<name>
     budget_source: Mapped[str | None] = mapped_column(Text)  # the metrostand-budget/1 file that gave u, U, k
     budget_sha256: Mapped[str | None] = mapped_column(String(64))
+    suspect: Mapped[str | None] = mapped_column(Text)  # what its own checks reject (None: they pass, or it has none)
     calibrated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     registered_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     sensor: Mapped[Sensor | None] = relationship(back_populates="calibrations")

@@ -49,8 +49,9 @@ class ImuBudget:
     quantities = QUANTITIES
     type_a_includes_per_point = False  # both inputs are per run
 
-    def __init__(self, ds: ImuDataset, res: ImuFit, describe: dict[str, Any] | None = None):
+    def __init__(self, ds: ImuDataset, res: ImuFit, describe: dict[str, Any] | None = None, failed_checks: list[str] = ()):
         self.res, self.g = res, float(ds.site.get("g_mps2", 9.80665))
+        self.failed_checks = list(failed_checks)
         self.w = row_weights(res.rows, res.sigma_sample)  # the fit's weights
         self.mask = self.w.ravel() > 0
         w = self.w
@@ -121,9 +122,12 @@ def load(path: str, warn: Any = None, reader: Any = None) -> ImuBudget:
     from .calibrate import to_json
     from .runlog import imu_data
 
+    from .checks import check, findings
+
     ds, held = imu_data(path, warn, reader)
     try:
         res = fit_dataset(ds, fixed=held)
     except UndeterminedParametersError as exc:
         raise UserError(str(exc), file=ds.path, hint="a budget needs a calibration: add positions or rates that reveal them") from None
-    return ImuBudget(ds, res, {"result": to_json(ds, res)})
+    checks = check(ds, res)
+    return ImuBudget(ds, res, {"result": to_json(ds, res), "checks": checks}, findings(checks))

@@ -60,11 +60,16 @@ def headline(checks: dict[str, Any], data: str) -> str | None:
     """The first line of ``calibrate``'s output for a flagged result (None when every check passes)."""
     if checks["ok"]:
         return None
+    return (f"SUSPECT RESULT: {'; '.join(findings(checks))} — check those segments, then run "
+            f"`metrostand diagnose {data} --json DIAGNOSIS.json`")
+
+
+def findings(checks: dict[str, Any]) -> list[str]:
+    """What each failed check of a ``checks`` block found, one phrase a check (empty when every check passes)."""
     parts = [f"{t} {chi2_phrase(c, 'the stated noise is too large')}" for t, c in checks["chi2"].items() if not c["ok"]]
     o = checks["outliers"]
     if not o["ok"]:
         named = "; ".join(f"sample {s['sample']} ({s['segment']}, t {s['t_s']:.3f} s) χ² {s['chi2']:.1f}"
                           for s in o["samples"][:NAMED])
         parts.append(f"{o['count']} sample{'s' * (o['count'] > 1)} beyond χ² {o['threshold_chi2']:.1f} (6 outputs): {named}")
-    return (f"SUSPECT RESULT: {'; '.join(parts)} — check those segments, then run "
-            f"`metrostand diagnose {data} --json DIAGNOSIS.json`")
+    return parts

@@ -144,8 +144,9 @@ class MultiFovBudget:
     quantities = QUANTITIES
     type_a_includes_per_point = True  # s² = χ²/dof: the residual scatter
 
-    def __init__(self, res: CalibrationResult, describe: dict[str, Any] | None = None):
+    def __init__(self, res: CalibrationResult, describe: dict[str, Any] | None = None, failed_checks: list[str] = ()):
         fit2 = res.stage2
+        self.failed_checks = list(failed_checks)
         self.model, self.obs = res.model, res.obs.calibration_points()
         self.p_hat, self.free = fit2.p.copy(), fit2.free.copy()
         self.s2 = fit2.chi2 / fit2.dof
@@ -252,13 +253,16 @@ def _axis(inp: TypeBInput) -> str:
 def load(path: str, warn: Any = None, reader: Any = None) -> MultiFovBudget:
     """The budget problem of a data set descriptor or run log (``reader``: the log as read already): its two-stage
     calibration, linearised."""
+    from .checks import check, findings
     from .dataset import load_any
     from .estimator import calibrate
 
     ds = load_any(path, warn, reader)
     res = calibrate(ds)
+    checks = check(res, ds)
     return MultiFovBudget(res, {"dataset": ds.summary(), "analysis": "multifov two-stage calibration",
-                                "result": res.to_json_dict(), "residual_map": residual_map(res)})
+                                "result": res.to_json_dict(), "residual_map": residual_map(res), "checks": checks},
+                          findings(checks))
 
 
 def residual_map(res: CalibrationResult) -> dict[str, Any]:

@@ -126,21 +126,31 @@ def headline(checks: dict[str, Any], data: str | Path) -> str | None:
     ``diagnose`` command to run on ``data``."""
     if checks["ok"]:
         return None
-    csv = checks.get("observations")
+    parts = findings(checks)
+    o = checks["outliers"]
+    if o["ok"]:
+        parts.append(f"largest residuals: {_named(checks)}")
+    return (f"SUSPECT RESULT: {'; '.join(parts)} — check those rows, then run "
+            f"`metrostand diagnose {data} --json DIAGNOSIS.json`")
+
+
+def _named(checks: dict[str, Any]) -> str:
+    o = checks["outliers"]
+    return "; ".join(_where(f, checks.get("observations")) for f in o["frames"][:min(NAMED, o["count"] or NAMED)])
+
+
+def findings(checks: dict[str, Any]) -> list[str]:
+    """What each failed check of a ``checks`` block found, one phrase a check (empty when both pass)."""
     parts = []
     c = checks["chi2"]
     if not c["ok"]:
         parts.append(chi2_phrase(c, "the stated centroid σ is too large"))
     o = checks["outliers"]
-    named = "; ".join(_where(f, csv) for f in o["frames"][:min(NAMED, o["count"] or NAMED)])
     if not o["ok"]:
         more = f"; {o['count'] - NAMED} more (the worst {LISTED} in the JSON's checks.outliers)" if o["count"] > NAMED else ""
         parts.append(f"{o['count']} frame{'s' * (o['count'] > 1)} beyond {o['threshold_sigma']:.1f}σ "
-                     f"(σ {o['spread_px']:.3g} px): {named}{more}")
-    else:
-        parts.append(f"largest residuals: {named}")
-    return (f"SUSPECT RESULT: {'; '.join(parts)} — check those rows, then run "
-            f"`metrostand diagnose {data} --json DIAGNOSIS.json`")
+                     f"(σ {o['spread_px']:.3g} px): {_named(checks)}{more}")
+    return parts
 
 
 def passed_line(checks: dict[str, Any]) -> str:

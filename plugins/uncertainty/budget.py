@@ -41,6 +41,8 @@ class BudgetProblem(Protocol):
     per point for a per-point one); ``draw_size(x)`` q's shape; ``trial(draws, rng)`` the measurands
     re-estimated from the observations perturbed by ``draws`` (input → array of ``draw_size``) and by
     fresh Type A noise; ``describe()`` what the budget document records of the data and the fit.
+    ``failed_checks``: what each sanity check of the calibration that ``metrostand calibrate`` fails (its SUSPECT exit
+    3: the χ² band, gross outliers) found, one phrase a check, the plugin's own checks; empty when they pass.
     ``type_a_includes_per_point``: the Type A uncertainty comes from the residual scatter, which already holds
     every error that varies from point to point: per-point inputs are then listed with their contribution
     but not added (nor drawn by the Monte Carlo, whose noise is at that scatter's level).
@@ -48,6 +50,7 @@ class BudgetProblem(Protocol):
 
     quantities: tuple[str, ...]
     type_a_includes_per_point: bool
+    failed_checks: list[str]
 
     @property
     def measurands(self) -> list[Measurand]: ...

@@ -166,6 +166,17 @@ def _identity(budget: dict[str, Any], lab: dict[str, Any]) -> list[list[str]]:
             ["identity", "not reported by the device (data set input: the identity is the data set's)"]]
 
 
+def notice(budget: dict[str, Any]) -> str | None:
+    """The certificate's statement of what the data's own checks reject (``budget["suspect"]``), None when nothing."""
+    from .commands import ACCEPT_SUSPECT
+
+    s = budget.get("suspect")
+    if s is None:
+        return None
+    return (f"SUSPECT RESULT: {s['statement']}. The results below are not supported by the data's own checks; "
+            f"this certificate was issued on request ({ACCEPT_SUSPECT}).")
+
+
 def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date) -> list[dict[str, Any]]:
     """The certificate's sections: ``{"title", "paragraphs": [...], "tables": [{"header", "rows"}], "figures": [...]}``."""
     budget, customer = cert.budget, cert.customer
@@ -199,7 +210,9 @@ def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date
                        "Ambient temperature: not logged by this stand."])
     res_rows = [[m["key"], _value(m["value"], m["expanded_uncertainty"] / m["coverage_factor"]), _fmt(m["expanded_uncertainty"]),
                  m["unit"], f"{m['coverage_factor']:.2f}", _fmt(m["effective_dof"], 3)] for m in budget["measurands"]]
-    sec("Results", ["Each result is followed by its expanded uncertainty U = k·u_c at a coverage probability of about 95 %."],
+    warning = notice(budget)
+    sec("Results", [warning] * bool(warning) + ["Each result is followed by its expanded uncertainty U = k·u_c at a "
+                                                "coverage probability of about 95 %."],
         [{"header": ["quantity", "value", "U", "unit", "k", "ν_eff"], "rows": res_rows}])
     mc = budget.get("monte_carlo")
     para = ["The expanded uncertainties combine the fit's Type A uncertainty with every Type B input below "
@@ -356,8 +369,10 @@ class _Pages:
             self.fig = None
 
 
-def write_pdf(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], title: str, keywords: str = "") -> None:
-    """The certificate PDF; ``keywords`` (ASCII) go into its document information dictionary."""
+def write_pdf(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], title: str, keywords: str = "",
+              warning: str | None = None) -> None:
+    """The certificate PDF; ``keywords`` (ASCII) go into its document information dictionary; ``warning`` (a
+    :func:`notice`) is printed in bold under the title."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -367,6 +382,8 @@ def write_pdf(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], t
     with matplotlib.rc_context({"pdf.fonttype": 42}), PdfPages(path, metadata=metadata) as pdf:
         pages = _Pages(pdf, title)
         pages.text(title, 15, True)
+        if warning:
+            pages.text(warning, 10, True)
         for i, s in enumerate(secs, 1):
             pages.need(4 * LINE)
             pages.y -= LINE * 0.6
@@ -392,11 +409,13 @@ body { font-family: sans-serif; max-width: 60em; margin: 2em auto; }
 table { border-collapse: collapse; font-size: 0.85em; }
 td, th { border: 1px solid #999; padding: 0.15em 0.5em; text-align: left; }
 img { max-width: 100%; }
+.notice { border: 3px solid #b00; padding: 0.5em; color: #b00; }
 </style>
 </head>
 <body>
 <h1>{{ title }}</h1>
-{% for s in sections %}
+{% if warning %}<p class="notice"><strong>{{ warning }}</strong></p>
+{% endif %}{% for s in sections %}
 <section id="s{{ loop.index }}">
 <h2>{{ loop.index }}. {{ s.title }}</h2>
 {% for p in s.paragraphs %}<p>{{ p }}</p>
@@ -414,13 +433,15 @@ img { max-width: 100%; }
 """
 
 
-def write_html(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], title: str, keywords: str = "") -> None:
-    """The certificate HTML; ``keywords`` go into its ``<meta name="keywords">``."""
+def write_html(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], title: str, keywords: str = "",
+               warning: str | None = None) -> None:
+    """The certificate HTML; ``keywords`` go into its ``<meta name="keywords">``, ``warning`` (a :func:`notice`)
+    under the title."""
     import jinja2
 
     env = jinja2.Environment(autoescape=True)
-    path.write_text(env.from_string(HTML).render(title=title, sections=secs, figures=figures, keywords=keywords),
-                    encoding="utf-8")
+    path.write_text(env.from_string(HTML).render(title=title, sections=secs, figures=figures, keywords=keywords,
+                                                 warning=warning), encoding="utf-8")
 
 
 def write_certificate(cert: Certifiable, lab: dict[str, Any], out: str | Path, issued: dt.date | None = None) -> dict[str, Path]:
@@ -441,6 +462,6 @@ def write_certificate(cert: Certifiable, lab: dict[str, Any], out: str | Path, i
     paths = {"pdf": out / "certificate.pdf", "html": out / "certificate.html"}
     data = budget["data"]
     keywords = RUN_HASH_MARK + data["sha256"] if data["kind"] == "run_log" else ""
-    write_pdf(paths["pdf"], secs, figures, title, keywords)
-    write_html(paths["html"], secs, figures, title, keywords)
+    write_pdf(paths["pdf"], secs, figures, title, keywords, notice(budget))
+    write_html(paths["html"], secs, figures, title, keywords, notice(budget))
     return paths

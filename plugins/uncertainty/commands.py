@@ -56,12 +56,52 @@ def _budget_configure(p: argparse.ArgumentParser) -> None:
                    help="significant digits of u that the Monte Carlo must stabilise (JCGM 101 §7.9.2)")
     p.add_argument("--seed", type=integer(0), default=0)
     p.add_argument("--workers", type=integer(1), default=None, help="processes for the Monte Carlo (default: all cores)")
+    _accept_suspect(p, "budget it anyway, the failed check or the points missing stated in the budget (and on its certificate)")
+
+
+ACCEPT_SUSPECT = "--accept-suspect"  # budget and certificate: use a result its own checks reject, saying so
+
+
+def _accept_suspect(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument(ACCEPT_SUSPECT, action="store_true",
+                   help=f"a calibration that fails its checks (calibrate's SUSPECT exit 3) or an incomplete run log: {what}")
+
+
+def suspect_statement(problem: Any, reader: Any, partial: UserError | None, data: str) -> dict[str, Any] | None:
+    """What the data's own checks reject, None when nothing: the calibration's failed checks (``failed_checks`` of the
+    budget problem, the sensor plugin's checks that ``calibrate`` runs) and, for a run log (``reader``), the points
+    missing (``partial``: its :meth:`~metrostand.runlog.RunLogReader.partial`; ``points``: recorded, planned, planned
+    None when the log does not say); ``remedy``: what to do about it
+    (``data``: the data's path, as the remedy names it)."""
+    failed = list(getattr(problem, "failed_checks", []))
+    points = None
+    parts = [f"the calibration fails its checks: {'; '.join(failed)}"] if failed else []
+    todo = [f"look at the data (`metrostand diagnose {data} --json DIAGNOSIS.json`)"] if failed else []
+    if partial is not None:
+        n, m = reader.point_count(), reader.planned_points()
+        points = {"recorded": n, "planned": m}
+        parts.append(f"the run log holds {n} of {m if m is not None else 'an unrecorded number of'} points its run "
+                     f"planned: {partial.what}")
+        todo.append(f"complete the run ({partial.hint})")
+    if not parts:
+        return None
+    return {"statement": "; ".join(parts), "failed_checks": failed, "points": points, "remedy": "; ".join(todo)}
+
+
+def refuse_suspect(suspect: dict[str, Any], file: str | Path, command: str, todo: str) -> None:
+    """Raise the exit-3 refusal of a ``suspect`` result (:func:`suspect_statement`) for ``command``."""
+    from metrostand.errors import SuspectResult
+
+    raise SuspectResult(f"SUSPECT: {suspect['statement']}",
+                        file=file, hint=f"{todo}, or give {command} {ACCEPT_SUSPECT} to {command} it with that stated")
 
 
 def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int = 10_000, max_trials: int = 200_000,
                     n_dig: int = 2, seed: int = 0, workers: int | None = None,
-                    warn: Any = None) -> dict[str, Any]:
-    """The ``metrostand-budget/1`` document of ``data`` with the Type B inputs of the stand at ``stand_path``."""
+                    warn: Any = None, accept_suspect: bool = False) -> dict[str, Any]:
+    """The ``metrostand-budget/1`` document of ``data`` with the Type B inputs of the stand at ``stand_path``; a
+    result its own checks reject (:func:`suspect_statement`) is refused (exit 3) unless ``accept_suspect``, which
+    records what they found (``suspect``)."""
     from metrostand.registry import default_registry
     from metrostand.runlog import sha256_of
     from metrostand.session import versions
@@ -76,21 +116,33 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     stand = load_stand(stand_path, registry)
     model = _model(data, registry.all("uncertainty_models"), stand_file)
     inputs = stand_inputs(stand, model.quantities)
+    log = reader
+    partial = reader.partial() if reader is not None else None
+    if partial is not None and warn is not None:  # the budget states the points missing itself (suspect), not twice
+        warn = _without(warn, partial.what)
     if not model.takes_reader:
         reader = None  # let go before the model reads the log itself
     problem = model.load(data, warn, reader=reader) if reader is not None else model.load(data, warn)
-    reader = None  # the model has its data: the log is let go before the Monte Carlo
+    suspect = suspect_statement(problem, log, partial, data)
+    reader = log = None  # the model has its data: the log is let go before the Monte Carlo
+    if suspect is not None and not accept_suspect:
+        refuse_suspect(suspect, data, "budget", suspect["remedy"])
     linear = B.linear_budget(problem, inputs)
     doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data, metadata), "format": model.format},
                            "stand": {"path": str(stand.path), "name": stand.name, "sha256": sha256_of(stand.path)},
                            "inputs": [x.as_dict() for x in inputs], "coverage_probability": B.COVERAGE,
                            "measurands": linear, "analysis": problem.describe(), "software": versions(registry),
-                           "monte_carlo": None, "comparison": None}
+                           "monte_carlo": None, "comparison": None, "suspect": suspect}
     if mc:
         doc["monte_carlo"] = B.adaptive_monte_carlo(problem, inputs, n_dig=n_dig, batch=batch, max_trials=max_trials,
                                                     seed=seed, workers=workers)
         doc["comparison"] = B.compare(linear, doc["monte_carlo"])
     return doc
+
+
+def _without(warn: Any, text: str) -> Any:
+    """``warn`` passing on every warning but those that hold ``text``."""
+    return lambda t: None if text in t else warn(t)
 
 
 def _model(data: str, models: dict[str, Any], stand_file: bytes | None) -> Any:
@@ -121,7 +173,11 @@ def _model(data: str, models: dict[str, Any], stand_file: bytes | None) -> Any:
 def _budget_run(args: argparse.Namespace) -> int:
     doc = budget_document(args.data, args.stand, mc=args.mc, batch=args.mc_batch, max_trials=args.mc_max,
                           n_dig=args.n_dig, seed=args.seed, workers=args.workers,
-                          warn=lambda t: print(f"metrostand budget: warning: {t}", file=sys.stderr))
+                          warn=lambda t: print(f"metrostand budget: warning: {t}", file=sys.stderr),
+                          accept_suspect=args.accept_suspect)
+    if doc["suspect"] is not None:
+        print(f"metrostand budget: warning: SUSPECT, budgeted on request ({ACCEPT_SUSPECT}): {doc['suspect']['statement']}",
+              file=sys.stderr)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(doc, indent=1, allow_nan=False), encoding="utf-8")
     for m in doc["measurands"]:
@@ -142,6 +198,7 @@ def _certificate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lab", required=True, help="lab profile (YAML: lab, signatory, procedure; docs/uncertainty.md)")
     p.add_argument("--customer", help="customer file (YAML: customer, tolerances, decision_rule)")
     p.add_argument("--out", type=output_folder, required=True, help="write certificate.pdf and certificate.html into this directory")
+    _accept_suspect(p, "certify its budget (made with budget --accept-suspect), the finding stated prominently on the certificate")
 
 
 def _certificate_run(args: argparse.Namespace) -> int:
@@ -159,6 +216,9 @@ def _certificate_run(args: argparse.Namespace) -> int:
     except UserError as exc:
         exc.file = args.budget
         raise
+    if budget["suspect"] is not None and not args.accept_suspect:
+        refuse_suspect(budget["suspect"], args.budget, "certificate", "a certificate states what the data support: "
+                                                                      "repeat the calibration")
     lab = read_profile(args.lab, LAB_SCHEMA)
     customer = read_profile(args.customer, CUSTOMER_SCHEMA) if args.customer else None
     try:

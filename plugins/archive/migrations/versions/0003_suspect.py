@@ -1,0 +1,25 @@
+"""calibrations: what the calibration's own checks reject (a SUSPECT result, a budget made with --accept-suspect)
+
+Revision ID: 0003
+Revises: 0002
+Create Date: 2026-12-21
+"""
+from __future__ import annotations
+
+import sqlalchemy as sa
+from alembic import op
+
+revision = '0003'
+down_revision = '0002'
+branch_labels = None
+depends_on = None
+
+
+def upgrade() -> None:
+    with op.batch_alter_table('calibrations', schema=None) as batch_op:
+        batch_op.add_column(sa.Column('suspect', sa.Text(), nullable=True))
+
+
+def downgrade() -> None:
+    with op.batch_alter_table('calibrations', schema=None) as batch_op:
+        batch_op.drop_column('suspect')
