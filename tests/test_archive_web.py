@@ -66,9 +66,12 @@ def served(tmp_path_factory):
     folder = tmp_path_factory.mktemp("web")
     logs = calibration_runs(folder, [9] * 3, change_from=2)
     budget, lab = folder / "budget.json", folder / "lab.yaml"  # the third run's real certificate (docs/uncertainty.md)
-    assert cli.main(["budget", str(logs[2]), "--stand", str(STAND), "--json", str(budget)]) == 0
+    # seed 9's third run has one frame at 5.2σ, beyond the outlier check's 4.8σ (its 0.1 % false alarm): calibrate
+    # exits 3 on it, so budget and certificate need --accept-suspect (and say so on the certificate)
+    assert cli.main(["budget", str(logs[2]), "--stand", str(STAND), "--json", str(budget), "--accept-suspect"]) == 0
     lab.write_text(LAB)
-    assert cli.main(["certificate", str(budget), "--lab", str(lab), "--out", str(folder / "certificate")]) == 0
+    assert cli.main(["certificate", str(budget), "--lab", str(lab), "--out", str(folder / "certificate"),
+                     "--accept-suspect"]) == 0
     cert = folder / "certificate" / "certificate.html"
     db = folder / "archive.sqlite"
     assert cli.main(["archive", "add", *map(str, logs), str(cert), "--db", str(db)]) == 0
