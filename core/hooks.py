@@ -51,7 +51,10 @@ class DeviceKind:
     """A device type a stand file can name: ``{kind: turntable, plugin: <name>, ...settings}``.
 
     ``role`` is what procedure steps use the device as: ``stage``, ``light``, ``sensor`` (the built-in
-    steps' roles) or a plugin's own; empty: the ``kind`` itself.
+    steps' roles) or a plugin's own; empty: the ``kind`` itself. ``limits(settings)``: a stage's own axis
+    limits (``metrostand.devices.AxisLimits`` by axis) from its settings, as its factory sets them, for
+    the checks made before it is built (``validate``, the dry run of a hardware stand); ``None``: the
+    settings' ``limits`` block.
     """
 
     kind: str  # the device class the stand file names: turntable, light_source, imu, ...
@@ -61,6 +64,7 @@ class DeviceKind:
     description: str = ""
     simulated: bool = False  # True: runs on the simulated clock
     role: str = ""
+    limits: Callable[[dict[str, Any]], dict[str, Any]] | None = None
 
     @property
     def device_role(self) -> str:

@@ -321,8 +321,9 @@ def _start_spins(m: Msg, lim: Mapping[str, AxisLimits], stage: Any, here: Mappin
             refuse(m, axis, f"stage {dev!r} axis {axis} has no rate mode (its rate axes: {', '.join(stage.rate_axes) or 'none'}) "
                             f"— spin one of those")
         if not abs(rate) <= al.max_rate_deg_s:  # also a NaN rate or limit
-            refuse(m, axis, f"stage {dev!r} axis {axis} rate {rate:g} deg/s above the limit of {al.max_rate_deg_s:g} deg/s "
-                            f"— lower the rate", lim=al)
+            side, bound = ("below", -al.max_rate_deg_s) if rate < 0 else ("above", al.max_rate_deg_s)
+            refuse(m, axis, f"stage {dev!r} axis {axis} rate {rate:g} deg/s {side} the limit of {bound:g} deg/s "
+                            f"— lower the rate's magnitude", lim=al)
         # the device ramps at its own acceleration: the effective limit (the stand refuses a device configured above its
         # safety block's, metrostand.stand.check_safety_rates)
         accel = al.max_accel_deg_s2

@@ -255,9 +255,14 @@ def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str,
 
 
 def declared_limits(spec: StandSpec, stage: str) -> dict[str, AxisLimits]:
-    """A stage's own limits as its settings declare them (the hardware turntables' ``limits`` block), for checks
-    before it is built (the dry run of a hardware stand)."""
-    given = (spec.devices[stage].get("settings") or {}).get("limits")
+    """A stage's own limits as its settings declare them, for checks before it is built (``validate``, the dry run
+    of a hardware stand): its device kind's ``limits`` (the same function its factory uses), else the settings'
+    ``limits`` block (the hardware turntables')."""
+    settings = spec.devices[stage].get("settings") or {}
+    kind = spec.kinds.get(stage)
+    if kind is not None and kind.limits is not None:
+        return kind.limits(settings)
+    given = settings.get("limits")
     known = {f.name for f in fields(AxisLimits)}
     return {a: AxisLimits(**{k: v for k, v in lim.items() if k in known})
             for a, lim in (given.items() if isinstance(given, dict) else ()) if isinstance(lim, dict)}

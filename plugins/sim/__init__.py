@@ -15,7 +15,7 @@ def metrostand_device_kinds() -> list[DeviceKind]:
     return [
         DeviceKind("turntable", "sim", turntable.make_turntable, turntable.SETTINGS_SCHEMA,
                    "simulated three-axis turntable (trapezoidal kinematics, settle, encoder quantisation)", simulated=True,
-                   role="stage"),
+                   role="stage", limits=turntable.axis_limits),
         DeviceKind("light_source", "sim", light.make_light, light.SETTINGS_SCHEMA,
                    "simulated single-star simulator (on/off, level)", simulated=True, role="light"),
     ]

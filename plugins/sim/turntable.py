@@ -24,6 +24,7 @@ _AXIS_SCHEMA = {
     "properties": {k: {"type": "number"} for k in
                    ("min_deg", "max_deg", "max_rate_deg_s", "max_accel_deg_s2", "settle_s", "encoder_resolution_deg", "position_deg")},
 }
+_LIMIT_KEYS = ("min_deg", "max_deg", "max_rate_deg_s", "max_accel_deg_s2")
 SETTINGS_SCHEMA = {
     "type": "object",
     "additionalProperties": False,
@@ -33,6 +34,13 @@ SETTINGS_SCHEMA = {
         "serial": {"type": "string"},
     },
 }
+
+
+def axis_limits(settings: Mapping[str, Any]) -> dict[str, AxisLimits]:
+    """Each axis' limits from the settings' ``axes`` block (deg, deg/s, deg/s²; ``AxisLimits``' defaults where absent):
+    the table's own, and what ``validate`` checks a procedure against before building it."""
+    cfg = settings.get("axes", {})
+    return {axis: AxisLimits(**{k: v for k, v in cfg.get(axis, {}).items() if k in _LIMIT_KEYS}) for axis in AXES}
 
 
 def wait_until(clock: Clock, t: float, timeout: float | None, name: str) -> None:
@@ -56,12 +64,10 @@ class SimTurntable:
         self.clock = clock
         self.axes = AXES
         cfg = settings.get("axes", {})
-        self.limits: dict[str, AxisLimits] = {}
+        self.limits = axis_limits(settings)
         self._kin: dict[str, AxisKinematics] = {}
         for axis in AXES:
             a = cfg.get(axis, {})
-            self.limits[axis] = AxisLimits(a.get("min_deg", -360.0), a.get("max_deg", 360.0),
-                                           a.get("max_rate_deg_s", 20.0), a.get("max_accel_deg_s2", 50.0))
             self._kin[axis] = AxisKinematics(self.limits[axis].max_rate_deg_s, self.limits[axis].max_accel_deg_s2,
                                              a.get("settle_s", 0.2), a.get("encoder_resolution_deg", 1e-5),
                                              a.get("position_deg", 0.0))
