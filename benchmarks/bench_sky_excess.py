@@ -11,8 +11,13 @@ the model with the pixel phase and the three sky effects (leave one frame out):
 - per frame, the PSF shape's widths at the field's median (does the plate-scale anomaly follow a focus change?);
 - the pull spread of synthetic stars (pixel-integrated Gaussian, σ 0.55 px) injected into the real frames
   and measured by the pipeline: is the centroid σ (Cramér–Rao bound) right on the real backgrounds?
+- two trial refinements of the pixel-phase S-curve, not catalogue effects (docs/conventions.md §8 fixes
+  ``centroid_pixel_phase`` to amp_u, amp_v): an amplitude that grows with the frame's PSF width at the star and
+  a second harmonic sin(4π frac(u)); each in place of the catalogue's S-curve, on top of the pixel phase and
+  proper motion and on top of all four effects: held-out pair RMS, noise floor, ratio, held-out gain ±
+  jackknife over the catalogue S-curve, and refraction's held-out gain after the trial term.
 
-    .venv/bin/python benchmarks/bench_sky_excess.py [--data ../shared/data/sky]
+    .venv/bin/python benchmarks/bench_sky_excess.py [--data ../shared/data/sky] [--trials-only]
 """
 from __future__ import annotations
 
@@ -25,6 +30,62 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 GEOMETRY = (0.0069, (1024, 768))
+
+
+class StarWidths:
+    """The PSF shape's widths σ_u, σ_v (px) of each matched star, from its frame's PSF field at its measured
+    centroid, and their medians over all stars. A measurement hook sees only the predicted centroids of one
+    frame's stars (the fit projects frame by frame): the frame is the one whose measured centroids lie
+    nearest them (median distance), each star the nearest of that frame's."""
+
+    def __init__(self, frames) -> None:
+        self.uv = [np.column_stack([f.u, f.v]) for f in frames]
+        self.widths = [f.table.psf_field(f.u, f.v) for f in frames]
+        self.median = np.median(np.concatenate(self.widths), axis=0)
+
+    def at(self, uv: np.ndarray) -> np.ndarray:
+        """σ (n, 2) px minus the medians, for the predicted centroids ``uv`` (n, 2) px of one frame's stars."""
+        nearest = [np.argmin(np.sum((uv[:, None] - m[None]) ** 2, axis=2), axis=1) for m in self.uv]
+        k = int(np.argmin([np.median(np.linalg.norm(uv - m[j], axis=1)) for m, j in zip(self.uv, nearest)]))
+        return self.widths[k][nearest[k]] - self.median
+
+
+def pixel_phase_trial(widths: StarWidths | None, harmonic: bool):
+    """A trial S-curve in place of ``centroid_pixel_phase`` (not a catalogue effect; an ``Effect`` with the hook
+    ``measure``): ``u_meas = u + (amp_u + slope_u (σ_u − median σ_u)) sin(2πu) + h2_u sin(4πu)``, likewise v
+    (px; slope in px per px of width); σ the frame's PSF width at the star (``widths``; None: no slope terms),
+    ``harmonic``: with h2_u, h2_v."""
+    from metrostand.plugins.effects.common import spec
+    from metrostand.plugins.multifov.model import Effect, Tangent
+
+    names = ["amp_u", "amp_v"] + (["slope_u", "slope_v"] if widths else []) + (["h2_u", "h2_v"] if harmonic else [])
+
+    class PixelPhaseTrial(Effect):
+        id = "pixel_phase_trial"
+        global_params = tuple(spec(n, "px", 1e-3, n) for n in names)
+
+        def measure(self, ctx, uv):
+            p = {n: ctx.param(n, self) for n in names}
+
+            def pair(name: str) -> np.ndarray:
+                return np.array([p[f"{name}_u"].value, p[f"{name}_v"].value], float) if f"{name}_u" in p else np.zeros(2)
+
+            x = 2 * np.pi * (uv.value - np.floor(uv.value))
+            dsig = widths.at(uv.value) if widths else np.zeros_like(x)
+            amp, h2 = pair("amp") + dsig * pair("slope"), pair("h2")
+            d = None
+            if ctx.want_d:
+                if uv.d is not None:
+                    d = uv.d * (1.0 + 2 * np.pi * amp * np.cos(x) + 4 * np.pi * h2 * np.cos(2 * x))[:, :, None]
+                if p["amp_u"].d is not None:
+                    d = np.zeros(uv.value.shape + (ctx.width,)) if d is None else d
+                    for name, col in (("amp", np.sin(x)), ("slope", dsig * np.sin(x)), ("h2", np.sin(2 * x))):
+                        for axis, tag in enumerate("uv"):
+                            if f"{name}_{tag}" in p:
+                                d[:, axis] += col[:, axis, None] * p[f"{name}_{tag}"].d
+            return Tangent(uv.value + amp * np.sin(x) + h2 * np.sin(2 * x), d)
+
+    return PixelPhaseTrial()
 
 
 def held_out(frames, camera_ids, sky):
@@ -81,9 +142,58 @@ def joint_gains(frames, base, sky) -> None:
     full = cv(["proper_motion", "atmospheric_refraction", "stellar_aberration"])
     for before, after, what in ((pm, pm_r, "refraction | pixel phase, proper motion"), (pm_a, full, "refraction | ... + aberration"),
                                 (pm, pm_a, "aberration | pixel phase, proper motion"), (pm_r, full, "aberration | ... + refraction")):
-        gain, jackknife = heldout_gain(before, after)
-        per_frame = ", ".join(f"{p['pair_rms_arcsec'] - q['pair_rms_arcsec']:+.2f}" for p, q in zip(before["splits"], after["splits"]))
-        print(f"{what:42s} held-out gain {gain:.3f} ± {jackknife:.3f}″ (per frame {per_frame})")
+        print(f"{what:42s} {gain_text(before, after)}")
+
+
+def gain_text(before: dict, after: dict) -> str:
+    """The held-out gain of ``after`` over ``before`` (two cross-validations) ± jackknife, and per frame (arcsec)."""
+    from metrostand.plugins.sky.diagnosis import heldout_gain
+
+    gain, jackknife = heldout_gain(before, after)
+    per_frame = ", ".join(f"{p['pair_rms_arcsec'] - q['pair_rms_arcsec']:+.2f}" for p, q in zip(before["splits"], after["splits"]))
+    return f"held-out gain {gain:.3f} ± {jackknife:.3f}″ (per frame {per_frame})"
+
+
+def phase_trials(frames, base, sky) -> None:
+    """The trial S-curves in place of the catalogue's, each on top of (pixel phase, proper motion) and of all four
+    effects, fitted with the camera on five frames and evaluated on the sixth (the diagnosis' cross-validation)."""
+    from metrostand.plugins.diagnosis.diagnose import registry_effects
+    from metrostand.plugins.sky.diagnosis import cross_validate, fit_stage
+
+    by_id, widths = {e.id: e for e in sky}, StarWidths(frames)
+    catalogue = registry_effects()["centroid_pixel_phase"]
+    print(f"PSF width medians over the {sum(f.u.size for f in frames)} matched stars: σ_u {widths.median[0]:.3f}, "
+          f"σ_v {widths.median[1]:.3f} px")
+    trials = {"catalogue S-curve (amp_u, amp_v)": lambda: catalogue(),
+              "(a) amplitude + slope × (σ − median σ)": lambda: pixel_phase_trial(widths, False),
+              "(b) + second harmonic sin 4πu": lambda: pixel_phase_trial(None, True),
+              "(a) + (b)": lambda: pixel_phase_trial(widths, True)}
+
+    def stage(what, ids, train):
+        return fit_stage(train, *GEOMETRY, [trials[what]()], [by_id[i] for i in ids], base)
+
+    done: dict[tuple, dict] = {}
+
+    def cv(what, ids):
+        key = (what, tuple(sorted(ids)))
+        if key not in done:
+            done[key] = cross_validate(frames, lambda train: stage(what, ids, train))
+        return done[key]
+
+    refraction = "atmospheric_refraction"
+    for context, ids in (("pixel phase, proper motion", ["proper_motion"]),
+                         ("all four effects", ["proper_motion", refraction, "stellar_aberration"])):
+        print(f"-- on top of {context} (the catalogue S-curve replaced by the trial)")
+        without = [i for i in ids if i != refraction]
+        for what in trials:
+            after, reference = cv(what, ids), cv(next(iter(trials)), ids)
+            fit = stage(what, ids, frames).fit
+            params = ", ".join(f"{n.split('.', 1)[1]} {v:+.4f} ± {sg:.4f}" for n, v, sg in zip(fit.names, fit.values, fit.sigma)
+                               if n.split(".", 1)[0] in ("pixel_phase_trial", "centroid_pixel_phase"))
+            print(f"{what}: held-out pair rms {after['pair_rms_arcsec']:.3f}″, noise floor {after['noise_floor_pair_rms_arcsec']:.3f}″, "
+                  f"ratio {after['to_noise_floor']:.3f}, {after['stars']} stars" + ("" if after is reference else f"; {gain_text(reference, after)}"))
+            print(f"    fitted on all six frames: {params}")
+            print(f"    refraction after it: {gain_text(cv(what, without), cv(what, without + [refraction]))}")
 
 
 def psf_widths(frames) -> None:
@@ -146,16 +256,25 @@ def main() -> None:
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", default=str(SKY))
+    ap.add_argument("--trials-only", action="store_true", help="only the pixel-phase trial terms")
     a = ap.parse_args()
     paths = sorted(str(p) for p in Path(a.data).glob("*.tiff"))
     frames = [f for f in identify_frames(paths, IdentifyConfig(fov_deg=11.4, fov_max_error_deg=1.14, catalog="hip2"),
                                          PipelineConfig(gain="auto", psf_shape="frame")) if f.ok]
-    phase = held_out(frames, ["centroid_pixel_phase"], [])
     camera = SkyCamera(*GEOMETRY)
     base = fit_sky(frames, camera, initial_camera(camera, 35.0))
     site = estimate_site(frames, base)
     sky = sky_effects(frames, ["atmospheric_refraction", "proper_motion", "stellar_aberration"], site,
                       default_catalog().epoch_proper_motion)[0]
+    if not a.trials_only:
+        print_diagnostics(frames, base, sky)
+    print("\n== pixel-phase trial terms (not catalogue effects), fitted with the camera on five frames, evaluated on the sixth")
+    phase_trials(frames, base, sky)
+
+
+def print_diagnostics(frames, base, sky) -> None:
+    """The sections before the trial terms (docs/sky.md, "Where the excess over the floor comes from")."""
+    phase = held_out(frames, ["centroid_pixel_phase"], [])
     full = held_out(frames, ["centroid_pixel_phase"], sky)
     print(f"== held-out residuals, pixel phase + refraction + proper motion + aberration, {sum(int(e.kept[0].sum()) for e in full)} stars")
     excess_by_sigma(frames, full)

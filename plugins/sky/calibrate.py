@@ -372,19 +372,21 @@ def pair_noise(fit: SkyFit, frames: Sequence[FrameMatches], camera: SkyCamera, s
                ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Per frame, for the pairs of :func:`pair_errors`: the variance (arcsec²) of the angular distance that the
     two centroids' noise alone gives, (s_a σ_a)² + (s_b σ_b)² with σ the centroid σ per coordinate (px) and
-    s the local plate scale (arcsec/px, from the back-projection of a one-pixel step at each star); and the
+    s the local plate scale (arcsec/px, from the back-projection of a one-pixel step at each star through the
+    optics: :func:`pair_errors` back-projects without the measurement-stage effects, whose inversion a steep
+    S-curve would make ill-conditioned); and the
     pair weight 1 / (s_a² (σ_a² + σ0²) + s_b² (σ_b² + σ0²)) (1/arcsec²), the inverse of the pair's expected
     error variance with the scatter ``sigma0`` (px) that the centroid σ do not explain, so that faint stars do
     not dominate the pair statistics (``sigma0`` None: weight 1)."""
     out, weights = [], []
-    n_cam = len(camera.names)
+    optics, optics_values = camera.without_measurement_effects(fit.values[:len(camera.names)])
     for k, f in enumerate([f for f in frames if f.ok]):
         m = fit.kept[k]
         uv = np.column_stack([f.u[m], f.v[m]])
         scale = []
         for step in ((0.5, 0.0), (0.0, 0.5)):
-            a = camera.backproject(fit.values[:n_cam], uv + step)
-            b = camera.backproject(fit.values[:n_cam], uv - np.asarray(step))
+            a = optics.backproject(optics_values, uv + step)
+            b = optics.backproject(optics_values, uv - np.asarray(step))
             scale.append(np.arccos(np.clip(np.sum(a * b, 1), -1, 1)) / ARCSEC)
         plate2 = (0.5 * (scale[0] + scale[1])) ** 2
         s2 = plate2 * f.sigma[m] ** 2
