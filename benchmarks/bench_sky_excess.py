@@ -15,7 +15,7 @@ the model with the pixel phase and the three sky effects (leave one frame out):
   ``centroid_pixel_phase`` to amp_u, amp_v): an amplitude that grows with the frame's PSF width at the star and
   a second harmonic sin(4π frac(u)); each in place of the catalogue's S-curve, on top of the pixel phase and
   proper motion and on top of all four effects: held-out pair RMS, noise floor, ratio, held-out gain ±
-  jackknife over the catalogue S-curve, and refraction's held-out gain after the trial term.
+  jackknife over the catalogue S-curve, and refraction's (and aberration's) held-out gain after the trial term.
 
     .venv/bin/python benchmarks/bench_sky_excess.py [--data ../shared/data/sky] [--trials-only]
 """
@@ -180,9 +180,9 @@ def phase_trials(frames, base, sky) -> None:
             done[key] = cross_validate(frames, lambda train: stage(what, ids, train))
         return done[key]
 
-    refraction = "atmospheric_refraction"
+    refraction, aberration = "atmospheric_refraction", "stellar_aberration"
     for context, ids in (("pixel phase, proper motion", ["proper_motion"]),
-                         ("all four effects", ["proper_motion", refraction, "stellar_aberration"])):
+                         ("all four effects", ["proper_motion", refraction, aberration])):
         print(f"-- on top of {context} (the catalogue S-curve replaced by the trial)")
         without = [i for i in ids if i != refraction]
         for what in trials:
@@ -194,6 +194,9 @@ def phase_trials(frames, base, sky) -> None:
                   f"ratio {after['to_noise_floor']:.3f}, {after['stars']} stars" + ("" if after is reference else f"; {gain_text(reference, after)}"))
             print(f"    fitted on all six frames: {params}")
             print(f"    refraction after it: {gain_text(cv(what, without), cv(what, without + [refraction]))}")
+            if aberration not in ids:  # the forward selection's other candidate after the pixel phase and proper motion
+                other = cv(what, ids + [aberration])
+                print(f"    aberration after it: {gain_text(after, other)}; ratio with it {other['to_noise_floor']:.3f}")
 
 
 def psf_widths(frames) -> None:
