@@ -19,6 +19,7 @@ from typing import Any, Callable, Mapping
 from .clock import Clock, SimClock, WallClock
 from .devices import AxisLimits
 from .hooks import DeviceContext
+from .transport.emulation import fault_issues
 from .validation import Marks, ValidationFailed, in_file_order, load_schema, load_yaml, load_yaml_text, nonfinite_issues, schema_issues
 
 
@@ -107,8 +108,10 @@ def load_stand(path: str | Path, registry: Any, text: str | None = None) -> Stan
             issues.append(marks.issue(("devices", name, "plugin"), str(exc)))
             continue
         spec.kinds[name] = kind
-        if isinstance(dev.get("settings", {}), dict):
-            issues += schema_issues(dev.get("settings", {}), kind.settings_schema, marks, ("devices", name, "settings"))
+        settings = dev.get("settings", {})
+        if isinstance(settings, dict):
+            issues += schema_issues(settings, kind.settings_schema, marks, ("devices", name, "settings"))
+            issues += fault_issues(settings.get("emulator"), marks, ("devices", name, "settings", "emulator"))
     safety = data.get("safety") if isinstance(data, dict) else None
     for stage in (safety if isinstance(safety, dict) else {}):
         if not isinstance(devices, dict) or stage not in devices:

@@ -24,6 +24,7 @@ PROC, STAND = FILES / "track_only.yaml", FILES / "stand_sim_nosensor.yaml"
 PAPER_PROC, PAPER_STAND = REPO / "procedures" / "multi_fov_calibration.yaml", REPO / "procedures" / "stands" / "sim_paper_3fov.yaml"
 IMU_PROC, IMU_STAND = REPO / "procedures" / "imu_multiposition.yaml", REPO / "procedures" / "stands" / "sim_imu.yaml"
 ACCEPT = REPO / "procedures" / "star_sensor_acceptance.yaml"
+KNOWN_FAULTS = "'no_reply', 'delayed_reply', 'corrupt', 'protocol_error', 'drop_connection', 'stuck_axis', 'interlock'"
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +45,8 @@ def bad(tmp_path_factory) -> Path:
     (d / "junk.json").write_text('{"format": "something else"}')
     (d / "emu_fault.yaml").write_text("faults:\n  - {kind: bogus}\n")
     (d / "emu_speed.yaml").write_text("speed: fast\n")
+    emu_serial = (REPO / "procedures" / "stands" / "emu_serial.yaml").read_text()
+    (d / "emu_fault_stand.yaml").write_text(emu_serial.replace("emulator: {", "emulator: {faults: [{kind: interlok}], ", 1))
     text = PAPER_PROC.read_text()
     (d / "typo.yaml").write_text(text.replace("\nsteps:", "\nstesp:"))
     (d / "power.yaml").write_text(text.replace('frames: "${frames}"', 'frames: "${9**9**9}"'))
@@ -288,6 +291,10 @@ CASES: list[tuple[list[str], str]] = [
     (["sky", "centroid-accuracy", "{d}/nosuch.tiff"], "nosuch.tiff: no such file"),
     # emulate, plugins
     (["emulate", "nosuch"], "unknown emulator 'nosuch'"),
+    (["validate", "{d}/emu_fault_stand.yaml"], "emu_fault_stand.yaml:23:34: devices.turntable.settings.emulator.faults[0].kind: "
+     f"expected one of {KNOWN_FAULTS}, got 'interlok'"),  # checked whatever the plugin's own schema says of its emulator block
+    (["run", str(PROC), "--stand", "{d}/emu_fault_stand.yaml", "--out", "{d}/fault.mcap"],
+     "emu_fault_stand.yaml:23:34: devices.turntable.settings.emulator.faults[0].kind: expected one of"),
     (["emulate", "modbus_turntable", "--settings", "{d}/binary.yaml"], "binary.yaml:1:1: not a YAML file"),
     (["emulate", "modbus_turntable", "--settings", "{d}/nosuch.yaml"], "nosuch.yaml: no such file"),
     (["emulate", "scpi_turntable", "--listen", "{busy}"], "--listen {busy}: cannot listen there: Address already in use — give --listen another"),
@@ -295,8 +302,8 @@ CASES: list[tuple[list[str], str]] = [
     (["emulate", "modbus_turntable", "--listen", "{busy}"], "--listen {busy}: cannot listen there: Address already in use — give --listen another"),
     (["emulate", "telemetry_sensor", "--listen", "{busy}"], "--listen {busy}: cannot listen there: Address already in use — give --listen another"),
     (["emulate", "imu", "--listen", "{busy}"], "--listen {busy}: cannot listen there: Address already in use — give --listen another"),
-    (["emulate", "scpi_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_fault.yaml"], "emu_fault.yaml: emulator settings: "
-     "unknown fault kind 'bogus' (known: no_reply, delayed_reply, corrupt, protocol_error, drop_connection, stuck_axis, interlock)"),
+    (["emulate", "scpi_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_fault.yaml"], "emu_fault.yaml:2:12: faults[0].kind: "
+     f"expected one of {KNOWN_FAULTS}, got 'bogus'"),
     (["emulate", "modbus_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_speed.yaml"],
      "emu_speed.yaml: emulator settings: could not convert string to float: 'fast' — fix that setting"),
     (["emulate", "scpi_turntable", "--listen", "abc"], "--listen abc: expected host:port with a port number 0..65535, got 'abc'"),

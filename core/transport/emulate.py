@@ -35,11 +35,16 @@ def run(args: argparse.Namespace) -> int:
     emu = default_registry().emulator(args.name)
     settings = {}
     if args.settings:
-        from ..validation import load_yaml
+        from ..validation import ValidationFailed, load_yaml
+        from .emulation import fault_issues
 
-        settings = load_yaml(args.settings)[0] or {}
+        settings, marks, _ = load_yaml(args.settings)
+        settings = settings or {}
         if not isinstance(settings, dict):
             raise UserError(f"expected a mapping of emulator settings, got {type(settings).__name__}", file=args.settings)
+        issues = fault_issues(settings, marks)
+        if issues:
+            raise ValidationFailed(issues)
     listen = args.listen or emu.default_listen
     where = f"--listen {listen}" if args.listen else f"{listen} (the default --listen of {args.name})"
     if listen and listen != "pty":

@@ -25,8 +25,13 @@ from typing import Any, Callable, Iterable, Mapping
 from .. import signals
 from ..devices import AxisLimits
 from ..kinematics import AxisKinematics
+from ..validation import Issue, Marks, schema_issues
 
 FAULT_KINDS = ("no_reply", "delayed_reply", "corrupt", "protocol_error", "drop_connection", "stuck_axis", "interlock")
+FAULTS_SCHEMA: dict[str, Any] = {"type": "array", "items": {"type": "object", "required": ["kind"], "properties": {
+    "kind": {"enum": list(FAULT_KINDS)}, "count": {"type": ["integer", "null"], "minimum": 1},
+    "after": {"type": "integer", "minimum": 0}}}}
+"""JSON schema of an emulator's ``faults`` schedule (its other fields: the fault's parameters, ``axis``, ``delay_s``)."""
 REQUEST_FAULTS = frozenset(FAULT_KINDS[:5])  # act on one request's answer
 STATE_FAULTS = frozenset(FAULT_KINDS[5:])  # change the emulated device's state
 DEFAULT_DELAY_S = 0.5  # how late a ``delayed_reply`` answers without a ``delay_s`` (s)
@@ -274,6 +279,15 @@ class EmulatedTable:
     def in_position(self, axis: str, tolerance_deg: float) -> bool:
         with self.lock:
             return self.axes[axis].on_target(self.now(), tolerance_deg)
+
+
+def fault_issues(settings: Any, marks: Marks, base: tuple = ()) -> list[Issue]:
+    """The problems of the ``faults`` schedule of emulator ``settings`` found at ``base`` in a file (``marks``):
+    checked where a stand (a device's ``emulator:`` block, whatever its plugin's schema says) or an ``emulate
+    --settings`` file is read, so that a misspelt kind is a located error before any emulator starts."""
+    if not isinstance(settings, dict) or "faults" not in settings:
+        return []
+    return schema_issues(settings["faults"], FAULTS_SCHEMA, marks, (*base, "faults"))
 
 
 def with_requested_emulator(settings: Mapping[str, Any], ctx: Any, start: Callable[[dict[str, Any]], tuple[Any, dict[str, Any]]],

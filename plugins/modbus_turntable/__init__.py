@@ -4,7 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
-from metrostand.transport.emulation import FAULT_KINDS
+from metrostand.transport.emulation import FAULTS_SCHEMA
 from metrostand.transport.stage import stage_settings_schema
 
 from .regmap import SCHEMA as MAP_SCHEMA
@@ -32,9 +32,7 @@ SCHEMA["properties"]["emulator"] = {
         "settle_s": {"type": "number", "minimum": 0}, "tolerance_deg": {"type": "number", "exclusiveMinimum": 0},
         "rate_noise_deg_s": {"type": "number", "minimum": 0, "description": "measured rate noise, uniform within ± this (deg/s)"},
         "identity": {"type": "object", "additionalProperties": {"type": "string"}},
-        "faults": {"type": "array", "items": {"type": "object", "required": ["kind"], "properties": {
-            "kind": {"enum": list(FAULT_KINDS)}, "count": {"type": ["integer", "null"], "minimum": 1},
-            "after": {"type": "integer", "minimum": 0}}}},
+        "faults": FAULTS_SCHEMA,
         "register_map": MAP_SCHEMA, "limits": SCHEMA["properties"]["limits"],
     },
 }
