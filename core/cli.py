@@ -27,15 +27,19 @@ def _plugins_run(args: argparse.Namespace) -> int:
     from .registry import default_registry
 
     reg = default_registry()
+    reg.verify()
     for info in reg.plugins:
         print(f"{info.name}  ({info.distribution} {info.version}, {info.module})")
         for category, keys in sorted(info.provides.items()):
             print(f"    {category.replace('_', ' ')}: {', '.join(keys)}")
     for fail in reg.failures:
         print(f"BROKEN PLUGIN {fail.name}  ({fail.distribution}, {fail.module}): {fail.error}", file=sys.stderr)
-        if args.verbose:
+        if args.verbose and fail.traceback:
             print(fail.traceback, file=sys.stderr)
-    return 1 if reg.failures else 0
+    for (category, key), owners in reg.clashes.items():
+        print(f"CLASH {category[:-1].replace('_', ' ')} {key}: provided by {reg.provider(category, key)}, so neither is used "
+              "— uninstall one", file=sys.stderr)
+    return 1 if reg.failures or reg.clashes else 0
 
 
 class Parser(argparse.ArgumentParser):
