@@ -72,16 +72,25 @@ def first_known(path: str | Path, table: Mapping[str, T], prefix: str = "", stan
     return next((table[f"{prefix}{f}"] for f in formats if f"{prefix}{f}" in table), None)
 
 
-def handler(command: str, path: str | Path, own: str | None = None) -> Callable[[argparse.Namespace], int] | None:
+def handler(command: str, path: str | Path, own: str | None = None,
+            own_run_log: str | None = None) -> Callable[[argparse.Namespace], int] | None:
     """The registered handler of ``command`` for the format of the data at ``path`` (:func:`first_known`), if any.
 
     ``own``: the data set format the command's default analysis reads; a descriptor naming a format neither it nor a
     handler takes is then refused, listing the formats taken (before the default reader would only say it expected
-    ``own``)."""
+    ``own``). ``own_run_log``: likewise the run-log format it reads (``runlog:KIND``); a run log of none of its
+    formats that no handler takes is refused, naming its formats and what to register."""
     from .registry import default_registry
 
     handlers = default_registry().all("data_handlers")
     found = first_known(path, handlers, f"{command}/")
+    formats = run_log_formats(path) if found is None and own_run_log is not None else []
+    if formats and own_run_log not in formats:
+        from .errors import UserError
+
+        raise UserError(f"no plugin handles {' or '.join(formats)} for {command}", file=path,
+                        hint=f"install the plugin of the run's sensor type, or register a DataHandler({command!r}, "
+                             f"'{formats[-1]}', run) (docs/adding-a-sensor-type.md §7)")
     if found is None and own is not None:
         file, doc = descriptor(path)
         fmt = format_named(doc)

@@ -44,6 +44,9 @@ def _write_json(doc: dict[str, Any], path: str) -> None:
     Path(path).write_text(json.dumps(doc, indent=1, allow_nan=False), encoding="utf-8")
 
 
+RUN_LOG_FORMAT = "runlog:star_sensor"  # the run logs calibrate and export read themselves (metrostand.formats)
+
+
 def warner(command: str) -> Any:
     """A ``warn`` callback printing ``metrostand COMMAND: warning: ...`` on stderr."""
     return lambda text: print(f"metrostand {command}: warning: {text}", file=sys.stderr)
@@ -67,7 +70,7 @@ def _calibrate_run(args: argparse.Namespace) -> int:
 
     from .dataset import FORMAT
 
-    other = handler("calibrate", args.data, FORMAT)  # another sensor type's data set (its format: line)
+    other = handler("calibrate", args.data, FORMAT, RUN_LOG_FORMAT)  # another sensor type's data set or run log
     if other is not None:
         return other(args)
     from .dataset import load_any
@@ -110,7 +113,7 @@ def _export_configure(p: argparse.ArgumentParser) -> None:
 def _export_run(args: argparse.Namespace) -> int:
     from metrostand.formats import handler
 
-    other = handler("export", args.run)  # a run log of another sensor type (its stand's device kinds)
+    other = handler("export", args.run, own_run_log=RUN_LOG_FORMAT)  # a run log of another sensor type (its stand's device kinds)
     if other is not None:
         return other(args)
     from .dataset import dataset_from_runlog, write_dataset
