@@ -171,7 +171,7 @@ def _run_run(args: argparse.Namespace) -> int:
             progress = Progress("run")
         result, path = run_procedure(args.procedure, args.stand, out=args.out, sets=args.sets, seed=args.seed, dry_run=args.dry_run,
                                      resume=args.resume, live=live, progress=progress, serial=args.serial,
-                                     on_log=on_log if options else None)
+                                     on_log=on_log if options else None, warn=lambda text: _err(f"metrostand run: warning: {text}"))
         completed = True
     except RunAborted as exc:
         _verdict(args, getattr(exc, "verdict", None), None)

@@ -100,30 +100,39 @@ class Reading:
         return len(self.t_s)
 
 
-def conform(reading: Reading, channels: Sequence[Channel], device: str) -> Reading:
+def conform(reading: Reading, channels: Sequence[Channel], device: str = "") -> Reading:
     """``reading`` with every value cast to its channel's dtype and checked against its shape (raises ``ValueError``
-    naming the channel: a sensor whose data does not match its ``describe()``)."""
+    naming the channel: a sensor whose data does not match its ``describe()``, values that are no numbers, a reading
+    whose every float value is NaN: no measurement at all). ``device``: the sensor's stand name, for the reading."""
     n = len(reading)
     if reading.counter is not None and len(reading.counter) != n:
-        raise ValueError(f"{device}: {len(reading.counter)} counters for {n} samples")
+        raise ValueError(f"{len(reading.counter)} counters for {n} samples")
     names = {c.name for c in channels}
     extra = set(reading.values) - names
     if extra:
-        raise ValueError(f"{device}: channel(s) {', '.join(sorted(extra))} not in the sensor's describe() ({', '.join(sorted(names))})")
+        raise ValueError(f"channel(s) {', '.join(sorted(extra))} not in the sensor's describe() ({', '.join(sorted(names))})")
     values: dict[str, Any] = {}
     for c in channels:
         if c.name not in reading.values:
-            raise ValueError(f"{device}: a reading lacks channel {c.name!r} of its describe()")
+            raise ValueError(f"a reading lacks channel {c.name!r} of its describe()")
         v = reading.values[c.name]
-        if c.ragged:
-            if len(v) != n:
-                raise ValueError(f"{device}: channel {c.name!r} has {len(v)} samples, the block {n}")
-            values[c.name] = [np.asarray(a, dtype=c.dtype).reshape((-1, *c.row_shape)) for a in v]
-        else:
-            a = np.asarray(v, dtype=c.dtype)
-            if a.shape != (n, *c.shape):
-                raise ValueError(f"{device}: channel {c.name!r} has shape {a.shape}, its describe() says {(n, *c.shape)}")
-            values[c.name] = a
+        try:
+            if c.ragged:
+                if len(v) != n:
+                    raise ValueError(f"channel {c.name!r} has {len(v)} samples, the block {n}")
+                values[c.name] = [np.asarray(a, dtype=c.dtype).reshape((-1, *c.row_shape)) for a in v]
+            else:
+                a = np.asarray(v, dtype=c.dtype)
+                if a.shape != (n, *c.shape):
+                    raise ValueError(f"channel {c.name!r} has shape {a.shape}, its describe() says {(n, *c.shape)}")
+                values[c.name] = a
+        except (TypeError, ValueError) as exc:
+            text = str(exc)
+            raise ValueError(text if c.name in text else f"channel {c.name!r}: values that are no {np.dtype(c.dtype).name} "
+                             f"numbers ({text})") from None
+    floats = [c.name for c in channels if not c.ragged and values[c.name].dtype.kind == "f" and values[c.name].size]
+    if floats and all(np.isnan(values[name]).all() for name in floats):
+        raise ValueError(f"every value of channel(s) {', '.join(map(repr, floats))} is NaN: the reading holds no measurement")
     return Reading(reading.t_s, values, reading.counter, device)
 
 

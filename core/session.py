@@ -98,7 +98,8 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
                   factories: dict[str, Any] | None = None, echo: Callable[[str], None] = print,
                   on_message: Callable[[Any], None] | None = None,
                   ask: Callable[[str], str] | None = None, clock: Clock | None = None, serial: str | None = None,
-                  base_dir: str | Path | None = None, on_log: Callable[[Path], None] | None = None) -> tuple[RunResult | Plan, Path | None]:
+                  base_dir: str | Path | None = None, on_log: Callable[[Path], None] | None = None,
+                  warn: Callable[[str], None] | None = None) -> tuple[RunResult | Plan, Path | None]:
     """Run (or dry-run, or resume) a procedure on a stand; returns (result or plan, run-log path).
 
     Out-of-limit targets raise :class:`LimitViolation` before any device is sent anything. With
@@ -108,7 +109,8 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
     ``clock`` replaces the stand's own (a replay runs hardware recordings on a simulated clock). ``serial``
     names the unit under test (default: its device's identity, :func:`unit_under_test`); ``base_dir`` as in
     :func:`prepare`.
-    ``on_log(path)`` is called once the run log holds its header, before anything moves.
+    ``on_log(path)`` is called once the run log holds its header, before anything moves; ``warn(text)`` gets what
+    the run goes on despite (a device ``metrostand replay`` could not rebuild, :func:`replay_gaps`).
     """
     from .registry import default_registry
 
@@ -137,6 +139,8 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
             raise LimitViolation(plan.violations)
         return plan, None
 
+    for text in replay_gaps(prep.stand, registry) if warn is not None else ():
+        warn(text)
     in_place = reader is not None and (out is None or Path(out).resolve() == Path(resume).resolve())
     target = Path(resume) if in_place else Path(out) if out is not None else default_out(prep)
     if not target.suffix and not target.exists():  # (an existing path is refused below) the results folder is named for the log without its suffix: the log's own path
@@ -193,6 +197,20 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
             log.close()
         stand_obj.close()
     return result, log.path
+
+
+def replay_gaps(spec: StandSpec, registry: Any) -> list[str]:
+    """One line per device of ``spec`` that ``metrostand replay`` could not rebuild from the run's log: neither its
+    plugin nor any other provides a replay device for its kind or role (the run itself is not affected)."""
+    from .registry import PluginError
+
+    out = []
+    for name, dev in spec.devices.items():
+        try:
+            registry.replay_factory(f"{dev['kind']}/{dev['plugin']}", spec.role(name))
+        except PluginError as exc:
+            out.append(f"device {name!r}: {exc} — the run goes on, but `metrostand replay` will refuse its run log")
+    return out
 
 
 def _remove_dead_copies(target: Path) -> None:

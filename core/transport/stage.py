@@ -18,6 +18,7 @@ its rate (or rest) ``stall_s`` after its ramp should have ended (``|Δrate| / ma
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
@@ -162,12 +163,21 @@ class PolledStage:
             if not r.moving and off:
                 t0 = off_since.setdefault(axis, now)
                 if now - t0 > self.stall_s:
-                    raise DeviceError(self.name, f"axis {axis} stuck at {r.position_deg:.6f} deg (target {target} deg, at rest for {now - t0:.2f} s)")
+                    raise DeviceError(self.name, self._off_target(axis, r.position_deg, target, now - t0))
             else:
                 off_since.pop(axis, None)
             return False
 
         self._poll(status, dict(targets), arrived, "move of {} not on target", timeout)
+
+    def _off_target(self, axis: str, position_deg: float, target: float, rest_s: float) -> str:
+        """Why an axis at rest off its target is a fault: stuck, or a reading no axis can have (not finite, or more
+        than a turn beyond its limits: the controller's reply is wrong, not the axis)."""
+        lim = self.limits[axis]
+        if not (math.isfinite(position_deg) and lim.min_deg - 360.0 <= position_deg <= lim.max_deg + 360.0):
+            return (f"axis {axis} gives an implausible reading {position_deg:.6f} deg (limits [{lim.min_deg:g}, {lim.max_deg:g}] "
+                    f"deg, target {target} deg): check the controller's position scaling and units")
+        return f"axis {axis} stuck at {position_deg:.6f} deg (target {target} deg, at rest for {rest_s:.2f} s)"
 
     def _poll(self, status: Status, pending: dict[str, float], done: Any, what: str, timeout: float | None) -> None:
         """Poll ``done(axis, goal, now, elapsed)`` for each pending axis every ``poll_s`` until all are done; a
