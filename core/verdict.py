@@ -40,6 +40,19 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def json_values(value: Any) -> Any:
+    """``value`` (an analysis result) as plain JSON values: numpy arrays and scalars as lists and numbers
+    (:func:`_plain`), a NaN or infinite number as ``null`` (JSON has none; its measurements are judged before)."""
+    value = _plain(value)
+    if isinstance(value, dict):
+        return {k: json_values(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [json_values(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 @dataclass
 class MeasurementVerdict:
     """One measurement of one step: its value(s), limit, outcome and, when not passed, why (the worst value)."""
@@ -233,10 +246,14 @@ def table(record: Mapping[str, Any]) -> str:
         limit = v["limit"]["text"] if v["limit"] else "—"
         rows.append((v["name"], _value_text(v), v["unit"], limit, v["outcome"].upper()))
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows] if len(rows) > 1 else []
     for v in record["measurements"]:
         if v["outcome"] in ("fail", "error"):
             lines.append(f"{v['outcome'].upper()}: {v['message']} (step {v['step_path']})")
+    judged = {v["step_path"] for v in record["measurements"]}
+    for s in record.get("steps", ()):  # a step that measures nothing and failed (an analysis that raised)
+        if s["outcome"] == "error" and s["step_path"] not in judged:
+            lines.append(f"ERROR: {s['message']} (step {s['step_path']})")
     unit = record.get("unit_under_test") or {}
     serial = unit.get("serial") or "unidentified"
     lines.append(f"verdict: {record['outcome'].upper()} (unit under test {serial}"
