@@ -119,7 +119,7 @@ def _command(argv: list[str] | None) -> int:
     if not args.command:
         parser.print_help()
         return 0
-    from .errors import EXIT_BUG, as_user_error
+    from .errors import EXIT_BUG, PluginBug, as_user_error
     from .output import stdout_closed
 
     name = " ".join(filter(None, (args.command, getattr(args, f"{args.command}_command", None))))
@@ -131,7 +131,9 @@ def _command(argv: list[str] | None) -> int:
         if debug:
             raise
         err = as_user_error(exc)
-        if err is None:
+        if isinstance(exc, PluginBug):
+            lines = exc.lines()
+        elif err is None:
             first = (str(exc).strip().splitlines() or [""])[0]
             lines = [f"internal error {type(exc).__name__}: {first} — this is a bug in metrostand "
                      "or a plugin; run again with --debug for the traceback and report it"]

@@ -54,6 +54,32 @@ class SuspectResult(UserError):
     status = EXIT_SUSPECT
 
 
+class PluginBug(Exception):
+    """Plugin code raised where it must not (a factory, a sensor's ``capture``, ...) or returned what its part must
+    not (a stage without ``stop``): a bug in that plugin, exit 1 as one of metrostand's own. ``where`` names the
+    plugin and what of it failed, ``what`` how; ``teardown`` is the run's teardown report when the error ended a
+    run (set by the runner), else ``before`` says that nothing had moved."""
+
+    status = EXIT_BUG
+    teardown = None
+
+    def __init__(self, where: str, what: str, before: str = ""):
+        self.where, self.before = where, before
+        super().__init__(f"{where} {what}")
+
+    @classmethod
+    def raised(cls, where: str, exc: BaseException, before: str = "") -> PluginBug:
+        """The bug of plugin code (``where``) that raised ``exc``."""
+        first = (str(exc).strip().splitlines() or [""])[0]
+        return cls(where, f"raised {type(exc).__name__}" + (f": {first}" if first else ""), before)
+
+    def lines(self) -> list[str]:
+        """The error as printed: one line, what ran after it, and what to do."""
+        after = self.teardown.line() if self.teardown is not None else self.before
+        return [f"{self}" + (f" ({after})" if after else "") + " — a bug in that plugin: run again with --debug for the "
+                "traceback and report it to the plugin's author"]
+
+
 def read_text(path: str | Path, what: str = "text") -> str:
     """A UTF-8 file's text; a missing, unreadable or binary file is a :class:`UserError` naming it."""
     path = Path(path)

@@ -51,7 +51,8 @@ class DeviceKind:
     """A device type a stand file can name: ``{kind: turntable, plugin: <name>, ...settings}``.
 
     ``role`` is what procedure steps use the device as: ``stage``, ``light``, ``sensor`` (the built-in
-    steps' roles) or a plugin's own; empty: the ``kind`` itself. ``limits(settings)``: a stage's own axis
+    steps' roles) or a plugin's own; empty: ``stage`` for a ``turntable``, ``light`` for a ``light_source``
+    (:data:`DEFAULT_ROLES`), else the ``kind`` itself. ``limits(settings)``: a stage's own axis
     limits (``metrostand.devices.AxisLimits`` by axis) from its settings, as its factory sets them, for
     the checks made before it is built (``validate``, the dry run of a hardware stand); ``None``: the
     settings' ``limits`` block.
@@ -68,7 +69,11 @@ class DeviceKind:
 
     @property
     def device_role(self) -> str:
-        return self.role or self.kind
+        return self.role or DEFAULT_ROLES.get(self.kind, self.kind)
+
+
+DEFAULT_ROLES = {"turntable": "stage", "light_source": "light"}
+"""The role of a device kind whose :class:`DeviceKind` declares none (every turntable is a stage)."""
 
 
 @dataclass(frozen=True)
@@ -218,7 +223,12 @@ class Emulator:
 class DataHandler:
     """Runs a generic command (``calibrate``, ``diagnose``) on data of one format (the ``format:`` line of a
     data set's descriptor): ``run(args)`` returns the exit code. Lets each sensor type's plugin answer
-    ``metrostand calibrate DATA`` for its own data without a flag and without core knowing the formats."""
+    ``metrostand calibrate DATA`` for its own data without a flag and without core knowing the formats.
+
+    ``args`` holds the command's own arguments (paths as given): ``calibrate``: ``data`` (the descriptor or run
+    log), ``json`` (the document to write), ``report`` (a folder, or None), ``effect``, ``fixed``, ``loss``;
+    ``diagnose``: ``data``, ``json``, ``report``, ``alpha``; ``export``: ``run`` (the run log), ``directory`` (the
+    data set folder to write). A handler of a run log reads it itself (:class:`metrostand.runlog.RunLogReader`)."""
 
     command: str
     format: str

@@ -23,15 +23,16 @@ from typing import Any, Callable
 from . import signals
 from .clock import WallClock
 from .devices import Checkpointable, LightSource, RateStage, RotaryStage
-from .errors import UserError
+from .errors import PluginBug, UserError
 from .messages import Msg
 from .output import say
 from .readings import Channel, conform, encode_capture
 from .records import AnalysisContext, PointRecord
 from .registry import PluginError, Registry
 from .runlog import RunLog
+from .stand import plugin_code
 from .status import DeviceError
-from .verdict import MeasurementVerdict, Verdicts, planned_steps
+from .verdict import MeasurementVerdict, Verdicts, json_values, planned_steps
 
 
 class RunAborted(RuntimeError):
@@ -199,6 +200,10 @@ class Runner:
         except DeviceError as exc:
             self.result.status, failure = "fault", exc
             self.event("fault", device=exc.device, error=str(exc))
+            raise
+        except PluginBug as exc:
+            self.result.status, failure = "fault", exc
+            self.event("fault", error=str(exc))
             raise
         except BaseException as exc:
             self.result.status = "fault"
@@ -392,7 +397,8 @@ class Runner:
         """The sensor's channels (asked once per run)."""
         channels = self._channels.get(device)
         if channels is None:
-            channels = self._channels[device] = list(self.devices[device].describe())
+            with plugin_code(self.stand.spec.plugin_of(device, "describe()")):
+                channels = self._channels[device] = list(self.devices[device].describe())
             self.log.describe_readings(self.topic("sensor", device, "readings"), channels)
         return channels
 
@@ -400,8 +406,10 @@ class Runner:
         angles = self._read_stages(m)
         channels = self.describe(m.device)
         try:
-            readings = [conform(r, channels, m.device) for r in self.devices[m.device].capture(m.args["frames"])]
-        except ValueError as exc:
+            with plugin_code(self.stand.spec.plugin_of(m.device, "capture"), expected=(ValueError,)):
+                blocks = self.devices[m.device].capture(m.args["frames"])
+            readings = [conform(r, channels) for r in blocks]
+        except ValueError as exc:  # data that does not fit its describe(), or the driver refusing what it read
             raise DeviceError(m.device, str(exc)) from None
         head = self._head(m, "capture", n=m.args["frames"])
         self.log.write_bytes(self.topic("sensor", m.device, "readings"), encode_capture(channels, readings, head), self.clock.now())
@@ -460,15 +468,19 @@ class Runner:
                               self.stand.spec.nominal(section) if section else None, self.base_dir)
         self.event("analysis_start", name=name, step_path=m.step_path)
         try:
-            result = analysis.run(self.result.points, ctx)
-            values = analysis.values(result) if analysis.measurements else {}
+            raw = analysis.run(self.result.points, ctx)
+            values = analysis.values(raw) if analysis.measurements else {}  # judged as returned: a NaN is an error
         except (RunAborted, DeviceError):
             raise
         except Exception as exc:  # noqa: BLE001 - an analysis that raises is the step's verdict ERROR; the run goes on
             text = str(exc) if isinstance(exc, UserError) else f"{type(exc).__name__}: {exc}"
-            self.event("analysis_error", name=name, step_path=m.step_path, error=text, traceback=traceback.format_exc())
-            self._judged(self.verdicts.error(m.step_path, f"analysis {name} raised {text}"))
-            self.log.flush()
+            self._analysis_failed(m, f"analysis {name} raised {text}", traceback.format_exc())
+            return
+        result = json_values(raw)  # numpy values as numbers, NaN as null
+        try:
+            json.dumps(result, allow_nan=False)  # what the log, the live view and the json file take
+        except (TypeError, ValueError) as exc:
+            self._analysis_failed(m, f"analysis {name} returned a result that is no JSON ({exc})", "")
             return
         self._judged(self.verdicts.record(m.step_path, values))
         self.result.analyses[name] = result
@@ -480,6 +492,12 @@ class Runner:
             path.write_text(json.dumps(result, indent=2, default=float) + "\n", encoding="utf-8")
         if self.live is not None:
             self.live.analysis(name, result, self.result.points)
+        self.log.flush()
+
+    def _analysis_failed(self, m: Msg, text: str, trace: str) -> None:
+        """An analysis that failed (``text``: how) is its step's verdict ERROR: logged, judged; the run goes on."""
+        self.event("analysis_error", name=m.args["name"], step_path=m.step_path, error=text, traceback=trace)
+        self._judged(self.verdicts.error(m.step_path, text))
         self.log.flush()
 
     def _report(self, m: Msg) -> None:

@@ -11,14 +11,18 @@ simulated runs on one :class:`SimClock`; otherwise on wall time.
 from __future__ import annotations
 
 import math
+import typing
 import warnings
+from contextlib import contextmanager
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 from .clock import Clock, SimClock, WallClock
-from .devices import AxisLimits
+from .devices import AxisLimits, Device, LightSource, RotaryStage, Sensor
+from .errors import PluginBug, UserError
 from .hooks import DeviceContext
+from .status import DeviceError
 from .transport.emulation import fault_issues
 from .validation import Marks, ValidationFailed, in_file_order, load_schema, load_yaml, load_yaml_text, nonfinite_issues, schema_issues
 
@@ -35,6 +39,7 @@ class StandSpec:
     data: dict[str, Any]
     marks: Marks
     kinds: dict[str, Any] = field(default_factory=dict)  # device name -> DeviceKind
+    providers: dict[str, str] = field(default_factory=dict)  # device name -> the plugin of its kind ("plugin acme (...)")
 
     @property
     def name(self) -> str:
@@ -52,6 +57,13 @@ class StandSpec:
         """What the device is used as (its kind's declared role; for a device whose plugin is unknown, its kind)."""
         kind = self.kinds.get(device)
         return kind.device_role if kind is not None else self.devices[device]["kind"]
+
+    def plugin_of(self, device: str, what: str) -> str:
+        """``what`` of ``device`` said with its plugin, for an error of plugin code: ``plugin P (DIST V), device
+        'NAME' (KIND/PLUGIN), WHAT``."""
+        dev = self.devices[device]
+        provider = self.providers.get(device) or f"plugin {dev['plugin']}"
+        return f"{provider}, device {device!r} ({dev['kind']}/{dev['plugin']}), {what}"
 
     def names_of(self, role: str) -> list[str]:
         return [n for n in self.devices if self.role(n) == role]
@@ -108,6 +120,9 @@ def load_stand(path: str | Path, registry: Any, text: str | None = None) -> Stan
             issues.append(marks.issue(("devices", name, "plugin"), str(exc)))
             continue
         spec.kinds[name] = kind
+        provider = getattr(registry, "provider", None)
+        if provider is not None:
+            spec.providers[name] = provider("device_kinds", f"{dev['kind']}/{dev['plugin']}")
         settings = dev.get("settings", {})
         if isinstance(settings, dict):
             issues += schema_issues(settings, kind.settings_schema, marks, ("devices", name, "settings"))
@@ -242,7 +257,14 @@ def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str,
         )
         contexts.append(ctx)
         factory = (factories or {}).get(name) or spec.kinds[name].factory
-        devices[name] = factory(dict(dev.get("settings", {})), ctx)
+        where = spec.plugin_of(name, "its factory")
+        with plugin_code(where, NOTHING_MOVED):
+            device = factory(dict(dev.get("settings", {})), ctx)
+        devices[name] = device
+        missing = missing_members(device, spec.role(name))
+        if missing:
+            raise PluginBug(where, f"returned {'None' if device is None else type(device).__name__}, which lacks "
+                                   f"{', '.join(missing)} of a {spec.role(name)} (metrostand.devices)", NOTHING_MOVED)
         building.pop()
         return devices[name]
 
@@ -255,6 +277,30 @@ def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str,
         raise
     ordered = {n: devices[n] for n in spec.devices}
     return Stand(spec, clock, ordered, seed, contexts)
+
+
+NOTHING_MOVED = "while the stand was built: nothing moved"
+ROLE_PROTOCOLS = {"stage": RotaryStage, "light": LightSource, "sensor": Sensor}
+
+
+def missing_members(device: Any, role: str) -> list[str]:
+    """The members of its role's protocol (:mod:`metrostand.devices`; any device: ``identify``) ``device`` lacks."""
+    protocol = ROLE_PROTOCOLS.get(role, Device)
+    members = typing._get_protocol_attrs(protocol) - {"close"}  # type: ignore[attr-defined]  # close is optional
+    return sorted(m for m in members if not hasattr(device, m))
+
+
+@contextmanager
+def plugin_code(where: str, before: str = "", expected: tuple[type[Exception], ...] = ()) -> Iterator[None]:
+    """Run plugin code: an exception that is neither expected (a UserError, a device's error, an OS error on a file or
+    a connection, one of ``expected``) nor an interruption is a :class:`PluginBug` naming ``where`` (``before``:
+    see there)."""
+    try:
+        yield
+    except (UserError, DeviceError, OSError, PluginBug, *expected):
+        raise
+    except Exception as exc:
+        raise PluginBug.raised(where, exc, before) from exc
 
 
 def declared_limits(spec: StandSpec, stage: str) -> dict[str, AxisLimits]:
