@@ -121,3 +121,79 @@ def test_imu_run_log_budget(imu, tmp_path):
     with pytest.raises(UserError, match="the data cannot determine acc.s_") as info:
         cli.main(["budget", str(cut), "--stand", str(imu / "stand.yaml"), "--json", str(tmp_path / "c.json"), "--debug"])
     assert info.value.file == cut and "a budget needs a calibration" in str(info.value)
+
+
+# -- the coverage factor of each triad (QA finding 5) ------------------------------------------------------------------
+from shared_data import shared_data  # noqa: E402
+
+FERRARIS = shared_data() / "imu"
+needs_ferraris = pytest.mark.skipif(not (FERRARIS / "example_ferraris_session.csv").is_file(),
+                                    reason=f"the real IMU session is not in {FERRARIS}")
+
+
+@pytest.fixture(scope="module")
+def ferraris(tmp_path_factory):
+    """The Ferraris session imported as docs/imu.md does it, and a stand declaring only local g."""
+    d = tmp_path_factory.mktemp("ferraris")
+    assert cli.main(["imu", "import", str(FERRARIS / "example_ferraris_session.csv"), "--sections",
+                     str(FERRARIS / "example_ferraris_session_list.json"), "--sample-rate-hz", "102.4",
+                     "--out", str(d / "ds")]) == 0
+    (d / "stand.yaml").write_text(STAND.split("    - {id: table.rate_accuracy")[0])
+    return d
+
+
+def _t975(dof):
+    from scipy import stats
+
+    return float(stats.t.ppf(0.975, dof))
+
+
+@needs_ferraris
+def test_ferraris_coverage_factor_is_that_of_the_triads_own_dof(ferraris):
+    """The acc σ is widened by the acc triad's χ²/dof on 6 dof, so its k is t₀.₉₇₅(6) = 2.45, not t of both triads'
+    pooled 21 dof (2.08, QA finding 5: U(acc.b_x) 0.0194 instead of ≈ 0.0228); the gyro's is t₀.₉₇₅(15)."""
+    out = ferraris / "b.json"
+    assert cli.main(["budget", str(ferraris / "ds"), "--stand", str(ferraris / "stand.yaml"), "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    m = {x["key"]: x for x in doc["measurands"]}
+    cal = load(str(ferraris / "ds")).res
+    assert list(cal.dof) == [6, 15] and np.all(cal.chi2 > cal.dof)  # both triads' σ widened by their own χ²/dof
+    assert doc["analysis"]["type_a_dof"] == {"acc": 6.0, "gyr": 15.0}
+    for key, dof in (("acc.b_x", 6), ("acc.n_xy", 6), ("gyr.b_x", 15), ("gyr.n_xy", 15)):
+        x = m[key]  # no Type B contribution: ν_eff is the triad's dof
+        assert x["type_a"]["dof"] == dof
+        assert x["coverage_factor"] == pytest.approx(_t975(dof), rel=1e-9)
+    assert m["acc.b_x"]["coverage_factor"] == pytest.approx(2.447, abs=1e-3)
+    assert m["acc.b_x"]["expanded_uncertainty"] == pytest.approx(_t975(6) * m["acc.b_x"]["type_a"]["standard_uncertainty"])
+    s = m["acc.s_x"]  # with g: Welch–Satterthwaite of the 6-dof Type A and the infinite-dof gravity input
+    ua, ub = s["type_a"]["standard_uncertainty"], s["type_b"][0]["contribution"]
+    nu = (ua**2 + ub**2) ** 2 / (ua**4 / 6)
+    assert s["effective_dof"] == pytest.approx(nu, rel=1e-9) and s["coverage_factor"] == pytest.approx(_t975(nu), rel=1e-9)
+
+
+def test_simulated_coverage_factor_per_triad(tmp_path):
+    """A simulated 24-position set whose accelerometers miss a non-linearity (acc χ²/dof ≫ 1, σ from the statics'
+    scatter): the acc measurands' k is t₀.₉₇₅ of the acc triad's dof, the gyro's that of the σ it uses (its own
+    dof when its χ²/dof widens it, else the static scatter's), never of the pooled dof."""
+    from metrostand.plugins.imu.budget import ImuBudget, sigma_dof
+    from metrostand.plugins.imu.calibrate import fit_dataset
+    from metrostand.plugins.imu.runlog import held
+    from metrostand.plugins.imu.simulate import design, simulate, true_parameters
+    from metrostand.plugins.uncertainty.budget import linear_budget
+
+    ds = simulate(design("positions24", static_s=1.0), true_parameters(np.random.default_rng(5)), fs=100.0, seed=5,
+                  effects=[{"id": "scale_factor_nonlinearity", "acc.k2_x": 1e-3}])
+    ds.noise = None  # σ from the statics' scatter
+    res = fit_dataset(ds, fixed=held(ds))
+    pb = ImuBudget(ds, res)
+    static = (ds.kind == "static") & (ds.role == "cal")
+    scatter = 3 * (static.sum() - len(np.unique(ds.segment[static])))
+    assert res.chi2[0] / res.dof[0] > 100 and res.dof[0] == 60
+    expected = [res.dof[0], res.dof[1] if res.chi2[1] > res.dof[1] else scatter]
+    np.testing.assert_array_equal(sigma_dof(ds, res), expected)
+    inp = from_entry({"id": "g", "quantity": "gravity", "distribution": "normal", "standard_uncertainty": 1e-9,
+                      "unit": "m/s^2", "source": "test"})
+    for row in linear_budget(pb, [inp]):
+        dof = expected[0 if row["key"].startswith("acc.") else 1]
+        assert row["type_a"]["dof"] == dof and dof != res.dof_total
+        assert row["coverage_factor"] == pytest.approx(_t975(dof), rel=1e-6), row["key"]

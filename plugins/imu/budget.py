@@ -17,6 +17,7 @@ from the estimate.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any
 
@@ -28,7 +29,7 @@ from metrostand.plugins.uncertainty.inputs import TypeBInput
 from . import BUDGET_QUANTITIES as QUANTITIES
 from .calibrate import ImuFit, fit, fit_dataset, row_weights
 from .dataset import ImuDataset
-from .model import BASE_NAMES, Rows, base_units
+from .model import BASE_NAMES, TRIADS, Rows, base_units
 
 STEP = 1e-6
 
@@ -41,6 +42,20 @@ def scaled_rows(rows: Rows, g: float, quantity: str, x: float) -> Rows:
     s = 1.0 + x  # rate_scale
     return replace(rows, u_gyr=rows.u_gyr * s, uu_gyr=rows.uu_gyr * s * s, du_acc=rows.du_acc * s,
                    du_gyr=rows.du_gyr * s, lever=rows.lever * s)
+
+
+def sigma_dof(ds: ImuDataset, res: ImuFit) -> np.ndarray:
+    """(2,) the degrees of freedom of each triad's per-sample σ as the fit's covariance uses it, the ν of its
+    Type A uncertainty (JCGM 100 G.3.3, G.4.1): the triad's own fit dof when its χ²/dof widens σ (σ² ∝ χ²/dof:
+    k = t₀.₉₇₅ of that dof, not of both triads' pooled), the static scatter's (every static calibration sample
+    less one mean per averaging block, three axes pooled) when σ is that scatter, infinite for the descriptor's
+    stated σ (the Cramér–Rao bound)."""
+    if res.known_sigma:
+        return np.full(2, math.inf)
+    static = (ds.kind == "static") & (ds.role == "cal")
+    scatter = 3.0 * max(1, int(static.sum()) - len(np.unique(ds.block_keys()[static])))
+    widened = res.chi2 > np.maximum(res.dof, 1)
+    return np.where(widened, res.dof.astype(float), scatter)
 
 
 class ImuBudget:
@@ -56,10 +71,12 @@ class ImuBudget:
         w = self.w
         if not res.known_sigma:  # as the fit's covariance: each triad's noise widened by its χ²/dof when above 1
             w = w / np.repeat(np.sqrt(np.maximum(1.0, res.chi2 / np.maximum(res.dof, 1))), 3)[None, :]
+        self.triad_dof = sigma_dof(ds, res)
         self.noise = np.where(w > 0, 1.0 / np.where(w > 0, w, 1.0), 0.0)  # 1σ of each row's mean output
         units = base_units(ds.units)
         names = [k for k in BASE_NAMES if res.free[res.keys.index(k)]]  # a held parameter is no measurand
         self.idx = [res.keys.index(k) for k in names]
+        self.dof_a = np.array([self.triad_dof[TRIADS.index(k.split(".")[0])] for k in names], float)
         self._measurands = [Measurand(k, units[k], float(res.p[i])) for k, i in zip(names, self.idx)]
         fidx = np.flatnonzero(res.free)
         pos = {int(i): j for j, i in enumerate(fidx)}
@@ -81,8 +98,9 @@ class ImuBudget:
     def measurands(self) -> list[Measurand]:
         return self._measurands
 
-    def type_a(self) -> tuple[np.ndarray, float]:
-        return self.type_a_u, float(self.res.dof_total)
+    def type_a(self) -> tuple[np.ndarray, np.ndarray]:
+        """u_A per measurand and, per measurand, the dof of its triad's σ (:func:`sigma_dof`)."""
+        return self.type_a_u, self.dof_a
 
     def draw_size(self, inp: TypeBInput) -> tuple[int, ...]:
         return (1,)
@@ -108,6 +126,7 @@ class ImuBudget:
 
     def describe(self) -> dict[str, Any]:
         return {**self._describe, "dof": float(self.res.dof_total), "chi2_dof": self.res.chi2_dof,
+                "type_a_dof": {t: (None if math.isinf(v) else float(v)) for t, v in zip(TRIADS, self.triad_dof)},
                 "type_a": "fit covariance (imu-calibration/1)"}
 
 

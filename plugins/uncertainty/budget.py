@@ -36,7 +36,7 @@ class BudgetProblem(Protocol):
     """What a sensor plugin's estimator offers the budget.
 
     ``measurands`` the reported quantities; ``type_a()`` their Type A standard uncertainties (from the fit)
-    and its degrees of freedom; ``sensitivities(x)`` (m, q) the coefficients of the q independent draws of
+    and its degrees of freedom (one for all, or per measurand: those of the σ that scales each, e.g. per IMU triad); ``sensitivities(x)`` (m, q) the coefficients of the q independent draws of
     input x (each of standard uncertainty x.u: one for a per-run input, two for a harmonic one, one or more
     per point for a per-point one); ``draw_size(x)`` q's shape; ``trial(draws, rng)`` the measurands
     re-estimated from the observations perturbed by ``draws`` (input → array of ``draw_size``) and by
@@ -52,7 +52,7 @@ class BudgetProblem(Protocol):
     @property
     def measurands(self) -> list[Measurand]: ...
 
-    def type_a(self) -> tuple[np.ndarray, float]: ...
+    def type_a(self) -> tuple[np.ndarray, float | np.ndarray]: ...
 
     def sensitivities(self, inp: TypeBInput) -> np.ndarray: ...
 
@@ -89,7 +89,8 @@ def linear_budget(problem: BudgetProblem, inputs: Sequence[TypeBInput], p: float
     A contribution's ``sensitivity`` is c with |c|·u its contribution; for an input of several independent
     draws (harmonic, per point) it is the root sum of squares of their coefficients (unsigned). A contribution
     with ``in_type_a`` true is listed but already part of the Type A uncertainty (see :class:`BudgetProblem`)."""
-    ua, dof_a = problem.type_a()
+    ua, dof = problem.type_a()
+    dof_a = np.broadcast_to(np.asarray(dof, float), (len(ua),))
     coef = [problem.sensitivities(x) for x in inputs]
     out = []
     for i, m in enumerate(problem.measurands):
@@ -101,12 +102,13 @@ def linear_budget(problem: BudgetProblem, inputs: Sequence[TypeBInput], p: float
                          "dof": None if math.isinf(x.dof) else x.dof, "draws": int(C.shape[1]),
                          "in_type_a": in_type_a(problem, x)})
         parts = np.array([ua[i]] + [r["contribution"] for r in rows if not r["in_type_a"]])
-        dofs = np.array([dof_a] + [x.dof for x in inputs if not in_type_a(problem, x)], float)
+        dofs = np.array([dof_a[i]] + [x.dof for x in inputs if not in_type_a(problem, x)], float)
         uc = float(np.sqrt(np.sum(parts ** 2)))
         nu = welch_satterthwaite(parts, dofs)
         k = coverage_factor(nu, p)
         out.append({"key": m.key, "unit": m.unit, "value": m.value,
-                    "type_a": {"standard_uncertainty": float(ua[i]), "dof": dof_a},
+                    "type_a": {"standard_uncertainty": float(ua[i]),
+                               "dof": None if math.isinf(dof_a[i]) else float(dof_a[i])},
                     "type_b": rows, "combined_standard_uncertainty": uc,
                     "effective_dof": None if math.isinf(nu) else nu, "coverage_factor": k,
                     "expanded_uncertainty": k * uc, "coverage_probability": p})
