@@ -109,3 +109,40 @@ def test_clean_data_give_no_cause(tmp_path):
     doc = json.loads(out.read_text())
     assert doc["format"] == "imu-diagnosis/1" and {"baseline", "extended", "causes", "unobservable"} <= set(doc)
     assert (tmp_path / "rep" / "diagnosis.md").is_file()
+
+
+def test_a_candidate_not_nested_with_the_base_is_not_testable_not_p_1():
+    """The Earth rate has no latitude at which it vanishes: on data without it the fit with it is worse than the base
+    (QA finding 14: Δχ² = −326.6 reported as p = 1). It is reported as not testable, with the reason and no p."""
+    ds = simulate(_design(REVEAL), TRUTH, fs=100.0, seed=101)
+    d = diagnose(ImuProblem(ds))
+    row = next(r for r in d["candidates"] if r["effect"] == "earth_rate" and r["step"] == 1)
+    assert row["delta_chi2"] < 0 and row["nested"] is False
+    assert row["status"].startswith("not testable: earth_rate is not nested with the current model")
+    assert f"Δχ² = {row['delta_chi2']:.1f} < 0" in row["status"]
+    assert row["p_adjusted"] is None and row["log10_p"] is None and row["verdict"] == ""
+    fitted = [r for r in d["candidates"] if r["status"] == "fitted"]
+    assert fitted and all(r["delta_chi2"] >= 0 and r["p_adjusted"] is not None for r in fitted)
+
+
+def test_hand_held_effects_are_not_applicable_in_the_json_and_the_one_line_output():
+    """Effects that need a turntable are "not applicable" on hand-held data: the JSON lists them under
+    ``not_applicable``, not ``unobservable``, and the one-line output says the same."""
+    hand = simulate(design("faces6", static_s=0.5), TRUTH, fs=100.0, seed=3)
+    rows = hand.rows()[0]
+    hand.segments = {str(s): {"up_B": (u / np.linalg.norm(u)).tolist()} for s, u in zip(rows.segment, rows.u_acc)}
+    hand.angles_deg[:] = np.nan
+    hand.rates_dps[:] = np.nan
+    hand._cache.clear()
+    assert not hand.on_table
+    held = [k for k in BASE_NAMES if k.startswith("gyr.") and ".b_" not in k]
+    d = diagnose(ImuProblem(hand, held, dict(TRUTH)))
+    needs_table = {"earth_rate", "lever_arm", "time_offset"}
+    assert set(d["not_applicable"]) == needs_table and not needs_table & set(d["unobservable"])
+    rows = {r["effect"]: r for r in d["observability"]}
+    assert all(rows[e]["not_applicable"] and not rows[e]["unobservable"] for e in needs_table)
+    from metrostand.plugins.imu.diagnose import summary_line
+
+    line = summary_line(d)
+    assert line.endswith("; not applicable: earth_rate, lever_arm, time_offset")
+    assert "unobservable: " + (", ".join(d["unobservable"]) or "none") + ";" in line

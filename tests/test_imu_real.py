@@ -101,10 +101,16 @@ def test_missing_section_is_one_line(tmp_path, capsys):
     assert len(err) == 1 and "y_rot" in err[0] and str(bad) in err[0]
 
 
-def test_diagnosis_of_the_session(imported, tmp_path):
+def test_diagnosis_of_the_session(imported, tmp_path, capsys):
     ds, out = imported
+    capsys.readouterr()
     assert main(["diagnose", str(out / "ds"), "--json", str(tmp_path / "d.json")]) == 0
     d = json.loads((tmp_path / "d.json").read_text())
+    # what needs a turntable is "not applicable" in the JSON, docs/imu.md and the one-line output alike (QA finding 14)
+    assert d["not_applicable"] == ["earth_rate", "lever_arm", "time_offset"]
+    assert not set(d["not_applicable"]) & set(d["unobservable"])
+    assert capsys.readouterr().out == (f"causes: none; unobservable: {', '.join(d['unobservable'])}; "
+                                       f"not applicable: earth_rate, lever_arm, time_offset -> {tmp_path / 'd.json'}\n")
     assert d["chi2_test"]["per_triad"]["acc"]["chi2"] / d["chi2_test"]["per_triad"]["acc"]["dof"] > 100  # hand-held faces
     rows = {r["effect"]: r for r in d["candidates"] if r["step"] == 1}
     assert rows["segment_orientation"]["status"].startswith("undetermined")

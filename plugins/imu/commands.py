@@ -74,7 +74,7 @@ def calibrate_run(args: argparse.Namespace) -> int:
 
 
 def diagnose_run(args: argparse.Namespace) -> int:
-    from .diagnose import ImuProblem, diagnose
+    from .diagnose import ImuProblem, diagnose, summary_line
 
     ds, held = _load(args.data, "diagnose")
     result = diagnose(ImuProblem(ds, fixed=held), alpha=getattr(args, "alpha", 0.01))
@@ -83,8 +83,7 @@ def diagnose_run(args: argparse.Namespace) -> int:
         from .report import write_diagnosis_report
 
         write_diagnosis_report(result, args.report)
-    named = ", ".join(c["effect"] for c in result["causes"]) or "none"
-    print(f"causes: {named}; unobservable: {', '.join(result['unobservable']) or 'none'} -> {args.json}")
+    print(f"{summary_line(result)} -> {args.json}")
     return 0
 
 

@@ -123,10 +123,21 @@ def score(problem: ImuProblem, stage: Stage, cand: Candidate, alpha: float) -> N
     except UndeterminedParametersError as exc:
         cand.status, cand.log_p = f"undetermined: {', '.join(exc.names[:6])}{' …' if len(exc.names) > 6 else ''}", 0.0
         return
-    cand.stage = cs
     cand.dof = int(cs.fit.free.sum() - stage.fit.free.sum())
     cand.delta_chi2 = stage.fit.chi2_total - cs.fit.chi2_total
+    if cand.delta_chi2 < 0:  # a nested extension cannot fit worse: Δχ² is no likelihood ratio, p would be a silent 1
+        cand.status = f"not testable: {_not_nested(eff)} (Δχ² = {cand.delta_chi2:.1f} < 0)"
+        return
+    cand.stage = cs
     cand.log_p = _log_sf(lr_statistic(stage.fit, cs.fit), cand.dof)
+
+
+def _not_nested(eff: Effect) -> str:
+    """Why a candidate's fit ended above the current model's."""
+    if not eff.nested:
+        return (f"{eff.id} is not nested with the current model (no value of its parameters switches it off), and "
+                "with it the data fit worse than without it")
+    return "the extended fit ended above the current model, of which it is an extension (a local minimum)"
 
 
 def lr_statistic(current: ImuFit, extended: ImuFit) -> float:
@@ -196,9 +207,9 @@ def detectability(stage: Stage, eid: str, alpha: float, family: int) -> dict[str
     rows = res.rows
     eff = EFFECTS[eid]()
     why = eff.applicable(rows)
-    row: dict[str, Any] = {"effect": eid, "reveal_hint": eff.reveal}
-    if why:
-        row.update({"unobservable": True, "partly_unobservable": False, "power_max": 0.0, "power_min": 0.0,
+    row: dict[str, Any] = {"effect": eid, "reveal_hint": eff.reveal, "not_applicable": bool(why)}
+    if why:  # not applicable to this kind of data at all (hand-held): listed as such, not as unobservable
+        row.update({"unobservable": False, "partly_unobservable": False, "power_max": 0.0, "power_min": 0.0,
                     "reason": why, "hidden_bias": None})
         return row
     model = ImuModel(list(stage.effects) + [eff])
@@ -295,8 +306,18 @@ def diagnose(problem: ImuProblem, *, alpha: float = 0.01, max_effects: int = 4,
                       "family_size_last_step": sel.family},
         "observability": obs_rows,
         "unobservable": sorted(r["effect"] for r in obs_rows if r["unobservable"]),
+        "not_applicable": sorted(r["effect"] for r in obs_rows if r["not_applicable"]),
         "solver": {"seconds": time.perf_counter() - t0},
     }
+
+
+def summary_line(doc: dict[str, Any]) -> str:
+    """The diagnosis in one line: causes, effects this procedure cannot see, effects this kind of data cannot show."""
+    def names(key: str) -> str:
+        return ", ".join(doc.get(key) or []) or "none"
+
+    causes = ", ".join(c["effect"] for c in doc.get("causes", [])) or "none"
+    return f"causes: {causes}; unobservable: {names('unobservable')}; not applicable: {names('not_applicable')}"
 
 
 def _summary(problem: ImuProblem, stage: Stage) -> dict[str, Any]:
@@ -306,8 +327,11 @@ def _summary(problem: ImuProblem, stage: Stage) -> dict[str, Any]:
 
 def _candidate_row(s: Scored[Stage, Candidate]) -> dict[str, Any]:
     c = s.candidate
+    tested = c.status == "fitted"  # the others (not applicable, undetermined, not testable) have no p, not p = 1
     return {"step": s.step, "effect": c.effect_id, "status": c.status, "dof": c.dof, "delta_chi2": c.delta_chi2,
-            "log10_p": c.log_p / np.log(10), "p_adjusted": float(np.exp(s.log_p_adjusted)), "verdict": s.verdict}
+            "nested": EFFECTS[c.effect_id].nested if c.effect_id in EFFECTS else True,
+            "log10_p": c.log_p / np.log(10) if tested else None,
+            "p_adjusted": float(np.exp(s.log_p_adjusted)) if tested else None, "verdict": s.verdict}
 
 
 def _cause(problem: ImuProblem, s: Scored[Stage, Candidate], before: dict[str, float | None]) -> dict[str, Any]:

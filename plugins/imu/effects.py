@@ -82,6 +82,7 @@ class EarthRate(Effect):
     typical = {"latitude_deg": (30.0, 60.0)}
     reveal = "static positions in several headings with a gyro whose noise over the record is below Ω·cos φ"
     needs_table = "needs the table's orientation (no heading without encoders)"
+    nested = False  # the Earth turns at every latitude: no value of φ gives the model without it
 
     def contribution(self, q, rows):
         n = len(rows)

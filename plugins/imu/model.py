@@ -244,6 +244,7 @@ class Effect:
     typical: ClassVar[dict[str, tuple[float, float]]] = {}  # realistic magnitudes (draws, stated size)
     reveal: ClassVar[str] = ""  # the procedure that makes the effect visible when the base model absorbs it
     needs_table: ClassVar[str | None] = None  # why hand-held data (no encoders) cannot show it, if they cannot
+    nested: ClassVar[bool] = True  # some parameter value switches it off: the model without it is a special case
 
     def names(self, rows: Rows) -> list[str]:
         """Parameter names (without the effect id)."""

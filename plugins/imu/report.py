@@ -110,6 +110,8 @@ def write_diagnosis_report(result: dict[str, Any], directory: str | Path) -> Pat
     for r in result["observability"]:
         if r["unobservable"]:
             lines.append(f"- unobservable: {r['effect']} ({r.get('reason') or 'power %.2f' % r['power_max']}); reveal: {r['reveal_hint']}")
+        elif r.get("not_applicable"):
+            lines.append(f"- not applicable: {r['effect']} ({r['reason']})")
     path = d / "diagnosis.md"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path

@@ -192,5 +192,6 @@ def summarize(doc: dict[str, Any]) -> list[str]:
         m = doc["metrics"]
         return [f"χ²/dof acc {m['chi2_dof']['acc']:.3f}, gyr {m['chi2_dof']['gyr']:.3f}; static specific force rms "
                 f"{m['static_specific_force_rms_mps2']['cal']:.3g} m/s² over {doc['solver']['samples']} samples"]
-    return [f"causes: {', '.join(c['effect'] for c in doc.get('causes', [])) or 'none'}; "
-            f"unobservable: {', '.join(doc.get('unobservable', [])) or 'none'}"]
+    from .diagnose import summary_line
+
+    return [summary_line(doc)]
