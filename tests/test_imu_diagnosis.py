@@ -128,12 +128,11 @@ def test_a_candidate_not_nested_with_the_base_is_not_testable_not_p_1():
 def test_hand_held_effects_are_not_applicable_in_the_json_and_the_one_line_output():
     """Effects that need a turntable are "not applicable" on hand-held data: the JSON lists them under
     ``not_applicable``, not ``unobservable``, and the one-line output says the same."""
-    hand = simulate(design("faces6", static_s=0.5), TRUTH, fs=100.0, seed=3)
-    rows = hand.rows()[0]
+    rows = simulate(design("faces6", static_s=0.5), TRUTH, fs=100.0, seed=3).rows()[0]
+    hand = simulate(design("faces6", static_s=0.5), TRUTH, fs=100.0, seed=3)  # the same samples, without the table
     hand.segments = {str(s): {"up_B": (u / np.linalg.norm(u)).tolist()} for s, u in zip(rows.segment, rows.u_acc)}
     hand.angles_deg[:] = np.nan
     hand.rates_dps[:] = np.nan
-    hand._cache.clear()
     assert not hand.on_table
     held = [k for k in BASE_NAMES if k.startswith("gyr.") and ".b_" not in k]
     d = diagnose(ImuProblem(hand, held, dict(TRUTH)))
