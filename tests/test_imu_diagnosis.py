@@ -125,14 +125,17 @@ def test_a_candidate_not_nested_with_the_base_is_not_testable_not_p_1():
     assert fitted and all(r["delta_chi2"] >= 0 and r["p_adjusted"] is not None for r in fitted)
 
 
-def test_hand_held_effects_are_not_applicable_in_the_json_and_the_one_line_output():
+def test_hand_held_effects_are_not_applicable_in_the_json_and_the_one_line_output(tmp_path):
     """Effects that need a turntable are "not applicable" on hand-held data: the JSON lists them under
     ``not_applicable``, not ``unobservable``, and the one-line output says the same."""
-    rows = simulate(design("faces6", static_s=0.5), TRUTH, fs=100.0, seed=3).rows()[0]
-    hand = simulate(design("faces6", static_s=0.5), TRUTH, fs=100.0, seed=3)  # the same samples, without the table
-    hand.segments = {str(s): {"up_B": (u / np.linalg.norm(u)).tolist()} for s, u in zip(rows.segment, rows.u_acc)}
-    hand.angles_deg[:] = np.nan
-    hand.rates_dps[:] = np.nan
+    from metrostand.plugins.imu.dataset import read_dataset
+
+    sim = simulate(design("faces6", static_s=0.5), TRUTH, fs=100.0, seed=3)
+    rows = sim.rows()[0]
+    sim.segments = {str(s): {"up_B": (u / np.linalg.norm(u)).tolist()} for s, u in zip(rows.segment, rows.u_acc)}
+    sim.angles_deg[:] = np.nan
+    sim.rates_dps[:] = np.nan
+    hand = read_dataset(write_dataset(sim, tmp_path / "hand"))  # the same samples, without the table
     assert not hand.on_table
     held = [k for k in BASE_NAMES if k.startswith("gyr.") and ".b_" not in k]
     d = diagnose(ImuProblem(hand, held, dict(TRUTH)))
