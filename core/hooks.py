@@ -29,8 +29,9 @@ class DeviceContext:
 
     ``record_bytes(direction, data)`` stores raw transport bytes in the run log (direction ``"tx"``
     or ``"rx"``); ``record_event(kind, fields)`` stores driver events (retries, reconnects, faults);
-    ``peer(name)`` returns another device of the same stand (a simulated sensor looks at the
-    simulated stage it is mounted on); ``base_dir`` is the stand file's folder; ``connection`` the
+    ``peer(name)`` returns another device of the same stand (a sensor looks at the stage it is
+    mounted on) through a :class:`metrostand.peers.PeerView`, which logs the stage reads made through
+    it as this device's (replayed in their place); ``base_dir`` is the stand file's folder; ``connection`` the
     device's ``connection:`` block of the stand file (transport settings of hardware drivers).
     """
 

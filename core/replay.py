@@ -5,7 +5,9 @@ moves, rate starts and rate stops, stops, ``/stage/<n>/state`` position, latched
 ``/sensor/<n>/readings`` captures, or ``/sensor/<n>/frames`` in logs written before generic readings).
 :func:`tapes_from_log` turns them into one :class:`Tape` per device;
 replay devices pop the next exchange on every call and raise :class:`Divergence` (naming the engine's
-step path and point, and the recorded ones) as soon as the engine issues something else.
+step path and point, and the recorded ones) as soon as the engine issues something else. A stage read
+another device made through ``ctx.peer`` (``by``, :mod:`metrostand.peers`) is expected from that device;
+one it does not make again (core's generic replay sensor runs no code) is made on its behalf in its place.
 
 Seam for hardware drivers: a device is built by a *replay factory* ``(settings, ctx, tape) -> device``
 (:class:`~metrostand.hooks.ReplayFactory`, through the ``metrostand_replay_factories`` hook). Core's,
@@ -32,6 +34,7 @@ from typing import Any, Callable
 
 from .clock import SimClock
 from .devices import AxisLimits, Identity, LightState
+from .peers import caller
 from .readings import Channel, legacy_readings
 from .runlog import RunLogReader
 from .stand import DeprecatedStandKey, load_stand
@@ -45,10 +48,11 @@ class Exchange:
     response: Any
     step_path: str
     point: int | None
+    by: str = ""  # the device that made this stage read through its ctx.peer ("": the engine; metrostand.peers)
 
     def describe(self) -> str:
         where = f"step {self.step_path}" + ("" if self.point is None else f", point {self.point}")
-        return f"{self.op} {json.dumps(self.args, sort_keys=True)} ({where})"
+        return f"{self.op} {json.dumps(self.args, sort_keys=True)}{f' by {self.by}' if self.by else ''} ({where})"
 
 
 class Divergence(DeviceError):
@@ -76,13 +80,20 @@ class Tape:
     channels: list[Channel] = field(default_factory=list)  # a sensor's recorded describe()
     first: list[Divergence] = field(default_factory=list)  # shared by a replay's tapes: the first divergence, even if caught
     pos: int = 0
+    # (by, device) -> device as ``by`` sees it through its ctx.peer: makes, and records, the reads a peer does not make again
+    peer_view: Callable[[str, str], Any] | None = None
 
     def expect(self, op: str, args: dict[str, Any] | None = None) -> Exchange:
+        """The next exchange, which must be ``op`` (with ``args``) made by the caller (the engine, or the peer
+        whose read is in progress); recorded reads of other peers before it are made first, on their behalf."""
+        by = caller()
+        self.catch_up(by)
         step, point = self.where()
         here = "the teardown" if step == "teardown" else f"step {step}" + ("" if point is None else f", point {point}")
-        got = f"{op} {json.dumps(args or {}, sort_keys=True)}"
+        got = f"{op} {json.dumps(args or {}, sort_keys=True)}{f' by {by}' if by else ''}"
         ex = self.exchanges[self.pos] if self.pos < len(self.exchanges) else None
-        if ex is None or ex.op != op or (args is not None and ex.args != args) or (step == "teardown") != (ex.step_path == "teardown"):
+        if (ex is None or ex.op != op or ex.by != by or (args is not None and ex.args != args)
+                or (step == "teardown") != (ex.step_path == "teardown")):
             has = ex.describe() if ex else "no more commands"
             div = Divergence(self.device, f"first divergence at {here}: the engine issued {got}, the recording has {has}", step, point)
             if not self.first:
@@ -90,6 +101,14 @@ class Tape:
             raise div
         self.pos += 1
         return ex
+
+    def catch_up(self, by: str = "") -> None:
+        """Make the recorded stage reads of peers other than ``by`` that come next (a peer replayed by core's
+        generic device does not run its code, so does not read its stage again) through their view of this device
+        (recorded as theirs): a byte-level replayed driver then reads their bytes where the run did."""
+        while self.pos < len(self.exchanges) and self.exchanges[self.pos].by not in ("", by) and self.peer_view is not None:
+            ex = self.exchanges[self.pos]
+            getattr(self.peer_view(ex.by, self.device), ex.op)(**ex.args)
 
     def rest(self) -> list[Exchange]:
         return self.exchanges[self.pos:]
@@ -142,6 +161,7 @@ def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
             ex = Exchange(op, {k: d[k] for k in ("on", "level") if k in d}, d["state"], d["step_path"], d["point"])
         else:
             ex = Exchange(op, {}, None, d.get("step_path", ""), d.get("point"))
+        ex.by = d.get("by", "")
         tapes.setdefault(dev, Tape(dev)).exchanges.append(ex)
     for dev, exchanges in legacy.items():
         tapes[dev].channels, converted = legacy_readings(ex.response for ex in exchanges)
@@ -312,6 +332,17 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
         m = current["msg"]
         return (m.step_path, m.point) if m is not None else ("teardown", None)
 
+    def on_message(m: Any) -> None:
+        """The engine starts ``m`` (None: the teardown): first the stage reads peers made in the message that
+        ended and did not make again here (core's generic sensor), at that message."""
+        try:
+            for tape in tapes.values():
+                tape.catch_up()
+        except Divergence:
+            if m is not None:
+                raise  # the teardown runs whatever happened (``first`` keeps the divergence)
+        current["msg"] = m
+
     with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
         # a recording's stand file is as it was written: an older form is expected, not worth a warning
         warnings.simplefilter("ignore", DeprecatedStandKey)
@@ -323,12 +354,14 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
             proc_path.write_bytes(reader.attachments["procedure"])
         spec = load_stand(stand_path, registry)
         factories = {}
+        contexts: dict[str, Any] = {}  # device name -> its DeviceContext in the replay
         for name, dev in spec.devices.items():
             tape = tapes.setdefault(name, Tape(name))
             tape.where, tape.first = where, first
             tape.info = json.loads(reader.metadata.get("devices", {}).get(name, "{}"))
             make = registry.replay_factory(f"{dev['kind']}/{dev['plugin']}", spec.role(name)).make
-            factories[name] = lambda s, ctx, make=make, tape=tape: make(s, ctx, tape)
+            tape.peer_view = lambda by, device: contexts[by].peer(device)
+            factories[name] = lambda s, ctx, make=make, tape=tape: make(s, contexts.setdefault(ctx.name, ctx), tape)
         from .procedure import load_procedure
 
         base_dir = None if procedure else info.get("procedure_dir")  # the recorded procedure's data sheet and files
@@ -342,7 +375,7 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
             # on a simulated clock: settles and the drivers' polling cost no wall time (the recorded
             # answers decide when a move is done)
             result, _ = run_procedure(proc_path, stand_path, registry=registry, out=out or tmpd / "replay.mcap", sets=params,
-                                      seed=info["seed"], factories=factories, on_message=lambda m: current.__setitem__("msg", m),
+                                      seed=info["seed"], factories=factories, on_message=on_message,
                                       clock=SimClock(), serial=serial, base_dir=base_dir)
         except (Divergence, RunAborted) as exc:
             divergence = str(exc)

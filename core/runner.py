@@ -32,6 +32,10 @@ from .status import DeviceError
 from .verdict import MeasurementVerdict, Verdicts, planned_steps
 
 
+TEARDOWN = Msg("teardown", None, {}, "teardown")
+"""Where the teardown's records are (no message runs)."""
+
+
 class RunAborted(RuntimeError):
     """The operator (or a non-interactive Ctrl-C) aborted the run; the teardown has run (``teardown``: its report)."""
 
@@ -125,6 +129,7 @@ class Runner:
                 raise PluginError(f"message command {name!r} of a plugin has the name of a core command")
             self._handlers[name] = lambda m, cmd=cmd: self._plugin_command(cmd, m)
         self._ran: dict[str, Any] = {}  # plugin commands executed in this run, for their teardown
+        self._msg = TEARDOWN  # the message running (a peer's reads are recorded at it)
 
     # -- logging helpers -----------------------------------------------------------------------
     def topic(self, prefix: str, device: str, leaf: str) -> str:
@@ -148,6 +153,11 @@ class Runner:
 
     def record_bytes(self, device: str, direction: str, data: bytes) -> None:
         self.log.write(self.topic("transport", device, "bytes"), {"dir": direction, "hex": data.hex()}, self.clock.now())
+
+    def record_peer(self, device: str, by: str, op: str, fields: dict[str, Any]) -> None:
+        """A read of stage ``device`` that device ``by`` made (:mod:`metrostand.peers`), on the stage's state topic
+        with ``by``, where the engine is (the message running, or the teardown)."""
+        self._record("stage", device, "state", self._msg, op, **fields, by=by)
 
     def record_event(self, device: str, kind: str, fields: dict[str, Any]) -> None:
         self.log.write(self.topic("device", device, "events"), {"kind": kind, "fields": fields}, self.clock.now())
@@ -185,6 +195,7 @@ class Runner:
                         continue
                 if self.on_message is not None:
                     self.on_message(m)
+                self._msg = m
                 self._handlers[m.command](m)
                 if self._interrupted.is_set():
                     self._on_interrupt(m)
@@ -288,6 +299,7 @@ class Runner:
         each step runs whatever the others do. Returns which steps succeeded and which failed (also the
         ``teardown`` event's fields)."""
         report = TeardownReport()
+        self._msg = TEARDOWN
         if self.on_message is not None:
             self.on_message(None)
         for name, cmd in self._ran.items():
@@ -306,7 +318,7 @@ class Runner:
         for name, light in self.lights.items():
             try:
                 light.set_on(False)
-                self._log_light(name, light, {"on": False}, Msg("light", name, {}, "teardown"))
+                self._log_light(name, light, {"on": False}, TEARDOWN)
                 report.done.append(f"{name} off")
             except Exception as exc:  # noqa: BLE001
                 self.event("teardown_error", device=name, error=str(exc))

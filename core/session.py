@@ -162,7 +162,8 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
     with _starting(stand):
         stand_obj = build_stand(prep.stand, seed, factories=factories, clock=clock,
                                 record_bytes=lambda d, direction, b: runner_ref[0].record_bytes(d, direction, b) if runner_ref else None,
-                                record_event=lambda d, k, f: runner_ref[0].record_event(d, k, f) if runner_ref else None)
+                                record_event=lambda d, k, f: runner_ref[0].record_event(d, k, f) if runner_ref else None,
+                                record_peer=lambda d, by, op, f: runner_ref[0].record_peer(d, by, op, f) if runner_ref else None)
     try:
         plan = check(prep, stand_obj)
         if plan.violations:

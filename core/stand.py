@@ -19,6 +19,7 @@ from typing import Any, Callable, Mapping
 from .clock import Clock, SimClock, WallClock
 from .devices import AxisLimits
 from .hooks import DeviceContext
+from .peers import PeerView
 from .validation import Marks, ValidationFailed, in_file_order, load_schema, load_yaml, load_yaml_text, nonfinite_issues, schema_issues
 
 
@@ -210,17 +211,23 @@ def _narrower(pick: Callable[[float, float], float], own: float, safety: float) 
 
 def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str, bytes], None] | None = None,
                 record_event: Callable[[str, str, dict], None] | None = None,
+                record_peer: Callable[[str, str, str, dict], None] | None = None,
                 factories: dict[str, Callable[[dict, DeviceContext], Any]] | None = None, clock: Clock | None = None) -> Stand:
     """Build every device (peers on demand, so a sensor can look at its stage whatever the file order).
 
-    ``record_bytes(device, direction, data)`` and ``record_event(device, kind, fields)`` go to the run
-    log; ``factories`` overrides device factories by device name (replay devices); ``clock`` the stand's
+    ``record_bytes(device, direction, data)``, ``record_event(device, kind, fields)`` and
+    ``record_peer(device, by, op, fields)`` (a stage read that device ``by`` made through ``ctx.peer``,
+    :mod:`metrostand.peers`) go to the run log; ``factories`` overrides device factories by device
+    name (replay devices); ``clock`` the stand's
     clock (default: simulated for an all-simulated stand, else wall time; a replay passes a simulated one).
     """
     clock = clock or (SimClock() if spec.simulated else WallClock())
     devices: dict[str, Any] = {}
     contexts: list[DeviceContext] = []
     building: list[str] = []
+
+    def peer(name: str, by: str) -> PeerView:
+        return PeerView(build(name), by, (lambda op, f: record_peer(name, by, op, f)) if record_peer else (lambda op, f: None))
 
     def build(name: str) -> Any:
         if name in devices:
@@ -235,7 +242,7 @@ def build_stand(spec: StandSpec, seed: int, *, record_bytes: Callable[[str, str,
             name=name, clock=clock, stand=spec.data, base_dir=spec.path.parent,
             record_bytes=(lambda d, b, n=name: record_bytes(n, d, b)) if record_bytes else (lambda d, b: None),
             record_event=(lambda k, f, n=name: record_event(n, k, f)) if record_event else (lambda k, f: None),
-            peer=build, seed=seed, connection=dev.get("connection"),
+            peer=lambda other, by=name: peer(other, by), seed=seed, connection=dev.get("connection"),
         )
         contexts.append(ctx)
         factory = (factories or {}).get(name) or spec.kinds[name].factory

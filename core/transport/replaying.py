@@ -19,10 +19,12 @@ T = TypeVar("T")
 
 def divergence(tape: Any, what: str) -> Exception:
     """A Divergence at the engine's current step (kept as the replay's first, if it is)."""
+    from ..peers import caller
     from ..replay import Divergence
 
     step, point = tape.where()
     here = "the teardown" if step == "teardown" else f"step {step}" + ("" if point is None else f", point {point}")
+    here += f" (in a stage read by {caller()})" if caller() else ""
     div = Divergence(tape.device, f"first divergence at {here}: {what}", step, point)
     if not tape.first:
         tape.first.append(div)
