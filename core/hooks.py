@@ -29,8 +29,9 @@ class DeviceContext:
 
     ``record_bytes(direction, data)`` stores raw transport bytes in the run log (direction ``"tx"``
     or ``"rx"``); ``record_event(kind, fields)`` stores driver events (retries, reconnects, faults);
-    ``peer(name)`` returns another device of the same stand (a simulated sensor looks at the
-    simulated stage it is mounted on); ``base_dir`` is the stand file's folder; ``connection`` the
+    ``peer(name)`` returns another device of the same stand (a sensor looks at the stage it is
+    mounted on) through a :class:`metrostand.peers.PeerView`, which logs the stage reads made through
+    it as this device's (replayed in their place); ``base_dir`` is the stand file's folder; ``connection`` the
     device's ``connection:`` block of the stand file (transport settings of hardware drivers).
     """
 
@@ -51,7 +52,10 @@ class DeviceKind:
     """A device type a stand file can name: ``{kind: turntable, plugin: <name>, ...settings}``.
 
     ``role`` is what procedure steps use the device as: ``stage``, ``light``, ``sensor`` (the built-in
-    steps' roles) or a plugin's own; empty: the ``kind`` itself.
+    steps' roles) or a plugin's own; empty: the ``kind`` itself. ``limits(settings)``: a stage's own axis
+    limits (``metrostand.devices.AxisLimits`` by axis) from its settings, as its factory sets them, for
+    the checks made before it is built (``validate``, the dry run of a hardware stand); ``None``: the
+    settings' ``limits`` block.
     """
 
     kind: str  # the device class the stand file names: turntable, light_source, imu, ...
@@ -61,6 +65,7 @@ class DeviceKind:
     description: str = ""
     simulated: bool = False  # True: runs on the simulated clock
     role: str = ""
+    limits: Callable[[dict[str, Any]], dict[str, Any]] | None = None
 
     @property
     def device_role(self) -> str:
