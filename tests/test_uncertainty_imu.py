@@ -153,7 +153,8 @@ def test_ferraris_coverage_factor_is_that_of_the_triads_own_dof(ferraris):
     """The acc σ is widened by the acc triad's χ²/dof on 6 dof, so its k is t₀.₉₇₅(6) = 2.45, not t of both triads'
     pooled 21 dof (2.08, QA finding 5: U(acc.b_x) 0.0194 instead of ≈ 0.0228); the gyro's is t₀.₉₇₅(15)."""
     out = ferraris / "b.json"
-    assert cli.main(["budget", str(ferraris / "ds"), "--stand", str(ferraris / "stand.yaml"), "--json", str(out)]) == 0
+    # suspect (acc χ²/dof 1430: the hand-held faces), budgeted on request
+    assert cli.main(["budget", str(ferraris / "ds"), "--stand", str(ferraris / "stand.yaml"), "--json", str(out), "--accept-suspect"]) == 0
     doc = json.loads(out.read_text())
     m = {x["key"]: x for x in doc["measurands"]}
     cal = load(str(ferraris / "ds")).res
