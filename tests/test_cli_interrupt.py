@@ -57,22 +57,16 @@ def test_a_stop_signal_stops_a_foreground_server_with_status_0(argv, signum, tmp
     assert code == 0 and err == "", (code, err)
 
 
-STAND = """name: emu_external
-devices:
-  turntable:
-    kind: turntable
-    plugin: scpi
-    settings:
-      url: {url}
-      limits:
-        outer: {{min_deg: -90, max_deg: 90, max_rate_deg_s: 20, max_accel_deg_s2: 50}}
-        middle: {{min_deg: -90, max_deg: 90, max_rate_deg_s: 20, max_accel_deg_s2: 50}}
-        inner: {{min_deg: -360, max_deg: 360, max_rate_deg_s: 30, max_accel_deg_s2: 60}}
-      timeout_s: 2.0
-safety:
-  turntable:
-    inner: {{continuous: true}}
-"""
+def _stand(url: str) -> str:
+    """The rate tables' stand of test_rate_hw on the SCPI controller at ``url``, an emulator in its own process."""
+    from test_rate_hw import STAND
+
+    text = STAND.format(plugin="scpi", extra=f"\n      url: {url}", noise=0)
+    text = text.replace("      emulator: {speed: 20, settle_s: 0.05, rate_noise_deg_s: 0}\n", "")
+    assert "emulator:" not in text  # no in-process one
+    return text
+
+
 LONG_RATE = """name: long_rate
 steps:
   - move: {outer: 0, middle: 0, inner: 0}
@@ -107,7 +101,7 @@ def test_a_stop_signal_to_a_run_stops_the_spinning_stage_and_closes_the_run_log(
     try:
         banner = emulator.stdout.readline()
         url = banner.split(" at ")[1].split()[0]
-        (tmp_path / "stand.yaml").write_text(STAND.format(url=url))
+        (tmp_path / "stand.yaml").write_text(_stand(url))
         (tmp_path / "proc.yaml").write_text(LONG_RATE)
         out = tmp_path / "run.mcap"
         run = subprocess.Popen(_command() + ["run", "proc.yaml", "--stand", "stand.yaml", "--out", str(out), "--no-progress"], cwd=tmp_path,
