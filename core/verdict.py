@@ -246,7 +246,7 @@ def table(record: Mapping[str, Any]) -> str:
         limit = v["limit"]["text"] if v["limit"] else "—"
         rows.append((v["name"], _value_text(v), v["unit"], limit, v["outcome"].upper()))
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows] if len(rows) > 1 else []
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
     for v in record["measurements"]:
         if v["outcome"] in ("fail", "error"):
             lines.append(f"{v['outcome'].upper()}: {v['message']} (step {v['step_path']})")

@@ -301,8 +301,9 @@ def test_an_analysis_that_raises_is_named_with_its_error_in_the_printed_verdict(
     code, out, err = _run(root, monkeypatch, capsys, tilty, analysis="tilt_raising")
     assert code == 7, err
     lines = out.splitlines()
-    assert lines[0] == "ERROR: analysis tilt_raising raised ValueError: singular matrix (step steps[2].analysis)", out
-    assert lines[1].startswith("verdict: ERROR")
+    assert lines[0] == "measurement  value  unit  limit  outcome", out  # it measures nothing
+    assert lines[1] == "ERROR: analysis tilt_raising raised ValueError: singular matrix (step steps[2].analysis)", out
+    assert lines[2].startswith("verdict: ERROR")
 
 
 def test_a_device_no_replay_could_rebuild_is_warned_of_at_run_start(tilty, root, monkeypatch, capsys):
