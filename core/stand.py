@@ -11,7 +11,6 @@ simulated runs on one :class:`SimClock`; otherwise on wall time.
 from __future__ import annotations
 
 import math
-import typing
 import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass, field, fields
@@ -293,7 +292,8 @@ ROLE_PROTOCOLS = {"stage": RotaryStage, "light": LightSource, "sensor": Sensor}
 def missing_members(device: Any, role: str) -> list[str]:
     """The members of its role's protocol (:mod:`metrostand.devices`; any device: ``identify``) ``device`` lacks."""
     protocol = ROLE_PROTOCOLS.get(role, Device)
-    members = typing._get_protocol_attrs(protocol) - {"close"}  # type: ignore[attr-defined]  # close is optional
+    members = {n for cls in protocol.__mro__ if Device in cls.__mro__ for n in (*vars(cls), *getattr(cls, "__annotations__", {}))
+               if not n.startswith("_")} - {"close"}  # close is optional
     return sorted(m for m in members if not hasattr(device, m))
 
 
