@@ -271,7 +271,8 @@ def _replay_run(args: argparse.Namespace) -> int:
         _err(d)
     if rep.analysis_diffs or rep.verdict_diffs:
         return 5
-    same = f", same verdict ({rep.verdict.upper()})" if rep.verdict else ""
+    same = f", same device fault ({rep.fault})" if rep.fault else ""
+    same += f", same verdict ({rep.verdict.upper()})" if rep.verdict else ""
     print(f"{args.run_log}: replayed {rep.points} points, same commands, same analysis results{same}")
     return 0
 

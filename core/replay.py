@@ -19,8 +19,11 @@ bytes are parsed again by the real driver; it registers such a factory for its `
 
 A replay runs on a simulated clock: the runner's settles and the drivers' status polling advance it
 without waiting (the recorded answers decide when a move is done), so a hardware recording replays in
-CPU time. What a driver decides from wall time between polls (an axis stuck for ``stall_s``, a move
-timeout) is therefore not reproduced: the replay of a run that ended in such a fault diverges there.
+CPU time. A run that ended in a device fault logged the engine's call that raised it (a ``raised`` event of
+the device); the replay must end in a fault of the same device at the same step and point: core's devices
+raise the recorded one at that call (:meth:`Tape.fault`), a driver on its bytes raises it again from them.
+What a driver decides from wall time between polls (an axis stuck for ``stall_s``, a move timeout) is not
+reproduced on the bytes: the replay of a run that ended in such a fault diverges there.
 """
 from __future__ import annotations
 
@@ -82,12 +85,14 @@ class Tape:
     pos: int = 0
     # (by, device) -> device as ``by`` sees it through its ctx.peer: makes, and records, the reads a peer does not make again
     peer_view: Callable[[str, str], Any] | None = None
+    faulting: Exception | None = None  # the run's fault a byte-level driver is to raise again now (transport/replaying.py)
 
     def expect(self, op: str, args: dict[str, Any] | None = None) -> Exchange:
         """The next exchange, which must be ``op`` (with ``args``) made by the caller (the engine, or the peer
         whose read is in progress); recorded reads of other peers before it are made first, on their behalf."""
         by = caller()
         self.catch_up(by)
+        faulted = self._past_faults()
         step, point = self.where()
         here = "the teardown" if step == "teardown" else f"step {step}" + ("" if point is None else f", point {point}")
         got = f"{op} {json.dumps(args or {}, sort_keys=True)}{f' by {by}' if by else ''}"
@@ -95,6 +100,8 @@ class Tape:
         if (ex is None or ex.op != op or ex.by != by or (args is not None and ex.args != args)
                 or (step == "teardown") != (ex.step_path == "teardown")):
             has = ex.describe() if ex else "no more commands"
+            if faulted is not None:  # the replay did not fault where the run did (a decision on wall time, docs/hardware.md)
+                has += f", after the run's fault at {faulted.describe()}: {faulted.response}"
             div = Divergence(self.device, f"first divergence at {here}: the engine issued {got}, the recording has {has}", step, point)
             if not self.first:
                 self.first.append(div)
@@ -110,8 +117,28 @@ class Tape:
             ex = self.exchanges[self.pos]
             getattr(self.peer_view(ex.by, self.device), ex.op)(**ex.args)
 
+    def fault(self, op: str) -> DeviceError | None:
+        """The device's recorded fault if the run's ``op`` call raised it here (a ``raised`` event of that op, or of
+        an unknown one, next on the tape), taken off the tape; else None. Core's replay devices raise it."""
+        self.catch_up(caller())
+        ex = self.exchanges[self.pos] if self.pos < len(self.exchanges) else None
+        if ex is None or ex.op != "fault" or ex.args["op"] not in ("", op):
+            return None
+        self.pos += 1
+        return DeviceError(self.device, str(ex.response).removeprefix(f"{self.device}: "))
+
+    def _past_faults(self) -> Exchange | None:
+        """Step over the fault events at the cursor (a byte-level driver raises its faults again from the recorded
+        bytes itself, without asking the tape); returns the last one."""
+        last = None
+        while self.pos < len(self.exchanges) and self.exchanges[self.pos].op == "fault":
+            last = self.exchanges[self.pos]
+            self.pos += 1
+        return last
+
     def rest(self) -> list[Exchange]:
-        return self.exchanges[self.pos:]
+        """The exchanges the engine has not issued (fault events aside)."""
+        return [ex for ex in self.exchanges[self.pos:] if ex.op != "fault"]
 
 
 def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
@@ -128,7 +155,11 @@ def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
             continue
         if (cls, leaf) == ("device", "events"):
             d = json.loads(data)
-            if d["kind"] == "retry" and str(d["fields"].get("reason", "")).startswith(("no reply", "no valid reply")):
+            if d["kind"] == "raised":  # a call of the engine's raised this fault (core/runner.py): a replay raises it there
+                f = d["fields"]
+                tapes.setdefault(dev, Tape(dev)).exchanges.append(
+                    Exchange("fault", {"op": f.get("op", "")}, f.get("error", ""), f.get("step_path", ""), f.get("point")))
+            elif d["kind"] == "retry" and str(d["fields"].get("reason", "")).startswith(("no reply", "no valid reply")):
                 tape = tapes.setdefault(dev, Tape(dev))
                 tape.timeouts.append(len(tape.transport))
             continue
@@ -171,7 +202,8 @@ def tapes_from_log(reader: RunLogReader) -> dict[str, Tape]:
 
 
 class ReplayStage:
-    """A RotaryStage (and RateStage, LatchingStage) answering from its tape, with the recorded stage's limits."""
+    """A RotaryStage (and RateStage, LatchingStage) answering from its tape, with the recorded stage's limits; a call
+    that raised in the run raises its recorded fault."""
 
     axes = rate_axes = ("outer", "middle", "inner")
 
@@ -182,34 +214,55 @@ class ReplayStage:
     def identify(self) -> Identity:
         return Identity("metrostand", "replay")
 
+    def _read(self, op: str, args: dict[str, Any] | None = None) -> dict[str, float]:
+        _raise(self.tape.fault(op))
+        return dict(self.tape.expect(op, args).response)
+
+    def _command(self, op: str, args: dict[str, Any]) -> Status:
+        self.tape.expect(op, args)
+        return _status(self.tape.fault(op))
+
     def move_to(self, targets: dict[str, float]) -> Status:
-        self.tape.expect("move", {"targets": dict(targets)})
-        return Status.finished()
+        return self._command("move", {"targets": dict(targets)})
 
     def position(self) -> dict[str, float]:
-        return dict(self.tape.expect("position").response)
+        return self._read("position")
 
     def position_at(self, t_s: float) -> dict[str, float]:
-        return dict(self.tape.expect("position_at", {"t_s": t_s}).response)
+        return self._read("position_at", {"t_s": t_s})
 
     def stop(self) -> None:
+        _raise(self.tape.fault("stop"))
         self.tape.expect("stop")
 
     def on_target(self) -> bool:
         return True
 
     def start_rate(self, rates: dict[str, float]) -> Status:
-        self.tape.expect("rate_start", {"rates": dict(rates)})
-        return Status.finished()
+        return self._command("rate_start", {"rates": dict(rates)})
 
     def rate(self) -> dict[str, float]:
-        return dict(self.tape.expect("rate").response)
+        return self._read("rate")
 
     def stop_rate(self, axes: list[str]) -> Status:
-        self.tape.expect("rate_stop", {"axes": list(axes)})
-        return Status.finished()
+        return self._command("rate_stop", {"axes": list(axes)})
 
     def close(self) -> None: ...
+
+
+def _raise(fault: DeviceError | None) -> None:
+    if fault is not None:
+        raise fault
+
+
+def _status(fault: DeviceError | None) -> Status:
+    """A finished status, failed with ``fault`` if there is one (the run's wait raised it)."""
+    status = Status()
+    if fault is None:
+        status.set_finished()
+    else:
+        status.set_exception(fault)
+    return status
 
 
 class ReplayLight:
@@ -229,6 +282,7 @@ class ReplayLight:
         self._pending["level"] = level
 
     def state(self) -> LightState:
+        _raise(self.tape.fault("set"))
         ex = self.tape.expect("set", self._pending)
         self._pending = {}
         return LightState(ex.response["on"], ex.response["level"])
@@ -249,6 +303,7 @@ class ReplaySensor:
         return list(self.tape.channels)
 
     def capture(self, n_frames: int) -> list:
+        _raise(self.tape.fault("capture"))
         return self.tape.expect("capture", {"frames": n_frames}).response
 
     def close(self) -> None: ...
@@ -261,6 +316,7 @@ class ReplayReport:
     points: int
     verdict_diffs: list[str] = field(default_factory=list)
     verdict: str | None = None  # the replayed run's outcome (None: the recording has no verdict)
+    fault: str | None = None  # the device fault the run ended in, which the replay ended in too
 
     @property
     def ok(self) -> bool:
@@ -325,7 +381,7 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
     if damage is not None:  # its recorded exchanges stop mid-point: the replay would diverge there
         raise damage
     tapes = tapes_from_log(reader)
-    current: dict[str, Any] = {"msg": None}
+    current: dict[str, Any] = {"msg": None, "last": None}  # the message running; the last one that ran
     first: list[Divergence] = []
 
     def where() -> tuple[str, int | None]:
@@ -342,6 +398,7 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
             if m is not None:
                 raise  # the teardown runs whatever happened (``first`` keeps the divergence)
         current["msg"] = m
+        current["last"] = m or current["last"]
 
     with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
         # a recording's stand file is as it was written: an older form is expected, not worth a warning
@@ -370,7 +427,7 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
         serial = ((recorded_verdict or {}).get("unit_under_test") or {}).get("serial") or None
         params = {k: v for k, v in info["parameters"].items() if k in known}
         divergence = None
-        result = None
+        result = fault = None
         try:
             # on a simulated clock: settles and the drivers' polling cost no wall time (the recorded
             # answers decide when a move is done)
@@ -379,8 +436,12 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
                                       clock=SimClock(), serial=serial, base_dir=base_dir)
         except (Divergence, RunAborted) as exc:
             divergence = str(exc)
+        except DeviceError as exc:  # the replayed run ended in a device fault (the runner's teardown has run)
+            result, fault = getattr(exc, "result", None), exc
         if first:
             divergence = str(first[0])
+        if divergence is None:
+            divergence = fault_divergence(recorded_fault(reader), fault, current["last"])
         if divergence is None:
             for tape in tapes.values():
                 rest = tape.rest()
@@ -398,4 +459,27 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
                                                                    rtol=ANALYSIS_RTOL)]
     vdiffs = verdict_diffs(recorded_verdict, result.verdict) if divergence is None and result is not None else []
     return ReplayReport(divergence, diffs, len(result.points) if result else 0, vdiffs,
-                        result.verdict.get("outcome") if result is not None and recorded_verdict else None)
+                        result.verdict.get("outcome") if result is not None and recorded_verdict else None,
+                        str(fault) if fault is not None and divergence is None else None)
+
+
+def recorded_fault(reader: RunLogReader) -> dict[str, Any] | None:
+    """The run's ``fault`` event (``device``, ``error``; ``step_path`` and ``point`` in logs since they are
+    recorded), or None when it did not end in a device fault."""
+    return next((e for e in reader.iter_topic("/procedure/events") if e.get("event") == "fault" and "device" in e), None)
+
+
+def fault_divergence(recorded: dict[str, Any] | None, fault: DeviceError | None, msg: Any) -> str | None:
+    """How the replay's end differs from the run's as to device faults (``fault``: the one the replay ended in,
+    raised at message ``msg``); None when neither faulted, or both on the same device at the same step and point."""
+    where = "" if msg is None else f" at {msg.where()}"
+    if recorded is None:
+        return None if fault is None else f"{fault.device}: the replay ended in a device fault{where} the run did not have: {fault}"
+    at = f" at step {recorded['step_path']}" + ("" if recorded.get("point") is None else f", point {recorded['point']}") \
+        if "step_path" in recorded else ""
+    if fault is None:
+        return f"{recorded['device']}: the run ended in a device fault{at} the replay did not reproduce: {recorded['error']}"
+    same_place = "step_path" not in recorded or (msg is not None and (msg.step_path, msg.point) == (recorded["step_path"], recorded.get("point")))
+    if fault.device != recorded["device"] or not same_place:
+        return f"{fault.device}: the replay ended in a device fault{where} ({fault}), the run in one{at} ({recorded['error']})"
+    return None

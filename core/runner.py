@@ -18,7 +18,7 @@ import threading
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 from .devices import Checkpointable, LightSource, RateStage, RotaryStage
 from .errors import UserError
@@ -162,6 +162,22 @@ class Runner:
     def record_event(self, device: str, kind: str, fields: dict[str, Any]) -> None:
         self.log.write(self.topic("device", device, "events"), {"kind": kind, "fields": fields}, self.clock.now())
 
+    @contextlib.contextmanager
+    def _call(self, m: Msg, device: str, op: str) -> Iterator[None]:
+        """A DeviceError raised inside (``device``'s ``op`` at ``m``) is logged as that device's ``raised`` event."""
+        try:
+            yield
+        except DeviceError as exc:
+            self._log_fault(exc, m, device, op)
+            raise
+
+    def _log_fault(self, exc: DeviceError, m: Msg, device: str, op: str) -> None:
+        """Log ``exc`` once, as a ``raised`` event of ``device`` (``op``: the call that raised it, "" unknown) at ``m``,
+        in its order among the device's records: a replay raises it again there (core/replay.py)."""
+        if device in self.devices and not getattr(exc, "logged", False):
+            exc.logged = True  # type: ignore[attr-defined]
+            self.record_event(device, "raised", {"op": op, "error": str(exc), "step_path": m.step_path, "point": m.point})
+
     # -- run -------------------------------------------------------------------------------------
     def run(self, messages: list[Msg], *, resume_points: list[PointRecord] | None = None) -> RunResult:
         """Execute ``messages``; with ``resume_points`` skip the points already done (and restore their state)."""
@@ -206,7 +222,8 @@ class Runner:
             raise
         except DeviceError as exc:
             self.result.status, failure = "fault", exc
-            self.event("fault", device=exc.device, error=str(exc))
+            self._log_fault(exc, self._msg, exc.device, "")
+            self.event("fault", device=exc.device, error=str(exc), step_path=self._msg.step_path, point=self._msg.point)
             raise
         except BaseException as exc:
             self.result.status = "fault"
@@ -224,6 +241,7 @@ class Runner:
             if failure is not None:  # the CLI reports the teardown and the verdict with the error that ended the run
                 failure.teardown = self.result.teardown  # type: ignore[attr-defined]
                 failure.verdict = self.result.verdict  # type: ignore[attr-defined]
+                failure.result = self.result  # type: ignore[attr-defined]
             if old_handler is not None:
                 signal.signal(signal.SIGINT, old_handler)
         return self.result
@@ -309,7 +327,8 @@ class Runner:
                 self.event("teardown_error", command=name, error=str(exc))
         for name, st in self.stages.items():
             try:
-                st.stop()
+                with self._call(TEARDOWN, name, "stop"):
+                    st.stop()
                 self.log.write(self.topic("stage", name, "command"), {"op": "stop", "step_path": "teardown", "point": None}, self.clock.now())
                 report.done.append(f"{name} stopped")
             except Exception as exc:  # noqa: BLE001 - the teardown must reach every device
@@ -317,8 +336,9 @@ class Runner:
                 report.failed.append(f"{name} not stopped ({exc})")
         for name, light in self.lights.items():
             try:
-                light.set_on(False)
-                self._log_light(name, light, {"on": False}, TEARDOWN)
+                with self._call(TEARDOWN, name, "set"):
+                    light.set_on(False)
+                    self._log_light(name, light, {"on": False}, TEARDOWN)
                 report.done.append(f"{name} off")
             except Exception as exc:  # noqa: BLE001
                 self.event("teardown_error", device=name, error=str(exc))
@@ -336,7 +356,8 @@ class Runner:
         stage = self.stages[m.device]
         targets = m.args["targets"]
         self._record("stage", m.device, "command", m, "move", targets=targets)
-        stage.move_to(targets).wait(None)
+        with self._call(m, m.device, "move"):
+            stage.move_to(targets).wait(None)
         if self._cur is not None:
             self._cur.commanded_deg.update(targets)
         if self.live is not None:
@@ -356,9 +377,11 @@ class Runner:
         stage = self._rate_stage(m)
         rates = m.args["rates"]
         self._record("stage", m.device, "command", m, "rate_start", rates=rates)
-        stage.start_rate(rates).wait(None)
+        with self._call(m, m.device, "rate_start"):
+            stage.start_rate(rates).wait(None)
         self._at_rate[m.device] = self.clock.now()
-        actual = stage.rate()
+        with self._call(m, m.device, "rate"):
+            actual = stage.rate()
         self._record("stage", m.device, "state", m, "rate", rates_deg_s=actual)
 
     def _rate_hold(self, m: Msg) -> None:
@@ -371,13 +394,15 @@ class Runner:
         stage = self._rate_stage(m)
         axes = m.args["axes"]
         self._record("stage", m.device, "command", m, "rate_stop", axes=axes)
-        stage.stop_rate(axes).wait(None)
+        with self._call(m, m.device, "rate_stop"):
+            stage.stop_rate(axes).wait(None)
         self._at_rate.pop(m.device, None)
 
     def _read_stages(self, m: Msg) -> dict[str, float]:
         angles: dict[str, float] = {}
         for name, st in self.stages.items():
-            pos = st.position()
+            with self._call(m, name, "position"):
+                pos = st.position()
             self._record("stage", name, "state", m, "position", angles_deg=pos)
             angles.update(pos)
         return angles
@@ -393,10 +418,11 @@ class Runner:
     def _capture(self, m: Msg) -> None:
         angles = self._read_stages(m)
         channels = self.describe(m.device)
-        try:
-            readings = [conform(r, channels, m.device) for r in self.devices[m.device].capture(m.args["frames"])]
-        except ValueError as exc:
-            raise DeviceError(m.device, str(exc)) from None
+        with self._call(m, m.device, "capture"):
+            try:
+                readings = [conform(r, channels, m.device) for r in self.devices[m.device].capture(m.args["frames"])]
+            except ValueError as exc:
+                raise DeviceError(m.device, str(exc)) from None
         head = self._head(m, "capture", n=m.args["frames"])
         self.log.write_bytes(self.topic("sensor", m.device, "readings"), encode_capture(channels, readings, head), self.clock.now())
         if self._cur is not None:
@@ -411,11 +437,12 @@ class Runner:
 
     def _light(self, m: Msg) -> None:
         light = self.lights[m.device]
-        if "level" in m.args:
-            light.set_level(m.args["level"])
-        if "on" in m.args:
-            light.set_on(m.args["on"])
-        self._log_light(m.device, light, m.args, m)
+        with self._call(m, m.device, "set"):
+            if "level" in m.args:
+                light.set_level(m.args["level"])
+            if "on" in m.args:
+                light.set_on(m.args["on"])
+            self._log_light(m.device, light, m.args, m)
 
     def _point_begin(self, m: Msg) -> None:
         self._cur = PointRecord(seq=m.point, tags=dict(m.args["tags"]), angles_deg={}, step_path=m.step_path)

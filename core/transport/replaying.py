@@ -6,19 +6,22 @@ A hardware plugin's replay factory ``(settings, ctx, tape)`` (registered in
 (as the default replay devices check them), and what the driver parses out of the recorded bytes
 must equal what the run recorded (angles, lamp state, frames). Any difference, or the driver writing
 other bytes than the recording holds, is a :class:`~metrostand.replay.Divergence` naming the step and
-point. Identity is the recorded one: the run identified its devices before its log took bytes.
+point. Identity is the recorded one: the run identified its devices before its log took bytes. Where
+the run's call raised a device fault, the driver must raise one again from the recorded bytes.
 """
 from __future__ import annotations
 
 from typing import Any, Callable, Mapping, TypeVar
 
 from ..devices import Identity, LightState
+from ..status import DeviceError, Status
 
 T = TypeVar("T")
 
 
-def divergence(tape: Any, what: str) -> Exception:
-    """A Divergence at the engine's current step (kept as the replay's first, if it is)."""
+def divergence(tape: Any, what: str, replace: bool = False) -> Exception:
+    """A Divergence at the engine's current step (kept as the replay's first, if it is; with ``replace``, instead
+    of the first, which it explains)."""
     from ..peers import caller
     from ..replay import Divergence
 
@@ -26,6 +29,8 @@ def divergence(tape: Any, what: str) -> Exception:
     here = "the teardown" if step == "teardown" else f"step {step}" + ("" if point is None else f", point {point}")
     here += f" (in a stage read by {caller()})" if caller() else ""
     div = Divergence(tape.device, f"first divergence at {here}: {what}", step, point)
+    if replace:
+        tape.first.clear()
     if not tape.first:
         tape.first.append(div)
     return div
@@ -51,12 +56,45 @@ class _Replayed:
         if diffs:
             raise divergence(self.tape, f"the driver parsed {what} differently from the recorded bytes: {'; '.join(diffs[:3])}")
 
-    def _read(self, op: str, what: str, read: Callable[[], T]) -> T:
-        """The driver's ``read()`` where the run recorded ``op``: it must parse ``what`` as recorded."""
-        ex = self.tape.expect(op)
+    def _read(self, op: str, what: str, read: Callable[[], T], args: dict[str, Any] | None = None) -> T:
+        """The driver's ``read()`` where the run recorded ``op``: it must parse ``what`` as recorded (or raise the
+        fault the run's ``op`` raised there)."""
+        fault = self.tape.fault(op)
+        if fault is not None:
+            return self._faults(op, fault, read)
+        ex = self.tape.expect(op, args)
         got = read()
         self._same(what, ex.response, got)
         return got
+
+    def _faults(self, op: str, fault: Exception, call: Callable[[], T]) -> T:
+        """``call()`` where the run's ``op`` raised ``fault``: the driver must raise a DeviceError again from the
+        recorded bytes (a bad reply, no reply); returning, or leaving the recorded bytes, is a divergence."""
+        from ..replay import Divergence
+
+        self.tape.faulting = fault
+        try:
+            call()
+        except Divergence as exc:  # a decision on wall time (stuck after stall_s, a timeout) is not on the tape
+            why = str(exc).split(": ", 2)[-1]  # what the driver did, without device and place
+            raise divergence(self.tape, f"the run's {op} raised {fault} here; the replayed driver went on past the recorded "
+                                        f"bytes ({why}): a fault decided on wall time (an axis stuck for stall_s, a timeout) "
+                                        "is not reproduced (docs/hardware.md)", replace=True) from None
+        except DeviceError:
+            raise
+        finally:
+            self.tape.faulting = None
+        raise divergence(self.tape, f"the run's {op} raised {fault} here, the replayed driver's did not")
+
+    def _command(self, op: str, args: dict[str, Any], start: Callable[[], Status]) -> Status:
+        """The driver starts ``op`` (a move, a rate start or stop) as recorded; its status raises again the fault
+        the run's wait raised."""
+        self.tape.expect(op, args)
+        fault = self.tape.fault(op)
+        if fault is None:
+            return start()
+        status = Status(waiter=lambda timeout: self._faults(op, fault, lambda: start().wait(timeout)))
+        return status
 
     def close(self) -> None:
         self.driver.close()
@@ -74,13 +112,15 @@ class ReplayedStage(_Replayed):
         return self.driver.limits
 
     def move_to(self, targets: Mapping[str, float]) -> Any:
-        self.tape.expect("move", {"targets": dict(targets)})
-        return self.driver.move_to(targets)
+        return self._command("move", {"targets": dict(targets)}, lambda: self.driver.move_to(targets))
 
     def position(self) -> dict[str, float]:
         return self._read("position", "the position", self.driver.position)
 
     def stop(self) -> None:
+        fault = self.tape.fault("stop")
+        if fault is not None:
+            return self._faults("stop", fault, self.driver.stop)
         self.tape.expect("stop")
         self.driver.stop()
 
@@ -92,15 +132,13 @@ class ReplayedStage(_Replayed):
         return getattr(self.driver, "rate_axes", ())
 
     def start_rate(self, rates: Mapping[str, float]) -> Any:
-        self.tape.expect("rate_start", {"rates": dict(rates)})
-        return self.driver.start_rate(rates)
+        return self._command("rate_start", {"rates": dict(rates)}, lambda: self.driver.start_rate(rates))
 
     def rate(self) -> dict[str, float]:
         return self._read("rate", "the rates", self.driver.rate)
 
     def stop_rate(self, axes: list[str]) -> Any:
-        self.tape.expect("rate_stop", {"axes": list(axes)})
-        return self.driver.stop_rate(axes)
+        return self._command("rate_stop", {"axes": list(axes)}, lambda: self.driver.stop_rate(axes))
 
 
 class ReplayedLight(_Replayed):
@@ -117,6 +155,9 @@ class ReplayedLight(_Replayed):
         self.driver.set_level(level)
 
     def state(self) -> LightState:
+        fault = self.tape.fault("set")
+        if fault is not None:
+            return self._faults("set", fault, self.driver.state)
         ex = self.tape.expect("set", self._pending)
         self._pending = {}
         st = self.driver.state()
@@ -131,6 +172,9 @@ class ReplayedSensor(_Replayed):
     def capture(self, n_frames: int) -> list:
         from ..readings import conform, encode_capture
 
+        fault = self.tape.fault("capture")
+        if fault is not None:
+            return self._faults("capture", fault, lambda: self.driver.capture(n_frames))
         ex = self.tape.expect("capture", {"frames": n_frames})
         readings = self.driver.capture(n_frames)
         channels = self.driver.describe()
@@ -153,7 +197,8 @@ def _plain(readings: list) -> list[dict[str, Any]]:
 
 class ChunkPort:
     """A port handing out the recorded ``rx`` chunks one per read (a byte stream's replay); what the driver
-    writes must be the recorded ``tx``, in order."""
+    writes must be the recorded ``tx``, in order. Past the last chunk, while the driver is to raise the run's
+    fault again (``tape.faulting``), a read times out (the run's reads found nothing more)."""
 
     timeout = 0.0
     in_waiting = 0
@@ -170,6 +215,8 @@ class ChunkPort:
 
     def read(self, size: int = 1) -> bytes:
         if self.done:
+            if self.tape.faulting is not None:  # the run's driver read nothing more before it gave up: a timeout
+                return b""
             raise divergence(self.tape, "the driver reads more bytes than the recording holds")
         self.pos += 1
         return self.chunks[self.pos - 1]
