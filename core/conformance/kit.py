@@ -90,10 +90,22 @@ class TurntableConformance:
     def _move(self, rig: Rig, targets: dict[str, float]) -> None:
         rig.stage.move_to(targets).wait(rig.move_timeout_s)
 
-    def _assert_at(self, rig: Rig, targets: dict[str, float]) -> None:
+    def _assert_at(self, rig: Rig, targets: dict[str, float], after: str = "the move ended") -> None:
         pos = rig.stage.position()
         for axis, t in targets.items():
-            assert abs(pos[axis] - t) <= self.tolerance_deg, f"axis {axis} at {pos[axis]}, commanded {t}"
+            assert abs(pos[axis] - t) <= self.tolerance_deg, \
+                f"{after}, but position() reports axis {axis} at {pos[axis]} deg, commanded {t} deg (tolerance {self.tolerance_deg})"
+
+    @staticmethod
+    def _raises(what: str, call: Any, match: str) -> DeviceError:
+        """``call()`` must raise a DeviceError whose message contains ``match`` (``what``: the situation, for the
+        failure message)."""
+        try:
+            call()
+        except DeviceError as exc:
+            assert match in str(exc), f"{what}: the DeviceError must name {match!r}, it says {str(exc)!r}"
+            return exc
+        pytest.fail(f"{what}: the driver returned; it must raise metrostand.status.DeviceError naming {match!r}")
 
     def _need(self, rig: Rig, kind: str) -> None:
         if kind not in rig.supports:
@@ -110,35 +122,36 @@ class TurntableConformance:
     # -- identity, limits, motion ----------------------------------------------------------------
     def test_identify(self, rig: Rig) -> None:
         ident = rig.stage.identify()
-        assert isinstance(ident, Identity)
-        assert ident.vendor and ident.model
+        assert isinstance(ident, Identity), f"identify() returned {ident!r}, not a metrostand.devices.Identity"
+        assert ident.vendor and ident.model, f"identify() names no vendor or no model: {ident}"
 
     def test_limits_reject_before_motion(self, rig: Rig) -> None:
-        assert set(rig.stage.limits) >= set(rig.stage.axes)
+        assert set(rig.stage.limits) >= set(rig.stage.axes), \
+            f"limits has axes {sorted(rig.stage.limits)}, not each of the stage's axes {list(rig.stage.axes)}"
         axis = rig.stage.axes[0]
         before = rig.stage.position()
-        with pytest.raises(DeviceError, match=axis):
-            rig.stage.move_to({axis: rig.stage.limits[axis].max_deg + 1.0})
-        assert rig.stage.position() == pytest.approx(before, abs=self.tolerance_deg)
-        with pytest.raises(DeviceError):
-            rig.stage.move_to({"no_such_axis": 0.0})
+        beyond = rig.stage.limits[axis].max_deg + 1.0
+        self._raises(f"move_to({{{axis!r}: {beyond}}}) beyond the soft limit", lambda: rig.stage.move_to({axis: beyond}), axis)
+        assert rig.stage.position() == pytest.approx(before, abs=self.tolerance_deg), \
+            f"a move refused as beyond the limits moved the stage: {before} before, {rig.stage.position()} after"
+        self._raises("move_to() of an unknown axis", lambda: rig.stage.move_to({"no_such_axis": 0.0}), "no_such_axis")
 
     def test_move_and_query(self, rig: Rig) -> None:
         targets = self._targets(rig)
         status = rig.stage.move_to(targets)
         status.wait(rig.move_timeout_s)
-        assert status.success
+        assert status.success, f"the status of move_to({targets}) returned from wait() without success"
         self._assert_at(rig, targets)
-        assert rig.stage.on_target()
+        assert rig.stage.on_target(), f"on_target() is False after the move to {targets} ended there"
 
     def test_on_target_only_when_there(self, rig: Rig) -> None:
         # the longest move, so that the on-target query (one exchange, a few tenths of a second on a loaded
         # host over an RTU pty) lands while the axis still moves
         axis, _, far = _longest_move(rig)
         status = rig.stage.move_to({axis: far})
-        assert not rig.stage.on_target()
+        assert not rig.stage.on_target(), f"on_target() is True right after move_to({{{axis!r}: {far}}}), while the axis moves"
         status.wait(rig.move_timeout_s)
-        assert rig.stage.on_target()
+        assert rig.stage.on_target(), f"on_target() is False after the move to {axis} {far} deg ended"
 
     def test_stop_mid_move(self, rig: Rig) -> None:
         # the stop (a position query, then the stop command) must arrive while the move is under way, also
@@ -165,26 +178,33 @@ class TurntableConformance:
         params = {"delay_s": 1.5 * rig.reply_timeout_s} if kind == "delayed_reply" else {}
         rig.faults.inject(kind, 1, **params)
         targets = self._targets(rig, 0.5)
-        self._move(rig, targets)
-        self._assert_at(rig, targets)
-        assert {"retry", "reconnect"} & set(self._kinds(rig)), f"{kind}: no retry or reconnect was logged"
+        try:
+            self._move(rig, targets)
+        except DeviceError as exc:
+            pytest.fail(f"one {kind} fault made the move raise ({exc}): a transient fault is retried (the settings' "
+                        "retries >= 1) and the move goes on")
+        self._assert_at(rig, targets, f"a move with one {kind} fault ended")
+        assert {"retry", "reconnect"} & set(self._kinds(rig)), \
+            f"{kind}: no retry or reconnect was logged (events: {self._kinds(rig)}); log each through ctx.record_event " \
+            "(LineTransport and with_retries do)"
         self._recovered(rig, 1.0)
 
     # -- persistent faults: clear error, stage usable once cleared -------------------------------
     def test_persistent_no_reply_raises(self, rig: Rig) -> None:
         self._need(rig, "no_reply")
         rig.faults.inject("no_reply", None)
-        with pytest.raises(DeviceError, match=rig.stage.name):
-            rig.stage.position()
-        assert "retry" in self._kinds(rig)
+        self._raises("position() while the controller answers nothing", rig.stage.position, rig.stage.name)
+        assert "retry" in self._kinds(rig), \
+            f"the driver gave up on a silent controller without retrying (events: {self._kinds(rig)}): a missing reply " \
+            "is transient, retry it at least once (LineTransport's retries, the settings' retries >= 1) and log each retry"
         rig.faults.clear()
         self._recovered(rig, 0.5)
 
     def test_protocol_error_raises(self, rig: Rig) -> None:
         self._need(rig, "protocol_error")
         rig.faults.inject("protocol_error", 1)
-        with pytest.raises(DeviceError, match=rig.stage.name):
-            self._move(rig, self._targets(rig, 0.5))
+        self._raises("a move the controller refuses (protocol error)", lambda: self._move(rig, self._targets(rig, 0.5)),
+                     rig.stage.name)
         rig.faults.clear()
         self._recovered(rig, 1.0)
 
@@ -192,8 +212,7 @@ class TurntableConformance:
         self._need(rig, "stuck_axis")
         axis = rig.stage.axes[-1]
         rig.faults.inject("stuck_axis", axis=axis)
-        with pytest.raises(DeviceError, match=axis):
-            self._move(rig, {axis: self._targets(rig, 2.0)[axis]})
+        self._raises(f"a move of axis {axis}, stuck", lambda: self._move(rig, {axis: self._targets(rig, 2.0)[axis]}), axis)
         rig.stage.stop()
         rig.faults.clear()
         self._recovered(rig, 1.0)
@@ -203,10 +222,8 @@ class TurntableConformance:
         axis = rig.stage.axes[0]
         status = rig.stage.move_to({axis: _within(rig.stage.limits[axis].min_deg, rig.stage.limits[axis].max_deg, 60.0)})
         rig.faults.inject("interlock")
-        with pytest.raises(DeviceError, match="interlock"):
-            status.wait(rig.move_timeout_s)
-        with pytest.raises(DeviceError, match="interlock"):
-            self._move(rig, self._targets(rig))
+        self._raises("a move's wait when the interlock opens during it", lambda: status.wait(rig.move_timeout_s), "interlock")
+        self._raises("a move with the interlock open", lambda: self._move(rig, self._targets(rig)), "interlock")
         rig.stage.stop()
         rig.faults.clear()
         self._recovered(rig, 1.0)
@@ -236,16 +253,19 @@ class TurntableConformance:
                 assert abs(got[axis] - want) <= rig.rate_accuracy_deg_s, f"axis {axis} at {got[axis]} deg/s, commanded {want}"
                 assert all(abs(v) <= rig.rate_accuracy_deg_s for a, v in got.items() if a != axis), f"other axes move: {got}"
             stage.stop_rate([axis]).wait(rig.move_timeout_s)
-            assert abs(stage.rate()[axis]) <= rig.rate_accuracy_deg_s
+            assert abs(stage.rate()[axis]) <= rig.rate_accuracy_deg_s, \
+                f"axis {axis} at {stage.rate()[axis]} deg/s after stop_rate([{axis!r}]) ended"
 
     def test_rate_above_limit_is_refused_before_motion(self, rig: Rig) -> None:
         stage = self._rate_stage(rig)
         axis = stage.rate_axes[0]
         before = stage.position()
-        with pytest.raises(DeviceError, match=axis):
-            stage.start_rate({axis: 1.5 * stage.limits[axis].max_rate_deg_s})
-        assert all(abs(v) <= rig.rate_accuracy_deg_s for v in stage.rate().values())
-        assert stage.position() == pytest.approx(before, abs=self.tolerance_deg)
+        too_fast = 1.5 * stage.limits[axis].max_rate_deg_s
+        self._raises(f"start_rate({{{axis!r}: {too_fast}}}) above max_rate_deg_s", lambda: stage.start_rate({axis: too_fast}), axis)
+        assert all(abs(v) <= rig.rate_accuracy_deg_s for v in stage.rate().values()), \
+            f"a rate refused as above the limit set axes turning: {stage.rate()}"
+        assert stage.position() == pytest.approx(before, abs=self.tolerance_deg), \
+            f"a rate refused as above the limit moved the stage: {before} before, {stage.position()} after"
 
     def test_stop_stops_spinning_axes(self, rig: Rig) -> None:
         stage = self._rate_stage(rig)
@@ -255,5 +275,5 @@ class TurntableConformance:
         assert all(abs(v) <= rig.rate_accuracy_deg_s for v in rates.values()), f"still spinning after stop(): {rates}"
         a = stage.position()
         time.sleep(0.05)
-        assert stage.position() == pytest.approx(a, abs=self.tolerance_deg)
+        assert stage.position() == pytest.approx(a, abs=self.tolerance_deg), f"still moving after stop(): {a}, then {stage.position()}"
         stage.stop()  # stopping a stage at rest must not raise
