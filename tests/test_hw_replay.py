@@ -1,6 +1,6 @@
 """``metrostand replay`` of emulated runs: each driver re-parses its recorded raw bytes, with no divergence.
 
-The hardware plugins register replay factories (``metrostand.replay.REPLAY_FACTORIES``): the SCPI table
+The hardware plugins register replay factories (``metrostand_replay_factories``): the SCPI table
 and the star simulator run on a scripted port built from their recorded bytes, the Modbus table on a
 pymodbus client whose wire is the recorded frames, the CANopen table on a canopen network fed the
 recorded CAN frames, the telemetry sensor's frame parser on the recorded stream. A recording whose

@@ -1,8 +1,9 @@
 """Replay of hardware drivers: the real driver code re-parses the raw bytes a run log recorded.
 
-A hardware plugin's replay factory ``(settings, ctx, tape)`` (registered in
-``metrostand.replay.REPLAY_FACTORIES``) builds its real driver on a transport that plays back
-``tape.transport`` and wraps it here: the engine's calls are checked against the recorded exchanges
+A hardware plugin's replay factory ``(settings, ctx, tape)`` (a :class:`~metrostand.hooks.ReplayFactory`
+for its ``<kind>/<plugin>``, returned by its ``metrostand_replay_factories`` hook; docs/writing-a-driver.md)
+builds its real driver on a transport that plays back ``tape.transport`` (:func:`replayed_line` for a line
+protocol, :func:`replayed_stream` for a frame stream) and wraps it here: the engine's calls are checked against the recorded exchanges
 (as the default replay devices check them), and what the driver parses out of the recorded bytes
 must equal what the run recorded (angles, lamp state, frames). Any difference, or the driver writing
 other bytes than the recording holds, is a :class:`~metrostand.replay.Divergence` naming the step and

@@ -1,7 +1,7 @@
-"""The stage logic every polled hardware turntable driver shares (SCPI, Modbus, CANopen).
+"""The stage logic every polled hardware turntable driver shares (SCPI, Modbus, CANopen, third parties').
 
-A protocol driver implements three primitives per axis — start a move, read the axis, halt it — and
-gets :class:`~metrostand.devices.RotaryStage`: soft-limit checks before anything is sent, a move
+A protocol driver implements three operations per axis — start a move (``_start``), read the axis
+(``_read``), halt it (``_halt``) — and ``identify``, and gets :class:`~metrostand.devices.RotaryStage`: soft-limit checks before anything is sent, a move
 status that polls the axes until each reports its target within ``tolerance_deg`` and at rest, stuck
 detection (an axis at rest off target for ``stall_s``), faults reported by the device raised as
 :class:`DeviceError` naming device and axis. Angles in degrees, times in seconds of the device's clock
@@ -9,12 +9,15 @@ detection (an axis at rest off target for ``stall_s``), faults reported by the d
 polling costs no wall time).
 
 A driver whose device has a rate mode derives from :class:`PolledRateStage` and implements two more
-primitives — command a rate, read the actual rate — to get :class:`~metrostand.devices.RateStage`:
+operations — command a rate (``_start_rate``), read the actual rate (``_read_rate``) — to get :class:`~metrostand.devices.RateStage`:
 rates above the axis' ``max_rate_deg_s`` refused before anything is sent, a status that polls until
 each axis runs within ``rate_tolerance_deg_s`` of its rate, and a rate stop (the ``_halt`` primitive,
 which stops an axis in either mode) that polls until the axes are at rest. An axis that has not reached
 its rate (or rest) ``stall_s`` after its ramp should have ended (``|Δrate| / max_accel_deg_s2``) is a
 :class:`DeviceError` naming it.
+
+These underscore-named per-axis operations are the public extension API of :class:`PolledStage` and
+:class:`PolledRateStage`: a driver overrides them, only the base class calls them (docs/writing-a-driver.md).
 """
 from __future__ import annotations
 
@@ -78,7 +81,9 @@ def stage_settings_schema(properties: dict[str, Any], required: list[str]) -> di
 
 
 class PolledStage:
-    """Base of the hardware turntable drivers; subclasses implement ``_start``, ``_read``, ``_halt``, ``identify``."""
+    """Base of the hardware turntable drivers. Subclasses implement the per-axis operations ``_start(axis,
+    target_deg)``, ``_read(axis) -> AxisReading``, ``_halt(axis)`` and ``identify()`` (the extension API: overridden
+    by a driver, called only by this class; docs/writing-a-driver.md), and ``close()`` if they hold a transport."""
 
     def __init__(self, name: str, axes: tuple[str, ...], limits: Mapping[str, AxisLimits], *,
                  tolerance_deg: float = 1e-3, poll_s: float = 0.01, stall_s: float = 1.0, clock: Clock | None = None):
@@ -193,7 +198,8 @@ class PolledStage:
 
 
 class PolledRateStage(PolledStage):
-    """A :class:`PolledStage` with a rate mode; subclasses also implement ``_start_rate`` and ``_read_rate``.
+    """A :class:`PolledStage` with a rate mode; subclasses also implement ``_start_rate(axis, rate_deg_s)`` and
+    ``_read_rate(axis) -> deg/s`` (extension API, as :class:`PolledStage`'s).
 
     ``rate_axes``: the axes with a rate mode (default all). ``_halt`` must stop an axis in rate mode too
     (the teardown's ``stop()`` relies on it).
