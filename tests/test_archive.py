@@ -91,6 +91,47 @@ def test_a_certificate_pdf_is_filed_under_the_run_it_names_and_one_add_registers
     assert code == 2 and f"certifies the run log with SHA-256 {digest[:12]}…, which is not registered — register" in err
 
 
+def test_a_copied_run_log_is_one_run_under_two_paths(same_noise, tmp_path, capsys):
+    """A run is its SHA-256: the same log under a second path is a copy of the registered run, not a second run; a
+    certificate quoting that SHA-256 and one in the copy's results folder are both the run's (and its calibration's);
+    the sensor has one run and one calibration; verify checks both paths."""
+    a = Path(shutil.copy(same_noise[0], tmp_path / "a.mcap"))
+    b = Path(shutil.copy(a, tmp_path / "b.mcap"))
+    budget, lab, cert = tmp_path / "budget.json", tmp_path / "lab.yaml", tmp_path / "CERT"
+    assert cli.main(["budget", str(a), "--stand", str(STAND), "--json", str(budget)]) == 0
+    lab.write_text(LAB)
+    assert cli.main(["certificate", str(budget), "--lab", str(lab), "--out", str(cert)]) == 0
+    (tmp_path / "b").mkdir()  # b.mcap's results folder
+    in_b = Path(shutil.copy(cert / "certificate.html", tmp_path / "b" / "certificate.html"))
+    digest = json.loads(budget.read_text())["data"]["sha256"]
+    capsys.readouterr()
+    db = tmp_path / "copies.sqlite"
+    code, out, err = _main(capsys, "archive", "add", a, b, cert / "certificate.pdf", in_b, "--db", db)
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[0].startswith(f"{a}: run #1 (completed, 75 points") and lines[1].startswith(f"{a.resolve()}#/analysis/")
+    assert lines[2:] == [f"{b}: a copy of run #1 (the same SHA-256 {digest[:12]}… as {a.resolve()}): one run, 2 paths",
+                         f"{cert / 'certificate.pdf'}: certificate #1 of run #1, calibration #1",
+                         f"{in_b}: certificate #2 of run #1, calibration #1"]
+    assert _main(capsys, "archive", "add", b, "--db", db)[1] == f"{b}: already registered as a copy of run #1\n"
+    code, out, _ = _main(capsys, "archive", "list", "--db", db)
+    runs = [line for line in out.splitlines() if line.startswith("run #")]
+    assert code == 0 and len(runs) == 1 and runs[0].endswith(f": {a.resolve()}; copy {b.resolve()}")
+    assert f"sensor star_sensor {SERIAL} (metrostand sim-multifov-star-sensor): 1 run, 1 calibration" in out
+    assert out.count(" of run #1: ") == 2
+    assert _main(capsys, "history", SERIAL, "--db", db)[1].startswith(f"star_sensor {SERIAL}: 1 calibration #1 ")
+    assert _main(capsys, "archive", "verify", "--db", db)[:2] == (0, "4 files checked: 4 unchanged, 0 changed or vanished\n")
+
+    a.unlink()  # the run's first path gone, its copy kept
+    code, out, _ = _main(capsys, "archive", "verify", "--db", db)
+    assert (code, out) == (3, f"VANISHED run #1: {a.resolve()}\n4 files checked: 3 unchanged, 1 changed or vanished\n")
+    data = bytearray(b.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    b.write_bytes(bytes(data))
+    code, _, err = _main(capsys, "archive", "add", b, "--db", db)
+    assert code == 2 and "changed since it was registered as a copy of run #1" in err
+
+
 def test_a_missing_sqlite_archive_is_refused_by_the_read_commands_and_not_created(tmp_path, capsys):
     db = tmp_path / "typo.sqlite"
     for argv in (["archive", "list"], ["archive", "verify"], ["history", SERIAL]):
@@ -374,7 +415,7 @@ def _status_in(url, log):
 
 def test_models_and_migrations_agree(tmp_path):
     """The shipped migrations build exactly the schema the models declare (alembic's autogenerate finds nothing)."""
-    assert schema_differences(str(tmp_path / "m.sqlite")) == ([], "0002")
+    assert schema_differences(str(tmp_path / "m.sqlite")) == ([], "0003")
 
 
 def test_an_imu_calibration_is_filed_under_the_serial_given(tmp_path, capsys):
@@ -478,7 +519,38 @@ def test_an_archive_made_at_the_first_migration_is_brought_forward_on_open(same_
         assert (cal.sensor.serial, cal.budget_source) == ("OLD-1", None)
         version = s.connection().exec_driver_sql("select version_num from alembic_version").scalar()
     archive.close()
-    assert version == "0002"
+    assert version == "0003"
+
+
+def test_an_archive_with_a_run_registered_twice_folds_it_into_one_run_on_open(tmp_path):
+    """An archive at migration 0002 holding one log (one SHA-256) as two runs, a certificate filed under the second:
+    migration 0003 makes the second path a copy of the first run and the certificate that run's."""
+    from alembic import command
+    from sqlalchemy import create_engine, text
+
+    from metrostand.plugins.archive.db import alembic_config, open_archive
+    from metrostand.plugins.archive.models import Certificate, Run
+
+    db = tmp_path / "twice.sqlite"
+    engine = create_engine(f"sqlite:///{db}")
+    with engine.begin() as conn:
+        command.upgrade(alembic_config(conn), "0002")
+        for path in ("/lab/a.mcap", "/lab/b.mcap"):
+            conn.execute(text("insert into runs (log_path, sha256, status, registered_at) values (:p, 'abc', 'completed', "
+                              "'2020-01-01')"), {"p": path})
+            conn.execute(text("insert into verdicts (run_id, name, outcome) values ((select max(id) from runs), 'run', 'PASS')"))
+        conn.execute(text("insert into runs (log_path, sha256, status, registered_at) values ('/lab/c.mcap', 'abc', 'running', "
+                          "'2020-01-01')"))  # a log being written: its SHA-256 is no run's yet
+        conn.execute(text("insert into certificates (run_id, path, sha256, media_type, registered_at) "
+                          "values (2, '/lab/b/certificate.pdf', 'def', 'application/pdf', '2020-01-01')"))
+    engine.dispose()
+    archive = open_archive(str(db))
+    with archive.session() as s:
+        runs = [(r.id, r.log_path, [c.path for c in r.copies], [v.name for v in r.verdicts]) for r in s.query(Run).order_by(Run.id)]
+        certificate_run = s.get(Certificate, 1).run_id
+    archive.close()
+    assert runs == [(1, "/lab/a.mcap", ["/lab/b.mcap"], ["run"]), (3, "/lab/c.mcap", [], [])]
+    assert certificate_run == 1
 
 
 def test_an_imu_run_registers_its_imu_and_calibration(tmp_path, capsys, monkeypatch):

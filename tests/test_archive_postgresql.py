@@ -59,12 +59,15 @@ def test_a_certificate_pdf_given_before_its_log_is_filed_under_it_on_postgresql(
     pdf = tmp_path / "CERT" / "certificate.pdf"
     assert cli.main(["archive", "add", str(pdf), str(log), "--db", pg_url]) == 0, capsys.readouterr().err
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith(f"{log}: run #")  # registered first, though given last
-    assert re.fullmatch(rf"{re.escape(str(pdf))}: certificate #\d+ of run #\d+, calibration #\d+", lines[-1]), lines
+    # registered first, though given last (a copy of the run test_add_verify_and_history_on_postgresql registered
+    # from logs[3] when that ran first on this server: one run whatever its path)
+    run = re.match(rf"{re.escape(str(log))}: (?:run|a copy of run) #(\d+)", lines[0])
+    assert run, lines
+    assert re.fullmatch(rf"{re.escape(str(pdf))}: certificate #\d+ of run #{run[1]}, calibration #\d+", lines[-1]), lines
 
 
 def test_models_and_migrations_agree_on_postgresql(pg_url):
-    assert schema_differences(pg_url) == ([], "0002")
+    assert schema_differences(pg_url) == ([], "0003")
 
 
 def test_an_unreachable_server_is_one_line(pg_url, capsys):

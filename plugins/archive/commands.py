@@ -83,8 +83,9 @@ def _list(archive, args: argparse.Namespace) -> int:  # noqa: ANN001
         for r in s.query(Run).order_by(Run.id):
             who = f"sensor {r.sensor.serial}" if r.sensor else "no sensor"
             verdict = next((f", verdict {v.outcome}" for v in r.verdicts if v.name == "run"), "")
+            copies = "".join(f"; copy {c.path}" for c in r.copies)  # the same log (SHA-256) under other paths: one run
             print(f"run #{r.id} {r.started_at:%Y-%m-%d %H:%M:%S} {r.status}{verdict} {r.points} points, {r.procedure} on {r.stand}, "
-                  f"{who}: {r.log_path}" if r.started_at else f"run #{r.id} {r.status}: {r.log_path}")
+                  f"{who}: {r.log_path}{copies}" if r.started_at else f"run #{r.id} {r.status}: {r.log_path}{copies}")
         for c in s.query(Calibration).order_by(Calibration.id):
             print(f"calibration #{c.id} {c.calibrated_at:%Y-%m-%d %H:%M:%S} {c.format} of {c.sensor.serial}, "
                   f"{len(c.results)} quantities: {c.source}")

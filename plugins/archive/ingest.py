@@ -8,7 +8,9 @@ registered with it), else to the run named by ``--run``, else (certificates) to 
 SHA-256 it quotes (:data:`QUOTED_RUN`, which the certificate writer puts into a PDF's document information and an
 HTML's ``<meta name="keywords">``); a calibration without a run needs ``--serial``. One ``add`` of several files
 registers the run logs first (:func:`registration_order`). Registering a file again changes nothing;
-a run log that changed since it was registered is refused (``archive verify`` reports it).
+a run log that changed since it was registered is refused (``archive verify`` reports it). A run is its SHA-256:
+a log with a registered run's SHA-256 under another path is a copy of that run (:class:`.models.RunCopy`), and what
+belongs to the copy (its results folder) belongs to the run.
 """
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ from metrostand.errors import UserError, read_text
 from metrostand.runlog import RunLogReader, sha256_of
 from metrostand.validation import schema_format
 
-from .models import Calibration, Certificate, Result, Run, Sensor, Verdict
+from .models import Calibration, Certificate, Result, Run, RunCopy, Sensor, Verdict
 from .results import SENSOR_TYPES, doc_hash, quantities
 
 MEDIA_TYPES = {".pdf": "application/pdf", ".html": "text/html", ".htm": "text/html"}
@@ -74,10 +76,12 @@ def register_run(session: Any, path: Path, *, serial: str | None = None, operato
     digest, key = sha256_of(path), str(path.resolve())
     run = session.query(Run).filter_by(log_path=key).one_or_none()
     if run is not None and not update and run.status != "running":
-        if run.sha256 != digest:
-            raise UserError(f"changed since it was registered as run #{run.id} (SHA-256 {run.sha256[:12]}…, now {digest[:12]}…)",
-                            file=path, hint="a run log is never rewritten: `metrostand archive verify` lists such logs")
+        _unchanged(path, digest, run.sha256, f"run #{run.id}")
         return run, [f"{path}: already registered as run #{run.id}"]
+    if run is None:
+        copy = _copy_of(session, path, digest)
+        if copy is not None:
+            return copy
     item = item_of(reader, serial)
     sensor = sensor_row(session, *item) if item else None
     started = _utc_ns(info.get("epoch_ns"))
@@ -102,6 +106,29 @@ def register_run(session: Any, path: Path, *, serial: str | None = None, operato
     for topic, doc in _analysis_documents(reader):
         lines.append(register_calibration(session, doc, f"{key}#{topic}", run=run, sensor=sensor)[1])
     return run, lines
+
+
+def _unchanged(path: Path, digest: str, registered: str | None, what: str) -> None:
+    if registered != digest:
+        raise UserError(f"changed since it was registered as {what} (SHA-256 {(registered or '?')[:12]}…, now {digest[:12]}…)",
+                        file=path, hint="a run log is never rewritten: `metrostand archive verify` lists such logs")
+
+
+def _copy_of(session: Any, path: Path, digest: str) -> tuple[Run, list[str]] | None:
+    """The run whose log ``path`` (not registered as a run) is a copy of: registered as one before, or a completed
+    run with the same SHA-256 (``path`` is registered as its copy now); None if it is no copy."""
+    key = str(path.resolve())
+    copy = session.query(RunCopy).filter_by(path=key).one_or_none()
+    if copy is not None:
+        _unchanged(path, digest, copy.run.sha256, f"a copy of run #{copy.run.id}")
+        return copy.run, [f"{path}: already registered as a copy of run #{copy.run.id}"]
+    run = session.query(Run).filter(Run.sha256 == digest, Run.status != "running").order_by(Run.id).first()
+    if run is None:
+        return None
+    run.copies.append(RunCopy(path=key, registered_at=now()))
+    session.flush()
+    return run, [f"{path}: a copy of run #{run.id} (the same SHA-256 {digest[:12]}… as {run.log_path}): one run, "
+                 f"{1 + len(run.copies)} paths"]
 
 
 def item_of(reader: Any, serial: str | None = None) -> tuple[str, str, str, str] | None:
@@ -296,7 +323,7 @@ def _run_quoted_in(session: Any, path: Path) -> Run | None:
     named = QUOTED_RUN.search(data)
     if named:
         digest = named.group(1).decode("ascii")
-        row = session.query(Run).filter_by(sha256=digest).first()
+        row = session.query(Run).filter_by(sha256=digest).order_by(Run.id).first()  # one run whatever its paths
         if row is None:
             raise UserError(f"certifies the run log with SHA-256 {digest[:12]}…, which is not registered", file=path,
                             hint="register that run log first (give it in the same archive add) or give it with --run")

@@ -1,4 +1,5 @@
-"""The archive's tables (SQLAlchemy 2 declarative): sensors, runs, calibrations with their results, certificates, verdicts.
+"""The archive's tables (SQLAlchemy 2 declarative): sensors, runs (with the other paths of their logs), calibrations
+with their results, certificates, verdicts.
 
 Times are UTC. Hashes are SHA-256 hex digests of the file's bytes (``runs.sha256``, ``certificates.sha256``)
 or, for a calibration, of its document in canonical JSON (sorted keys), so that the same result registered
@@ -32,7 +33,8 @@ class Sensor(Base):
 
 
 class Run(Base):
-    """A run log: where it is, its hash when registered, and what its header says."""
+    """A run log: where it is, its hash when registered, and what its header says. A run is its SHA-256: the same
+    bytes under another path are a copy of the run (:class:`RunCopy`), not another run."""
 
     __tablename__ = "runs"
     id: Mapped[int] = mapped_column(primary_key=True)
@@ -51,6 +53,18 @@ class Run(Base):
     sensor: Mapped[Sensor | None] = relationship(back_populates="runs")
     calibrations: Mapped[list[Calibration]] = relationship(back_populates="run")
     verdicts: Mapped[list[Verdict]] = relationship(back_populates="run", cascade="all, delete-orphan")
+    copies: Mapped[list[RunCopy]] = relationship(back_populates="run", cascade="all, delete-orphan", order_by="RunCopy.id")
+
+
+class RunCopy(Base):
+    """Another path of a registered run's log: a file with the run's SHA-256 (a copy), registered after the run."""
+
+    __tablename__ = "run_copies"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"))
+    path: Mapped[str] = mapped_column(Text, unique=True)
+    registered_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    run: Mapped[Run] = relationship(back_populates="copies")
 
 
 class Calibration(Base):

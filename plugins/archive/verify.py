@@ -1,4 +1,5 @@
-"""``archive verify``: re-hash every registered run log and certificate and name those that changed or vanished."""
+"""``archive verify``: re-hash every registered run log (each of its paths: the run's and its copies') and certificate
+and name those that changed or vanished."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -7,7 +8,7 @@ from typing import Any
 
 from metrostand.runlog import sha256_of
 
-from .models import Certificate, Run
+from .models import Certificate, Run, RunCopy
 
 
 @dataclass
@@ -21,6 +22,7 @@ class Report:
 def verify(session: Any) -> Report:
     rep = Report()
     files = [("run", r.id, r.log_path, r.sha256, r.status == "running") for r in session.query(Run).order_by(Run.id)]
+    files += [("copy of run", c.run_id, c.path, c.run.sha256, False) for c in session.query(RunCopy).order_by(RunCopy.id)]
     files += [("certificate", c.id, c.path, c.sha256, False) for c in session.query(Certificate).order_by(Certificate.id)]
     for what, ident, path, digest, running in files:
         rep.checked += 1

@@ -96,7 +96,7 @@ def make_app(archive: Archive) -> Any:
             r = s.get(Run, request.path_params["id"])
             if r is None:
                 return missing("run")
-            facts = [["log", _e(r.log_path)], ["SHA-256", r.sha256 or ""], ["status", _e(r.status)], ["points", str(r.points)],
+            facts = [["log", "<br>".join(_e(p) for p in [r.log_path, *(c.path for c in r.copies)])], ["SHA-256", r.sha256 or ""], ["status", _e(r.status)], ["points", str(r.points)],
                      ["stand", _e(r.stand or "")], ["procedure", _e(r.procedure or "")], ["operator", _e(r.operator or "")],
                      ["started", _when(r.started_at)], ["ended", _when(r.ended_at)],
                      ["sensor", _link(f"/sensors/{r.sensor_id}", r.sensor.serial) if r.sensor else ""]]
