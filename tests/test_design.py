@@ -336,6 +336,29 @@ def test_a_tighter_a_priori_lets_the_search_try_and_pick_a_wider_raster(setup) -
     assert best["tight"].seconds < best["default"].seconds
 
 
+def test_grids_and_pools_follow_the_usable_field(setup) -> None:
+    """The grids' half widths span the usable field from its narrow side to its wide one, the bound's pool covers the
+    wide one and the line pool reaches a step beyond the widest raster: at the default margin the widths the default
+    results were measured with (4.0–5.0°, 5.0°, 4.75°); a tighter a-priori uncertainty widens all of them, the pool
+    beyond the 5.0° that cut the image it leaves."""
+    from metrostand.plugins.design import search as S
+    from metrostand.plugins.design.bound import pool_of
+    from metrostand.plugins.design.margin import DEFAULT, given
+    from metrostand.plugins.design.sweep_bound import line_pool_rasters
+    from metrostand.plugins.design.sweeps import usable_field
+
+    tight = given([("star_deg", 0.05), ("principal_point_px", 5.0)])
+    got = {}
+    for name, prior in (("default", DEFAULT), ("tight", tight)):
+        field = usable_field(setup.nominal, prior)
+        got[name] = (S.grid_half_widths(field), pool_of(setup.nominal, prior).half_width_deg,
+                     {c.half_width_deg for c in line_pool_rasters(setup.nominal, prior)})
+        assert got[name][1] >= max(field.values()) and min(got[name][0]) <= min(field.values()) <= max(field.values()) <= max(got[name][0])
+    print(got)
+    assert got["default"] == ((4.0, 4.25, 4.5, 4.75, 5.0), 5.0, {4.75})
+    assert min(got["tight"][0]) > 4.0 and got["tight"][1] > 5.0 and got["tight"][2] == {4.75 + 0.25}
+
+
 def test_progress_names_each_stage_and_counts_the_search_without_changing_the_design(doc, capsys) -> None:
     """``metrostand design`` on a log (no terminal): one line per stage on stderr; the search's candidates counted."""
     from metrostand.plugins.design.effects_check import hidden_scales

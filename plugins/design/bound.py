@@ -29,7 +29,17 @@ from . import information as inf
 from .margin import DEFAULT, APriori
 from .tracks import Candidate, layout, nominal_model
 
-POOL = Candidate(half_width_deg=5.0, side=17, inner_stations=6)
+POOL_SIDE, POOL_STATIONS = 17, 6  # the pool's points per side and inner-axis stations
+
+
+def pool_of(nominal: dict[str, Any], prior: APriori = DEFAULT) -> Candidate:
+    """The bound's pool of points: a grid over the whole usable image, its half width the first multiple of
+    :data:`.sweeps.WIDTH_STEP_DEG` at or beyond the wider axis' usable half field (:func:`.sweeps.usable_field`), so
+    that it holds every point a candidate grid can (5.0° at the default margin)."""
+    from .sweeps import WIDTH_STEP_DEG, steps_beyond, usable_field
+
+    half = steps_beyond(max(usable_field(nominal, prior).values())) * WIDTH_STEP_DEG
+    return Candidate(half_width_deg=half, side=POOL_SIDE, inner_stations=POOL_STATIONS)
 
 
 @dataclass
@@ -120,11 +130,11 @@ def bound_on(model: MultiFovModel, p: np.ndarray, obs: Observations, group: np.n
 
 
 def information_bound(nominal: dict[str, Any], sigma_px: float, targets: dict[str, float], frame_period_s: float,
-                      pool: Candidate = POOL, rounds: int = 25, inner: int = 60, prior: APriori = DEFAULT) -> Bound:
+                      pool: Candidate | None = None, rounds: int = 25, inner: int = 60, prior: APriori = DEFAULT) -> Bound:
     """The bound for ``targets`` (σ per quantity, model units) with ``sigma_px`` per frame over ``pool``'s points (those
-    inside the edge margin of ``prior``)."""
+    inside the edge margin of ``prior``; default :func:`pool_of`)."""
     model, p = nominal_model(nominal)
-    lay = layout(nominal, pool, prior=prior)
+    lay = layout(nominal, pool or pool_of(nominal, prior), prior=prior)
     n = len(lay.fov())
     obs = Observations(lay.fov(), lay.angles(), np.zeros(n))
     best_lower, best_upper, best_xi, support = bound_on(model, p, obs, np.arange(n), sigma_px, targets, rounds, inner)

@@ -126,7 +126,7 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
            pool: Any = None, rounds: int = 25, a_priori: list[tuple[str, float]] = (), progress: Any = None) -> dict[str, Any]:
     """The design document (``metrostand-design/1``) of a stand; ``grid`` and ``sweep_grid`` narrow the candidate
     families (stop-and-stare grids, swept rasters), ``pool`` (the bound's candidate points, default
-    :data:`.bound.POOL`) and ``rounds`` (of the bound's λ) make the bound coarser; ``a_priori`` replaces half-widths
+    :func:`.bound.pool_of`) and ``rounds`` (of the bound's λ) make the bound coarser; ``a_priori`` replaces half-widths
     of :class:`.margin.APriori` (the points' edge margin). Beside the JSON, ``layout``, ``track`` and ``prior`` hold the
     designed layout, its candidate and the :class:`.margin.APriori` the search used (objects, for the Monte Carlo).
     ``progress`` (a :class:`metrostand.progress.Progress`) is told each stage once the inputs are checked, and the
@@ -136,10 +136,10 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     from . import information as inf
     from . import search as S
     from .allocation import evaluate_allocation
-    from .bound import POOL, information_bound
+    from .bound import information_bound, pool_of
     from .margin import given
     from .sweep_bound import sweep_bound
-    from .sweeps import SweepCandidate, field_half_width, sweep_layout
+    from .sweeps import SweepCandidate, sweep_layout, usable_field
     from .tracks import PAPER, layout
 
     t0 = time.perf_counter()
@@ -157,12 +157,12 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     stage = progress.stage if progress is not None else (lambda label, total=None: None)
     stage("effects on the pool")
     # effects whose first-order signature the base parameters absorb on every candidate track: no track reveals them
-    pool = pool or POOL
+    pool = pool or pool_of(setup.nominal, prior)
     on_pool = pool_significance(problem, pool)
     blind = sorted(k for k, v in on_pool.items() if v < problem.min_significance)
     problem.effects = [e for e in effects if inf.effect_label(e) not in blind]
-    field = field_half_width(setup.nominal, prior)  # the rasters' half widths follow what the edge margin leaves
-    cands = S.candidates(settle_s, grid) + S.sweep_candidates(field, sweep_grid)
+    field = usable_field(setup.nominal, prior)  # the grids' and rasters' half widths follow what the edge margin leaves
+    cands = S.candidates(settle_s, field, grid) + S.sweep_candidates(min(field.values()), sweep_grid)
     stage("search: grids, sweeps", len(cands))
     _, evals = S.search(problem, cands, workers, scheduler, progress)
     swept = [isinstance(e.candidate, SweepCandidate) for e in evals]
@@ -204,6 +204,7 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
                    "sigma_over_paper": ratio, "significance": best.significance},
         "bound": {**bound.to_json(), "over_paper": bound.seconds_lower / paper_s},
         "edge_margin": edge_margin(setup.nominal, bound.pool, prior),
+        "usable_field": usable_field_json(field, pool),
         "sweep_bound": {**lines, "over_paper": lines["seconds_lower"] / paper_s,
                         "over_stop_and_stare": None if stop is None else lines["seconds_lower"] / stop.seconds},
         "not_revealable": {k: {"significance_on_pool": on_pool[k], "why": "its first-order signature lies in the span of the base "
@@ -227,6 +228,14 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
         "prior": prior,
     }
     return doc
+
+
+def usable_field_json(field: dict[str, float], pool: Any) -> dict[str, Any]:
+    """The usable half field (deg) along each axis (:func:`.sweeps.usable_field`) and the half widths that follow it."""
+    from .search import grid_half_widths, sweep_half_widths
+
+    return {"half_width_deg": field, "grid_half_widths_deg": list(grid_half_widths(field)),
+            "sweep_half_widths_deg": list(sweep_half_widths(min(field.values()))), "pool_half_width_deg": pool.half_width_deg}
 
 
 def edge_margin(nominal: dict[str, Any], pool: Any, prior: Any) -> dict[str, Any]:

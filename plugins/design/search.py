@@ -32,14 +32,14 @@ from .tracks import PAPER, Candidate, layout, nominal_model, timed_track
 
 MIN_SIGNIFICANCE = 5.0
 MAX_FRAMES = 2000  # frames per point beyond which a candidate is not worth a lab's time (a 200 s dwell)
-GRID = {"half_width_deg": (4.0, 4.25, 4.5, 4.75, 5.0), "side": (5, 7, 9, 11, 13, 17), "inner_stations": (1, 2, 3, 4),
-        "order": ("zigzag", "shuffled")}
+# the grids' half widths follow the usable field too (:func:`grid_half_widths`): 4.0–5.0° at the default margin
+GRID = {"side": (5, 7, 9, 11, 13, 17), "inner_stations": (1, 2, 3, 4), "order": ("zigzag", "shuffled")}
 SWEEP_GRID = {"axis": ("outer", "middle"), "lines": (3, 4, 5, 7), "inner_stations": (1, 2, 3, 4), "passes": (1, 2)}
 # the rasters' half widths follow the usable half field (:func:`.sweeps.field_half_width`: what the a-priori edge margin,
 # :mod:`.margin`, leaves of the image): the first multiple of the step at or beyond it, and the next; lines farther out
 # are cut to little (measured on the paper's stand at the default margin, field 4.225°, so 4.25° and 4.5°: 4.25° best,
 # 4.75° 5 % slower, 4.0° 23 % slower)
-SWEEP_WIDTH_STEP_DEG, SWEEP_WIDTHS = 0.25, 2
+SWEEP_WIDTHS = 2
 START_RATE_DEG_S = 0.1
 MIN_RATE_DEG_S = 0.002  # slower, a line of 9° takes over an hour: not worth a lab's time
 
@@ -191,9 +191,18 @@ def sweep_exact(problem: Problem, ev: Evaluation) -> Evaluation:
 
 def sweep_half_widths(field_deg: float) -> tuple[float, ...]:
     """The raster half widths (deg) the search tries for a usable half field of ``field_deg``: :data:`SWEEP_WIDTHS`
-    multiples of :data:`SWEEP_WIDTH_STEP_DEG`, the first at or beyond the field."""
-    first = math.ceil(field_deg / SWEEP_WIDTH_STEP_DEG - 1e-9)
-    return tuple((first + i) * SWEEP_WIDTH_STEP_DEG for i in range(SWEEP_WIDTHS))
+    multiples of :data:`.sweeps.WIDTH_STEP_DEG`, the first at or beyond the field."""
+    first = SW.steps_beyond(field_deg)
+    return tuple((first + i) * SW.WIDTH_STEP_DEG for i in range(SWEEP_WIDTHS))
+
+
+def grid_half_widths(field: dict[str, float]) -> tuple[float, ...]:
+    """The grid half widths (deg) the search tries for the usable half field along each axis (:func:`.sweeps.usable_field`):
+    the multiples of :data:`.sweeps.WIDTH_STEP_DEG` from the last at or below the narrower axis' to the first at or
+    beyond the wider one's. A grid is square and the margin cuts it to the image, so its widths range from the
+    image's narrow side (every point inside) to its wide side (the rim points of the narrow one cut)."""
+    low = math.floor(min(field.values()) / SW.WIDTH_STEP_DEG + 1e-9)
+    return tuple(k * SW.WIDTH_STEP_DEG for k in range(low, SW.steps_beyond(max(field.values())) + 1))
 
 
 def sweep_candidates(field_deg: float, grid: dict[str, Sequence[Any]] | None = None) -> list[SW.SweepCandidate]:
@@ -204,8 +213,10 @@ def sweep_candidates(field_deg: float, grid: dict[str, Sequence[Any]] | None = N
             itertools.product(g["axis"], g["half_width_deg"], g["lines"], g["inner_stations"], g["passes"])]
 
 
-def candidates(settle_s: float, grid: dict[str, Sequence[Any]] | None = None) -> list[Candidate]:
-    g = {**GRID, **(grid or {})}
+def candidates(settle_s: float, field: dict[str, float], grid: dict[str, Sequence[Any]] | None = None) -> list[Candidate]:
+    """The grids of :data:`GRID` at the half widths of the usable half field ``field`` (:func:`grid_half_widths`),
+    ``grid`` replacing any of them."""
+    g = {"half_width_deg": grid_half_widths(field), **GRID, **(grid or {})}
     return [Candidate(h, s, k, o, 1, settle_s) for h, s, k, o in
             itertools.product(g["half_width_deg"], g["side"], g["inner_stations"], g["order"])]
 

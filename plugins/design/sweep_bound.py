@@ -1,6 +1,6 @@
 """The information bound of swept tracks: the fewest frames any track swept along a fine pool of lines could need.
 
-The relaxation of :mod:`.bound`, over lines instead of points: every line of :data:`LINE_POOL` (along outer and
+The relaxation of :mod:`.bound`, over lines instead of points: every line of :func:`line_pool` (along outer and
 along middle, 9 a raster, at 6 inner-axis stations, each cut to the image), a frame of a line taken at one of its
 points evenly (its information the mean of its samples', :data:`SAMPLE_DEG` apart; a real sweep's frames at a
 constant rate are spread so), whatever share of the frames each line gets, at rest (no smear: a real sweep's σ
@@ -18,16 +18,26 @@ from metrostand.plugins.multifov.model import Observations
 
 from .bound import bound_on
 from .margin import DEFAULT, APriori
-from .sweeps import SweepCandidate, SweepLayout, sweep_layout
+from .sweeps import WIDTH_STEP_DEG, SweepCandidate, SweepLayout, field_half_width, sweep_layout
 from .tracks import nominal_model
 
-LINE_POOL = (SweepCandidate("outer", 4.75, 9, 6), SweepCandidate("middle", 4.75, 9, 6))
+LINE_POOL_LINES, LINE_POOL_STATIONS = 9, 6  # the pool's lines per raster and inner-axis stations
 SAMPLE_DEG = 0.25
 
 
+def line_pool_rasters(nominal: dict[str, Any], prior: APriori = DEFAULT) -> list[SweepCandidate]:
+    """The pool's rasters, along outer and along middle: one :data:`.sweeps.WIDTH_STEP_DEG` wider than the widest
+    raster the search tries (:func:`.search.sweep_half_widths` of the usable field of ``prior``'s edge margin), so that
+    its lines reach as far out as any candidate's (4.75° at the default margin)."""
+    from .search import sweep_half_widths
+
+    half = max(sweep_half_widths(field_half_width(nominal, prior))) + WIDTH_STEP_DEG
+    return [SweepCandidate(axis, half, LINE_POOL_LINES, LINE_POOL_STATIONS) for axis in ("outer", "middle")]
+
+
 def line_pool(nominal: dict[str, Any], prior: APriori = DEFAULT) -> list[SweepLayout]:
-    """The pool's rasters (:data:`LINE_POOL`) for the FOVs of a nominal block (cut to the edge margin of ``prior``)."""
-    return [sweep_layout(nominal, c, prior) for c in LINE_POOL]
+    """The pool's rasters (:func:`line_pool_rasters`) for the FOVs of a nominal block (cut to the edge margin of ``prior``)."""
+    return [sweep_layout(nominal, c, prior) for c in line_pool_rasters(nominal, prior)]
 
 
 def sweep_bound(nominal: dict[str, Any], sigma_px: float, targets: dict[str, float], frame_period_s: float,

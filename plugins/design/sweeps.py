@@ -83,13 +83,22 @@ def _visible_span(margin: EdgeMargin, fid: int, line: np.ndarray, j: int) -> tup
     return None if len(inside) < 2 else (float(line[inside[0], j]), float(line[inside[-1], j]))
 
 
-def field_half_width(nominal: dict[str, Any], prior: APriori = DEFAULT) -> float:
-    """The usable half field (deg): the least, over the FOVs and both sweep axes, half extent of the line through the
-    FOV's station (inner axis at 0) whose star stays its a-priori edge margin inside the image (cut as a raster's line
-    is); the narrower side of the image after the margin (0 where a station's star is not inside)."""
+WIDTH_STEP_DEG = 0.25  # the step of the half widths that follow the usable field (grids, rasters, the bounds' pools)
+
+
+def steps_beyond(field_deg: float) -> int:
+    """The number of :data:`WIDTH_STEP_DEG` steps of the first multiple at or beyond ``field_deg``."""
+    return math.ceil(field_deg / WIDTH_STEP_DEG - 1e-9)
+
+
+def usable_field(nominal: dict[str, Any], prior: APriori = DEFAULT) -> dict[str, float]:
+    """The usable half field (deg) along outer and along middle: the least, over the FOVs, half extent of the line
+    along that axis through the FOV's station (inner axis at 0) whose star stays its a-priori edge margin inside the
+    image (cut as a raster's line is); the narrower side of the image after the margin (0 where a station's star is
+    not inside)."""
     margin = EdgeMargin(*nominal_model(nominal), prior)
     along = np.arange(-FIELD_SCAN_DEG, FIELD_SCAN_DEG + 1e-9, FIELD_SAMPLE_DEG)
-    least = math.inf
+    least = {AXES[j]: math.inf for j in range(2)}
     for f in nominal["sensor"]["fovs"]:
         centre = np.array(station_centre(f, 0.0))
         centre[2] = wrap_deg(centre[2])
@@ -97,8 +106,14 @@ def field_half_width(nominal: dict[str, Any], prior: APriori = DEFAULT) -> float
             line = np.tile(centre, (len(along), 1))
             line[:, j] += along
             span = _visible_span(margin, int(f["id"]), line, j)
-            least = min(least, 0.0 if span is None else max(0.0, min(centre[j] - span[0], span[1] - centre[j])))
+            half = 0.0 if span is None else max(0.0, min(centre[j] - span[0], span[1] - centre[j]))
+            least[AXES[j]] = min(least[AXES[j]], half)
     return least
+
+
+def field_half_width(nominal: dict[str, Any], prior: APriori = DEFAULT) -> float:
+    """The usable half field (deg) over both sweep axes: the narrower of :func:`usable_field`'s."""
+    return min(usable_field(nominal, prior).values())
 
 
 def sweep_layout(nominal: dict[str, Any], cand: SweepCandidate, prior: APriori = DEFAULT) -> SweepLayout:
