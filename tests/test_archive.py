@@ -415,7 +415,7 @@ def _status_in(url, log):
 
 def test_models_and_migrations_agree(tmp_path):
     """The shipped migrations build exactly the schema the models declare (alembic's autogenerate finds nothing)."""
-    assert schema_differences(str(tmp_path / "m.sqlite")) == ([], "0003")
+    assert schema_differences(str(tmp_path / "m.sqlite")) == ([], "0004")
 
 
 def test_an_imu_calibration_is_filed_under_the_serial_given(tmp_path, capsys):
@@ -519,12 +519,12 @@ def test_an_archive_made_at_the_first_migration_is_brought_forward_on_open(same_
         assert (cal.sensor.serial, cal.budget_source) == ("OLD-1", None)
         version = s.connection().exec_driver_sql("select version_num from alembic_version").scalar()
     archive.close()
-    assert version == "0003"
+    assert version == "0004" and cal.suspect is None
 
 
 def test_an_archive_with_a_run_registered_twice_folds_it_into_one_run_on_open(tmp_path):
     """An archive at migration 0002 holding one log (one SHA-256) as two runs, a certificate filed under the second:
-    migration 0003 makes the second path a copy of the first run and the certificate that run's."""
+    migration 0004 makes the second path a copy of the first run and the certificate that run's."""
     from alembic import command
     from sqlalchemy import create_engine, text
 

@@ -3,8 +3,8 @@
 The runs an older archive registered twice (completed, the same SHA-256) are folded into the first: the later
 rows' paths become its copies, their calibrations and certificates its own, their verdicts (the same log's) go.
 
-Revision ID: 0003
-Revises: 0002
+Revision ID: 0004
+Revises: 0003
 Create Date: 2026-12-21
 """
 from __future__ import annotations
@@ -12,8 +12,8 @@ from __future__ import annotations
 import sqlalchemy as sa
 from alembic import op
 
-revision = '0003'
-down_revision = '0002'
+revision = '0004'
+down_revision = '0003'
 branch_labels = None
 depends_on = None
 
