@@ -339,8 +339,8 @@ def test_a_tighter_a_priori_lets_the_search_try_and_pick_a_wider_raster(setup) -
 def test_grids_and_pools_follow_the_usable_field(setup) -> None:
     """The grids' half widths span the usable field from its narrow side to its wide one, the bound's pool covers the
     wide one and the line pool reaches a step beyond the widest raster: at the default margin the widths the default
-    results were measured with (4.0–5.0°, 5.0°, 4.75°); a tighter a-priori uncertainty widens all of them, the pool
-    beyond the 5.0° that cut the image it leaves."""
+    results were measured with (4.0–5.0°, 17 × 17 points of ±5.0°, 4.75°); a tighter a-priori uncertainty widens all
+    of them, the pool at the same spacing beyond the 5.0° that cut the image it leaves."""
     from metrostand.plugins.design import search as S
     from metrostand.plugins.design.bound import pool_of
     from metrostand.plugins.design.margin import DEFAULT, given
@@ -351,12 +351,14 @@ def test_grids_and_pools_follow_the_usable_field(setup) -> None:
     got = {}
     for name, prior in (("default", DEFAULT), ("tight", tight)):
         field = usable_field(setup.nominal, prior)
-        got[name] = (S.grid_half_widths(field), pool_of(setup.nominal, prior).half_width_deg,
+        pool = pool_of(setup.nominal, prior)
+        got[name] = (S.grid_half_widths(field), (pool.half_width_deg, pool.side, pool.step_deg),
                      {c.half_width_deg for c in line_pool_rasters(setup.nominal, prior)})
-        assert got[name][1] >= max(field.values()) and min(got[name][0]) <= min(field.values()) <= max(field.values()) <= max(got[name][0])
+        assert pool.half_width_deg >= max(field.values()) and min(got[name][0]) <= min(field.values()) <= max(field.values()) <= max(got[name][0])
     print(got)
-    assert got["default"] == ((4.0, 4.25, 4.5, 4.75, 5.0), 5.0, {4.75})
-    assert min(got["tight"][0]) > 4.0 and got["tight"][1] > 5.0 and got["tight"][2] == {4.75 + 0.25}
+    assert got["default"] == ((4.0, 4.25, 4.5, 4.75, 5.0), (5.0, 17, 0.625), {4.75})
+    assert min(got["tight"][0]) > 4.0 and got["tight"][2] == {4.75 + 0.25}
+    assert got["tight"][1][0] > 5.0 and got["tight"][1][2] == 0.625  # wider, the same points and more
 
 
 def test_progress_names_each_stage_and_counts_the_search_without_changing_the_design(doc, capsys) -> None:

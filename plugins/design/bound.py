@@ -17,6 +17,7 @@ problem over swept lines, with :func:`bound_on`).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -29,17 +30,21 @@ from . import information as inf
 from .margin import DEFAULT, APriori
 from .tracks import Candidate, layout, nominal_model
 
-POOL_SIDE, POOL_STATIONS = 17, 6  # the pool's points per side and inner-axis stations
+# the pool's point spacing (deg) and inner-axis stations: 17 × 17 points of ±5° at the default margin. A pool that
+# follows a wider usable field keeps the spacing and grows (its points a superset: its bound can only be lower); at
+# the same 17 a side it would be coarser (measured with --a-priori star_deg=0.05 principal_point_px=5: ±5.5°, bound
+# 0.388 of the paper's time against 0.378 with the ±5° pool that cut the image there)
+POOL_SPACING_DEG, POOL_STATIONS = 0.625, 6
 
 
 def pool_of(nominal: dict[str, Any], prior: APriori = DEFAULT) -> Candidate:
-    """The bound's pool of points: a grid over the whole usable image, its half width the first multiple of
-    :data:`.sweeps.WIDTH_STEP_DEG` at or beyond the wider axis' usable half field (:func:`.sweeps.usable_field`), so
-    that it holds every point a candidate grid can (5.0° at the default margin)."""
-    from .sweeps import WIDTH_STEP_DEG, steps_beyond, usable_field
+    """The bound's pool of points: the grid of :data:`POOL_SPACING_DEG` over the whole usable image, out to the first
+    of its points at or beyond the wider axis' usable half field (:func:`.sweeps.usable_field`), so that it reaches
+    every point a candidate grid can (17 × 17 points of ±5.0° at the default margin)."""
+    from .sweeps import usable_field
 
-    half = steps_beyond(max(usable_field(nominal, prior).values())) * WIDTH_STEP_DEG
-    return Candidate(half_width_deg=half, side=POOL_SIDE, inner_stations=POOL_STATIONS)
+    n = math.ceil(max(usable_field(nominal, prior).values()) / POOL_SPACING_DEG - 1e-9)
+    return Candidate(half_width_deg=n * POOL_SPACING_DEG, side=2 * n + 1, inner_stations=POOL_STATIONS)
 
 
 @dataclass
