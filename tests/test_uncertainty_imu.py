@@ -44,15 +44,15 @@ def test_imu_budget_command(imu):
     g = 9.80665  # the simulated site's g (imu.md)
     for a in "xyz":
         s, s_g = m[f"acc.s_{a}"], m[f"gyr.s_{a}"]
-        grav, rate = s["type_b"]
+        grav, rate = s["type_b"][:2]  # the stand's two; then the table's assumed defaults (it declares none)
         # y = s·u: a true g larger by δ makes the fitted scale larger by s·δ/g; a rate scale error ε, the gyro's by s·ε
         assert grav["sensitivity"] == pytest.approx(s["value"] / g, rel=1e-6)
         assert s_g["type_b"][1]["sensitivity"] == pytest.approx(s_g["value"], rel=1e-6)
         assert abs(rate["sensitivity"]) < 1e-9 and abs(s_g["type_b"][0]["sensitivity"]) < 1e-9
-        assert s["combined_standard_uncertainty"] == pytest.approx(
-            math.hypot(s["type_a"]["standard_uncertainty"], s["value"] / g * 2e-3), rel=1e-9)
+        assert s["combined_standard_uncertainty"] == pytest.approx(  # the table's arcsec add < 1e-5 relative here
+            math.hypot(s["type_a"]["standard_uncertainty"], s["value"] / g * 2e-3), rel=1e-5)
     for key in ("acc.b_x", "acc.n_xy", "gyr.b_z"):  # biases and misalignments do not see either input
-        assert all(c["contribution"] < 1e-6 * m[key]["combined_standard_uncertainty"] for c in m[key]["type_b"])
+        assert all(c["contribution"] < 1e-6 * m[key]["combined_standard_uncertainty"] for c in m[key]["type_b"][:2])
 
 
 def test_a_data_set_that_names_no_format_is_refused_not_budgeted_as_a_star_sensor(imu, capsys):
@@ -198,3 +198,130 @@ def test_simulated_coverage_factor_per_triad(tmp_path):
         dof = expected[0 if row["key"].startswith("acc.") else 1]
         assert row["type_a"]["dof"] == dof and dof != res.dof_total
         assert row["coverage_factor"] == pytest.approx(_t975(dof), rel=1e-6), row["key"]
+
+
+# -- the turntable's Type B inputs and a hand-held session's turns (QA finding 4) ---------------------------------------
+TABLE_STAND = STAND + """    - {id: turntable.outer.accuracy, quantity: turntable_angle, axis: outer, varies: per_point, distribution: rectangular,
+       half_width: 2, unit: arcsec, source: "table certificate: positioning accuracy ±2 arcsec", certificate: TT-2026-01}
+    - {id: turntable.middle.accuracy, quantity: turntable_angle, axis: middle, varies: harmonic, period_deg: 360,
+       distribution: rectangular, half_width: 2, unit: arcsec, source: "table certificate"}
+    - {id: turntable.inner.accuracy, quantity: turntable_angle, axis: inner, distribution: normal, standard_uncertainty: 1,
+       unit: arcsec, source: "table certificate"}
+    - {id: turntable.outer.wobble, quantity: turntable_wobble, axis: outer, distribution: rectangular, half_width: 3,
+       unit: arcsec, source: "table certificate: axis orthogonality ±3 arcsec"}
+    - {id: turntable.middle.wobble, quantity: turntable_wobble, axis: middle, distribution: rectangular, half_width: 3,
+       unit: arcsec, source: "table certificate"}
+    - {id: turntable.inner.wobble, quantity: turntable_wobble, axis: inner, varies: per_point, distribution: rectangular,
+       half_width: 1, unit: arcsec, source: "table certificate: wobble ±1 arcsec"}
+    - {id: turntable.levelling, quantity: turntable_levelling, distribution: rectangular, half_width: 5, unit: arcsec,
+       source: "levelled with a precision level, 5 arcsec"}
+"""
+
+
+def _input(quantity, x, unit="arcsec", **extra):
+    return from_entry({"id": "x", "quantity": quantity, "distribution": "normal", "standard_uncertainty": x,
+                       "unit": unit, "source": "test", **extra})
+
+
+@pytest.mark.parametrize("quantity, extra", [
+    ("turntable_angle", {"axis": "outer"}), ("turntable_angle", {"axis": "middle", "varies": "harmonic", "period_deg": 360}),
+    ("turntable_wobble", {"axis": "middle"}), ("turntable_levelling", {}),
+    ("turntable_angle", {"axis": "inner", "varies": "per_point"})], ids=lambda v: str(v))
+def test_table_input_sensitivity_matches_refits_of_the_perturbed_attitudes(imu, quantity, extra):
+    """c of each table input against refits with the commanded attitudes moved by ±u (the data made with the true
+    attitudes, the estimator given the perturbed ones): the change of every measurand within 1 % of c·u."""
+    from metrostand.plugins.imu import table_inputs as T
+    from metrostand.plugins.imu.calibrate import fit_dataset
+
+    pb = load(str(imu / "ds" / "dataset.yaml"))
+    inp = _input(quantity, 20.0, **extra)
+    C = pb.sensitivities(inp)
+    assert np.abs(C).max() > 0
+    columns = range(C.shape[1]) if inp.varies != "per_point" else [0, 5]  # per segment: two of them
+    for j in columns:
+        if inp.varies == "per_point":
+            seg = pb.segments_of[inp][j]
+            pert = lambda s: _one_segment(pb.ds, T.perturbed(pb.ds, inp, 0, s * inp.u), seg)  # noqa: E731
+        else:
+            pert = lambda s: T.perturbed(pb.ds, inp, j, s * inp.u)  # noqa: E731
+        est = [fit_dataset(pert(s)).p[pb.idx] for s in (-1.0, 1.0)]
+        change = (est[0] - est[1]) / 2  # the estimator's attitudes off by −u: the estimate moves by +c·u
+        np.testing.assert_allclose(change, C[:, j] * inp.u, rtol=1e-2, atol=1e-2 * np.abs(C[:, j] * inp.u).max())
+
+
+def _one_segment(ds, moved, label):
+    """``ds`` with the table state of segment ``label`` taken from ``moved`` (a per-segment input's one draw)."""
+    from metrostand.plugins.imu.table_inputs import moved as with_state
+
+    sel = ds.segment == label
+    return with_state(ds, angles_deg=np.where(sel[:, None], moved.angles_deg, ds.angles_deg))
+
+
+def test_table_inputs_reach_misalignments_and_biases(imu, tmp_path):
+    """With the table's angle accuracy, wobble and levelling declared, the misalignments get Type B contributions (they
+    were Type A only: QA finding 4) and the declared inputs are used as declared, no defaults added."""
+    (tmp_path / "stand.yaml").write_text(TABLE_STAND)
+    out = tmp_path / "b.json"
+    assert cli.main(["validate", str(tmp_path / "stand.yaml")]) == 0
+    assert cli.main(["budget", str(imu / "ds" / "dataset.yaml"), "--stand", str(tmp_path / "stand.yaml"), "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert [x["id"] for x in doc["inputs"]][2:] == ["turntable.outer.accuracy", "turntable.middle.accuracy",
+                                                   "turntable.inner.accuracy", "turntable.outer.wobble",
+                                                   "turntable.middle.wobble", "turntable.inner.wobble", "turntable.levelling"]
+    assert doc["analysis"]["notes"] == []
+    m = {x["key"]: x for x in doc["measurands"]}
+    for key in ("acc.n_xy", "acc.n_zx", "gyr.n_xy", "acc.b_x"):
+        table = [c for c in m[key]["type_b"] if c["input"].startswith("turntable.")]
+        assert max(c["contribution"] for c in table) > 0.05 * m[key]["type_a"]["standard_uncertainty"], key
+    for c in m["acc.s_x"]["type_b"]:  # gravity along an axis to first order: the table's angles do not move the scales
+        if c["input"].startswith("turntable."):
+            assert c["contribution"] < 1e-3 * m["acc.s_x"]["combined_standard_uncertainty"]
+
+
+def test_a_stand_without_table_inputs_gets_noted_defaults(imu):
+    out = imu / "d.json"
+    assert cli.main(["budget", str(imu / "ds" / "dataset.yaml"), "--stand", str(imu / "stand.yaml"), "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    ids = [x["id"] for x in doc["inputs"]]
+    assert ids == ["site.gravity", "table.rate_accuracy"] + [f"turntable.{a}.accuracy" for a in ("outer", "middle", "inner")] + [
+        f"turntable.{a}.wobble" for a in ("outer", "middle", "inner")] + ["turntable.levelling"]
+    assert all(x["source"].startswith("assumed default") for x in doc["inputs"][2:])
+    assert len(doc["analysis"]["notes"]) == 7 and all("assumed default" in n for n in doc["analysis"]["notes"])
+
+
+@needs_ferraris
+def test_hand_held_turn_angles(ferraris, tmp_path):
+    """The Ferraris session has no table: its turns' angles are an input (turn_angle), or the budget says they are
+    taken as exact. One turn of 2π rad off by x moves its axis' gyro scale by s·x/2π (no redundancy: QA finding 4)."""
+    out = ferraris / "b.json"
+    assert cli.main(["budget", str(ferraris / "ds"), "--stand", str(ferraris / "stand.yaml"), "--json", str(out),
+                     "--accept-suspect"]) == 0
+    assert json.loads(out.read_text())["analysis"]["notes"] == [
+        "the turn angles of the hand-held turns are taken as exact: the stand declares no turn_angle input"]
+    stand = tmp_path / "hand.yaml"
+    stand.write_text((ferraris / "stand.yaml").read_text() + """    - {id: session.turn_angle, quantity: turn_angle, varies: per_point,
+       distribution: rectangular, half_width: 2, unit: deg, source: "hand-held turn against a mark, ±2°"}
+""")
+    assert cli.main(["budget", str(ferraris / "ds"), "--stand", str(stand), "--json", str(tmp_path / "t.json"),
+                     "--accept-suspect"]) == 0
+    doc = json.loads((tmp_path / "t.json").read_text())
+    assert doc["analysis"]["notes"] == []
+    m = {x["key"]: x for x in doc["measurands"]}
+    for a in "xyz":
+        s = m[f"gyr.s_{a}"]
+        turn = next(c for c in s["type_b"] if c["input"] == "session.turn_angle")
+        assert turn["draws"] == 3 and turn["sensitivity"] == pytest.approx(s["value"] / (2 * np.pi), rel=1e-3)
+        assert s["combined_standard_uncertainty"] > 10 * s["type_a"]["standard_uncertainty"]
+    assert all(c["contribution"] == 0 for c in m["acc.s_x"]["type_b"] if c["input"] == "session.turn_angle")
+
+
+def test_inputs_that_cannot_act_on_the_data_are_refused(imu, tmp_path, capsys):
+    stand = tmp_path / "s.yaml"
+    stand.write_text(STAND + """    - {id: hand.turn, quantity: turn_angle, distribution: normal, standard_uncertainty: 1, unit: deg,
+       source: "x"}
+""")
+    capsys.readouterr()
+    assert cli.main(["budget", str(imu / "ds" / "dataset.yaml"), "--stand", str(stand), "--json", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err
+    line = len(STAND.splitlines()) + 1  # the input's line
+    assert f"{stand}:{line}:7: input hand.turn: turn_angle is the known angle of a hand-held turn" in err and " — " in err

@@ -2,18 +2,22 @@
 
 Measurands: the 24 base parameters of ``imu-calibration/1`` (imu.md section 3), less those the data cannot
 determine and the fit holds at nominal (a run log of static positions: the gyro scales and misalignments;
-``describe()["held"]``). Type B inputs, both per run:
+``describe()["held"]``). Type B inputs:
 
 - ``gravity``: the local g the rows assume is off by x (m/s²): the true specific force is u_acc·(1 + x/g);
 - ``rate_scale``: the table's rate accuracy, relative: the true rate is u_gyr·(1 + x) (and with it the
   rate-dependent row terms: u_gyr² by (1 + x)², f × ω, ω̇ and the lever-arm matrix by 1 + x, the latter
-  to first order).
+  to first order);
+- the turntable's ``turntable_angle``, ``turntable_wobble``, ``turntable_levelling`` and a hand-held session's
+  ``turn_angle`` (:mod:`.table_inputs`): the commanded attitudes (or turns) perturbed, the rows rebuilt from them.
 
-The change of the outputs per unit input is a central difference of the model over rows scaled by 1 ± h:
-the model is linear in the row quantities (plugins/imu/model.py), so the difference is exact to
-rounding (h = 10⁻⁶). Sensitivities of the estimate come from the fit's final weighted Jacobian; a Monte
-Carlo trial scales the rows by the drawn inputs, adds fresh output noise at the fit's level and refits
-from the estimate.
+The change of the outputs per unit input is a central difference of the model: over rows scaled by 1 ± h (the
+model is linear in the row quantities, plugins/imu/model.py, so the difference is exact to rounding, h = 10⁻⁶), or
+over the rows of the data set with its angles, axes, site or turns moved by ± h rad (the model's own table state;
+truncation ~h²). For a per-segment input each segment's rows take their own column (a row's state depends on its
+own samples only). Sensitivities of the estimate come from the fit's final weighted Jacobian; a Monte Carlo trial
+scales the rows by the drawn g and rate scale, adds the drawn table inputs' output change (linear in the draws at
+arcsec sizes) and fresh output noise at the fit's level, and refits from the estimate.
 """
 from __future__ import annotations
 
@@ -24,14 +28,20 @@ from typing import Any
 import numpy as np
 
 from metrostand.plugins.uncertainty.budget import Measurand
-from metrostand.plugins.uncertainty.inputs import TypeBInput
+from metrostand.plugins.uncertainty.inputs import TypeBInput, from_entry
 
 from . import BUDGET_QUANTITIES as QUANTITIES
-from .calibrate import ImuFit, fit, fit_dataset, row_weights
+from . import table_inputs as T
+from .calibrate import ImuFit, calibration_rows, fit, fit_dataset, row_weights
 from .dataset import ImuDataset
 from .model import BASE_NAMES, TRIADS, Rows, base_units
 
 STEP = 1e-6
+SCALING = ("gravity", "rate_scale")  # inputs that scale the fit's rows (the others rebuild them: .table_inputs)
+# assumed values of a precision three-axis table, used only where the stand declares none (then noted on the budget)
+DEFAULTS = {"turntable_angle": ("accuracy", "per_point", 1.0, "positioning accuracy ±1 arcsec per axis and position"),
+            "turntable_wobble": ("wobble", "per_run", 1.0, "axis orthogonality / wobble ±1 arcsec"),
+            "turntable_levelling": ("levelling", "per_run", 5.0, "base levelled to ±5 arcsec")}
 
 
 def scaled_rows(rows: Rows, g: float, quantity: str, x: float) -> Rows:
@@ -62,10 +72,13 @@ class ImuBudget:
     """The :class:`~metrostand.plugins.uncertainty.budget.BudgetProblem` of an IMU calibration."""
 
     quantities = QUANTITIES
-    type_a_includes_per_point = False  # both inputs are per run
+    type_a_includes_per_point = False  # a segment's table error is not in the σ of the samples (a per-segment input adds)
 
     def __init__(self, ds: ImuDataset, res: ImuFit, describe: dict[str, Any] | None = None, failed_checks: list[str] = ()):
-        self.res, self.g = res, float(ds.site.get("g_mps2", 9.80665))
+        self.ds, self.res, self.g = ds, res, float(ds.site.get("g_mps2", 9.80665))
+        self.notes: list[str] = []
+        self._response: dict[TypeBInput, np.ndarray] = {}
+        self.segments_of: dict[TypeBInput, list[str]] = {}  # a per-segment input's draws: the segment of each
         self.failed_checks = list(failed_checks)
         self.w = row_weights(res.rows, res.sigma_sample)  # the fit's weights
         self.mask = self.w.ravel() > 0
@@ -104,31 +117,77 @@ class ImuBudget:
         return self.type_a_u, self.dof_a
 
     def draw_size(self, inp: TypeBInput) -> tuple[int, ...]:
-        return (1,)
+        return (len(self.response(inp)),)
+
+    def response(self, inp: TypeBInput) -> np.ndarray:
+        """(q, n, 6) the change of the rows' model outputs (output units) per unit of each of the input's q draws."""
+        if inp not in self._response:
+            self._response[inp] = self._responses(inp)
+        return self._response[inp]
+
+    def _responses(self, inp: TypeBInput) -> np.ndarray:
+        res = self.res
+        if inp.quantity in SCALING:
+            h = STEP * (self.g if inp.quantity == "gravity" else 1.0)
+            up, dn = (res.model.predict(res.p, scaled_rows(res.rows, self.g, inp.quantity, x))[0] for x in (h, -h))
+            return ((up - dn) / (2 * h))[None]
+        T.check(inp, self.ds)
+        cols = []
+        for d in range(T.directions(inp)):
+            up, dn = (res.model.predict(res.p, calibration_rows(T.perturbed(self.ds, inp, d, x))[0])[0] for x in (STEP, -STEP))
+            cols.append((up - dn) / (2 * STEP))
+        R = np.stack(cols)
+        if inp.varies != "per_point":
+            return R
+        segment = res.rows.segment  # one column per segment: its rows only (none for a segment it does not reach)
+        labels = [s for s in dict.fromkeys(segment.tolist()) for _ in range(len(R))]
+        R = np.concatenate([R * (segment == s)[None, :, None] for s in dict.fromkeys(segment.tolist())])
+        reach = np.any(R != 0, axis=(1, 2))
+        self.segments_of[inp] = [s for s, r in zip(labels, reach) if r]
+        return R[reach]
 
     def sensitivities(self, inp: TypeBInput) -> np.ndarray:
-        res = self.res
-        up = res.model.predict(res.p, scaled_rows(res.rows, self.g, inp.quantity, STEP * self._unit(inp)))[0]
-        dn = res.model.predict(res.p, scaled_rows(res.rows, self.g, inp.quantity, -STEP * self._unit(inp)))[0]
-        dy = (up - dn) / (2 * STEP * self._unit(inp)) * self.w
-        return (self.influence @ dy.ravel()[self.mask])[:, None]
+        dy = (self.response(inp) * self.w[None]).reshape(len(self.response(inp)), -1)[:, self.mask]
+        return self.influence @ dy.T
 
-    def _unit(self, inp: TypeBInput) -> float:
-        return self.g if inp.quantity == "gravity" else 1.0
+    def default_inputs(self, declared: list[TypeBInput]) -> list[TypeBInput]:
+        """Inputs the stand should declare and does not: a turntable's angle accuracy and wobble per axis and its
+        levelling, at :data:`DEFAULTS` (assumed, each noted on the budget); for hand-held data, a note that the turn
+        angles are taken as exact when no ``turn_angle`` is declared."""
+        have = {(x.quantity, x.axis if x.quantity != "turntable_levelling" else None) for x in declared}
+        if not self.ds.on_table:
+            if not any(q == "turn_angle" for q, _ in have):
+                self.notes.append("the turn angles of the hand-held turns are taken as exact: the stand declares no "
+                                  "turn_angle input")
+            return []
+        out = []
+        for quantity, (name, varies, arcsec, what) in DEFAULTS.items():
+            for axis in (T.AXES if quantity != "turntable_levelling" else (None,)):
+                if (quantity, axis) in have:
+                    continue
+                source = f"assumed default, the stand declares none: {what}"
+                out.append(from_entry({"id": ".".join(["turntable", *([axis] if axis else []), name]), "quantity": quantity,
+                                       **({"axis": axis} if axis else {}), "varies": varies, "distribution": "rectangular",
+                                       "half_width": arcsec, "unit": "arcsec", "source": source}))
+                self.notes.append(f"{out[-1].id}: {source} (rectangular ±{arcsec:g} arcsec, {varies})")
+        return out
 
     def trial(self, draws: dict[TypeBInput, np.ndarray], rng: np.random.Generator) -> np.ndarray:
         res = self.res
         rows = res.rows
-        for inp, z in draws.items():
-            rows = scaled_rows(rows, self.g, inp.quantity, float(z[0]))
         y = res.y + self.noise * rng.standard_normal(res.y.shape)
+        for inp, z in draws.items():
+            if inp.quantity in SCALING:
+                rows = scaled_rows(rows, self.g, inp.quantity, float(z[0]))
+            else:
+                y = y + np.tensordot(z, self.response(inp), axes=1)
         f = fit(res.model, rows, y, res.sigma_sample, res.p, res.free, known_sigma=res.known_sigma)
         return f.p[self.idx]
 
     def describe(self) -> dict[str, Any]:
         return {**self._describe, "dof": float(self.res.dof_total), "chi2_dof": self.res.chi2_dof,
                 "type_a_dof": {t: (None if math.isinf(v) else float(v)) for t, v in zip(TRIADS, self.triad_dof)},
-                "type_a": "fit covariance (imu-calibration/1)"}
+                "type_a": "fit covariance (imu-calibration/1)", "notes": list(self.notes)}
 
 
 def load(path: str, warn: Any = None, reader: Any = None) -> ImuBudget:

@@ -185,12 +185,17 @@ def effect_init(effects: Sequence[Effect], ds: ImuDataset) -> dict[str, float]:
         e.id == "earth_rate" for e in effects) else {}
 
 
+def calibration_rows(ds: ImuDataset, keep: np.ndarray | None = None) -> tuple[Rows, np.ndarray]:
+    """The rows the calibration fits (the data set's block means less its test rows) and their mean outputs."""
+    rows, y = ds.rows(keep)
+    cal = ~rows.test
+    return rows.subset(cal), y[cal]
+
+
 def fit_dataset(ds: ImuDataset, effects: Sequence[Effect] = (), *, keep: np.ndarray | None = None,
                 fixed: Sequence[str] = (), p_start: dict[str, float] | None = None) -> ImuFit:
     """Fit the calibration rows of a data set (``keep``: samples to use; ``fixed``: keys held at their start)."""
-    rows, y = ds.rows(keep)
-    cal = ~rows.test
-    rows, y = rows.subset(cal), y[cal]
+    rows, y = calibration_rows(ds, keep)
     sigma, source = ds.sigma()
     model = ImuModel(list(effects))
     p0 = start_vector(model, rows, y, ds.nominal_scales, {**effect_init(effects, ds), **(p_start or {})})

@@ -127,6 +127,8 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     reader = log = None  # the model has its data: the log is let go before the Monte Carlo
     if suspect is not None and not accept_suspect:
         refuse_suspect(suspect, data, "budget", suspect["remedy"])
+    if hasattr(problem, "default_inputs"):  # what the stand should declare and does not: assumed, noted on the budget
+        inputs = inputs + problem.default_inputs(inputs)
     linear = B.linear_budget(problem, inputs)
     doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data, metadata), "format": model.format},
                            "stand": {"path": str(stand.path), "name": stand.name, "sha256": sha256_of(stand.path)},
