@@ -180,7 +180,7 @@ def _simulate(args: argparse.Namespace) -> int:
 def _allan(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .allan import allan_report
+    from .allan import allan_report, axis_line
     from .dataset import read_dataset
     from .model import BASE_NAMES
 
@@ -208,9 +208,7 @@ def _allan(args: argparse.Namespace) -> int:
 
         plot_allan(rep, args.plot)
     for name, a in rep["axes"].items():
-        u = rep["units"][name[:3]]
-        fmt = lambda v: "—" if v is None else f"{v:.3g}"  # noqa: E731
-        print(f"{name}: N {fmt(a['N'])} {u['N']}, B {fmt(a['B'])} {u['B']}, K {fmt(a['K'])} {u['K']}")
+        print(axis_line(name, a, rep["units"][name[:3]]))
     return 0
 
 

@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from .allan import term_text
 from .calibrate import ImuFit
 from .dataset import ImuDataset
 
@@ -81,8 +82,7 @@ def summary_markdown(doc: dict[str, Any], allan: dict[str, Any] | None = None) -
                   "| output | N | B | K |", "| --- | --- | --- | --- |"]
         for name, a in allan["axes"].items():
             u = allan["units"][name[:3]]
-            f = lambda v, unit: "—" if v is None else f"{v:.3g} {unit}"  # noqa: E731
-            lines.append(f"| {name} | {f(a['N'], u['N'])} | {f(a['B'], u['B'])} | {f(a['K'], u['K'])} |")
+            lines.append(f"| {name} | {term_text(a, 'N', u)} | {term_text(a, 'B', u)} | {term_text(a, 'K', u)} |")
     return "\n".join(lines) + "\n"
 
 

@@ -187,7 +187,9 @@ def allan_analysis(points: list[Any], ctx: Any) -> dict[str, Any]:
 
 def summarize(doc: dict[str, Any]) -> list[str]:
     if "axes" in doc and "units" in doc:  # an Allan report
-        return [f"{name}: N {a['N']:.3g}" + (f", B {a['B']:.3g}" if a.get("B") else "") for name, a in doc["axes"].items()]
+        from .allan import axis_line
+
+        return [axis_line(name, a, doc["units"][name[:3]]) for name, a in doc["axes"].items()]
     if doc.get("format") == "imu-calibration/1":
         m = doc["metrics"]
         return [f"χ²/dof acc {m['chi2_dof']['acc']:.3f}, gyr {m['chi2_dof']['gyr']:.3f}; static specific force rms "
