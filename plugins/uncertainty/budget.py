@@ -40,7 +40,9 @@ class BudgetProblem(Protocol):
     input x (each of standard uncertainty x.u: one for a per-run input, two for a harmonic one, one or more
     per point for a per-point one); ``draw_size(x)`` q's shape; ``trial(draws, rng)`` the measurands
     re-estimated from the observations perturbed by ``draws`` (input → array of ``draw_size``) and by
-    fresh Type A noise; ``describe()`` what the budget document records of the data and the fit.
+    fresh Type A noise; ``describe()`` what the budget document records of the data and the fit. Optionally
+    ``default_inputs(declared)``: inputs the analysis needs and the stand does not declare, at assumed values that
+    the problem notes in ``describe()`` (``metrostand budget`` appends them to the stand's).
     ``failed_checks``: what each sanity check of the calibration that ``metrostand calibrate`` fails (its SUSPECT exit
     3: the χ² band, gross outliers) found, one phrase a check, the plugin's own checks; empty when they pass.
     ``type_a_includes_per_point``: the Type A uncertainty comes from the residual scatter, which already holds
