@@ -9,37 +9,45 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any, Callable, Mapping, TypeVar
+from typing import TYPE_CHECKING, Any, Callable, Mapping, NamedTuple, TypeVar
+
+if TYPE_CHECKING:
+    from .validation import Marks
 
 T = TypeVar("T")
 RUN_LOG = "runlog:"  # the formats of a run log: this and a device kind of its stand (:func:`run_log_formats`)
 
 
-def descriptor(path: str | Path) -> tuple[Path, Any]:
-    """A data set descriptor's file (``path``, or the ``dataset.yaml`` of the folder ``path``) and its YAML, read once;
-    the YAML is None for anything else (run logs, which their commands read themselves)."""
+class Descriptor(NamedTuple):
+    """A data set descriptor as read once by :func:`descriptor`: its file, its YAML (None when there is none to read:
+    run logs, which their commands read themselves, or a file not readable as YAML) and the marks of its keys."""
+
+    file: Path
+    doc: Any
+    marks: Marks | None = None
+
+    @property
+    def format(self) -> str | None:
+        """The ``format:`` the descriptor names; None if none."""
+        return self.doc.get("format") if isinstance(self.doc, dict) else None
+
+
+def descriptor(path: str | Path) -> Descriptor:
+    """The data set descriptor at ``path`` (a ``.yaml`` file, or the ``dataset.yaml`` of the folder ``path``), read once."""
     p = Path(path)
     if p.is_dir():
         p = p / "dataset.yaml"
     if p.suffix not in (".yaml", ".yml") or not p.is_file():
-        return p, None
+        return Descriptor(p, None)
     import yaml
 
+    from .validation import ValidationFailed, load_yaml_text
+
     try:
-        return p, yaml.safe_load(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, yaml.YAMLError):
-        return p, None  # not readable as YAML: the command's own reader says where and why
-
-
-def format_named(doc: Any) -> str | None:
-    """The ``format:`` a descriptor's YAML ``doc`` (:func:`descriptor`) names; None if none."""
-    return doc.get("format") if isinstance(doc, dict) else None
-
-
-def data_format(path: str | Path) -> str | None:
-    """The ``format:`` of a data set descriptor (a ``.yaml`` file, or a folder holding ``dataset.yaml``);
-    None for anything else (run logs, which their commands read themselves)."""
-    return format_named(descriptor(path)[1])
+        doc, marks = load_yaml_text(p.read_text(encoding="utf-8"), str(p))
+    except (UnicodeDecodeError, yaml.YAMLError, ValidationFailed):
+        return Descriptor(p, None)  # not readable as YAML: the command's own reader says where and why
+    return Descriptor(p, doc, marks)
 
 
 def run_log_formats(path: str | Path, stand: bytes | None = None) -> list[str]:
@@ -64,10 +72,12 @@ def run_log_formats(path: str | Path, stand: bytes | None = None) -> list[str]:
     return [f"{RUN_LOG}{k}" for k in dict.fromkeys(kinds)]
 
 
-def first_known(path: str | Path, table: Mapping[str, T], prefix: str = "", stand: bytes | None = None) -> T | None:
+def first_known(path: str | Path, table: Mapping[str, T], prefix: str = "", stand: bytes | None = None,
+                desc: Descriptor | None = None) -> T | None:
     """The entry of ``table`` (a registry category, keyed ``prefix + format``) for the data at ``path``: its data set's
-    ``format:``, or the first of a run log's :func:`run_log_formats` the table has (``stand`` as there); None if none."""
-    fmt = data_format(path)
+    ``format:``, or the first of a run log's :func:`run_log_formats` the table has (``stand`` as there); None if none.
+    ``desc``: the :func:`descriptor` of ``path``, when the caller has read it already."""
+    fmt = (descriptor(path) if desc is None else desc).format
     formats = [fmt] if fmt is not None else run_log_formats(path, stand)
     return next((table[f"{prefix}{f}"] for f in formats if f"{prefix}{f}" in table), None)
 
@@ -81,24 +91,18 @@ def handler(command: str, path: str | Path, own: str | None = None) -> Callable[
     from .registry import default_registry
 
     handlers = default_registry().all("data_handlers")
-    found = first_known(path, handlers, f"{command}/")
+    desc = descriptor(path)
+    found = first_known(path, handlers, f"{command}/", desc=desc)
     if found is None and own is not None:
-        file, doc = descriptor(path)
-        fmt = format_named(doc)
+        fmt = desc.format
         if fmt is not None and fmt != own:
             from .errors import UserError
 
             prefix = f"{command}/"
+            line, col = desc.marks.at(("format",), key=True)
             known = sorted({own} | {k[len(prefix):] for k in handlers if k.startswith(prefix) and RUN_LOG not in k})
             raise UserError(f"format: {fmt!r} is no data set format that {command} takes (known: {', '.join(known)})",
-                            file=file, line=_key_line(file, "format"),
+                            file=desc.file, line=line, col=col,
                             hint=f"give a data set of a known format, or install the plugin that reads {fmt}")
     return found.run if found else None
 
-
-def _key_line(file: Path, key: str) -> int | None:
-    """The line (1-based) of the top-level ``key:`` in the YAML ``file``; None when it holds none such."""
-    for n, line in enumerate(file.read_text(encoding="utf-8").splitlines(), 1):
-        if line.startswith(f"{key}:"):
-            return n
-    return None

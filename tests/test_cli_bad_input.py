@@ -235,7 +235,7 @@ CASES: list[tuple[list[str], str]] = [
     (["calibrate", "{d}/few_fov3/dataset.yaml", "--json", "{d}/c.json"], "few_fov3/dataset.yaml: too few points to determine yaw[3], "
      "pitch[3], roll[3], f[3], x0[3], y0[3] (points per FOV: {1: 20, 2: 20, 3: 2}) — the data set holds 2 calibration points of FOV 3 "
      "(3 needed): add points of that FOV, or hold its parameters with --fixed"),
-    (["calibrate", "{d}/ds/other_format.yaml", "--json", "{d}/c.json"], "other_format.yaml:1: format: 'other-dataset/1' is no data set "
+    (["calibrate", "{d}/ds/other_format.yaml", "--json", "{d}/c.json"], "other_format.yaml:1:1: format: 'other-dataset/1' is no data set "
      "format that calibrate takes (known: imu-dataset/1, multifov-dataset/1) — give a data set of a known format"),
     (["diagnose", "{d}/ds/other_format.yaml", "--json", "{d}/g.json"], "is no data set format that diagnose takes (known: imu-dataset/1, "
      "multifov-dataset/1)"),

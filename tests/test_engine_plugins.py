@@ -184,3 +184,32 @@ def test_the_format_of_data_picks_a_plugin_entry_the_same_way_for_every_table(tm
     assert first_known(tmp_path / "r.mcap", table, "calibrate/") == "stage"  # the stand file's order
     assert first_known(tmp_path / "r.mcap", table, "calibrate/", stand=b"devices: {unit: {kind: imu}}\n") == "imu"
     assert first_known(tmp_path / "r.mcap", {"runlog:imu": 1}) == 1 and first_known(tmp_path / "r.mcap", {}) is None
+
+
+_OPENED: list[str] | None = None  # while a list: the paths Python opens (an audit hook stays once added: it looks only then)
+
+
+def _record_open(event: str, args: tuple) -> None:
+    if _OPENED is not None and event == "open" and isinstance(args[0], (str, Path)):
+        _OPENED.append(str(args[0]))
+
+
+def test_a_descriptor_of_a_format_no_command_takes_is_read_once_and_refused_at_its_format_key(tmp_path, capsys):
+    """``formats.handler``: the descriptor is read once (not again for the error and its line), and the error points
+    at the ``format:`` key's line and column wherever it stands (here an indented mapping after a comment)."""
+    global _OPENED
+    from metrostand import cli
+
+    desc = tmp_path / "other.yaml"
+    desc.write_text("# a data set of another tool\n  name: theirs\n  format: other-dataset/1\n")
+    sys.addaudithook(_record_open)
+    _OPENED = []
+    try:
+        code = cli.main(["calibrate", str(desc), "--json", str(tmp_path / "c.json")])
+    finally:
+        opened, _OPENED = _OPENED, None
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err == [f"metrostand calibrate: {desc}:3:3: format: 'other-dataset/1' is no data set format that "
+                                 "calibrate takes (known: imu-dataset/1, multifov-dataset/1) — give a data set of a known "
+                                 "format, or install the plugin that reads other-dataset/1"], err
+    assert opened.count(str(desc)) == 1, opened

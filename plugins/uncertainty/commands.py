@@ -98,17 +98,17 @@ def _model(data: str, models: dict[str, Any], stand_file: bytes | None) -> Any:
     (``stand_file``: its stand attachment; None for a data set) by its stand's device kinds
     (:func:`metrostand.formats.first_known`), :data:`DEFAULT_FORMAT`'s for a run log of no kind a model budgets; a
     data set whose descriptor names no format is refused, listing the data set formats known."""
-    from metrostand.formats import RUN_LOG, descriptor, first_known, format_named
+    from metrostand.formats import RUN_LOG, descriptor, first_known
 
     if stand_file is not None:
         fmt = DEFAULT_FORMAT
         model = first_known(data, models, stand=stand_file) or models.get(fmt)
     else:
-        file, doc = descriptor(data)
-        fmt = format_named(doc)
-        if not fmt and isinstance(doc, dict):  # a descriptor naming none is refused: any model's guess would be a wrong one
+        desc = descriptor(data)
+        fmt = desc.format
+        if not fmt and isinstance(desc.doc, dict):  # a descriptor naming none is refused: any model's guess would be a wrong one
             known = ", ".join(sorted(f for f in models if not f.startswith(RUN_LOG))) or "none"
-            raise UserError(f"format: the data set names no format (known: {known})", file=file, line=1, col=1,
+            raise UserError(f"format: the data set names no format (known: {known})", file=desc.file, line=1, col=1,
                             hint="add the line 'format: FORMAT', FORMAT its data's format (one of the known)")
         fmt = fmt or DEFAULT_FORMAT  # not a descriptor readable as YAML: the default's reader says where and why
         model = models.get(fmt)
