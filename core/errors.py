@@ -15,6 +15,7 @@ command that would have ended with 0 or stopped there (a run keeps its 3, 4, 6, 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 EXIT_BUG = 1
 EXIT_USER = 2
@@ -66,16 +67,23 @@ def read_text(path: str | Path, what: str = "text") -> str:
                         col=col, hint=f"give the {what} file, not a binary one") from None
 
 
-def read_document(path: str | Path, fmt: str, hint: str) -> tuple[dict, str]:
-    """The JSON document of format ``fmt`` in ``path`` and its text; a missing, binary or non-JSON file or one of
-    another format is a :class:`UserError` naming it (``hint``: what to give instead)."""
+def read_json(path: str | Path, hint: str) -> tuple[Any, str]:
+    """The JSON value in ``path`` and its text; a missing, binary or non-JSON file is a :class:`UserError` naming it
+    (``hint``: what to give instead). For a file whose shape its reader checks itself; :func:`read_document` checks
+    a document's ``format``."""
     import json
 
     text = read_text(path, "JSON")
     try:
-        doc = json.loads(text)
+        return json.loads(text), text
     except json.JSONDecodeError as exc:
         raise UserError(f"not JSON ({exc.msg})", file=path, line=exc.lineno, col=exc.colno, hint=hint) from None
+
+
+def read_document(path: str | Path, fmt: str, hint: str) -> tuple[dict, str]:
+    """The JSON document of format ``fmt`` in ``path`` and its text; a missing, binary or non-JSON file or one of
+    another format is a :class:`UserError` naming it (``hint``: what to give instead)."""
+    doc, text = read_json(path, hint)
     if not isinstance(doc, dict) or doc.get("format") != fmt:
         raise UserError(f"not a {fmt} document", file=path, hint=hint)
     return doc, text

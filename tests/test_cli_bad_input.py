@@ -42,6 +42,10 @@ def bad(tmp_path_factory) -> Path:
                                              "standard_uncertainty: 200, unit: mGal, source: normal gravity formula}\n")
     (d / "binary.tiff").write_bytes(b"\x00\x01garbage" * 10)
     (d / "junk.json").write_text('{"format": "something else"}')
+    (d / "notjson.json").write_text('{"format": "sky-calibration/1",\n "models": oops}\n')  # a JSON cut by hand
+    (d / "session.csv").write_text("acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n" + "0,0,9.81,0,0,0\n" * 20)
+    (d / "sections_list.json").write_text('[[0, 10], [10, 20]]')  # ranges without their section names
+    (d / "sections_range.json").write_text('{"x_p": [0, 10]}')
     (d / "emu_fault.yaml").write_text("faults:\n  - {kind: bogus}\n")
     (d / "emu_speed.yaml").write_text("speed: fast\n")
     text = PAPER_PROC.read_text()
@@ -183,6 +187,12 @@ CASES: list[tuple[list[str], str]] = [
     (["diagnose", "{d}/imu_empty.mcap", "--json", "{d}/g.json"], "imu_empty.mcap: no IMU samples"),
     # imu (the IMU plugin's tools)
     (["imu", "import", "{d}/nosuch.csv", "--sample-rate-hz", "100", "--out", "{d}/imu"], "nosuch.csv: no such session file"),
+    (["imu", "import", "{d}/session.csv", "--sections", "{d}/notjson.json", "--sample-rate-hz", "100", "--out", "{d}/imu"],
+     "notjson.json:2:12: not JSON (Expecting value) — give --sections a JSON object {section: {\"start\": i, \"end\": j}, ...}"),
+    (["imu", "import", "{d}/session.csv", "--sections", "{d}/sections_list.json", "--sample-rate-hz", "100", "--out", "{d}/imu"],
+     "sections_list.json: not a JSON object of sections, got [[0, 10], [10, 20]] — give --sections a JSON object"),
+    (["imu", "import", "{d}/session.csv", "--sections", "{d}/sections_range.json", "--sample-rate-hz", "100", "--out", "{d}/imu"],
+     "sections_range.json: section 'x_p': expected a range {\"start\": i, \"end\": j}, got [0, 10] — give --sections"),
     (["imu", "simulate", "{d}/imu_sim", "--effect", "nosuch:x=1"], "--effect nosuch: not an IMU effect"),
     (["imu", "allan", "{d}/nosuch.yaml", "--json", "{d}/a.json"], "nosuch.yaml: no such data set descriptor"),
     (["imu", "montecarlo", "--trials", "x"], "argument --trials: expected an integer >= 1, got 'x'"),
@@ -222,7 +232,10 @@ CASES: list[tuple[list[str], str]] = [
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{paper_stand}", "--json", "{d}/b.json", "--mc-batch", "0"], "--mc-batch"),
     # certificate (budget document, lab profile, customer file)
     (["certificate", "{d}/nosuch.json", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"], "nosuch.json: no such file"),
-    (["certificate", "{d}/junk.json", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"], "not a budget document"),
+    (["certificate", "{d}/junk.json", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"],
+     "junk.json: not a metrostand-budget/1 document — give the JSON that metrostand budget wrote"),
+    (["certificate", "{d}/notjson.json", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"],
+     "notjson.json:2:12: not JSON (Expecting value) — give the JSON that metrostand budget wrote"),
     (["certificate", "{d}/binary.yaml", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"], "binary.yaml"),
     (["certificate", "{d}/budget_cut.json", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"], "budget_cut.json: (top): 'data' is a required property"),
     (["certificate", "{d}/budget.json", "--lab", "{d}/lab_noaddress.yaml", "--out", "{d}/cert"], "lab_noaddress.yaml:2:3: lab: missing required field 'address'"),
@@ -283,7 +296,10 @@ CASES: list[tuple[list[str], str]] = [
     (["sky", "solve", "{d}/binary.tiff", "--fov-deg", "-1"], "argument --fov-deg: expected a finite number > 0 and <= 180"),
     (["sky", "solve", "{d}/binary.tiff", "--gain", "-3"], "argument --gain: expected 'auto' or a number > 0 (e-/ADU), got '-3'"),
     (["sky", "calibrate", "{d}/binary.tiff", "--json", "{d}/k.json"], "binary.tiff: cannot read image (TiffFileError: not a TIFF file"),
-    (["sky", "evaluate", "{d}/nosuch.tiff", "--model", "{d}/junk.json", "--json", "{d}/e.json"], "junk.json: not a sky calibration"),
+    (["sky", "evaluate", "{d}/nosuch.tiff", "--model", "{d}/junk.json", "--json", "{d}/e.json"],
+     "junk.json: not a sky-calibration/1 document — give the OUT.json that 'metrostand sky calibrate' wrote"),
+    (["sky", "evaluate", "{d}/nosuch.tiff", "--model", "{d}/notjson.json", "--json", "{d}/e.json"],
+     "notjson.json:2:12: not JSON (Expecting value) — give the OUT.json that 'metrostand sky calibrate' wrote"),
     (["sky", "evaluate", "{d}/nosuch.tiff", "--model", "{d}/binary.yaml", "--json", "{d}/e.json"], "not a JSON file"),
     (["sky", "centroid-accuracy", "{d}/nosuch.tiff"], "nosuch.tiff: no such file"),
     # emulate, plugins

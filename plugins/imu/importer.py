@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from metrostand.errors import UserError, read_text
+from metrostand.errors import UserError, read_json, read_text
 
 from .dataset import MIN_SAMPLES, SENSOR, ImuDataset
 
@@ -57,17 +57,20 @@ def _read_samples(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray | None]
 
 
 def _labels_from_sections(n: int, sections_path: Path) -> np.ndarray:
-    try:
-        doc = json.loads(read_text(sections_path, "JSON"))
-    except json.JSONDecodeError as exc:
-        raise UserError(f"not JSON ({exc.msg})", file=sections_path, line=exc.lineno, col=exc.colno,
-                        hint="give --sections a JSON object {section: {start, end}, ...}") from None
+    hint = 'give --sections a JSON object {section: {"start": i, "end": j}, ...} (sample indices, end exclusive)'
+    doc = read_json(sections_path, hint)[0]
+    if not isinstance(doc, dict):
+        raise UserError(f"not a JSON object of sections, got {json.dumps(doc)[:60]}", file=sections_path, hint=hint)
     labels = np.full(n, "", dtype=object)
     for name, rng in doc.items():
         if name not in STATICS and name not in TURNS:
             raise UserError(f"unknown section {name!r}", file=sections_path,
                             hint=f"Ferraris sections are {', '.join(list(STATICS) + list(TURNS))}")
-        a, b = int(rng["start"]), int(rng["end"])
+        try:
+            a, b = int(rng["start"]), int(rng["end"])
+        except (TypeError, KeyError, ValueError, OverflowError):
+            raise UserError(f"section {name!r}: expected a range {{\"start\": i, \"end\": j}}, got {json.dumps(rng)[:60]}",
+                            file=sections_path, hint=hint) from None
         if not 0 <= a < b <= n:
             raise UserError(f"section {name!r}: range {a}..{b} outside the {n} samples", file=sections_path)
         labels[a:b] = name

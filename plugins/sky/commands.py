@@ -9,9 +9,11 @@ from typing import Any
 
 import numpy as np
 
-from metrostand.errors import UserError, read_text
+from metrostand.errors import UserError, read_document
 from metrostand.options import integer, number, output_file, output_folder
 from metrostand.plugins.diagnosis.selection import alpha_argument
+
+CALIBRATION = "sky-calibration/1"  # the format sky calibrate writes and sky evaluate reads
 
 
 def _write_json(doc: dict[str, Any], path: str) -> None:
@@ -161,7 +163,7 @@ def calibration_document(frames, fit, camera) -> dict[str, Any]:
             "residual_rms_px": float(np.sqrt(np.mean(r**2))), "pair_rms_arcsec": float(np.sqrt(np.mean(e**2))),
             "pairs": int(e.size)})
     return {
-        "format": "sky-calibration/1",
+        "format": CALIBRATION,
         "camera": {"pixel_pitch_mm": camera.pixel_pitch_mm, "image_size_px": list(camera.image_size_px),
                    "parameters": {n: {"value": float(v), "sigma": float(s), "unit": UNITS.get(n, "")}
                                   for n, v, s in zip(fit.names, fit.values, fit.sigma)},
@@ -233,11 +235,8 @@ def _evaluate_run(args: argparse.Namespace) -> int:
     from .workflow import evaluate
 
     hint = "give the OUT.json that 'metrostand sky calibrate' wrote"
-    try:
-        model = json.loads(read_text(args.model, "JSON"))
-    except ValueError as exc:
-        raise UserError(f"not JSON ({exc})", file=args.model, hint=hint) from None
-    if not isinstance(model, dict) or "models" not in model:
+    model = read_document(args.model, CALIBRATION, hint)[0]
+    if "models" not in model:
         raise UserError("not a sky calibration (no 'models')", file=args.model, hint=hint)
     frames = _identify(args)
     _print_table(frames, "evaluate")

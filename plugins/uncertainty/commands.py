@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from metrostand.errors import UserError
+from metrostand.errors import UserError, read_document
 from metrostand.hooks import Command
 from metrostand.options import integer, output_file, output_folder
 from metrostand.validation import schema_format
@@ -147,13 +147,7 @@ def _certificate_configure(p: argparse.ArgumentParser) -> None:
 def _certificate_run(args: argparse.Namespace) -> int:
     from .certificate import CUSTOMER_SCHEMA, LAB_SCHEMA, check_budget, read_profile, write_certificate
 
-    try:
-        budget = json.loads(Path(args.budget).read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise UserError("not a text file", file=args.budget, hint="give the JSON that metrostand budget wrote") from None
-    except json.JSONDecodeError as exc:
-        raise UserError(f"not JSON: {exc.msg}", file=args.budget, line=exc.lineno, col=exc.colno,
-                        hint="give the JSON that metrostand budget wrote") from None
+    budget = read_document(args.budget, FORMAT, "give the JSON that metrostand budget wrote")[0]
     try:
         checked = check_budget(budget)
     except UserError as exc:
