@@ -81,6 +81,12 @@ def test_undetermined_parameters_are_named(tmp_path, capsys):
     assert main(["calibrate", str(path), "--json", str(tmp_path / "c.json")]) == 2
     err = capsys.readouterr().err
     assert "cannot determine" in err and "gyr.s_x" in err and "acc.s_x" not in err
+    assert err.endswith(" — add positions or rates that reveal them, or hold them with --fixed\n") and len(err.splitlines()) == 1
+    from metrostand.plugins.multifov.estimator import UndeterminedParametersError
+
+    with pytest.raises(UndeterminedParametersError) as info:  # the star sensor's error, named for the data set
+        main(["calibrate", str(path.parent), "--json", str(tmp_path / "c.json"), "--debug"])
+    assert info.value.file == path and "gyr.s_x" in info.value.names and "acc.s_x" not in info.value.names
 
 
 def test_monte_carlo_few_trials():

@@ -115,7 +115,6 @@ def load(path: str, warn: Any = None, reader: Any = None) -> ImuBudget:
     """The budget problem of IMU data (an ``imu-dataset/1`` data set or an IMU run log; ``reader``: the log as read
     already): its base calibration as ``metrostand calibrate`` fits it (a run log's undetermined parameters held,
     :func:`.runlog.held`), linearised."""
-    from metrostand.errors import UserError
     from metrostand.plugins.multifov.estimator import UndeterminedParametersError
 
     from .calibrate import to_json
@@ -125,5 +124,5 @@ def load(path: str, warn: Any = None, reader: Any = None) -> ImuBudget:
     try:
         res = fit_dataset(ds, fixed=held)
     except UndeterminedParametersError as exc:
-        raise UserError(str(exc), file=ds.path, hint="a budget needs a calibration: add positions or rates that reveal them") from None
+        raise exc.of(ds.path, "a budget needs a calibration: add positions or rates that reveal them") from None
     return ImuBudget(ds, res, {"result": to_json(ds, res)})

@@ -52,7 +52,7 @@ def calibrate_run(args: argparse.Namespace) -> int:
     try:
         res = fit_dataset(ds, effects, fixed=getattr(args, "fixed", []) or held)
     except UndeterminedParametersError as exc:
-        raise UserError(str(exc), file=ds.path, hint="add positions or rates that reveal them, or hold them with --fixed") from None
+        raise exc.of(ds.path, "add positions or rates that reveal them, or hold them with --fixed") from None
     from metrostand.plugins.multifov.commands import SUSPECT_STATUS
 
     from .checks import check, headline

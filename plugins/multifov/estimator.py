@@ -105,12 +105,14 @@ class UndeterminedParametersError(UserError, ValueError):
         self.short = dict(short or {})
         super().__init__(message)
 
-    def of(self, source: str | Path) -> UndeterminedParametersError:
-        """This error naming the data set or run log ``source`` the points came from, with what to do about it."""
+    def of(self, source: str | Path,
+           todo: str = "widen the grid or add points, or hold these parameters with --fixed") -> UndeterminedParametersError:
+        """This error naming the data set or run log ``source`` the points came from, with what to do about it
+        (``todo`` when no FOV is short of points: another sensor type's data says it in its own terms)."""
         self.file = source
         log = Path(source).suffix.lower() == ".mcap"
         if not self.short:
-            self.hint = "widen the grid or add points, or hold these parameters with --fixed"
+            self.hint = todo
             return self
         held = "; ".join(f"{n} calibration point{'s' * (n != 1)} of FOV {fid} ({need} needed)"
                          for fid, (n, need) in self.short.items())
