@@ -202,12 +202,14 @@ class RunOption:
 
 @dataclass
 class Emulator:
-    """A device emulator ``metrostand emulate NAME [--listen ADDR]`` can run in the foreground."""
+    """A device emulator ``metrostand emulate NAME [--listen ADDR]`` can run in the foreground. ``settings_schema``:
+    the JSON schema ``--settings FILE`` is checked against (located errors) before ``serve`` gets the settings."""
 
     name: str
     help: str
     serve: Callable[[str | None, dict[str, Any]], None]
     default_listen: str | None = None
+    settings_schema: dict[str, Any] = field(default_factory=lambda: {"type": "object"})
 
 
 @dataclass

@@ -48,6 +48,8 @@ def bad(tmp_path_factory) -> Path:
     (d / "sections_range.json").write_text('{"x_p": [0, 10]}')
     (d / "emu_fault.yaml").write_text("faults:\n  - {kind: bogus}\n")
     (d / "emu_speed.yaml").write_text("speed: fast\n")
+    (d / "emu_nan.yaml").write_text("speed: 20\nsettle_s: .nan\n")
+    (d / "emu_imu_truth.yaml").write_text("truth: {acc.q: 1}\n")
     text = PAPER_PROC.read_text()
     (d / "typo.yaml").write_text(text.replace("\nsteps:", "\nstesp:"))
     (d / "power.yaml").write_text(text.replace('frames: "${frames}"', 'frames: "${9**9**9}"'))
@@ -314,7 +316,11 @@ CASES: list[tuple[list[str], str]] = [
     (["emulate", "scpi_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_fault.yaml"], "emu_fault.yaml: emulator settings: "
      "unknown fault kind 'bogus' (known: no_reply, delayed_reply, corrupt, protocol_error, drop_connection, stuck_axis, interlock)"),
     (["emulate", "modbus_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_speed.yaml"],
-     "emu_speed.yaml: emulator settings: could not convert string to float: 'fast' — fix that setting"),
+     "emu_speed.yaml:1:8: setting speed: expected number, got str 'fast' — fix that setting (the modbus_turntable emulator's "
+     "settings: docs/hardware.md)"),
+    (["emulate", "scpi_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_nan.yaml"],
+     "emu_nan.yaml:2:11: setting settle_s: nan is not a finite number — write a finite value (no .nan, .inf)"),
+    (["emulate", "imu", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_imu_truth.yaml"], "emu_imu_truth.yaml: emulator settings: "),
     (["emulate", "scpi_turntable", "--listen", "abc"], "--listen abc: expected host:port with a port number 0..65535, got 'abc'"),
     (["emulate", "imu", "--listen", "127.0.0.1:99999"], "expected host:port with a port number 0..65535"),
     (["plugins", "--nosuch"], "unrecognized arguments: --nosuch"),

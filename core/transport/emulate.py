@@ -8,8 +8,13 @@ from __future__ import annotations
 import argparse
 import errno
 import socket
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any
 
 from .line_server import parse_listen
+
+if TYPE_CHECKING:
+    from ..hooks import Emulator
 
 LISTEN_ERRNOS = (errno.EADDRINUSE, errno.EADDRNOTAVAIL, errno.EACCES)
 """The errors of listening on an address that the user fixes with another ``--listen`` (busy, not this host's, a
@@ -23,6 +28,24 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--list", action="store_true", help="list the available emulators")
 
 
+def read_settings(path: str, emu: Emulator) -> dict[str, Any]:
+    """The settings file of ``emu`` (YAML or JSON), checked against its ``settings_schema`` and for non-finite numbers:
+    one located line per wrong setting (``FILE:LINE:COL: setting NAME: what — what to do``)."""
+    from ..errors import UserError
+    from ..validation import ValidationFailed, in_file_order, load_yaml, nonfinite_issues, schema_issues
+
+    settings, marks, _ = load_yaml(path)
+    settings = settings or {}
+    if not isinstance(settings, dict):
+        raise UserError(f"expected a mapping of emulator settings, got {type(settings).__name__}", file=path)
+    todo = f"fix that setting (the {emu.name} emulator's settings: docs/hardware.md)"
+    issues = [replace(i, path=f"setting {i.path}", message=i.message if " — " in i.message else f"{i.message} — {todo}")
+              for i in schema_issues(settings, emu.settings_schema, marks) + nonfinite_issues(settings, marks)]
+    if issues:
+        raise ValidationFailed(in_file_order(issues))
+    return settings
+
+
 def run(args: argparse.Namespace) -> int:
     from ..errors import UserError
     from ..registry import default_registry
@@ -33,13 +56,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"{name:20s} {emu.help} (default --listen {emu.default_listen})")
         return 0 if args.list else 2
     emu = default_registry().emulator(args.name)
-    settings = {}
-    if args.settings:
-        from ..validation import load_yaml
-
-        settings = load_yaml(args.settings)[0] or {}
-        if not isinstance(settings, dict):
-            raise UserError(f"expected a mapping of emulator settings, got {type(settings).__name__}", file=args.settings)
+    settings = read_settings(args.settings, emu) if args.settings else {}
     listen = args.listen or emu.default_listen
     where = f"--listen {listen}" if args.listen else f"{listen} (the default --listen of {args.name})"
     if listen and listen != "pty":

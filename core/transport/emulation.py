@@ -30,6 +30,25 @@ REQUEST_FAULTS = frozenset(FAULT_KINDS[:5])  # act on one request's answer
 STATE_FAULTS = frozenset(FAULT_KINDS[5:])  # change the emulated device's state
 DEFAULT_DELAY_S = 0.5  # how late a ``delayed_reply`` answers without a ``delay_s`` (s)
 
+FAULTS_SCHEMA: dict[str, Any] = {"type": "array", "items": {"type": "object", "required": ["kind"], "properties": {
+    "kind": {"type": "string"}, "count": {"type": ["integer", "null"], "minimum": 1},
+    "after": {"type": "integer", "minimum": 0}, "delay_s": {"type": "number", "minimum": 0}}}}
+"""An emulator's ``faults`` schedule (its kinds are checked by :class:`FaultPlan`, which names the known ones)."""
+TABLE_SETTINGS: dict[str, Any] = {
+    "speed": {"type": "number", "exclusiveMinimum": 0, "description": "times faster than wall time"},
+    "settle_s": {"type": "number", "minimum": 0},
+    "rate_noise_deg_s": {"type": "number", "minimum": 0, "description": "measured rate noise, uniform within ± this (deg/s)"},
+    "faults": FAULTS_SCHEMA}
+"""The settings of an :class:`EmulatedTable` (JSON-schema properties) that every turntable emulator takes."""
+ANGLES_SCHEMA: dict[str, Any] = {"type": "object", "additionalProperties": {"type": "number"}}
+"""A streaming emulator's fixed table angles without a turntable (``angles_deg``: deg by axis name)."""
+
+
+def emulator_settings_schema(properties: Mapping[str, Any]) -> dict[str, Any]:
+    """The JSON schema of ``metrostand emulate NAME --settings FILE`` (``Emulator.settings_schema``): ``properties``
+    typed; settings it does not name pass to the emulator unchecked, as they always have."""
+    return {"type": "object", "properties": dict(properties)}
+
 
 class ScaledClock:
     """Wall time run ``speed`` times faster (an emulated stand's hours pass in minutes)."""

@@ -72,6 +72,18 @@ def replay_imu(settings: dict[str, Any], ctx: DeviceContext, tape: Any) -> Any:
     return replayed_stream(lambda s: SerialImu(s, ctx), settings, tape, encoder_latch=latch)
 
 
+def _emulate_schema() -> dict[str, Any]:
+    """``metrostand emulate imu --settings``: the simulated IMU's settings and the stream's own."""
+    from metrostand.plugins.imu.device import SETTINGS_SCHEMA
+    from metrostand.transport.emulation import ANGLES_SCHEMA, FAULTS_SCHEMA, emulator_settings_schema
+
+    own = {k: SCHEMA["properties"][k] for k in ("rate_hz", "acc_lsb", "gyr_lsb", "serial")}
+    return emulator_settings_schema({**{k: v for k, v in SETTINGS_SCHEMA["properties"].items() if k != "mounted_on"}, **own,
+                                     "batch_s": {"type": "number", "exclusiveMinimum": 0},
+                                     "counter0": {"type": "integer", "minimum": 0}, "seed": {"type": "integer", "minimum": 0},
+                                     "angles_deg": ANGLES_SCHEMA, "faults": FAULTS_SCHEMA, "udp_to": {"type": "string"}})
+
+
 def _serve(listen: str | None, settings: dict[str, Any]) -> None:
     from .emulator import serve
 
@@ -88,7 +100,8 @@ def metrostand_device_kinds() -> list[DeviceKind]:
 @hookimpl
 def metrostand_emulators() -> list[Emulator]:
     return [Emulator("imu", "IMU frame stream over TCP or a pty (--listen pty) or UDP (udp_to); settings: rate_hz, "
-                     "angles_deg, faults, seed and the simulated IMU's truth, effects, noise", _serve, default_listen="127.0.0.1:5040")]
+                     "angles_deg, faults, seed and the simulated IMU's truth, effects, noise", _serve, default_listen="127.0.0.1:5040",
+                     settings_schema=_emulate_schema())]
 
 
 @hookimpl

@@ -214,11 +214,8 @@ def make_emulator(settings: Mapping[str, Any], table: Any | None, clock: Callabl
 
 
 def serve(listen: str | None, settings: dict[str, Any]) -> None:
-    from metrostand.errors import UserError
-
-    try:
-        emu = make_emulator(settings, None, None, 0)
-    except ValueError as exc:
-        raise UserError(f"emulator settings: {exc}", hint="see the IMU emulator's settings in docs/hardware.md") from None
+    """``metrostand emulate imu``: a settings value the emulator refuses is a ValueError, which the command names
+    the settings file in."""
+    emu = make_emulator(settings, None, None, 0)
     conn = emu.start(listen, settings.get("udp_to"))
     serve_until_interrupted(emu.stop, f"IMU emulator streaming {conn} at {emu.rate_hz} Hz")

@@ -4,7 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
-from metrostand.transport.emulation import FAULT_KINDS
+from metrostand.transport.emulation import FAULT_KINDS, TABLE_SETTINGS, emulator_settings_schema
 from metrostand.transport.stage import stage_settings_schema
 
 from .regmap import SCHEMA as MAP_SCHEMA
@@ -28,9 +28,7 @@ SCHEMA["properties"]["emulator"] = {
         "serial_port": {"type": "string", "description": "the emulator's end of a serial line (a null-modem pair)"},
         "baudrate": BAUDRATE,
         "framer": {"enum": ["socket", "rtu"], "description": "TCP: socket (Modbus TCP) or rtu (RTU over TCP)"},
-        "speed": {"type": "number", "exclusiveMinimum": 0, "description": "times faster than wall time"},
-        "settle_s": {"type": "number", "minimum": 0}, "tolerance_deg": {"type": "number", "exclusiveMinimum": 0},
-        "rate_noise_deg_s": {"type": "number", "minimum": 0, "description": "measured rate noise, uniform within ± this (deg/s)"},
+        **TABLE_SETTINGS, "tolerance_deg": {"type": "number", "exclusiveMinimum": 0},
         "identity": {"type": "object", "additionalProperties": {"type": "string"}},
         "faults": {"type": "array", "items": {"type": "object", "required": ["kind"], "properties": {
             "kind": {"enum": list(FAULT_KINDS)}, "count": {"type": ["integer", "null"], "minimum": 1},
@@ -97,7 +95,7 @@ def metrostand_device_kinds() -> list[DeviceKind]:
 def metrostand_emulators() -> list[Emulator]:
     return [Emulator("modbus_turntable", "Modbus turntable (pymodbus server, example register map; --listen pty: RTU "
                      "on a pty pair; settings serial_port: RTU on that port)", _serve,
-                     default_listen="127.0.0.1:5020")]
+                     default_listen="127.0.0.1:5020", settings_schema=emulator_settings_schema(SCHEMA["properties"]["emulator"]["properties"]))]
 
 
 @hookimpl

@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
+from metrostand.transport.emulation import TABLE_SETTINGS, emulator_settings_schema
 from metrostand.transport.stage import stage_settings_schema
 
 SCHEMA = stage_settings_schema({
@@ -14,6 +15,7 @@ SCHEMA = stage_settings_schema({
              "properties": {a: {"type": "integer", "minimum": 1, "maximum": 3} for a in ("outer", "middle", "inner")}},
 }, [])
 SCHEMA["anyOf"] = [{"required": ["url"]}, {"required": ["emulator"]}]
+EMULATOR_SCHEMA = emulator_settings_schema({**TABLE_SETTINGS, "limits": SCHEMA["properties"]["limits"], "idn": {"type": "string"}})
 
 
 def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
@@ -53,7 +55,7 @@ def metrostand_device_kinds() -> list[DeviceKind]:
 @hookimpl
 def metrostand_emulators() -> list[Emulator]:
     return [Emulator("scpi_turntable", "SCPI three-axis turntable controller over TCP (or --listen pty)", _serve,
-                     default_listen="127.0.0.1:5025")]
+                     default_listen="127.0.0.1:5025", settings_schema=EMULATOR_SCHEMA)]
 
 
 @hookimpl

@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
+from metrostand.transport.emulation import FAULTS_SCHEMA, emulator_settings_schema
 
 SCHEMA = {"type": "object", "additionalProperties": False, "anyOf": [{"required": ["url"]}, {"required": ["emulator"]}],
           "properties": {"kind": {"type": "string"}, "plugin": {"type": "string"},
@@ -50,7 +51,8 @@ def metrostand_device_kinds() -> list[DeviceKind]:
 @hookimpl
 def metrostand_emulators() -> list[Emulator]:
     return [Emulator("star_simulator", "single-star simulator light source over TCP (or --listen pty)", _serve,
-                     default_listen="127.0.0.1:5026")]
+                     default_listen="127.0.0.1:5026",
+                     settings_schema=emulator_settings_schema({"faults": FAULTS_SCHEMA, "idn": {"type": "string"}}))]
 
 
 @hookimpl

@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
+from metrostand.transport.emulation import ANGLES_SCHEMA, FAULTS_SCHEMA, emulator_settings_schema
 
 _FOV = {"type": "object", "required": ["id"], "properties": {
     "id": {"type": "integer", "minimum": 0, "maximum": 255},
@@ -80,7 +81,9 @@ def metrostand_device_kinds() -> list[DeviceKind]:
 @hookimpl
 def metrostand_emulators() -> list[Emulator]:
     return [Emulator("telemetry_sensor", "star-sensor telemetry stream over TCP (settings: sensor, angles_deg, rate_hz)",
-                     _serve, default_listen="127.0.0.1:5030")]
+                     _serve, default_listen="127.0.0.1:5030", settings_schema=emulator_settings_schema({
+                         "rate_hz": {"type": "number", "exclusiveMinimum": 0}, "faults": FAULTS_SCHEMA,
+                         "serial": {"type": "string"}, "angles_deg": ANGLES_SCHEMA, "udp_to": {"type": "string"}}))]
 
 
 @hookimpl
