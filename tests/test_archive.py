@@ -135,6 +135,10 @@ def test_history_flags_exactly_the_injected_change(same_noise, tmp_path, capsys)
     parameters = [line.split()[0] for line in out.splitlines() if line.startswith("  ")]
     assert len(parameters) > 30 and [p.stem for p in plots] == sorted(parameters)
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in plots)
+    assert _main(capsys, "history", SERIAL, "--db", db, "--type", "star_sensor")[0] == 3  # its type: the same history
+    assert _main(capsys, "history", SERIAL, "--db", db, "--type", "bogus") == (
+        2, "", f"metrostand history: --type bogus: no sensor of that type with serial '{SERIAL}' in the archive (its types: "
+               "star_sensor) — give --type one of those, or leave it out\n")
 
 
 def test_history_with_independent_noise(fresh_noise, tmp_path, capsys):

@@ -51,7 +51,13 @@ class History:
 
 
 def find_sensor(session: Any, serial: str, sensor_type: str | None = None) -> Sensor:
-    rows = session.query(Sensor).filter_by(serial=serial, **({"type": sensor_type} if sensor_type else {})).all()
+    """The archived sensor of ``serial`` (and of device kind ``sensor_type``, needed when the serial names several)."""
+    of_serial = session.query(Sensor).filter_by(serial=serial).all()
+    rows = [s for s in of_serial if s.type == sensor_type] if sensor_type else of_serial
+    if of_serial and not rows:
+        types = ", ".join(sorted(s.type for s in of_serial))
+        raise UserError(f"--type {sensor_type}: no sensor of that type with serial {serial!r} in the archive (its types: {types})",
+                        hint="give --type one of those, or leave it out")
     if not rows:
         known = ", ".join(sorted(s.serial for s in session.query(Sensor))) or "none"
         raise UserError(f"no sensor with serial {serial!r} in the archive (known: {known})",
