@@ -113,7 +113,9 @@ class Analysis:
 
     ``nominal``: the stand's nominal section it reads (``AnalysisContext.nominal`` holds it);
     ``measurements``: what it measures; ``measure(result)`` their values from its result, {name: value}
-    (default: the result's ``measurements`` mapping); a value ``None`` means not applicable (skipped)."""
+    (default: the result's ``measurements`` mapping); a value ``None`` means not applicable (skipped).
+    ``args_schema``: the JSON schema of a procedure analysis step's ``args``, checked when the procedure loads (a
+    value written as an expression ``${...}`` passes) and again, evaluated, when it compiles: before the run."""
 
     name: str
     kind: str  # "calibrator" | "diagnoser" | "acceptance" | ...
@@ -123,6 +125,7 @@ class Analysis:
     nominal: NominalSection | None = None
     measurements: tuple[Measurement, ...] = ()
     measure: Callable[[dict[str, Any]], dict[str, Any]] | None = None
+    args_schema: dict[str, Any] = field(default_factory=lambda: {"type": "object"})
 
     def values(self, result: dict[str, Any]) -> dict[str, Any]:
         """The values of its measurements in ``result``."""

@@ -16,7 +16,7 @@ from typing import Any, Iterator
 
 from .hooks import ReplayFactory, StepType, hookimpl
 from .messages import Msg
-from .procedure import CompileContext
+from .procedure import CompileContext, CompileError
 
 # A grid beyond a million points (weeks on a stand at a second a point) is a typo in its width or step,
 # and expanding it would only exhaust memory.
@@ -192,19 +192,41 @@ def _checkpoint(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
     yield ctx.msg("checkpoint", label=ctx.eval(body.get("label", "")))
 
 
+def _args_problems(args: Any, schema: dict[str, Any]) -> list[tuple[tuple, str]]:
+    """``args`` of an analysis step against its analysis' ``args_schema``: (path within the step, problem) each; a
+    value still an expression (``${...}``: evaluated when the procedure compiles) passes."""
+    from .validation import schema_problems
+
+    def at(path: tuple) -> Any:
+        value = args
+        for key in path:
+            try:
+                value = value[key]
+            except (KeyError, IndexError, TypeError):
+                return None
+        return value
+
+    return [(("args",) + path, message) for path, message, _ in schema_problems(args, schema)
+            if not (isinstance(at(path), str) and "${" in at(path))]
+
+
 def _analysis_check(body: dict[str, Any], registry: Any) -> list[tuple[tuple, str]]:
-    """The analysis named is installed (checked when the procedure loads, so compiling can rely on it)."""
+    """The analysis named is installed and the step's args are what it takes (checked when the procedure loads, so
+    compiling can rely on the name)."""
     from .registry import PluginError
 
     try:
-        registry.analysis(body["name"])
+        analysis = registry.analysis(body["name"])
     except PluginError as exc:
         return [(("name",), str(exc))]
-    return []
+    return _args_problems(body.get("args", {}), analysis.args_schema)
 
 
 def _analysis(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
-    yield ctx.msg("analysis", name=body["name"], json=ctx.eval(body.get("json")), args=ctx.eval(body.get("args", {})))
+    args = ctx.eval(body.get("args", {}))
+    for path, message in _args_problems(args, ctx.registry.analysis(body["name"]).args_schema)[:1]:
+        raise CompileError(ctx.path + path, message)
+    yield ctx.msg("analysis", name=body["name"], json=ctx.eval(body.get("json")), args=args)
 
 
 def _report(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:

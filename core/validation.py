@@ -192,12 +192,12 @@ def in_file_order(issues: Iterable[Issue]) -> list[Issue]:
     return sorted(set(issues), key=lambda i: (i.line, i.col, i.message))
 
 
-def schema_issues(data: Any, schema: dict[str, Any], marks: Marks, base: PathT = ()) -> list[Issue]:
-    """Validate ``data`` (found at ``base`` in the file) against ``schema``; located issues, file order."""
+def schema_problems(data: Any, schema: dict[str, Any]) -> list[tuple[PathT, str, bool]]:
+    """Validate ``data`` against ``schema``: (JSON path within ``data``, message, point-at-key?) of each problem."""
     import jsonschema
 
     validator = jsonschema.Draft202012Validator(schema)
-    issues = []
+    problems = []
     for err in validator.iter_errors(data):
         leaf = err
         if err.context:  # oneOf/anyOf: the best-matching branch's error, one of a branch of the value's type if any
@@ -207,9 +207,13 @@ def schema_issues(data: Any, schema: dict[str, Any], marks: Marks, base: PathT =
         if described is None:
             continue
         message, at_key, extra = described
-        path = base + tuple(leaf.absolute_path) + extra
-        issues.append(marks.issue(path, message, key=at_key))
-    return in_file_order(issues)
+        problems.append((tuple(leaf.absolute_path) + extra, message, at_key))
+    return problems
+
+
+def schema_issues(data: Any, schema: dict[str, Any], marks: Marks, base: PathT = ()) -> list[Issue]:
+    """Validate ``data`` (found at ``base`` in the file) against ``schema``; located issues, file order."""
+    return in_file_order(marks.issue(base + path, message, key=at_key) for path, message, at_key in schema_problems(data, schema))
 
 
 def nonfinite_issues(data: Any, marks: Marks, base: PathT = ()) -> list[Issue]:

@@ -74,6 +74,11 @@ def bad(tmp_path_factory) -> Path:
     (d / "taken").write_text("")  # where a run log taken.mcap would put its result files
     (d / "level7.yaml").write_text(text.replace("level: 1.0}", "level: 7.0}", 1))
     (d / "analysis_typo.yaml").write_text(text.replace("name: multifov_calibration", "name: multifov_calibraton", 1))
+    assert 'name: multifov_calibration, json: "${result}"}' in text
+    (d / "analysis_loss.yaml").write_text(text.replace('name: multifov_calibration, json: "${result}"}',
+                                                       'name: multifov_calibration, json: "${result}", args: {loss: bogus}}', 1))
+    (d / "analysis_loss_param.yaml").write_text(text.replace("\nparameters:\n", "\nparameters:\n  loss: {type: str, default: linear}\n", 1)
+                                                 .replace('json: "${result}"}', 'json: "${result}", args: {loss: "${loss}"}}', 1))
     (d / "no_capture.yaml").write_text("name: no_capture\nsteps:\n  - move: {outer: 10}\n")
     assert cli.main(["run", str(d / "no_capture.yaml"), "--stand", str(IMU_STAND), "--out", str(d / "imu_empty.mcap"), "--seed", "1"]) == 0
     paper_stand = PAPER_STAND.read_text()
@@ -160,6 +165,12 @@ CASES: list[tuple[list[str], str]] = [
     (["validate", "{d}/nan_safety.yaml"], "nan_safety.yaml:39:36: safety.turntable.outer.max_deg: nan is not a finite number — write a finite"),
     (["validate", "{d}/level7.yaml"], "level7.yaml:18:30: steps[0].light.level: 7.0 is greater than the maximum of 1"),
     (["validate", "{d}/analysis_typo.yaml"], "analysis_typo.yaml:32:22: steps[3].analysis.name: unknown analysis 'multifov_calibraton'"),
+    (["validate", "{d}/analysis_loss.yaml"], "analysis_loss.yaml:32:76: steps[3].analysis.args.loss: expected one of 'linear', "
+     "'soft_l1', 'huber', 'cauchy', 'arctan', got 'bogus'"),
+    (["run", "{d}/analysis_loss.yaml", "--stand", "{paper_stand}", "--out", "{d}/dead.mcap"], "analysis_loss.yaml:32:76: "
+     "steps[3].analysis.args.loss: expected one of 'linear', 'soft_l1', 'huber', 'cauchy', 'arctan', got 'bogus'"),
+    (["run", "{d}/analysis_loss_param.yaml", "--stand", "{paper_stand}", "--set", "loss=bogus", "--out", "{d}/dead.mcap"],
+     "analysis_loss_param.yaml:33:76: steps[3].analysis.args.loss: expected one of 'linear', 'soft_l1', 'huber', 'cauchy', 'arctan'"),
     (["validate", "{d}/imu_bad_rate.yaml"], "imu_bad_rate.yaml:22:16: devices.imu.settings.rate_hz: -5 is less than or equal to the minimum of 0"),
     (["validate", "{d}/imu_bad_nominal.yaml"], "imu_bad_nominal.yaml:62:16: nominal.imu.mount_deg: [0, 0] is too short"),
     (["validate", "{d}/binary.yaml"], "binary.yaml:1:1: not a YAML file (byte 0x89 is not UTF-8 text)"),

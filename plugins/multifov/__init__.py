@@ -17,6 +17,7 @@ from . import nominal
 
 DATASET_FORMAT = "multifov-dataset/1"
 BUDGET_QUANTITIES = ("turntable_angle", "turntable_wobble", "star_direction")  # Type B inputs of .budget
+LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")  # scipy.optimize.least_squares' losses (stage 2)
 
 
 def _make_sensor(settings: dict[str, Any], ctx: Any) -> Any:
@@ -64,7 +65,7 @@ def metrostand_analyses() -> list[Analysis]:
 
     return [Analysis("multifov_calibration", "calibrator", _run_calibration,
                      "two-stage LM calibration of a multi-FOV star sensor (multifov-calibration/1)", _summarize,
-                     nominal.section()),
+                     nominal.section(), args_schema={"type": "object", "properties": {"loss": {"enum": list(LOSSES)}}}),
             Analysis("star_sensor_acceptance", "acceptance", _run_acceptance,
                      "a calibrated sensor's verification track against its calibration: spot position and angular-distance "
                      "errors", _summarize_acceptance, nominal.section(), MEASUREMENTS)]

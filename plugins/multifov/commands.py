@@ -16,6 +16,8 @@ from typing import Any
 from metrostand.hooks import Command
 from metrostand.options import integer, integers, number, output_file, output_folder
 
+from . import LOSSES
+
 
 def parse_effect(text: str) -> dict[str, Any]:
     """``id:name=value,name[fov]=value,...`` → ``{"id": id, name: value, name: {fov: value}}``; numbers, else YAML scalars."""
@@ -51,7 +53,6 @@ def warner(command: str) -> Any:
 
 # -- calibrate --------------------------------------------------------------------------------------
 SUSPECT_STATUS = 3  # calibrate's exit status when the result is written but fails its checks (.checks); 2: bad input
-LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")  # scipy.optimize.least_squares' losses (stage 2)
 def _calibrate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", help="data set descriptor (.yaml) or run log (.mcap); the analysis follows its format")
     p.add_argument("--json", type=output_file, required=True, help="write the calibration document here (multifov-calibration/1, imu-calibration/1)")
