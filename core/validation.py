@@ -242,15 +242,16 @@ def detect_kind(data: Any) -> str:
     return "unknown"
 
 
-def load_validated(path: str | Path, schema_name: str, text: str | None = None) -> tuple[Any, Marks, str]:
-    """Read (or take ``text``), parse and validate a file against a ``metrostand.schemas`` schema."""
+def load_validated(path: str | Path, schema: str | dict[str, Any], text: str | None = None) -> tuple[Any, Marks, str]:
+    """Read (or take ``text``), parse and validate a file against ``schema`` (a ``metrostand.schemas`` schema's file
+    name, or the schema itself); no number in it may be non-finite (:func:`nonfinite_issues`)."""
     if text is None:
         data, marks, text = load_yaml(path)
     else:
         data, marks = load_yaml_text(text, str(path))
     if data is None:
         raise ValidationFailed([Issue(str(path), 1, 1, "", "the file is empty (expected a YAML mapping)")])
-    issues = schema_issues(data, load_schema(schema_name), marks) + nonfinite_issues(data, marks)
+    issues = schema_issues(data, load_schema(schema) if isinstance(schema, str) else schema, marks) + nonfinite_issues(data, marks)
     if issues:
         raise ValidationFailed(in_file_order(issues))
     return data, marks, text

@@ -97,6 +97,7 @@ def bad(tmp_path_factory) -> Path:
     open_archive(str(d / "a.sqlite")).close()  # an empty archive (the read commands refuse a missing one)
     (d / "lab_noaddress.yaml").write_text("lab:\n  name: Lab\n")
     (d / "customer_badkey.yaml").write_text("customer: {name: C}\ntolerances:\n  nosuch: {lower: 1}\n")
+    (d / "customer_inf.yaml").write_text("customer: {name: C}\ntolerances:\n  f[1]: {lower: -.inf, upper: 2}\n")
     assert cli.main(["simulate", str(d / "ds"), "--frames", "2", "--half-width", "0.5", "--step", "0.25"]) == 0
     assert cli.main(["imu", "simulate", str(d / "imu_ds"), "--design", "single", "--static-s", "2", "--rate-hz", "50"]) == 0
     (d / "imu_cal_cut.json").write_text('{"format": "imu-calibration/1", "parameters": {}}')
@@ -252,7 +253,11 @@ CASES: list[tuple[list[str], str]] = [
     (["certificate", "{d}/binary.yaml", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"], "binary.yaml"),
     (["certificate", "{d}/budget_cut.json", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"], "budget_cut.json: (top): 'data' is a required property"),
     (["certificate", "{d}/budget.json", "--lab", "{d}/lab_noaddress.yaml", "--out", "{d}/cert"], "lab_noaddress.yaml:2:3: lab: missing required field 'address'"),
-    (["certificate", "{d}/budget.json", "--lab", "{d}/lab.yaml", "--customer", "{d}/customer_badkey.yaml", "--out", "{d}/cert"], "customer_badkey.yaml: tolerances for nosuch"),
+    (["certificate", "{d}/budget.json", "--lab", "{d}/lab.yaml", "--customer", "{d}/customer_badkey.yaml", "--out", "{d}/cert"],
+     "customer_badkey.yaml:3:3: tolerances for nosuch: not among the budget's measurands (f[1]) — name measurands of the budget"),
+    (["certificate", "{d}/budget.json", "--lab", "{d}/lab.yaml", "--customer", "{d}/customer_inf.yaml", "--out", "{d}/cert"],
+     "customer_inf.yaml:3:17: tolerances.f[1].lower: -inf is not a finite number — write a finite value (no .nan, .inf)"),
+    (["certificate", "{d}/budget.json", "--lab", "{d}/empty.yaml", "--out", "{d}/cert"], "empty.yaml:1:1: (top): the file is empty (expected a YAML mapping)"),
     (["calibrate", "{d}/binary.yaml", "--json", "{d}/c.json"], "not a YAML file"),
     (["calibrate", "{d}/nan_cell/dataset.yaml", "--json", "{d}/c.json"], "observations.csv:4:9: v_px: non-numeric value 'abc' — write "
      "the measured number there, or remove the row of a frame that has none"),

@@ -24,6 +24,7 @@ import numpy as np
 
 from metrostand.errors import UserError
 from metrostand.limits import RULES, Limit
+from metrostand.validation import Marks
 
 from .commands import FORMAT
 
@@ -63,17 +64,12 @@ CUSTOMER_SCHEMA = {
 }
 
 
-def read_profile(path: str | Path, schema: dict[str, Any]) -> dict[str, Any]:
-    """A lab profile or customer file, validated (errors name file, line and column)."""
-    from metrostand.validation import ValidationFailed, load_yaml, schema_issues
+def read_profile(path: str | Path, schema: dict[str, Any]) -> tuple[dict[str, Any], Marks]:
+    """A lab profile or customer file, validated as a stand file is (errors name file, line and column; no .nan or
+    .inf), and the marks of its keys."""
+    from metrostand.validation import load_validated
 
-    data, marks, _ = load_yaml(path)
-    if data is None:
-        raise UserError("the file is empty (expected a YAML mapping)", file=path)
-    issues = schema_issues(data, schema, marks)
-    if issues:
-        raise ValidationFailed(issues)
-    return data
+    return load_validated(path, schema)[:2]
 
 
 def _fmt(x: float | None, digits: int = 2) -> str:
@@ -99,9 +95,10 @@ class CheckedBudget:
 
     doc: dict[str, Any]
 
-    def for_customer(self, customer: dict[str, Any] | None) -> Certifiable:
-        """With its :func:`conformity` to the ``customer``'s tolerances (a UserError when they name other measurands)."""
-        return Certifiable(self.doc, customer, conformity(self.doc, customer))
+    def for_customer(self, customer: dict[str, Any] | None, marks: Marks | None = None) -> Certifiable:
+        """With its :func:`conformity` to the ``customer``'s tolerances (a UserError when they name other measurands;
+        ``marks``: the customer file's, :func:`read_profile`)."""
+        return Certifiable(self.doc, customer, conformity(self.doc, customer, marks))
 
 
 @dataclass(frozen=True)
@@ -132,8 +129,9 @@ def check_budget(budget: Any) -> CheckedBudget:
     return CheckedBudget(budget)
 
 
-def conformity(budget: dict[str, Any], customer: dict[str, Any] | None) -> dict[str, Any] | None:
-    """Per toleranced measurand: limits, the verdict of the customer's decision rule and its acceptance limits."""
+def conformity(budget: dict[str, Any], customer: dict[str, Any] | None, marks: Marks | None = None) -> dict[str, Any] | None:
+    """Per toleranced measurand: limits, the verdict of the customer's decision rule and its acceptance limits. A
+    tolerance of a measurand the budget has not is a UserError, at its key in the customer file when ``marks``."""
     tol = (customer or {}).get("tolerances") or {}
     if not tol:
         return None
@@ -141,8 +139,10 @@ def conformity(budget: dict[str, Any], customer: dict[str, Any] | None) -> dict[
     by_key = {m["key"]: m for m in budget["measurands"]}
     unknown = [k for k in tol if k not in by_key]
     if unknown:
+        line, col = marks.at(("tolerances", unknown[0]), key=True) if marks else (None, None)
         raise UserError(f"tolerances for {', '.join(unknown)}: not among the budget's measurands "
-                        f"({', '.join(by_key)})", hint="name measurands of the budget")
+                        f"({', '.join(by_key)})", file=marks.file if marks else None, line=line, col=col,
+                        hint="name measurands of the budget")
     rows = []
     for key, lim in tol.items():
         m = by_key[key]

@@ -153,13 +153,9 @@ def _certificate_run(args: argparse.Namespace) -> int:
     except UserError as exc:
         exc.file = args.budget
         raise
-    lab = read_profile(args.lab, LAB_SCHEMA)
-    customer = read_profile(args.customer, CUSTOMER_SCHEMA) if args.customer else None
-    try:
-        cert = checked.for_customer(customer)  # the customer's tolerances name the budget's measurands
-    except UserError as exc:
-        exc.file = args.customer
-        raise
+    lab = read_profile(args.lab, LAB_SCHEMA)[0]
+    customer, marks = read_profile(args.customer, CUSTOMER_SCHEMA) if args.customer else (None, None)
+    cert = checked.for_customer(customer, marks)  # the customer's tolerances name the budget's measurands
     paths = write_certificate(cert, lab, args.out)
     print(f"certificate -> {paths['pdf']}, {paths['html']}")
     return 0
