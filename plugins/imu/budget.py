@@ -127,11 +127,6 @@ def load(path: str, warn: Any = None, reader: Any = None) -> ImuBudget:
     try:
         res = fit_dataset(ds, fixed=held)
     except UndeterminedParametersError as exc:
-<<<<<<< HEAD
         raise exc.of(ds.path, "a budget needs a calibration: add positions or rates that reveal them") from None
-    return ImuBudget(ds, res, {"result": to_json(ds, res)})
-=======
-        raise UserError(str(exc), file=ds.path, hint="a budget needs a calibration: add positions or rates that reveal them") from None
     checks = check(ds, res)
     return ImuBudget(ds, res, {"result": to_json(ds, res), "checks": checks}, findings(checks))
->>>>>>> main
