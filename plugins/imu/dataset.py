@@ -39,9 +39,9 @@ class DatasetError(UserError):
     """A rejected data set; the CLI prints it as one line (file, line, column, what, what to do)."""
 
     def __init__(self, what: str, path: str | Path, line: int | None = None, column: str | None = None,
-                 hint: str | None = None):
+                 hint: str | None = None, col: int | None = None):
         self.path, self.row_line, self.column = str(path), line, column
-        super().__init__(f"{column}: {what}" if column else what, file=path, line=line, hint=hint)
+        super().__init__(f"{column}: {what}" if column else what, file=path, line=line, col=col, hint=hint)
 
 
 @dataclass
@@ -279,7 +279,8 @@ def read_dataset(path: str | Path) -> ImuDataset:
     units = dict(sensor.get("units") or {})
     for t, allowed in (("acc", ("m/s^2", "counts")), ("gyr", ("deg/s", "rad/s", "counts"))):
         if units.get(t, allowed[0]) not in allowed:
-            raise DatasetError(f"unit {units[t]!r} (known: {', '.join(allowed)})", desc, column=f"sensor.units.{t}")
+            raise descriptor_error(f"unit {units[t]!r} (known: {', '.join(allowed)})", desc, ("sensor", "units", t),
+                                   f"write one of {', '.join(allowed)} (convert other units before writing the data set)")
     site = {"g_mps2": 9.81, "up_T": [0.0, 0.0, 1.0], "north_T": [1.0, 0.0, 0.0], **(doc.get("site") or {})}
     axes = (doc.get("turntable") or {}).get("axes")
     ax = np.eye(3) if axes is None else np.array([axes["outer"], axes["middle"], axes["inner"]], float)
@@ -295,6 +296,14 @@ def read_dataset(path: str | Path) -> ImuDataset:
     ds._cache.update({k: v for k, v in cols.items() if k.startswith("codes_")})
     _check_segments(ds, csv, desc)
     return ds
+
+
+def descriptor_error(what: str, desc: Path, key: tuple[str, ...], hint: str) -> DatasetError:
+    """A :class:`DatasetError` at ``key`` (a path of keys) of the descriptor, with its line and column."""
+    from metrostand.validation import load_yaml_text
+
+    line, col = load_yaml_text(desc.read_text(encoding="utf-8"), str(desc))[1].at(key)
+    return DatasetError(what, desc, line, ".".join(key), hint, col)
 
 
 def _refuse_nonfinite(doc: Any, desc: Path) -> None:
@@ -324,8 +333,8 @@ def _read_csv(csv: Path) -> dict[str, np.ndarray]:
         table = pcsv.read_csv(csv, convert_options=pcsv.ConvertOptions(column_types=types, null_values=[""],
                                                                         strings_can_be_null=False))
     except pa.ArrowInvalid as exc:
-        _locate_bad_number(csv)
-        raise DatasetError(f"unreadable CSV ({exc})", csv) from None
+        locate_bad_cell(csv, [c for c in COLUMNS if c not in LABELS])
+        raise DatasetError(f"unreadable CSV ({exc})", csv, hint="write one line per sample, comma-separated") from None
     if table.num_rows == 0:
         raise DatasetError("no samples after the header", csv, 2, "t_s", hint="one line per sample")
     out: dict[str, Any] = {}
@@ -341,7 +350,8 @@ def _read_csv(csv: Path) -> dict[str, np.ndarray]:
                                    hint="every sample needs all six outputs and its time")
             if not np.isfinite(vals).all():
                 i = int(np.argmax(~np.isfinite(vals)))
-                raise DatasetError(f"not finite: {vals[i]!r}", csv, i + 2, c)
+                raise DatasetError(f"not finite: {vals[i]!r}", csv, i + 2, c,
+                                   hint="every sample needs six finite outputs and a time: fix or drop the line")
         out[c] = vals
     back = np.flatnonzero(np.diff(out["t_s"]) < 0)
     if len(back):
@@ -352,7 +362,8 @@ def _read_csv(csv: Path) -> dict[str, np.ndarray]:
         bad = ~np.isin(labels, allowed)[codes]
         if bad.any():
             i = int(np.argmax(bad))
-            raise DatasetError(f"{out[c][i]!r} is not one of {', '.join(allowed)}", csv, i + 2, c)
+            raise DatasetError(f"{out[c][i]!r} is not one of {', '.join(allowed)}", csv, i + 2, c,
+                               hint=f"write one of {', '.join(allowed)} (imu.md §5)")
     table_empty = np.isnan(np.column_stack([out[c] for c in TABLE]))
     if table_empty.any() and not table_empty.all():
         r, k = np.argwhere(table_empty != table_empty[0, 0])[0] if not table_empty[0, 0] else np.argwhere(~table_empty)[0]
@@ -398,23 +409,37 @@ def _labels(column: Any) -> tuple[np.ndarray, np.ndarray]:
     return labels[order], codes
 
 
-def _locate_bad_number(csv: Path) -> None:
-    """Raise the DatasetError of the first cell of a numeric column that is not a number."""
+def locate_bad_cell(csv: Path, numeric: list[str]) -> None:
+    """Raise the DatasetError of the first line the CSV parser refused: one with another number of cells than
+    the header (a file cut short, a stray comma), or a cell of a ``numeric`` column that is not a number."""
     import csv as csvmod
 
     with csv.open(newline="", encoding="utf-8") as fh:
         reader = csvmod.reader(fh)
         head = next(reader)
-        numeric = [(i, c) for i, c in enumerate(head) if c in COLUMNS and c not in ("segment", "kind", "role")]
+        cols = [(i, c) for i, c in enumerate(head) if c in numeric]
         for line, cells in enumerate(reader, start=2):
-            for i, c in numeric:
-                v = cells[i] if i < len(cells) else ""
+            if len(cells) < len(head):
+                raise DatasetError(f"missing: the line has {len(cells)} cells, the header has {len(head)}"
+                                   f"{' (the file ends inside this line)' if line == _lines(csv) else ''}", csv, line,
+                                   head[len(cells)], hint="complete or drop the line (a copy cut short?)")
+            if len(cells) > len(head):
+                raise DatasetError(f"{len(cells) - len(head)} cell(s) after it: the line has {len(cells)} cells, the "
+                                   f"header has {len(head)}", csv, line, head[-1], hint="remove the stray commas")
+            for i, c in cols:
+                v = cells[i]
                 if v == "":
                     continue
                 try:
                     float(v)
                 except ValueError:
-                    raise DatasetError(f"not a number: {v!r}", csv, line, c) from None
+                    raise DatasetError(f"not a number: {v!r}", csv, line, c, hint="write a number or leave it empty") from None
+
+
+def _lines(path: Path) -> int:
+    """The number of lines of a text file (a last line without its newline counts)."""
+    data = path.read_bytes()
+    return data.count(b"\n") + (not data.endswith(b"\n"))
 
 
 def _check_segments(ds: ImuDataset, csv: Path, desc: Path) -> None:

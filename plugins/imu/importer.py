@@ -20,7 +20,7 @@ import numpy as np
 
 from metrostand.errors import UserError, read_text
 
-from .dataset import MIN_SAMPLES, SENSOR, ImuDataset
+from .dataset import MIN_SAMPLES, SENSOR, DatasetError, ImuDataset, locate_bad_cell
 
 STATICS = {f"{a}_{s}": (k, 1.0 if s == "p" else -1.0) for k, a in enumerate("xyz") for s in ("p", "a")}
 TURNS = {f"{a}_rot": k for k, a in enumerate("xyz")}
@@ -37,7 +37,8 @@ def _read_samples(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray | None]
         table = pcsv.read_csv(pa.py_buffer(text.encode("utf-8")),
                               convert_options=pcsv.ConvertOptions(column_types={"part": pa.string()}))
     except pa.ArrowInvalid as exc:
-        raise UserError(f"unreadable CSV ({exc})", file=path) from None
+        locate_bad_cell(path, [*SENSOR, "n_samples"])
+        raise UserError(f"unreadable CSV ({exc})", file=path, hint="write one line per sample, comma-separated") from None
     missing = [c for c in SENSOR if c not in table.column_names]
     if missing:
         raise UserError(f"missing column(s) {', '.join(missing)}", file=path, line=1,
@@ -46,7 +47,8 @@ def _read_samples(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray | None]
     for c in SENSOR:
         bad = ~np.isfinite(cols[c])
         if bad.any():
-            raise UserError(f"{c}: empty or not a number", file=path, line=int(np.argmax(bad)) + 2)
+            raise DatasetError("empty or not a number", path, int(np.argmax(bad)) + 2, c,
+                               hint="every sample needs six finite outputs: fix or drop the line")
     if "n_samples" in table.column_names:
         cols["n_samples"] = np.asarray(table.column("n_samples").to_numpy(zero_copy_only=False), float)
     part = None
@@ -56,20 +58,45 @@ def _read_samples(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray | None]
     return cols, part
 
 
+def _json_at(text: str, key: str) -> tuple[int, int]:
+    """Line and column (1-based) of the JSON key ``key`` in ``text`` (its first occurrence; 1, 1 if not found)."""
+    import re
+
+    m = re.search(rf'"{re.escape(key)}"\s*:', text)
+    if m is None:
+        return 1, 1
+    return text.count("\n", 0, m.start()) + 1, m.start() - (text.rfind("\n", 0, m.start()) + 1) + 1
+
+
 def _labels_from_sections(n: int, sections_path: Path) -> np.ndarray:
+    """Each sample's section label ('' outside every section) from the JSON of ranges; a range that is not one
+    (non-integer ends, reversed, beyond the samples) is refused at the section's line."""
+    text = read_text(sections_path, "JSON")
     try:
-        doc = json.loads(read_text(sections_path, "JSON"))
+        doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise UserError(f"not JSON ({exc.msg})", file=sections_path, line=exc.lineno, col=exc.colno,
                         hint="give --sections a JSON object {section: {start, end}, ...}") from None
+    if not isinstance(doc, dict):
+        raise UserError("not a JSON object of sections", file=sections_path, line=1, col=1,
+                        hint="give --sections a JSON object {section: {start, end}, ...}")
+
+    def refuse(name: str, what: str, hint: str) -> UserError:
+        line, col = _json_at(text, name)
+        return UserError(f"{name}: {what}", file=sections_path, line=line, col=col, hint=hint)
+
     labels = np.full(n, "", dtype=object)
     for name, rng in doc.items():
         if name not in STATICS and name not in TURNS:
-            raise UserError(f"unknown section {name!r}", file=sections_path,
-                            hint=f"Ferraris sections are {', '.join(list(STATICS) + list(TURNS))}")
-        a, b = int(rng["start"]), int(rng["end"])
-        if not 0 <= a < b <= n:
-            raise UserError(f"section {name!r}: range {a}..{b} outside the {n} samples", file=sections_path)
+            raise refuse(name, "unknown section", f"Ferraris sections are {', '.join(list(STATICS) + list(TURNS))}")
+        a, b = (rng.get("start"), rng.get("end")) if isinstance(rng, dict) else (None, None)
+        if not (type(a) is int and type(b) is int):
+            raise refuse(name, f"range {rng!r} is not {{start, end}} in whole sample indices",
+                         'write {"start": FIRST, "end": LAST + 1}')
+        if b < a:
+            raise refuse(name, f"range {a}..{b} is reversed (end before start)", "swap start and end")
+        if not 0 <= a <= b <= n:
+            raise refuse(name, f"range {a}..{b} outside the {n} samples (0..{n})", "give sample indices of the session CSV")
         labels[a:b] = name
     return labels.astype(str)
 

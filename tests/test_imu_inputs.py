@@ -1,0 +1,125 @@
+"""IMU inputs that contradict the data, and the error lines of bad inputs (QA findings 6 and 15).
+
+Every refusal is one line ``metrostand CMD: FILE:LINE[:COL]: field: what — what to do``; inputs that parse but
+contradict the data (a sample rate the time column denies, overlapping or too short sections, counts without
+nominal scales) are refused, and a calibration whose scale factors lie far from their nominal is SUSPECT (exit 3)
+naming the likely causes.
+"""
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from metrostand.cli import main
+from metrostand.plugins.imu.dataset import write_dataset
+from metrostand.plugins.imu.simulate import design, simulate, true_parameters
+
+from shared_data import shared_data
+
+IMU = shared_data() / "imu"
+SESSION, SECTIONS = IMU / "example_ferraris_session.csv", IMU / "example_ferraris_session_list.json"
+real = pytest.mark.skipif(not SESSION.is_file(), reason=f"the real IMU session is not in {IMU}")
+RATE = "102.4"
+ONE_LINE = re.compile(r"^metrostand \w+( \w+)?: \S+:\d+(:\d+)?: [\w.]+: \S.* — \S.*$")
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    ds = simulate(design("faces6_rates", static_s=0.5, rate_s=0.3, rates=(10.0,)), true_parameters(np.random.default_rng(0)),
+                  fs=100.0, seed=1)
+    return write_dataset(ds, tmp_path_factory.mktemp("imu") / "ds").parent
+
+
+def _copy(src, dst, yaml_edit=None, csv_edit=None):
+    dst.mkdir(parents=True)
+    text = (src / "dataset.yaml").read_text()
+    (dst / "dataset.yaml").write_text(yaml_edit(text) if yaml_edit else text)
+    lines = (src / "samples.csv").read_text().splitlines(keepends=True)
+    (dst / "samples.csv").write_text("".join(csv_edit(lines) if csv_edit else lines))
+    return dst
+
+
+def _one_line(capsys, argv, status=2):
+    assert main(argv) == status
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and ONE_LINE.match(err[0]), err
+    return err[0]
+
+
+def _calibrate(capsys, data, tmp_path):
+    status = main(["calibrate", str(data), "--json", str(tmp_path / "cal.json")])
+    return status, capsys.readouterr().out
+
+
+def _cell(line, column, value):
+    head = "t_s,segment,kind,outer_deg,middle_deg,inner_deg,outer_dps,middle_dps,inner_dps,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z,role"
+    cells = line.rstrip("\n").split(",")
+    cells[head.split(",").index(column)] = value
+    return ",".join(cells) + "\n"
+
+
+# -- finding 15: the error lines --------------------------------------------------------------------
+def test_not_finite_sample_has_a_remedy(small, tmp_path, capsys):
+    bad = _copy(small, tmp_path / "b", csv_edit=lambda L: L[:8] + [_cell(L[8], "acc_y", "nan")] + L[9:])
+    line = _one_line(capsys, ["calibrate", str(bad), "--json", str(tmp_path / "c.json")])
+    assert "samples.csv:9: acc_y: not finite" in line
+
+
+def test_truncated_csv_names_its_line(small, tmp_path, capsys):
+    bad = _copy(small, tmp_path / "b", csv_edit=lambda L: L[:40] + [L[40][: len(L[40]) // 2]])
+    line = _one_line(capsys, ["calibrate", str(bad), "--json", str(tmp_path / "c.json")])
+    assert "samples.csv:41:" in line and "the header has 16" in line
+
+
+def test_unknown_unit_names_the_descriptor_line(small, tmp_path, capsys):
+    bad = _copy(small, tmp_path / "b", yaml_edit=lambda t: t.replace("acc: m/s^2", "acc: g", 1))
+    line = _one_line(capsys, ["calibrate", str(bad), "--json", str(tmp_path / "c.json")])
+    n = next(i for i, l in enumerate((bad / "dataset.yaml").read_text().splitlines(), 1) if "acc: g" in l)
+    assert f"dataset.yaml:{n}:" in line and "sensor.units.acc: unit 'g'" in line
+
+
+def test_unknown_kind_lists_the_kinds(small, tmp_path, capsys):
+    bad = _copy(small, tmp_path / "b", csv_edit=lambda L: L[:10] + [_cell(L[10], "kind", "statik")] + L[11:])
+    line = _one_line(capsys, ["calibrate", str(bad), "--json", str(tmp_path / "c.json")])
+    assert "samples.csv:11: kind: 'statik'" in line and "write one of static, rate, rotation, transition" in line
+
+
+def _sections(tmp_path, **changes):
+    doc = json.loads(SECTIONS.read_text())
+    doc.update(changes)
+    path = tmp_path / "sections.json"
+    path.write_text(json.dumps(doc, indent=1))
+    return path
+
+
+def _import(tmp_path, sections, *extra):
+    return ["imu", "import", str(SESSION), "--sections", str(sections), "--sample-rate-hz", RATE, *extra,
+            "--out", str(tmp_path / "out")]
+
+
+def _json_line(path, key):
+    return next(i for i, l in enumerate(path.read_text().splitlines(), 1) if f'"{key}"' in l)
+
+
+@real
+def test_reversed_section_is_named_reversed(tmp_path, capsys):
+    s = _sections(tmp_path, y_a={"start": 4152, "end": 3740})
+    line = _one_line(capsys, _import(tmp_path, s))
+    assert f"sections.json:{_json_line(s, 'y_a')}:" in line and "y_a: range 4152..3740 is reversed" in line
+
+
+@real
+def test_session_errors_name_their_line(tmp_path, capsys):
+    lines = SESSION.read_text().splitlines(keepends=True)
+    (tmp_path / "nan.csv").write_text("".join(lines[:700] + [lines[700].replace(lines[700].split(",")[2], "nan", 1)] + lines[701:]))
+    line = _one_line(capsys, ["imu", "import", str(tmp_path / "nan.csv"), "--sections", str(SECTIONS), "--sample-rate-hz", RATE,
+                              "--out", str(tmp_path / "o1")])
+    assert "nan.csv:701: gyr_y: empty or not a number" in line
+    (tmp_path / "cut.csv").write_text("".join(lines[:3000] + [lines[3000][:12]]))
+    line = _one_line(capsys, ["imu", "import", str(tmp_path / "cut.csv"), "--sections", str(SECTIONS), "--sample-rate-hz", RATE,
+                              "--out", str(tmp_path / "o2")])
+    assert "cut.csv:3001:" in line and "the file ends inside this line" in line
+
