@@ -123,3 +123,73 @@ def test_session_errors_name_their_line(tmp_path, capsys):
                               "--out", str(tmp_path / "o2")])
     assert "cut.csv:3001:" in line and "the file ends inside this line" in line
 
+
+# -- finding 6: inputs that contradict the data -----------------------------------------------------
+def test_descriptor_rate_against_the_time_column(small, tmp_path, capsys):
+    bad = _copy(small, tmp_path / "b", yaml_edit=lambda t: t.replace("sample_rate_hz: 100.0", "sample_rate_hz: 400", 1))
+    line = _one_line(capsys, ["imu", "allan", str(bad), "--json", str(tmp_path / "a.json")])
+    assert "sensor.sample_rate_hz: 400 Hz" in line and "(100 Hz)" in line
+    near = _copy(small, tmp_path / "n", yaml_edit=lambda t: t.replace("sample_rate_hz: 100.0", "sample_rate_hz: 101", 1))
+    assert main(["imu", "allan", str(near), "--json", str(tmp_path / "n.json")]) == 0  # within the 2 % stated
+
+
+def test_counts_without_nominal_scales(small, tmp_path, capsys):
+    bad = _copy(small, tmp_path / "b", yaml_edit=lambda t: t.replace("acc: m/s^2", "acc: counts", 1))
+    line = _one_line(capsys, ["calibrate", str(bad), "--json", str(tmp_path / "c.json")])
+    assert "sensor.units.acc: acc in counts but no nominal.acc_scale" in line
+
+
+def test_wrong_units_make_the_result_suspect(small, tmp_path, capsys):
+    ok, out = _calibrate(capsys, small, tmp_path / "ok")
+    assert ok == 0 and "far from the nominal" not in out
+    bad = _copy(small, tmp_path / "b", yaml_edit=lambda t: t.replace("gyr: rad/s", "gyr: deg/s", 1))
+    status, out = _calibrate(capsys, bad, tmp_path)
+    first = out.splitlines()[0]
+    assert status == 3 and first.startswith("metrostand calibrate: SUSPECT RESULT: gyr.s_x 0.01")
+    assert "far from the nominal scale" in first and all(w in first for w in ("units", "sample rate", "swapped"))
+    doc = json.loads((tmp_path / "cal.json").read_text())
+    assert not doc["checks"]["scales"]["ok"] and {f["parameter"] for f in doc["checks"]["scales"]["far"]} == {
+        "gyr.s_x", "gyr.s_y", "gyr.s_z"}
+
+
+@real
+def test_overlapping_sections_are_refused(tmp_path, capsys):
+    s = _sections(tmp_path, x_a={"start": 1200, "end": 2361})
+    line = _one_line(capsys, _import(tmp_path, s))
+    assert f"sections.json:{_json_line(s, 'x_a')}:" in line and "x_a: range 1200..2361 overlaps section 'x_p' (540..1271)" in line
+
+
+@real
+def test_short_section_is_refused_at_its_json_line(tmp_path, capsys):
+    s = _sections(tmp_path, z_a={"start": 5376, "end": 5381})
+    line = _one_line(capsys, _import(tmp_path, s))
+    assert f"sections.json:{_json_line(s, 'z_a')}:" in line and "z_a: range 5376..5381 has 5 sample(s), at least 10" in line
+
+
+@real
+@pytest.mark.parametrize("how", ["swapped", "rate"])
+def test_swapped_positions_or_wrong_rate_make_the_session_suspect(how, tmp_path, capsys):
+    doc = json.loads(SECTIONS.read_text())
+    if how == "swapped":
+        s, rate = _sections(tmp_path, x_p=doc["x_a"], x_a=doc["x_p"]), RATE
+    else:
+        s, rate = SECTIONS, "1024"
+    assert main(["imu", "import", str(SESSION), "--sections", str(s), "--sample-rate-hz", rate, "--out", str(tmp_path / "o")]) == 0
+    capsys.readouterr()
+    status, out = _calibrate(capsys, tmp_path / "o", tmp_path)
+    far = {f["parameter"] for f in json.loads((tmp_path / "cal.json").read_text())["checks"]["scales"]["far"]}
+    assert status == 3 and "far from the nominal scale" in out.splitlines()[0]
+    assert far == ({"acc.s_x"} if how == "swapped" else {"gyr.s_x", "gyr.s_y", "gyr.s_z"})
+
+
+@real
+def test_short_section_of_a_part_column_is_refused_at_its_line(tmp_path, capsys):
+    lines = SESSION.read_text().splitlines()
+    doc = json.loads(SECTIONS.read_text())
+    part = [""] * (len(lines) - 1)
+    for name, r in doc.items():
+        for i in range(r["start"], r["end"] if name != "y_p" else r["start"] + 4):
+            part[i] = name
+    (tmp_path / "part.csv").write_text("\n".join([lines[0] + ",part"] + [f"{l},{p}" for l, p in zip(lines[1:], part)]) + "\n")
+    line = _one_line(capsys, ["imu", "import", str(tmp_path / "part.csv"), "--sample-rate-hz", RATE, "--out", str(tmp_path / "o")])
+    assert f"part.csv:{doc['y_p']['start'] + 2}: part: section 'y_p' has 4 sample(s)" in line

@@ -12,6 +12,8 @@ thousand data sets (:data:`~metrostand.plugins.multifov.checks.FALSE_ALARM`):
   nominal axes, an unmodelled effect, a drifting bias); below it: the stated noise is too large.
 - **gross outliers**: the per-sample χ² of the 6 outputs against the fitted model (:func:`.diagnose.sample_chi2`:
   statics and table rates, robustly scaled), against Bonferroni's bound for 0.1 % over the samples judged.
+- **scales**: each fitted scale factor against its nominal (imu.md §3: 1 for SI outputs, the data set's
+  ``nominal`` for counts); one beyond :data:`SCALE_BOUND` means the inputs contradict the data, not a sensor.
 """
 from __future__ import annotations
 
@@ -25,6 +27,11 @@ from .calibrate import ImuFit
 from .dataset import ImuDataset
 
 TRIADS = ("acc", "gyr")
+SCALE_BOUND = 0.2  # |s / nominal − 1| above it is not a sensor's scale error (MEMS data sheets state a few %, the
+# worst grades 10 %) but wrong inputs: a unit off by a factor (deg/s as rad/s: 0.017; counts as SI: ~57), a sample
+# rate off by a factor (the turns' scale moves with it), a position swapped with its opposite (the scale's sign)
+SCALE_CAUSES = ("the units (the descriptor's sensor.units, import --units), the sample rate (sample_rate_hz, "
+                "import --sample-rate-hz), or positions swapped with their opposites (x_p/x_a ... in the sections)")
 
 
 def _chi2_check(res: ImuFit, t: int) -> dict[str, Any]:
@@ -49,18 +56,37 @@ def _outlier_check(ds: ImuDataset, res: ImuFit, effects: list[Any]) -> dict[str,
     return {"ok": not count, "count": count, "judged": int(len(d)), "threshold_chi2": bound, "samples": samples}
 
 
+def _scale_check(ds: ImuDataset, res: ImuFit) -> dict[str, Any]:
+    nominal = ds.nominal_scales
+    far = []
+    for t, triad in enumerate(TRIADS):
+        for a, axis in enumerate("xyz"):
+            key = f"{triad}.s_{axis}"
+            value = float(res.p[res.keys.index(key)])
+            if not abs(value / nominal[t, a] - 1.0) <= SCALE_BOUND:
+                far.append({"parameter": key, "value": value, "nominal": float(nominal[t, a])})
+    return {"ok": not far, "bound": SCALE_BOUND, "far": far}
+
+
 def check(ds: ImuDataset, res: ImuFit, effects: list[Any] = ()) -> dict[str, Any]:
-    """The ``checks`` block of an ``imu-calibration/1`` document: ``ok``, ``chi2`` per triad and ``outliers``."""
+    """The ``checks`` block of an ``imu-calibration/1`` document: ``ok``, ``chi2`` per triad, ``outliers`` and
+    ``scales``."""
     chi = {t: _chi2_check(res, i) for i, t in enumerate(TRIADS)}
     out = _outlier_check(ds, res, list(effects))
-    return {"ok": all(c["ok"] for c in chi.values()) and out["ok"], "chi2": chi, "outliers": out}
+    scales = _scale_check(ds, res)
+    return {"ok": all(c["ok"] for c in chi.values()) and out["ok"] and scales["ok"], "chi2": chi, "outliers": out,
+            "scales": scales}
 
 
 def headline(checks: dict[str, Any], data: str) -> str | None:
     """The first line of ``calibrate``'s output for a flagged result (None when every check passes)."""
     if checks["ok"]:
         return None
-    parts = [f"{t} {chi2_phrase(c, 'the stated noise is too large')}" for t, c in checks["chi2"].items() if not c["ok"]]
+    sc = checks.get("scales", {"ok": True})
+    parts = [] if sc["ok"] else [
+        ", ".join(f"{f['parameter']} {f['value']:.4g} (nominal {f['nominal']:.4g})" for f in sc["far"])
+        + f" far from the nominal scale (|s/nominal − 1| > {sc['bound']:g}): check {SCALE_CAUSES}"]
+    parts += [f"{t} {chi2_phrase(c, 'the stated noise is too large')}" for t, c in checks["chi2"].items() if not c["ok"]]
     o = checks["outliers"]
     if not o["ok"]:
         named = "; ".join(f"sample {s['sample']} ({s['segment']}, t {s['t_s']:.3f} s) χ² {s['chi2']:.1f}"

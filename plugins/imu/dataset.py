@@ -30,6 +30,8 @@ KINDS = ("static", "rate", "rotation", "transition")
 ROLES = ("cal", "test")
 LABELS = ("segment", "kind", "role")  # the text columns
 MIN_SAMPLES = 10  # imu.md section 5
+RATE_MISMATCH = 0.02  # refuse a descriptor's sample rate this far (relative) from the time column's: the median
+# sample interval is immune to jitter and gaps, a clock's error is ppm, while a wrong rate is off by a factor
 RATE_TOL_DPS = 1e-9  # a rate segment's commanded rate may not change by more (file precision)
 RATE_BLOCK_DEG = 15.0  # the fit averages a rate segment over blocks of at most this turn, so that what
 # changes with the table's angle (gravity in the IMU, time offset) keeps its phase; averaging stays exact
@@ -281,6 +283,11 @@ def read_dataset(path: str | Path) -> ImuDataset:
         if units.get(t, allowed[0]) not in allowed:
             raise descriptor_error(f"unit {units[t]!r} (known: {', '.join(allowed)})", desc, ("sensor", "units", t),
                                    f"write one of {', '.join(allowed)} (convert other units before writing the data set)")
+        scales = (sensor.get("nominal") or {}).get(f"{t}_scale")
+        if units.get(t) == "counts" and not (isinstance(scales, list) and len(scales) == 3):
+            raise descriptor_error(f"{t} in counts but no nominal.{t}_scale [..3] (counts per SI unit)", desc,
+                                   ("sensor", "units", t), f"give sensor.nominal.{t}_scale from the data sheet "
+                                   "(imu.md §3: the nominal scale of raw counts comes from the data set)")
     site = {"g_mps2": 9.81, "up_T": [0.0, 0.0, 1.0], "north_T": [1.0, 0.0, 0.0], **(doc.get("site") or {})}
     axes = (doc.get("turntable") or {}).get("axes")
     ax = np.eye(3) if axes is None else np.array([axes["outer"], axes["middle"], axes["inner"]], float)
@@ -295,6 +302,7 @@ def read_dataset(path: str | Path) -> ImuDataset:
                     doc.get("truth"), {str(k): dict(v) for k, v in (doc.get("segments") or {}).items()}, desc)
     ds._cache.update({k: v for k, v in cols.items() if k.startswith("codes_")})
     _check_segments(ds, csv, desc)
+    _check_sample_rate(ds, desc)
     return ds
 
 
@@ -304,6 +312,20 @@ def descriptor_error(what: str, desc: Path, key: tuple[str, ...], hint: str) -> 
 
     line, col = load_yaml_text(desc.read_text(encoding="utf-8"), str(desc))[1].at(key)
     return DatasetError(what, desc, line, ".".join(key), hint, col)
+
+
+def _check_sample_rate(ds: ImuDataset, desc: Path) -> None:
+    """Refuse a descriptor ``sample_rate_hz`` that the time column contradicts (beyond :data:`RATE_MISMATCH`)."""
+    stated = ds.sensor.get("sample_rate_hz")
+    steps = np.diff(ds.t_s)
+    steps = steps[steps > 0]
+    if not stated or not len(steps):
+        return
+    seen = 1.0 / float(np.median(steps))
+    if abs(seen / float(stated) - 1.0) > RATE_MISMATCH:
+        raise descriptor_error(f"{float(stated):g} Hz, but the samples' t_s step by {1 / seen:.6g} s ({seen:.6g} Hz)", desc,
+                               ("sensor", "sample_rate_hz"), f"state the rate the samples were taken at (more than "
+                               f"{RATE_MISMATCH:.0%} apart), or fix samples.csv's t_s")
 
 
 def _refuse_nonfinite(doc: Any, desc: Path) -> None:

@@ -70,7 +70,8 @@ def _json_at(text: str, key: str) -> tuple[int, int]:
 
 def _labels_from_sections(n: int, sections_path: Path) -> np.ndarray:
     """Each sample's section label ('' outside every section) from the JSON of ranges; a range that is not one
-    (non-integer ends, reversed, beyond the samples) is refused at the section's line."""
+    (non-integer ends, reversed, beyond the samples, shorter than imu.md's minimum) or that overlaps another is
+    refused at the section's line."""
     text = read_text(sections_path, "JSON")
     try:
         doc = json.loads(text)
@@ -97,6 +98,14 @@ def _labels_from_sections(n: int, sections_path: Path) -> np.ndarray:
             raise refuse(name, f"range {a}..{b} is reversed (end before start)", "swap start and end")
         if not 0 <= a <= b <= n:
             raise refuse(name, f"range {a}..{b} outside the {n} samples (0..{n})", "give sample indices of the session CSV")
+        if b - a < MIN_SAMPLES:
+            raise refuse(name, f"range {a}..{b} has {b - a} sample(s), at least {MIN_SAMPLES} are needed (imu.md §5)",
+                         "give the section its full record")
+        taken = labels[a:b] != ""
+        if taken.any():
+            other = labels[a:b][taken][0]
+            raise refuse(name, f"range {a}..{b} overlaps section {other!r} ({doc[other]['start']}..{doc[other]['end']})",
+                         "give each sample to one section at most")
         labels[a:b] = name
     return labels.astype(str)
 
@@ -111,6 +120,12 @@ def import_session(csv: str | Path, *, sample_rate_hz: float, sections: str | Pa
         labels = _labels_from_sections(n, Path(sections))
     elif part is not None:
         labels = np.where(np.isin(part, list(STATICS) + list(TURNS)), part, "")
+        names, first, count = np.unique(labels, return_index=True, return_counts=True)
+        short = [(f, c, n) for n, f, c in zip(names, first, count) if n and c < MIN_SAMPLES]
+        if short:
+            f, c, n = min(short)
+            raise DatasetError(f"section {n!r} has {c} sample(s), at least {MIN_SAMPLES} are needed (imu.md §5)", csv,
+                               int(f) + 2, "part", hint="give the section its full record")
     else:
         raise UserError("no sections: give --sections RANGES.json or a 'part' column", file=csv)
     missing = [s for s in list(STATICS) + list(TURNS) if not np.any(labels == s)]
