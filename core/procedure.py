@@ -32,6 +32,7 @@ class Parameter:
     description: str = ""
     min: float | None = None
     max: float | None = None
+    follows: str = ""  # ROLE.SETTING: the setting of the stand's device of that role, when the stand gives it
 
     def check(self, value: Any) -> Any:
         """The value, converted to the parameter's type; ``ValueError`` says what was expected."""
@@ -80,10 +81,14 @@ class Procedure:
     def steps(self) -> list[dict[str, Any]]:
         return self.data["steps"]
 
-    def resolve(self, overrides: list[str] | dict[str, Any] | None = None) -> dict[str, Any]:
-        """Parameter values: defaults, then ``NAME=VALUE`` overrides (strings) or a dict of typed values."""
+    def resolve(self, overrides: list[str] | dict[str, Any] | None = None, stand: Any = None) -> dict[str, Any]:
+        """Parameter values: defaults, then ``NAME=VALUE`` overrides (strings) or a dict of typed values; with the
+        ``stand`` (a :class:`~metrostand.stand.StandSpec`), a parameter that ``follows`` a device setting the stand
+        gives takes that setting, and an override that differs from it is refused (the procedure would record
+        another length than it says: frames = seconds x a rate that is not the device's)."""
         values = {n: p.default for n, p in self.parameters.items()}
         items = overrides.items() if isinstance(overrides, dict) else [_split_set(s) for s in overrides or []]
+        items = list(items)
         issues = []
         for name, raw in items:
             p = self.parameters.get(name)
@@ -96,9 +101,33 @@ class Procedure:
                 values[name] = p.parse(raw) if isinstance(raw, str) and not isinstance(overrides, dict) else p.check(raw)
             except (ValueError, yaml.YAMLError) as exc:
                 issues.append(Issue(str(self.path), *self.marks.at(("parameters", name)), f"--set {name}", str(exc)))
+        given = {name for name, _ in items}
+        for p in self.parameters.values():
+            found = _stand_setting(stand, p.follows) if stand is not None and p.follows else None
+            if found is None:
+                continue
+            where, setting = found
+            if p.name in given and p.name in values and values[p.name] != setting:
+                issues.append(Issue(str(self.path), *self.marks.at(("parameters", p.name)), f"--set {p.name}",
+                                    f"{values[p.name]!r} differs from the stand's {where}: {setting!r} — leave --set "
+                                    f"{p.name} out (it follows the stand) or change the device's setting"))
+                continue
+            try:
+                values[p.name] = p.check(setting)
+            except ValueError as exc:
+                issues.append(Issue(str(stand.path), *stand.marks.at(tuple(where.split("."))), where, str(exc)))
         if issues:
             raise ValidationFailed(issues)
         return values
+
+
+def _stand_setting(stand: Any, follows: str) -> tuple[str, Any] | None:
+    """``(devices.DEV.settings.KEY, value)`` of ``follows`` = ``ROLE.KEY`` on the stand's only device of that role;
+    ``None`` when the stand has no such device or does not give the setting (the device's own default applies)."""
+    role, _, key = follows.partition(".")
+    names = stand.names_of(role)
+    settings = (stand.devices[names[0]].get("settings") or {}) if len(names) == 1 else {}
+    return (f"devices.{names[0]}.settings.{key}", settings[key]) if key in settings else None
 
 
 def _split_set(item: str) -> tuple[str, str]:
@@ -119,7 +148,8 @@ def load_procedure(path: str | Path, registry: Any, text: str | None = None, bas
     issues: list[Issue] = []
     proc = Procedure(path, text, data, marks)
     for name, spec in (data.get("parameters") or {}).items():
-        p = Parameter(name, spec["type"], spec["default"], spec.get("description", ""), spec.get("min"), spec.get("max"))
+        p = Parameter(name, spec["type"], spec["default"], spec.get("description", ""), spec.get("min"), spec.get("max"),
+                      spec.get("follows", ""))
         try:
             p.default = p.check(p.default)
         except ValueError as exc:

@@ -48,7 +48,7 @@ def prepare(procedure: str | Path, stand: str | Path, registry: Any, sets: list[
     where the procedure's relative file references resolve (default: its folder)."""
     proc = load_procedure(procedure, registry, base_dir=base_dir)
     spec = load_stand(stand, registry)
-    params = proc.resolve(sets)
+    params = proc.resolve(sets, spec)
     messages = list(compile_procedure(proc, spec, params, registry))
     return Prepared(proc, spec, params, messages, registry.all("message_commands"),
                     Path(base_dir).resolve() if base_dir else proc.path.resolve().parent)

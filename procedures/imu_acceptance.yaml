@@ -14,7 +14,7 @@ parameters:
   settle_s: {type: float, default: 0.5, min: 0, description: at the rate or at rest before recording (s)}
   static_s: {type: float, default: 2.0, min: 0.05, description: record per static face (s)}
   noise_s: {type: float, default: 20.0, min: 1, description: the static record of the noise densities (s)}
-  rate_hz: {type: float, default: 200.0, min: 1, description: "the IMU's sample rate (samples = record_s x rate_hz)"}
+  rate_hz: {type: float, default: 200.0, min: 1, follows: sensor.rate_hz, description: "the IMU's sample rate (samples = record_s x rate_hz): the stand's IMU setting rate_hz when it gives one"}
   calibration: {type: str, default: calibrations/sim_imu.json, description: "the IMU's imu-calibration/1 file"}
 steps:
   - move: {outer: 0, middle: 0, inner: 0}

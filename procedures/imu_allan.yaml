@@ -6,7 +6,7 @@ description: >
 parameters:
   record_s: {type: float, default: 3600.0, min: 1, description: length of the record (s)}
   settle_s: {type: float, default: 5.0, min: 0, description: rest before recording (s)}
-  rate_hz: {type: float, default: 200.0, min: 1, description: "the IMU's sample rate (samples = record_s x rate_hz)"}
+  rate_hz: {type: float, default: 200.0, min: 1, follows: sensor.rate_hz, description: "the IMU's sample rate (samples = record_s x rate_hz): the stand's IMU setting rate_hz when it gives one"}
 steps:
   - track:
       points: [{outer: 0, middle: 0, inner: 0}]

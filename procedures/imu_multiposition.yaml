@@ -9,7 +9,7 @@ parameters:
   set: {type: str, default: positions24, description: "positions24 or faces6"}
   record_s: {type: float, default: 10.0, min: 0.05, description: record per position (s)}
   settle_s: {type: float, default: 1.0, min: 0, description: rest after each move before recording (s)}
-  rate_hz: {type: float, default: 200.0, min: 1, description: "the IMU's sample rate (samples = record_s x rate_hz)"}
+  rate_hz: {type: float, default: 200.0, min: 1, follows: sensor.rate_hz, description: "the IMU's sample rate (samples = record_s x rate_hz): the stand's IMU setting rate_hz when it gives one"}
   result: {type: str, default: calibration.json, description: calibration result file}
 steps:
   - imu_positions: {set: "${set}", samples: "${round(record_s * rate_hz)}", settle_s: "${settle_s}"}

@@ -13,7 +13,7 @@ parameters:
   settle_s: {type: float, default: 0.5, min: 0, description: at the rate before recording (s)}
   positions: {type: str, default: faces6, description: "static positions after the rates: faces6 or positions24"}
   static_s: {type: float, default: 5.0, min: 0.05, description: record per static position (s)}
-  rate_hz: {type: float, default: 200.0, min: 1, description: "the IMU's sample rate (samples = record_s x rate_hz)"}
+  rate_hz: {type: float, default: 200.0, min: 1, follows: sensor.rate_hz, description: "the IMU's sample rate (samples = record_s x rate_hz): the stand's IMU setting rate_hz when it gives one"}
   result: {type: str, default: calibration.json, description: calibration result file}
 steps:
   - move: {outer: 0, middle: 0, inner: 0}
