@@ -117,7 +117,9 @@ class Analysis:
 
     ``nominal``: the stand's nominal section it reads (``AnalysisContext.nominal`` holds it);
     ``measurements``: what it measures; ``measure(result)`` their values from its result, {name: value}
-    (default: the result's ``measurements`` mapping); a value ``None`` means not applicable (skipped)."""
+    (default: the result's ``measurements`` mapping); a value ``None`` means not applicable (skipped);
+    ``check(ctx)``: what it can refuse before anything moves (the stand built, the unit under test known, no point
+    yet: ``ctx.unit``, ``ctx.args``), a UserError (exit 2) that stops the run before its log is written."""
 
     name: str
     kind: str  # "calibrator" | "diagnoser" | "acceptance" | ...
@@ -127,6 +129,7 @@ class Analysis:
     nominal: NominalSection | None = None
     measurements: tuple[Measurement, ...] = ()
     measure: Callable[[dict[str, Any]], dict[str, Any]] | None = None
+    check: Callable[[Any], None] | None = None
 
     def values(self, result: dict[str, Any]) -> dict[str, Any]:
         """The values of its measurements in ``result``."""

@@ -65,7 +65,8 @@ class AnalysisContext:
     ``stand``: the stand file as a dict; ``params``: the procedure's resolved parameters; ``out_dir``:
     where the analysis may write files; ``seed``: the run seed; ``args``: the analysis step's
     ``args``; ``nominal``: the stand's nominal section the analysis declares (``Analysis.nominal``);
-    ``base_dir``: the folder relative file names in ``args`` resolve against (the procedure's).
+    ``base_dir``: the folder relative file names in ``args`` resolve against (the procedure's); ``unit``: the unit
+    under test (``serial``, where it came from, ``device``, ``identity``: :func:`metrostand.session.unit_under_test`).
     """
 
     stand: dict[str, Any]
@@ -75,6 +76,7 @@ class AnalysisContext:
     args: dict[str, Any] = field(default_factory=dict)
     nominal: dict[str, Any] | None = None
     base_dir: Any = None
+    unit: dict[str, Any] = field(default_factory=dict)
 
     def reference(self, key: str, fmt: str, analysis: str) -> tuple[dict[str, Any], dict[str, str]]:
         """The JSON document of format ``fmt`` named by ``args[key]`` (relative to ``base_dir``), as an acceptance

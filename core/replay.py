@@ -334,7 +334,8 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
         base_dir = None if procedure else info.get("procedure_dir")  # the recorded procedure's data sheet and files
         known = load_procedure(proc_path, registry, base_dir=base_dir).parameters
         recorded_verdict = reader.verdict()
-        serial = ((recorded_verdict or {}).get("unit_under_test") or {}).get("serial") or None
+        serial = (((recorded_verdict or {}).get("unit_under_test") or {}).get("serial")
+                  or (info.get("unit_under_test") or {}).get("serial") or None)  # the unit the run recorded
         params = {k: v for k, v in info["parameters"].items() if k in known}
         divergence = None
         result = None

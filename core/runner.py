@@ -434,12 +434,25 @@ class Runner:
         self.event("checkpoint", label=m.args.get("label", ""), step_path=m.step_path, points=len(self.result.points))
         self.log.flush()
 
+    def _context(self, m: Msg) -> tuple[Any, AnalysisContext]:
+        """The analysis an ``analysis`` message names and its context."""
+        analysis = self.registry.analysis(m.args["name"])
+        section = analysis.nominal.key if analysis.nominal is not None else None
+        return analysis, AnalysisContext(self.stand.spec.data, self.params, self.out_dir, self.stand.seed, m.args.get("args") or {},
+                                         self.stand.spec.nominal(section) if section else None, self.base_dir,
+                                         dict(self.verdicts.unit))
+
+    def check_analyses(self, messages: list[Msg]) -> None:
+        """Each analysis' ``check`` before anything moves (a UserError refuses the run)."""
+        for m in messages:
+            if m.command == "analysis":
+                analysis, ctx = self._context(m)
+                if analysis.check is not None:
+                    analysis.check(ctx)
+
     def _analysis(self, m: Msg) -> None:
         name = m.args["name"]
-        analysis = self.registry.analysis(name)
-        section = analysis.nominal.key if analysis.nominal is not None else None
-        ctx = AnalysisContext(self.stand.spec.data, self.params, self.out_dir, self.stand.seed, m.args.get("args") or {},
-                              self.stand.spec.nominal(section) if section else None, self.base_dir)
+        analysis, ctx = self._context(m)
         self.event("analysis_start", name=name, step_path=m.step_path)
         try:
             result = analysis.run(self.result.points, ctx)

@@ -170,6 +170,7 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
         with _starting(stand):  # a resumed log keeps its recorded identities: the devices are not asked again
             devices = device_info(stand_obj) if reader is None else {}
         unit = unit_under_test(prep.stand, devices or (reader.metadata.get("devices", {}) if reader else {}), serial)
+        Runner(stand_obj, registry, prep.params, unit=unit, base_dir=prep.base_dir).check_analyses(prep.messages)
         # hardware time is expensive: a run on the wall clock syncs every point to disk (≈ ms against a
         # settle of seconds); a simulated stand only flushes (SIGKILL-safe), at 1.5 ms a point
         # a resume in place writes a hidden copy first (left behind if killed before the switch; the next resume removes it)

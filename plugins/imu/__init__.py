@@ -58,6 +58,12 @@ def _acceptance(points: list[Any], ctx: Any) -> dict[str, Any]:
     return run(points, ctx)
 
 
+def _check_acceptance(ctx: Any) -> None:
+    from .acceptance import check_unit
+
+    check_unit(ctx)
+
+
 def _summarize_acceptance(doc: dict[str, Any]) -> list[str]:
     from .acceptance import summarize
 
@@ -100,7 +106,8 @@ def metrostand_analyses() -> list[Analysis]:
             Analysis("imu_allan", "noise", _allan, "Allan deviation of a static IMU record (IEEE 952 N, B, K)", _summarize,
                      nominal),
             Analysis("imu_acceptance", "acceptance", _acceptance, "a calibrated IMU's residual biases, scale factors and "
-                     "misalignments after its calibration, and noise density", _summarize_acceptance, nominal, MEASUREMENTS)]
+                     "misalignments after its calibration, and noise density", _summarize_acceptance, nominal, MEASUREMENTS,
+                     check=_check_acceptance)]
 
 
 @hookimpl

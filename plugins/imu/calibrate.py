@@ -274,6 +274,7 @@ def to_json(ds: ImuDataset, res: ImuFit, effects: Sequence[Effect] = ()) -> dict
     doc: dict[str, Any] = {
         "format": FORMAT,
         "name": ds.name,
+        "sensor": {"name": str(ds.sensor.get("name") or ""), "serial": str(ds.sensor.get("serial") or "")},
         "source": str(ds.path) if ds.path else ds.name,
         "units": ds.units,
         "effects": [e.id for e in effects],

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +59,7 @@ def calibrate_run(args: argparse.Namespace) -> int:
     from .checks import check, headline
 
     doc = to_json(ds, res, effects)
+    doc["date"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     doc["checks"] = check(ds, res, effects)
     _write_json(doc, args.json)
     if getattr(args, "report", None):
@@ -116,6 +118,7 @@ def _configure(p: argparse.ArgumentParser) -> None:
     imp.add_argument("--sample-rate-hz", type=number(0, low_open=True), required=True)
     imp.add_argument("--units", choices=["si", "counts"], default="si", help="si: m/s² and deg/s (default); counts: raw")
     imp.add_argument("--g", type=number(0, low_open=True), default=9.81, help="local gravity, m/s² (default 9.81, as imucal)")
+    imp.add_argument("--serial", default="", help="the IMU's serial (sensor.serial, imu.md §5)")
     imp.add_argument("--out", type=output_folder, required=True, help="write DIR/dataset.yaml and DIR/samples.csv")
     sim = sub.add_parser("simulate", help="simulate a turntable procedure's IMU data set")
     sim.add_argument("directory", type=output_folder)
@@ -152,7 +155,7 @@ def _import(args: argparse.Namespace) -> int:
     from .importer import import_session
 
     ds = import_session(args.session, sample_rate_hz=args.sample_rate_hz, sections=args.sections, units=args.units,
-                        g_mps2=args.g)
+                        g_mps2=args.g, serial=args.serial)
     path = write_dataset(ds, args.out)
     s = ds.summary()
     print(f"{s['samples']} samples, {s.get('static', 0)} statics, {s.get('rotation', 0)} turns -> {path}")

@@ -48,6 +48,16 @@ CHANNELS = [Channel("acc", "<f8", (3,), "m/s^2", ("x", "y", "z"), "specific forc
             Channel("gyr", "<f8", (3,), "rad/s", ("x", "y", "z"), "angular rate output, B frame")]
 
 
+def default_serial(settings: dict[str, Any]) -> str:
+    """``SIM-IMU-`` and 8 hex digits of the hidden truth (``truth``, ``truth_seed``, ``effects``): simulated IMUs of
+    different truths never share a serial when the stand names none."""
+    import hashlib
+    import json
+
+    hidden = {k: settings.get(k) for k in ("truth", "truth_seed", "effects")}
+    return "SIM-IMU-" + hashlib.sha256(json.dumps(hidden, sort_keys=True).encode()).hexdigest()[:8].upper()
+
+
 class SimImu:
     """A :class:`~metrostand.devices.Sensor` (and ``Checkpointable``) driven by :class:`.source.ImuSource`."""
 
@@ -63,7 +73,7 @@ class SimImu:
         self.rate_hz = self.source.rate_hz
         self.frame_period_s = 1.0 / self.rate_hz  # the plan's duration estimate of a capture
         self.seed = ctx.seed or 0
-        self.serial = str(settings.get("serial", "SIM-IMU-0001"))
+        self.serial = str(settings.get("serial") or default_serial(settings))
         self.counter = 0
 
     def identify(self) -> Identity:

@@ -111,7 +111,7 @@ def _labels_from_sections(n: int, sections_path: Path) -> np.ndarray:
 
 
 def import_session(csv: str | Path, *, sample_rate_hz: float, sections: str | Path | None = None,
-                   units: str = "si", g_mps2: float = 9.81, name: str | None = None) -> ImuDataset:
+                   units: str = "si", g_mps2: float = 9.81, name: str | None = None, serial: str = "") -> ImuDataset:
     """The session as a data set (hand-held: no turntable columns; nominal orientations in ``segments``)."""
     csv = Path(csv)
     cols, part = _read_samples(csv)
@@ -167,7 +167,7 @@ def import_session(csv: str | Path, *, sample_rate_hz: float, sections: str | Pa
         seg_meta[lab] = {"axis_B": axis_b, "rotation_deg": float(np.sign(turn) * 360.0)}
         if units == "counts":
             scales[1, axis] = abs(turn) / (2 * np.pi)
-    sensor = {"name": name or csv.stem, "serial": "", "sample_rate_hz": float(sample_rate_hz), "units": sensor_units,
+    sensor = {"name": name or csv.stem, "serial": serial, "sample_rate_hz": float(sample_rate_hz), "units": sensor_units,
               "mount_deg": [0.0, 0.0, 0.0]}
     if units == "counts":
         sensor["nominal"] = {"acc_scale": scales[0].tolist(), "gyr_scale": scales[1].tolist(),

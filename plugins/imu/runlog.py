@@ -49,8 +49,9 @@ def _truth(stand: dict[str, Any], device: str | None) -> dict[str, Any] | None:
 
 
 def dataset_from_points(points: Sequence[Any], stand: dict[str, Any], nominal: dict[str, Any] | None, name: str, *,
-                        units: dict[str, str] | None = None, test_fraction: float = TEST_FRACTION) -> Any:
-    """An :class:`.dataset.ImuDataset` of the IMU samples of ``points`` (module docstring); ValueError when none."""
+                        units: dict[str, str] | None = None, test_fraction: float = TEST_FRACTION, serial: str = "") -> Any:
+    """An :class:`.dataset.ImuDataset` of the IMU samples of ``points`` (module docstring); ``serial``: the unit
+    under test's (imu.md §5 ``sensor.serial``); ValueError when none."""
     from .dataset import ImuDataset
     from .simulate import SITE, split_roles
 
@@ -85,7 +86,7 @@ def dataset_from_points(points: Sequence[Any], stand: dict[str, Any], nominal: d
     role[np.array(test)] = "test"
     fs = float(1.0 / np.median(np.diff(ts))) if len(ts) > 1 else 1.0
     units = {**SI_UNITS, **(units or {})}
-    sensor = {"name": device or "imu", "sample_rate_hz": round(fs, 9), "units": {"acc": units["acc"], "gyr": units["gyr"]},
+    sensor = {"name": device or "imu", "serial": serial, "sample_rate_hz": round(fs, 9), "units": {"acc": units["acc"], "gyr": units["gyr"]},
               "mount_deg": list(nominal.get("mount_deg") or [0.0, 0.0, 0.0])}
     axes = (nominal.get("turntable") or {}).get("axes")
     ax = np.eye(3) if axes is None else np.array([axes[a] for a in AXES], float)
@@ -118,7 +119,8 @@ def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = N
     info = reader.channels.get(f"/sensor/{device}/readings")
     units = {c.name: c.unit for c in channels_of_schema(info.schema_data)} if info and info.schema_data else None
     try:
-        ds = dataset_from_points(points, stand, nominal, Path(path).stem, units=units)
+        ds = dataset_from_points(points, stand, nominal, Path(path).stem, units=units,
+                                 serial=(reader.run_info().get("unit_under_test") or {}).get("serial") or "")
     except ValueError as exc:
         raise UserError(str(exc), file=path, hint="give the run log of an IMU procedure (procedures/imu_*.yaml)") from None
     ds.path = Path(path)
@@ -150,7 +152,7 @@ def held(ds: Any) -> list[str]:
 # -- the analyses a procedure ends with --------------------------------------------------------------
 def _dataset(points: list[Any], ctx: Any) -> Any:
     ds = dataset_from_points(points, ctx.stand, ctx.nominal, str(ctx.stand.get("name") or "imu"),
-                             test_fraction=float(ctx.args.get("test_fraction", TEST_FRACTION)))
+                             test_fraction=float(ctx.args.get("test_fraction", TEST_FRACTION)), serial=ctx.unit.get("serial") or "")
     if ctx.args.get("dataset"):
         from .dataset import write_dataset
 

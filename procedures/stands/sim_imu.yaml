@@ -19,6 +19,7 @@ devices:
     plugin: sim_imu
     settings:
       mounted_on: table
+      serial: SIM-IMU-0001        # the serial it reports (default: SIM-IMU- and a digest of its hidden truth)
       rate_hz: 200
       truth:
         acc.s_x: 1.0042
