@@ -112,9 +112,9 @@ class Plan:
     def describe(self) -> str:
         lines = [f"{'step':<48} {'moves':>6} {'points':>6}  axis ranges (deg)"]
         for path, s in self.steps.items():
-            rng = ", ".join(f"{a} {lo:g}..{hi:g}" if lo != hi else f"{a} {lo:g}" for a, (lo, hi) in s.ranges.items())
+            rng = ", ".join(f"{a} {_span(lo, hi)}" for a, (lo, hi) in s.ranges.items())
             if s.rates:
-                rates = ", ".join(f"{a} {lo:g}" + (f"..{hi:g}" if hi != lo else "") for a, (lo, hi) in s.rates.items())
+                rates = ", ".join(f"{a} {_span(lo, hi)}" for a, (lo, hi) in s.rates.items())
                 rng += f"{'; ' if rng else ''}rate {rates} deg/s for {s.rate_s:.1f} s"
             lines.append(f"{path:<48} {s.moves:>6} {s.points:>6}  {rng}")
         h, rem = divmod(self.duration_s, 3600)
@@ -125,6 +125,13 @@ class Plan:
             lines.append(f"REJECTED: {len(self.violations)} violation(s) of the stand's limits in {len(steps)} step(s); "
                          "nothing moved (one line per step follows on stderr)")
         return "\n".join(lines)
+
+
+def _span(lo: float, hi: float) -> str:
+    """``lo..hi`` (or ``lo`` alone) of the table, to 1e-6 of a degree or deg/s: an angle computed as 0 may come
+    out as -5.8e-16, which the table should show as 0."""
+    a, b = (f"{round(v, 6) + 0.0:g}" for v in (lo, hi))
+    return a if a == b else f"{a}..{b}"
 
 
 def kinematics_of(stage: Any, limits: Mapping[str, AxisLimits]) -> dict[str, AxisKinematics]:

@@ -154,6 +154,9 @@ def _import(args: argparse.Namespace) -> int:
     from .dataset import write_dataset
     from .importer import import_session
 
+    if (Path(args.out) / "dataset.yaml").exists():
+        raise UserError("holds a data set already (dataset.yaml), and import never overwrites one", file=args.out,
+                        hint="give another --out, or remove the old data set first")
     ds = import_session(args.session, sample_rate_hz=args.sample_rate_hz, sections=args.sections, units=args.units,
                         g_mps2=args.g, serial=args.serial)
     path = write_dataset(ds, args.out)
@@ -219,9 +222,16 @@ def _allan(args: argparse.Namespace) -> int:
 
 
 def _montecarlo(args: argparse.Namespace) -> int:
+    from metrostand.progress import Progress
+
     from .montecarlo import run, table_markdown
 
-    doc = run(args.trials, args.seed, args.workers, {"sigma_source": args.sigma_source})
+    progress = Progress("imu montecarlo", "trials")
+    progress.stage(f"Monte Carlo of the base fit, {args.sigma_source} noise", args.trials)
+    try:
+        doc = run(args.trials, args.seed, args.workers, {"sigma_source": args.sigma_source}, progress=progress)
+    finally:
+        progress.close()
     print(table_markdown(doc))
     if args.json:
         _write_json(doc, args.json)

@@ -12,7 +12,7 @@ noise estimated from the scatter within the statics, each triad's rows scaled by
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -40,9 +40,10 @@ def trial(job: tuple[int, int, dict[str, Any]]) -> dict[str, Any]:
             "chi2_dof": res.chi2_dof}
 
 
-def run(trials: int = TRIALS, seed: int = 1, workers: int | None = None, des: dict[str, Any] | None = None) -> dict[str, Any]:
+def run(trials: int = TRIALS, seed: int = 1, workers: int | None = None, des: dict[str, Any] | None = None,
+        progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     des = {**DESIGN, **(des or {})}
-    out = map_trials(trial, [(seed * 100003 + k, seed, des) for k in range(trials)], workers)
+    out = map_trials(trial, [(seed * 100003 + k, seed, des) for k in range(trials)], workers, progress=progress)
     err = np.array([o["error"] for o in out])
     sig = np.array([o["sigma"] for o in out])
     crb = np.array([o["crb"] for o in out])

@@ -192,7 +192,8 @@ def summarize(doc: dict[str, Any]) -> list[str]:
         return [f"{name}: N {a['N']:.3g}" + (f", B {a['B']:.3g}" if a.get("B") else "") for name, a in doc["axes"].items()]
     if doc.get("format") == "imu-calibration/1":
         m = doc["metrics"]
+        static = sum(s["samples"] for s in m["segments"] if s["kind"] == "static" and s["role"] == "cal")
         return [f"χ²/dof acc {m['chi2_dof']['acc']:.3f}, gyr {m['chi2_dof']['gyr']:.3f}; static specific force rms "
-                f"{m['static_specific_force_rms_mps2']['cal']:.3g} m/s² over {doc['solver']['samples']} samples"]
+                f"{m['static_specific_force_rms_mps2']['cal']:.3g} m/s² over {static} static samples"]
     return [f"causes: {', '.join(c['effect'] for c in doc.get('causes', [])) or 'none'}; "
             f"unobservable: {', '.join(doc.get('unobservable', [])) or 'none'}"]
