@@ -105,10 +105,15 @@ def _json_line(path, key):
 
 
 @real
-def test_reversed_section_is_named_reversed(tmp_path, capsys):
-    s = _sections(tmp_path, y_a={"start": 4152, "end": 3740})
+@pytest.mark.parametrize("name, start, end, words", [
+    ("y_a", 4152, 3740, "range 4152..3740 is reversed"),  # finding 15: not "outside the samples"
+    ("x_a", 1200, 2361, "range 1200..2361 overlaps section 'x_p' (540..1271)"),  # finding 6
+    ("z_a", 5376, 5381, "range 5376..5381 has 5 sample(s), at least 10"),  # finding 6: here, not in samples.csv
+])
+def test_bad_section_is_refused_at_its_json_line(name, start, end, words, tmp_path, capsys):
+    s = _sections(tmp_path, **{name: {"start": start, "end": end}})
     line = _one_line(capsys, _import(tmp_path, s))
-    assert f"sections.json:{_json_line(s, 'y_a')}:" in line and "y_a: range 4152..3740 is reversed" in line
+    assert f"sections.json:{_json_line(s, name)}:" in line and f"{name}: {words}" in line
 
 
 @real
@@ -150,20 +155,6 @@ def test_wrong_units_make_the_result_suspect(small, tmp_path, capsys):
     doc = json.loads((tmp_path / "cal.json").read_text())
     assert not doc["checks"]["scales"]["ok"] and {f["parameter"] for f in doc["checks"]["scales"]["far"]} == {
         "gyr.s_x", "gyr.s_y", "gyr.s_z"}
-
-
-@real
-def test_overlapping_sections_are_refused(tmp_path, capsys):
-    s = _sections(tmp_path, x_a={"start": 1200, "end": 2361})
-    line = _one_line(capsys, _import(tmp_path, s))
-    assert f"sections.json:{_json_line(s, 'x_a')}:" in line and "x_a: range 1200..2361 overlaps section 'x_p' (540..1271)" in line
-
-
-@real
-def test_short_section_is_refused_at_its_json_line(tmp_path, capsys):
-    s = _sections(tmp_path, z_a={"start": 5376, "end": 5381})
-    line = _one_line(capsys, _import(tmp_path, s))
-    assert f"sections.json:{_json_line(s, 'z_a')}:" in line and "z_a: range 5376..5381 has 5 sample(s), at least 10" in line
 
 
 @real
