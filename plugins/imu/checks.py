@@ -82,7 +82,13 @@ def headline(checks: dict[str, Any], data: str) -> str | None:
     """The first line of ``calibrate``'s output for a flagged result (None when every check passes)."""
     if checks["ok"]:
         return None
-    sc = checks.get("scales", {"ok": True})
+    return (f"SUSPECT RESULT: {'; '.join(findings(checks))} — check those segments, then run "
+            f"`metrostand diagnose {data} --json DIAGNOSIS.json`")
+
+
+def findings(checks: dict[str, Any]) -> list[str]:
+    """What each failed check of a ``checks`` block found, one phrase a check (empty when every check passes)."""
+    sc = checks.get("scales", {"ok": True})  # a document written before the scale check has none
     parts = [] if sc["ok"] else [
         ", ".join(f"{f['parameter']} {f['value']:.4g} (nominal {f['nominal']:.4g})" for f in sc["far"])
         + f" far from the nominal scale (|s/nominal − 1| > {sc['bound']:g}): check {SCALE_CAUSES}"]
@@ -92,5 +98,4 @@ def headline(checks: dict[str, Any], data: str) -> str | None:
         named = "; ".join(f"sample {s['sample']} ({s['segment']}, t {s['t_s']:.3f} s) χ² {s['chi2']:.1f}"
                           for s in o["samples"][:NAMED])
         parts.append(f"{o['count']} sample{'s' * (o['count'] > 1)} beyond χ² {o['threshold_chi2']:.1f} (6 outputs): {named}")
-    return (f"SUSPECT RESULT: {'; '.join(parts)} — check those segments, then run "
-            f"`metrostand diagnose {data} --json DIAGNOSIS.json`")
+    return parts
