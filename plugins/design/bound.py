@@ -17,6 +17,7 @@ problem over swept lines, with :func:`bound_on`).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -29,7 +30,21 @@ from . import information as inf
 from .margin import DEFAULT, APriori
 from .tracks import Candidate, layout, nominal_model
 
-POOL = Candidate(half_width_deg=5.0, side=17, inner_stations=6)
+# the pool's point spacing (deg) and inner-axis stations: 17 × 17 points of ±5° at the default margin. A pool that
+# follows a wider usable field keeps the spacing and grows (its points a superset: its bound can only be lower); at
+# the same 17 a side it would be coarser (measured with --a-priori star_deg=0.05 principal_point_px=5: ±5.5°, bound
+# 0.388 of the paper's time against 0.378 with the ±5° pool that cut the image there)
+POOL_SPACING_DEG, POOL_STATIONS = 0.625, 6
+
+
+def pool_of(nominal: dict[str, Any], prior: APriori = DEFAULT) -> Candidate:
+    """The bound's pool of points: the grid of :data:`POOL_SPACING_DEG` over the whole usable image, out to the first
+    of its points at or beyond the wider axis' usable half field (:func:`.sweeps.usable_field`), so that it reaches
+    every point a candidate grid can (17 × 17 points of ±5.0° at the default margin)."""
+    from .sweeps import usable_field
+
+    n = math.ceil(max(usable_field(nominal, prior).values()) / POOL_SPACING_DEG - 1e-9)
+    return Candidate(half_width_deg=n * POOL_SPACING_DEG, side=2 * n + 1, inner_stations=POOL_STATIONS)
 
 
 @dataclass
@@ -120,11 +135,11 @@ def bound_on(model: MultiFovModel, p: np.ndarray, obs: Observations, group: np.n
 
 
 def information_bound(nominal: dict[str, Any], sigma_px: float, targets: dict[str, float], frame_period_s: float,
-                      pool: Candidate = POOL, rounds: int = 25, inner: int = 60, prior: APriori = DEFAULT) -> Bound:
+                      pool: Candidate | None = None, rounds: int = 25, inner: int = 60, prior: APriori = DEFAULT) -> Bound:
     """The bound for ``targets`` (σ per quantity, model units) with ``sigma_px`` per frame over ``pool``'s points (those
-    inside the edge margin of ``prior``)."""
+    inside the edge margin of ``prior``; default :func:`pool_of`)."""
     model, p = nominal_model(nominal)
-    lay = layout(nominal, pool, prior=prior)
+    lay = layout(nominal, pool or pool_of(nominal, prior), prior=prior)
     n = len(lay.fov())
     obs = Observations(lay.fov(), lay.angles(), np.zeros(n))
     best_lower, best_upper, best_xi, support = bound_on(model, p, obs, np.arange(n), sigma_px, targets, rounds, inner)
