@@ -189,7 +189,9 @@ def allan_analysis(points: list[Any], ctx: Any) -> dict[str, Any]:
 
 def summarize(doc: dict[str, Any]) -> list[str]:
     if "axes" in doc and "units" in doc:  # an Allan report
-        return [f"{name}: N {a['N']:.3g}" + (f", B {a['B']:.3g}" if a.get("B") else "") for name, a in doc["axes"].items()]
+        from .allan import axis_line
+
+        return [axis_line(name, a, doc["units"][name[:3]]) for name, a in doc["axes"].items()]
     if doc.get("format") == "imu-calibration/1":
         m = doc["metrics"]
         static = sum(s["samples"] for s in m["segments"] if s["kind"] == "static" and s["role"] == "cal")
