@@ -48,7 +48,7 @@ def prepare(procedure: str | Path, stand: str | Path, registry: Any, sets: list[
     where the procedure's relative file references resolve (default: its folder)."""
     proc = load_procedure(procedure, registry, base_dir=base_dir)
     spec = load_stand(stand, registry)
-    params = proc.resolve(sets)
+    params = proc.resolve(sets, spec)
     messages = list(compile_procedure(proc, spec, params, registry))
     return Prepared(proc, spec, params, messages, registry.all("message_commands"),
                     Path(base_dir).resolve() if base_dir else proc.path.resolve().parent)
@@ -175,6 +175,7 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
         with _starting(stand):  # a resumed log keeps its recorded identities: the devices are not asked again
             devices = device_info(stand_obj) if reader is None else {}
         unit = unit_under_test(prep.stand, devices or (reader.metadata.get("devices", {}) if reader else {}), serial)
+        Runner(stand_obj, registry, prep.params, unit=unit, base_dir=prep.base_dir).check_analyses(prep.messages)
         # hardware time is expensive: a run on the wall clock syncs every point to disk (≈ ms against a
         # settle of seconds); a simulated stand only flushes (SIGKILL-safe), at 1.5 ms a point
         # a resume in place writes a hidden copy first (left behind if killed before the switch; the next resume removes it)

@@ -18,7 +18,8 @@ from metrostand.hooks import Analysis, Command, DataHandler, DeviceKind, Nominal
 
 DATASET_FORMAT = "imu-dataset/1"  # here, not in .dataset: the CLI registers the handlers without loading numpy
 RUNLOG_FORMAT = "runlog:imu"  # run logs of stands with a device of kind imu (metrostand.formats)
-BUDGET_QUANTITIES = ("gravity", "rate_scale")  # Type B inputs of .budget
+BUDGET_QUANTITIES = ("gravity", "rate_scale", "turntable_angle", "turntable_wobble", "turntable_levelling",
+                     "turn_angle")  # Type B inputs of .budget (the last four: .table_inputs)
 DESIGNS = ("positions24_rates", "positions24", "faces6_rates", "faces6", "single")  # of .simulate, here for the CLI
 
 
@@ -56,6 +57,12 @@ def _acceptance(points: list[Any], ctx: Any) -> dict[str, Any]:
     from .acceptance import run
 
     return run(points, ctx)
+
+
+def _check_acceptance(ctx: Any) -> None:
+    from .acceptance import check_unit
+
+    check_unit(ctx)
 
 
 def _summarize_acceptance(doc: dict[str, Any]) -> list[str]:
@@ -100,7 +107,8 @@ def metrostand_analyses() -> list[Analysis]:
             Analysis("imu_allan", "noise", _allan, "Allan deviation of a static IMU record (IEEE 952 N, B, K)", _summarize,
                      nominal),
             Analysis("imu_acceptance", "acceptance", _acceptance, "a calibrated IMU's residual biases, scale factors and "
-                     "misalignments after its calibration, and noise density", _summarize_acceptance, nominal, MEASUREMENTS)]
+                     "misalignments after its calibration, and noise density", _summarize_acceptance, nominal, MEASUREMENTS,
+                     check=_check_acceptance)]
 
 
 @hookimpl
