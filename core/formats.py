@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any, Callable, Mapping, TypeVar
+from typing import Any, Callable, Iterable, Mapping, TypeVar
 
 T = TypeVar("T")
 RUN_LOG = "runlog:"  # the formats of a run log: this and a device kind of its stand (:func:`run_log_formats`)
@@ -102,3 +102,33 @@ def _key_line(file: Path, key: str) -> int | None:
         if line.startswith(f"{key}:"):
             return n
     return None
+
+
+# -- a data set's hash -------------------------------------------------------------------------------
+def manifest(descriptor: str | Path, files: Iterable[str | Path] = ()) -> list[dict[str, str]]:
+    """A data set's manifest: its descriptor and every file it references (``files``: their paths), as ``{"name",
+    "sha256"}`` sorted by name, names relative to the descriptor's folder (POSIX); a file named twice is listed once."""
+    import os
+
+    from .runlog import sha256_of
+
+    desc = Path(descriptor)
+    folder = desc.parent
+    names = {desc.name} | {Path(os.path.relpath(f, folder)).as_posix() for f in files}
+    return [{"name": n, "sha256": sha256_of(folder / n)} for n in sorted(names)]
+
+
+def manifest_sha256(entries: Iterable[dict[str, str]]) -> str:
+    """The SHA-256 of a data set (docs/archive.md): of its manifest written one line a file, ``<sha256>  <name>\\n``
+    (sha256sum's format), sorted by name, UTF-8."""
+    import hashlib
+
+    text = "".join(f"{e['sha256']}  {e['name']}\n" for e in sorted(entries, key=lambda e: e["name"]))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def dataset_sha256(descriptor: str | Path, names: Iterable[str]) -> str:
+    """The SHA-256 of a data set's manifest (:func:`manifest_sha256`) as its files are now, ``names`` the manifest's
+    (relative to the descriptor's folder; a missing file is an OSError)."""
+    folder = Path(descriptor).parent
+    return manifest_sha256(manifest(descriptor, [folder / n for n in names]))

@@ -374,7 +374,7 @@ def _status_in(url, log):
 
 def test_models_and_migrations_agree(tmp_path):
     """The shipped migrations build exactly the schema the models declare (alembic's autogenerate finds nothing)."""
-    assert schema_differences(str(tmp_path / "m.sqlite")) == ([], "0003")
+    assert schema_differences(str(tmp_path / "m.sqlite")) == ([], "0004")
 
 
 def test_an_imu_calibration_is_filed_under_the_serial_given(tmp_path, capsys):
@@ -478,7 +478,7 @@ def test_an_archive_made_at_the_first_migration_is_brought_forward_on_open(same_
         assert (cal.sensor.serial, cal.budget_source) == ("OLD-1", None)
         version = s.connection().exec_driver_sql("select version_num from alembic_version").scalar()
     archive.close()
-    assert version == "0003" and cal.suspect is None
+    assert version == "0004" and cal.suspect is None and cal.data_path is None
 
 
 def test_an_imu_run_registers_its_imu_and_calibration(tmp_path, capsys, monkeypatch):

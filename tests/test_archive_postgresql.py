@@ -64,7 +64,7 @@ def test_a_certificate_pdf_given_before_its_log_is_filed_under_it_on_postgresql(
 
 
 def test_models_and_migrations_agree_on_postgresql(pg_url):
-    assert schema_differences(pg_url) == ([], "0003")
+    assert schema_differences(pg_url) == ([], "0004")
 
 
 def test_an_unreachable_server_is_one_line(pg_url, capsys):

@@ -69,15 +69,16 @@ def add_file(session: Any, path: str | Path, *, serial: str | None = None, senso
 def register_run(session: Any, path: Path, *, serial: str | None = None, operator: str | None = None,
                  status: str | None = None, update: bool = False) -> tuple[Run, list[str]]:
     """Register (or, with ``update``, bring up to date) the run log ``path`` and the calibrations it holds."""
-    reader = RunLogReader(path)
-    info = reader.require_run()
-    digest, key = sha256_of(path), str(path.resolve())
+    key = str(path.resolve())
     run = session.query(Run).filter_by(log_path=key).one_or_none()
-    if run is not None and not update and run.status != "running":
+    digest = sha256_of(path) if path.is_file() else ""  # not a file: the reader says what it is
+    if run is not None and digest and not update and run.status != "running":  # a changed log says so, damaged or not
         if run.sha256 != digest:
             raise UserError(f"changed since it was registered as run #{run.id} (SHA-256 {run.sha256[:12]}…, now {digest[:12]}…)",
                             file=path, hint="a run log is never rewritten: `metrostand archive verify` lists such logs")
         return run, [f"{path}: already registered as run #{run.id}"]
+    reader = RunLogReader(path)
+    info = reader.require_run()
     item = item_of(reader, serial)
     sensor = sensor_row(session, *item) if item else None
     started = _utc_ns(info.get("epoch_ns"))
@@ -256,7 +257,28 @@ def register_budget_file(session: Any, path: Path, doc: dict[str, Any], *, seria
         n = sum(r.u_source == "budget" for r in cal.results)
         lines.append(f"{path}: budget of calibration #{cal.id}: u from the budget for {n} of {len(cal.results)} quantities")
     cal.budget_source, cal.budget_sha256 = str(path.resolve()), digest
+    if data.get("kind") == "dataset":
+        cal.data_path, cal.data_files, cal.data_sha256 = _dataset_of(data, path)
     return lines
+
+
+def _dataset_of(data: dict[str, Any], path: Path) -> tuple[str, str, str]:
+    """A budget's data set as the archive files it: descriptor, the manifest's names (JSON) and SHA-256, checked against
+    the files now (the data set's SHA-256 is that of its manifest, :func:`metrostand.formats.manifest_sha256`)."""
+    from metrostand.formats import dataset_sha256
+
+    desc = Path(data["path"])
+    desc = desc / "dataset.yaml" if desc.is_dir() else desc
+    names = [e["name"] for e in data.get("manifest") or []]
+    try:
+        now = dataset_sha256(desc, names)
+    except OSError as exc:
+        raise UserError(f"its data set {desc} cannot be read ({exc.strerror}: {exc.filename})", file=path,
+                        hint="register it where its data set is (run from the folder it was budgeted in)") from None
+    if not names or now != data["sha256"]:
+        raise UserError(f"its data set {desc} changed since it was budgeted (SHA-256 of its manifest {data['sha256'][:12]}…, "
+                        f"now {now[:12]}…)", file=path, hint="budget the data set again")
+    return str(desc.resolve()), json.dumps(names), now
 
 
 def _apply_budget(cal: Calibration, result: dict[str, Any], budget: dict[str, Any], path: Path) -> None:

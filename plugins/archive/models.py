@@ -66,6 +66,9 @@ class Calibration(Base):
     budget_source: Mapped[str | None] = mapped_column(Text)  # the metrostand-budget/1 file that gave u, U, k
     budget_sha256: Mapped[str | None] = mapped_column(String(64))
     suspect: Mapped[str | None] = mapped_column(Text)  # what its own checks reject (None: they pass, or it has none)
+    data_path: Mapped[str | None] = mapped_column(Text)  # a data set's descriptor (a budget of a data set)
+    data_files: Mapped[str | None] = mapped_column(Text)  # JSON list: its manifest's names (docs/archive.md)
+    data_sha256: Mapped[str | None] = mapped_column(String(64))  # the SHA-256 of its manifest
     calibrated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     registered_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     sensor: Mapped[Sensor | None] = relationship(back_populates="calibrations")

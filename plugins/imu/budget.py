@@ -49,9 +49,10 @@ class ImuBudget:
     quantities = QUANTITIES
     type_a_includes_per_point = False  # both inputs are per run
 
-    def __init__(self, ds: ImuDataset, res: ImuFit, describe: dict[str, Any] | None = None, failed_checks: list[str] = ()):
+    def __init__(self, ds: ImuDataset, res: ImuFit, describe: dict[str, Any] | None = None, failed_checks: list[str] = (),
+                 data_files: list[Any] = ()):
         self.res, self.g = res, float(ds.site.get("g_mps2", 9.80665))
-        self.failed_checks = list(failed_checks)
+        self.failed_checks, self.data_files = list(failed_checks), list(data_files)
         self.w = row_weights(res.rows, res.sigma_sample)  # the fit's weights
         self.mask = self.w.ravel() > 0
         w = self.w
@@ -130,4 +131,4 @@ def load(path: str, warn: Any = None, reader: Any = None) -> ImuBudget:
     except UndeterminedParametersError as exc:
         raise UserError(str(exc), file=ds.path, hint="a budget needs a calibration: add positions or rates that reveal them") from None
     checks = check(ds, res)
-    return ImuBudget(ds, res, {"result": to_json(ds, res), "checks": checks}, findings(checks))
+    return ImuBudget(ds, res, {"result": to_json(ds, res), "checks": checks}, findings(checks), ds.files())

@@ -30,6 +30,7 @@ KINDS = ("static", "rate", "rotation", "transition")
 ROLES = ("cal", "test")
 LABELS = ("segment", "kind", "role")  # the text columns
 MIN_SAMPLES = 10  # imu.md section 5
+SAMPLES = "samples.csv"  # the samples file beside the descriptor (imu.md section 5)
 RATE_TOL_DPS = 1e-9  # a rate segment's commanded rate may not change by more (file precision)
 RATE_BLOCK_DEG = 15.0  # the fit averages a rate segment over blocks of at most this turn, so that what
 # changes with the table's angle (gravity in the IMU, time offset) keeps its phase; averaging stays exact
@@ -68,6 +69,10 @@ class ImuDataset:
 
     def __len__(self) -> int:
         return len(self.t_s)
+
+    def files(self) -> list[Path]:
+        """The files the data set was read from: its descriptor and its samples (none when not read from files)."""
+        return [self.path, self.path.parent / SAMPLES] if self.path is not None and self.path.suffix != ".mcap" else []
 
     # -- units ------------------------------------------------------------------------------------
     @property
@@ -283,7 +288,7 @@ def read_dataset(path: str | Path) -> ImuDataset:
     site = {"g_mps2": 9.81, "up_T": [0.0, 0.0, 1.0], "north_T": [1.0, 0.0, 0.0], **(doc.get("site") or {})}
     axes = (doc.get("turntable") or {}).get("axes")
     ax = np.eye(3) if axes is None else np.array([axes["outer"], axes["middle"], axes["inner"]], float)
-    csv = desc.parent / "samples.csv"
+    csv = desc.parent / SAMPLES
     cols = _read_csv(csv)
     y = np.column_stack([cols[c] for c in SENSOR])
     if units.get("gyr") == "deg/s":
@@ -480,7 +485,7 @@ def write_dataset(ds: ImuDataset, directory: str | Path) -> Path:
     buf = io.BytesIO()
     buf.write((",".join(COLUMNS) + "\n").encode())
     pcsv.write_csv(pa.table(data), buf, pcsv.WriteOptions(include_header=False, quoting_style="none"))
-    (out / "samples.csv").write_bytes(buf.getvalue())
+    (out / SAMPLES).write_bytes(buf.getvalue())
     return out / "dataset.yaml"
 
 

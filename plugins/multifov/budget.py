@@ -144,9 +144,10 @@ class MultiFovBudget:
     quantities = QUANTITIES
     type_a_includes_per_point = True  # s² = χ²/dof: the residual scatter
 
-    def __init__(self, res: CalibrationResult, describe: dict[str, Any] | None = None, failed_checks: list[str] = ()):
+    def __init__(self, res: CalibrationResult, describe: dict[str, Any] | None = None, failed_checks: list[str] = (),
+                 data_files: list[Any] = ()):
         fit2 = res.stage2
-        self.failed_checks = list(failed_checks)
+        self.failed_checks, self.data_files = list(failed_checks), list(data_files)
         self.model, self.obs = res.model, res.obs.calibration_points()
         self.p_hat, self.free = fit2.p.copy(), fit2.free.copy()
         self.s2 = fit2.chi2 / fit2.dof
@@ -262,7 +263,7 @@ def load(path: str, warn: Any = None, reader: Any = None) -> MultiFovBudget:
     checks = check(res, ds)
     return MultiFovBudget(res, {"dataset": ds.summary(), "analysis": "multifov two-stage calibration",
                                 "result": res.to_json_dict(), "residual_map": residual_map(res), "checks": checks},
-                          findings(checks))
+                          findings(checks), ds.files())
 
 
 def residual_map(res: CalibrationResult) -> dict[str, Any]:

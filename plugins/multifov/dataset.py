@@ -72,6 +72,10 @@ class Dataset:
     observations: Path | None = None  # the observations CSV the frames were read from, in its row order
     extra: dict[str, Any] = field(default_factory=dict)
 
+    def files(self) -> list[Path]:
+        """The files the data set was read from: its descriptor and its observations (none for a run log's)."""
+        return [self.path, self.observations] if self.path is not None and self.observations is not None else []
+
     @classmethod
     def from_nominal(cls, nominal: dict[str, Any], frames: Frames, name: str = "", **extra: Any) -> Dataset:
         """From a nominal block (``sensor``, ``turntable``, ``star_simulator``, ``centroid_sigma_px``)."""

@@ -43,6 +43,8 @@ class BudgetProblem(Protocol):
     fresh Type A noise; ``describe()`` what the budget document records of the data and the fit.
     ``failed_checks``: what each sanity check of the calibration that ``metrostand calibrate`` fails (its SUSPECT exit
     3: the χ² band, gross outliers) found, one phrase a check, the plugin's own checks; empty when they pass.
+    ``data_files``: the files a data set was read from (its descriptor and every file it references; the data set's
+    SHA-256 is of their manifest, :func:`metrostand.formats.manifest_sha256`); empty for a run log.
     ``type_a_includes_per_point``: the Type A uncertainty comes from the residual scatter, which already holds
     every error that varies from point to point: per-point inputs are then listed with their contribution
     but not added (nor drawn by the Monte Carlo, whose noise is at that scatter's level).
@@ -51,6 +53,7 @@ class BudgetProblem(Protocol):
     quantities: tuple[str, ...]
     type_a_includes_per_point: bool
     failed_checks: list[str]
+    data_files: list[Any]
 
     @property
     def measurands(self) -> list[Measurand]: ...

@@ -227,8 +227,12 @@ def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date
     sec("Traceability of the Type B inputs", tables=[{"header": ["input", "value", "u (SI)", "source", "certificate"],
                                                        "rows": [[x["id"], x["declared"], f"{_fmt(x['standard_uncertainty'])} {x['unit']}",
                                                                  x["source"], x["certificate"] or "-"] for x in budget["inputs"]]}])
-    sec("Raw data", [f"The results were computed from {'the run log' if data['kind'] == 'run_log' else 'the data set'} "
-                     f"{Path(data['path']).name}, SHA-256 {data['sha256']}."])
+    sec("Raw data", [f"The results were computed from the run log {Path(data['path']).name}, SHA-256 {data['sha256']}."]
+        if data["kind"] == "run_log" else
+        [f"The results were computed from the data set {Path(data['path']).name}, SHA-256 {data['sha256']} "
+         "of its manifest (the SHA-256 of the lines '<SHA-256>  <name>' of its descriptor and every file it references, "
+         "sorted by name):"], [{"header": ["file", "SHA-256"], "rows": [[e["name"], e["sha256"]] for e in data.get("manifest", [])]}]
+        if data["kind"] == "dataset" else [])
     conf = cert.conformity
     if conf is None:
         sec("Statement of conformity", ["No tolerances were given: no statement of conformity is made."])

@@ -16,18 +16,24 @@ FORMAT = schema_format("metrostand-budget-1.schema.json")  # metrostand-budget/1
 DEFAULT_FORMAT = "multifov-dataset/1"  # run logs of no device kind a model budgets: the flagship analysis
 
 
-def provenance(path: str | Path, metadata: dict[str, dict[str, str]] | None) -> dict[str, Any]:
+def provenance(path: str | Path, metadata: dict[str, dict[str, str]] | None, files: list[Any] = ()) -> dict[str, Any]:
     """What the budget records of its data: path, SHA-256 and, for a run log (``metadata``: its metadata, as
-    :func:`run_log` read it), the run's metadata and the devices' identities as they reported them."""
+    :func:`run_log` read it), the run's metadata and the devices' identities as they reported them. A run log's
+    SHA-256 is the file's; a data set's (``files``: those it was read from) that of its ``manifest``, the descriptor
+    and every file it references with each one's SHA-256 (:func:`metrostand.formats.manifest_sha256`)."""
+    from metrostand.formats import descriptor, manifest, manifest_sha256
     from metrostand.runlog import sha256_of
 
     p = Path(path)
-    out: dict[str, Any] = {"path": str(p), "sha256": sha256_of(p if p.is_file() else p / "dataset.yaml"),
-                           "kind": "run_log" if p.suffix.lower() == ".mcap" else "dataset"}
-    if out["kind"] == "run_log":
-        meta = metadata or {}
-        out["run"] = {k: json.loads(v) for k, v in meta.get("run", {}).items()}
-        out["devices"] = {k: json.loads(v).get("identity", {}) for k, v in meta.get("devices", {}).items()}
+    out: dict[str, Any] = {"path": str(p), "kind": "run_log" if p.suffix.lower() == ".mcap" else "dataset"}
+    if out["kind"] == "dataset":
+        out["manifest"] = manifest(descriptor(p)[0], files)
+        out["sha256"] = manifest_sha256(out["manifest"])
+        return out
+    meta = metadata or {}
+    out["sha256"] = sha256_of(p)
+    out["run"] = {k: json.loads(v) for k, v in meta.get("run", {}).items()}
+    out["devices"] = {k: json.loads(v).get("identity", {}) for k, v in meta.get("devices", {}).items()}
     return out
 
 
@@ -128,7 +134,7 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     if suspect is not None and not accept_suspect:
         refuse_suspect(suspect, data, "budget", suspect["remedy"])
     linear = B.linear_budget(problem, inputs)
-    doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data, metadata), "format": model.format},
+    doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data, metadata, getattr(problem, "data_files", [])), "format": model.format},
                            "stand": {"path": str(stand.path), "name": stand.name, "sha256": sha256_of(stand.path)},
                            "inputs": [x.as_dict() for x in inputs], "coverage_probability": B.COVERAGE,
                            "measurands": linear, "analysis": problem.describe(), "software": versions(registry),
