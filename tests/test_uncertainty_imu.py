@@ -101,7 +101,9 @@ def test_imu_run_log_budget(imu, tmp_path):
                      str(root / "procedures" / "stands" / "sim_imu.yaml"), "--out", str(run), "--seed", "3",
                      "--no-progress"]) == 0
     assert cli.main(["calibrate", str(run), "--json", str(tmp_path / "cal.json")]) == 0
-    assert cli.main(["budget", str(run), "--stand", str(imu / "stand.yaml"), "--json", str(tmp_path / "b.json")]) == 0
+    stand = tmp_path / "sim_imu.yaml"  # the run's stand (budget refuses another by name) with the inputs of STAND
+    stand.write_text((root / "procedures" / "stands" / "sim_imu.yaml").read_text() + STAND[STAND.index("uncertainty:"):])
+    assert cli.main(["budget", str(run), "--stand", str(stand), "--json", str(tmp_path / "b.json")]) == 0
     doc, cal = (json.loads((tmp_path / f).read_text()) for f in ("b.json", "cal.json"))
     check_budget(doc)
     held = [f"gyr.s_{a}" for a in "xyz"] + [f"gyr.n_{p}" for p in ("xy", "xz", "yx", "yz", "zx", "zy")]
@@ -119,5 +121,5 @@ def test_imu_run_log_budget(imu, tmp_path):
     cut = tmp_path / "cut.mcap"  # a run killed after its first positions: too few to calibrate
     cut.write_bytes(run.read_bytes()[: run.stat().st_size // 10])
     with pytest.raises(UserError, match="the data cannot determine acc.s_") as info:
-        cli.main(["budget", str(cut), "--stand", str(imu / "stand.yaml"), "--json", str(tmp_path / "c.json"), "--debug"])
+        cli.main(["budget", str(cut), "--stand", str(stand), "--json", str(tmp_path / "c.json"), "--debug"])
     assert info.value.file == cut and "a budget needs a calibration" in str(info.value)

@@ -177,6 +177,16 @@ def notice(budget: dict[str, Any]) -> str | None:
             f"this certificate was issued on request ({ACCEPT_SUSPECT}).")
 
 
+def stand_version(recorded: dict[str, Any] | None) -> list[str]:
+    """What the certificate says of a stand file other than the one the run log recorded (``stand.recorded``)."""
+    if recorded is None or recorded["identical"]:
+        return []
+    parts = [f"{what}: {', '.join(recorded[k])}" for k, what in (("changed", "changed"), ("added", "added"),
+                                                                  ("removed", "removed")) if recorded[k]]
+    return [f"The stand file is not the one the run log recorded (SHA-256 {recorded['sha256']}): "
+            + (f"Type B inputs {'; '.join(parts)}." if parts else "its Type B inputs are the same, other content differs.")]
+
+
 def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date) -> list[dict[str, Any]]:
     """The certificate's sections: ``{"title", "paragraphs": [...], "tables": [{"header", "rows"}], "figures": [...]}``."""
     budget, customer = cert.budget, cert.customer
@@ -204,6 +214,7 @@ def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date
     when = (dt.datetime.fromtimestamp(int(run["epoch_ns"]) / 1e9, dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
             if run.get("epoch_ns") else "not recorded (data set input)")
     sec("Conditions", [f"Stand {budget['stand']['name']} (stand file SHA-256 {budget['stand']['sha256']}).",
+                       *stand_version(budget["stand"].get("recorded")),
                        f"Date of the measurement: {when}.",
                        f"Fit: {analysis.get('points', '?')} points, χ²/dof {_fmt(analysis.get('chi2_dof'), 4)}, "
                        f"{_fmt(analysis.get('dof'), 6)} degrees of freedom.",

@@ -120,6 +120,7 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     metadata, stand_file = (reader.metadata, reader.attachments["stand"]) if reader is not None else (None, None)
     registry = default_registry()
     stand = load_stand(stand_path, registry)
+    recorded = recorded_stand(stand, metadata, stand_file) if reader is not None else None
     model = _model(data, registry.all("uncertainty_models"), stand_file)
     inputs = stand_inputs(stand, model.quantities)
     log = reader
@@ -135,7 +136,8 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
         refuse_suspect(suspect, data, "budget", suspect["remedy"])
     linear = B.linear_budget(problem, inputs)
     doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data, metadata, getattr(problem, "data_files", [])), "format": model.format},
-                           "stand": {"path": str(stand.path), "name": stand.name, "sha256": sha256_of(stand.path)},
+                           "stand": {"path": str(stand.path), "name": stand.name, "sha256": sha256_of(stand.path),
+                                     "recorded": recorded},
                            "inputs": [x.as_dict() for x in inputs], "coverage_probability": B.COVERAGE,
                            "measurands": linear, "analysis": problem.describe(), "software": versions(registry),
                            "monte_carlo": None, "comparison": None, "suspect": suspect}
@@ -144,6 +146,40 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
                                                     seed=seed, workers=workers)
         doc["comparison"] = B.compare(linear, doc["monte_carlo"])
     return doc
+
+
+def recorded_stand(stand: Any, metadata: dict[str, dict[str, str]], recorded: bytes) -> dict[str, Any]:
+    """The stand given (``stand``: loaded) against the one a run log recorded (its ``run`` metadata, its stand
+    attachment ``recorded``): another stand by name is refused (a UserError: the run log was measured on that one);
+    the same stand in another version (a newer file, a recalibrated reference) is taken, and the budget records
+    the ``sha256`` of the recorded file, whether they are ``identical`` and which Type B inputs (by ``id``) are
+    ``changed``, ``added`` or ``removed`` against the recorded file's."""
+    import hashlib
+
+    import yaml
+
+    from metrostand.runlog import sha256_of
+
+    name = json.loads(metadata.get("run", {}).get("stand_name", "null"))
+    text = Path(stand.path).read_text(encoding="utf-8")
+    if name is not None and name != stand.name:
+        line = next((i for i, ln in enumerate(text.splitlines(), 1) if ln.startswith("name:")), None)
+        raise UserError(f"stand {stand.name!r} is not the stand the run log recorded ({name!r})", file=stand.path,
+                        line=line, col=1 if line else None,
+                        hint=f"give the stand file of {name} (the run's, or a newer version of it): the Type B inputs "
+                             "are those of the stand that made the measurement")
+    digest = hashlib.sha256(recorded).hexdigest()
+    mine = _inputs(yaml.safe_load(text))
+    theirs = _inputs(yaml.safe_load(recorded))
+    return {"sha256": digest, "identical": digest == sha256_of(stand.path),
+            "changed": sorted(k for k in mine.keys() & theirs.keys() if mine[k] != theirs[k]),
+            "added": sorted(mine.keys() - theirs.keys()), "removed": sorted(theirs.keys() - mine.keys())}
+
+
+def _inputs(doc: Any) -> dict[str, Any]:
+    """A stand document's Type B inputs by id."""
+    entries = ((doc or {}).get("uncertainty") or {}).get("inputs") or [] if isinstance(doc, dict) else []
+    return {str(e.get("id")): e for e in entries if isinstance(e, dict)}
 
 
 def _without(warn: Any, text: str) -> Any:
