@@ -267,7 +267,8 @@ def load(path: str, warn: Any = None, reader: Any = None) -> MultiFovBudget:
 
 
 def residual_map(res: CalibrationResult) -> dict[str, Any]:
-    """Measured − predicted centroids (px) at their image positions, per FOV (the certificate's residual plot)."""
+    """Measured − predicted centroids (px) at their image positions, per FOV (the certificate's residual plot, with
+    its caption)."""
     o = res.obs
     d = o.uv_px - res.model.predict(res.p, o)[0]
     groups = {}
@@ -275,4 +276,4 @@ def residual_map(res: CalibrationResult) -> dict[str, Any]:
         sel = o.fov == fid
         groups[f"FOV {fid}"] = {"x": np.round(o.uv_px[sel, 0], 2).tolist(), "y": np.round(o.uv_px[sel, 1], 2).tolist(),
                                 "dx": np.round(d[sel, 0], 5).tolist(), "dy": np.round(d[sel, 1], 5).tolist()}
-    return {"unit": "px", "groups": groups}
+    return {"unit": "px", "groups": groups, "caption": "the calibration's residuals at their image positions (px)"}

@@ -64,13 +64,20 @@ CUSTOMER_SCHEMA = {
 
 
 def read_profile(path: str | Path, schema: dict[str, Any]) -> dict[str, Any]:
-    """A lab profile or customer file, validated (errors name file, line and column)."""
-    from metrostand.validation import ValidationFailed, load_yaml, schema_issues
+    """A lab profile or customer file, validated (errors name file, line and column; a tolerance whose lower limit
+    is above its upper one too)."""
+    from metrostand.validation import Issue, ValidationFailed, load_yaml, schema_issues
 
     data, marks, _ = load_yaml(path)
     if data is None:
         raise UserError("the file is empty (expected a YAML mapping)", file=path)
     issues = schema_issues(data, schema, marks)
+    if not issues:
+        for key, lim in (data.get("tolerances") or {}).items():
+            if lim.get("lower") is not None and lim.get("upper") is not None and lim["lower"] > lim["upper"]:
+                line, col = marks.key.get(("tolerances", key, "lower"), (0, 0))
+                issues.append(Issue(str(path), line, col, f"tolerances.{key}", f"lower {lim['lower']:g} is above upper "
+                                    f"{lim['upper']:g} — give the lower limit first (lower ≤ upper)"))
     if issues:
         raise ValidationFailed(issues)
     return data
@@ -85,12 +92,20 @@ def _fmt(x: float | None, digits: int = 2) -> str:
     return f"{x:.{digits}g}"
 
 
-def _value(x: float, u: float) -> str:
-    """A value rounded to the last digit of its two-digit uncertainty."""
-    if not u > 0:
-        return f"{x:.10g}"
-    dec = max(0, 1 - int(math.floor(math.log10(u))))
-    return f"{x:.{dec}f}" if dec < 15 else f"{x:.6e}"
+def value_and_U(x: float, U: float) -> tuple[str, str]:
+    """A result as printed (JCGM 100 §7.2.6): its expanded uncertainty U to two significant digits (trailing zeros
+    kept: 4.0e-4 is '0.00040'), the value rounded to the same decimal place; the one formatting of the results and
+    the conformity tables. U of 0 or not finite: the value to 10 significant digits and U as it is."""
+    if not (U > 0 and math.isfinite(U)):
+        return f"{x:.10g}", f"{U:g}"
+    dec = 1 - math.floor(math.log10(U))
+    if round(U, dec) >= 10.0 ** (2 - dec):  # 0.0996 rounds to 0.10: two digits one place up
+        dec -= 1
+    if dec > 15:
+        return f"{x:.{dec + math.floor(math.log10(max(abs(x), U)))}e}", f"{U:.1e}"
+    if dec >= 0:
+        return f"{x:.{dec}f}", f"{U:.{dec}f}"
+    return f"{round(x, dec):.0f}", f"{round(U, dec):.0f}"
 
 
 @dataclass(frozen=True)
@@ -216,11 +231,11 @@ def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date
     sec("Conditions", [f"Stand {budget['stand']['name']} (stand file SHA-256 {budget['stand']['sha256']}).",
                        *stand_version(budget["stand"].get("recorded")),
                        f"Date of the measurement: {when}.",
-                       f"Fit: {analysis.get('points', '?')} points, χ²/dof {_fmt(analysis.get('chi2_dof'), 4)}, "
-                       f"{_fmt(analysis.get('dof'), 6)} degrees of freedom.",
+                       "Fit: " + (f"{analysis['points']} points, " if analysis.get("points") is not None else "")
+                       + f"χ²/dof {_fmt(analysis.get('chi2_dof'), 4)}, {_fmt(analysis.get('dof'), 6)} degrees of freedom.",
                        "Ambient temperature: not logged by this stand."])
-    res_rows = [[m["key"], _value(m["value"], m["expanded_uncertainty"] / m["coverage_factor"]), _fmt(m["expanded_uncertainty"]),
-                 m["unit"], f"{m['coverage_factor']:.2f}", _fmt(m["effective_dof"], 3)] for m in budget["measurands"]]
+    res_rows = [[m["key"], *value_and_U(m["value"], m["expanded_uncertainty"]), m["unit"], f"{m['coverage_factor']:.2f}",
+                 _fmt(m["effective_dof"], 3)] for m in budget["measurands"]]
     warning = notice(budget)
     sec("Results", [warning] * bool(warning) + ["Each result is followed by its expanded uncertainty U = k·u_c at a "
                                                 "coverage probability of about 95 %."],
@@ -251,10 +266,11 @@ def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date
         sec("Statement of conformity", [f"Decision rule: {conf['rule_text']}.",
                                         "All toleranced quantities conform." if conf["all_pass"] else "Not every toleranced quantity conforms."],
             [{"header": ["quantity", "value", "U", "lower", "upper", "verdict"],
-              "rows": [[r["key"], f"{r['value']:.8g}", _fmt(r["U"]), "-" if r["lower"] is None else f"{r['lower']:g}",
+              "rows": [[r["key"], *value_and_U(r["value"], r["U"]), "-" if r["lower"] is None else f"{r['lower']:g}",
                         "-" if r["upper"] is None else f"{r['upper']:g}", r["verdict"]] for r in conf["items"]]}])
-    sec("Plots", ["Figure 1: share of each input in the combined variance u_c² of every result. Figure 2 (where the "
-                  "analysis provides one): the calibration's residuals at their image positions."],
+    rmap = analysis.get("residual_map")
+    sec("Plots", ["Figure 1: share of each input in the combined variance u_c² of every result."
+                  + (f" Figure 2: {rmap.get('caption') or 'the calibration residuals'}." if rmap else "")],
         figures=["budget", "residuals"])
     sig = lab.get("signatory") or {}
     sec("Authorisation", [f"{sig.get('name', '')} {('— ' + sig['function']) if sig.get('function') else ''}".strip() or "signatory: -",
@@ -459,6 +475,18 @@ def write_html(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], 
                                                  warning=warning), encoding="utf-8")
 
 
+def certificate_number(cert: Certifiable, lab: dict[str, Any], issued: dt.date) -> str:
+    """``<prefix><issue date>-<8 hex digits>``, the digits the start of the SHA-256 of what the certificate is made of
+    (the budget, the customer file with its tolerances and decision rule, the lab profile; canonical JSON): two
+    certificates of one run that differ in any of them have different numbers, the same ones the same number."""
+    import hashlib
+    import json
+
+    made_of = json.dumps({"budget": cert.budget, "customer": cert.customer, "lab": lab}, sort_keys=True, allow_nan=False,
+                         separators=(",", ":"), default=str)
+    return f"{lab['lab'].get('certificate_prefix', 'CAL-')}{issued:%Y%m%d}-{hashlib.sha256(made_of.encode()).hexdigest()[:8]}"
+
+
 def write_certificate(cert: Certifiable, lab: dict[str, Any], out: str | Path, issued: dt.date | None = None) -> dict[str, Path]:
     """certificate.pdf and certificate.html of ``cert`` (checked: ``check_budget(doc).for_customer(customer)``) in
     ``out``; returns their paths."""
@@ -467,7 +495,7 @@ def write_certificate(cert: Certifiable, lab: dict[str, Any], out: str | Path, i
     matplotlib.use("Agg")
     budget = cert.budget
     issued = issued or dt.datetime.now(dt.timezone.utc).date()
-    number = f"{lab['lab'].get('certificate_prefix', 'CAL-')}{issued:%Y%m%d}-{budget['data']['sha256'][:8]}"
+    number = certificate_number(cert, lab, issued)
     secs = content(cert, lab, number, issued)
     rfig = residual_figure(budget)
     figures = {"budget": _png(budget_figure(budget)), "residuals": _png(rfig) if rfig is not None else ""}
