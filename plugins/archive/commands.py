@@ -138,14 +138,16 @@ def _history_run(args: argparse.Namespace) -> int:
             print(f"SUSPECT calibration #{c.id}: {c.suspect}")
     for parameter, entries in h.parameters.items():
         last = entries[-1]
-        change = f"change {last.z:+.2f} u" if last.z is not None else "first"
+        change = f"change {last.z:+.2f} σ" if last.z is not None else "first"
         sources = {e.u_source for e in entries}
         print(f"  {parameter} [{last.unit}]: {last.value:.9g} ± {last.u:.3g} (u from {'/'.join(sorted(sources))}), {change}"
               if last.u is not None else f"  {parameter} [{last.unit}]: {last.value:.9g}, {change}")
     flags = h.flags()
     for parameter, e in flags:
-        print(f"FLAG {parameter}: calibration #{e.calibration} changed by {e.delta:+.4g} {e.unit} = {e.z:+.2f} u since the previous one "
+        print(f"FLAG {parameter}: calibration #{e.calibration} changed by {e.delta:+.4g} {e.unit} = {e.z:+.2f} σ since the previous one "
               f"(beyond k = {K_FLAG:g})")
+    if h.parameters:
+        print("change: in units of the fit σ (Type A) of both calibrations, whatever u a budget gave (docs/archive.md)")
     if args.plot:
         paths = plot_all(h, Path(args.plot))
         print(f"{len(paths)} trend plots in {args.plot}")

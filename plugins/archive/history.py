@@ -1,11 +1,13 @@
 """A sensor's calibrations over time: per parameter, the change since the previous calibration in units of
-the combined uncertainty of that difference, flagged beyond k = 2.
+the standard uncertainty of that difference, flagged beyond k = 2.
 
-For calibrations i−1 and i of a parameter with values x and combined standard uncertainties u (independent
-calibrations), ``z_i = (x_i − x_{i−1}) / sqrt(u_i² + u_{i−1}²)``; ``|z_i| > 2`` is flagged. Where no budget
-exists u is the fit's σ (Type A only, see :class:`.results.Quantity`). Each comparison at k = 2 has a
-false-alarm probability of 4.6 % for normal errors, so a history of many parameters shows some flags by
-chance (docs/archive.md).
+For calibrations i−1 and i of a parameter with values x and fit standard deviations σ (Type A, independent
+calibrations), ``z_i = (x_i − x_{i−1}) / sqrt(σ_i² + σ_{i−1}²)``; ``|z_i| > 2`` is flagged. Like with like: the
+fit's σ on both sides, whether or not a budget gave a calibration its combined uncertainty u (shown beside):
+a budget's Type B inputs (the local g, the table's accuracy) are the same for the calibrations on one stand and
+cancel in a change, and a σ on one side with a u on the other compares unlike quantities. Each comparison at
+k = 2 has a false-alarm probability of 4.6 % for normal errors, so a history of many parameters shows some flags
+by chance (docs/archive.md).
 """
 from __future__ import annotations
 
@@ -33,7 +35,8 @@ class Entry:
     u_source: str
     unit: str
     delta: float | None
-    z: float | None
+    z: float | None  # the change in units of the fit σ of both calibrations (the module docstring)
+    sigma: float | None = None
 
     @property
     def flagged(self) -> bool:
@@ -72,9 +75,9 @@ def history(session: Any, sensor: Sensor) -> History:
             if prev:
                 last = prev[-1]
                 delta = r.value - last.value
-                if r.u is not None and last.u is not None and (r.u > 0 or last.u > 0):
-                    z = delta / math.hypot(r.u, last.u)
-            prev.append(Entry(cal.id, cal.calibrated_at, r.value, r.u, r.u_source, r.unit or "", delta, z))
+                if r.sigma is not None and last.sigma is not None and (r.sigma > 0 or last.sigma > 0):
+                    z = delta / math.hypot(r.sigma, last.sigma)
+            prev.append(Entry(cal.id, cal.calibrated_at, r.value, r.u, r.u_source, r.unit or "", delta, z, r.sigma))
     return History(sensor, cals, series)
 
 

@@ -179,6 +179,17 @@ def suspect_of(doc: dict[str, Any], budget: dict[str, Any] | None = None) -> str
     return None
 
 
+def same_result(session: Any, doc: dict[str, Any]) -> Calibration | None:
+    """The registered calibration without a run log whose every quantity has the value ``doc`` gives (None if none):
+    the same fit of the same data, as ``calibrate``'s document and a budget's ``analysis.result`` of one data set
+    are (they differ in what they add: the checks, the solve time)."""
+    values = {q.parameter: q.value for q in quantities(doc)}
+    for cal in session.query(Calibration).filter_by(format=doc["format"], run_id=None).order_by(Calibration.id):
+        if {r.parameter: r.value for r in cal.results} == values:
+            return cal
+    return None
+
+
 def register_calibration(session: Any, doc: dict[str, Any], source: str, *, run: Run | None, sensor: Sensor | None,
                          when: datetime | None = None, budget: dict[str, Any] | None = None) -> tuple[Calibration, str]:
     """Register one calibration document with its quantities, uncertainties from ``budget`` where it has them
@@ -187,6 +198,9 @@ def register_calibration(session: Any, doc: dict[str, Any], source: str, *, run:
     old = session.query(Calibration).filter_by(doc_sha256=digest).one_or_none()
     if old is not None:
         return old, f"{source}: already registered as calibration #{old.id}"
+    same = same_result(session, doc) if run is None else None
+    if same is not None:
+        return same, f"{source}: already registered as calibration #{same.id} (the same result)"
     if sensor is None:
         raise UserError("no sensor to file it under", file=source.partition("#")[0], hint="give the item's serial with --serial")
     cal = Calibration(format=doc["format"], doc_sha256=digest, source=source, run=run, sensor=sensor, registered_at=now(),
@@ -241,7 +255,9 @@ def register_budget_file(session: Any, path: Path, doc: dict[str, Any], *, seria
     if row is not None and data.get("sha256") and row.sha256 != data["sha256"]:
         raise UserError(f"is the budget of another run log (SHA-256 {data['sha256'][:12]}…, run #{row.id} has {row.sha256[:12]}…)",
                         file=path, hint="give the run log it was made from with --run")
-    cals = [c for c in row.calibrations if c.format == result["format"]] if row is not None else []
+    same = same_result(session, result) if row is None else None  # the calibration document of the same data, if filed
+    cals = ([c for c in row.calibrations if c.format == result["format"]] if row is not None
+            else [same] if same is not None and same.budget_sha256 is None else [])
     digest = sha256_of(path)
     if not cals:
         sensor = row.sensor if row is not None else sensor_row(session, SENSOR_TYPES[result["format"]], serial) if serial else None

@@ -60,7 +60,7 @@ def make_app(archive: Archive) -> Any:
                          _e(c.format), " ".join(_link(f"/certificates/{x.id}", x.path.rsplit("/", 1)[-1], cls="certificate")
                                             for x in c.certificates)] for c in h.calibrations]
             body = [_table(["calibration", "date", "run", "format", "certificates"], cal_rows), "<h2>History per parameter</h2>",
-                    f"<p>change: since the previous calibration, in units of the combined standard uncertainty of the difference; "
+                    f"<p>change: since the previous calibration, in units of the fit σ (Type A) of both calibrations, whatever u a budget gave; "
                     f"flagged beyond k = {K_FLAG:g}</p>"]
             for parameter, entries in h.parameters.items():
                 body += [f"<h3 id=\"{_e(parameter)}\">{_link(f'/sensors/{row.id}/parameters/{quote(parameter)}', parameter)} "
@@ -154,7 +154,7 @@ def _history_table(parameter: str, entries: list) -> str:
     cells = [[f"#{e.calibration}", _when(e.when), f"{e.value:.9g}", _num(e.u), _e(e.u_source),
               (f"{e.z:+.2f}" if e.z is not None else ""), "FLAG" if e.flagged else ""] for e in entries]
     flags = [i for i, e in enumerate(entries) if e.flagged]
-    return _table(["calibration", "date", "value", "u", "u from", "change / u", "flag"], cells, flags, cls="history", data=parameter)
+    return _table(["calibration", "date", "value", "u", "u from", "change / σ", "flag"], cells, flags, cls="history", data=parameter)
 
 
 def _e(text: Any) -> str:
