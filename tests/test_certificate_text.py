@@ -5,20 +5,14 @@ from __future__ import annotations
 
 import json
 import re
-from pathlib import Path
 
 import pytest
+
+from budget_support import RATE_TABLE_STAND
 
 from metrostand import cli
 from metrostand.plugins.uncertainty.certificate import value_and_U
 
-STAND = """name: imu_rate_table
-devices:
-  turntable: {kind: turntable, plugin: sim}
-uncertainty:
-  inputs:
-    - {id: site.gravity, quantity: gravity, distribution: normal, standard_uncertainty: 200, unit: mGal, source: "normal gravity formula"}
-"""
 LAB = "lab: {name: Lab, address: Road 1, certificate_prefix: QAI-}\n"
 
 
@@ -41,7 +35,7 @@ def _cells(html: str, key: str) -> list[list[str]]:
 
 def test_an_imu_certificate_states_only_what_its_budget_has(tmp_path, capsys):
     assert cli.main(["imu", "simulate", str(tmp_path / "ds"), "--rate-hz", "50", "--static-s", "2", "--rate-s", "2"]) == 0
-    (tmp_path / "stand.yaml").write_text(STAND)
+    (tmp_path / "stand.yaml").write_text(RATE_TABLE_STAND)
     (tmp_path / "lab.yaml").write_text(LAB)
     budget = tmp_path / "b.json"
     assert cli.main(["budget", str(tmp_path / "ds" / "dataset.yaml"), "--stand", str(tmp_path / "stand.yaml"), "--json", str(budget)]) == 0
