@@ -1,4 +1,5 @@
-"""``archive verify``: re-hash every registered run log and certificate and name those that changed or vanished."""
+"""``archive verify``: re-hash every registered run log (each of its paths: the run's and its copies') and certificate
+and name those that changed or vanished."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -10,7 +11,7 @@ import json
 from metrostand.formats import dataset_sha256
 from metrostand.runlog import sha256_of
 
-from .models import Calibration, Certificate, Run
+from .models import Calibration, Certificate, Run, RunCopy
 
 
 @dataclass
@@ -26,6 +27,7 @@ def verify(session: Any) -> Report:
     :func:`metrostand.formats.dataset_sha256`) hashed again."""
     rep = Report()
     files = [("run", r.id, r.log_path, r.sha256, r.status == "running", sha256_of) for r in session.query(Run).order_by(Run.id)]
+    files += [("copy of run", c.run_id, c.path, c.run.sha256, False, sha256_of) for c in session.query(RunCopy).order_by(RunCopy.id)]
     files += [("certificate", c.id, c.path, c.sha256, False, sha256_of)
               for c in session.query(Certificate).order_by(Certificate.id)]
     files += [("data set of calibration", c.id, c.data_path, c.data_sha256, False, _manifest_hash(json.loads(c.data_files)))
