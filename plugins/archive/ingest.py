@@ -77,12 +77,12 @@ def register_run(session: Any, path: Path, *, serial: str | None = None, operato
     if run is not None and digest and not update and run.status != "running":  # a changed log says so, damaged or not
         _unchanged(path, digest, run.sha256, f"run #{run.id}")
         return run, [f"{path}: already registered as run #{run.id}"]
-    reader = RunLogReader(path)
-    info = reader.require_run()
-    if run is None:
+    if run is None and digest:  # a copy of a registered run, changed or not, says so before its log is parsed
         copy = _copy_of(session, path, digest)
         if copy is not None:
             return copy
+    reader = RunLogReader(path)
+    info = reader.require_run()
     item = item_of(reader, serial)
     sensor = sensor_row(session, *item) if item else None
     started = _utc_ns(info.get("epoch_ns"))
