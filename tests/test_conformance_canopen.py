@@ -1,5 +1,7 @@
 """The CANopen CiA 402 turntable passes the conformance kit against in-process drives on a virtual CAN bus."""
 import itertools
+import struct
+import time
 
 import pytest
 
@@ -49,3 +51,27 @@ def test_socketcan_vcan_needs_a_kernel_interface():
     except Exception as exc:  # noqa: BLE001 - any failure means no vcan here
         pytest.skip(f"socketcan vcan0 not available on this machine: {type(exc).__name__}: {exc}")
     bus.shutdown()
+
+
+def test_each_response_is_recorded_before_the_next_request(canopen_rig, monkeypatch):
+    """The run log files a frame received under the request before it (what replay feeds back after that request).
+    The relay is held 50 ms before it queues each frame, as a loaded host may preempt python-can's notifier thread
+    between its listeners: every SDO response must still come before the next request in the raw record."""
+    from metrostand.plugins.canopen_turntable.driver import Relay
+
+    queue_frame = Relay.__call__
+
+    def slow(self, msg):
+        time.sleep(0.05)
+        queue_frame(self, msg)
+
+    monkeypatch.setattr(Relay, "__call__", slow)
+    rig = canopen_rig
+    raw = rig.stage.ctx.raw
+    del raw[:]
+    for _ in range(3):
+        rig.stage.position()
+    rig.stage.relay.flush()
+    kinds = ["tx" if d == "tx" else "sdo" if 0x580 <= struct.unpack(">I", b[:4])[0] < 0x600 else "other" for d, b in raw]
+    sdo = [k for k in kinds if k != "other"]
+    assert len(sdo) >= 18 and sdo == ["tx", "sdo"] * (len(sdo) // 2), sdo

@@ -73,7 +73,10 @@ class CanopenTurntable(PolledRateStage):
         self.relay = Relay(ctx)
         self.network = canopen.Network() if network is None else network
         self.network.NOTIFIER_CYCLE = 0.05  # prompt shutdown
-        self.network.listeners.append(self.relay)
+        # first: python-can's notifier calls the listeners one after the other, and the SDO client wakes on the
+        # network's own; after it, a response could reach the relay after the driver had recorded its next request
+        # (a loaded host preempting the notifier between the two), and the run log would file it under that request
+        self.network.listeners.insert(0, self.relay)
         send = self.network.send_message
 
         def send_recorded(can_id: int, data: bytes, remote: bool = False) -> None:
