@@ -71,10 +71,10 @@ def add_file(session: Any, path: str | Path, *, serial: str | None = None, senso
 def register_run(session: Any, path: Path, *, serial: str | None = None, operator: str | None = None,
                  status: str | None = None, update: bool = False) -> tuple[Run, list[str]]:
     """Register (or, with ``update``, bring up to date) the run log ``path`` and the calibrations it holds."""
-    reader = RunLogReader(path)
-    info = reader.require_run()
     digest, key = sha256_of(path), str(path.resolve())
     run = session.query(Run).filter_by(log_path=key).one_or_none()
+    # a registered log is compared by its SHA-256 before it is read: a changed one is that, whether or not the change
+    # also fails the reader's checks (a flipped bit in a chunk does, one elsewhere not)
     if run is not None and not update and run.status != "running":
         _unchanged(path, digest, run.sha256, f"run #{run.id}")
         return run, [f"{path}: already registered as run #{run.id}"]
@@ -82,6 +82,8 @@ def register_run(session: Any, path: Path, *, serial: str | None = None, operato
         copy = _copy_of(session, path, digest)
         if copy is not None:
             return copy
+    reader = RunLogReader(path)
+    info = reader.require_run()
     item = item_of(reader, serial)
     sensor = sensor_row(session, *item) if item else None
     started = _utc_ns(info.get("epoch_ns"))
