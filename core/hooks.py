@@ -118,7 +118,11 @@ class Analysis:
 
     ``nominal``: the stand's nominal section it reads (``AnalysisContext.nominal`` holds it);
     ``measurements``: what it measures; ``measure(result)`` their values from its result, {name: value}
-    (default: the result's ``measurements`` mapping); a value ``None`` means not applicable (skipped)."""
+    (default: the result's ``measurements`` mapping); a value ``None`` means not applicable (skipped);
+    ``check(ctx)``: what it can refuse before anything moves (the stand built, the unit under test known, no point
+    yet: ``ctx.unit``, ``ctx.args``), a UserError (exit 2) that stops the run before its log is written.
+    ``args_schema``: the JSON schema of a procedure analysis step's ``args``, checked when the procedure loads (a
+    value written as an expression ``${...}`` passes) and again, evaluated, when it compiles: before the run."""
 
     name: str
     kind: str  # "calibrator" | "diagnoser" | "acceptance" | ...
@@ -128,6 +132,8 @@ class Analysis:
     nominal: NominalSection | None = None
     measurements: tuple[Measurement, ...] = ()
     measure: Callable[[dict[str, Any]], dict[str, Any]] | None = None
+    check: Callable[[Any], None] | None = None
+    args_schema: dict[str, Any] = field(default_factory=lambda: {"type": "object"})
 
     def values(self, result: dict[str, Any]) -> dict[str, Any]:
         """The values of its measurements in ``result``."""
@@ -207,12 +213,14 @@ class RunOption:
 
 @dataclass
 class Emulator:
-    """A device emulator ``metrostand emulate NAME [--listen ADDR]`` can run in the foreground."""
+    """A device emulator ``metrostand emulate NAME [--listen ADDR]`` can run in the foreground. ``settings_schema``:
+    the JSON schema ``--settings FILE`` is checked against (located errors) before ``serve`` gets the settings."""
 
     name: str
     help: str
     serve: Callable[[str | None, dict[str, Any]], None]
     default_listen: str | None = None
+    settings_schema: dict[str, Any] = field(default_factory=lambda: {"type": "object"})
 
 
 @dataclass

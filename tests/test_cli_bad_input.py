@@ -42,8 +42,14 @@ def bad(tmp_path_factory) -> Path:
                                              "standard_uncertainty: 200, unit: mGal, source: normal gravity formula}\n")
     (d / "binary.tiff").write_bytes(b"\x00\x01garbage" * 10)
     (d / "junk.json").write_text('{"format": "something else"}')
+    (d / "notjson.json").write_text('{"format": "sky-calibration/1",\n "models": oops}\n')  # a JSON cut by hand
+    (d / "session.csv").write_text("acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n" + "0,0,9.81,0,0,0\n" * 20)
+    (d / "sections_list.json").write_text('[[0, 10], [10, 20]]')  # ranges without their section names
+    (d / "sections_range.json").write_text('{"x_p": [0, 10]}')
     (d / "emu_fault.yaml").write_text("faults:\n  - {kind: bogus}\n")
     (d / "emu_speed.yaml").write_text("speed: fast\n")
+    (d / "emu_nan.yaml").write_text("speed: 20\nsettle_s: .nan\n")
+    (d / "emu_imu_truth.yaml").write_text("truth: {acc.q: 1}\n")
     text = PAPER_PROC.read_text()
     (d / "typo.yaml").write_text(text.replace("\nsteps:", "\nstesp:"))
     (d / "power.yaml").write_text(text.replace('frames: "${frames}"', 'frames: "${9**9**9}"'))
@@ -68,6 +74,11 @@ def bad(tmp_path_factory) -> Path:
     (d / "taken").write_text("")  # where a run log taken.mcap would put its result files
     (d / "level7.yaml").write_text(text.replace("level: 1.0}", "level: 7.0}", 1))
     (d / "analysis_typo.yaml").write_text(text.replace("name: multifov_calibration", "name: multifov_calibraton", 1))
+    assert 'name: multifov_calibration, json: "${result}"}' in text
+    (d / "analysis_loss.yaml").write_text(text.replace('name: multifov_calibration, json: "${result}"}',
+                                                       'name: multifov_calibration, json: "${result}", args: {loss: bogus}}', 1))
+    (d / "analysis_loss_param.yaml").write_text(text.replace("\nparameters:\n", "\nparameters:\n  loss: {type: str, default: linear}\n", 1)
+                                                 .replace('json: "${result}"}', 'json: "${result}", args: {loss: "${loss}"}}', 1))
     (d / "no_capture.yaml").write_text("name: no_capture\nsteps:\n  - move: {outer: 10}\n")
     assert cli.main(["run", str(d / "no_capture.yaml"), "--stand", str(IMU_STAND), "--out", str(d / "imu_empty.mcap"), "--seed", "1"]) == 0
     paper_stand = PAPER_STAND.read_text()
@@ -86,6 +97,7 @@ def bad(tmp_path_factory) -> Path:
     open_archive(str(d / "a.sqlite")).close()  # an empty archive (the read commands refuse a missing one)
     (d / "lab_noaddress.yaml").write_text("lab:\n  name: Lab\n")
     (d / "customer_badkey.yaml").write_text("customer: {name: C}\ntolerances:\n  nosuch: {lower: 1}\n")
+    (d / "customer_inf.yaml").write_text("customer: {name: C}\ntolerances:\n  f[1]: {lower: -.inf, upper: 2}\n")
     assert cli.main(["simulate", str(d / "ds"), "--frames", "2", "--half-width", "0.5", "--step", "0.25"]) == 0
     assert cli.main(["imu", "simulate", str(d / "imu_ds"), "--design", "single", "--static-s", "2", "--rate-hz", "50"]) == 0
     (d / "imu_cal_cut.json").write_text('{"format": "imu-calibration/1", "parameters": {}}')
@@ -154,8 +166,14 @@ CASES: list[tuple[list[str], str]] = [
     (["validate", "{d}/nan_safety.yaml"], "nan_safety.yaml:39:36: safety.turntable.outer.max_deg: nan is not a finite number — write a finite"),
     (["validate", "{d}/level7.yaml"], "level7.yaml:18:30: steps[0].light.level: 7.0 is greater than the maximum of 1"),
     (["validate", "{d}/analysis_typo.yaml"], "analysis_typo.yaml:32:22: steps[3].analysis.name: unknown analysis 'multifov_calibraton'"),
-    (["validate", "{d}/imu_bad_rate.yaml"], "imu_bad_rate.yaml:22:16: devices.imu.settings.rate_hz: -5 is less than or equal to the minimum of 0"),
-    (["validate", "{d}/imu_bad_nominal.yaml"], "imu_bad_nominal.yaml:62:16: nominal.imu.mount_deg: [0, 0] is too short"),
+    (["validate", "{d}/analysis_loss.yaml"], "analysis_loss.yaml:32:76: steps[3].analysis.args.loss: expected one of 'linear', "
+     "'soft_l1', 'huber', 'cauchy', 'arctan', got 'bogus'"),
+    (["run", "{d}/analysis_loss.yaml", "--stand", "{paper_stand}", "--out", "{d}/dead.mcap"], "analysis_loss.yaml:32:76: "
+     "steps[3].analysis.args.loss: expected one of 'linear', 'soft_l1', 'huber', 'cauchy', 'arctan', got 'bogus'"),
+    (["run", "{d}/analysis_loss_param.yaml", "--stand", "{paper_stand}", "--set", "loss=bogus", "--out", "{d}/dead.mcap"],
+     "analysis_loss_param.yaml:33:76: steps[3].analysis.args.loss: expected one of 'linear', 'soft_l1', 'huber', 'cauchy', 'arctan'"),
+    (["validate", "{d}/imu_bad_rate.yaml"], "imu_bad_rate.yaml:23:16: devices.imu.settings.rate_hz: -5 is less than or equal to the minimum of 0"),
+    (["validate", "{d}/imu_bad_nominal.yaml"], "imu_bad_nominal.yaml:63:16: nominal.imu.mount_deg: [0, 0] is too short"),
     (["validate", "{d}/binary.yaml"], "binary.yaml:1:1: not a YAML file (byte 0x89 is not UTF-8 text)"),
     (["validate", "{d}/typo.yaml"], "typo.yaml:17:1: stesp: unknown key 'stesp', did you mean 'steps'?"),
     (["validate", "{d}/power.yaml"], "exponent 3.87e+08 beyond the expression bounds"),
@@ -183,6 +201,12 @@ CASES: list[tuple[list[str], str]] = [
     (["diagnose", "{d}/imu_empty.mcap", "--json", "{d}/g.json"], "imu_empty.mcap: no IMU samples"),
     # imu (the IMU plugin's tools)
     (["imu", "import", "{d}/nosuch.csv", "--sample-rate-hz", "100", "--out", "{d}/imu"], "nosuch.csv: no such session file"),
+    (["imu", "import", "{d}/session.csv", "--sections", "{d}/notjson.json", "--sample-rate-hz", "100", "--out", "{d}/imu"],
+     "notjson.json:2:12: not JSON (Expecting value) — give --sections a JSON object {section: {start, end}, ...}"),
+    (["imu", "import", "{d}/session.csv", "--sections", "{d}/sections_list.json", "--sample-rate-hz", "100", "--out", "{d}/imu"],
+     "sections_list.json:1:1: not a JSON object of sections — give --sections a JSON object"),
+    (["imu", "import", "{d}/session.csv", "--sections", "{d}/sections_range.json", "--sample-rate-hz", "100", "--out", "{d}/imu"],
+     "sections_range.json:1:2: x_p: range [0, 10] is not {start, end} in whole sample indices"),
     (["imu", "simulate", "{d}/imu_sim", "--effect", "nosuch:x=1"], "--effect nosuch: not an IMU effect"),
     (["imu", "allan", "{d}/nosuch.yaml", "--json", "{d}/a.json"], "nosuch.yaml: no such data set descriptor"),
     (["imu", "montecarlo", "--trials", "x"], "argument --trials: expected an integer >= 1, got 'x'"),
@@ -222,11 +246,18 @@ CASES: list[tuple[list[str], str]] = [
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{paper_stand}", "--json", "{d}/b.json", "--mc-batch", "0"], "--mc-batch"),
     # certificate (budget document, lab profile, customer file)
     (["certificate", "{d}/nosuch.json", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"], "nosuch.json: no such file"),
-    (["certificate", "{d}/junk.json", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"], "not a budget document"),
+    (["certificate", "{d}/junk.json", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"],
+     "junk.json: not a metrostand-budget/1 document — give the JSON that metrostand budget wrote"),
+    (["certificate", "{d}/notjson.json", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"],
+     "notjson.json:2:12: not JSON (Expecting value) — give the JSON that metrostand budget wrote"),
     (["certificate", "{d}/binary.yaml", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"], "binary.yaml"),
     (["certificate", "{d}/budget_cut.json", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"], "budget_cut.json: (top): 'data' is a required property"),
     (["certificate", "{d}/budget.json", "--lab", "{d}/lab_noaddress.yaml", "--out", "{d}/cert"], "lab_noaddress.yaml:2:3: lab: missing required field 'address'"),
-    (["certificate", "{d}/budget.json", "--lab", "{d}/lab.yaml", "--customer", "{d}/customer_badkey.yaml", "--out", "{d}/cert"], "customer_badkey.yaml: tolerances for nosuch"),
+    (["certificate", "{d}/budget.json", "--lab", "{d}/lab.yaml", "--customer", "{d}/customer_badkey.yaml", "--out", "{d}/cert"],
+     "customer_badkey.yaml:3:3: tolerances for nosuch: not among the budget's measurands (f[1]) — name measurands of the budget"),
+    (["certificate", "{d}/budget.json", "--lab", "{d}/lab.yaml", "--customer", "{d}/customer_inf.yaml", "--out", "{d}/cert"],
+     "customer_inf.yaml:3:17: tolerances.f[1].lower: -inf is not a finite number — write a finite value (no .nan, .inf)"),
+    (["certificate", "{d}/budget.json", "--lab", "{d}/empty.yaml", "--out", "{d}/cert"], "empty.yaml:1:1: (top): the file is empty (expected a YAML mapping)"),
     (["calibrate", "{d}/binary.yaml", "--json", "{d}/c.json"], "not a YAML file"),
     (["calibrate", "{d}/nan_cell/dataset.yaml", "--json", "{d}/c.json"], "observations.csv:4:9: v_px: non-numeric value 'abc' — write "
      "the measured number there, or remove the row of a frame that has none"),
@@ -235,7 +266,7 @@ CASES: list[tuple[list[str], str]] = [
     (["calibrate", "{d}/few_fov3/dataset.yaml", "--json", "{d}/c.json"], "few_fov3/dataset.yaml: too few points to determine yaw[3], "
      "pitch[3], roll[3], f[3], x0[3], y0[3] (points per FOV: {1: 20, 2: 20, 3: 2}) — the data set holds 2 calibration points of FOV 3 "
      "(3 needed): add points of that FOV, or hold its parameters with --fixed"),
-    (["calibrate", "{d}/ds/other_format.yaml", "--json", "{d}/c.json"], "other_format.yaml:1: format: 'other-dataset/1' is no data set "
+    (["calibrate", "{d}/ds/other_format.yaml", "--json", "{d}/c.json"], "other_format.yaml:1:1: format: 'other-dataset/1' is no data set "
      "format that calibrate takes (known: imu-dataset/1, multifov-dataset/1) — give a data set of a known format"),
     (["diagnose", "{d}/ds/other_format.yaml", "--json", "{d}/g.json"], "is no data set format that diagnose takes (known: imu-dataset/1, "
      "multifov-dataset/1)"),
@@ -283,7 +314,10 @@ CASES: list[tuple[list[str], str]] = [
     (["sky", "solve", "{d}/binary.tiff", "--fov-deg", "-1"], "argument --fov-deg: expected a finite number > 0 and <= 180"),
     (["sky", "solve", "{d}/binary.tiff", "--gain", "-3"], "argument --gain: expected 'auto' or a number > 0 (e-/ADU), got '-3'"),
     (["sky", "calibrate", "{d}/binary.tiff", "--json", "{d}/k.json"], "binary.tiff: cannot read image (TiffFileError: not a TIFF file"),
-    (["sky", "evaluate", "{d}/nosuch.tiff", "--model", "{d}/junk.json", "--json", "{d}/e.json"], "junk.json: not a sky calibration"),
+    (["sky", "evaluate", "{d}/nosuch.tiff", "--model", "{d}/junk.json", "--json", "{d}/e.json"],
+     "junk.json: not a sky-calibration/1 document — give the OUT.json that 'metrostand sky calibrate' wrote"),
+    (["sky", "evaluate", "{d}/nosuch.tiff", "--model", "{d}/notjson.json", "--json", "{d}/e.json"],
+     "notjson.json:2:12: not JSON (Expecting value) — give the OUT.json that 'metrostand sky calibrate' wrote"),
     (["sky", "evaluate", "{d}/nosuch.tiff", "--model", "{d}/binary.yaml", "--json", "{d}/e.json"], "not a JSON file"),
     (["sky", "centroid-accuracy", "{d}/nosuch.tiff"], "nosuch.tiff: no such file"),
     # emulate, plugins
@@ -298,7 +332,11 @@ CASES: list[tuple[list[str], str]] = [
     (["emulate", "scpi_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_fault.yaml"], "emu_fault.yaml: emulator settings: "
      "unknown fault kind 'bogus' (known: no_reply, delayed_reply, corrupt, protocol_error, drop_connection, stuck_axis, interlock)"),
     (["emulate", "modbus_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_speed.yaml"],
-     "emu_speed.yaml: emulator settings: could not convert string to float: 'fast' — fix that setting"),
+     "emu_speed.yaml:1:8: setting speed: expected number, got str 'fast' — fix that setting (the modbus_turntable emulator's "
+     "settings: docs/hardware.md)"),
+    (["emulate", "scpi_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_nan.yaml"],
+     "emu_nan.yaml:2:11: setting settle_s: nan is not a finite number — write a finite value (no .nan, .inf)"),
+    (["emulate", "imu", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_imu_truth.yaml"], "emu_imu_truth.yaml: emulator settings: "),
     (["emulate", "scpi_turntable", "--listen", "abc"], "--listen abc: expected host:port with a port number 0..65535, got 'abc'"),
     (["emulate", "imu", "--listen", "127.0.0.1:99999"], "expected host:port with a port number 0..65535"),
     (["plugins", "--nosuch"], "unrecognized arguments: --nosuch"),

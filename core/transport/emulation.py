@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping
 
+from .. import signals
 from ..devices import AxisLimits
 from ..kinematics import AxisKinematics
 
@@ -29,6 +30,25 @@ FAULT_KINDS = ("no_reply", "delayed_reply", "corrupt", "protocol_error", "drop_c
 REQUEST_FAULTS = frozenset(FAULT_KINDS[:5])  # act on one request's answer
 STATE_FAULTS = frozenset(FAULT_KINDS[5:])  # change the emulated device's state
 DEFAULT_DELAY_S = 0.5  # how late a ``delayed_reply`` answers without a ``delay_s`` (s)
+
+FAULTS_SCHEMA: dict[str, Any] = {"type": "array", "items": {"type": "object", "required": ["kind"], "properties": {
+    "kind": {"type": "string"}, "count": {"type": ["integer", "null"], "minimum": 1},
+    "after": {"type": "integer", "minimum": 0}, "delay_s": {"type": "number", "minimum": 0}}}}
+"""An emulator's ``faults`` schedule (its kinds are checked by :class:`FaultPlan`, which names the known ones)."""
+TABLE_SETTINGS: dict[str, Any] = {
+    "speed": {"type": "number", "exclusiveMinimum": 0, "description": "times faster than wall time"},
+    "settle_s": {"type": "number", "minimum": 0},
+    "rate_noise_deg_s": {"type": "number", "minimum": 0, "description": "measured rate noise, uniform within ± this (deg/s)"},
+    "faults": FAULTS_SCHEMA}
+"""The settings of an :class:`EmulatedTable` (JSON-schema properties) that every turntable emulator takes."""
+ANGLES_SCHEMA: dict[str, Any] = {"type": "object", "additionalProperties": {"type": "number"}}
+"""A streaming emulator's fixed table angles without a turntable (``angles_deg``: deg by axis name)."""
+
+
+def emulator_settings_schema(properties: Mapping[str, Any]) -> dict[str, Any]:
+    """The JSON schema of ``metrostand emulate NAME --settings FILE`` (``Emulator.settings_schema``): ``properties``
+    typed; settings it does not name pass to the emulator unchecked, as they always have."""
+    return {"type": "object", "properties": dict(properties)}
 
 
 class ScaledClock:
@@ -297,11 +317,13 @@ def with_requested_emulator(settings: Mapping[str, Any], ctx: Any, start: Callab
 
 
 def serve_until_interrupted(stop: Callable[[], None], banner: str) -> None:
-    """Foreground part of ``metrostand emulate``: print ``banner``, wait for Ctrl-C, then ``stop()``."""
-    try:  # the banner inside: a Ctrl-C right after it is written (a script that waits for it) is caught too
+    """Foreground part of ``metrostand emulate`` and ``archive serve``: print ``banner``, wait for Ctrl-C (or SIGTERM,
+    SIGHUP: :mod:`metrostand.signals`), then ``stop()``."""
+    stopped = threading.Event()
+    restore = signals.install(lambda signum, frame: stopped.set())
+    try:  # the banner inside: a signal right after it is written (a script that waits for it) is caught too
         print(f"{banner} (Ctrl-C to stop)", flush=True)
-        threading.Event().wait()
-    except KeyboardInterrupt:
-        pass
+        stopped.wait()
     finally:
+        restore()
         stop()

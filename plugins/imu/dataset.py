@@ -30,6 +30,8 @@ KINDS = ("static", "rate", "rotation", "transition")
 ROLES = ("cal", "test")
 LABELS = ("segment", "kind", "role")  # the text columns
 MIN_SAMPLES = 10  # imu.md section 5
+RATE_MISMATCH = 0.02  # refuse a descriptor's sample rate this far (relative) from the time column's: the median
+# sample interval is immune to jitter and gaps, a clock's error is ppm, while a wrong rate is off by a factor
 RATE_TOL_DPS = 1e-9  # a rate segment's commanded rate may not change by more (file precision)
 RATE_BLOCK_DEG = 15.0  # the fit averages a rate segment over blocks of at most this turn, so that what
 # changes with the table's angle (gravity in the IMU, time offset) keeps its phase; averaging stays exact
@@ -39,9 +41,9 @@ class DatasetError(UserError):
     """A rejected data set; the CLI prints it as one line (file, line, column, what, what to do)."""
 
     def __init__(self, what: str, path: str | Path, line: int | None = None, column: str | None = None,
-                 hint: str | None = None):
+                 hint: str | None = None, col: int | None = None):
         self.path, self.row_line, self.column = str(path), line, column
-        super().__init__(f"{column}: {what}" if column else what, file=path, line=line, hint=hint)
+        super().__init__(f"{column}: {what}" if column else what, file=path, line=line, col=col, hint=hint)
 
 
 @dataclass
@@ -279,7 +281,13 @@ def read_dataset(path: str | Path) -> ImuDataset:
     units = dict(sensor.get("units") or {})
     for t, allowed in (("acc", ("m/s^2", "counts")), ("gyr", ("deg/s", "rad/s", "counts"))):
         if units.get(t, allowed[0]) not in allowed:
-            raise DatasetError(f"unit {units[t]!r} (known: {', '.join(allowed)})", desc, column=f"sensor.units.{t}")
+            raise descriptor_error(f"unit {units[t]!r} (known: {', '.join(allowed)})", desc, ("sensor", "units", t),
+                                   f"write one of {', '.join(allowed)} (convert other units before writing the data set)")
+        scales = (sensor.get("nominal") or {}).get(f"{t}_scale")
+        if units.get(t) == "counts" and not (isinstance(scales, list) and len(scales) == 3):
+            raise descriptor_error(f"{t} in counts but no nominal.{t}_scale [..3] (counts per SI unit)", desc,
+                                   ("sensor", "units", t), f"give sensor.nominal.{t}_scale from the data sheet "
+                                   "(imu.md §3: the nominal scale of raw counts comes from the data set)")
     site = {"g_mps2": 9.81, "up_T": [0.0, 0.0, 1.0], "north_T": [1.0, 0.0, 0.0], **(doc.get("site") or {})}
     axes = (doc.get("turntable") or {}).get("axes")
     ax = np.eye(3) if axes is None else np.array([axes["outer"], axes["middle"], axes["inner"]], float)
@@ -294,7 +302,30 @@ def read_dataset(path: str | Path) -> ImuDataset:
                     doc.get("truth"), {str(k): dict(v) for k, v in (doc.get("segments") or {}).items()}, desc)
     ds._cache.update({k: v for k, v in cols.items() if k.startswith("codes_")})
     _check_segments(ds, csv, desc)
+    _check_sample_rate(ds, desc)
     return ds
+
+
+def descriptor_error(what: str, desc: Path, key: tuple[str, ...], hint: str) -> DatasetError:
+    """A :class:`DatasetError` at ``key`` (a path of keys) of the descriptor, with its line and column."""
+    from metrostand.validation import load_yaml_text
+
+    line, col = load_yaml_text(desc.read_text(encoding="utf-8"), str(desc))[1].at(key)
+    return DatasetError(what, desc, line, ".".join(key), hint, col)
+
+
+def _check_sample_rate(ds: ImuDataset, desc: Path) -> None:
+    """Refuse a descriptor ``sample_rate_hz`` that the time column contradicts (beyond :data:`RATE_MISMATCH`)."""
+    stated = ds.sensor.get("sample_rate_hz")
+    steps = np.diff(ds.t_s)
+    steps = steps[steps > 0]
+    if not stated or not len(steps):
+        return
+    seen = 1.0 / float(np.median(steps))
+    if abs(seen / float(stated) - 1.0) > RATE_MISMATCH:
+        raise descriptor_error(f"{float(stated):g} Hz, but the samples' t_s step by {1 / seen:.6g} s ({seen:.6g} Hz)", desc,
+                               ("sensor", "sample_rate_hz"), f"state the rate the samples were taken at (more than "
+                               f"{RATE_MISMATCH:.0%} apart), or fix samples.csv's t_s")
 
 
 def _refuse_nonfinite(doc: Any, desc: Path) -> None:
@@ -324,8 +355,8 @@ def _read_csv(csv: Path) -> dict[str, np.ndarray]:
         table = pcsv.read_csv(csv, convert_options=pcsv.ConvertOptions(column_types=types, null_values=[""],
                                                                         strings_can_be_null=False))
     except pa.ArrowInvalid as exc:
-        _locate_bad_number(csv)
-        raise DatasetError(f"unreadable CSV ({exc})", csv) from None
+        locate_bad_cell(csv, [c for c in COLUMNS if c not in LABELS])
+        raise DatasetError(f"unreadable CSV ({exc})", csv, hint="write one line per sample, comma-separated") from None
     if table.num_rows == 0:
         raise DatasetError("no samples after the header", csv, 2, "t_s", hint="one line per sample")
     out: dict[str, Any] = {}
@@ -341,7 +372,8 @@ def _read_csv(csv: Path) -> dict[str, np.ndarray]:
                                    hint="every sample needs all six outputs and its time")
             if not np.isfinite(vals).all():
                 i = int(np.argmax(~np.isfinite(vals)))
-                raise DatasetError(f"not finite: {vals[i]!r}", csv, i + 2, c)
+                raise DatasetError(f"not finite: {vals[i]!r}", csv, i + 2, c,
+                                   hint="every sample needs six finite outputs and a time: fix or drop the line")
         out[c] = vals
     back = np.flatnonzero(np.diff(out["t_s"]) < 0)
     if len(back):
@@ -352,7 +384,8 @@ def _read_csv(csv: Path) -> dict[str, np.ndarray]:
         bad = ~np.isin(labels, allowed)[codes]
         if bad.any():
             i = int(np.argmax(bad))
-            raise DatasetError(f"{out[c][i]!r} is not one of {', '.join(allowed)}", csv, i + 2, c)
+            raise DatasetError(f"{out[c][i]!r} is not one of {', '.join(allowed)}", csv, i + 2, c,
+                               hint=f"write one of {', '.join(allowed)} (imu.md §5)")
     table_empty = np.isnan(np.column_stack([out[c] for c in TABLE]))
     if table_empty.any() and not table_empty.all():
         r, k = np.argwhere(table_empty != table_empty[0, 0])[0] if not table_empty[0, 0] else np.argwhere(~table_empty)[0]
@@ -398,23 +431,37 @@ def _labels(column: Any) -> tuple[np.ndarray, np.ndarray]:
     return labels[order], codes
 
 
-def _locate_bad_number(csv: Path) -> None:
-    """Raise the DatasetError of the first cell of a numeric column that is not a number."""
+def locate_bad_cell(csv: Path, numeric: list[str]) -> None:
+    """Raise the DatasetError of the first line the CSV parser refused: one with another number of cells than
+    the header (a file cut short, a stray comma), or a cell of a ``numeric`` column that is not a number."""
     import csv as csvmod
 
     with csv.open(newline="", encoding="utf-8") as fh:
         reader = csvmod.reader(fh)
         head = next(reader)
-        numeric = [(i, c) for i, c in enumerate(head) if c in COLUMNS and c not in ("segment", "kind", "role")]
+        cols = [(i, c) for i, c in enumerate(head) if c in numeric]
         for line, cells in enumerate(reader, start=2):
-            for i, c in numeric:
-                v = cells[i] if i < len(cells) else ""
+            if len(cells) < len(head):
+                raise DatasetError(f"missing: the line has {len(cells)} cells, the header has {len(head)}"
+                                   f"{' (the file ends inside this line)' if line == _lines(csv) else ''}", csv, line,
+                                   head[len(cells)], hint="complete or drop the line (a copy cut short?)")
+            if len(cells) > len(head):
+                raise DatasetError(f"{len(cells) - len(head)} cell(s) after it: the line has {len(cells)} cells, the "
+                                   f"header has {len(head)}", csv, line, head[-1], hint="remove the stray commas")
+            for i, c in cols:
+                v = cells[i]
                 if v == "":
                     continue
                 try:
                     float(v)
                 except ValueError:
-                    raise DatasetError(f"not a number: {v!r}", csv, line, c) from None
+                    raise DatasetError(f"not a number: {v!r}", csv, line, c, hint="write a number or leave it empty") from None
+
+
+def _lines(path: Path) -> int:
+    """The number of lines of a text file (a last line without its newline counts)."""
+    data = path.read_bytes()
+    return data.count(b"\n") + (not data.endswith(b"\n"))
 
 
 def _check_segments(ds: ImuDataset, csv: Path, desc: Path) -> None:

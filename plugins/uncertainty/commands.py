@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from metrostand.errors import UserError
+from metrostand.errors import UserError, read_document
 from metrostand.hooks import Command
 from metrostand.options import integer, output_file, output_folder
 from metrostand.validation import schema_format
@@ -127,6 +127,8 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     reader = log = None  # the model has its data: the log is let go before the Monte Carlo
     if suspect is not None and not accept_suspect:
         refuse_suspect(suspect, data, "budget", suspect["remedy"])
+    if hasattr(problem, "default_inputs"):  # what the stand should declare and does not: assumed, noted on the budget
+        inputs = inputs + problem.default_inputs(inputs)
     linear = B.linear_budget(problem, inputs)
     doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data, metadata), "format": model.format},
                            "stand": {"path": str(stand.path), "name": stand.name, "sha256": sha256_of(stand.path)},
@@ -150,17 +152,17 @@ def _model(data: str, models: dict[str, Any], stand_file: bytes | None) -> Any:
     (``stand_file``: its stand attachment; None for a data set) by its stand's device kinds
     (:func:`metrostand.formats.first_known`), :data:`DEFAULT_FORMAT`'s for a run log of no kind a model budgets; a
     data set whose descriptor names no format is refused, listing the data set formats known."""
-    from metrostand.formats import RUN_LOG, descriptor, first_known, format_named
+    from metrostand.formats import RUN_LOG, descriptor, first_known
 
     if stand_file is not None:
         fmt = DEFAULT_FORMAT
         model = first_known(data, models, stand=stand_file) or models.get(fmt)
     else:
-        file, doc = descriptor(data)
-        fmt = format_named(doc)
-        if not fmt and isinstance(doc, dict):  # a descriptor naming none is refused: any model's guess would be a wrong one
+        desc = descriptor(data)
+        fmt = desc.format
+        if not fmt and isinstance(desc.doc, dict):  # a descriptor naming none is refused: any model's guess would be a wrong one
             known = ", ".join(sorted(f for f in models if not f.startswith(RUN_LOG))) or "none"
-            raise UserError(f"format: the data set names no format (known: {known})", file=file, line=1, col=1,
+            raise UserError(f"format: the data set names no format (known: {known})", file=desc.file, line=1, col=1,
                             hint="add the line 'format: FORMAT', FORMAT its data's format (one of the known)")
         fmt = fmt or DEFAULT_FORMAT  # not a descriptor readable as YAML: the default's reader says where and why
         model = models.get(fmt)
@@ -204,13 +206,7 @@ def _certificate_configure(p: argparse.ArgumentParser) -> None:
 def _certificate_run(args: argparse.Namespace) -> int:
     from .certificate import CUSTOMER_SCHEMA, LAB_SCHEMA, check_budget, read_profile, write_certificate
 
-    try:
-        budget = json.loads(Path(args.budget).read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise UserError("not a text file", file=args.budget, hint="give the JSON that metrostand budget wrote") from None
-    except json.JSONDecodeError as exc:
-        raise UserError(f"not JSON: {exc.msg}", file=args.budget, line=exc.lineno, col=exc.colno,
-                        hint="give the JSON that metrostand budget wrote") from None
+    budget = read_document(args.budget, FORMAT, "give the JSON that metrostand budget wrote")[0]
     try:
         checked = check_budget(budget)
     except UserError as exc:
@@ -219,13 +215,9 @@ def _certificate_run(args: argparse.Namespace) -> int:
     if budget["suspect"] is not None and not args.accept_suspect:
         refuse_suspect(budget["suspect"], args.budget, "certificate", "a certificate states what the data support: "
                                                                       "repeat the calibration")
-    lab = read_profile(args.lab, LAB_SCHEMA)
-    customer = read_profile(args.customer, CUSTOMER_SCHEMA) if args.customer else None
-    try:
-        cert = checked.for_customer(customer)  # the customer's tolerances name the budget's measurands
-    except UserError as exc:
-        exc.file = args.customer
-        raise
+    lab = read_profile(args.lab, LAB_SCHEMA)[0]
+    customer, marks = read_profile(args.customer, CUSTOMER_SCHEMA) if args.customer else (None, None)
+    cert = checked.for_customer(customer, marks)  # the customer's tolerances name the budget's measurands
     paths = write_certificate(cert, lab, args.out)
     print(f"certificate -> {paths['pdf']}, {paths['html']}")
     return 0
