@@ -13,14 +13,13 @@ from the data (acc: half the difference of the up and down means over g; gyro: t
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from metrostand.errors import UserError, read_text
+from metrostand.errors import UserError, read_json, read_text
 
-from .dataset import MIN_SAMPLES, SENSOR, ImuDataset
+from .dataset import MIN_SAMPLES, SENSOR, DatasetError, ImuDataset, locate_bad_cell
 
 STATICS = {f"{a}_{s}": (k, 1.0 if s == "p" else -1.0) for k, a in enumerate("xyz") for s in ("p", "a")}
 TURNS = {f"{a}_rot": k for k, a in enumerate("xyz")}
@@ -37,7 +36,8 @@ def _read_samples(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray | None]
         table = pcsv.read_csv(pa.py_buffer(text.encode("utf-8")),
                               convert_options=pcsv.ConvertOptions(column_types={"part": pa.string()}))
     except pa.ArrowInvalid as exc:
-        raise UserError(f"unreadable CSV ({exc})", file=path) from None
+        locate_bad_cell(path, [*SENSOR, "n_samples"])
+        raise UserError(f"unreadable CSV ({exc})", file=path, hint="write one line per sample, comma-separated") from None
     missing = [c for c in SENSOR if c not in table.column_names]
     if missing:
         raise UserError(f"missing column(s) {', '.join(missing)}", file=path, line=1,
@@ -46,7 +46,8 @@ def _read_samples(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray | None]
     for c in SENSOR:
         bad = ~np.isfinite(cols[c])
         if bad.any():
-            raise UserError(f"{c}: empty or not a number", file=path, line=int(np.argmax(bad)) + 2)
+            raise DatasetError("empty or not a number", path, int(np.argmax(bad)) + 2, c,
+                               hint="every sample needs six finite outputs: fix or drop the line")
     if "n_samples" in table.column_names:
         cols["n_samples"] = np.asarray(table.column("n_samples").to_numpy(zero_copy_only=False), float)
     part = None
@@ -56,26 +57,55 @@ def _read_samples(path: Path) -> tuple[dict[str, np.ndarray], np.ndarray | None]
     return cols, part
 
 
+def _json_at(text: str, key: str) -> tuple[int, int]:
+    """Line and column (1-based) of the JSON key ``key`` in ``text`` (its first occurrence; 1, 1 if not found)."""
+    import re
+
+    m = re.search(rf'"{re.escape(key)}"\s*:', text)
+    if m is None:
+        return 1, 1
+    return text.count("\n", 0, m.start()) + 1, m.start() - (text.rfind("\n", 0, m.start()) + 1) + 1
+
+
 def _labels_from_sections(n: int, sections_path: Path) -> np.ndarray:
-    try:
-        doc = json.loads(read_text(sections_path, "JSON"))
-    except json.JSONDecodeError as exc:
-        raise UserError(f"not JSON ({exc.msg})", file=sections_path, line=exc.lineno, col=exc.colno,
-                        hint="give --sections a JSON object {section: {start, end}, ...}") from None
+    """Each sample's section label ('' outside every section) from the JSON of ranges; a range that is not one
+    (non-integer ends, reversed, beyond the samples, shorter than imu.md's minimum) or that overlaps another is
+    refused at the section's line."""
+    hint = "give --sections a JSON object {section: {start, end}, ...}"
+    doc, text = read_json(sections_path, hint)
+    if not isinstance(doc, dict):
+        raise UserError("not a JSON object of sections", file=sections_path, line=1, col=1, hint=hint)
+
+    def refuse(name: str, what: str, hint: str) -> UserError:
+        line, col = _json_at(text, name)
+        return UserError(f"{name}: {what}", file=sections_path, line=line, col=col, hint=hint)
+
     labels = np.full(n, "", dtype=object)
     for name, rng in doc.items():
         if name not in STATICS and name not in TURNS:
-            raise UserError(f"unknown section {name!r}", file=sections_path,
-                            hint=f"Ferraris sections are {', '.join(list(STATICS) + list(TURNS))}")
-        a, b = int(rng["start"]), int(rng["end"])
-        if not 0 <= a < b <= n:
-            raise UserError(f"section {name!r}: range {a}..{b} outside the {n} samples", file=sections_path)
+            raise refuse(name, "unknown section", f"Ferraris sections are {', '.join(list(STATICS) + list(TURNS))}")
+        a, b = (rng.get("start"), rng.get("end")) if isinstance(rng, dict) else (None, None)
+        if not (type(a) is int and type(b) is int):
+            raise refuse(name, f"range {rng!r} is not {{start, end}} in whole sample indices",
+                         'write {"start": FIRST, "end": LAST + 1}')
+        if b < a:
+            raise refuse(name, f"range {a}..{b} is reversed (end before start)", "swap start and end")
+        if not 0 <= a <= b <= n:
+            raise refuse(name, f"range {a}..{b} outside the {n} samples (0..{n})", "give sample indices of the session CSV")
+        if b - a < MIN_SAMPLES:
+            raise refuse(name, f"range {a}..{b} has {b - a} sample(s), at least {MIN_SAMPLES} are needed (imu.md §5)",
+                         "give the section its full record")
+        taken = labels[a:b] != ""
+        if taken.any():
+            other = labels[a:b][taken][0]
+            raise refuse(name, f"range {a}..{b} overlaps section {other!r} ({doc[other]['start']}..{doc[other]['end']})",
+                         "give each sample to one section at most")
         labels[a:b] = name
     return labels.astype(str)
 
 
 def import_session(csv: str | Path, *, sample_rate_hz: float, sections: str | Path | None = None,
-                   units: str = "si", g_mps2: float = 9.81, name: str | None = None) -> ImuDataset:
+                   units: str = "si", g_mps2: float = 9.81, name: str | None = None, serial: str = "") -> ImuDataset:
     """The session as a data set (hand-held: no turntable columns; nominal orientations in ``segments``)."""
     csv = Path(csv)
     cols, part = _read_samples(csv)
@@ -84,6 +114,12 @@ def import_session(csv: str | Path, *, sample_rate_hz: float, sections: str | Pa
         labels = _labels_from_sections(n, Path(sections))
     elif part is not None:
         labels = np.where(np.isin(part, list(STATICS) + list(TURNS)), part, "")
+        names, first, count = np.unique(labels, return_index=True, return_counts=True)
+        short = [(f, c, n) for n, f, c in zip(names, first, count) if n and c < MIN_SAMPLES]
+        if short:
+            f, c, n = min(short)
+            raise DatasetError(f"section {n!r} has {c} sample(s), at least {MIN_SAMPLES} are needed (imu.md §5)", csv,
+                               int(f) + 2, "part", hint="give the section its full record")
     else:
         raise UserError("no sections: give --sections RANGES.json or a 'part' column", file=csv)
     missing = [s for s in list(STATICS) + list(TURNS) if not np.any(labels == s)]
@@ -125,7 +161,7 @@ def import_session(csv: str | Path, *, sample_rate_hz: float, sections: str | Pa
         seg_meta[lab] = {"axis_B": axis_b, "rotation_deg": float(np.sign(turn) * 360.0)}
         if units == "counts":
             scales[1, axis] = abs(turn) / (2 * np.pi)
-    sensor = {"name": name or csv.stem, "serial": "", "sample_rate_hz": float(sample_rate_hz), "units": sensor_units,
+    sensor = {"name": name or csv.stem, "serial": serial, "sample_rate_hz": float(sample_rate_hz), "units": sensor_units,
               "mount_deg": [0.0, 0.0, 0.0]}
     if units == "counts":
         sensor["nominal"] = {"acc_scale": scales[0].tolist(), "gyr_scale": scales[1].tolist(),

@@ -24,6 +24,7 @@ import numpy as np
 
 from metrostand.errors import UserError
 from metrostand.limits import RULES, Limit
+from metrostand.validation import Issue, Marks, ValidationFailed, load_validated
 
 from .commands import FORMAT
 
@@ -63,24 +64,19 @@ CUSTOMER_SCHEMA = {
 }
 
 
-def read_profile(path: str | Path, schema: dict[str, Any]) -> dict[str, Any]:
-    """A lab profile or customer file, validated (errors name file, line and column; a tolerance whose lower limit
-    is above its upper one too)."""
-    from metrostand.validation import Issue, ValidationFailed, load_yaml, schema_issues
-
-    data, marks, _ = load_yaml(path)
-    if data is None:
-        raise UserError("the file is empty (expected a YAML mapping)", file=path)
-    issues = schema_issues(data, schema, marks)
-    if not issues:
-        for key, lim in (data.get("tolerances") or {}).items():
-            if lim.get("lower") is not None and lim.get("upper") is not None and lim["lower"] > lim["upper"]:
-                line, col = marks.key.get(("tolerances", key, "lower"), (0, 0))
-                issues.append(Issue(str(path), line, col, f"tolerances.{key}", f"lower {lim['lower']:g} is above upper "
-                                    f"{lim['upper']:g} — give the lower limit first (lower ≤ upper)"))
+def read_profile(path: str | Path, schema: dict[str, Any]) -> tuple[dict[str, Any], Marks]:
+    """A lab profile or customer file, validated as a stand file is (errors name file, line and column; no .nan or
+    .inf; a tolerance whose lower limit is above its upper one), and the marks of its keys."""
+    data, marks = load_validated(path, schema)[:2]
+    issues = []
+    for key, lim in (data.get("tolerances") or {}).items():
+        if lim.get("lower") is not None and lim.get("upper") is not None and lim["lower"] > lim["upper"]:
+            line, col = marks.key.get(("tolerances", key, "lower"), (0, 0))
+            issues.append(Issue(str(path), line, col, f"tolerances.{key}", f"lower {lim['lower']:g} is above upper "
+                                f"{lim['upper']:g} — give the lower limit first (lower ≤ upper)"))
     if issues:
         raise ValidationFailed(issues)
-    return data
+    return data, marks
 
 
 def _fmt(x: float | None, digits: int = 2) -> str:
@@ -114,9 +110,10 @@ class CheckedBudget:
 
     doc: dict[str, Any]
 
-    def for_customer(self, customer: dict[str, Any] | None) -> Certifiable:
-        """With its :func:`conformity` to the ``customer``'s tolerances (a UserError when they name other measurands)."""
-        return Certifiable(self.doc, customer, conformity(self.doc, customer))
+    def for_customer(self, customer: dict[str, Any] | None, marks: Marks | None = None) -> Certifiable:
+        """With its :func:`conformity` to the ``customer``'s tolerances (a UserError when they name other measurands;
+        ``marks``: the customer file's, :func:`read_profile`)."""
+        return Certifiable(self.doc, customer, conformity(self.doc, customer, marks))
 
 
 @dataclass(frozen=True)
@@ -147,8 +144,9 @@ def check_budget(budget: Any) -> CheckedBudget:
     return CheckedBudget(budget)
 
 
-def conformity(budget: dict[str, Any], customer: dict[str, Any] | None) -> dict[str, Any] | None:
-    """Per toleranced measurand: limits, the verdict of the customer's decision rule and its acceptance limits."""
+def conformity(budget: dict[str, Any], customer: dict[str, Any] | None, marks: Marks | None = None) -> dict[str, Any] | None:
+    """Per toleranced measurand: limits, the verdict of the customer's decision rule and its acceptance limits. A
+    tolerance of a measurand the budget has not is a UserError, at its key in the customer file when ``marks``."""
     tol = (customer or {}).get("tolerances") or {}
     if not tol:
         return None
@@ -156,8 +154,10 @@ def conformity(budget: dict[str, Any], customer: dict[str, Any] | None) -> dict[
     by_key = {m["key"]: m for m in budget["measurands"]}
     unknown = [k for k in tol if k not in by_key]
     if unknown:
+        line, col = marks.at(("tolerances", unknown[0]), key=True) if marks else (None, None)
         raise UserError(f"tolerances for {', '.join(unknown)}: not among the budget's measurands "
-                        f"({', '.join(by_key)})", hint="name measurands of the budget")
+                        f"({', '.join(by_key)})", file=marks.file if marks else None, line=line, col=col,
+                        hint="name measurands of the budget")
     rows = []
     for key, lim in tol.items():
         m = by_key[key]
