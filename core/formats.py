@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Mapping, NamedTuple, TypeVar
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Mapping, NamedTuple, TypeVar
 
 if TYPE_CHECKING:
     from .validation import Marks
@@ -115,3 +115,32 @@ def handler(command: str, path: str | Path, own: str | None = None,
                             hint=f"give a data set of a known format, or install the plugin that reads {fmt}")
     return found.run if found else None
 
+
+# -- a data set's hash -------------------------------------------------------------------------------
+def manifest(descriptor: str | Path, files: Iterable[str | Path] = ()) -> list[dict[str, str]]:
+    """A data set's manifest: its descriptor and every file it references (``files``: their paths), as ``{"name",
+    "sha256"}`` sorted by name, names relative to the descriptor's folder (POSIX); a file named twice is listed once."""
+    import os
+
+    from .runlog import sha256_of
+
+    desc = Path(descriptor)
+    folder = desc.parent
+    names = {desc.name} | {Path(os.path.relpath(f, folder)).as_posix() for f in files}
+    return [{"name": n, "sha256": sha256_of(folder / n)} for n in sorted(names)]
+
+
+def manifest_sha256(entries: Iterable[dict[str, str]]) -> str:
+    """The SHA-256 of a data set (docs/archive.md): of its manifest written one line a file, ``<sha256>  <name>\\n``
+    (sha256sum's format), sorted by name, UTF-8."""
+    import hashlib
+
+    text = "".join(f"{e['sha256']}  {e['name']}\n" for e in sorted(entries, key=lambda e: e["name"]))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def dataset_sha256(descriptor: str | Path, names: Iterable[str]) -> str:
+    """The SHA-256 of a data set's manifest (:func:`manifest_sha256`) as its files are now, ``names`` the manifest's
+    (relative to the descriptor's folder; a missing file is an OSError)."""
+    folder = Path(descriptor).parent
+    return manifest_sha256(manifest(descriptor, [folder / n for n in names]))

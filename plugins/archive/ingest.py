@@ -71,17 +71,18 @@ def add_file(session: Any, path: str | Path, *, serial: str | None = None, senso
 def register_run(session: Any, path: Path, *, serial: str | None = None, operator: str | None = None,
                  status: str | None = None, update: bool = False) -> tuple[Run, list[str]]:
     """Register (or, with ``update``, bring up to date) the run log ``path`` and the calibrations it holds."""
-    reader = RunLogReader(path)
-    info = reader.require_run()
-    digest, key = sha256_of(path), str(path.resolve())
+    key = str(path.resolve())
     run = session.query(Run).filter_by(log_path=key).one_or_none()
-    if run is not None and not update and run.status != "running":
+    digest = sha256_of(path) if path.is_file() else ""  # not a file: the reader says what it is
+    if run is not None and digest and not update and run.status != "running":  # a changed log says so, damaged or not
         _unchanged(path, digest, run.sha256, f"run #{run.id}")
         return run, [f"{path}: already registered as run #{run.id}"]
-    if run is None:
+    if run is None and digest:  # a copy of a registered run, changed or not, says so before its log is parsed
         copy = _copy_of(session, path, digest)
         if copy is not None:
             return copy
+    reader = RunLogReader(path)
+    info = reader.require_run()
     item = item_of(reader, serial)
     sensor = sensor_row(session, *item) if item else None
     started = _utc_ns(info.get("epoch_ns"))
@@ -205,6 +206,17 @@ def suspect_of(doc: dict[str, Any], budget: dict[str, Any] | None = None) -> str
     return None
 
 
+def same_result(session: Any, doc: dict[str, Any]) -> Calibration | None:
+    """The registered calibration without a run log whose every quantity has the value ``doc`` gives (None if none):
+    the same fit of the same data, as ``calibrate``'s document and a budget's ``analysis.result`` of one data set
+    are (they differ in what they add: the checks, the solve time)."""
+    values = {q.parameter: q.value for q in quantities(doc)}
+    for cal in session.query(Calibration).filter_by(format=doc["format"], run_id=None).order_by(Calibration.id):
+        if {r.parameter: r.value for r in cal.results} == values:
+            return cal
+    return None
+
+
 def register_calibration(session: Any, doc: dict[str, Any], source: str, *, run: Run | None, sensor: Sensor | None,
                          when: datetime | None = None, budget: dict[str, Any] | None = None) -> tuple[Calibration, str]:
     """Register one calibration document with its quantities, uncertainties from ``budget`` where it has them
@@ -213,6 +225,9 @@ def register_calibration(session: Any, doc: dict[str, Any], source: str, *, run:
     old = session.query(Calibration).filter_by(doc_sha256=digest).one_or_none()
     if old is not None:
         return old, f"{source}: already registered as calibration #{old.id}"
+    same = same_result(session, doc) if run is None else None
+    if same is not None:
+        return same, f"{source}: already registered as calibration #{same.id} (the same result)"
     if sensor is None:
         raise UserError("no sensor to file it under", file=source.partition("#")[0], hint="give the item's serial with --serial")
     cal = Calibration(format=doc["format"], doc_sha256=digest, source=source, run=run, sensor=sensor, registered_at=now(),
@@ -267,7 +282,9 @@ def register_budget_file(session: Any, path: Path, doc: dict[str, Any], *, seria
     if row is not None and data.get("sha256") and row.sha256 != data["sha256"]:
         raise UserError(f"is the budget of another run log (SHA-256 {data['sha256'][:12]}…, run #{row.id} has {row.sha256[:12]}…)",
                         file=path, hint="give the run log it was made from with --run")
-    cals = [c for c in row.calibrations if c.format == result["format"]] if row is not None else []
+    same = same_result(session, result) if row is None else None  # the calibration document of the same data, if filed
+    cals = ([c for c in row.calibrations if c.format == result["format"]] if row is not None
+            else [same] if same is not None and same.budget_sha256 is None else [])
     digest = sha256_of(path)
     if not cals:
         sensor = row.sensor if row is not None else sensor_row(session, SENSOR_TYPES[result["format"]], serial) if serial else None
@@ -283,7 +300,28 @@ def register_budget_file(session: Any, path: Path, doc: dict[str, Any], *, seria
         n = sum(r.u_source == "budget" for r in cal.results)
         lines.append(f"{path}: budget of calibration #{cal.id}: u from the budget for {n} of {len(cal.results)} quantities")
     cal.budget_source, cal.budget_sha256 = str(path.resolve()), digest
+    if data.get("kind") == "dataset":
+        cal.data_path, cal.data_files, cal.data_sha256 = _dataset_of(data, path)
     return lines
+
+
+def _dataset_of(data: dict[str, Any], path: Path) -> tuple[str, str, str]:
+    """A budget's data set as the archive files it: descriptor, the manifest's names (JSON) and SHA-256, checked against
+    the files now (the data set's SHA-256 is that of its manifest, :func:`metrostand.formats.manifest_sha256`)."""
+    from metrostand.formats import dataset_sha256
+
+    desc = Path(data["path"])
+    desc = desc / "dataset.yaml" if desc.is_dir() else desc
+    names = [e["name"] for e in data.get("manifest") or []]
+    try:
+        now = dataset_sha256(desc, names)
+    except OSError as exc:
+        raise UserError(f"its data set {desc} cannot be read ({exc.strerror}: {exc.filename})", file=path,
+                        hint="register it where its data set is (run from the folder it was budgeted in)") from None
+    if not names or now != data["sha256"]:
+        raise UserError(f"its data set {desc} changed since it was budgeted (SHA-256 of its manifest {data['sha256'][:12]}…, "
+                        f"now {now[:12]}…)", file=path, hint="budget the data set again")
+    return str(desc.resolve()), json.dumps(names), now
 
 
 def _apply_budget(cal: Calibration, result: dict[str, Any], budget: dict[str, Any], path: Path) -> None:

@@ -74,12 +74,13 @@ class ImuBudget:
     quantities = QUANTITIES
     type_a_includes_per_point = False  # a segment's table error is not in the σ of the samples (a per-segment input adds)
 
-    def __init__(self, ds: ImuDataset, res: ImuFit, describe: dict[str, Any] | None = None, failed_checks: list[str] = ()):
+    def __init__(self, ds: ImuDataset, res: ImuFit, describe: dict[str, Any] | None = None, failed_checks: list[str] = (),
+                 data_files: list[Any] = ()):
         self.ds, self.res, self.g = ds, res, float(ds.site.get("g_mps2", 9.80665))
         self.notes: list[str] = []
         self._response: dict[TypeBInput, np.ndarray] = {}
         self.segments_of: dict[TypeBInput, list[str]] = {}  # a per-segment input's draws: the segment of each
-        self.failed_checks = list(failed_checks)
+        self.failed_checks, self.data_files = list(failed_checks), list(data_files)
         self.w = row_weights(res.rows, res.sigma_sample)  # the fit's weights
         self.mask = self.w.ravel() > 0
         w = self.w
@@ -207,4 +208,4 @@ def load(path: str, warn: Any = None, reader: Any = None) -> ImuBudget:
     except UndeterminedParametersError as exc:
         raise exc.of(ds.path, "a budget needs a calibration: add positions or rates that reveal them") from None
     checks = check(ds, res)
-    return ImuBudget(ds, res, {"result": to_json(ds, res), "checks": checks}, findings(checks))
+    return ImuBudget(ds, res, {"result": to_json(ds, res), "checks": checks}, findings(checks), ds.files())

@@ -16,18 +16,24 @@ FORMAT = schema_format("metrostand-budget-1.schema.json")  # metrostand-budget/1
 DEFAULT_FORMAT = "multifov-dataset/1"  # run logs of no device kind a model budgets: the flagship analysis
 
 
-def provenance(path: str | Path, metadata: dict[str, dict[str, str]] | None) -> dict[str, Any]:
+def provenance(path: str | Path, metadata: dict[str, dict[str, str]] | None, files: list[Any] = ()) -> dict[str, Any]:
     """What the budget records of its data: path, SHA-256 and, for a run log (``metadata``: its metadata, as
-    :func:`run_log` read it), the run's metadata and the devices' identities as they reported them."""
+    :func:`run_log` read it), the run's metadata and the devices' identities as they reported them. A run log's
+    SHA-256 is the file's; a data set's (``files``: those it was read from) that of its ``manifest``, the descriptor
+    and every file it references with each one's SHA-256 (:func:`metrostand.formats.manifest_sha256`)."""
+    from metrostand.formats import descriptor, manifest, manifest_sha256
     from metrostand.runlog import sha256_of
 
     p = Path(path)
-    out: dict[str, Any] = {"path": str(p), "sha256": sha256_of(p if p.is_file() else p / "dataset.yaml"),
-                           "kind": "run_log" if p.suffix.lower() == ".mcap" else "dataset"}
-    if out["kind"] == "run_log":
-        meta = metadata or {}
-        out["run"] = {k: json.loads(v) for k, v in meta.get("run", {}).items()}
-        out["devices"] = {k: json.loads(v).get("identity", {}) for k, v in meta.get("devices", {}).items()}
+    out: dict[str, Any] = {"path": str(p), "kind": "run_log" if p.suffix.lower() == ".mcap" else "dataset"}
+    if out["kind"] == "dataset":
+        out["manifest"] = manifest(descriptor(p)[0], files)
+        out["sha256"] = manifest_sha256(out["manifest"])
+        return out
+    meta = metadata or {}
+    out["sha256"] = sha256_of(p)
+    out["run"] = {k: json.loads(v) for k, v in meta.get("run", {}).items()}
+    out["devices"] = {k: json.loads(v).get("identity", {}) for k, v in meta.get("devices", {}).items()}
     return out
 
 
@@ -114,6 +120,7 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     metadata, stand_file = (reader.metadata, reader.attachments["stand"]) if reader is not None else (None, None)
     registry = default_registry()
     stand = load_stand(stand_path, registry)
+    recorded = recorded_stand(stand, metadata, stand_file) if reader is not None else None
     model = _model(data, registry.all("uncertainty_models"), stand_file)
     inputs = stand_inputs(stand, model.quantities)
     log = reader
@@ -130,8 +137,9 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     if hasattr(problem, "default_inputs"):  # what the stand should declare and does not: assumed, noted on the budget
         inputs = inputs + problem.default_inputs(inputs)
     linear = B.linear_budget(problem, inputs)
-    doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data, metadata), "format": model.format},
-                           "stand": {"path": str(stand.path), "name": stand.name, "sha256": sha256_of(stand.path)},
+    doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data, metadata, getattr(problem, "data_files", [])), "format": model.format},
+                           "stand": {"path": str(stand.path), "name": stand.name, "sha256": sha256_of(stand.path),
+                                     "recorded": recorded},
                            "inputs": [x.as_dict() for x in inputs], "coverage_probability": B.COVERAGE,
                            "measurands": linear, "analysis": problem.describe(), "software": versions(registry),
                            "monte_carlo": None, "comparison": None, "suspect": suspect}
@@ -140,6 +148,40 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
                                                     seed=seed, workers=workers)
         doc["comparison"] = B.compare(linear, doc["monte_carlo"])
     return doc
+
+
+def recorded_stand(stand: Any, metadata: dict[str, dict[str, str]], recorded: bytes) -> dict[str, Any]:
+    """The stand given (``stand``: loaded) against the one a run log recorded (its ``run`` metadata, its stand
+    attachment ``recorded``): another stand by name is refused (a UserError: the run log was measured on that one);
+    the same stand in another version (a newer file, a recalibrated reference) is taken, and the budget records
+    the ``sha256`` of the recorded file, whether they are ``identical`` and which Type B inputs (by ``id``) are
+    ``changed``, ``added`` or ``removed`` against the recorded file's."""
+    import hashlib
+
+    import yaml
+
+    from metrostand.runlog import sha256_of
+
+    name = json.loads(metadata.get("run", {}).get("stand_name", "null"))
+    text = Path(stand.path).read_text(encoding="utf-8")
+    if name is not None and name != stand.name:
+        line = next((i for i, ln in enumerate(text.splitlines(), 1) if ln.startswith("name:")), None)
+        raise UserError(f"stand {stand.name!r} is not the stand the run log recorded ({name!r})", file=stand.path,
+                        line=line, col=1 if line else None,
+                        hint=f"give the stand file of {name} (the run's, or a newer version of it): the Type B inputs "
+                             "are those of the stand that made the measurement")
+    digest = hashlib.sha256(recorded).hexdigest()
+    mine = _inputs(yaml.safe_load(text))
+    theirs = _inputs(yaml.safe_load(recorded))
+    return {"sha256": digest, "identical": digest == sha256_of(stand.path),
+            "changed": sorted(k for k in mine.keys() & theirs.keys() if mine[k] != theirs[k]),
+            "added": sorted(mine.keys() - theirs.keys()), "removed": sorted(theirs.keys() - mine.keys())}
+
+
+def _inputs(doc: Any) -> dict[str, Any]:
+    """A stand document's Type B inputs by id."""
+    entries = ((doc or {}).get("uncertainty") or {}).get("inputs") or [] if isinstance(doc, dict) else []
+    return {str(e.get("id")): e for e in entries if isinstance(e, dict)}
 
 
 def _without(warn: Any, text: str) -> Any:
