@@ -57,14 +57,16 @@ def test_plugin_faults_are_named():
 
     good = metrostand_kestrel.metrostand_device_kinds()[0]
     typo = DeviceKind("turntable", "typo", good.factory, {"type": "object", "properties": {"url": {"type": "strnig"}}}, role="stage")
-    norole = DeviceKind("turntable", "norole", good.factory, good.settings_schema)
+    norole = DeviceKind("turntable", "norole", good.factory, good.settings_schema)  # a turntable is a stage by default
+    wrong = DeviceKind("turntable", "wrong", good.factory, good.settings_schema, role="light")
     bare = DeviceKind("turntable", "bare", lambda s, ctx: Bare(good.factory(s, ctx)), good.settings_schema, role="stage")
-    reg = registry_with(typo, norole, bare)
+    reg = registry_with(norole, wrong, bare)  # a broken schema breaks its whole plugin: the typo in one of its own
     kit = TurntablePluginConformance()
-    text = failure(lambda: kit.test_settings_schema_is_a_json_schema(PluginRig(reg, "typo", SETTINGS)))
-    assert "settings schema of turntable/typo is no valid JSON schema at properties/url/type" in text, text
-    text = failure(lambda: kit.test_device_kind_is_a_stage(PluginRig(reg, "norole", SETTINGS)))
-    assert "has role 'turntable': give role='stage'" in text, text
+    text = failure(lambda: kit.test_settings_schema_is_a_json_schema(PluginRig(registry_with(typo), "typo", SETTINGS)))
+    assert "turntable/typo: its settings schema is no JSON schema (at schema.properties.url.type" in text, text
+    kit.test_device_kind_is_a_stage(PluginRig(reg, "norole", SETTINGS))
+    text = failure(lambda: kit.test_device_kind_is_a_stage(PluginRig(reg, "wrong", SETTINGS)))
+    assert "has role 'light': give role='stage'" in text, text
     text = failure(lambda: kit.test_emulator_block_builds_a_stage_stopped_with_it(PluginRig(reg, "bare", SETTINGS)))
     assert "returned Bare, which lacks stop, on_target" in text, text
     text = failure(lambda: kit.test_settings_example_validates(PluginRig(reg, "kestrel", {**SETTINGS, "speed": 3})))

@@ -60,11 +60,13 @@ def test_a_sensor_reading_its_stage_replays_through_the_byte_level_driver(reg, r
 
 def test_an_altered_reply_to_the_sensors_read_diverges_there(reg, recorded, tmp_path):
     reader = RunLogReader(recorded)
-    # the inclinometer's read at point 6 is logged after its bytes: the 3 replies before it (outer, middle, inner)
+    # the inclinometer's read at point 6 is logged after its bytes, the replies to it (outer, middle, inner)
     at = next(i for i, (t, _, d) in enumerate(reader.messages) if t == "/stage/table/state" and json.loads(d).get("by")
               and json.loads(d)["point"] == 6)
-    rx = [i for i, (t, _, d) in enumerate(reader.messages[:at]) if t == "/transport/table/bytes" and json.loads(d)["dir"] == "rx"]
-    target = rx[-3]
+    # (the serial reads arrive in chunks the scheduler decides: alter the last chunk before it that holds a separator)
+    rx = [i for i, (t, _, d) in enumerate(reader.messages[:at]) if t == "/transport/table/bytes" and json.loads(d)["dir"] == "rx"
+          and b";" in bytes.fromhex(json.loads(d)["hex"])]
+    target = rx[-1]
     log = RunLog(tmp_path / "altered.mcap", epoch_ns=reader.run_info()["epoch_ns"])
     copy_header(reader, log)
     for i, (t, ns, data) in enumerate(reader.messages):

@@ -23,6 +23,7 @@ import yaml
 
 from ..devices import RotaryStage
 from ..hooks import DeviceKind
+from ..registry import PluginError
 from .kit import recording_context
 
 STAGE_API = ("identify", "move_to", "position", "stop", "on_target", "close", "axes", "limits")
@@ -44,7 +45,11 @@ class PluginRig:
         return f"turntable/{self.plugin}"
 
     def kind(self) -> DeviceKind:
-        return self.registry.device_kind("turntable", self.plugin)
+        """The plugin's device kind; one the registry refuses (a broken schema, a clash) fails the test with its reason."""
+        try:
+            return self.registry.device_kind("turntable", self.plugin)
+        except PluginError as exc:
+            pytest.fail(str(exc))
 
 
 class TurntablePluginConformance:
