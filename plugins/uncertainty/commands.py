@@ -120,7 +120,8 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     metadata, stand_file = (reader.metadata, reader.attachments["stand"]) if reader is not None else (None, None)
     registry = default_registry()
     stand = load_stand(stand_path, registry)
-    recorded = recorded_stand(stand, metadata, stand_file) if reader is not None else None
+    stand_sha256 = sha256_of(stand.path)
+    recorded = recorded_stand(stand, metadata, stand_file, stand_sha256) if reader is not None else None
     model = _model(data, registry.all("uncertainty_models"), stand_file)
     inputs = stand_inputs(stand, model.quantities)
     log = reader
@@ -138,7 +139,7 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
         inputs = inputs + problem.default_inputs(inputs)
     linear = B.linear_budget(problem, inputs)
     doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data, metadata, getattr(problem, "data_files", [])), "format": model.format},
-                           "stand": {"path": str(stand.path), "name": stand.name, "sha256": sha256_of(stand.path),
+                           "stand": {"path": str(stand.path), "name": stand.name, "sha256": stand_sha256,
                                      "recorded": recorded},
                            "inputs": [x.as_dict() for x in inputs], "coverage_probability": B.COVERAGE,
                            "measurands": linear, "analysis": problem.describe(), "software": versions(registry),
@@ -150,30 +151,27 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     return doc
 
 
-def recorded_stand(stand: Any, metadata: dict[str, dict[str, str]], recorded: bytes) -> dict[str, Any]:
-    """The stand given (``stand``: loaded) against the one a run log recorded (its ``run`` metadata, its stand
-    attachment ``recorded``): another stand by name is refused (a UserError: the run log was measured on that one);
-    the same stand in another version (a newer file, a recalibrated reference) is taken, and the budget records
-    the ``sha256`` of the recorded file, whether they are ``identical`` and which Type B inputs (by ``id``) are
-    ``changed``, ``added`` or ``removed`` against the recorded file's."""
+def recorded_stand(stand: Any, metadata: dict[str, dict[str, str]], recorded: bytes, sha256: str) -> dict[str, Any]:
+    """The stand given (``stand``: loaded; ``sha256``: its file's) against the one a run log recorded (its ``run``
+    metadata, its stand attachment ``recorded``): another stand by name is refused (a UserError: the run log was
+    measured on that one); the same stand in another version (a newer file, a recalibrated reference) is taken, and
+    the budget records the ``sha256`` of the recorded file, whether they are ``identical`` and which Type B inputs
+    (by ``id``) are ``changed``, ``added`` or ``removed`` against the recorded file's."""
     import hashlib
 
     import yaml
 
-    from metrostand.runlog import sha256_of
-
     name = json.loads(metadata.get("run", {}).get("stand_name", "null"))
-    text = Path(stand.path).read_text(encoding="utf-8")
     if name is not None and name != stand.name:
-        line = next((i for i, ln in enumerate(text.splitlines(), 1) if ln.startswith("name:")), None)
+        line, col = stand.marks.at(("name",), key=True)
         raise UserError(f"stand {stand.name!r} is not the stand the run log recorded ({name!r})", file=stand.path,
-                        line=line, col=1 if line else None,
+                        line=line, col=col,
                         hint=f"give the stand file of {name} (the run's, or a newer version of it): the Type B inputs "
                              "are those of the stand that made the measurement")
     digest = hashlib.sha256(recorded).hexdigest()
-    mine = _inputs(yaml.safe_load(text))
+    mine = _inputs(stand.data)
     theirs = _inputs(yaml.safe_load(recorded))
-    return {"sha256": digest, "identical": digest == sha256_of(stand.path),
+    return {"sha256": digest, "identical": digest == sha256,
             "changed": sorted(k for k in mine.keys() & theirs.keys() if mine[k] != theirs[k]),
             "added": sorted(mine.keys() - theirs.keys()), "removed": sorted(theirs.keys() - mine.keys())}
 
