@@ -61,14 +61,9 @@ class TurntablePluginConformance:
             f"DeviceKind {plugin_rig.key} has role {kind.device_role!r}: give role='stage', or steps find no stage to move"
 
     def test_settings_schema_is_a_json_schema(self, plugin_rig: PluginRig) -> None:
-        import jsonschema
-
-        schema = plugin_rig.kind().settings_schema
-        try:
-            jsonschema.Draft202012Validator.check_schema(schema)
-        except jsonschema.SchemaError as exc:
-            where = "/".join(map(str, exc.absolute_path)) or "(top)"
-            pytest.fail(f"the settings schema of {plugin_rig.key} is no valid JSON schema at {where}: {exc.message}")
+        """The registry checks the schema when the kind is looked up (``Registry._verified``): a broken one fails
+        :meth:`PluginRig.kind` with the registry's reason, as it refuses a stand naming the kind."""
+        plugin_rig.kind()
 
     def test_settings_example_validates(self, plugin_rig: PluginRig) -> None:
         import jsonschema
