@@ -21,9 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from metrostand.errors import UserError
 from metrostand.plugins.multifov import rotations as rz
-from metrostand.plugins.uncertainty.inputs import TypeBInput
+from metrostand.plugins.uncertainty.inputs import TypeBInput, input_error
 
 from .dataset import ImuDataset
 
@@ -55,10 +54,7 @@ def check(inp: TypeBInput, ds: ImuDataset) -> None:
 
 
 def _refuse(inp: TypeBInput, what: str, hint: str) -> None:
-    file, _, rest = inp.where.partition(":")
-    line, _, col = rest.partition(":")
-    raise UserError(f"input {inp.id}: {what}", file=file or None, line=int(line) if line else None,
-                    col=int(col) if col else None, hint=hint)
+    raise input_error(inp.where, f"input {inp.id}: {what}", hint)
 
 
 def perturbed(ds: ImuDataset, inp: TypeBInput, d: int, x: float) -> ImuDataset:

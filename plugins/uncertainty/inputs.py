@@ -82,27 +82,27 @@ def from_entry(entry: dict[str, Any], where: str = "") -> TypeBInput:
             u = entry["expanded_uncertainty"] / entry["coverage_factor"] * f
             declared = f"U = {entry['expanded_uncertainty']:g} {unit} (k = {entry['coverage_factor']:g})"
         else:
-            raise _bad(where, f"input {entry['id']}: a normal distribution needs standard_uncertainty, or "
+            raise input_error(where, f"input {entry['id']}: a normal distribution needs standard_uncertainty, or "
                        "expanded_uncertainty with coverage_factor")
         hw = None
     else:
         if hw is None:
-            raise _bad(where, f"input {entry['id']}: a {dist} distribution needs half_width")
+            raise input_error(where, f"input {entry['id']}: a {dist} distribution needs half_width")
         u, declared = hw * f / DIVISOR[dist], f"±{hw:g} {unit} ({dist})"
         hw = hw * f
     varies = entry.get("varies", "per_run")
     if varies == "harmonic" and "period_deg" not in entry:
-        raise _bad(where, f"input {entry['id']}: a harmonic input needs period_deg")
+        raise input_error(where, f"input {entry['id']}: a harmonic input needs period_deg")
     return TypeBInput(entry["id"], entry["quantity"], dist, float(u), unit, entry["source"], hw, varies, entry.get("axis"),
                       entry.get("period_deg"), entry.get("certificate", ""), float(entry.get("dof", math.inf)),
                       declared, where)
 
 
-def _bad(where: str, what: str) -> UserError:
+def input_error(where: str, what: str, hint: str = "see docs/uncertainty.md for the fields of an input") -> UserError:
+    """The UserError of an input declared at ``where`` (``file:line:col``, as :class:`TypeBInput` holds it)."""
     file, _, rest = where.partition(":")
     line, _, col = rest.partition(":")
-    return UserError(what, file=file or None, line=int(line) if line else None, col=int(col) if col else None,
-                     hint="see docs/uncertainty.md for the fields of an input")
+    return UserError(what, file=file or None, line=int(line) if line else None, col=int(col) if col else None, hint=hint)
 
 
 def stand_inputs(stand: Any, known: Iterable[str]) -> list[TypeBInput]:
