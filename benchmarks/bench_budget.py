@@ -60,7 +60,8 @@ def agreement(args: argparse.Namespace) -> dict:
 
 
 def coverage(args: argparse.Namespace) -> dict:
-    from metrostand.plugins.multifov import BUDGET_QUANTITIES, coverage as cov, protocols
+    from metrostand.plugins.multifov import coverage as cov, protocols
+    from metrostand.plugins.multifov.names import BUDGET_QUANTITIES
     from metrostand.plugins.uncertainty.inputs import stand_inputs
     from metrostand.registry import default_registry
     from metrostand.stand import load_stand

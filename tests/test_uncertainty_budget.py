@@ -11,7 +11,7 @@ import pytest
 
 from metrostand import cli
 from metrostand.hooks import UncertaintyModel, hookimpl
-from metrostand.plugins.multifov import BUDGET_QUANTITIES
+from metrostand.plugins.multifov.names import BUDGET_QUANTITIES
 from metrostand.plugins.multifov import protocols
 from metrostand.plugins.multifov.budget import MultiFovBudget
 from metrostand.plugins.multifov.estimator import calibrate, fit
@@ -287,7 +287,8 @@ def test_per_point_inputs_are_part_of_type_a(tiny):
 def test_coverage_check_in_simulation():
     """The coverage check's machinery on 30 trials (the benchmark runs 1000, docs/uncertainty.md): with the stand's
     Type B errors applied to the true angles, ±U covers about 95 % of the errors, ±t·u_A visibly less."""
-    from metrostand.plugins.multifov import BUDGET_QUANTITIES, coverage
+    from metrostand.plugins.multifov import coverage
+    from metrostand.plugins.multifov.names import BUDGET_QUANTITIES
     from metrostand.plugins.uncertainty.inputs import stand_inputs
     from metrostand.registry import default_registry
     from metrostand.stand import load_stand
@@ -317,7 +318,7 @@ def test_the_budget_format_is_stated_once_in_its_schema():
     """The budget's writer (uncertainty) and its readers (certificate, archive) take ``metrostand-budget/1`` from
     schemas/metrostand-budget-1.schema.json; no plugin restates it."""
     from metrostand.plugins.archive.ingest import BUDGET_FORMAT
-    from metrostand.plugins.uncertainty.commands import FORMAT
+    from metrostand.plugins.uncertainty.names import FORMAT
 
     root = Path(__file__).resolve().parents[1]
     schema = json.loads((root / "schemas" / "metrostand-budget-1.schema.json").read_text())

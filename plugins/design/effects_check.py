@@ -34,7 +34,7 @@ def check(nominal: dict[str, Any], truth: dict[str, Any], track: Track, sigma_px
     from metrostand.plugins.diagnosis.commands import problem_from_dataset
     from metrostand.plugins.diagnosis.diagnose import diagnose
     from metrostand.plugins.multifov.simulate import simulate_dataset, truth_model
-    from metrostand.plugins.multifov.sim_sensor import build_effects
+    from metrostand.plugins.multifov.simulate import build_effects
 
     effs = build_effects([effect])
     ds = simulate_dataset(nominal, truth, seed=seed, sigma_px=sigma_px, effects=effs, points=track)
@@ -65,7 +65,7 @@ def residual_rms(nominal: dict[str, Any], truth: dict[str, Any], track: Track, s
     """RMS (px) of the paper's two-stage fit's residuals on ``track`` simulated with ``effect`` (None: without)."""
     from metrostand.plugins.multifov.estimator import calibrate
     from metrostand.plugins.multifov.simulate import simulate_dataset
-    from metrostand.plugins.multifov.sim_sensor import build_effects
+    from metrostand.plugins.multifov.simulate import build_effects
 
     effs = build_effects([effect]) if effect else []
     return float(calibrate(simulate_dataset(nominal, truth, seed=seed, sigma_px=sigma_px, effects=effs, points=track)).stage2.rms_px)

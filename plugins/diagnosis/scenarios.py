@@ -14,7 +14,7 @@ import numpy as np
 
 from metrostand.plugins.multifov import protocols
 from metrostand.plugins.multifov.model import Effect, Geometry, MultiFovModel, Observations
-from metrostand.plugins.multifov.sim_sensor import build_effects
+from metrostand.plugins.multifov.simulate import build_effects
 from metrostand.plugins.multifov.simulate import simulate_dataset, truth_model
 from metrostand.plugins.multifov.track import TrackOptions
 

@@ -16,11 +16,7 @@ from typing import Any
 
 from metrostand.hooks import Analysis, Command, DataHandler, DeviceKind, NominalSection, StepType, UncertaintyModel, hookimpl
 
-DATASET_FORMAT = "imu-dataset/1"  # here, not in .dataset: the CLI registers the handlers without loading numpy
-RUNLOG_FORMAT = "runlog:imu"  # run logs of stands with a device of kind imu (metrostand.formats)
-BUDGET_QUANTITIES = ("gravity", "rate_scale", "turntable_angle", "turntable_wobble", "turntable_levelling",
-                     "turn_angle")  # Type B inputs of .budget (the last four: .table_inputs)
-DESIGNS = ("positions24_rates", "positions24", "faces6_rates", "faces6", "single")  # of .simulate, here for the CLI
+from .names import BUDGET_QUANTITIES, DATASET_FORMAT, RUNLOG_FORMAT
 
 
 def _make_sim_imu(settings: dict[str, Any], ctx: Any) -> Any:

@@ -30,7 +30,7 @@ import numpy as np
 from metrostand.plugins.uncertainty.budget import Measurand
 from metrostand.plugins.uncertainty.inputs import TypeBInput, from_entry
 
-from . import BUDGET_QUANTITIES as QUANTITIES
+from .names import BUDGET_QUANTITIES as QUANTITIES
 from . import table_inputs as T
 from .calibrate import ImuFit, calibration_rows, fit, fit_dataset, row_weights
 from .dataset import ImuDataset

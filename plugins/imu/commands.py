@@ -13,8 +13,8 @@ from metrostand.errors import UserError
 from metrostand.hooks import Command, DataHandler
 from metrostand.options import integer, number, output_file, output_folder
 
-from . import DATASET_FORMAT as FORMAT
-from . import DESIGNS, RUNLOG_FORMAT
+from .names import DATASET_FORMAT as FORMAT
+from .names import DESIGNS, RUNLOG_FORMAT
 
 
 def _write_json(doc: dict[str, Any], path: str | Path) -> None:

@@ -19,7 +19,7 @@ import numpy as np
 
 from metrostand.errors import UserError
 
-from . import DATASET_FORMAT as FORMAT
+from .names import DATASET_FORMAT as FORMAT
 from .model import Rows, hand_rows, segment_means, table_rows
 
 COLUMNS = ("t_s", "segment", "kind", "outer_deg", "middle_deg", "inner_deg", "outer_dps", "middle_dps",

@@ -19,7 +19,7 @@ import numpy as np
 
 from metrostand.plugins.multifov import rotations as rz
 
-from . import DESIGNS
+from .names import DESIGNS
 
 from .dataset import ImuDataset
 from .effects import EFFECTS

@@ -14,10 +14,7 @@ from typing import Any
 from metrostand.hooks import Analysis, Command, DeviceKind, LiveRenderer, MessageCommand, StepType, UncertaintyModel, hookimpl
 
 from . import nominal
-
-DATASET_FORMAT = "multifov-dataset/1"
-BUDGET_QUANTITIES = ("turntable_angle", "turntable_wobble", "star_direction")  # Type B inputs of .budget
-LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")  # scipy.optimize.least_squares' losses (stage 2)
+from .names import BUDGET_QUANTITIES, DATASET_FORMAT, LOSSES
 
 
 def _make_sensor(settings: dict[str, Any], ctx: Any) -> Any:

@@ -35,7 +35,7 @@ MEASUREMENTS = (
 def calibrated_model(doc: dict[str, Any], nominal: dict[str, Any]) -> tuple[Any, Any]:
     """The model (geometry of ``nominal``, the calibration's effects) and the calibration's parameter vector."""
     from .model import MultiFovModel
-    from .sim_sensor import build_effects
+    from .simulate import build_effects
     from .simulate import geometry_of
 
     effects = build_effects([{"id": e["id"], **e.get("settings", {})} for e in doc.get("effects", [])])

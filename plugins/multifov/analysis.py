@@ -11,7 +11,7 @@ from typing import Any
 
 from .dataset import dataset_from_run
 from .estimator import calibrate
-from .sim_sensor import build_effects
+from .simulate import build_effects
 
 
 def run(points: list[Any], ctx: Any) -> dict[str, Any]:

@@ -27,7 +27,7 @@ import numpy as np
 from metrostand.plugins.uncertainty.budget import Measurand
 from metrostand.plugins.uncertainty.inputs import TypeBInput
 
-from . import BUDGET_QUANTITIES as QUANTITIES
+from .names import BUDGET_QUANTITIES as QUANTITIES
 from . import rotations as rz
 from .calibration import CalibrationResult, structure_angles
 from .estimator import fit

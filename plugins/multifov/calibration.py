@@ -6,14 +6,16 @@ key says so), f in mm, principal point in px, q1 mm⁻², q2 mm⁻⁴, p1/p2 mm�
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from . import rotations as rz
-from .estimator import FitResult
 from .metrics import Reference, angular_distance_errors
 from .model import BASE_FOV_PARAMS, MultiFovModel, Observations
+
+if TYPE_CHECKING:
+    from .estimator import FitResult  # the estimator makes a CalibrationResult of its stages' fits
 
 FORMAT = "multifov-calibration/1"
 LINEARITY_TOL = 0.25  # |Δχ²/s² − 1| at ±1σ above which the linearised σ are flagged as unreliable (σ off by ≳ 12 %)

@@ -16,7 +16,7 @@ from typing import Any
 from metrostand.hooks import Command
 from metrostand.options import integer, integers, number, output_file, output_folder
 
-from . import LOSSES
+from .names import LOSSES
 
 
 def parse_effect(text: str) -> dict[str, Any]:
@@ -76,7 +76,7 @@ def _calibrate_run(args: argparse.Namespace) -> int:
         return other(args)
     from .dataset import load_any
     from .estimator import UndeterminedParametersError, calibrate
-    from .sim_sensor import build_effects
+    from .simulate import build_effects
 
     ds = load_any(args.data, warn=warner("calibrate"))
     try:
@@ -157,7 +157,7 @@ def simulation_options(args: argparse.Namespace) -> tuple[dict[str, Any], dict[s
     """(nominal block, truth, keyword arguments of simulate_dataset) from the parsed options."""
     from . import protocols
     from .nominal import of_stand
-    from .sim_sensor import build_effects
+    from .simulate import build_effects
     from .track import TrackOptions
 
     effects = list(args.effect)

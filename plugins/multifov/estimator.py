@@ -22,10 +22,10 @@ from scipy.linalg import lapack
 
 from metrostand.errors import UserError
 
+from .calibration import CalibrationResult
 from .model import DISTORTION_NAMES, PINHOLE_FOV_NAMES, Effect, Geometry, MultiFovModel, Observations
 
 if TYPE_CHECKING:
-    from .calibration import CalibrationResult
     from .dataset import Dataset
 
 RANK_TOL = 1e-6  # smallest singular value of the column-normalised Jacobian, relative to the largest, that
@@ -549,8 +549,6 @@ def calibrate(data: Dataset | tuple, effects: Sequence[Effect] = (), *, extra_fr
     parameter of ``effects`` (catalogue :class:`Effect` instances), started from stage 1, plus
     ``extra_free`` keys, minus ``fixed`` keys. Robust ``loss`` applies to stage 2.
     """
-    from .calibration import CalibrationResult
-
     meta: dict[str, Any] = {}
     truth = None
     if isinstance(data, tuple):

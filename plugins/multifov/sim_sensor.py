@@ -14,17 +14,16 @@ evaluation, as before.
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from metrostand.devices import Identity
-from metrostand.errors import UserError
 from metrostand.hooks import DeviceContext
 
-from .model import Effect, Observations
+from .model import Observations
 from .protocols import builtin
-from .simulate import frame_noise, geometry_of, truth_model, visible
+from .simulate import build_effects, frame_noise, geometry_of, truth_model, visible
 from .spots import SPOTS, Spot, StarFrame, to_reading
 
 SMEAR_SAMPLES = 9
@@ -52,26 +51,6 @@ SETTINGS_SCHEMA: dict[str, Any] = {
         "serial": {"type": "string"},
     },
 }
-
-
-def build_effects(entries: Sequence[dict[str, Any] | Effect], registry: Any = None) -> list[Effect]:
-    """Catalogue effects from ``[{id, ...settings and values}]`` through the registry's model extensions
-    (:class:`Effect` objects pass through)."""
-    if all(isinstance(e, Effect) for e in entries):
-        return list(entries)  # type: ignore[arg-type]
-    if registry is None:
-        from metrostand.registry import default_registry
-
-        registry = default_registry()
-    return [e if isinstance(e, Effect) else _build_effect(e, registry) for e in entries]
-
-
-def _build_effect(entry: dict[str, Any], registry: Any) -> Effect:
-    """One catalogue effect; an unknown id, setting or a bad value is a :class:`UserError` naming the effect."""
-    try:
-        return registry.model_extension(entry["id"]).factory(**{k: v for k, v in entry.items() if k != "id"})
-    except (LookupError, ValueError, TypeError) as exc:
-        raise UserError(str(exc), hint="'metrostand simulate --help' lists every effect with its parameters and units") from None
 
 
 class SimMultiFovSensor:

@@ -11,6 +11,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from metrostand.errors import UserError
+
 from .dataset import Dataset, Frames
 from .model import Effect, Geometry, MultiFovModel, Observations
 from .protocols import truth_fov_values
@@ -112,10 +114,28 @@ def simulate_dataset(nominal: dict[str, Any], truth: dict[str, Any], track: Trac
     return Dataset.from_nominal(nom, frames, name, simulation=sim)
 
 
+def build_effects(entries: Sequence[dict[str, Any] | Effect], registry: Any = None) -> list[Effect]:
+    """Catalogue effects from ``[{id, ...settings and values}]`` through the registry's model extensions
+    (:class:`Effect` objects pass through)."""
+    if all(isinstance(e, Effect) for e in entries):
+        return list(entries)  # type: ignore[arg-type]
+    if registry is None:
+        from metrostand.registry import default_registry
+
+        registry = default_registry()
+    return [e if isinstance(e, Effect) else _build_effect(e, registry) for e in entries]
+
+
+def _build_effect(entry: dict[str, Any], registry: Any) -> Effect:
+    """One catalogue effect; an unknown id, setting or a bad value is a :class:`UserError` naming the effect."""
+    try:
+        return registry.model_extension(entry["id"]).factory(**{k: v for k, v in entry.items() if k != "id"})
+    except (LookupError, ValueError, TypeError) as exc:
+        raise UserError(str(exc), hint="'metrostand simulate --help' lists every effect with its parameters and units") from None
+
+
 def dataset_truth(ds: Dataset) -> tuple[MultiFovModel, np.ndarray] | None:
     """The truth model and parameters of a simulated data set (its ``simulation`` block), else None."""
-    from .sim_sensor import build_effects
-
     sim = ds.extra.get("simulation") or {}
     if "truth" not in sim:
         return None

@@ -55,7 +55,7 @@ def multifov_scene(settings: Mapping[str, Any], angles: Callable[[], Mapping[str
         p = model.vector(np.radians(truth["alpha_deg"]), np.radians(truth["beta_deg"]),
                          {int(f["id"]): {"x0": w / 2, "y0": h / 2, **fov_values(f)} for f in truth["fovs"]})
     else:
-        from metrostand.plugins.multifov.sim_sensor import build_effects
+        from metrostand.plugins.multifov.simulate import build_effects
 
         model, p = truth_model(geometry_of(nominal), truth, build_effects(settings.get("effects", [])))
     sigma = float(nominal["centroid_sigma_px"])

@@ -26,7 +26,7 @@ from metrostand.errors import UserError
 from metrostand.limits import RULES, Limit
 from metrostand.validation import Issue, Marks, ValidationFailed, load_validated
 
-from .commands import FORMAT
+from .names import ACCEPT_SUSPECT, FORMAT
 
 RUN_HASH_MARK = "metrostand-run-sha256:"  # + 64 hex digits: the run log a certificate certifies
 RULE_TEXT = {  # the rules of metrostand.limits, as the certificate states them; the guard band is the result's U
@@ -183,8 +183,6 @@ def _identity(budget: dict[str, Any], lab: dict[str, Any]) -> list[list[str]]:
 
 def notice(budget: dict[str, Any]) -> str | None:
     """The certificate's statement of what the data's own checks reject (``budget["suspect"]``), None when nothing."""
-    from .commands import ACCEPT_SUSPECT
-
     s = budget.get("suspect")
     if s is None:
         return None

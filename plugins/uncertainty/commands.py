@@ -10,9 +10,9 @@ from typing import Any
 from metrostand.errors import UserError, read_document
 from metrostand.hooks import Command
 from metrostand.options import integer, output_file, output_folder
-from metrostand.validation import schema_format
 
-FORMAT = schema_format("metrostand-budget-1.schema.json")  # metrostand-budget/1, stated in its schema only
+from .names import ACCEPT_SUSPECT, FORMAT
+
 DEFAULT_FORMAT = "multifov-dataset/1"  # run logs of no device kind a model budgets: the flagship analysis
 
 
@@ -63,9 +63,6 @@ def _budget_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=integer(0), default=0)
     p.add_argument("--workers", type=integer(1), default=None, help="processes for the Monte Carlo (default: all cores)")
     _accept_suspect(p, "budget it anyway, the failed check or the points missing stated in the budget (and on its certificate)")
-
-
-ACCEPT_SUSPECT = "--accept-suspect"  # budget and certificate: use a result its own checks reject, saying so
 
 
 def _accept_suspect(p: argparse.ArgumentParser, what: str) -> None:
