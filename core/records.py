@@ -93,4 +93,15 @@ class AnalysisContext:
         path = path if path.is_absolute() else Path(self.base_dir or ".") / path
         doc, text = read_document(path, fmt, f"give args.{key} a {fmt} file, relative to the procedure")
         return doc, {"path": str(self.args[key]), "sha256": hashlib.sha256(text.encode("utf-8")).hexdigest()}
+
+    def refuse_other_unit(self, serial: str, source: dict[str, str]) -> None:
+        """A UserError (an analysis' ``check``: before anything moves) when ``serial``, the unit a reference document
+        (``source``, from :meth:`reference`) is of, is not the unit under test's; either serial unknown: nothing."""
+        from .errors import UserError
+
+        ours = self.unit.get("serial") or ""
+        if serial and ours and serial != ours:
+            raise UserError(f"calibration {source['path']} is of unit {serial}, the unit under test is {ours} "
+                            f"({self.unit.get('source') or 'its serial'})", file=source["path"],
+                            hint="nothing moved: give args.calibration the calibration of this unit, or check which unit is on the stand")
 __all__ = ["PointRecord", "AnalysisContext"]

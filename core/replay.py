@@ -455,9 +455,10 @@ def replay(run_log: str | Path, *, procedure: str | Path | None = None, registry
         for name, res in recorded.items():
             if name not in result.analyses:
                 diffs.append(f"analysis {name}: recorded, not re-run")
-            else:
-                diffs += [f"analysis {name}{d}" for d in compare(res, json.loads(json.dumps(result.analyses[name], default=float)),
-                                                                   rtol=ANALYSIS_RTOL)]
+            else:  # a result key the recording lacks (added to the analysis since; a calibration's sensor) is not compared
+                again = json.loads(json.dumps(result.analyses[name], default=float))
+                newer = {k: v for k, v in again.items() if k in res} if isinstance(res, dict) and isinstance(again, dict) else again
+                diffs += [f"analysis {name}{d}" for d in compare(res, newer, rtol=ANALYSIS_RTOL)]
     vdiffs = verdict_diffs(recorded_verdict, result.verdict) if divergence is None and result is not None else []
     return ReplayReport(divergence, diffs, len(result.points) if result else 0, vdiffs,
                         result.verdict.get("outcome") if result is not None and recorded_verdict else None,

@@ -61,6 +61,12 @@ def bad(tmp_path_factory) -> Path:
     (d / "unknown_limit.yaml").write_text(accept + "limits:\n  nosuch_px: {max: 1, unit: px}\n")
     (d / "unit_limit.yaml").write_text(accept + "limits:\n  spot_error_px: {max: 1, unit: mm}\n")
     (d / "uut_stand.yaml").write_text(PAPER_STAND.read_text() + "unit_under_test: camera\n")
+    shipped = json.loads((ACCEPT.parent / "calibrations" / "sim_paper_3fov.json").read_text())
+    for name, spoil in (("cal_no_f2", lambda c: c["parameters"]["fovs"]["2"].pop("f")), ("cal_no_beta", lambda c: c["parameters"].pop("beta")),
+                        ("cal_other_unit", lambda c: c.update(sensor={"name": "other", "serial": "SIM-MFOV-OTHER"}))):
+        cal = json.loads(json.dumps(shipped))
+        spoil(cal)
+        (d / f"{name}.json").write_text(json.dumps(cal))
     (d / "bad_sheet.yaml").write_text("name: bad\nlimits:\n  x_px: {max: 1, unit: px, guard_band: 0.1}\n")
     stand = (REPO / "procedures" / "stands" / "emu_modbus.yaml").read_text()
     dead = stand.replace("      transport: tcp\n", "      transport: tcp\n      host: 127.0.0.1\n      port: 1\n      retries: 0\n", 1)
@@ -151,6 +157,12 @@ CASES: list[tuple[list[str], str]] = [
      "limits.nosuch_px: limit on an unknown measurement 'nosuch_px': the procedure's analyses and steps measure inter_fov_error_arcsec"),
     (["run", "{accept}", "--stand", "{paper_stand}", "--serial", "OTHER-1", "--out", "{d}/serial.mcap"],
      "sim_paper_3fov.yaml: --serial OTHER-1 differs from the serial SIM-MFOV-1 that device 'sensor' reports — nothing moved"),
+    (["run", "{accept}", "--stand", "{paper_stand}", "--set", "calibration={d}/cal_no_f2.json", "--out", "{d}/no_f2.mcap"],
+     "cal_no_f2.json: calibration has no value for f[2] (parameters.fovs.2.f.value) — nothing moved"),
+    (["run", "{accept}", "--stand", "{paper_stand}", "--set", "calibration={d}/cal_no_beta.json", "--out", "{d}/no_beta.mcap"],
+     "cal_no_beta.json: calibration has no value for beta (parameters.beta.value) — nothing moved"),
+    (["run", "{accept}", "--stand", "{paper_stand}", "--set", "calibration={d}/cal_other_unit.json", "--out", "{d}/other.mcap"],
+     "is of unit SIM-MFOV-OTHER, the unit under test is SIM-MFOV-1 (identity of device sensor) — nothing moved"),
     (["run", "{proc}", "--stand", "{stand}", "--junit", "{d}"], "bad0: is a folder, expected the file to write — see 'metrostand run --help'"),
     (["run", "{accept}", "--stand", "{paper_stand}", "--junit", "/proc/x.xml"], "argument --junit: /proc/x.xml: cannot create a file in /proc"),
     (["run", "{proc}", "--stand", "{stand}", "--junit", "{d}/ds/dataset.yaml/x.xml"], "ds/dataset.yaml is a file, not a folder"),
@@ -159,14 +171,14 @@ CASES: list[tuple[list[str], str]] = [
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/tiny.mcap"], "exists already, and a run log is never overwritten"),
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/taken.mcap"], "taken: is a file, but the run's result files go into the folder of that name"),
     (["run", "{paper_proc}", "--stand", "{d}/nan_safety.yaml", "--set", "half_width_deg=40", "--set", "step_deg=5", "--out", "{d}/dead.mcap"],
-     "nan_safety.yaml:39:36: safety.turntable.outer.max_deg: nan is not a finite number"),
+     "nan_safety.yaml:40:36: safety.turntable.outer.max_deg: nan is not a finite number"),
     (["run", "{accept}", "--stand", "{d}/nan_exposure.yaml", "--dry-run"], "nan_exposure.yaml:23:19: devices.sensor.settings.exposure_s: nan is not"),
     (["run", "{d}/level7.yaml", "--stand", "{paper_stand}", "--out", "{d}/dead.mcap"], "level7.yaml:18:30: steps[0].light.level: 7.0 is greater"),
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/rerun.mcap", "--rerun", "bogus"],
      "argument --rerun: expected spawn, serve or save:PATH, got 'bogus'"),
     (["run", "{proc}", "--stand", "{stand}", "--out", "{d}/rerun.mcap", "--rerun", "save:"], "expected spawn, serve or save:PATH"),
     # validate
-    (["validate", "{d}/nan_safety.yaml"], "nan_safety.yaml:39:36: safety.turntable.outer.max_deg: nan is not a finite number — write a finite"),
+    (["validate", "{d}/nan_safety.yaml"], "nan_safety.yaml:40:36: safety.turntable.outer.max_deg: nan is not a finite number — write a finite"),
     (["validate", "{d}/level7.yaml"], "level7.yaml:18:30: steps[0].light.level: 7.0 is greater than the maximum of 1"),
     (["validate", "{d}/analysis_typo.yaml"], "analysis_typo.yaml:32:22: steps[3].analysis.name: unknown analysis 'multifov_calibraton'"),
     (["validate", "{d}/analysis_loss.yaml"], "analysis_loss.yaml:32:76: steps[3].analysis.args.loss: expected one of 'linear', "
@@ -242,7 +254,7 @@ CASES: list[tuple[list[str], str]] = [
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/badq_stand.yaml", "--json", "{d}/b.json"], "quantity 'wobbel' is not one"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/nohw_stand.yaml", "--json", "{d}/b.json"], "a rectangular distribution needs half_width"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/inf_half_width.yaml", "--json", "{d}/b.json"],
-     "inf_half_width.yaml:58:47: uncertainty.inputs[0].half_width: inf is not a finite number"),
+     "inf_half_width.yaml:59:47: uncertainty.inputs[0].half_width: inf is not a finite number"),
     (["budget", "{d}/nosuch.yaml", "--stand", "{paper_stand}", "--json", "{d}/b.json"], "nosuch.yaml: no such file"),
     (["budget", "{d}/headless.mcap", "--stand", "{d}/imu_inputs_stand.yaml", "--json", "{d}/b.json"],
      "headless.mcap: ends before its run header was written"),

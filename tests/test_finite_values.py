@@ -53,10 +53,10 @@ def _run_refuses(proc: Path, stand: Path, sets: list[str], text: str, tmp_path: 
 
 
 @pytest.mark.parametrize("old,new,where", [
-    ("outer: {min_deg: -60, max_deg: 60,", "outer: {min_deg: -60, max_deg: .nan,", ":39:36: safety.turntable.outer.max_deg: nan is not a finite"),
+    ("outer: {min_deg: -60, max_deg: 60,", "outer: {min_deg: -60, max_deg: .nan,", ":40:36: safety.turntable.outer.max_deg: nan is not a finite"),
     ("outer: {min_deg: -90, max_deg: 90,", "outer: {min_deg: -90, max_deg: .nan,", ":12:40: devices.turntable.settings.axes.outer.max_deg: nan is not"),
     ("exposure_s: 0.1", "exposure_s: .nan", ":23:19: devices.sensor.settings.exposure_s: nan is not a finite number"),
-    ("half_width: 0.7", "half_width: .inf", ":58:47: uncertainty.inputs[0].half_width: inf is not a finite number"),
+    ("half_width: 0.7", "half_width: .inf", ":59:47: uncertainty.inputs[0].half_width: inf is not a finite number"),
 ])
 def test_a_non_finite_stand_value_is_refused_by_validate_and_run(old, new, where, tmp_path, capsys):
     stand = _edit(STAND, old, new, tmp_path / "stand.yaml")

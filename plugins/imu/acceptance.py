@@ -52,16 +52,10 @@ def residuals(fitted: dict[str, float], cal: dict[str, float]) -> dict[str, dict
 def check_unit(ctx: Any) -> None:
     """Refuse (a UserError, before anything moves) a calibration whose ``sensor.serial`` is not the serial of the
     unit under test (``ctx.unit``); either serial unknown: not refused."""
-    from metrostand.errors import UserError
-
     from .calibrate import FORMAT
 
     doc, source = ctx.reference("calibration", FORMAT, "imu_acceptance")
-    theirs, ours = (doc.get("sensor") or {}).get("serial") or "", ctx.unit.get("serial") or ""
-    if theirs and ours and theirs != ours:
-        raise UserError(f"calibration {source['path']} is of unit {theirs}, the unit under test is {ours} "
-                        f"({ctx.unit.get('source') or 'its serial'})", file=source["path"],
-                        hint="nothing moved: give args.calibration the calibration of this unit, or check which unit is on the stand")
+    ctx.refuse_other_unit((doc.get("sensor") or {}).get("serial") or "", source)
 
 
 def run(points: list[Any], ctx: Any) -> dict[str, Any]:

@@ -44,6 +44,12 @@ def _run_acceptance(points: list[Any], ctx: Any) -> dict[str, Any]:
     return run(points, ctx)
 
 
+def _check_acceptance(ctx: Any) -> None:
+    from .acceptance import check_calibration
+
+    check_calibration(ctx)
+
+
 def _summarize_acceptance(doc: dict[str, Any]) -> list[str]:
     from .acceptance import summarize
 
@@ -65,7 +71,7 @@ def metrostand_analyses() -> list[Analysis]:
                      nominal.section(), args_schema={"type": "object", "properties": {"loss": {"enum": list(LOSSES)}}}),
             Analysis("star_sensor_acceptance", "acceptance", _run_acceptance,
                      "a calibrated sensor's verification track against its calibration: spot position and angular-distance "
-                     "errors", _summarize_acceptance, nominal.section(), MEASUREMENTS)]
+                     "errors", _summarize_acceptance, nominal.section(), MEASUREMENTS, check=_check_acceptance)]
 
 
 @hookimpl

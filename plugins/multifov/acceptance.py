@@ -32,26 +32,57 @@ MEASUREMENTS = (
 )
 
 
-def calibrated_model(doc: dict[str, Any], nominal: dict[str, Any]) -> tuple[Any, Any]:
-    """The model (geometry of ``nominal``, the calibration's effects) and the calibration's parameter vector."""
+def _value(pars: dict[str, Any], where: tuple[str, ...], key: str, path: str) -> float:
+    """The finite ``value`` at ``parameters.<where>`` of a calibration (``key``: the model's name of it); a UserError
+    naming the file and the key when it is missing."""
+    entry: Any = pars
+    for part in where:
+        entry = entry.get(part) if isinstance(entry, dict) else None
+    value = entry.get("value") if isinstance(entry, dict) else None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise UserError(f"calibration has no value for {key} (parameters.{'.'.join(where)}.value)", file=path,
+                        hint="nothing moved: give args.calibration the complete calibration of this sensor, or calibrate it again")
+    return float(value)
+
+
+def calibrated_model(doc: dict[str, Any], nominal: dict[str, Any], path: str) -> tuple[Any, Any]:
+    """The model (geometry of ``nominal``, the calibration's effects) and the calibration's parameter vector; a
+    UserError naming the calibration file ``path`` and the first parameter the model needs that it lacks."""
     from .model import MultiFovModel
     from .simulate import build_effects
     from .simulate import geometry_of
 
     effects = build_effects([{"id": e["id"], **e.get("settings", {})} for e in doc.get("effects", [])])
     model = MultiFovModel(geometry_of(nominal), effects)
-    pars = doc["parameters"]
-    p = model.vector(pars["alpha"]["value"], pars["beta"]["value"])
-    keys = {f"{name}[{fid}]": e["value"] for fid, entries in pars["fovs"].items() for name, e in entries.items()}
-    keys.update({k: e["value"] for k, e in pars.get("extensions", {}).items()})
-    missing = sorted(set(model.layout.index) - set(keys) - {"star_xi", "star_eta"})
-    if missing:
-        raise UserError(f"the calibration has no value for {', '.join(missing[:4])} (FOVs of another sensor?)",
-                        hint="accept a sensor against its own calibration, with the stand's nominal FOVs")
-    for k, v in keys.items():
-        if k in model.layout.index:
-            p[model.layout.index[k]] = v
+    pars = doc.get("parameters") if isinstance(doc.get("parameters"), dict) else {}
+    p = model.vector(*(_value(pars, (k,), k, path) for k in ("alpha", "beta")))
+    fovs = pars.get("fovs") if isinstance(pars.get("fovs"), dict) else {}
+    absent = [str(f) for f in model.layout.fov_ids if str(f) not in fovs]
+    if absent:
+        raise UserError(f"calibration has no FOV {', '.join(absent)} of the stand's sensor (it has {', '.join(fovs) or 'none'}: "
+                        "FOVs of another sensor?)", file=path,
+                        hint="nothing moved: accept a sensor against its own calibration, with the stand's nominal FOVs")
+    for key, i in model.layout.index.items():
+        if key in ("star_xi", "star_eta"):
+            continue
+        name, _, fid = key[:-1].partition("[")
+        base = "." not in name
+        p[i] = _value(pars, ("fovs", fid, name) if base else ("extensions", key), key, path)
     return model, p
+
+
+def check_calibration(ctx: Any) -> None:
+    """Before anything moves: the calibration is of the unit under test (its ``sensor.serial``, when both are known)
+    and holds every parameter the model needs (a UserError naming the file and the key)."""
+    from .calibration import FORMAT
+
+    doc, source = ctx.reference("calibration", FORMAT, "star_sensor_acceptance")
+    from .nominal import of_stand
+
+    ctx.refuse_other_unit((doc.get("sensor") or {}).get("serial") or "", source)
+    nominal = ctx.nominal or of_stand(ctx.stand)
+    if nominal:  # without it the analysis says so when it runs
+        calibrated_model(doc, nominal, source["path"])
 
 
 def run(points: list[Any], ctx: Any) -> dict[str, Any]:
@@ -64,7 +95,7 @@ def run(points: list[Any], ctx: Any) -> dict[str, Any]:
 
     doc, source = ctx.reference("calibration", FORMAT, "star_sensor_acceptance")
     ds = dataset_from_run(points, ctx, "star_sensor_acceptance")
-    model, p = calibrated_model(doc, ds.nominal_block())
+    model, p = calibrated_model(doc, ds.nominal_block(), source["path"])
     obs = ds.points()
     uv, _ = model.predict(p, obs)
     d = obs.uv_px - uv

@@ -78,6 +78,7 @@ class CalibrationResult:
     nominal: dict[int, dict[str, float]]
     meta: dict[str, Any] = field(default_factory=dict)
     truth: Reference | None = None  # (model, p) of a simulated data set's hidden truth
+    sensor: dict[str, str] | None = None  # the unit calibrated: {name, serial} of its data set (serial "" when unknown)
 
     @property
     def p(self) -> np.ndarray:
@@ -219,6 +220,7 @@ class CalibrationResult:
             truth_ref = {"truth_reference": {"intra_fov_rad": mt["intra_fov_rad"], "inter_fov_rad": mt["inter_fov_rad"]}}
         return {
             "format": FORMAT,
+            **({"sensor": self.sensor} if self.sensor is not None else {}),
             "dataset": self.meta,
             "parameters": self.parameters(),
             "structure": self.structure(),

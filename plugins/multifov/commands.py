@@ -86,6 +86,7 @@ def _calibrate_run(args: argparse.Namespace) -> int:
     from .checks import check, headline
 
     doc = res.to_json_dict()
+    doc["date"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     doc["checks"] = check(res, ds)
     _write_json(doc, args.json)
     if args.report:

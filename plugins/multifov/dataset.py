@@ -362,7 +362,9 @@ def dataset_from_run(points: Sequence[Any], ctx: Any, analysis: str) -> Dataset:
     nominal = getattr(ctx, "nominal", None) or of_stand(ctx.stand)
     if not nominal:
         raise ValueError(f"{analysis} needs the stand's nominal.multifov section (sensor, turntable, star_simulator)")
-    return dataset_from_points(points, nominal, str((ctx.stand or {}).get("name", "run")))
+    ds = dataset_from_points(points, nominal, str((ctx.stand or {}).get("name", "run")))
+    ds.extra["serial"] = str((getattr(ctx, "unit", None) or {}).get("serial") or "")  # the unit under test's
+    return ds
 
 
 def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = None, reader: Any = None) -> Dataset:
@@ -404,6 +406,7 @@ def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = N
     except ValueError as exc:  # no centroid in the points' FOVs
         raise DatasetError(str(exc), path) from None
     ds.path = Path(path)
+    ds.extra["serial"] = str((reader.run_info().get("unit_under_test") or {}).get("serial") or "")
     return ds
 
 

@@ -550,7 +550,7 @@ def calibrate(data: Dataset | tuple, effects: Sequence[Effect] = (), *, extra_fr
     ``extra_free`` keys, minus ``fixed`` keys. Robust ``loss`` applies to stage 2.
     """
     meta: dict[str, Any] = {}
-    truth = None
+    truth = sensor = None
     if isinstance(data, tuple):
         obs, geometry = data[0], data[1]
         if len(data) > 2 and nominal is None:
@@ -559,6 +559,7 @@ def calibrate(data: Dataset | tuple, effects: Sequence[Effect] = (), *, extra_fr
         obs, geometry = data.points(), data.geometry()
         nominal = nominal or data.nominal_values()
         meta = data.summary()
+        sensor = {"name": data.name, "serial": str(data.extra.get("serial") or "")}
         if "simulation" in data.extra:
             from .simulate import dataset_truth
 
@@ -579,4 +580,5 @@ def calibrate(data: Dataset | tuple, effects: Sequence[Effect] = (), *, extra_fr
     keys2 = stage_keys(m2, PINHOLE_FOV_NAMES + DISTORTION_NAMES) + effect_keys + list(extra_free)
     keys2 = [k for k in dict.fromkeys(keys2) if k not in fixed]
     s2 = fit(m2, obs, p2, keys2, loss=loss, f_scale=f_scale, max_iter=max_iter, use_known_sigma=use_known_sigma)
-    return CalibrationResult(model=m2, obs=obs, stage1=s1, stage2=s2, nominal=nominal, meta=meta, truth=truth)
+    return CalibrationResult(model=m2, obs=obs, stage1=s1, stage2=s2, nominal=nominal, meta=meta, truth=truth,
+                             sensor=sensor)

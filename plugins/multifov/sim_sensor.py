@@ -53,6 +53,16 @@ SETTINGS_SCHEMA: dict[str, Any] = {
 }
 
 
+def default_serial(settings: dict[str, Any]) -> str:
+    """``SIM-MFOV-`` and 8 hex digits of the hidden sensor (``builtin``, ``truth``, ``effects``, ``fov_ids``, pixel
+    pitch, image size): simulated sensors of different truths never share a serial when the stand names none."""
+    import hashlib
+    import json
+
+    hidden = {k: settings.get(k) for k in ("builtin", "truth", "effects", "fov_ids", "pixel_pitch_mm", "image_size_px")}
+    return "SIM-MFOV-" + hashlib.sha256(json.dumps(hidden, sort_keys=True).encode()).hexdigest()[:8].upper()
+
+
 class SimMultiFovSensor:
     """A star sensor (``spots`` readings; ``Checkpointable``) simulated with the shared model."""
 
@@ -73,7 +83,7 @@ class SimMultiFovSensor:
         self.sigma = float(settings.get("centroid_sigma_px", nominal["centroid_sigma_px"]))
         self.exposure_s = float(settings.get("exposure_s", 0.1))
         self.seed = int(settings.get("seed", seed or 0))
-        self.serial = settings.get("serial", "SIM-MFOV-1")
+        self.serial = str(settings.get("serial") or default_serial(settings))
         self.effects = build_effects(settings.get("effects", []), registry)
         self.model, self.p = truth_model(geometry_of(nominal), truth, self.effects)
         self.counter = 0

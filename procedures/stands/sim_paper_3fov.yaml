@@ -24,6 +24,7 @@ devices:
       mounted_on: turntable
       illuminated_by: star
       centroid_sigma_px: 0.05
+      serial: SIM-MFOV-1          # the serial it reports (default: SIM-MFOV- and a digest of its hidden truth)
       truth:                      # Table 1 (FOV3's q2 read as 1.96e-7)
         alpha_deg: 73.2
         beta_deg: 89.7

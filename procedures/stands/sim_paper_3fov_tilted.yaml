@@ -26,6 +26,7 @@ devices:
       mounted_on: turntable
       illuminated_by: star
       centroid_sigma_px: 0.05
+      serial: SIM-MFOV-1          # the same unit as sim_paper_3fov's, its detector tilted since its calibration
       effects:                    # hidden: not in the calibration
         - {id: detector_tilt, tau_x: 3.0e-3, tau_y: -2.0e-3}
       truth:                      # Table 1 (FOV3's q2 read as 1.96e-7)
