@@ -157,6 +157,8 @@ CASES: list[tuple[list[str], str]] = [
      "limits.nosuch_px: limit on an unknown measurement 'nosuch_px': the procedure's analyses and steps measure inter_fov_error_arcsec"),
     (["run", "{accept}", "--stand", "{paper_stand}", "--serial", "OTHER-1", "--out", "{d}/serial.mcap"],
      "sim_paper_3fov.yaml: --serial OTHER-1 differs from the serial SIM-MFOV-1 that device 'sensor' reports — nothing moved"),
+    (["run", "{accept}", "--stand", "{paper_stand}", "--set", "calibration={d}/junk.json", "--out", "{d}/junk_cal.mcap"],
+     "junk.json: not a multifov-calibration/1 document — give args.calibration a multifov-calibration/1 file"),
     (["run", "{accept}", "--stand", "{paper_stand}", "--set", "calibration={d}/cal_no_f2.json", "--out", "{d}/no_f2.mcap"],
      "cal_no_f2.json: calibration has no value for f[2] (parameters.fovs.2.f.value) — nothing moved"),
     (["run", "{accept}", "--stand", "{paper_stand}", "--set", "calibration={d}/cal_no_beta.json", "--out", "{d}/no_beta.mcap"],

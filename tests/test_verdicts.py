@@ -196,9 +196,9 @@ def _junit(path: Path) -> ET.Element:
 
 
 def test_exit_status_and_junit_xml_match_the_verdicts(tmp_path, capsys):
-    bad_cal = tmp_path / "bad_calibration.json"
-    bad_cal.write_text('{"format": "something else"}')
-    cases = {"pass": ([], SIM, 0), "fail": ([], SIM_TILTED, 6), "error": (["--set", f"calibration={bad_cal}"], SIM, 7)}
+    # ERROR: a measurement that cannot be made (one FOV: no FOV pair for inter_fov_error_arcsec); a calibration file the
+    # analysis cannot use is refused before anything moves (exit 2, tests/test_cli_bad_input.py)
+    cases = {"pass": ([], SIM, 0), "fail": ([], SIM_TILTED, 6), "error": (["--set", "fovs=[1]"], SIM, 7)}
     for outcome, (extra, stand, status) in cases.items():
         xml = tmp_path / f"{outcome}.xml"
         argv = ["run", str(ACCEPT), "--stand", str(stand), "--out", str(tmp_path / f"{outcome}.mcap"), "--seed", "3",
