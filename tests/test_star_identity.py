@@ -57,3 +57,31 @@ def test_a_variant_sensor_without_a_serial_is_refused_against_a_calibration_of_t
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and not out.exists(), err
     assert re.search(r"is of unit SIM-MFOV-1, the unit under test is SIM-MFOV-[0-9A-F]{8} \(identity of device sensor\)", err[0])
+
+
+def test_history_keeps_the_stands_quantities_apart_and_names_a_change_of_stand(tmp_path, capsys):
+    """QA finding 7: the same unit calibrated on two stands whose star simulators point differently: α, β change by
+    hundreds of σ; that is the stand's, not the sensor's (no FLAG, exit 0), and history says the stands differ."""
+    other = tmp_path / "qa_stand.yaml"
+    other.write_text(STAND.read_text().replace("name: sim_paper_3fov", "name: qa_stand").replace("alpha_deg: 73.2", "alpha_deg: 100.0")
+                     .replace("beta_deg: 89.7", "beta_deg: 89.5"))
+    db = tmp_path / "a.sqlite"
+    small = ["--set", "half_width_deg=4.0", "--set", "step_deg=2.0", "--set", "frames=5", "--set", "settle_s=0"]
+    for i, stand in enumerate((STAND, other)):
+        log = tmp_path / f"cal{i + 1}.mcap"
+        assert cli.main(["run", str(REPO / "procedures" / "multi_fov_calibration.yaml"), "--stand", str(stand), *small,
+                         "--seed", "1", "--out", str(log)]) in (0, 3)  # the same noise: the stand alone differs
+        assert cli.main(["archive", "add", str(log), "--db", str(db)]) == 0
+    capsys.readouterr()
+    code = cli.main(["history", "SIM-MFOV-1", "--db", str(db)])
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    assert code == 0, out
+    assert "NOTE calibration #2 is from stand qa_stand, #1 from stand sim_paper_3fov: the changes between them include" in out
+    moved = {line.split()[1].rstrip(":"): float(line.split(" = ")[1].split()[0]) for line in lines if line.startswith("STAND ")}
+    print("stand quantities moved (z):", moved)
+    assert set(moved) == {"alpha", "beta"} and min(abs(z) for z in moved.values()) > 10, moved
+    assert not [line for line in lines if line.startswith("FLAG alpha") or line.startswith("FLAG beta")]
+    assert "alpha, beta: the stand's quantities, not the sensor's" in out
+    sensor_lines = [line.split()[0] for line in lines if line.startswith("  ")]
+    assert sensor_lines[-2:] == ["alpha", "beta"] and "f[1]" in sensor_lines  # the sensor's quantities first

@@ -137,12 +137,22 @@ def _history_run(args: argparse.Namespace) -> int:
     for c in h.calibrations:
         if c.suspect:
             print(f"SUSPECT calibration #{c.id}: {c.suspect}")
-    for parameter, entries in h.parameters.items():
+    for a, b in h.stand_changes():
+        print(f"NOTE calibration #{b} is from stand {h.stands[b]}, #{a} from stand {h.stands[a]}: the changes between "
+              "them include the stands' differences (turntable, star simulator), not only the sensor's")
+    for parameter, entries in sorted(h.parameters.items(), key=lambda item: item[1][-1].of_stand):
         last = entries[-1]
         change = f"change {last.z:+.2f} σ" if last.z is not None else "first"
         sources = {e.u_source for e in entries}
         print(f"  {parameter} [{last.unit}]: {last.value:.9g} ± {last.u:.3g} (u from {'/'.join(sorted(sources))}), {change}"
               if last.u is not None else f"  {parameter} [{last.unit}]: {last.value:.9g}, {change}")
+    stand = sorted(p for p, entries in h.parameters.items() if entries[-1].of_stand)
+    if stand:
+        print(f"{', '.join(stand)}: the stand's quantities, not the sensor's (a star sensor's α, β: its star simulator's "
+              "direction): never flagged")
+    for parameter, e in h.stand_moves():
+        print(f"STAND {parameter}: calibration #{e.calibration} changed by {e.delta:+.4g} {e.unit} = {e.z:+.2f} σ since the previous "
+              "one: the stand changed (re-aligned, or another stand), not the sensor")
     flags = h.flags()
     for parameter, e in flags:
         print(f"FLAG {parameter}: calibration #{e.calibration} changed by {e.delta:+.4g} {e.unit} = {e.z:+.2f} σ since the previous one "

@@ -12,7 +12,7 @@ by chance (docs/archive.md).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -20,6 +20,7 @@ from typing import Any
 from metrostand.errors import UserError
 
 from .models import Calibration, Sensor
+from .results import STAND_QUANTITIES
 
 K_FLAG = 2.0
 
@@ -37,10 +38,17 @@ class Entry:
     delta: float | None
     z: float | None  # the change in units of the fit σ of both calibrations (the module docstring)
     sigma: float | None = None
+    of_stand: bool = False  # a quantity of the stand, not of the sensor (results.STAND_QUANTITIES)
+
+    @property
+    def beyond(self) -> bool:
+        """The change is beyond k = 2."""
+        return self.z is not None and abs(self.z) > K_FLAG
 
     @property
     def flagged(self) -> bool:
-        return self.z is not None and abs(self.z) > K_FLAG
+        """A change of the sensor beyond k = 2 (the stand's quantities are not the sensor's: never flagged)."""
+        return self.beyond and not self.of_stand
 
 
 @dataclass
@@ -48,9 +56,19 @@ class History:
     sensor: Sensor
     calibrations: list[Calibration]
     parameters: dict[str, list[Entry]]
+    stands: dict[int, str | None] = field(default_factory=dict)  # calibration id -> its run log's stand (None: no run log)
 
     def flags(self) -> list[tuple[str, Entry]]:
         return [(p, e) for p, entries in self.parameters.items() for e in entries if e.flagged]
+
+    def stand_moves(self) -> list[tuple[str, Entry]]:
+        """The stand's quantities that changed beyond k = 2 (not flagged: they are not the sensor's)."""
+        return [(p, e) for p, entries in self.parameters.items() for e in entries if e.of_stand and e.beyond]
+
+    def stand_changes(self) -> list[tuple[int, int]]:
+        """(previous, next) ids of consecutive calibrations whose run logs name different stands."""
+        ids = [c.id for c in self.calibrations]
+        return [(a, b) for a, b in zip(ids, ids[1:]) if self.stands.get(a) and self.stands.get(b) and self.stands[a] != self.stands[b]]
 
 
 def find_sensor(session: Any, serial: str, sensor_type: str | None = None) -> Sensor:
@@ -83,8 +101,9 @@ def history(session: Any, sensor: Sensor) -> History:
                 delta = r.value - last.value
                 if r.sigma is not None and last.sigma is not None and (r.sigma > 0 or last.sigma > 0):
                     z = delta / math.hypot(r.sigma, last.sigma)
-            prev.append(Entry(cal.id, cal.calibrated_at, r.value, r.u, r.u_source, r.unit or "", delta, z, r.sigma))
-    return History(sensor, cals, series)
+            prev.append(Entry(cal.id, cal.calibrated_at, r.value, r.u, r.u_source, r.unit or "", delta, z, r.sigma,
+                              r.parameter in STAND_QUANTITIES.get(cal.format, ())))
+    return History(sensor, cals, series, {c.id: c.run.stand if c.run is not None else None for c in cals})
 
 
 def _naive(t: datetime) -> datetime:

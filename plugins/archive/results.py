@@ -16,6 +16,9 @@ from typing import Any, Iterator
 
 SENSOR_TYPES = {"multifov-calibration/1": "star_sensor", "imu-calibration/1": "imu"}
 """The device kind of a format's item, for a calibration registered without a run log (``--type`` overrides)."""
+STAND_QUANTITIES = {"multifov-calibration/1": ("alpha", "beta")}
+"""A format's quantities that are the stand's, not the sensor's: a multi-FOV calibration's α, β are the star
+simulator's direction in the turntable's frame (docs/conventions.md §3), fitted with the sensor."""
 
 
 @dataclass(frozen=True)
