@@ -86,6 +86,7 @@ def bad(tmp_path_factory) -> Path:
     assert cli.main(["run", str(d / "no_capture.yaml"), "--stand", str(IMU_STAND), "--out", str(d / "imu_empty.mcap"), "--seed", "1"]) == 0
     paper_stand = PAPER_STAND.read_text()
     (d / "badq_stand.yaml").write_text(paper_stand.replace("quantity: turntable_wobble, axis: outer", "quantity: wobbel, axis: outer", 1))
+    (d / "noaxis_stand.yaml").write_text(paper_stand.replace("quantity: turntable_wobble, axis: outer", "quantity: turntable_wobble", 1))
     (d / "nohw_stand.yaml").write_text(paper_stand.replace("distribution: normal, standard_uncertainty: 0.1", "distribution: rectangular", 1))
     (d / "budget.json").write_text(json.dumps({
         "format": "metrostand-budget/1", "data": {"path": "x.mcap", "sha256": "0" * 64, "kind": "run_log", "format": "x"},
@@ -240,6 +241,8 @@ CASES: list[tuple[list[str], str]] = [
     # budget (Type B inputs from the stand file)
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{stand}", "--json", "{d}/b.json"], "declares no Type B inputs"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/badq_stand.yaml", "--json", "{d}/b.json"], "quantity 'wobbel' is not one"),
+    (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/noaxis_stand.yaml", "--json", "{d}/b.json", "--accept-suspect"],
+     "noaxis_stand.yaml:63:7: input turntable.outer.wobble: turntable_wobble needs axis (outer, middle or inner) — add axis"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/nohw_stand.yaml", "--json", "{d}/b.json"], "a rectangular distribution needs half_width"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/inf_half_width.yaml", "--json", "{d}/b.json"],
      "inf_half_width.yaml:58:47: uncertainty.inputs[0].half_width: inf is not a finite number"),

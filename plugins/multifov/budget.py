@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from metrostand.plugins.uncertainty.budget import Measurand
-from metrostand.plugins.uncertainty.inputs import TypeBInput
+from metrostand.plugins.uncertainty.inputs import TypeBInput, input_error
 
 from .names import BUDGET_QUANTITIES as QUANTITIES
 from . import rotations as rz
@@ -241,13 +241,9 @@ class MultiFovBudget:
 
 
 def _axis(inp: TypeBInput) -> str:
-    from metrostand.errors import UserError
-
     if inp.axis not in AXES:
-        file, _, rest = inp.where.partition(":")
-        line = rest.split(":")[0]
-        raise UserError(f"input {inp.id}: {inp.quantity} needs axis (outer, middle or inner)", file=file or None,
-                        line=int(line) if line else None, hint="add axis: outer|middle|inner")
+        raise input_error(inp.where, f"input {inp.id}: {inp.quantity} needs axis (outer, middle or inner)",
+                          hint="add axis: outer|middle|inner")
     return inp.axis
 
 
