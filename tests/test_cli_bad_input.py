@@ -256,7 +256,7 @@ CASES: list[tuple[list[str], str]] = [
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{stand}", "--json", "{d}/b.json"], "declares no Type B inputs"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/badq_stand.yaml", "--json", "{d}/b.json"], "quantity 'wobbel' is not one"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/noaxis_stand.yaml", "--json", "{d}/b.json", "--accept-suspect"],
-     "noaxis_stand.yaml:63:7: input turntable.outer.wobble: turntable_wobble needs axis (outer, middle or inner) — add axis"),
+     "noaxis_stand.yaml:64:7: input turntable.outer.wobble: turntable_wobble needs axis (outer, middle or inner) — add axis"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/nohw_stand.yaml", "--json", "{d}/b.json"], "a rectangular distribution needs half_width"),
     (["budget", "{d}/ds/dataset.yaml", "--stand", "{d}/inf_half_width.yaml", "--json", "{d}/b.json"],
      "inf_half_width.yaml:59:47: uncertainty.inputs[0].half_width: inf is not a finite number"),
