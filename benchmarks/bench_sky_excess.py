@@ -50,15 +50,21 @@ class StarWidths:
         return self.widths[k][nearest[k]] - self.median
 
 
-def pixel_phase_trial(widths: StarWidths | None, harmonic: bool):
+# the trial S-curve's terms beyond amp sin 2πu: name -> (harmonic n, sin or cos of n 2π frac(u)); "slope" multiplies
+# its column by σ − median σ (the frame's PSF width at the star)
+TRIAL_TERMS = {"slope": (1, "sin"), "h2": (2, "sin"), "c1": (1, "cos"), "h3": (3, "sin")}
+
+
+def pixel_phase_trial(widths: StarWidths | None, terms: tuple[str, ...] = ()):
     """A trial S-curve in place of ``centroid_pixel_phase`` (not a catalogue effect; an ``Effect`` with the hook
-    ``measure``): ``u_meas = u + (amp_u + slope_u (σ_u − median σ_u)) sin(2πu) + h2_u sin(4πu)``, likewise v
-    (px; slope in px per px of width); σ the frame's PSF width at the star (``widths``; None: no slope terms),
-    ``harmonic``: with h2_u, h2_v."""
+    ``measure``): ``u_meas = u + amp_u sin(2πu) + Σ_t t_u col_t(u)``, likewise v (px), the terms ``terms`` of
+    :data:`TRIAL_TERMS`: ``slope`` (σ_u − median σ_u) sin 2πu (px per px of width; σ from ``widths``), ``h2``
+    sin 4πu, ``c1`` cos 2πu (a phase offset of the S-curve), ``h3`` sin 6πu."""
     from metrostand.plugins.effects.common import spec
     from metrostand.plugins.multifov.model import Effect, Tangent
 
-    names = ["amp_u", "amp_v"] + (["slope_u", "slope_v"] if widths else []) + (["h2_u", "h2_v"] if harmonic else [])
+    names = ["amp_u", "amp_v"] + [f"{t}_{a}" for t in terms for a in "uv"]
+    columns = [("amp", 1, "sin")] + [(t, *TRIAL_TERMS[t]) for t in terms]
 
     class PixelPhaseTrial(Effect):
         id = "pixel_phase_trial"
@@ -66,24 +72,27 @@ def pixel_phase_trial(widths: StarWidths | None, harmonic: bool):
 
         def measure(self, ctx, uv):
             p = {n: ctx.param(n, self) for n in names}
-
-            def pair(name: str) -> np.ndarray:
-                return np.array([p[f"{name}_u"].value, p[f"{name}_v"].value], float) if f"{name}_u" in p else np.zeros(2)
-
             x = 2 * np.pi * (uv.value - np.floor(uv.value))
-            dsig = widths.at(uv.value) if widths else np.zeros_like(x)
-            amp, h2 = pair("amp") + dsig * pair("slope"), pair("h2")
+            dsig = widths.at(uv.value) if "slope" in terms else np.ones_like(x)
+            shift, slope = np.zeros_like(x), np.zeros_like(x)  # the term sum and its derivative along u (v)
+            cols = {}
+            for name, n, fn in columns:
+                k = np.array([p[f"{name}_u"].value, p[f"{name}_v"].value], float)
+                scale = dsig if name == "slope" else 1.0
+                col = scale * (np.sin(n * x) if fn == "sin" else np.cos(n * x))
+                shift += k * col
+                slope += k * scale * 2 * np.pi * n * (np.cos(n * x) if fn == "sin" else -np.sin(n * x))
+                cols[name] = col
             d = None
             if ctx.want_d:
                 if uv.d is not None:
-                    d = uv.d * (1.0 + 2 * np.pi * amp * np.cos(x) + 4 * np.pi * h2 * np.cos(2 * x))[:, :, None]
+                    d = uv.d * (1.0 + slope)[:, :, None]
                 if p["amp_u"].d is not None:
                     d = np.zeros(uv.value.shape + (ctx.width,)) if d is None else d
-                    for name, col in (("amp", np.sin(x)), ("slope", dsig * np.sin(x)), ("h2", np.sin(2 * x))):
+                    for name, col in cols.items():
                         for axis, tag in enumerate("uv"):
-                            if f"{name}_{tag}" in p:
-                                d[:, axis] += col[:, axis, None] * p[f"{name}_{tag}"].d
-            return Tangent(uv.value + amp * np.sin(x) + h2 * np.sin(2 * x), d)
+                            d[:, axis] += col[:, axis, None] * p[f"{name}_{tag}"].d
+            return Tangent(uv.value + shift, d)
 
     return PixelPhaseTrial()
 
@@ -165,9 +174,13 @@ def phase_trials(frames, base, sky) -> None:
     print(f"PSF width medians over the {sum(f.u.size for f in frames)} matched stars: σ_u {widths.median[0]:.3f}, "
           f"σ_v {widths.median[1]:.3f} px")
     trials = {"catalogue S-curve (amp_u, amp_v)": lambda: catalogue(),
-              "(a) amplitude + slope × (σ − median σ)": lambda: pixel_phase_trial(widths, False),
-              "(b) + second harmonic sin 4πu": lambda: pixel_phase_trial(None, True),
-              "(a) + (b)": lambda: pixel_phase_trial(widths, True)}
+              "(a) amplitude + slope × (σ − median σ)": lambda: pixel_phase_trial(widths, ("slope",)),
+              "(b) + second harmonic sin 4πu": lambda: pixel_phase_trial(None, ("h2",)),
+              "(a) + (b)": lambda: pixel_phase_trial(widths, ("slope", "h2")),
+              "(c) + phase offset cos 2πu": lambda: pixel_phase_trial(None, ("c1",)),
+              "(d) + third harmonic sin 6πu": lambda: pixel_phase_trial(None, ("h3",)),
+              "(b) + (c) + (d)": lambda: pixel_phase_trial(None, ("h2", "c1", "h3")),
+              "(b) + (c)": lambda: pixel_phase_trial(None, ("h2", "c1"))}
 
     def stage(what, ids, train):
         return fit_stage(train, *GEOMETRY, [trials[what]()], [by_id[i] for i in ids], base)
@@ -197,6 +210,10 @@ def phase_trials(frames, base, sky) -> None:
             if aberration not in ids:  # the forward selection's other candidate after the pixel phase and proper motion
                 other = cv(what, ids + [aberration])
                 print(f"    aberration after it: {gain_text(after, other)}; ratio with it {other['to_noise_floor']:.3f}")
+            else:  # a backward step: each other sky effect dropped from the model with the trial term
+                for drop in ("stellar_aberration", "proper_motion"):
+                    print(f"    {drop.replace('_', ' ')} after it (the others in): "
+                          f"{gain_text(cv(what, [i for i in ids if i != drop]), after)}")
 
 
 def psf_widths(frames) -> None:
@@ -248,6 +265,136 @@ def injected_pulls(frames, fluxes=(120.0, 200.0, 400.0, 1500.0), psf_sigma=0.55,
               f"robust {robust:.3f}, beyond 4σ {np.mean(np.abs(z) > 4):.4f} (Gaussian 0.0001)")
 
 
+# -- Alt60_Azi45's stretch along v: a refraction constant of each frame's own, or a wrong altitude --------------
+MATCH_ARRAYS = ("source", "star", "u", "v", "sigma", "s", "mag", "ids")
+
+
+def split_halves(frames, sky):
+    """Each frame's stars in two halves, alternately in order of catalogue magnitude (both span the field and the
+    brightness range), as frames named ``name#A``, ``name#B``; and ``sky`` with the halves' fields added."""
+    picks = {f.name: [np.sort(np.argsort(f.mag, kind="stable")[i::2]) for i in (0, 1)] for f in frames}
+    parts = {f.name: [dataclasses.replace(f, name=f"{f.name}#{t}", **{k: getattr(f, k)[m] for k in MATCH_ARRAYS})
+                      for m, t in zip(picks[f.name], "AB")] for f in frames}
+    halves = {f"{n}#{t}": (n, m) for n, ms in picks.items() for m, t in zip(ms, "AB")}
+    return parts, [dataclasses.replace(e, fields={**e.fields, **{h: e.fields[n][m] for h, (n, m) in halves.items()}}) for e in sky]
+
+
+def own_refraction(refr, name: str):
+    """Refraction acting on frame ``name`` (and its halves) only: that frame's own R0 (its own temperature and
+    pressure), a parameter of its own."""
+    fields = {n: F if n.split("#")[0] == name else np.zeros_like(F) for n, F in refr.fields.items()}
+    return dataclasses.replace(refr, id=f"atmospheric_refraction[{name}]", fields=fields)
+
+
+def half_cv(frames, parts, make, own=None) -> dict:
+    """Leave one frame out, each held-out frame's pairs taken within its halves: the model ``make(train)`` fixed, the
+    attitude re-solved on the evaluated half. ``own`` (frame name → its own refraction): that frame's R0 is fitted
+    first on the *other* half (with its attitude; camera and other effects fixed) — a held-out test of a per-frame
+    parameter. Returns the :func:`cross_validate` keys :func:`heldout_gain` needs, and the held-out R0 (rad, σ)."""
+    from metrostand.plugins.sky.calibrate import fit_sky, pooled_pairs, weighted_rms
+    from metrostand.plugins.sky.diagnosis import SkyStage, evaluate_frame
+
+    rows, fits, r0 = [], [], {}
+    for k, held in enumerate(frames):
+        stage = make([f for j, f in enumerate(frames) if j != k])
+        a, b = parts[held.name]
+        evs = []
+        for fit_half, eval_half in ((a, b), (b, a)):
+            model = stage
+            if own is not None:
+                eff, trained = own[held.name], [v for n, v in zip(stage.fit.names, stage.fit.values) if n.endswith("].R0")]
+                sky = stage.sky + [eff]
+                fit = fit_sky([fit_half], stage.camera, np.r_[stage.fit.values, np.mean(trained)], sky=sky, free=[eff.key],
+                              sigma0=stage.fit.sigma0_px)
+                model = SkyStage(stage.camera, sky, fit)
+                r0.setdefault(held.name, []).append((fit.values[-1], fit.sigma[-1]))
+            evs.append(evaluate_frame(model, eval_half, stage.fit.sigma0_px))
+        fits += evs
+        n = sum(ev.pair_errors_arcsec[0].size for ev in evs)
+        rows.append({"held_out": held.name, "weight": n, "stars": sum(int(ev.kept[0].sum()) for ev in evs),
+                     "pair_rms_arcsec": float(np.sqrt(sum(np.sum(ev.pair_errors_arcsec[0] ** 2) for ev in evs) / n))})
+    errors, noise, weights = pooled_pairs(fits)
+    rms, floor = weighted_rms(errors, weights), weighted_rms(noise, weights, squared=True)
+    return {"splits": rows, "pair_rms_arcsec": rms, "noise_floor_pair_rms_arcsec": floor, "to_noise_floor": rms / floor,
+            "stars": sum(r["stars"] for r in rows), "heldout_r0": r0}
+
+
+def per_frame_refraction(frames, base, sky) -> None:
+    """Refraction with one R0 per frame (a frame-specific temperature and pressure) against one R0 for all and against
+    none, each held-out frame's R0 fitted on one half of its stars and tested on the other (:func:`half_cv`)."""
+    from metrostand.plugins.diagnosis.diagnose import registry_effects
+    from metrostand.plugins.sky.calibrate import ARCSEC
+    from metrostand.plugins.sky.diagnosis import fit_stage
+
+    parts, sky = split_halves(frames, sky)
+    phase, by_id = registry_effects()["centroid_pixel_phase"], {e.id: e for e in sky}
+    refr = by_id["atmospheric_refraction"]
+    own = {f.name: own_refraction(refr, f.name) for f in frames}
+    every = fit_stage(frames, *GEOMETRY, [phase()], [by_id["proper_motion"]] + list(own.values()), base).fit
+    print("R0 per frame, fitted with the camera on all six frames (pixel phase, proper motion): "
+          + ", ".join(f"{n.split('[')[1].split('_Try')[0].split('_', 1)[1]} {v / ARCSEC:+.1f} ± {s / ARCSEC:.1f}″"
+                      for n, v, s in zip(every.names, every.values, every.sigma) if n.endswith("].R0")))
+    for context, ids in (("pixel phase, proper motion", ["proper_motion"]),
+                         ("pixel phase, proper motion, aberration", ["proper_motion", "stellar_aberration"])):
+        common = [by_id[i] for i in ids]
+
+        def make(extra):
+            return lambda train: fit_stage(train, *GEOMETRY, [phase()], common + extra(train), base)
+
+        none = half_cv(frames, parts, make(lambda train: []))
+        one = half_cv(frames, parts, make(lambda train: [refr]))
+        each = half_cv(frames, parts, make(lambda train: [own[f.name] for f in train]), own)
+        print(f"-- on top of {context}; pairs within each held-out frame's halves")
+        for what, cv in (("no refraction", none), ("one R0", one), ("R0 per frame", each)):
+            print(f"{what:14s}: held-out pair rms {cv['pair_rms_arcsec']:.3f}″, noise floor {cv['noise_floor_pair_rms_arcsec']:.3f}″, "
+                  f"ratio {cv['to_noise_floor']:.3f}, {cv['stars']} stars")
+        print("    held-out R0 per frame (fitted on one half, used on the other): " + "; ".join(
+            f"{n.split('_Try')[0].split('_', 1)[1]} " + ", ".join(f"{v / ARCSEC:+.0f} ± {s / ARCSEC:.0f}" for v, s in r)
+            for n, r in each["heldout_r0"].items()) + "″")
+        print(f"    one R0 over none:       {gain_text(none, one)}")
+        print(f"    R0 per frame over none: {gain_text(none, each)}")
+        print(f"    R0 per frame over one:  {gain_text(one, each)}")
+
+
+def altitude_shift(refr, frame, boresight: np.ndarray, zenith: np.ndarray, altitude_deg: float):
+    """Refraction with ``frame``'s zenith tilted towards (away from) its boresight so that the boresight's altitude is
+    ``altitude_deg`` (the roll kept); the other frames as they are."""
+    z = zenith
+    if altitude_deg >= 90.0:
+        z2 = boresight
+    else:
+        t = boresight - (boresight @ z) * z
+        t /= np.linalg.norm(t)
+        dh = np.radians(altitude_deg) - np.arcsin(boresight @ z)
+        z2 = np.cos(dh) * z + np.sin(dh) * t
+    return dataclasses.replace(refr, fields={**refr.fields, frame.name: z2[None, :] / (frame.s @ z2)[:, None] - frame.s})
+
+
+def wrong_altitude(frames, base, sky, site, name="Alt60_Azi45", altitudes=(75.0, 90.0)) -> None:
+    """Each frame's altitude from the fitted zenith; then refraction's held-out gain (leave one frame out, pixel phase
+    and proper motion in) with the frame ``name``'s altitude set to each of ``altitudes`` (deg)."""
+    from metrostand.plugins.diagnosis.diagnose import registry_effects
+    from metrostand.plugins.sky.diagnosis import cross_validate, fit_stage
+
+    phase, by_id = registry_effects()["centroid_pixel_phase"], {e.id: e for e in sky}
+    pm, refr = by_id["proper_motion"], by_id["atmospheric_refraction"]
+    alt = {f.name: float(np.degrees(np.arcsin(base.attitudes[k][2] @ site.zenith(f.frame.time)))) for k, f in enumerate(frames)}
+    print("altitude of the boresight from the fitted zenith (nominal + mount offset "
+          f"{np.degrees(site.d_alt):+.2f}°): " + ", ".join(
+              f"{f.name.split('_Try')[0].split('_', 1)[1]} {alt[f.name]:.2f}° ({f.frame.alt_deg + np.degrees(site.d_alt):.2f})" for f in frames))
+
+    def cv(sky_effects):
+        return cross_validate(frames, lambda train: fit_stage(train, *GEOMETRY, [phase()], sky_effects, base))
+
+    none = cv([pm])
+    k = next(i for i, f in enumerate(frames) if name in f.name)
+    for h in (alt[frames[k].name],) + tuple(altitudes):
+        moved = altitude_shift(refr, frames[k], base.attitudes[k][2], site.zenith(frames[k].frame.time), h)
+        after = cv([pm, moved])
+        print(f"{name} at altitude {h:.2f}°: held-out pair rms {after['pair_rms_arcsec']:.3f}″, ratio {after['to_noise_floor']:.3f}; "
+              f"refraction {gain_text(none, after)}")
+
+
 def main() -> None:
     from shared_data import SKY
 
@@ -260,6 +407,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", default=str(SKY))
     ap.add_argument("--trials-only", action="store_true", help="only the pixel-phase trial terms")
+    ap.add_argument("--stretch-only", action="store_true", help="only Alt60_Azi45's stretch: R0 per frame, a wrong altitude")
     a = ap.parse_args()
     paths = sorted(str(p) for p in Path(a.data).glob("*.tiff"))
     frames = [f for f in identify_frames(paths, IdentifyConfig(fov_deg=11.4, fov_max_error_deg=1.14, catalog="hip2"),
@@ -269,10 +417,16 @@ def main() -> None:
     site = estimate_site(frames, base)
     sky = sky_effects(frames, ["atmospheric_refraction", "proper_motion", "stellar_aberration"], site,
                       default_catalog().epoch_proper_motion)[0]
-    if not a.trials_only:
+    if not (a.trials_only or a.stretch_only):
         print_diagnostics(frames, base, sky)
-    print("\n== pixel-phase trial terms (not catalogue effects), fitted with the camera on five frames, evaluated on the sixth")
-    phase_trials(frames, base, sky)
+    if not a.stretch_only:
+        print("\n== pixel-phase trial terms (not catalogue effects), fitted with the camera on five frames, evaluated on the sixth")
+        phase_trials(frames, base, sky)
+    if not a.trials_only:
+        print("\n== Alt60_Azi45's stretch along v: refraction with one R0 per frame (held out within each frame's halves)")
+        per_frame_refraction(frames, base, sky)
+        print("\n== Alt60_Azi45's stretch along v: its altitude wrong? (refraction's held-out gain, leave one frame out)")
+        wrong_altitude(frames, base, sky, site)
 
 
 def print_diagnostics(frames, base, sky) -> None:
