@@ -15,9 +15,17 @@ the model with the pixel phase and the three sky effects (leave one frame out):
   ``centroid_pixel_phase`` to amp_u, amp_v): an amplitude that grows with the frame's PSF width at the star and
   a second harmonic sin(4π frac(u)); each in place of the catalogue's S-curve, on top of the pixel phase and
   proper motion and on top of all four effects: held-out pair RMS, noise floor, ratio, held-out gain ±
-  jackknife over the catalogue S-curve, and refraction's (and aberration's) held-out gain after the trial term.
+  jackknife over the catalogue S-curve, and refraction's (and aberration's) held-out gain after the trial term;
+  the same for the S-curve's phase offset cos 2πu, its third harmonic sin 6πu and their combinations with the
+  second harmonic (the added term's gain over the trial without it too; on top of all four effects, the gain of
+  each sky effect dropped in turn: a backward step);
+- Alt60_Azi45's stretch along v (``--stretch-only``, or the end of the full run): refraction with one R0 per frame (a
+  temperature and pressure of each frame's own), each held-out frame's R0 fitted on one half of its stars and its
+  pairs taken within the other half (a held-out test of a per-frame parameter), against one R0 and none under the
+  same protocol; each frame's altitude from the fitted zenith, and refraction's held-out gain with Alt60_Azi45's
+  altitude moved to 75° and 90° (refraction only compresses along the vertical, by R0 cot² h; 90° is the least).
 
-    .venv/bin/python benchmarks/bench_sky_excess.py [--data ../shared/data/sky] [--trials-only]
+    .venv/bin/python benchmarks/bench_sky_excess.py [--data ../shared/data/sky] [--trials-only | --stretch-only]
 """
 from __future__ import annotations
 
@@ -182,6 +190,8 @@ def phase_trials(frames, base, sky) -> None:
               "(b) + (c) + (d)": lambda: pixel_phase_trial(None, ("h2", "c1", "h3")),
               "(b) + (c)": lambda: pixel_phase_trial(None, ("h2", "c1"))}
 
+    nested = {"(b) + (c)": "(b) + second harmonic sin 4πu", "(b) + (c) + (d)": "(b) + (c)"}
+
     def stage(what, ids, train):
         return fit_stage(train, *GEOMETRY, [trials[what]()], [by_id[i] for i in ids], base)
 
@@ -206,6 +216,8 @@ def phase_trials(frames, base, sky) -> None:
             print(f"{what}: held-out pair rms {after['pair_rms_arcsec']:.3f}″, noise floor {after['noise_floor_pair_rms_arcsec']:.3f}″, "
                   f"ratio {after['to_noise_floor']:.3f}, {after['stars']} stars" + ("" if after is reference else f"; {gain_text(reference, after)}"))
             print(f"    fitted on all six frames: {params}")
+            if what in nested:  # the added term's own gain, over the trial without it
+                print(f"    over {nested[what]}: {gain_text(cv(nested[what], ids), after)}")
             print(f"    refraction after it: {gain_text(cv(what, without), cv(what, without + [refraction]))}")
             if aberration not in ids:  # the forward selection's other candidate after the pixel phase and proper motion
                 other = cv(what, ids + [aberration])
