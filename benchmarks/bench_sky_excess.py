@@ -82,19 +82,19 @@ def pixel_phase_trial(widths: StarWidths | None, terms: tuple[str, ...] = ()):
             p = {n: ctx.param(n, self) for n in names}
             x = 2 * np.pi * (uv.value - np.floor(uv.value))
             dsig = widths.at(uv.value) if "slope" in terms else np.ones_like(x)
-            shift, slope = np.zeros_like(x), np.zeros_like(x)  # the term sum and its derivative along u (v)
+            shift, dshift = np.zeros_like(x), np.zeros_like(x)  # the term sum and its derivative along u (v)
             cols = {}
             for name, n, fn in columns:
                 k = np.array([p[f"{name}_u"].value, p[f"{name}_v"].value], float)
                 scale = dsig if name == "slope" else 1.0
                 col = scale * (np.sin(n * x) if fn == "sin" else np.cos(n * x))
                 shift += k * col
-                slope += k * scale * 2 * np.pi * n * (np.cos(n * x) if fn == "sin" else -np.sin(n * x))
+                dshift += k * scale * 2 * np.pi * n * (np.cos(n * x) if fn == "sin" else -np.sin(n * x))
                 cols[name] = col
             d = None
             if ctx.want_d:
                 if uv.d is not None:
-                    d = uv.d * (1.0 + slope)[:, :, None]
+                    d = uv.d * (1.0 + dshift)[:, :, None]
                 if p["amp_u"].d is not None:
                     d = np.zeros(uv.value.shape + (ctx.width,)) if d is None else d
                     for name, col in cols.items():
