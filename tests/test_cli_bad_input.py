@@ -53,6 +53,8 @@ def bad(tmp_path_factory) -> Path:
     (d / "emu_fault_stand.yaml").write_text(emu_serial.replace("emulator: {", "emulator: {faults: [{kind: interlok}], ", 1))
     (d / "emu_nan.yaml").write_text("speed: 20\nsettle_s: .nan\n")
     (d / "emu_imu_truth.yaml").write_text("truth: {acc.q: 1}\n")
+    (d / "emu_typo.yaml").write_text("speed: 20\nsettle: 0.05\n")  # settle_s misspelt: once served as if not given
+    (d / "emu_typo_stand.yaml").write_text(emu_serial.replace("        rate_hz: 1000\n", "        rate_hz: 1000\n        centroid_sigma: 0.1\n", 1))
     text = PAPER_PROC.read_text()
     (d / "typo.yaml").write_text(text.replace("\nsteps:", "\nstesp:"))
     (d / "power.yaml").write_text(text.replace('frames: "${frames}"', 'frames: "${9**9**9}"'))
@@ -344,6 +346,11 @@ CASES: list[tuple[list[str], str]] = [
     (["emulate", "scpi_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_nan.yaml"],
      "emu_nan.yaml:2:11: setting settle_s: nan is not a finite number — write a finite value (no .nan, .inf)"),
     (["emulate", "imu", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_imu_truth.yaml"], "emu_imu_truth.yaml: emulator settings: "),
+    (["emulate", "scpi_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_typo.yaml"],
+     "emu_typo.yaml:2:1: setting settle: unknown key 'settle', did you mean 'settle_s'? (expected one of: faults, idn, limits, "
+     "rate_noise_deg_s, settle_s, speed) — fix that setting (the scpi_turntable emulator's settings: docs/hardware.md)"),
+    (["validate", "{d}/emu_typo_stand.yaml"], "emu_typo_stand.yaml:41:9: devices.sensor.settings.emulator.centroid_sigma: unknown "
+     "key 'centroid_sigma', did you mean 'centroid_sigma_px'?"),
     (["emulate", "scpi_turntable", "--listen", "abc"], "--listen abc: expected host:port with a port number 0..65535, got 'abc'"),
     (["emulate", "imu", "--listen", "127.0.0.1:99999"], "expected host:port with a port number 0..65535"),
     (["plugins", "--nosuch"], "unrecognized arguments: --nosuch"),

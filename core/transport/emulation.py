@@ -47,10 +47,18 @@ ANGLES_SCHEMA: dict[str, Any] = {"type": "object", "additionalProperties": {"typ
 """A streaming emulator's fixed table angles without a turntable (``angles_deg``: deg by axis name)."""
 
 
-def emulator_settings_schema(properties: Mapping[str, Any]) -> dict[str, Any]:
-    """The JSON schema of ``metrostand emulate NAME --settings FILE`` (``Emulator.settings_schema``): ``properties``
-    typed; settings it does not name pass to the emulator unchecked, as they always have."""
-    return {"type": "object", "properties": dict(properties)}
+LISTEN_SCHEMA: dict[str, Any] = {"type": "string", "pattern": r"^(pty|([^:/\s]*:)?[0-9]{1,5})$",
+                                 "description": "host:port (port 0: any free one), or pty"}
+"""Where an in-process emulator serves (its ``listen`` setting in a stand device's ``emulator:`` block)."""
+
+
+def emulator_settings_schema(properties: Mapping[str, Any], description: str | None = None) -> dict[str, Any]:
+    """The JSON schema of an emulator's settings: of ``metrostand emulate NAME --settings FILE``
+    (``Emulator.settings_schema``) and, with the in-process keys (``listen``, peer devices) among ``properties``, of a
+    stand device's ``emulator:`` block. ``properties`` typed; any other setting is refused (a misspelt one is a
+    located error, not a setting the emulator silently ignores)."""
+    schema = {"type": "object", "additionalProperties": False, "properties": dict(properties)}
+    return schema if description is None else {**schema, "description": description}
 
 
 class ScaledClock:

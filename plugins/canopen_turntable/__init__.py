@@ -5,6 +5,7 @@ import itertools
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, hookimpl
+from metrostand.transport.emulation import TABLE_SETTINGS, emulator_settings_schema
 from metrostand.transport.stage import stage_settings_schema
 
 SCHEMA = stage_settings_schema({
@@ -16,6 +17,10 @@ SCHEMA = stage_settings_schema({
     "counts_per_deg": {"type": "integer", "minimum": 1},
 }, [])
 SCHEMA["anyOf"] = [{"required": ["channel"]}, {"required": ["emulator"]}]
+SCHEMA["properties"]["emulator"] = emulator_settings_schema(
+    {**TABLE_SETTINGS, **{k: SCHEMA["properties"][k] for k in ("interface", "channel", "nodes", "counts_per_deg", "limits")}},
+    "start the emulator in-process, its drives on the stand's bus (default: a virtual bus of its own): speed, settle_s, "
+    "rate_noise_deg_s, faults; interface, channel, nodes, counts_per_deg, limits default to the stand's")
 
 
 _buses = itertools.count()  # each in-process emulator on its own virtual bus

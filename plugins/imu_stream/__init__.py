@@ -9,10 +9,10 @@ from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, Emulator, ReplayFactory, hookimpl
 
-_EMULATOR = {"type": "object", "description": "start the emulator in-process: stage (the emulated turntable it is mounted "
-             "on; without one: angles_deg), listen (pty, default: TCP on loopback), rate_hz, faults, seed, counter0, batch_s, serial "
-             "(the serial it reports, default EMU-IMU-0001), and "
-             "the hidden IMU as the simulated IMU's settings (truth, truth_seed, effects, noise, site, axes, mount_deg)"}
+EMULATOR_BLOCK = ("start the emulator in-process: stage (the emulated turntable it is mounted on; without one: angles_deg), "
+                  "listen (pty, default: TCP on loopback), rate_hz, faults, seed, counter0, batch_s, acc_lsb, gyr_lsb, serial "
+                  "(the serial it reports, default EMU-IMU-0001), and the hidden IMU as the simulated IMU's settings "
+                  "(truth, truth_seed, effects, noise, site, axes, mount_deg)")
 SCHEMA = {"type": "object", "additionalProperties": False,
           "anyOf": [{"required": ["udp"]}, {"required": ["url"]}, {"required": ["emulator"]}],
           "properties": {"udp": {"type": "string", "description": "host:port to receive datagrams on (one frame each)"},
@@ -31,7 +31,7 @@ SCHEMA = {"type": "object", "additionalProperties": False,
                                            "emulator on a turntable)"},
                          "sync": {"type": "boolean", "description": "each capture asks the IMU to number its samples (a byte "
                                   "stream only; default: on with an in-process emulator)"},
-                         "emulator": _EMULATOR}}
+                         "emulator": {"type": "object"}}}  # typed by settings_schema()
 
 
 def make_imu(settings: dict[str, Any], ctx: DeviceContext) -> Any:
@@ -72,16 +72,32 @@ def replay_imu(settings: dict[str, Any], ctx: DeviceContext, tape: Any) -> Any:
     return replayed_stream(lambda s: SerialImu(s, ctx), settings, tape, encoder_latch=latch)
 
 
-def _emulate_schema() -> dict[str, Any]:
-    """``metrostand emulate imu --settings``: the simulated IMU's settings and the stream's own."""
+def _emulator_properties() -> dict[str, Any]:
+    """The settings the emulator reads wherever it runs: the simulated IMU's (the hidden IMU) and the stream's own."""
     from metrostand.plugins.imu.device import SETTINGS_SCHEMA
-    from metrostand.transport.emulation import ANGLES_SCHEMA, FAULTS_SCHEMA, emulator_settings_schema
+    from metrostand.transport.emulation import ANGLES_SCHEMA, FAULTS_SCHEMA
 
     own = {k: SCHEMA["properties"][k] for k in ("rate_hz", "acc_lsb", "gyr_lsb", "serial")}
-    return emulator_settings_schema({**{k: v for k, v in SETTINGS_SCHEMA["properties"].items() if k != "mounted_on"}, **own,
-                                     "batch_s": {"type": "number", "exclusiveMinimum": 0},
-                                     "counter0": {"type": "integer", "minimum": 0}, "seed": {"type": "integer", "minimum": 0},
-                                     "angles_deg": ANGLES_SCHEMA, "faults": FAULTS_SCHEMA, "udp_to": {"type": "string"}})
+    return {**{k: v for k, v in SETTINGS_SCHEMA["properties"].items() if k != "mounted_on"}, **own,
+            "batch_s": {"type": "number", "exclusiveMinimum": 0}, "counter0": {"type": "integer", "minimum": 0},
+            "seed": {"type": "integer", "minimum": 0}, "angles_deg": ANGLES_SCHEMA, "faults": FAULTS_SCHEMA}
+
+
+def settings_schema() -> dict[str, Any]:
+    """The device's settings (:data:`SCHEMA`) with its ``emulator:`` block typed: the emulator's settings and the
+    in-process keys (``stage``, ``listen``; it streams to the device's ``udp`` when that is given)."""
+    from metrostand.transport.emulation import LISTEN_SCHEMA, emulator_settings_schema
+
+    block = emulator_settings_schema({**_emulator_properties(), "stage": {"type": "string"}, "listen": LISTEN_SCHEMA},
+                                     EMULATOR_BLOCK)
+    return {**SCHEMA, "properties": {**SCHEMA["properties"], "emulator": block}}
+
+
+def _emulate_schema() -> dict[str, Any]:
+    """``metrostand emulate imu --settings``: the emulator's settings and where it streams (``udp_to``)."""
+    from metrostand.transport.emulation import emulator_settings_schema
+
+    return emulator_settings_schema({**_emulator_properties(), "udp_to": {"type": "string"}})
 
 
 def _serve(listen: str | None, settings: dict[str, Any]) -> None:
@@ -92,7 +108,7 @@ def _serve(listen: str | None, settings: dict[str, Any]) -> None:
 
 @hookimpl
 def metrostand_device_kinds() -> list[DeviceKind]:
-    return [DeviceKind("imu", "serial_imu", make_imu, SCHEMA,
+    return [DeviceKind("imu", "serial_imu", make_imu, settings_schema(),
                        "IMU streaming binary frames (sync, counter, time, acc and gyro counts, status, CRC-16) over UDP or a "
                        "serial stream", role="sensor")]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
-from metrostand.transport.emulation import FAULTS_SCHEMA, TABLE_SETTINGS, emulator_settings_schema
+from metrostand.transport.emulation import FAULTS_SCHEMA, LISTEN_SCHEMA, TABLE_SETTINGS, emulator_settings_schema
 from metrostand.transport.stage import stage_settings_schema
 
 from .regmap import SCHEMA as MAP_SCHEMA
@@ -18,22 +18,18 @@ SCHEMA = stage_settings_schema({
     "register_map": MAP_SCHEMA,
 }, [])
 SCHEMA["anyOf"] = [{"required": ["host"]}, {"required": ["serial_port"]}, {"required": ["emulator"]}]
-SCHEMA["properties"]["emulator"] = {
-    "type": "object", "additionalProperties": False,
-    "description": "start the emulator in-process: TCP on `listen` (host:port, default any free port), RTU on its own "
-                   "pty pair (`listen: pty`, the driver gets the other end) or RTU on `serial_port` (the driver opens "
-                   "the stand's `serial_port`, the other end of that line)",
-    "properties": {
-        "listen": {"type": "string", "pattern": r"^(pty|([^:/\s]*:)?[0-9]{1,5})$", "description": "host:port, or pty"},
-        "serial_port": {"type": "string", "description": "the emulator's end of a serial line (a null-modem pair)"},
-        "baudrate": BAUDRATE,
-        "framer": {"enum": ["socket", "rtu"], "description": "TCP: socket (Modbus TCP) or rtu (RTU over TCP)"},
-        **TABLE_SETTINGS, "tolerance_deg": {"type": "number", "exclusiveMinimum": 0},
-        "identity": {"type": "object", "additionalProperties": {"type": "string"}},
-        "faults": FAULTS_SCHEMA,
-        "register_map": MAP_SCHEMA, "limits": SCHEMA["properties"]["limits"],
-    },
-}
+SCHEMA["properties"]["emulator"] = emulator_settings_schema({
+    "listen": LISTEN_SCHEMA,
+    "serial_port": {"type": "string", "description": "the emulator's end of a serial line (a null-modem pair)"},
+    "baudrate": BAUDRATE,
+    "framer": {"enum": ["socket", "rtu"], "description": "TCP: socket (Modbus TCP) or rtu (RTU over TCP)"},
+    **TABLE_SETTINGS, "tolerance_deg": {"type": "number", "exclusiveMinimum": 0},
+    "identity": {"type": "object", "additionalProperties": {"type": "string"}},
+    "faults": FAULTS_SCHEMA,
+    "register_map": MAP_SCHEMA, "limits": SCHEMA["properties"]["limits"],
+}, "start the emulator in-process: TCP on `listen` (host:port, default any free port), RTU on its own pty pair "
+   "(`listen: pty`, the driver gets the other end) or RTU on `serial_port` (the driver opens the stand's `serial_port`, "
+   "the other end of that line)")
 _ON_SERIAL = {"anyOf": [{"required": ["serial_port"]}, {"required": ["listen"], "properties": {"listen": {"const": "pty"}}}]}
 SCHEMA["allOf"] = [
     {"if": {"required": ["emulator"], "properties": {"emulator": _ON_SERIAL}},  # an emulator on a serial line speaks RTU

@@ -4,7 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
-from metrostand.transport.emulation import TABLE_SETTINGS, emulator_settings_schema
+from metrostand.transport.emulation import LISTEN_SCHEMA, TABLE_SETTINGS, emulator_settings_schema
 from metrostand.transport.stage import stage_settings_schema
 
 SCHEMA = stage_settings_schema({
@@ -16,6 +16,10 @@ SCHEMA = stage_settings_schema({
 }, [])
 SCHEMA["anyOf"] = [{"required": ["url"]}, {"required": ["emulator"]}]
 EMULATOR_SCHEMA = emulator_settings_schema({**TABLE_SETTINGS, "limits": SCHEMA["properties"]["limits"], "idn": {"type": "string"}})
+SCHEMA["properties"]["emulator"] = emulator_settings_schema(
+    {**EMULATOR_SCHEMA["properties"], "listen": LISTEN_SCHEMA},
+    "start the emulator in-process: listen (pty, default: TCP on loopback), speed, settle_s, rate_noise_deg_s, faults, "
+    "idn, limits (default: the stand's)")
 
 
 def make_turntable(settings: dict[str, Any], ctx: DeviceContext):

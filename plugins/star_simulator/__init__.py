@@ -4,15 +4,18 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
-from metrostand.transport.emulation import FAULTS_SCHEMA, emulator_settings_schema
+from metrostand.transport.emulation import FAULTS_SCHEMA, LISTEN_SCHEMA, emulator_settings_schema
 
+EMULATOR_SCHEMA = emulator_settings_schema({"faults": FAULTS_SCHEMA, "idn": {"type": "string"}})
 SCHEMA = {"type": "object", "additionalProperties": False, "anyOf": [{"required": ["url"]}, {"required": ["emulator"]}],
           "properties": {"kind": {"type": "string"}, "plugin": {"type": "string"},
                          "url": {"type": "string", "description": "serial port, pty path or socket://host:port"},
                          "baudrate": {"type": "integer", "minimum": 300},
                          "timeout_s": {"type": "number", "exclusiveMinimum": 0},
                          "retries": {"type": "integer", "minimum": 0},
-                         "emulator": {"type": "object", "description": "start the emulator in-process (listen, faults)"}}}
+                         "emulator": emulator_settings_schema({**EMULATOR_SCHEMA["properties"], "listen": LISTEN_SCHEMA},
+                                                              "start the emulator in-process: listen (pty, default: TCP on "
+                                                              "loopback), faults, idn")}}
 
 
 def make_light(settings: dict[str, Any], ctx: DeviceContext):
@@ -52,7 +55,7 @@ def metrostand_device_kinds() -> list[DeviceKind]:
 def metrostand_emulators() -> list[Emulator]:
     return [Emulator("star_simulator", "single-star simulator light source over TCP (or --listen pty)", _serve,
                      default_listen="127.0.0.1:5026",
-                     settings_schema=emulator_settings_schema({"faults": FAULTS_SCHEMA, "idn": {"type": "string"}}))]
+                     settings_schema=EMULATOR_SCHEMA)]
 
 
 @hookimpl

@@ -4,7 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
-from metrostand.transport.emulation import ANGLES_SCHEMA, FAULTS_SCHEMA, emulator_settings_schema
+from metrostand.transport.emulation import ANGLES_SCHEMA, FAULTS_SCHEMA, LISTEN_SCHEMA, emulator_settings_schema
 
 _FOV = {"type": "object", "required": ["id"], "properties": {
     "id": {"type": "integer", "minimum": 0, "maximum": 255},
@@ -27,11 +27,30 @@ SCHEMA = {"type": "object", "additionalProperties": False,
                                   "(a byte stream only; default: on with an in-process emulator, which supports it)"},
                          "serial": {"type": "string", "description": "the sensor's serial, for a stream that does not "
                                     "report one (an in-process emulator reports its own)"},
-                         "sensor": SENSOR,
-                         "emulator": {"type": "object", "description": "start the emulator in-process: rate_hz, faults, stage (peer "
-                                      "turntable whose emulated angles it sees), light (peer star simulator: dark when off), "
-                                      "builtin, truth, effects, centroid_sigma_px, fov_ids (the hidden truth and effects, as "
-                                      "star_sensor/sim_multifov), serial (the serial it reports, default EMU-MFOV-0001)"}}}
+                         "sensor": SENSOR, "emulator": {"type": "object"}}}  # typed by settings_schema()
+EMULATOR_BLOCK = ("start the emulator in-process: rate_hz, faults, stage (peer turntable whose emulated angles it sees; "
+                  "without one: angles_deg), light (peer star simulator: dark when off), listen (pty, default: TCP on "
+                  "loopback) or udp_to, builtin, truth, effects, centroid_sigma_px, fov_ids, pixel_pitch_mm, image_size_px, "
+                  "seed (the hidden truth and effects, as star_sensor/sim_multifov), serial (the serial it reports, "
+                  "default EMU-MFOV-0001)")
+
+
+def _emulator_properties() -> dict[str, Any]:
+    """The settings the emulator reads wherever it runs: the stream's own and the hidden scene's, which are the
+    simulated sensor's (``star_sensor/sim_multifov``, :func:`.scene.scene_truth`)."""
+    from metrostand.plugins.multifov.sim_sensor import SETTINGS_SCHEMA as SIM
+
+    scene = ("builtin", "pixel_pitch_mm", "image_size_px", "fov_ids", "truth", "effects", "centroid_sigma_px", "seed")
+    return {**{k: SIM["properties"][k] for k in scene}, "rate_hz": {"type": "number", "exclusiveMinimum": 0},
+            "faults": FAULTS_SCHEMA, "serial": {"type": "string"}, "angles_deg": ANGLES_SCHEMA, "udp_to": {"type": "string"}}
+
+
+def settings_schema() -> dict[str, Any]:
+    """The device's settings (:data:`SCHEMA`) with its ``emulator:`` block typed: the emulator's settings and the
+    in-process keys (its peers, ``listen``)."""
+    peers = {"stage": {"type": "string"}, "light": {"type": "string"}, "listen": LISTEN_SCHEMA}
+    block = emulator_settings_schema({**_emulator_properties(), **peers}, EMULATOR_BLOCK)
+    return {**SCHEMA, "properties": {**SCHEMA["properties"], "emulator": block}}
 
 
 def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
@@ -74,16 +93,15 @@ def _serve(listen: str | None, settings: dict[str, Any]) -> None:
 
 @hookimpl
 def metrostand_device_kinds() -> list[DeviceKind]:
-    return [DeviceKind("star_sensor", "telemetry", make_sensor, SCHEMA,
+    return [DeviceKind("star_sensor", "telemetry", make_sensor, settings_schema(),
                        "multi-FOV star sensor streaming centroid frames (sync, counter, time, centroids, CRC-16)", role="sensor")]
 
 
 @hookimpl
 def metrostand_emulators() -> list[Emulator]:
     return [Emulator("telemetry_sensor", "star-sensor telemetry stream over TCP (settings: sensor, angles_deg, rate_hz)",
-                     _serve, default_listen="127.0.0.1:5030", settings_schema=emulator_settings_schema({
-                         "rate_hz": {"type": "number", "exclusiveMinimum": 0}, "faults": FAULTS_SCHEMA,
-                         "serial": {"type": "string"}, "angles_deg": ANGLES_SCHEMA, "udp_to": {"type": "string"}}))]
+                     _serve, default_listen="127.0.0.1:5030",
+                     settings_schema=emulator_settings_schema({**_emulator_properties(), "sensor": SENSOR}))]
 
 
 @hookimpl
