@@ -53,6 +53,10 @@ def bad(tmp_path_factory) -> Path:
     (d / "emu_fault_stand.yaml").write_text(emu_serial.replace("emulator: {", "emulator: {faults: [{kind: interlok}], ", 1))
     (d / "emu_nan.yaml").write_text("speed: 20\nsettle_s: .nan\n")
     (d / "emu_imu_truth.yaml").write_text("truth: {acc.q: 1}\n")
+    emu_imu = (REPO / "procedures" / "stands" / "emu_imu_modbus.yaml").read_text()
+    assert "        listen: pty\n" in emu_imu
+    (d / "two_serials_stand.yaml").write_text(emu_imu.replace("      rate_hz: 200\n", "      rate_hz: 200\n      serial: LAB-1\n", 1)
+                                              .replace("        listen: pty\n", "        listen: pty\n        serial: LAB-2\n", 1))
     (d / "emu_typo.yaml").write_text("speed: 20\nsettle: 0.05\n")  # settle_s misspelt: once served as if not given
     (d / "emu_typo_stand.yaml").write_text(emu_serial.replace("        rate_hz: 1000\n", "        rate_hz: 1000\n        centroid_sigma: 0.1\n", 1))
     text = PAPER_PROC.read_text()
@@ -349,6 +353,8 @@ CASES: list[tuple[list[str], str]] = [
     (["emulate", "scpi_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_typo.yaml"],
      "emu_typo.yaml:2:1: setting settle: unknown key 'settle', did you mean 'settle_s'? (expected one of: faults, idn, limits, "
      "rate_noise_deg_s, settle_s, speed) — fix that setting (the scpi_turntable emulator's settings: docs/hardware.md)"),
+    (["run", "{d}/no_capture.yaml", "--stand", "{d}/two_serials_stand.yaml", "--out", "{d}/two_serials.mcap"],
+     "device 'imu': settings serial 'LAB-1' and emulator.serial 'LAB-2' name two units — give the unit's serial once"),
     (["validate", "{d}/emu_typo_stand.yaml"], "emu_typo_stand.yaml:41:9: devices.sensor.settings.emulator.centroid_sigma: unknown "
      "key 'centroid_sigma', did you mean 'centroid_sigma_px'?"),
     (["emulate", "scpi_turntable", "--listen", "abc"], "--listen abc: expected host:port with a port number 0..65535, got 'abc'"),

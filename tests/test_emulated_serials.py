@@ -51,3 +51,35 @@ def test_an_emulated_sensor_reports_the_serial_of_its_settings(tmp_path):
     run = run_emulated(procedure, tmp_path / "stand.yaml", tmp_path / "run.mcap", seed=1)
     assert run.error is None, run.error
     assert _reported(run.path, "sensor")["serial"] == "TLM-4711"
+
+
+@pytest.mark.parametrize("stand", ["emu_imu_modbus.yaml", "emu_serial.yaml"])
+def test_an_emulated_sensor_reports_the_serial_its_stand_gives_the_device(stand, tmp_path, capsys):
+    """The device's ``serial`` setting, where the simulated IMU takes its serial from, is what the emulator reports
+    (it reported its default whatever the stand said) and what the run and the archive file the unit under."""
+    device = SENSOR[stand][0]
+    data = yaml.safe_load((STANDS / stand).read_text())
+    data["devices"][device]["settings"]["serial"] = "LAB-0042"
+    (tmp_path / "stand.yaml").write_text(yaml.safe_dump(data))
+    procedure = tmp_path / "move.yaml"
+    procedure.write_text(MOVE)
+    run = run_emulated(procedure, tmp_path / "stand.yaml", tmp_path / "run.mcap", seed=1)
+    assert run.error is None, run.error
+    assert run.emulator(device).serial == "LAB-0042"
+    assert _reported(run.path, device)["serial"] == "LAB-0042"
+    assert RunLogReader(run.path).verdict()["unit_under_test"]["serial"] == "LAB-0042"
+    assert cli.main(["archive", "add", str(run.path), "--db", str(tmp_path / "a.sqlite")]) == 0
+    assert f"sensor {data['devices'][device]['kind']} LAB-0042" in capsys.readouterr().out
+
+
+def test_a_stand_naming_two_serials_for_one_emulated_sensor_is_refused(tmp_path, capsys):
+    data = yaml.safe_load((STANDS / "emu_imu_modbus.yaml").read_text())
+    data["devices"]["imu"]["settings"]["serial"] = "LAB-0042"
+    data["devices"]["imu"]["settings"]["emulator"]["serial"] = "LAB-0043"
+    (tmp_path / "stand.yaml").write_text(yaml.safe_dump(data))
+    (tmp_path / "move.yaml").write_text(MOVE)
+    assert cli.main(["run", str(tmp_path / "move.yaml"), "--stand", str(tmp_path / "stand.yaml"), "--out", str(tmp_path / "r.mcap")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["metrostand run: device 'imu': settings serial 'LAB-0042' and emulator.serial 'LAB-0043' name two units — "
+                   "give the unit's serial once, as the device's serial setting"], err
+    assert not (tmp_path / "r.mcap").exists()

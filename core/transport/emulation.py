@@ -314,6 +314,21 @@ def fault_issues(settings: Any, marks: Marks, base: tuple = ()) -> list[Issue]:
     return schema_issues(settings["faults"], FAULTS_SCHEMA, marks, (*base, "faults"))
 
 
+def stand_serial(settings: Mapping[str, Any], emu: dict[str, Any], device: str) -> None:
+    """Give a sensor's in-process emulator (its ``emulator:`` block ``emu``) the device's ``serial`` setting as the
+    serial it reports, as a simulated sensor reports its ``serial``: the stand names its unit once, where a real
+    stream's driver takes it. An ``emulator: {serial: ...}`` naming another unit is refused."""
+    from ..errors import UserError
+
+    given = settings.get("serial")
+    if not given:
+        return
+    own = emu.setdefault("serial", given)
+    if own != given:
+        raise UserError(f"device {device!r}: settings serial {given!r} and emulator.serial {own!r} name two units",
+                        hint="give the unit's serial once, as the device's serial setting")
+
+
 def with_requested_emulator(settings: Mapping[str, Any], ctx: Any, start: Callable[[dict[str, Any]], tuple[Any, dict[str, Any]]],
                             make: Callable[[dict[str, Any], Any], Any]) -> Any:
     """Honour a device's ``emulator:`` setting: start the emulator in-process, stop it with the device.

@@ -24,8 +24,8 @@ SCHEMA = {"type": "object", "additionalProperties": False,
                          "discard_first": {"type": "integer", "minimum": 0},
                          "acc_lsb": {"type": "number", "exclusiveMinimum": 0, "description": "m/s² per count"},
                          "gyr_lsb": {"type": "number", "exclusiveMinimum": 0, "description": "rad/s per count"},
-                         "serial": {"type": "string", "description": "the IMU's serial, for a stream that does not "
-                                    "report one (an in-process emulator reports its own)"},
+                         "serial": {"type": "string", "description": "the IMU's serial (the stream does not report "
+                                    "one); an in-process emulator reports it too (default: its own, EMU-IMU-0001)"},
                          "encoder_latch": {"type": "boolean", "description": "frames carry the table angles latched at "
                                            "each sample: readings get a table_deg channel (default: on with an in-process "
                                            "emulator on a turntable)"},
@@ -36,7 +36,7 @@ SCHEMA = {"type": "object", "additionalProperties": False,
 
 def make_imu(settings: dict[str, Any], ctx: DeviceContext) -> Any:
     from metrostand.errors import UserError
-    from metrostand.transport.emulation import with_requested_emulator
+    from metrostand.transport.emulation import stand_serial, with_requested_emulator
 
     from .driver import SerialImu
     from .emulator import make_emulator
@@ -46,6 +46,7 @@ def make_imu(settings: dict[str, Any], ctx: DeviceContext) -> Any:
         if "stage" in emu and table is None:
             raise UserError(f"device {ctx.name!r}: emulator.stage {emu['stage']!r} is not an emulated turntable of this stand")
         emu.setdefault("rate_hz", settings.get("rate_hz", 200.0))
+        stand_serial(settings, emu, ctx.name)
         try:
             e = make_emulator(emu, table, ctx.clock.now, ctx.seed or 0)
         except ValueError as exc:

@@ -25,8 +25,8 @@ SCHEMA = {"type": "object", "additionalProperties": False,
                          "retries": {"type": "integer", "minimum": 0},
                          "sync": {"type": "boolean", "description": "each capture asks the sensor to number its frames "
                                   "(a byte stream only; default: on with an in-process emulator, which supports it)"},
-                         "serial": {"type": "string", "description": "the sensor's serial, for a stream that does not "
-                                    "report one (an in-process emulator reports its own)"},
+                         "serial": {"type": "string", "description": "the sensor's serial (the stream does not report "
+                                    "one); an in-process emulator reports it too (default: its own, EMU-MFOV-0001)"},
                          "sensor": SENSOR, "emulator": {"type": "object"}}}  # typed by settings_schema()
 EMULATOR_BLOCK = ("start the emulator in-process: rate_hz, faults, stage (peer turntable whose emulated angles it sees; "
                   "without one: angles_deg), light (peer star simulator: dark when off), listen (pty, default: TCP on "
@@ -54,7 +54,7 @@ def settings_schema() -> dict[str, Any]:
 
 
 def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
-    from metrostand.transport.emulation import with_requested_emulator
+    from metrostand.transport.emulation import stand_serial, with_requested_emulator
 
     from .driver import TelemetrySensor
     from .emulator import TelemetryEmulator
@@ -68,6 +68,7 @@ def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
         light = getattr(ctx.peer(emu["light"]), "emulator", None) if "light" in emu else None
         lit = (lambda: light.on and light.level > 0) if light is not None else (lambda: True)
         truth = emu if {"truth", "builtin"} & set(emu) or "sensor" not in settings else settings["sensor"]
+        stand_serial(settings, emu, ctx.name)
         e = TelemetryEmulator(multifov_scene(truth, angles, ctx.seed, lit), emu)
         return e, e.start(emu.get("listen"), emu.get("udp_to"))
 
