@@ -125,6 +125,19 @@ def test_a_candidate_not_nested_with_the_base_is_not_testable_not_p_1():
     assert fitted and all(r["delta_chi2"] >= 0 and r["p_adjusted"] is not None for r in fitted)
 
 
+def test_the_bonferroni_family_is_the_candidates_tested():
+    """Not applicable, undetermined and not testable candidates have no p: they are no hypotheses of their step's
+    Bonferroni family (they were counted: here the not-testable Earth rate made the family 7, not 6)."""
+    d = diagnose(ImuProblem(simulate(_design(REVEAL), TRUTH, fs=100.0, seed=101)))
+    last = max(r["step"] for r in d["candidates"])
+    rows = [r for r in d["candidates"] if r["step"] == last]
+    tested = [r for r in rows if r["status"] == "fitted"]
+    assert 0 < len(tested) < len(rows) and any(r["status"].startswith("not testable") for r in rows)
+    assert d["selection"]["family_size_last_step"] == len(tested)
+    for r in tested:
+        assert r["p_adjusted"] == pytest.approx(min(1.0, 10 ** r["log10_p"] * len(tested)), rel=1e-9), r
+
+
 def test_hand_held_effects_are_not_applicable_in_the_json_and_the_one_line_output(tmp_path):
     """Effects that need a turntable are "not applicable" on hand-held data: the JSON lists them under
     ``not_applicable``, not ``unobservable``, and the one-line output says the same."""

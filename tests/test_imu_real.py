@@ -109,15 +109,20 @@ def test_diagnosis_of_the_session(imported, tmp_path, capsys):
     # what needs a turntable is "not applicable" in the JSON, docs/imu.md and the one-line output alike (QA finding 14)
     assert d["not_applicable"] == ["earth_rate", "lever_arm", "time_offset"]
     assert not set(d["not_applicable"]) & set(d["unobservable"])
-    assert capsys.readouterr().out == (f"causes: none; unobservable: {', '.join(d['unobservable'])}; "
+    assert capsys.readouterr().out == (f"causes: g_sensitivity; unobservable: {', '.join(d['unobservable'])}; "
                                        f"not applicable: earth_rate, lever_arm, time_offset -> {tmp_path / 'd.json'}\n")
     assert d["chi2_test"]["per_triad"]["acc"]["chi2"] / d["chi2_test"]["per_triad"]["acc"]["dof"] > 100  # hand-held faces
     rows = {r["effect"]: r for r in d["candidates"] if r["step"] == 1}
     assert rows["segment_orientation"]["status"].startswith("undetermined")
     assert rows["earth_rate"]["status"].startswith("not applicable")
     assert rows["g_sensitivity"]["status"] == "fitted" and rows["g_sensitivity"]["dof"] == 9
-    # g-sensitivity (imucal's K_ga): evidence, but not enough at α = 0.01 (docs/imu.md: adjusted p = 0.028)
-    assert 0.01 < rows["g_sensitivity"]["p_adjusted"] < 0.05 and "g_sensitivity" not in [c["effect"] for c in d["causes"]]
+    # g-sensitivity (imucal's K_ga) is named at α = 0.01: the Bonferroni family is the two candidates tested
+    # (g-sensitivity, outliers), not all seven (docs/imu.md: adjusted p = 0.008; over seven it was 0.028, not named)
+    tested = [r for r in rows.values() if r["status"] == "fitted"]
+    assert sorted(r["effect"] for r in tested) == ["g_sensitivity", "outliers"]
+    g = rows["g_sensitivity"]
+    assert g["p_adjusted"] == pytest.approx(2 * 10 ** g["log10_p"], rel=1e-9) and 0.001 < g["p_adjusted"] < 0.01
+    assert [c["effect"] for c in d["causes"]] == ["g_sensitivity"] and g["verdict"] == "selected"
 
 
 def test_g_sensitivity_fitted_on_top_agrees_with_imucal(imported):

@@ -2,7 +2,8 @@
 
 Each step fits every candidate on top of the current model and tests it against that model (the caller's
 test, e.g. a likelihood ratio). The p-values are Bonferroni-adjusted over the step's family of K candidates,
-``ln p_adj = min(0, ln p + ln K)``; the candidates are tried in order of adjusted p while it is below α, and
+``ln p_adj = min(0, ln p + ln K)``, K counting only the candidates actually tested when the caller says which
+(``tested``: a candidate that could not be fitted or has no p is no hypothesis of the family); the candidates are tried in order of adjusted p while it is below α, and
 the first one ``take`` accepts (at once, or once confirmed, e.g. on held-out data) extends the model for the
 next step. The selection stops when a step has no candidate, none is accepted, or after ``max_steps``.
 """
@@ -43,15 +44,16 @@ class Selection(Generic[M, C]):
     model: M
     table: list[Scored[M, C]]
     chosen: list[Scored[M, C]]
-    family: int  # candidates in the last step that had any (1 when none had)
+    family: int  # candidates tested in the last step that had any (1 when none was)
 
 
 def forward_select(start: M, candidates: Callable[[M], Sequence[C]], take: Callable[[M, C], M | None], *,
-                   alpha: float, max_steps: int) -> Selection[M, C]:
+                   alpha: float, max_steps: int, tested: Callable[[C], bool] | None = None) -> Selection[M, C]:
     """Forward selection from ``start`` at family-wise level ``alpha`` per step (0 < alpha < 1).
 
     ``candidates(model)``: the step's candidates, each already fitted on top of ``model`` and tested;
-    ``take(model, candidate)``: the model extended by a significant candidate, or None to refuse it.
+    ``take(model, candidate)``: the model extended by a significant candidate, or None to refuse it;
+    ``tested(candidate)``: whether it was tested (None: all were), the Bonferroni family being the tested ones.
     """
     significance_level(alpha)
     model: M = start
@@ -62,7 +64,7 @@ def forward_select(start: M, candidates: Callable[[M], Sequence[C]], take: Calla
         cands = candidates(model)
         if not cands:
             break
-        family = len(cands)
+        family = max(1, len(cands) if tested is None else sum(1 for c in cands if tested(c)))
         scored = [Scored(step, model, c, min(0.0, c.log_p + math.log(family))) for c in cands]
         table += scored
         extended: M | None = None

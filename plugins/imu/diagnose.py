@@ -8,8 +8,8 @@ The same statistics as the star sensor's (:mod:`metrostand.plugins.diagnosis.dia
   evidence is the likelihood ratio Δχ² on k = its free parameters, each triad's part divided by that triad's
   χ²/dof in the candidate's fit when that exceeds 1; ``outliers`` by the largest per-sample χ² (6 outputs, robustly scaled) against the
   Bonferroni bound over the samples, the samples beyond it rejected before averaging;
-- forward selection with the p-values Bonferroni-adjusted over each step's candidates
-  (:func:`metrostand.plugins.diagnosis.selection.forward_select`);
+- forward selection with the p-values Bonferroni-adjusted over each step's candidates that were tested (not those
+  not applicable, undetermined or not testable; :func:`metrostand.plugins.diagnosis.selection.forward_select`);
 - gain: the RMS of the test rows' residuals (acc m/s², gyr rad/s) before and after each cause;
 - observability: for every effect not named, the part of its signature at its stated magnitude that the
   current model cannot absorb gives the noncentrality of the selection test and its power; below 50 % it is
@@ -278,7 +278,7 @@ def diagnose(problem: ImuProblem, *, alpha: float = 0.01, max_effects: int = 4,
             score(problem, stage, c, alpha)
         return cands
 
-    sel = forward_select(base, fitted, lambda stage, c: c.stage, alpha=alpha, max_steps=max_effects)
+    sel = forward_select(base, fitted, lambda stage, c: c.stage, alpha=alpha, max_steps=max_effects, tested=_tested)
     final: Stage = sel.model
     gains = {id(s.current): test_rms(problem, s.current) for s in sel.chosen}
     causes = [_cause(problem, s, gains[id(s.current)]) for s in sel.chosen]
@@ -302,7 +302,7 @@ def diagnose(problem: ImuProblem, *, alpha: float = 0.01, max_effects: int = 4,
         "extended": _summary(problem, final),
         "causes": causes,
         "candidates": [_candidate_row(s) for s in sel.table],
-        "selection": {"alpha": alpha, "test": "likelihood ratio (Σ per triad Δχ² / max(1, χ²/dof)), Bonferroni over the candidates of each step",
+        "selection": {"alpha": alpha, "test": "likelihood ratio (Σ per triad Δχ² / max(1, χ²/dof)), Bonferroni over the candidates tested in each step",
                       "family_size_last_step": sel.family},
         "observability": obs_rows,
         "unobservable": sorted(r["effect"] for r in obs_rows if r["unobservable"]),
@@ -325,9 +325,15 @@ def _summary(problem: ImuProblem, stage: Stage) -> dict[str, Any]:
             "chi2_dof": stage.fit.chi2_dof, "test_rms": test_rms(problem, stage)}
 
 
+def _tested(c: Candidate) -> bool:
+    """Whether the candidate was tested: the others (not applicable, undetermined, not testable) have no p, not
+    p = 1, and are not in the Bonferroni family of their step."""
+    return c.status == "fitted"
+
+
 def _candidate_row(s: Scored[Stage, Candidate]) -> dict[str, Any]:
     c = s.candidate
-    tested = c.status == "fitted"  # the others (not applicable, undetermined, not testable) have no p, not p = 1
+    tested = _tested(c)
     return {"step": s.step, "effect": c.effect_id, "status": c.status, "dof": c.dof, "delta_chi2": c.delta_chi2,
             "nested": EFFECTS[c.effect_id].nested if c.effect_id in EFFECTS else True,
             "log10_p": c.log_p / np.log(10) if tested else None,
