@@ -132,6 +132,26 @@ def test_a_copied_run_log_is_one_run_under_two_paths(same_noise, tmp_path, capsy
     assert code == 2 and "changed since it was registered as a copy of run #1" in err
 
 
+def test_a_copy_under_another_serial_is_refused_naming_both(same_noise, tmp_path, capsys):
+    """A copy of a run log is the same run of the same unit: ``--serial`` naming another unit than the one its run is
+    filed under (as its log records) is refused in one line naming both serials, and nothing is registered; it
+    was taken, the copy kept under the original's sensor, the serial given silently dropped. The log itself
+    given again under another serial is refused the same way."""
+    a = Path(shutil.copy(same_noise[0], tmp_path / "a.mcap"))
+    b = Path(shutil.copy(a, tmp_path / "b.mcap"))
+    db = tmp_path / "a.sqlite"
+    assert _main(capsys, "archive", "add", a, "--db", db)[0] == 0
+    for log in (b, a):
+        code, out, err = _main(capsys, "archive", "add", log, "--serial", "OTHER-7", "--db", db)
+        assert (code, out) == (2, "") and err.splitlines() == [
+            f"metrostand archive add: {log}: --serial OTHER-7 contradicts run #1, whose log this is: it is of star_sensor "
+            f"{SERIAL} — give --serial {SERIAL} or none: a copy of a run log is the same run, of the same unit"], err
+    code, out, _ = _main(capsys, "archive", "list", "--db", db)
+    assert code == 0 and "; copy " not in out and "OTHER-7" not in out
+    assert _main(capsys, "archive", "add", b, "--serial", SERIAL, "--db", db)[1].startswith(f"{b}: a copy of run #1 ")
+    assert _main(capsys, "archive", "add", b, "--serial", "OTHER-7", "--db", db)[0] == 2  # registered as a copy: the same
+
+
 def test_a_missing_sqlite_archive_is_refused_by_the_read_commands_and_not_created(tmp_path, capsys):
     db = tmp_path / "typo.sqlite"
     for argv in (["archive", "list"], ["archive", "verify"], ["history", SERIAL]):

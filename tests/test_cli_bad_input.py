@@ -104,6 +104,9 @@ def bad(tmp_path_factory) -> Path:
     from metrostand.plugins.archive.db import open_archive
 
     open_archive(str(d / "a.sqlite")).close()  # an empty archive (the read commands refuse a missing one)
+    (d / "registered.mcap").write_bytes(log)
+    (d / "copy.mcap").write_bytes(log)  # a copy of a registered run
+    assert cli.main(["archive", "add", str(d / "registered.mcap"), "--db", str(d / "copies.sqlite")]) == 0
     (d / "lab_noaddress.yaml").write_text("lab:\n  name: Lab\n")
     (d / "customer_badkey.yaml").write_text("customer: {name: C}\ntolerances:\n  nosuch: {lower: 1}\n")
     (d / "customer_inf.yaml").write_text("customer: {name: C}\ntolerances:\n  f[1]: {lower: -.inf, upper: 2}\n")
@@ -362,6 +365,9 @@ CASES: list[tuple[list[str], str]] = [
     (["plugins", "--nosuch"], "unrecognized arguments: --nosuch"),
     # archive, history (plugins/archive)
     (["archive", "add", "{d}/nosuch.mcap", "--db", "{d}/a.sqlite"], "nosuch.mcap: no such file"),
+    (["archive", "add", "{d}/copy.mcap", "--serial", "OTHER-7", "--db", "{d}/copies.sqlite"],
+     "copy.mcap: --serial OTHER-7 contradicts run #1, whose log this is: it is of star_sensor SIM-MFOV-1 — give --serial "
+     "SIM-MFOV-1 or none"),
     (["archive", "add", "{d}/tiny.mcap", "--db", "{d}/a.sqlite"], "tiny.mcap: is not an MCAP file"),
     (["archive", "add", "{d}/junk.json", "--db", "{d}/a.sqlite"], "junk.json: not a calibration document (format 'something else')"),
     (["archive", "add", "{d}/binary.yaml", "--db", "{d}/a.sqlite"], "neither a run log, a calibration document nor a certificate"),

@@ -76,9 +76,10 @@ def register_run(session: Any, path: Path, *, serial: str | None = None, operato
     digest = sha256_of(path) if path.is_file() else ""  # not a file: the reader says what it is
     if run is not None and digest and not update and run.status != "running":  # a changed log says so, damaged or not
         _unchanged(path, digest, run.sha256, f"run #{run.id}")
+        _same_unit(path, run, serial)
         return run, [f"{path}: already registered as run #{run.id}"]
     if run is None and digest:  # a copy of a registered run, changed or not, says so before its log is parsed
-        copy = _copy_of(session, path, digest)
+        copy = _copy_of(session, path, digest, serial)
         if copy is not None:
             return copy
     reader = RunLogReader(path)
@@ -115,17 +116,33 @@ def _unchanged(path: Path, digest: str, registered: str | None, what: str) -> No
                         file=path, hint="a run log is never rewritten: `metrostand archive verify` lists such logs")
 
 
-def _copy_of(session: Any, path: Path, digest: str) -> tuple[Run, list[str]] | None:
+def _same_unit(path: Path, run: Run, serial: str | None) -> None:
+    """Refuse a ``--serial`` that contradicts the unit a registered run is filed under, given with its log or a copy
+    of it: a copy is the same run of the same unit, and a certificate archive does not file one run under two."""
+    if serial is None or (run.sensor is not None and run.sensor.serial == serial):
+        return
+    if run.sensor is None:
+        raise UserError(f"--serial {serial}: this is run #{run.id}'s log, registered with no sensor", file=path,
+                        hint="leave --serial out: a copy of a run log is the same run, of the unit its log records")
+    raise UserError(f"--serial {serial} contradicts run #{run.id}, whose log this is: it is of {run.sensor.type} "
+                    f"{run.sensor.serial}", file=path,
+                    hint=f"give --serial {run.sensor.serial} or none: a copy of a run log is the same run, of the same unit")
+
+
+def _copy_of(session: Any, path: Path, digest: str, serial: str | None) -> tuple[Run, list[str]] | None:
     """The run whose log ``path`` (not registered as a run) is a copy of: registered as one before, or a completed
-    run with the same SHA-256 (``path`` is registered as its copy now); None if it is no copy."""
+    run with the same SHA-256 (``path`` is registered as its copy now); None if it is no copy. A ``serial`` that
+    contradicts the run's unit is refused (:func:`_same_unit`)."""
     key = str(path.resolve())
     copy = session.query(RunCopy).filter_by(path=key).one_or_none()
     if copy is not None:
         _unchanged(path, digest, copy.run.sha256, f"a copy of run #{copy.run.id}")
+        _same_unit(path, copy.run, serial)
         return copy.run, [f"{path}: already registered as a copy of run #{copy.run.id}"]
     run = session.query(Run).filter(Run.sha256 == digest, Run.status != "running").order_by(Run.id).first()
     if run is None:
         return None
+    _same_unit(path, run, serial)
     run.copies.append(RunCopy(path=key, registered_at=now()))
     session.flush()
     return run, [f"{path}: a copy of run #{run.id} (the same SHA-256 {digest[:12]}… as {run.log_path}): one run, "
