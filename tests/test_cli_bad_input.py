@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from imu_sessions import ferraris_session
 from metrostand import cli
 
 REPO = Path(__file__).resolve().parents[1]
@@ -45,6 +46,8 @@ def bad(tmp_path_factory) -> Path:
     (d / "junk.json").write_text('{"format": "something else"}')
     (d / "notjson.json").write_text('{"format": "sky-calibration/1",\n "models": oops}\n')  # a JSON cut by hand
     (d / "session.csv").write_text("acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n" + "0,0,9.81,0,0,0\n" * 20)
+    (d / "si").mkdir()
+    ferraris_session(d / "si")  # a session in m/s² and deg/s, to be imported as counts
     (d / "sections_list.json").write_text('[[0, 10], [10, 20]]')  # ranges without their section names
     (d / "sections_range.json").write_text('{"x_p": [0, 10]}')
     (d / "emu_fault.yaml").write_text("faults:\n  - {kind: bogus}\n")
@@ -222,6 +225,10 @@ CASES: list[tuple[list[str], str]] = [
     (["imu", "simulate", "{d}/imu_sim", "--effect", "nosuch:x=1"], "--effect nosuch: not an IMU effect"),
     (["imu", "allan", "{d}/nosuch.yaml", "--json", "{d}/a.json"], "nosuch.yaml: no such data set descriptor"),
     (["imu", "montecarlo", "--trials", "x"], "argument --trials: expected an integer >= 1, got 'x'"),
+    (["imu", "import", "{d}/si/session.csv", "--sections", "{d}/si/session_sections.json", "--sample-rate-hz", "100",
+      "--units", "counts", "--out", "{d}/imu"], "session.csv: --units counts: the accelerometer scales estimated from the "
+     "statics, 1, 1, 1 counts per m/s² (x, y, z), are implausible for counts (fewer than 2 per m/s², docs/imu.md): the "
+     "outputs look like m/s² already — import it with --units si"),
     (["imu", "import", "{d}/nosuch.csv", "--sample-rate-hz", "-5", "--out", "{d}/imu"], "argument --sample-rate-hz: expected a finite number > 0, got '-5'"),
     (["imu", "import", "{d}/nosuch.csv", "--sample-rate-hz", "nan", "--out", "{d}/imu"], "argument --sample-rate-hz: expected a finite number > 0, got 'nan'"),
     (["imu", "simulate", "{d}/imu_sim", "--static-s", "inf"], "argument --static-s: expected a finite number > 0, got 'inf'"),

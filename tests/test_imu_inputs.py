@@ -144,6 +144,45 @@ def test_counts_without_nominal_scales(small, tmp_path, capsys):
     assert "sensor.units.acc: acc in counts but no nominal.acc_scale" in line
 
 
+@pytest.mark.parametrize("unit,acc_counts,gyr_counts", [("m/s² and deg/s", 1.0, 1.0), ("g and rad/s", 1 / 9.81, 0.0174533)])
+def test_counts_that_are_not_counts_are_refused(unit, acc_counts, gyr_counts, tmp_path, capsys):
+    """``--units counts`` on a session already in physical units (here in ``unit``) was imported with nominal scales
+    of about 1 and calibrated as counts: accelerometer scales below 2 counts per m/s² are refused (docs/imu.md)."""
+    from imu_sessions import ferraris_session
+
+    csv, sections = ferraris_session(tmp_path, acc_counts, gyr_counts)
+    argv = ["imu", "import", str(csv), "--sections", str(sections), "--sample-rate-hz", "100", "--units", "counts",
+            "--out", str(tmp_path / "o")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    shown = ", ".join(f"{acc_counts:.3g}" for _ in range(3))
+    assert err == [f"metrostand imu import: {csv}: --units counts: the accelerometer scales estimated from the statics, "
+                   f"{shown} counts per m/s² (x, y, z), are implausible for counts (fewer than 2 per m/s², docs/imu.md): "
+                   "the outputs look like m/s² already — import it with --units si (acc m/s², gyro deg/s)"], err
+    assert not (tmp_path / "o").exists()
+
+
+def test_counts_of_a_coarse_accelerometer_are_imported(tmp_path):
+    """The rule's margin: 21 counts per g (a 6-bit part at ±1.5 g, about 2.1 per m/s²) still imports as counts."""
+    from metrostand.plugins.imu.dataset import read_dataset
+
+    from imu_sessions import ferraris_session
+
+    csv, sections = ferraris_session(tmp_path, 21 / 9.81, 14.3)
+    assert main(["imu", "import", str(csv), "--sections", str(sections), "--sample-rate-hz", "100", "--units", "counts",
+                 "--out", str(tmp_path / "o")]) == 0
+    scales = read_dataset(tmp_path / "o").nominal_scales
+    assert scales[0] == pytest.approx([21 / 9.81] * 3, rel=1e-4) and scales[1] == pytest.approx([14.3 * 180 / np.pi] * 3, rel=1e-3)
+
+
+@real
+def test_the_real_session_in_si_is_refused_as_counts(tmp_path, capsys):
+    assert main(["imu", "import", str(SESSION), "--sections", str(SECTIONS), "--sample-rate-hz", RATE, "--units", "counts",
+                 "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "scales estimated from the statics, 0.997, 1, 1.02 counts per m/s²" in err[0], err
+
+
 def test_wrong_units_make_the_result_suspect(small, tmp_path, capsys):
     ok, out = _calibrate(capsys, small, tmp_path / "ok")
     assert ok == 0 and "far from the nominal" not in out

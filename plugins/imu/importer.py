@@ -9,7 +9,8 @@ Samples outside the sections become ``transition`` segments (not used by the fit
 
 Units ``si``: acc m/s², gyro deg/s (imucal's). ``counts``: raw outputs; the nominal scales are estimated
 from the data (acc: half the difference of the up and down means over g; gyro: the integrated turn over
-360°), so no data sheet is needed.
+360°), so no data sheet is needed; accelerometer scales below :data:`MIN_ACC_COUNTS` counts per m/s² are refused
+(the data are not counts).
 """
 from __future__ import annotations
 
@@ -22,6 +23,10 @@ from metrostand.errors import UserError, read_json, read_text
 from .dataset import MIN_SAMPLES, SENSOR, DatasetError, ImuDataset, locate_bad_cell
 
 STATICS = {f"{a}_{s}": (k, 1.0 if s == "p" else -1.0) for k, a in enumerate("xyz") for s in ("p", "a")}
+MIN_ACC_COUNTS = 2.0
+"""Fewest accelerometer counts per m/s² an output in counts has (about 20 per g; the coarsest digital
+accelerometers, 6 bits over ±1.5 g, give 21 per g): an estimated scale below it on any axis means the data are not
+counts (m/s² give 1 per m/s², g 0.10)."""
 TURNS = {f"{a}_rot": k for k, a in enumerate("xyz")}
 
 
@@ -104,6 +109,18 @@ def _labels_from_sections(n: int, sections_path: Path) -> np.ndarray:
     return labels.astype(str)
 
 
+def _plausible_counts(acc_scale: np.ndarray, csv: Path) -> None:
+    """Refuse ``--units counts`` whose estimated accelerometer scales (counts per m/s², each axis) are below
+    :data:`MIN_ACC_COUNTS`: data already in SI units (or in g), whose nominal scales would be about 1 and the fit's
+    outputs silently in the wrong units."""
+    if np.all(np.abs(acc_scale) >= MIN_ACC_COUNTS):
+        return
+    shown = ", ".join(f"{v:.3g}" for v in acc_scale)
+    raise UserError(f"--units counts: the accelerometer scales estimated from the statics, {shown} counts per m/s² "
+                    f"(x, y, z), are implausible for counts (fewer than {MIN_ACC_COUNTS:g} per m/s², docs/imu.md): the "
+                    "outputs look like m/s² already", file=csv, hint="import it with --units si (acc m/s², gyro deg/s)")
+
+
 def import_session(csv: str | Path, *, sample_rate_hz: float, sections: str | Path | None = None,
                    units: str = "si", g_mps2: float = 9.81, name: str | None = None, serial: str = "") -> ImuDataset:
     """The session as a data set (hand-held: no turntable columns; nominal orientations in ``segments``)."""
@@ -153,6 +170,8 @@ def import_session(csv: str | Path, *, sample_rate_hz: float, sections: str | Pa
         seg_meta[lab] = {"up_B": up}
         if units == "counts" and sign > 0:
             scales[0, axis] = (y[labels == lab, axis].mean() - y[labels == f"{'xyz'[axis]}_a", axis].mean()) / (2 * g_mps2)
+    if units == "counts":
+        _plausible_counts(scales[0], csv)
     bias_g = np.mean([y[labels == s, 3:].mean(axis=0) for s in STATICS], axis=0)
     for lab, axis in TURNS.items():
         turn = float(np.sum(y[labels == lab, 3 + axis] - bias_g[axis]) / sample_rate_hz) * gyr_to_rad  # rad or counts·s
