@@ -17,8 +17,8 @@ the model with the pixel phase and the three sky effects (leave one frame out):
   proper motion and on top of all four effects: held-out pair RMS, noise floor, ratio, held-out gain ±
   jackknife over the catalogue S-curve, and refraction's (and aberration's) held-out gain after the trial term;
   the same for the S-curve's phase offset cos 2πu, its third harmonic sin 6πu and their combinations with the
-  second harmonic (the added term's gain over the trial without it too; on top of all four effects, the gain of
-  each sky effect dropped in turn: a backward step);
+  second harmonic (the added term's gain over the trial without it too, and the gain of each sky effect but
+  refraction dropped in turn from the model with the trial term: a backward step);
 - Alt60_Azi45's stretch along v (``--stretch-only``, or the end of the full run): refraction with one R0 per frame (a
   temperature and pressure of each frame's own), each held-out frame's R0 fitted on one half of its stars and its
   pairs taken within the other half (a held-out test of a per-frame parameter), against one R0 and none under the
@@ -222,10 +222,9 @@ def phase_trials(frames, base, sky) -> None:
             if aberration not in ids:  # the forward selection's other candidate after the pixel phase and proper motion
                 other = cv(what, ids + [aberration])
                 print(f"    aberration after it: {gain_text(after, other)}; ratio with it {other['to_noise_floor']:.3f}")
-            else:  # a backward step: each other sky effect dropped from the model with the trial term
-                for drop in ("stellar_aberration", "proper_motion"):
-                    print(f"    {drop.replace('_', ' ')} after it (the others in): "
-                          f"{gain_text(cv(what, [i for i in ids if i != drop]), after)}")
+            for drop in (i for i in ("stellar_aberration", "proper_motion") if i in ids):  # a backward step: each
+                print(f"    {drop.replace('_', ' ')} after it (the others in): "  # other sky effect dropped in turn
+                      f"{gain_text(cv(what, [i for i in ids if i != drop]), after)}")
 
 
 def psf_widths(frames) -> None:
