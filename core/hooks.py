@@ -81,13 +81,16 @@ DEFAULT_ROLES = {"turntable": "stage", "light_source": "light"}
 class Measurement:
     """What an analysis or a step measures: ``name`` (unique within what a procedure runs), ``unit`` (as written
     in limits: ``arcsec``, ``deg/h``, ``1`` for a ratio), ``shape`` (the dimensions of its value, ``()``: a
-    scalar; e.g. ``("channel",)``: a mapping label -> value), ``description``. A procedure may put limits on it
-    (core/limits.py)."""
+    scalar; e.g. ``("channel",)``: a mapping label -> value), ``description``; ``uncertainty``: its producer
+    reports each value's standard uncertainty u (same unit) and coverage factor k (an analysis in its result's
+    ``uncertainties`` {name: {"u": like the value, "k": k}}, a step's handler through ``Runner.measure``), so that a
+    limit may narrow by U = k u (``guard_band: U``). A procedure may put limits on it (core/limits.py)."""
 
     name: str
     unit: str
     shape: tuple[str, ...] = ()
     description: str = ""
+    uncertainty: bool = False
 
 
 @dataclass
@@ -143,6 +146,10 @@ class Analysis:
     def values(self, result: dict[str, Any]) -> dict[str, Any]:
         """The values of its measurements in ``result``."""
         return dict(self.measure(result) if self.measure is not None else result.get("measurements") or {})
+
+    def uncertainties(self, result: dict[str, Any]) -> dict[str, Any]:
+        """The uncertainties its result reports, {name: {"u": like the value, "k": coverage factor}}."""
+        return dict(result.get("uncertainties") or {})
 
 
 @dataclass

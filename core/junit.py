@@ -2,8 +2,9 @@
 
 One ``testsuite`` per run (named for the procedure), one ``testcase`` per measurement (``classname``: the
 procedure and the step that measured it) and per measuring-less step (an analysis without measurements), with
-``failure`` for FAIL, ``error`` for ERROR and ``skipped`` for SKIPPED; the suite's ``properties`` hold the unit
-under test's serial, the run's verdict and its run log. Valid against the Jenkins xUnit plugin's
+``failure`` for FAIL, ``error`` for ERROR and ``skipped`` for SKIPPED (their message states U = k u where known);
+the suite's ``properties`` hold the unit under test's serial, the run's verdict and its run log, its
+``system-out`` a line per measurement: value, U ("U unknown" where its producer reported none) and limit. Valid against the Jenkins xUnit plugin's
 ``junit-10.xsd`` (tests/junit-10.xsd).
 """
 from __future__ import annotations
@@ -13,6 +14,8 @@ import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any, Mapping
+
+from .verdict import measured_text
 
 _ELEMENT = {"fail": "failure", "error": "error", "skipped": "skipped"}
 
@@ -42,8 +45,11 @@ def junit_xml(record: Mapping[str, Any], procedure: str, run_log: str | Path | N
     for name, value in (("serial", unit.get("serial") or ""), ("verdict", record["outcome"]),
                         ("run_log", "" if run_log is None else str(run_log)), ("ended", record.get("ended") or "")):
         ET.SubElement(props, "property", name=name, value=value)
-    for classname, name, outcome, message in cases:
-        _case(suite, classname, name, outcome, message)
+    for case in cases:
+        _case(suite, *case)
+    if record["measurements"]:
+        ET.SubElement(suite, "system-out").text = "\n".join(f"{v['name']} ({v['step_path']}): {measured_text(v)}"
+                                                             for v in record["measurements"])
     ET.indent(root)
     return ET.tostring(root, encoding="utf-8", xml_declaration=True)
 

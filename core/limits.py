@@ -6,12 +6,16 @@ schema ``schemas/datasheet.schema.json``; inline entries override the data sheet
 
 ``{min: a, max: b}`` (either alone too), ``{max_abs: m}`` (|x| ≤ m) or ``{within: [v, t]}`` (v − t ≤ x ≤ v + t),
 each with the ``unit`` it is written in (it must be the measurement's declared unit) and optionally a
-``guard_band`` w ≥ 0 in that unit with its ``decision_rule`` named:
+``guard_band`` with its ``decision_rule`` named: a fixed w ≥ 0 in that unit, or ``U``: w is each value's own
+expanded uncertainty U = k u (ILAC-G8 §4.2.2 with w = U; only for a measurement whose producer declares its
+uncertainty, :attr:`~metrostand.hooks.Measurement.uncertainty`):
 
 - ``simple_acceptance`` (the default; no guard band): pass when the value lies in the tolerance zone,
   its limits included (ILAC-G8 §4.2.1, w = 0);
 - ``guarded_acceptance``: pass only inside the acceptance zone, the tolerance zone narrowed by w at
-  each finite limit, so that a value within w of a limit fails (ILAC-G8 §4.2.2, binary statement).
+  each finite limit, so that a value within w of a limit fails (ILAC-G8 §4.2.2, binary statement). With
+  w = U a U so large that no acceptance zone is left (2U above a two-sided zone's width) fails: such a
+  measurement cannot show conformity (docs/verdicts.md).
 
 A measurement with several values (``shape`` not scalar: a list, or a mapping label → value) passes when
 every value does; the verdict names the worst one.
@@ -26,12 +30,13 @@ from typing import Any, Iterable, Mapping
 from .validation import Issue, Marks, ValidationFailed, load_schema, load_validated, schema_issues
 
 RULES = ("simple_acceptance", "guarded_acceptance")
+BY_U = "U"  # guard_band: U, w = the value's expanded uncertainty
 
 
 @dataclass(frozen=True)
 class Limit:
-    """A limit on measurement ``name``: tolerance zone [low, high] (None: open), in ``unit``; ``where``:
-    ``FILE:LINE`` of its entry."""
+    """A limit on measurement ``name``: tolerance zone [low, high] (None: open), in ``unit``; ``guard_band``: the
+    fixed w, or with ``by_u`` w = each value's expanded uncertainty U; ``where``: ``FILE:LINE`` of its entry."""
 
     name: str
     unit: str
@@ -40,33 +45,61 @@ class Limit:
     rule: str = "simple_acceptance"
     guard_band: float = 0.0
     where: str = ""
+    by_u: bool = False
 
-    def acceptance(self) -> tuple[float, float]:
-        """The acceptance zone: the tolerance zone narrowed by the guard band at each finite limit."""
-        lo = -math.inf if self.low is None else self.low + self.guard_band
-        hi = math.inf if self.high is None else self.high - self.guard_band
+    def band(self, U: float | None = None) -> float:
+        """w: the fixed guard band, or (``by_u``) the value's expanded uncertainty ``U`` (ValueError when None)."""
+        if not self.by_u:
+            return self.guard_band
+        if U is None:
+            raise ValueError(f"guard band U: the expanded uncertainty of {self.name} is unknown")
+        return U
+
+    def acceptance(self, U: float | None = None) -> tuple[float, float]:
+        """The acceptance zone: the tolerance zone narrowed by w (:meth:`band`) at each finite limit; empty
+        (low above high) when w is more than half a two-sided zone."""
+        w = self.band(U)
+        lo = -math.inf if self.low is None else self.low + w
+        hi = math.inf if self.high is None else self.high - w
         return lo, hi
 
-    def accepts(self, value: float) -> bool:
-        lo, hi = self.acceptance()
+    def accepts(self, value: float, U: float | None = None) -> bool:
+        lo, hi = self.acceptance(U)
         return lo <= value <= hi
 
-    def margin(self, value: float) -> float:
-        """Distance (in ``unit``) from ``value`` to the nearer acceptance limit: ≥ 0 inside, < 0 outside."""
-        lo, hi = self.acceptance()
+    def margin(self, value: float, U: float | None = None) -> float:
+        """Distance (in ``unit``) from ``value`` to the nearer acceptance limit: ≥ 0 inside, < 0 outside (and
+        always < 0 when there is no acceptance zone)."""
+        lo, hi = self.acceptance(U)
         return min(value - lo, hi - value)
 
-    def describe(self) -> str:
-        """``-1 ≤ x ≤ 1 arcsec``; with a guard band ``x ≤ 1 arcsec, guard band 0.2: accept x ≤ 0.8``."""
+    def describe(self, U: float | None = None) -> str:
+        """``-1 ≤ x ≤ 1 arcsec``; with a guard band ``x ≤ 1 arcsec, guard band 0.2: accept x ≤ 0.8``; with w = U
+        ``x ≤ 3 deg/h, guard band U`` and, given ``U``, ``guard band U = 0.93: accept x ≤ 2.07``."""
         text = _interval(self.low, self.high) + f" {self.unit}"
         if self.rule == "simple_acceptance":
             return text
-        lo, hi = self.acceptance()
-        return f"{text}, guard band {self.guard_band:g}: accept {_interval(None if self.low is None else lo, None if self.high is None else hi)}"
+        if self.by_u and U is None:
+            return f"{text}, guard band U"
+        lo, hi = self.acceptance(U)
+        band = f"U = {two_digits(U)}" if self.by_u else f"{self.guard_band:g}"
+        if lo > hi:
+            return f"{text}, guard band {band}: no acceptance zone"
+        return f"{text}, guard band {band}: accept {_interval(None if self.low is None else lo, None if self.high is None else hi)}"
 
     def to_json(self) -> dict[str, Any]:
+        """The limit as the run log records it; ``acceptance`` null for w = U (each value's is its verdict's)."""
         return {"unit": self.unit, "low": self.low, "high": self.high, "decision_rule": self.rule,
-                "guard_band": self.guard_band, "acceptance": list(self.acceptance()), "text": self.describe(), "where": self.where}
+                "guard_band": BY_U if self.by_u else self.guard_band, "acceptance": None if self.by_u else list(self.acceptance()),
+                "text": self.describe(), "where": self.where}
+
+
+def two_digits(U: float) -> str:
+    """U to two significant digits, a trailing zero kept (JCGM 100 §7.2.6): 0.88, 8.0, 0.030, 29, 120."""
+    if not U or not math.isfinite(U):
+        return f"{U:g}"
+    places = 1 - math.floor(math.log10(abs(U)))
+    return f"{round(U, places):.{max(0, places)}f}" if places <= 8 else f"{U:.1e}"
 
 
 def _interval(low: float | None, high: float | None) -> str:
@@ -107,18 +140,19 @@ def parse_limits(entries: Mapping[str, Any], marks: Marks, base: tuple) -> tuple
             issues += found
             continue
         low, high, problem = _zone(entry)
-        rule, band = entry.get("decision_rule", "simple_acceptance"), float(entry.get("guard_band", 0.0))
+        rule, by_u = entry.get("decision_rule", "simple_acceptance"), entry.get("guard_band") == BY_U
+        band = 0.0 if by_u else float(entry.get("guard_band", 0.0))
         if not problem and not all(math.isfinite(v) for v in (low, high, band) if v is not None):
             problem = "a limit and its guard band must be finite numbers (leave a side out for no limit there)"
         elif not problem and "guard_band" in entry and "decision_rule" not in entry:
             problem = "a guard band needs its decision rule named: decision_rule: guarded_acceptance (ILAC-G8)"
         elif not problem and rule == "guarded_acceptance" and "guard_band" not in entry:
             problem = "decision_rule guarded_acceptance needs a guard_band (in the limit's unit)"
-        elif not problem and rule == "simple_acceptance" and band:
+        elif not problem and rule == "simple_acceptance" and (band or by_u):
             problem = "simple_acceptance has no guard band: drop guard_band or name decision_rule: guarded_acceptance"
         line, _ = marks.at(path, key=True)
-        limit = Limit(str(name), entry["unit"], low, high, rule, band, f"{marks.file}:{line}")
-        if not problem:
+        limit = Limit(str(name), entry["unit"], low, high, rule, band, f"{marks.file}:{line}", by_u)
+        if not problem and not by_u:
             lo, hi = limit.acceptance()
             if lo > hi:
                 problem = f"the guard band {band:g} {limit.unit} leaves no acceptance zone inside {limit.describe()}"
@@ -140,7 +174,8 @@ def load_datasheet(path: Path) -> tuple[dict[str, Limit], Marks]:
 
 def check_against(limits: Mapping[str, Limit], declared: Mapping[str, Any], located: Mapping[str, tuple[Marks, tuple]]
                   ) -> list[Issue]:
-    """Issues of limits on measurements nobody declares or written in another unit than the declared one.
+    """Issues of limits on measurements nobody declares, written in another unit than the declared one, or with
+    ``guard_band: U`` on a measurement whose producer declares no uncertainty.
 
     ``declared``: measurement name -> :class:`~metrostand.hooks.Measurement`; ``located``: limit name ->
     (marks of its file, its JSON path there)."""
@@ -155,6 +190,10 @@ def check_against(limits: Mapping[str, Limit], declared: Mapping[str, Any], loca
         elif m.unit != limit.unit:
             issues.append(marks.issue(path + ("unit",), f"unit mismatch: {name} is measured in {m.unit!r}, the limit is "
                                                         f"in {limit.unit!r} — write the limit in {m.unit!r}"))
+        elif limit.by_u and not m.uncertainty:
+            issues.append(marks.issue(path + ("guard_band",), f"guard_band U: {name} has no uncertainty (what measures it "
+                                                              f"declares none) — give a fixed guard band in {m.unit!r} or "
+                                                              "decision_rule simple_acceptance"))
     return issues
 
 

@@ -32,7 +32,7 @@ from .registry import PluginError, Registry
 from .runlog import RunLog
 from .stand import plugin_code
 from .status import DeviceError
-from .verdict import MeasurementVerdict, Verdicts, json_values, planned_steps
+from .verdict import DEFAULT_K, MeasurementVerdict, Verdicts, json_values, planned_steps
 
 
 TEARDOWN = Msg("teardown", None, {}, "teardown")
@@ -269,10 +269,11 @@ class Runner:
             if self.live is not None:
                 self.live.measurement(self.clock.now(), v)
 
-    def measure(self, m: Msg, name: str, value: Any) -> MeasurementVerdict:
+    def measure(self, m: Msg, name: str, value: Any, u: Any = None, k: float = DEFAULT_K) -> MeasurementVerdict:
         """Report a measurement of the step ``m`` comes from (a plugin's message handler; the step type declares
-        ``name``): judged against its limit, logged, shown live."""
-        v = self.verdicts.measure(m.step_path, name, value)
+        ``name``), with its standard uncertainty ``u`` (like the value) and coverage factor ``k`` where known:
+        judged against its limit, logged, shown live."""
+        v = self.verdicts.measure(m.step_path, name, value, None if u is None else {"u": u, "k": k})
         self._judged([v])
         return v
 
@@ -522,6 +523,7 @@ class Runner:
         try:
             raw = analysis.run(self.result.points, ctx)
             values = analysis.values(raw) if analysis.measurements else {}  # judged as returned: a NaN is an error
+            uncertainties = analysis.uncertainties(raw) if analysis.measurements else {}
         except (RunAborted, DeviceError):
             raise
         except Exception as exc:  # noqa: BLE001 - an analysis that raises is the step's verdict ERROR; the run goes on
@@ -534,7 +536,7 @@ class Runner:
         except (TypeError, ValueError) as exc:
             self._analysis_failed(m, f"analysis {name} returned a result that is no JSON ({exc})", "")
             return
-        self._judged(self.verdicts.record(m.step_path, values))
+        self._judged(self.verdicts.record(m.step_path, values, uncertainties))
         self.result.analyses[name] = result
         self.log.write(f"/analysis/{name}", result, self.clock.now())
         if m.args.get("json"):

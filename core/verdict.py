@@ -1,9 +1,12 @@
 """Verdicts: the outcome of every measurement, step and run (pass, fail, error, skipped), as OpenHTF and pytest.
 
 - a **measurement** passes when every value of it lies in its limit's acceptance zone (core/limits.py; one
-  without a limit is recorded and passes), fails otherwise; it is an *error* when its analysis raised or
-  did not report it or a value is not a finite number, *skipped* when its step never ran (the run ended
-  before) or the analysis reported it not applicable (``None``);
+  without a limit is recorded and passes), fails otherwise (also when w = U leaves a value no acceptance zone);
+  it is an *error* when its analysis raised or did not report it or a value is not a finite number or, under
+  ``guard_band: U``, has no uncertainty, *skipped* when its step never ran (the run ended before) or the
+  analysis reported it not applicable (``None``);
+- where its producer reports them, each value carries its standard uncertainty u and coverage factor k: the
+  verdict records U = k u beside the value (``uncertainty``), the table and JUnit show it ("U unknown" otherwise);
 - a **step** (an analysis, or a step type that measures) takes its worst measurement's outcome, in the order
   error > fail > pass > skipped; an analysis that raised is an error;
 - the **run** likewise over its steps; a run aborted or ended by a device fault is an error.
@@ -18,9 +21,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping, Sequence
 
-from .limits import Limit, values_of
+from .limits import Limit, two_digits, values_of
 
 OUTCOMES = ("pass", "fail", "error", "skipped")
+DEFAULT_K = 2.0  # coverage factor of a reported u without its k (about 95 % for a normal distribution)
 _RANK = {"error": 3, "fail": 2, "pass": 1, "skipped": 0}
 
 
@@ -65,31 +69,78 @@ class MeasurementVerdict:
     limit: Limit | None = None
     worst: str = ""  # label of the deciding value ("[2-3]"), "" for a scalar
     message: str = ""
+    uncertainty: dict[str, Any] | None = None  # {"u", "k", "U"}, u and U like the value (None: unknown)
 
     def to_json(self) -> dict[str, Any]:
         return {"name": self.name, "unit": self.unit, "step_path": self.step_path, "outcome": self.outcome,
-                "value": self.value, "limit": self.limit.to_json() if self.limit else None, "worst": self.worst,
-                "message": self.message}
+                "value": self.value, "uncertainty": self.uncertainty, "limit": self.limit.to_json() if self.limit else None,
+                "worst": self.worst, "message": self.message}
 
 
-def judge(name: str, unit: str, value: Any, limit: Limit | None, step_path: str = "") -> MeasurementVerdict:
-    """The verdict of ``value`` (scalar, list or mapping label -> value) against ``limit`` (None: recorded only)."""
+def _number(v: Any) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def expanded(uncertainty: Mapping[str, Any] | None) -> tuple[dict[str, Any] | None, dict[str, float]]:
+    """A reported ``{"u": like the value, "k": k}`` as recorded (``{"u", "k", "U"}``; None when absent) and U = k u
+    by value label; a u that is not a finite number ≥ 0 is unknown (left out), as is a k that is not > 0."""
+    if not uncertainty or uncertainty.get("u") is None:
+        return None, {}
+    k = _plain(uncertainty.get("k", DEFAULT_K))
+    u = _plain(uncertainty["u"])
+    if not _number(k) or k <= 0:
+        return None, {}
+    U = {label: k * x for label, x in values_of(u) if _number(x) and x >= 0}
+    return {"u": json_values(u), "k": k, "U": json_values(_scaled(u, k))}, U
+
+
+def _scaled(u: Any, k: float) -> Any:
+    """k u, shaped like u (entries that are not numbers stay as they are)."""
+    if isinstance(u, dict):
+        return {key: _scaled(v, k) for key, v in u.items()}
+    if isinstance(u, list):
+        return [_scaled(v, k) for v in u]
+    return k * u if _number(u) else u
+
+
+def _u_text(U: float | None, k: Any) -> str:
+    return "U unknown" if U is None else f"U = {two_digits(U)} (k = {k:g})"
+
+
+def judge(name: str, unit: str, value: Any, limit: Limit | None, step_path: str = "",
+          uncertainty: Mapping[str, Any] | None = None) -> MeasurementVerdict:
+    """The verdict of ``value`` (scalar, list or mapping label -> value) against ``limit`` (None: recorded only);
+    ``uncertainty``: its producer's ``{"u": like the value, "k": k}`` (None: unknown)."""
     if value is None:
         return MeasurementVerdict(name, unit, step_path, "skipped", None, limit, message="not applicable (reported as none)")
     value = _plain(value)
+    recorded, U = expanded(uncertainty)
     elements = list(values_of(value))
     for label, v in elements:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            return MeasurementVerdict(name, unit, step_path, "error", value, limit, label, f"{name}{label} = {v!r} is not a finite number")
+        if not _number(v):
+            return MeasurementVerdict(name, unit, step_path, "error", value, limit, label, f"{name}{label} = {v!r} is not a finite number",
+                                      recorded)
     if not elements:
-        return MeasurementVerdict(name, unit, step_path, "error", value, limit, message=f"{name} has no values")
+        return MeasurementVerdict(name, unit, step_path, "error", value, limit, message=f"{name} has no values", uncertainty=recorded)
     if limit is None:
-        return MeasurementVerdict(name, unit, step_path, "pass", value)
-    margin, label, v = min((limit.margin(float(v)), label, v) for label, v in elements)
+        return MeasurementVerdict(name, unit, step_path, "pass", value, uncertainty=recorded)
+    unknown = [label for label, _ in elements if label not in U] if limit.by_u else []
+    if unknown:
+        return MeasurementVerdict(name, unit, step_path, "error", value, limit, unknown[0],
+                                  f"{name}{unknown[0]}: U unknown, so guard band U cannot be applied (what measures it "
+                                  "reported no uncertainty of this value)", recorded)
+    margin, label, v = min((limit.margin(float(v), U.get(label)), label, v) for label, v in elements)
+    u_text = f" ({_u_text(U[label], recorded['k'])})" if recorded and label in U else ""
+    lo, hi = limit.acceptance(U.get(label))
+    if lo > hi:  # w = U: more than half the tolerance zone (ILAC-G8 §4.2.2 leaves no value to accept)
+        text = (f"{name}{label} = {v:.6g} {unit}{u_text}: 2U exceeds the tolerance zone {limit.describe()}, no value can be "
+                "accepted — the measurement cannot show conformity (reduce its uncertainty: a longer record, more points)")
+        return MeasurementVerdict(name, unit, step_path, "fail", value, limit, label, text, recorded)
     outcome = "pass" if margin >= 0 else "fail"
     zone = "inside" if outcome == "pass" else "outside"
     return MeasurementVerdict(name, unit, step_path, outcome, value, limit, label,
-                              f"{name}{label} = {v:.6g} {unit}, {zone} {limit.describe()}")
+                              f"{name}{label} = {v:.6g} {unit}{u_text}, {zone} {limit.describe(U.get(label) if limit.by_u else None)}",
+                              recorded)
 
 
 @dataclass
@@ -154,24 +205,27 @@ class Verdicts:
     def declared(self, step_path: str) -> Sequence[Any]:
         return next((p.measurements for p in self.planned if p.step_path == step_path), ())
 
-    def record(self, step_path: str, values: Mapping[str, Any]) -> list[MeasurementVerdict]:
-        """Judge the values a step reported for its declared measurements (one it did not report is an error)."""
+    def record(self, step_path: str, values: Mapping[str, Any], uncertainties: Mapping[str, Any] | None = None
+               ) -> list[MeasurementVerdict]:
+        """Judge the values a step reported for its declared measurements (one it did not report is an error), with
+        their uncertainties ({name: {"u", "k"}}) where reported."""
         self.ran.add(step_path)
         out = []
         for m in self.declared(step_path):
             if m.name in values:
-                out.append(judge(m.name, m.unit, values[m.name], self.limits.get(m.name), step_path))
+                out.append(judge(m.name, m.unit, values[m.name], self.limits.get(m.name), step_path,
+                                 (uncertainties or {}).get(m.name)))
             else:
                 out.append(MeasurementVerdict(m.name, m.unit, step_path, "error", limit=self.limits.get(m.name),
                                               message=f"{m.name}: not reported by the step"))
         self.measurements += out
         return out
 
-    def measure(self, step_path: str, name: str, value: Any) -> MeasurementVerdict:
-        """Judge one measurement a step's handler made (``Runner.measure``)."""
+    def measure(self, step_path: str, name: str, value: Any, uncertainty: Mapping[str, Any] | None = None) -> MeasurementVerdict:
+        """Judge one measurement a step's handler made (``Runner.measure``), with its ``{"u", "k"}`` if known."""
         self.ran.add(step_path)
         unit = next((m.unit for m in self.declared(step_path) if m.name == name), "")
-        v = judge(name, unit, value, self.limits.get(name), step_path)
+        v = judge(name, unit, value, self.limits.get(name), step_path, uncertainty)
         self.measurements.append(v)
         return v
 
@@ -239,13 +293,33 @@ def _value_text(v: dict[str, Any]) -> str:
     return f"{n} values" + (f", worst {v['worst']} = {worst:.4g}" if isinstance(worst, (int, float)) else "")
 
 
+def uncertainty_text(v: Mapping[str, Any]) -> str:
+    """U of a recorded measurement verdict's value (its worst one; without a worst the largest U), "U unknown"
+    when its producer reported none, "—" without a value."""
+    if v["value"] is None:
+        return "—"
+    unc = v.get("uncertainty")  # logs written before uncertainties have none
+    if not unc:
+        return "U unknown"
+    found = {label: x for label, x in values_of(unc["U"]) if _number(x)}
+    if v["worst"] in found:
+        return _u_text(found[v["worst"]], unc["k"])
+    return f"U ≤ {two_digits(max(found.values()))} (k = {unc['k']:g})" if found else "U unknown"
+
+
+def measured_text(v: Mapping[str, Any]) -> str:
+    """One line of a recorded measurement verdict: ``value 0.93 deg/h, U = 0.9 (k = 2), limit |x| ≤ 3 deg/h``."""
+    limit = v["limit"]["text"] if v.get("limit") else "none"
+    return f"value {_value_text(v)} {v['unit']}, {uncertainty_text(v)}, limit {limit}"
+
+
 def table(record: Mapping[str, Any]) -> str:
     """The verdict table of a ``/verdict/run`` record, one line per measurement, then the run's verdict."""
-    rows = [("measurement", "value", "unit", "limit", "outcome")]
+    rows = [("measurement", "value", "U", "unit", "limit", "outcome")]
     for v in record["measurements"]:
         limit = v["limit"]["text"] if v["limit"] else "—"
-        rows.append((v["name"], _value_text(v), v["unit"], limit, v["outcome"].upper()))
-    widths = [max(len(r[i]) for r in rows) for i in range(5)]
+        rows.append((v["name"], _value_text(v), uncertainty_text(v), v["unit"], limit, v["outcome"].upper()))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
     for v in record["measurements"]:
         if v["outcome"] in ("fail", "error"):

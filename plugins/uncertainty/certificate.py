@@ -162,10 +162,10 @@ def conformity(budget: dict[str, Any], customer: dict[str, Any] | None, marks: M
     for key, lim in tol.items():
         m = by_key[key]
         U = m["expanded_uncertainty"]
-        limit = Limit(key, m["unit"], lim.get("lower"), lim.get("upper"), rule, U if rule == "guarded_acceptance" else 0.0)
-        lo, hi = limit.acceptance()
+        limit = Limit(key, m["unit"], lim.get("lower"), lim.get("upper"), rule, by_u=rule == "guarded_acceptance")
+        lo, hi = limit.acceptance(U)
         rows.append({"key": key, "unit": m["unit"], "value": m["value"], "U": U, "lower": limit.low, "upper": limit.high,
-                     "verdict": "pass" if limit.accepts(m["value"]) else "fail",
+                     "verdict": "pass" if limit.accepts(m["value"], U) else "fail",
                      "acceptance": [None if math.isinf(lo) else lo, None if math.isinf(hi) else hi]})
     return {"rule": rule, "rule_text": RULE_TEXT[rule], "items": rows, "all_pass": all(r["verdict"] == "pass" for r in rows)}
 
