@@ -141,7 +141,11 @@ def parse_limits(entries: Mapping[str, Any], marks: Marks, base: tuple) -> tuple
             continue
         low, high, problem = _zone(entry)
         rule, by_u = entry.get("decision_rule", "simple_acceptance"), entry.get("guard_band") == BY_U
-        band = 0.0 if by_u else float(entry.get("guard_band", 0.0))
+        band = 0.0 if isinstance(entry.get("guard_band"), str) else float(entry.get("guard_band", 0.0))
+        if not problem and isinstance(entry.get("guard_band"), str) and not by_u:
+            issues.append(marks.issue(path + ("guard_band",), f"guard_band {entry['guard_band']!r} is neither a number nor U — "
+                                      f"give w in the limit's unit ({entry['unit']}) or U (each value's expanded uncertainty)"))
+            continue
         if not problem and not all(math.isfinite(v) for v in (low, high, band) if v is not None):
             problem = "a limit and its guard band must be finite numbers (leave a side out for no limit there)"
         elif not problem and "guard_band" in entry and "decision_rule" not in entry:

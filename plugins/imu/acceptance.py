@@ -57,11 +57,11 @@ def residuals(fitted: dict[str, float], cal: dict[str, float]) -> dict[str, dict
 
 def standard_uncertainties(sigma: dict[str, float | None], cal: dict[str, float]) -> dict[str, dict[str, float | None]]:
     """u of each residual of :func:`residuals` from the fit's σ of each base parameter (None: held, unknown)."""
+    def scaled(key: str, factor: float) -> float | None:
+        return None if sigma[key] is None else sigma[key] * factor
+
     out: dict[str, dict[str, float | None]] = {}
     for t in ("acc", "gyr"):
-        def scaled(key: str, factor: float) -> float | None:
-            return None if sigma[key] is None else sigma[key] * factor
-
         out[f"{t}_bias_residual_{'mg' if t == 'acc' else 'deg_h'}"] = {a: scaled(f"{t}.b_{a}", _BIAS[t]) for a in AXES}
         out[f"{t}_scale_residual_ppm"] = {a: scaled(f"{t}.s_{a}", 1e6 / abs(cal[f"{t}.s_{a}"])) for a in AXES}
         out[f"{t}_misalignment_residual_mrad"] = {n[2:]: scaled(f"{t}.{n}", 1e3) for n in TERMS}
