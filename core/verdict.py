@@ -314,11 +314,13 @@ def measured_text(v: Mapping[str, Any]) -> str:
 
 
 def table(record: Mapping[str, Any]) -> str:
-    """The verdict table of a ``/verdict/run`` record, one line per measurement, then the run's verdict."""
-    rows = [("measurement", "value", "U", "unit", "limit", "outcome")]
+    """The verdict table of a ``/verdict/run`` record, one line per measurement (its value with U beside it), then
+    the run's verdict."""
+    rows = [("measurement", "value", "unit", "limit", "outcome")]
     for v in record["measurements"]:
         limit = v["limit"]["text"] if v["limit"] else "—"
-        rows.append((v["name"], _value_text(v), uncertainty_text(v), v["unit"], limit, v["outcome"].upper()))
+        value = _value_text(v) + ("" if v["value"] is None else f", {uncertainty_text(v)}")
+        rows.append((v["name"], value, v["unit"], limit, v["outcome"].upper()))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
     for v in record["measurements"]:

@@ -95,9 +95,8 @@ def test_table_run_log_and_junit_show_u_beside_the_value(tmp_path, registry):
     recorded = [m for m in RunLogReader(tmp_path / "bad.mcap").iter_topic("/verdict/measurement") if m["name"] == "offset_mm"]
     assert recorded[0]["uncertainty"]["U"] == 0.9
     lines = table(bad).splitlines()
-    assert lines[0].split() == ["measurement", "value", "U", "unit", "limit", "outcome"]
     (row,) = [s for s in lines if s.startswith("offset_mm ")]
-    assert "2.2  " in row and "U = 0.90 (k = 2)" in row and row.endswith("FAIL")
+    assert " 2.2, U = 0.90 (k = 2) " in row and row.endswith("FAIL")
     (row,) = [s for s in lines if s.startswith("spread_mm ")]
     assert "U unknown" in row
     # JUnit (valid against junit-10.xsd): U in the failure's message and in the suite's output

@@ -68,22 +68,28 @@ def standard_uncertainties(sigma: dict[str, float | None], cal: dict[str, float]
     return out
 
 
-def measure(ds: Any, cal: dict[str, float]) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
-    """The measurements of an acceptance data set (:class:`.dataset.ImuDataset`) against the calibrated base
-    parameters ``cal`` (SI): (values, uncertainties {name: {"u", "k"}}, the noise record's segment and duration)."""
-    import numpy as np
-
-    from .allan import allan_report
+def fitted_residuals(ds: Any, cal: dict[str, float]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The residual measurements of an acceptance data set (:class:`.dataset.ImuDataset`) against the calibrated
+    base parameters ``cal`` (SI), and their standard uncertainties: the base model fitted to the data set."""
     from .calibrate import fit_dataset
-    from .model import BASE_NAMES
     from .runlog import held
 
     fit = fit_dataset(ds, fixed=held(ds))
     fitted = {k: float(v) for k, v in zip(fit.keys, fit.p) if k in cal}
     sigma = {k: (float(s) if f else None) for k, s, f in zip(fit.keys, fit.sigma, fit.free) if k in cal}
+    return residuals(fitted, cal), standard_uncertainties(sigma, cal)
+
+
+def measure(ds: Any, cal: dict[str, float]) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """Every measurement of an acceptance data set against ``cal``: (values, uncertainties {name: {"u", "k"}},
+    the noise record's segment and duration)."""
+    import numpy as np
+
+    from .allan import allan_report
+    from .model import BASE_NAMES
+
+    values, u = fitted_residuals(ds, cal)
     noise = allan_report(ds, None, np.array([cal[k] for k in BASE_NAMES]))
-    values: dict[str, Any] = residuals(fitted, cal)
-    u: dict[str, Any] = standard_uncertainties(sigma, cal)
     for t, name in (("acc", "acc_noise_density_m_s_rh"), ("gyr", "gyr_noise_density_deg_rh")):
         values[name] = {a: noise["axes"][f"{t}_{a}"]["N"] for a in AXES}
         u[name] = {a: noise["axes"][f"{t}_{a}"]["N_sigma"] for a in AXES}
