@@ -40,7 +40,7 @@ MEASUREMENTS = tuple(Measurement(name, unit, shape, text, uncertainty=True) for 
     ("acc_noise_density_m_s_rh", "m/s/√h", ("axis",), "velocity random walk N (IEEE 952) of a static record"),
     ("gyr_noise_density_deg_rh", "deg/√h", ("axis",), "angle random walk N (IEEE 952) of a static record"),
 ))
-_BIAS = {"acc": 1e3 / G0, "gyr": math.degrees(1.0) * 3600.0}  # SI -> mg, deg/h
+BIAS_UNIT = {"acc": 1e3 / G0, "gyr": math.degrees(1.0) * 3600.0}  # bias residuals: SI (m/s², rad/s) -> mg, deg/h
 
 
 def residuals(fitted: dict[str, float], cal: dict[str, float]) -> dict[str, dict[str, float]]:
@@ -49,7 +49,7 @@ def residuals(fitted: dict[str, float], cal: dict[str, float]) -> dict[str, dict
     out: dict[str, dict[str, float]] = {}
     for t in ("acc", "gyr"):
         out[f"{t}_bias_residual_{'mg' if t == 'acc' else 'deg_h'}"] = {
-            a: (fitted[f"{t}.b_{a}"] - cal[f"{t}.b_{a}"]) * _BIAS[t] for a in AXES}
+            a: (fitted[f"{t}.b_{a}"] - cal[f"{t}.b_{a}"]) * BIAS_UNIT[t] for a in AXES}
         out[f"{t}_scale_residual_ppm"] = {a: (fitted[f"{t}.s_{a}"] / cal[f"{t}.s_{a}"] - 1.0) * 1e6 for a in AXES}
         out[f"{t}_misalignment_residual_mrad"] = {n[2:]: (fitted[f"{t}.{n}"] - cal[f"{t}.{n}"]) * 1e3 for n in TERMS}
     return out
@@ -62,7 +62,7 @@ def standard_uncertainties(sigma: dict[str, float | None], cal: dict[str, float]
 
     out: dict[str, dict[str, float | None]] = {}
     for t in ("acc", "gyr"):
-        out[f"{t}_bias_residual_{'mg' if t == 'acc' else 'deg_h'}"] = {a: scaled(f"{t}.b_{a}", _BIAS[t]) for a in AXES}
+        out[f"{t}_bias_residual_{'mg' if t == 'acc' else 'deg_h'}"] = {a: scaled(f"{t}.b_{a}", BIAS_UNIT[t]) for a in AXES}
         out[f"{t}_scale_residual_ppm"] = {a: scaled(f"{t}.s_{a}", 1e6 / abs(cal[f"{t}.s_{a}"])) for a in AXES}
         out[f"{t}_misalignment_residual_mrad"] = {n[2:]: scaled(f"{t}.{n}", 1e3) for n in TERMS}
     return out
