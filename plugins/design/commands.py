@@ -156,7 +156,8 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     problem.targets = resolve_targets(paper_pred.targeted(), list(targets), margin)
     stage = progress.stage if progress is not None else (lambda label, total=None: None)
     stage("effects on the pool")
-    # effects whose first-order signature the base parameters absorb on every candidate track: no track reveals them
+    # effects whose signature the base parameters absorb on every candidate track (at the nominal values with the lens'
+    # distortion, :func:`.tracks.effect_point`): no track reveals them
     pool = pool or pool_of(setup.nominal, prior)
     on_pool = pool_significance(problem, pool)
     blind = sorted(k for k, v in on_pool.items() if v < problem.min_significance)
@@ -207,8 +208,8 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
         "usable_field": usable_field_json(field, pool),
         "sweep_bound": {**lines, "over_paper": lines["seconds_lower"] / paper_s,
                         "over_stop_and_stare": None if stop is None else lines["seconds_lower"] / stop.seconds},
-        "not_revealable": {k: {"significance_on_pool": on_pool[k], "why": "its first-order signature lies in the span of the base "
-                                                                        "parameters at the nominal values on every candidate point"}
+        "not_revealable": {k: {"significance_on_pool": on_pool[k], "why": "its signature lies in the span of the base parameters at "
+                                                                        "the nominal values with the lens' distortion on every candidate point"}
                            for k in blind},
         "families": {"stop_and_stare": _summary(stop, paper_s, bound, setup.timing.frame_period_s),
                      "sweep": _summary(sweep_best, paper_s, bound, setup.timing.frame_period_s),
@@ -274,17 +275,12 @@ def _summary(ev: Any, paper_s: float, bound: Any, frame_period_s: float) -> dict
 
 def pool_significance(problem: Any, pool: Any) -> dict[str, float]:
     """Each effect's significance on the bound's pool of points (every station, the whole image) at 30 frames a point."""
-    from . import information as inf
-    from .search import point_obs
-    from .tracks import layout, nominal_model, timed_track
+    from .search import point_obs, significances
+    from .tracks import layout, timed_track
 
-    model, p = nominal_model(problem.nominal)
     pool = pool.with_frames(30)
     track, _ = timed_track(layout(problem.nominal, pool, prior=problem.prior), pool, problem.timing)
-    obs, frames = point_obs(track)
-    return {inf.effect_label(e): inf.effect_significance(model, p, obs, frames, problem.sigma_px, e,
-                                                         problem.effect_scale.get(inf.effect_label(e), 1.0))["significance"]
-            for e in problem.effects}
+    return significances(problem, *point_obs(track))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -33,9 +33,10 @@ FOV_KEYS = ("yaw", "pitch", "roll", "f", "x0", "y0")
 @dataclass(frozen=True)
 class APriori:
     """Half-widths of rectangular a-priori distributions (σ = a/√3, as the stand's Type B inputs, docs/uncertainty.md)
-    of what moves a spot, and the ``k`` of the k-σ bound. The stand file states none; the defaults are the largest
-    deviations from the design values of the paper's two sensors (docs/conventions.md §9: Table 1, the simulated
-    sensor, and Table 2, the calibrated prototype of the same design, 64.4 mm on a 2048 px detector)."""
+    of what moves a spot, and the ``k`` of the k-σ bound; and the lens' expected distortion (q1, q2, p1, p2). The stand
+    file states none; the defaults are the largest deviations from the design values of the paper's two sensors
+    (docs/conventions.md §9: Table 1, the simulated sensor, and Table 2, the calibrated prototype of the same design,
+    64.4 mm on a 2048 px detector) and the prototype's distortion."""
 
     star_deg: float = 0.30  # Table 1: the beam at β = 89.7° against the nominal zenith (per tangent axis)
     install_deg: float = 0.17  # Table 1: φ_z = 0.17°, φ_x = 0.16°, φ_y = −0.12° (per axis of M_P^C)
@@ -43,6 +44,13 @@ class APriori:
     principal_point_px: float = 30.0  # Table 2: FOV 1 at (994.3, 1001.1) against the detector centre 1024 (per axis)
     focal_mm: float = 0.15  # Table 2: 64.5426 mm against the design's 64.4 mm
     k: float = 3.0
+    # the lens' expected distortion where the nominal block states none (mm⁻², mm⁻⁴, mm⁻¹, mm⁻¹): the values the effects
+    # are tested at (:func:`.tracks.effect_point`). Table 2's FOV 2, of its two the one with the smaller detector_tilt
+    # significance on the bound's pool (34σ against 40σ); at zero distortion no track can reveal a detector tilt
+    q1: float = -1.2138e-5
+    q2: float = 1.0914e-7
+    p1: float = -2.1434e-5
+    p2: float = 2.8171e-5
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)

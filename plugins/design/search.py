@@ -28,7 +28,7 @@ from . import information as inf
 from .labtime import StandTiming
 from .margin import DEFAULT, APriori
 from . import sweeps as SW
-from .tracks import PAPER, Candidate, layout, nominal_model, timed_track
+from .tracks import PAPER, Candidate, effect_point, layout, nominal_model, timed_track
 
 MIN_SIGNIFICANCE = 5.0
 MAX_FRAMES = 2000  # frames per point beyond which a candidate is not worth a lab's time (a 200 s dwell)
@@ -105,10 +105,16 @@ def _predict(problem: Problem, obs: Observations, frames: np.ndarray, smear_px: 
     model, p = nominal_model(problem.nominal)
     keys = inf.base_keys(model)
     A = inf.information(inf.unit_jacobian(model, p, obs), frames, problem.sigma_px, [model.layout.index[k] for k in keys], smear_px)
-    sig = {inf.effect_label(e): inf.effect_significance(model, p, obs, frames, problem.sigma_px, e,
-                                                        problem.effect_scale.get(inf.effect_label(e), 1.0), smear_px)["significance"]
-           for e in (problem.effects if effects else ())}
-    return inf.predict_sigma(model, p, A, keys), sig
+    return inf.predict_sigma(model, p, A, keys), (significances(problem, obs, frames, smear_px) if effects else {})
+
+
+def significances(problem: Problem, obs: Observations, frames: np.ndarray, smear_px: np.ndarray | None = None) -> dict[str, float]:
+    """Each effect's significance at its scaled size on rows ``obs`` (``frames`` each, smear (n, 2) px), at the values
+    the effects are tested at (:func:`.tracks.effect_point`: the nominal ones with the lens' distortion)."""
+    model, p = effect_point(problem.nominal, problem.prior)
+    return {inf.effect_label(e): inf.effect_significance(model, p, obs, frames, problem.sigma_px, e,
+                                                         problem.effect_scale.get(inf.effect_label(e), 1.0), smear_px)["significance"]
+            for e in problem.effects}
 
 
 def evaluate(job: tuple[Problem, Candidate]) -> Evaluation:

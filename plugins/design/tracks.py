@@ -54,6 +54,21 @@ def nominal_model(nominal: dict[str, Any]) -> tuple[MultiFovModel, np.ndarray]:
     return model, model.vector(fovs={int(f["id"]): fov_values(f) for f in nominal["sensor"]["fovs"]})
 
 
+DISTORTION = ("q1", "q2", "p1", "p2")
+
+
+def effect_point(nominal: dict[str, Any], prior: APriori = DEFAULT) -> tuple[MultiFovModel, np.ndarray]:
+    """:func:`nominal_model` with each FOV's distortion the nominal block's, else the a-priori lens' (``prior``): the
+    values the effects are tested at. At zero distortion a detector tilt is exactly a FOV rotation, focal length and
+    principal point (its H is a rotation times an intrinsic matrix, docs/design.md), whatever its size and the track;
+    it shows only through the distortion, which acts before it."""
+    model, p = nominal_model(nominal)
+    for f in nominal["sensor"]["fovs"]:
+        for k in DISTORTION:
+            p[model.layout.index[f"{k}[{int(f['id'])}]"]] = float(f.get(k, getattr(prior, k)))
+    return model, p
+
+
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (np.asarray(a, float) + 180.0) % 360.0 - 180.0
 
