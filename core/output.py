@@ -3,6 +3,7 @@
 :func:`say` prints a line of a command's output and drops it when standard output is closed, so that a run goes
 on and keeps its status; core/cli.py sends the rest of the output to the null device and exits with the
 command's status, or 141 (:data:`metrostand.errors.EXIT_PIPE`) when that was 0 or the command stopped there.
+:func:`with_unit` writes a value with its unit, a dimensionless one (unit ``1``) without.
 """
 from __future__ import annotations
 
@@ -33,3 +34,8 @@ def say(text: str) -> None:
         if not stdout_closed():
             raise
         DROPPED.append(text)
+
+
+def with_unit(text: str, unit: str | None) -> str:
+    """``text`` (a value, a value ± its σ) followed by ``unit``; alone for a dimensionless quantity (``1``, none)."""
+    return text if unit in (None, "", "1") else f"{text} {unit}"

@@ -8,6 +8,7 @@ import jsonschema
 import pytest
 
 from metrostand.cli import main
+from metrostand.plugins.diagnosis.diagnose import registry_effects
 from metrostand.schemas import __file__ as schemas_init
 
 
@@ -23,6 +24,16 @@ def test_diagnose_command_writes_schema_valid_json_and_report(tmp_path: Path) ->
     assert doc["chi2_test"]["sigma_source"] == "descriptor"
     for name in ("diagnosis.md", "residual_vectors.png", "periodogram.png", "residual_vs_variables.png"):
         assert (tmp_path / "rep" / name).stat().st_size > 0
+    # names with values and units, no Python dicts; the outliers candidate is the robust fit it is (QA finding 13)
+    md = (tmp_path / "rep" / "diagnosis.md").read_text()
+    assert "{" not in md and "seed" not in md
+    assert "| outliers | robust fit (soft_l1 loss) |" in md
+    unobservable = [o for o in doc["observability"] if o["unobservable"] or o["partly_unobservable"]]
+    assert unobservable
+    for o in unobservable:
+        eff = registry_effects()[o["effect"]]
+        unit = {p.name: p.unit for p in eff.global_params + eff.fov_params}
+        assert ", ".join(f"{k} = {v:.3g} {unit[k]}" for k, v in o["stated"].items()) in md
 
 
 @pytest.mark.parametrize("alpha", ["2", "0", "-0.1", "often"])

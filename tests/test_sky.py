@@ -138,7 +138,7 @@ def test_fit_recovers_a_known_camera_within_its_sigma(solved, calibrated):
 
 
 @needs_sky_frames
-def test_sky_calibrate_command(tmp_path):
+def test_sky_calibrate_command(tmp_path, capsys):
     out = tmp_path / "cal.json"
     junk = tmp_path / "junk.tiff"
     junk.write_bytes(b"nope")
@@ -150,6 +150,9 @@ def test_sky_calibrate_command(tmp_path):
     assert doc["excluded"] == [{"name": "junk.tiff", "status": "unreadable", "message": doc["excluded"][0]["message"]}]
     assert "junk.tiff" in doc["excluded"][0]["message"]
     assert 35.2 < doc["camera"]["parameters"]["f"]["value"] < 35.4
+    printed = capsys.readouterr().out  # a dimensionless parameter without the unit "1" (QA finding 13)
+    plain = [(k, v) for c in doc["causes"] for k, v in c["parameters"].items() if v["unit"] == "1"]
+    assert plain and all(f"{k} = {v['value']:.4g} ± {v['sigma']:.2g})" in printed for k, v in plain)
     assert {"residuals.png", "pair_errors.png", "residuals_before_after.png", "summary.md"} <= {p.name for p in (tmp_path / "rep").iterdir()}
     assert {"baseline", "extended", "causes", "candidates", "unobservable"} <= set(doc) and doc["site"]["frames"] == 3
     # sky evaluate: a frame with the calibrated models held fixed

@@ -105,14 +105,15 @@ def write_report(d: Any, out: Path) -> Path:
     lines += ["", "## Candidates", "", "| step | effect | settings | dof | Δχ² | p | p adjusted | ΔBIC | test intra | test inter |",
               "|---|---|---|---|---|---|---|---|---|---|"]
     for c in res["candidates"]:
-        sett = ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in c["settings"].items())
-        lines.append(f"| {c['step']} | {c['effect']} | {sett} | {c['dof']} | {c['delta_chi2']:.1f} | {c['p_value']:.2g} | "
+        lines.append(f"| {c['step']} | {c['effect']} | {settings_text(c['effect'], c['settings'])} | {c['dof']} | {c['delta_chi2']:.1f} | {c['p_value']:.2g} | "
                      f"{c['p_adjusted']:.2g} | {c.get('delta_bic', float('nan')):.1f} | {_fmt(c.get('test_intra_fov_rad'))} | {_fmt(c.get('test_inter_fov_rad'))} |")
     lines += ["", "## Not observable on this track", ""]
     for o in res["observability"]:
         if o["unobservable"] or o["partly_unobservable"]:
             kind = "unobservable" if o["unobservable"] else "partly unobservable"
-            lines.append(f"- {o['effect']} {o['settings'] or ''}: {kind} (power {o['power_max']:.2f} at {o['stated']}); "
+            sett = settings_text(o["effect"], o["settings"])
+            lines.append(f"- {o['effect']}{f' ({sett})' if sett else ''}: {kind} (power {o['power_max']:.2f} at "
+                         f"{values_text(o['effect'], o['stated'])}); "
                          f"hidden bias intra {_fmt(o['hidden_bias'].get('intra_fov_rad'))}, inter {_fmt(o['hidden_bias'].get('inter_fov_rad'))} rad; "
                          f"revealed by: {', '.join(o.get('revealed_by', [])) or o['reveal_hint']}")
     lines += ["", *[f"![{p.stem}]({p.name})" for p in figs], ""]
@@ -153,6 +154,37 @@ def _remaining(stage: Any, variable: str, path: Path) -> Path:
 
 def _rms(d: dict) -> float:
     return float(np.sqrt(np.mean(np.square(list(d.values()))))) if d else float("nan")
+
+
+SETTING_UNITS = {"deg": "°", "px": " px", "s": " s"}  # a setting's unit from its name's suffix (``period_deg``)
+
+
+def settings_text(eid: str, settings: dict[str, Any]) -> str:
+    """An effect's settings by name with their units (``axis outer, period 2°``); for a fit mode (outliers: a robust loss, whose settings only simulate
+    the effect) the mode instead."""
+    from .diagnose import registry_effects
+
+    mode = getattr(registry_effects().get(eid), "fit_options", {}).get("loss")
+    if mode:
+        return f"robust fit ({mode} loss)"
+    out = []
+    for k, v in settings.items():
+        name, _, suffix = k.rpartition("_")
+        unit = SETTING_UNITS.get(suffix) if name else None
+        text = f"{v:.4g}" if isinstance(v, float) else str(v)
+        out.append(f"{name} {text}{unit}" if unit else f"{k} {text}")
+    return ", ".join(out)
+
+
+def values_text(eid: str, values: dict[str, float]) -> str:
+    """Parameter values of an effect by name with their units (docs/conventions.md §8): ``tau_x = 0.003 rad, …``."""
+    from metrostand.output import with_unit
+
+    from .diagnose import registry_effects
+
+    cls = registry_effects().get(eid)
+    units = {p.name: p.unit for p in getattr(cls, "global_params", ()) + getattr(cls, "fov_params", ())}
+    return ", ".join(with_unit(f"{k} = {v:.3g}", units.get(k)) for k, v in values.items())
 
 
 def _fmt(x: Any) -> str:

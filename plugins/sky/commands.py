@@ -11,6 +11,7 @@ import numpy as np
 
 from metrostand.errors import UserError, read_document
 from metrostand.options import integer, number, output_file, output_folder
+from metrostand.output import with_unit
 from metrostand.plugins.diagnosis.selection import alpha_argument
 
 CALIBRATION = "sky-calibration/1"  # the format sky calibrate writes and sky evaluate reads
@@ -206,12 +207,12 @@ def _calibrate_run(args: argparse.Namespace) -> int:
     doc = output_document(frames, base, camera, site, diag)
     _write_json(doc, args.json)
     for name, p in doc["camera"]["parameters"].items():
-        print(f"{name:3s} = {p['value']:.6g} ± {p['sigma']:.2g} {p['unit']}")
+        print(f"{name:3s} = " + with_unit(f"{p['value']:.6g} ± {p['sigma']:.2g}", p["unit"]))
     print(f"residual rms {doc['fit']['residual_rms_px']:.3f} px, pair rms {doc['fit']['pair_rms_arcsec']:.2f} arcsec, "
           f"sigma0 {doc['fit']['sigma0_px']:.3f} px over {doc['fit']['stars']} stars")
     print(consistency_line(doc))
     for c in doc["causes"]:
-        pars = ", ".join(f"{k} = {v['value']:.4g} ± {v['sigma']:.2g} {v['unit']}" for k, v in c["parameters"].items())
+        pars = ", ".join(f"{k} = " + with_unit(f"{v['value']:.4g} ± {v['sigma']:.2g}", v["unit"]) for k, v in c["parameters"].items())
         provisional = " (provisional: does not survive the joint refit)" if c.get("provisional") else ""
         print(f"cause: {c['effect']}{provisional} ({pars}); {c['evidence']}")
     ext = doc["extended"]

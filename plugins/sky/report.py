@@ -6,6 +6,8 @@ from typing import Any
 
 import numpy as np
 
+from metrostand.output import with_unit
+
 
 def write_report(doc: dict[str, Any], fit, frames, directory: str | Path, diagnosis=None) -> list[Path]:
     """Residual vectors over the detector, pair-error histogram, summary.md (with the diagnosis: residuals
@@ -146,7 +148,7 @@ def diagnosis_lines(doc: dict[str, Any]) -> list[str]:
              f"(p = {doc['chi2_test']['p_value']:.2g}); σ0 = {doc['chi2_test']['sigma0_px']:.3f} px unexplained.", ""]
     lines += [f"**{consistency_line(doc)}**", ""]
     for c in doc["causes"] or [{"effect": "none", "parameters": {}, "evidence": "the base model explains the data"}]:
-        pars = ", ".join(f"{k} = {v['value']:.4g} ± {v['sigma']:.2g} {v.get('unit', '')}" for k, v in c["parameters"].items())
+        pars = ", ".join(f"{k} = " + with_unit(f"{v['value']:.4g} ± {v['sigma']:.2g}", v.get("unit")) for k, v in c["parameters"].items())
         tag = " (provisional: does not survive the joint refit)" if c.get("provisional") else ""
         lines.append(f"- **{c['effect']}**{tag} {pars} — {c['evidence']}")
     ext = doc["extended"]
