@@ -308,6 +308,8 @@ CASES: list[tuple[list[str], str]] = [
     (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--targets", "g[1]=1e-4"], "--targets g[1]: no such quantity"),
     (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--effect-scale", "nosuch=2"], "--effect-scale nosuch: no such effect"),
     (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--a-priori", "yaw=0.1"], "--a-priori yaw: no such input"),
+    (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--a-priori", "star_deg=-1"], "--a-priori star_deg=-1: a half-width (and k) must be > 0"),
+    (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--a-priori", "q1=abc"], "argument --a-priori: expected a finite number, got 'abc'"),
     (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--trials", "-1"], "--trials -1: must be >= 0"),
     (["design", "--stand", "{paper_stand}", "--out", "{d}/dz", "--scheduler", "bogus"],
      "argument --scheduler: expected tcp://HOST:PORT, got 'bogus' (missing port number in address 'bogus')"),

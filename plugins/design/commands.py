@@ -13,7 +13,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from metrostand.errors import UserError
 from metrostand.options import integer, number, output_folder
@@ -34,11 +34,17 @@ def _positive(text: str) -> float:
     return v
 
 
-def _pair(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
+def _pair(text: str, value: Callable[[str], float] = _positive) -> tuple[str, float]:
+    name, sep, number_ = text.partition("=")
     if not sep or not name:
         raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
-    return name.strip(), _positive(value)
+    return name.strip(), value(number_)
+
+
+def _signed_pair(text: str) -> tuple[str, float]:
+    """NAME=VALUE with any finite VALUE (``--a-priori``: the distortion may be ≤ 0; :func:`.margin.given` checks the
+    half-widths)."""
+    return _pair(text, number())
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -51,10 +57,11 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help=f"default targets as a fraction of the paper protocol's σ (default {DEFAULT_MARGIN})")
     p.add_argument("--effect-scale", nargs="*", type=_pair, default=[], metavar="EFFECT=SCALE",
                    help="size each effect must be detected at (≥ 5σ), as a multiple of its stated size (default 1)")
-    p.add_argument("--a-priori", nargs="*", type=_pair, default=[], metavar="INPUT=HALF_WIDTH",
+    p.add_argument("--a-priori", nargs="*", type=_signed_pair, default=[], metavar="INPUT=VALUE",
                    help="a-priori half-widths of what moves a spot, setting each point's edge margin: star_deg, install_deg, "
                         "mount_deg, principal_point_px, focal_mm, and k (σ of the margin); default: the paper's sensors' largest "
-                        "deviations (docs/design.md, Edge margin)")
+                        "deviations (docs/design.md, Edge margin); and the lens' distortion q1, q2, p1, p2 the effects are "
+                        "tested at where the nominal block states none (default: the paper's prototype, docs/design.md, Effects)")
     p.add_argument("--settle", type=number(0), default=0.5, help="settle after each move before capturing, s (default 0.5, the paper's)")
     p.add_argument("--trials", type=int, default=0, help="Monte Carlo trials of the designed track and the paper's (default 0: none)")
     p.add_argument("--seed", type=integer(0), default=1, help="Monte Carlo seed (default 1)")

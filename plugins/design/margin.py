@@ -28,6 +28,7 @@ from .information import SPOT_SIGMA_PX
 # a spot cut by the image edge biases its centroid: keep its ±3 Gaussian widths inside whatever the a-priori σ
 FLOOR_PX = 3.0 * SPOT_SIGMA_PX
 FOV_KEYS = ("yaw", "pitch", "roll", "f", "x0", "y0")
+DISTORTION = ("q1", "q2", "p1", "p2")  # the lens' distortion the effects are tested at (:func:`.tracks.effect_point`)
 
 
 @dataclass(frozen=True)
@@ -124,9 +125,12 @@ def summary(model: MultiFovModel, p: np.ndarray, fovs: list[int], points: list[n
 
 
 def given(values: list[tuple[str, float]], base: APriori = DEFAULT) -> APriori:
-    """``base`` with the named half-widths (or ``k``) replaced: ``--a-priori principal_point_px=5``."""
+    """``base`` with the named half-widths (or ``k``, or distortion) replaced: ``--a-priori principal_point_px=5``."""
     known = set(asdict(base))
-    for name, _ in values:
+    for name, value in values:
         if name not in known:
             raise UserError(f"--a-priori {name}: no such input", hint=f"inputs: {', '.join(sorted(known))}")
+        if name not in DISTORTION and not value > 0:
+            raise UserError(f"--a-priori {name}={value:g}: a half-width (and k) must be > 0",
+                            hint="only the distortion q1, q2, p1, p2 may be zero or negative")
     return replace(base, **dict(values))

@@ -20,7 +20,7 @@ from metrostand.plugins.multifov.simulate import geometry_of
 from metrostand.plugins.multifov.track import Track, station_centre, zigzag_grid
 
 from .labtime import StandTiming
-from .margin import DEFAULT, APriori, EdgeMargin
+from .margin import DEFAULT, DISTORTION, APriori, EdgeMargin
 
 
 @dataclass(frozen=True)
@@ -52,9 +52,6 @@ def nominal_model(nominal: dict[str, Any]) -> tuple[MultiFovModel, np.ndarray]:
     """The model and parameter vector of a nominal block (what is known before a calibration)."""
     model = MultiFovModel(geometry_of(nominal))
     return model, model.vector(fovs={int(f["id"]): fov_values(f) for f in nominal["sensor"]["fovs"]})
-
-
-DISTORTION = ("q1", "q2", "p1", "p2")
 
 
 def effect_point(nominal: dict[str, Any], prior: APriori = DEFAULT) -> tuple[MultiFovModel, np.ndarray]:
