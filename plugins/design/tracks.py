@@ -20,7 +20,7 @@ from metrostand.plugins.multifov.simulate import geometry_of
 from metrostand.plugins.multifov.track import Track, station_centre, zigzag_grid
 
 from .labtime import StandTiming
-from .margin import DEFAULT, APriori, EdgeMargin
+from .margin import DEFAULT, DISTORTION, APriori, EdgeMargin
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,18 @@ def nominal_model(nominal: dict[str, Any]) -> tuple[MultiFovModel, np.ndarray]:
     """The model and parameter vector of a nominal block (what is known before a calibration)."""
     model = MultiFovModel(geometry_of(nominal))
     return model, model.vector(fovs={int(f["id"]): fov_values(f) for f in nominal["sensor"]["fovs"]})
+
+
+def effect_point(nominal: dict[str, Any], prior: APriori = DEFAULT) -> tuple[MultiFovModel, np.ndarray]:
+    """:func:`nominal_model` with each FOV's distortion the nominal block's, else the a-priori lens' (``prior``): the
+    values the effects are tested at. At zero distortion a detector tilt is exactly a FOV rotation, focal length and
+    principal point (its H is a rotation times an intrinsic matrix, docs/design.md), whatever its size and the track;
+    it shows only through the distortion, which acts before it."""
+    model, p = nominal_model(nominal)
+    for f in nominal["sensor"]["fovs"]:
+        for k in DISTORTION:
+            p[model.layout.index[f"{k}[{int(f['id'])}]"]] = float(f.get(k, getattr(prior, k)))
+    return model, p
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
