@@ -10,8 +10,9 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
-from .errors import EXIT_ERROR, EXIT_FAIL, EXIT_USER, as_user_error
+from .errors import EXIT_ERROR, EXIT_FAIL, EXIT_SUSPECT, EXIT_USER, as_user_error
 from .hooks import Command
 from .options import integer, output_file
 from .output import say
@@ -35,11 +36,11 @@ def _validate_run(args: argparse.Namespace) -> int:
     from .procedure import load_procedure
     from .registry import default_registry
     from .session import check, prepare
-    from .stand import load_stand
+    from .stand import load_stand, suspect_values
     from .validation import detect_kind, load_yaml
 
     reg = default_registry()
-    bad = 0
+    bad = suspect = 0
     for file in args.files:  # every file is checked: its problems are reported and the next one follows
         try:
             data, _, _ = load_yaml(file)
@@ -51,7 +52,11 @@ def _validate_run(args: argparse.Namespace) -> int:
                 print(f"{file}: ok, data sheet {data.get('name')!r} with {len(limits)} limits")
             elif kind == "stand":
                 spec = load_stand(file, reg)
-                print(f"{file}: ok, stand {spec.name!r} with {len(spec.devices)} devices")
+                odd = suspect_values(spec, reg)
+                for issue in odd:
+                    _err(f"metrostand validate: {issue} — check the value and its unit")
+                suspect += bool(odd)
+                print(f"{file}: {'SUSPECT' if odd else 'ok'}, stand {spec.name!r} with {len(spec.devices)} devices")
             elif kind == "procedure" and args.stand:
                 prep = prepare(file, args.stand, reg, args.sets)
                 plan = check(prep)
@@ -72,7 +77,7 @@ def _validate_run(args: argparse.Namespace) -> int:
             for line in exc.lines():
                 _err(f"metrostand validate: {line}")
             bad += 1
-    return EXIT_USER if bad else 0
+    return EXIT_USER if bad else EXIT_SUSPECT if suspect else 0
 
 
 # -- run -----------------------------------------------------------------------------------------
@@ -97,7 +102,7 @@ def _run_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", metavar="RUN.mcap", help="continue a run after its last completed point, in RUN.mcap itself "
                                                           "unless --out names a new file (recorded seed and parameters)")
     p.add_argument("--seed", type=integer(0), help="noise seed of simulated devices (default: random, recorded)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true", help="no progress (bar on a terminal, lines otherwise)")
     p.add_argument("--serial", help="serial number of the unit under test (default: the one its device reports)")
     p.add_argument("--junit", type=output_file, metavar="FILE", help="write the verdict as JUnit XML (one test case per measurement)")
     from .registry import default_registry
@@ -165,10 +170,10 @@ def _run_run(args: argparse.Namespace) -> int:
             from .liveview import LiveView
 
             live = LiveView(args.rerun)
-        if not args.no_progress and not args.dry_run and sys.stderr.isatty():
+        if not args.no_progress and not args.dry_run:  # off a terminal: a count line every tenth or 5 s
             from .progress import Progress
 
-            progress = Progress("run")
+            progress = Progress("run", counts=True)
         result, path = run_procedure(args.procedure, args.stand, out=args.out, sets=args.sets, seed=args.seed, dry_run=args.dry_run,
                                      resume=args.resume, live=live, progress=progress, serial=args.serial,
                                      on_log=on_log if options else None, warn=lambda text: _err(f"metrostand run: warning: {text}"))
@@ -195,11 +200,27 @@ def _run_run(args: argparse.Namespace) -> int:
     if path is None:
         return 0
     _verdict(args, result.verdict, path)
+    suspect = _checked(result.analyses, path)
     say(f"run log: {path} ({len(result.points)} points)")
     if result.teardown is not None and not result.teardown.ok:
         _err(result.teardown.line())
         return 4
-    return {"fail": EXIT_FAIL, "error": EXIT_ERROR}.get(result.verdict.get("outcome", "pass"), 0)
+    return {"fail": EXIT_FAIL, "error": EXIT_ERROR}.get(result.verdict.get("outcome", "pass"), EXIT_SUSPECT if suspect else 0)
+
+
+def _checked(analyses: dict[str, Any], path: Path) -> bool:
+    """Print what each analysis' own checks found in its result (``Analysis.checked``); True when one failed."""
+    from .registry import default_registry
+
+    reg, suspect = default_registry(), False
+    for name, result in analyses.items():
+        fn = reg.analysis(name).checked
+        found = fn(result, str(path)) if fn is not None else None
+        if found is not None:
+            passed, line = found
+            say(f"{name}: {line}" if passed else f"metrostand run: {line}")
+            suspect = suspect or not passed
+    return suspect
 
 
 def _end_options(options: list, log: Path | None, completed: bool, failure: Exception | None) -> None:

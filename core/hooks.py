@@ -113,11 +113,14 @@ class StepType:
 class NominalSection:
     """The nominal values an analysis reads from the stand file's ``nominal: {<key>: ...}`` section, with the
     JSON schema they are validated against when the stand loads. ``legacy_key``: a top-level stand key the
-    section was written under before (accepted with a deprecation warning)."""
+    section was written under before (accepted with a deprecation warning). ``suspect(section)``: values that are
+    valid but implausible (a unit slip), ``(path within the section, what and its likely cause)`` each: ``metrostand
+    validate`` reports them as SUSPECT (exit 3)."""
 
     key: str
     schema: dict[str, Any]
     legacy_key: str = ""
+    suspect: Callable[[dict[str, Any]], list[tuple[tuple, str]]] | None = None
 
 
 @dataclass
@@ -129,6 +132,9 @@ class Analysis:
     (default: the result's ``measurements`` mapping); a value ``None`` means not applicable (skipped);
     ``check(ctx)``: what it can refuse before anything moves (the stand built, the unit under test known, no point
     yet: ``ctx.unit``, ``ctx.args``), a UserError (exit 2) that stops the run before its log is written.
+    ``checked(result, source)``: what the analysis' own checks of its ``result`` found, ``(passed, line)`` (None: the
+    result carries no checks); ``source`` names the run log, for the line's what-to-do. ``metrostand run`` prints
+    the line at the end and exits 3 when a check failed (a suspect result) and the verdict is PASS.
     ``args_schema``: the JSON schema of a procedure analysis step's ``args``, checked when the procedure loads (a
     value written as an expression ``${...}`` passes) and again, evaluated, when it compiles: before the run."""
 
@@ -141,6 +147,7 @@ class Analysis:
     measurements: tuple[Measurement, ...] = ()
     measure: Callable[[dict[str, Any]], dict[str, Any]] | None = None
     check: Callable[[Any], None] | None = None
+    checked: Callable[[dict[str, Any], str], tuple[bool, str] | None] | None = None
     args_schema: dict[str, Any] = field(default_factory=lambda: {"type": "object"})
 
     def values(self, result: dict[str, Any]) -> dict[str, Any]:

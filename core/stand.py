@@ -170,6 +170,16 @@ def nominal_issues(data: Any, registry: Any, marks: Marks, path: Path) -> list:
     return issues
 
 
+def suspect_values(spec: StandSpec, registry: Any) -> list:
+    """The issues (``SUSPECT: ...`` at their file:line:col) each nominal section's ``suspect`` finds in a loaded stand."""
+    issues = []
+    for key, value in (spec.data.get("nominal") or {}).items():
+        sec = registry.nominal_sections().get(key)
+        if sec is not None and sec.suspect is not None and isinstance(value, dict):
+            issues += [spec.marks.issue(("nominal", key, *path), f"SUSPECT: {text}") for path, text in sec.suspect(value)]
+    return in_file_order(issues)
+
+
 @dataclass
 class Stand:
     """The built devices of a stand, their clock and roles."""

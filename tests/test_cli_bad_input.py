@@ -550,6 +550,18 @@ def test_a_cut_run_log_without_a_fov_names_the_log_and_what_to_do(command, bad, 
                         "re-run with more points of that FOV"), lines[1]
 
 
+def test_a_budget_of_a_cut_run_log_without_a_fov_names_the_log_and_what_to_do(bad, capsys):
+    """As calibrate and diagnose (above): one line naming the log, the points of FOV 3 against those needed, the remedy
+    (the budget states a log's missing points itself, so the warning is not printed twice)."""
+    code = cli.main(["budget", str(bad / "cut.mcap"), "--stand", str(PAPER_STAND), "--json", str(bad / "budget-cut.json")])
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert code == 2 and "Traceback" not in out + err and len(lines) == 1, err
+    assert lines[0].startswith(f"metrostand budget: {bad / 'cut.mcap'}: too few points to determine yaw[3], "), lines[0]
+    assert lines[0].endswith("— the run log holds 0 calibration points of FOV 3 (3 needed): recover or resume it if the run "
+                             "was cut short (metrostand recover / run … --resume), else re-run with more points of that FOV")
+
+
 def test_emulate_on_its_busy_default_port_says_so(bad):
     """`metrostand emulate scpi_turntable` (no --listen) while its default port 5025 is taken: one line naming the
     address as the default and the way out, status 2 (the installed command; 5025 held here unless already in use)."""

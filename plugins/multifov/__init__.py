@@ -29,6 +29,12 @@ def _run_calibration(points: list[Any], ctx: Any) -> dict[str, Any]:
     return run(points, ctx)
 
 
+def _checked(doc: dict[str, Any], source: str) -> tuple[bool, str] | None:
+    from .analysis import checked
+
+    return checked(doc, source)
+
+
 @hookimpl
 def metrostand_device_kinds() -> list[DeviceKind]:
     from .sim_sensor import SETTINGS_SCHEMA
@@ -68,7 +74,8 @@ def metrostand_analyses() -> list[Analysis]:
 
     return [Analysis("multifov_calibration", "calibrator", _run_calibration,
                      "two-stage LM calibration of a multi-FOV star sensor (multifov-calibration/1)", _summarize,
-                     nominal.section(), args_schema={"type": "object", "properties": {"loss": {"enum": list(LOSSES)}}}),
+                     nominal.section(), args_schema={"type": "object", "properties": {"loss": {"enum": list(LOSSES)}}},
+                     checked=_checked),
             Analysis("star_sensor_acceptance", "acceptance", _run_acceptance,
                      "a calibrated sensor's verification track against its calibration: spot position and angular-distance "
                      "errors", _summarize_acceptance, nominal.section(), MEASUREMENTS, check=_check_acceptance)]

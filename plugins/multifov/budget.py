@@ -252,10 +252,13 @@ def load(path: str, warn: Any = None, reader: Any = None) -> MultiFovBudget:
     calibration, linearised."""
     from .checks import check, findings
     from .dataset import load_any
-    from .estimator import calibrate
+    from .estimator import UndeterminedParametersError, calibrate
 
     ds = load_any(path, warn, reader)
-    res = calibrate(ds)
+    try:
+        res = calibrate(ds)
+    except UndeterminedParametersError as exc:  # a FOV short of points (a truncated log?): the file and the remedy
+        raise exc.of(path) from None
     checks = check(res, ds)
     return MultiFovBudget(res, {"dataset": ds.summary(), "analysis": "multifov two-stage calibration",
                                 "result": res.to_json_dict(), "residual_map": residual_map(res), "checks": checks},

@@ -9,6 +9,9 @@ at most once in a thousand data sets, so that a flag means "look at the data", n
   frame per point, no σ) the check cannot be made and says so. Above the band: the model misses
   something (an unmodelled effect, an outlier, swapped or wrong columns); below it: the stated σ is
   too large.
+- **optics**: each FOV's fitted focal length against its nominal ``f_mm``; beyond ``F_TOLERANCE`` (20 %) the
+  nominal optics are implausible for the data (the data fix f in pixels, f / pixel pitch: a pitch typed in µm
+  as mm gives a fitted f 1000 times its nominal).
 - **gross outliers**: every frame's residual (its centroid minus the fitted model's prediction for its
   point, u and v separately) in units of the single-frame spread, the larger of the stated (or
   scatter) σ and the residuals' own robust spread (1.4826 × median |residual|), so that a smooth model
@@ -18,6 +21,7 @@ at most once in a thousand data sets, so that a flag means "look at the data", n
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -31,6 +35,7 @@ FALSE_ALARM = 1e-3  # probability that clean data fail a check (each check), see
 MAD_TO_SIGMA = 1.4826  # σ of a Gaussian per median absolute deviation
 LISTED = 20  # frames with the largest residuals written into the document (worst first); the count of outliers is complete
 NAMED = 3  # outlier frames named in the first line of the output
+F_TOLERANCE = 0.2  # |fitted f / nominal f − 1| beyond which the optics check fails
 
 
 def chi2_band(dof: int, prob: float = 1.0 - FALSE_ALARM) -> tuple[float, float]:
@@ -93,13 +98,31 @@ def _outlier_check(res: CalibrationResult, ds: Dataset, inv: np.ndarray) -> dict
             "frames": frames}
 
 
+def _optics_check(res: CalibrationResult) -> dict[str, Any]:
+    """Each FOV's fitted f against its nominal f (mm), off by more than ``F_TOLERANCE``: ``fovs`` {id: ratio}."""
+    li = res.model.layout.index
+    ratios = {str(fid): float(res.p[li[f"f[{fid}]"]] / nom["f"]) for fid, nom in res.nominal.items() if nom.get("f")}
+    off = {fid: r for fid, r in ratios.items() if abs(r - 1.0) > F_TOLERANCE}
+    return {"ok": not off, "tolerance": F_TOLERANCE, "ratios": ratios, "off": off}
+
+
 def check(res: CalibrationResult, ds: Dataset) -> dict[str, Any]:
-    """The ``checks`` block of a calibration document: ``ok``, ``chi2`` and ``outliers`` (see the module docstring)."""
+    """The ``checks`` block of a calibration document: ``ok``, ``chi2``, ``outliers`` and ``optics`` (the module
+    docstring)."""
     first, inv = ds.point_index()
     n = np.bincount(inv).astype(float)
-    out = {"chi2": _chi2_check(res, ds, n), "outliers": _outlier_check(res, ds, inv)}
-    return {"ok": out["chi2"]["ok"] and out["outliers"]["ok"], **out,
-            "observations": str(ds.observations) if ds.observations else None}
+    out = {"chi2": _chi2_check(res, ds, n), "outliers": _outlier_check(res, ds, inv), "optics": _optics_check(res)}
+    return {"ok": all(c["ok"] for c in out.values()), **out, "observations": str(ds.observations) if ds.observations else None}
+
+
+def optics_phrase(optics: dict[str, Any]) -> str:
+    """What a failed optics check found, with its likely cause."""
+    worst = max(optics["off"].values(), key=lambda r: abs(math.log(r)))
+    fovs = ", ".join(f"f[{fid}] {r:.4g} × nominal" for fid, r in optics["off"].items())
+    cause = ("the stand's pixel_pitch_mm in µm instead of mm?" if 300 < worst < 3000 else
+             "pixel_pitch_mm in mm instead of µm?" if 1 / 3000 < worst < 1 / 300 else
+             "the nominal f_mm or pixel_pitch_mm of the stand is wrong?")
+    return f"fitted focal length far from its nominal ({fovs}; beyond ±{100 * optics['tolerance']:.0f} %): {cause}"
 
 
 def _num(x: float) -> str:
@@ -150,6 +173,8 @@ def findings(checks: dict[str, Any]) -> list[str]:
         more = f"; {o['count'] - NAMED} more (the worst {LISTED} in the JSON's checks.outliers)" if o["count"] > NAMED else ""
         parts.append(f"{o['count']} frame{'s' * (o['count'] > 1)} beyond {o['threshold_sigma']:.1f}σ "
                      f"(σ {o['spread_px']:.3g} px): {_named(checks)}{more}")
+    if not checks.get("optics", {"ok": True})["ok"]:  # documents written before the optics check have none
+        parts.append(optics_phrase(checks["optics"]))
     return parts
 
 

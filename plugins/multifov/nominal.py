@@ -17,10 +17,37 @@ KEY = "multifov"
 LEGACY_KEY = "dataset_nominal"
 
 
+FOV_DEG = (0.5, 90.0)  # a star sensor's plausible field of view across its image's larger side (deg)
+PITCH_MM = (0.0005, 0.05)  # plausible detector pixel pitches: 0.5–50 µm
+
+
 @lru_cache(maxsize=1)
 def section() -> NominalSection:
     schema = json.loads((Path(__file__).with_name("nominal.schema.json")).read_text(encoding="utf-8"))
-    return NominalSection(KEY, schema, LEGACY_KEY)
+    return NominalSection(KEY, schema, LEGACY_KEY, suspect=implausible)
+
+
+def implausible(nominal: dict[str, Any]) -> list[tuple[tuple, str]]:
+    """Optics the stand's section cannot mean, judged from it alone: a pixel pitch outside :data:`PITCH_MM`, a FOV
+    whose field of view 2·atan(n·pitch / 2f) (n: the image's larger side) is outside :data:`FOV_DEG`; ``(path within
+    the section, what and its likely cause)`` each."""
+    import math
+
+    sensor = nominal.get("sensor") or {}
+    pitch, n = float(sensor["pixel_pitch_mm"]), max(sensor["image_size_px"])
+    out: list[tuple[tuple, str]] = []
+    if not PITCH_MM[0] <= pitch <= PITCH_MM[1]:
+        cause = (f"in µm instead of mm? ({pitch:g} µm = {pitch / 1000:g} mm)" if pitch > PITCH_MM[1] else
+                 f"in m instead of mm? ({pitch:g} m = {pitch * 1000:g} mm)")
+        out.append((("sensor", "pixel_pitch_mm"), f"pixel pitch {pitch:g} mm is outside the {PITCH_MM[0] * 1000:g}–"
+                    f"{PITCH_MM[1] * 1000:g} µm of detectors: {cause}"))
+    for k, fov in enumerate(sensor.get("fovs") or []):
+        width = math.degrees(2 * math.atan(n * pitch / (2 * float(fov["f_mm"]))))
+        if not FOV_DEG[0] <= width <= FOV_DEG[1] and not out:
+            out.append((("sensor", "fovs", k, "f_mm"), f"FOV {fov['id']}: {n} px of {pitch:g} mm with f {fov['f_mm']:g} mm "
+                        f"give a {width:.3g}° field of view (a star sensor's: {FOV_DEG[0]:g}–{FOV_DEG[1]:g}°): f_mm or "
+                        "pixel_pitch_mm in other units?"))
+    return out
 
 
 def of_stand(stand: Any) -> dict[str, Any] | None:
