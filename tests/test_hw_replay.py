@@ -30,7 +30,9 @@ def record(tmp_path, stand):
     sets = [a for s in SETS for a in ("--set", s)]
     run = cli("run", PROCEDURE, "--stand", ROOT / "procedures" / "stands" / f"emu_{stand}.yaml", "--out", out, "--seed", 5,
               "--no-progress", *sets)
-    assert run.returncode == 0, run.stderr
+    # 3: the calibration fails its own checks (README): with settle_s=0 on a stand in wall time a frame may catch the
+    # table still settling, an outlier the run now names; the replay reproduces the run either way
+    assert run.returncode in (0, 3), run.stderr
     return out
 
 
