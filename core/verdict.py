@@ -95,12 +95,12 @@ def expanded(uncertainty: Mapping[str, Any] | None) -> tuple[dict[str, Any] | No
 
 
 def _scaled(u: Any, k: float) -> Any:
-    """k u, shaped like u (entries that are not numbers stay as they are)."""
+    """k u, shaped like u (None where u is not a finite number ≥ 0: unknown)."""
     if isinstance(u, dict):
         return {key: _scaled(v, k) for key, v in u.items()}
     if isinstance(u, list):
         return [_scaled(v, k) for v in u]
-    return k * u if _number(u) else u
+    return k * u if _number(u) and u >= 0 else None
 
 
 def _u_text(U: float | None, k: Any) -> str:

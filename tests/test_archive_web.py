@@ -23,20 +23,25 @@ procedure: {id: MP-MFOV-01, title: Multi-FOV star sensor calibration on a three-
 
 
 class _Page(HTMLParser):
-    """The history tables (rows of cell texts, by parameter) and the certificate links of a rendered page."""
+    """The history tables (rows of cell texts, by parameter; the calibrations table as ``calibrations``), the
+    certificate links and the SUSPECT lines of a rendered page."""
 
     def __init__(self) -> None:
         super().__init__()
         self.tables: dict[str, list[list[str]]] = {}
         self.certificates: list[str] = []
         self.images: list[str] = []
+        self.suspect: list[str] = []
         self._table = self._row = None
         self._cell: list[str] | None = None
+        self._line: list[str] | None = None
 
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
-        if tag == "table" and a.get("data-parameter"):
-            self._table = self.tables.setdefault(a["data-parameter"], [])
+        if tag == "table" and (a.get("data-parameter") or a.get("class") == "calibrations"):
+            self._table = self.tables.setdefault(a.get("data-parameter") or "calibrations", [])
+        elif tag == "p" and a.get("class") == "suspect":
+            self._line = []
         elif tag == "tr" and self._table is not None:
             self._row = []
             self._table.append(self._row)
@@ -53,16 +58,21 @@ class _Page(HTMLParser):
             self._cell = None
         elif tag == "table":
             self._table = self._row = None
+        elif tag == "p" and self._line is not None:
+            self.suspect.append("".join(self._line).strip())
+            self._line = None
 
     def handle_data(self, data):
-        if self._cell is not None:
-            self._cell.append(data)
+        for text in (self._cell, self._line):
+            if text is not None:
+                text.append(data)
 
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory):
-    """An archive of three calibrations (FOV 1's f changed at the third) and a certificate of the third run,
-    served by ``metrostand archive serve`` on a free port; yields (base URL, certificate file)."""
+    """An archive of three calibrations (FOV 1's f changed at the third), the third run's budget (made with
+    --accept-suspect: its calibration is filed as suspect) and certificate, served by ``metrostand archive serve``
+    on a free port; yields (base URL, certificate file)."""
     folder = tmp_path_factory.mktemp("web")
     logs = calibration_runs(folder, [9] * 3, change_from=2)
     budget, lab = folder / "budget.json", folder / "lab.yaml"  # the third run's real certificate (docs/uncertainty.md)
@@ -74,7 +84,7 @@ def served(tmp_path_factory):
                      "--accept-suspect"]) == 0
     cert = folder / "certificate" / "certificate.html"
     db = folder / "archive.sqlite"
-    assert cli.main(["archive", "add", *map(str, logs), str(cert), "--db", str(db)]) == 0
+    assert cli.main(["archive", "add", *map(str, logs), str(cert), str(budget), "--db", str(db)]) == 0  # the budget: suspect
     script = Path(sys.executable).with_name("metrostand")
     proc = subprocess.Popen([str(script), "archive", "serve", "--db", str(db), "--port", "0"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL, env={**os.environ, "PYTHONUNBUFFERED": "1"})
@@ -112,6 +122,21 @@ def test_the_rendered_page_shows_the_history_and_the_certificate_link(served):
     one.feed(rendered_dom(base + "/sensors/1/parameters/2-%3E1.yaw"))
     assert list(one.tables) == ["2->1.yaw"] and len(one.tables["2->1.yaw"]) == 4
     assert one.images == ["/sensors/1/plots/2-%3E1.yaw.svg"]
+
+
+@pytest.mark.skipif(not os.path.exists(CHROMIUM), reason=f"no Chromium at {CHROMIUM} (apt-get install chromium)")
+def test_the_page_marks_a_suspect_calibration_as_history_does(served, capsys):
+    base, cert = served
+    db = cert.parent.parent / "archive.sqlite"
+    assert cli.main(["history", SERIAL, "--db", str(db)]) == 3  # the flagged change of f[1]
+    printed = [s for s in capsys.readouterr().out.splitlines() if s.startswith("SUSPECT calibration #")]
+    assert printed and all(s.startswith("SUSPECT calibration #3: ") for s in printed), printed  # the budget's statement
+    dom = rendered_dom(base + "/sensors/1")
+    page = _Page()
+    page.feed(dom)
+    marked = {line.split(":")[0].removeprefix("SUSPECT calibration ") for line in printed}
+    assert {row[0] for row in page.tables["calibrations"][1:] if row[0].endswith(" SUSPECT")} == {f"{m} SUSPECT" for m in marked}
+    assert page.suspect == printed  # the same statement, word for word
 
 
 def test_certificates_download_as_registered_and_plots_render(served):

@@ -1,6 +1,7 @@
 """``metrostand archive serve``: the archive as a read-only web page on localhost (Starlette, served by uvicorn).
 
-Pages: ``/`` (sensors, runs), ``/sensors/{id}`` (calibrations with their certificates, each parameter's
+Pages: ``/`` (sensors, runs), ``/sensors/{id}`` (calibrations with their certificates, a suspect one marked
+SUSPECT with its statement as ``history`` prints it, each parameter's
 history: value ± u per calibration, change in units of the combined uncertainty, flags beyond k = 2),
 ``/sensors/{id}/parameters/{name}`` (one parameter's history with its trend plot, an SVG drawn on request
 by matplotlib: ``/sensors/{id}/plots/{name}.svg``), ``/runs/{id}``, ``/certificates/{id}`` (the file,
@@ -24,7 +25,7 @@ from .models import Certificate, Run, Sensor
 
 _STYLE = """body{font-family:sans-serif;margin:1.5em;color:#222}table{border-collapse:collapse;margin:.5em 0 1.5em}
 td,th{border:1px solid #bbb;padding:.2em .5em;font-size:90%;text-align:right}th{background:#eee}td.l,th.l{text-align:left}
-td.flag{background:#fdd;font-weight:bold}img{display:block;margin-bottom:1em}"""
+td.flag{background:#fdd;font-weight:bold}p.suspect{color:#a00;font-weight:bold}img{display:block;margin-bottom:1em}"""
 
 
 def make_app(archive: Archive) -> Any:
@@ -56,10 +57,14 @@ def make_app(archive: Archive) -> Any:
             if row is None:
                 return missing("sensor")
             h = history(s, row)
-            cal_rows = [[f"#{c.id}", _when(c.calibrated_at), _link(f"/runs/{c.run_id}", f"#{c.run_id}") if c.run_id else "",
-                         _e(c.format), " ".join(_link(f"/certificates/{x.id}", x.path.rsplit("/", 1)[-1], cls="certificate")
-                                            for x in c.certificates)] for c in h.calibrations]
-            body = [_table(["calibration", "date", "run", "format", "certificates"], cal_rows), "<h2>History per parameter</h2>",
+            cal_rows = [[f"#{c.id}" + " SUSPECT" * bool(c.suspect), _when(c.calibrated_at),
+                         _link(f"/runs/{c.run_id}", f"#{c.run_id}") if c.run_id else "", _e(c.format),
+                         " ".join(_link(f"/certificates/{x.id}", x.path.rsplit("/", 1)[-1], cls="certificate")
+                                  for x in c.certificates)] for c in h.calibrations]
+            suspect = [i for i, c in enumerate(h.calibrations) if c.suspect]
+            body = [_table(["calibration", "date", "run", "format", "certificates"], cal_rows, suspect, cls="calibrations"),
+                    *(f'<p class="suspect">SUSPECT calibration #{h.calibrations[i].id}: {_e(h.calibrations[i].suspect)}</p>'
+                      for i in suspect), "<h2>History per parameter</h2>",
                     f"<p>change: since the previous calibration, in units of the fit σ (Type A) of both calibrations, whatever u a budget gave; "
                     f"flagged beyond k = {K_FLAG:g}</p>"]
             for parameter, entries in h.parameters.items():
