@@ -112,6 +112,18 @@ def test_table_run_log_and_junit_show_u_beside_the_value(tmp_path, registry):
     assert any(s.startswith("spread_mm") and "U unknown" in s for s in out)
 
 
+def test_a_step_handler_reports_u_through_runner_measure(tmp_path, registry):
+    doc = {"name": "u_probe", "limits": {"probe_mm": {"max": 1.0, "unit": "mm", **GUARD_U}},
+           "steps": [{"light": {"on": True}}, {"probe": {"value": 0.85, "u": 0.05}}, {"probe": {"value": 0.85}},
+                     {"light": {"on": False}}]}
+    path = tmp_path / "probe.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    result, _ = run_procedure(path, STAND, registry=registry, out=tmp_path / "p.mcap", seed=1, echo=lambda s: None)
+    with_u, without = result.verdict["measurements"]
+    assert with_u["uncertainty"] == {"u": 0.05, "k": 2.0, "U": 0.1} and with_u["outcome"] == "pass"  # 0.85 ≤ 1 − 0.1
+    assert without["uncertainty"] is None and without["outcome"] == "error" and "U unknown" in without["message"]
+
+
 def test_guard_band_u_on_a_measurement_without_uncertainty_is_refused_at_its_line(tmp_path, registry):
     path = procedure(tmp_path, {"spread_mm": {"max": 1.0, "unit": "mm", **GUARD_U}}, {})
     line = next(i for i, s in enumerate(path.read_text().splitlines(), 1) if "guard_band: U" in s)

@@ -4,7 +4,8 @@
   mapping label -> mm, default ``{"a": 0.0}``; ``null``: not applicable); ``offset_mm`` declares its uncertainty
   and reports u = ``args.u`` with k = ``args.k`` (default 2) when ``args.u`` is given (else none: U unknown);
 - analysis ``broken``: raises (what a buggy analysis does);
-- step ``probe: {value: X}``: its message command's handler reports ``probe_mm`` = X through ``Runner.measure``.
+- step ``probe: {value: X, u: Y}``: its message command's handler reports ``probe_mm`` = X through ``Runner.measure``,
+  with standard uncertainty Y (k 2) when given.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ def _broken(points: list, ctx: Any) -> dict[str, Any]:
 
 
 def _probe(body: dict[str, Any], ctx: Any) -> Iterator[Any]:
-    yield ctx.msg("probe", value=num(ctx, body["value"], "value"))
+    yield ctx.msg("probe", value=num(ctx, body["value"], "value"), u=num(ctx, body["u"], "u") if "u" in body else None)
 
 
 @hookimpl
@@ -36,10 +37,11 @@ def metrostand_analyses() -> list[Analysis]:
 
 @hookimpl
 def metrostand_step_types() -> list[StepType]:
-    return [StepType("probe", obj({"value": NUM}, ("value",)), _probe, "measure probe_mm = value (test)",
-                     (Measurement("probe_mm", "mm"),))]
+    return [StepType("probe", obj({"value": NUM, "u": NUM}, ("value",)), _probe, "measure probe_mm = value (test)",
+                     (Measurement("probe_mm", "mm", uncertainty=True),))]
 
 
 @hookimpl
 def metrostand_message_commands() -> list[MessageCommand]:
-    return [MessageCommand("probe", lambda runner, m: runner.measure(m, "probe_mm", m.args["value"]), plan=lambda m, check: 0.0)]
+    return [MessageCommand("probe", lambda runner, m: runner.measure(m, "probe_mm", m.args["value"], u=m.args["u"]),
+                           plan=lambda m, check: 0.0)]
