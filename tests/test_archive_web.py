@@ -130,7 +130,8 @@ def test_the_page_marks_a_suspect_calibration_as_history_does(served, capsys):
     db = cert.parent.parent / "archive.sqlite"
     assert cli.main(["history", SERIAL, "--db", str(db)]) == 3  # the flagged change of f[1]
     printed = [s for s in capsys.readouterr().out.splitlines() if s.startswith("SUSPECT calibration #")]
-    assert printed and all(s.startswith("SUSPECT calibration #3: ") for s in printed), printed  # the budget's statement
+    # the budget's statement; a run's calibration carries its own checks too (docs/calibration.md), which may flag it
+    assert any(s.startswith("SUSPECT calibration #3: ") for s in printed), printed
     dom = rendered_dom(base + "/sensors/1")
     page = _Page()
     page.feed(dom)
