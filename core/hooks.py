@@ -250,13 +250,16 @@ class UncertaintyModel:
     implementing ``metrostand.plugins.uncertainty.budget.BudgetProblem`` for the data at ``path`` (a data set
     descriptor of that format, or a run log); ``quantities`` names the Type B quantities it can propagate.
     ``takes_reader``: ``load`` also takes ``reader=``, a run log at ``path`` as the command read it already (its
-    :class:`metrostand.runlog.RunLogReader`, run header checked), not to parse the log again; else it reads it."""
+    :class:`metrostand.runlog.RunLogReader`, run header checked), not to parse the log again; else it reads it.
+    ``measurand_keys(budget)``: the keys of every measurand a budget document of this format must have, from what it
+    records of the calibration (``metrostand certificate`` refuses one without them); None: not checked."""
 
     format: str
     load: Callable[..., Any]
     quantities: tuple[str, ...] = ()
     description: str = ""
     takes_reader: bool = False
+    measurand_keys: Callable[[dict[str, Any]], list[str]] | None = None
 
 
 @dataclass

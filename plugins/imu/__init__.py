@@ -127,7 +127,13 @@ def _load_budget(path: str, warn: Any, reader: Any = None) -> Any:
     return load(path, warn, reader)
 
 
+def _measurand_keys(budget: dict[str, Any]) -> list[str]:
+    from .budget import measurand_keys
+
+    return measurand_keys(budget)
+
+
 @hookimpl
 def metrostand_uncertainty_models() -> list[UncertaintyModel]:
     return [UncertaintyModel(fmt, _load_budget, BUDGET_QUANTITIES, "the 24 base parameters of imu-calibration/1",
-                             takes_reader=True) for fmt in (DATASET_FORMAT, RUNLOG_FORMAT)]
+                             takes_reader=True, measurand_keys=_measurand_keys) for fmt in (DATASET_FORMAT, RUNLOG_FORMAT)]

@@ -191,6 +191,12 @@ class ImuBudget:
                 "type_a": "fit covariance (imu-calibration/1)", "notes": list(self.notes)}
 
 
+def measurand_keys(budget: dict[str, Any]) -> list[str]:
+    """The measurands a budget of the IMU's base calibration has: every base parameter not held (``analysis.held``)."""
+    held = set((budget.get("analysis") or {}).get("held") or [])
+    return [k for k in BASE_NAMES if k not in held]
+
+
 def load(path: str, warn: Any = None, reader: Any = None) -> ImuBudget:
     """The budget problem of IMU data (an ``imu-dataset/1`` data set or an IMU run log; ``reader``: the log as read
     already): its base calibration as ``metrostand calibrate`` fits it (a run log's undetermined parameters held,

@@ -106,7 +106,14 @@ def _load_budget(path: str, warn: Any, reader: Any = None) -> Any:
     return load(path, warn, reader)
 
 
+def _measurand_keys(budget: dict[str, Any]) -> list[str]:
+    from .budget import measurand_keys
+
+    return measurand_keys(budget)
+
+
 @hookimpl
 def metrostand_uncertainty_models() -> list[UncertaintyModel]:
     return [UncertaintyModel(DATASET_FORMAT, _load_budget, BUDGET_QUANTITIES,
-                             "two-stage calibration: f, x0, y0, distortion per FOV, structure angles", takes_reader=True)]
+                             "two-stage calibration: f, x0, y0, distortion per FOV, structure angles", takes_reader=True,
+                             measurand_keys=_measurand_keys)]

@@ -251,6 +251,15 @@ def _axis(inp: TypeBInput) -> str:
     return inp.axis
 
 
+def measurand_keys(budget: dict[str, Any]) -> list[str]:
+    """The measurands a budget of a two-stage calibration has: :data:`MEASURED` of every FOV of its calibration
+    (``analysis.result``), the z-x-z angles of every structure matrix of it."""
+    result = (budget.get("analysis") or {}).get("result") or {}
+    fovs = (result.get("parameters") or {}).get("fovs") or {}
+    return ([f"{nm}[{fid}]" for fid in fovs for nm in MEASURED]
+            + [f"{pair}.{a}" for pair in result.get("structure") or {} for a in ("yaw", "pitch", "roll")])
+
+
 def load(path: str, warn: Any = None, reader: Any = None) -> MultiFovBudget:
     """The budget problem of a data set descriptor or run log (``reader``: the log as read already): its two-stage
     calibration, linearised."""

@@ -26,7 +26,8 @@ from metrostand.errors import UserError
 from metrostand.limits import RULES, Limit
 from metrostand.validation import Issue, Marks, ValidationFailed, load_validated
 
-from .names import ACCEPT_SUSPECT, FORMAT
+from .inputs import SI_UNIT, UNITS
+from .names import ACCEPT_SUSPECT, ACCEPT_UNTRACEABLE, FORMAT
 
 RUN_HASH_MARK = "metrostand-run-sha256:"  # + 64 hex digits: the run log a certificate certifies
 RULE_TEXT = {  # the rules of metrostand.limits, as the certificate states them; the guard band is the result's U
@@ -51,7 +52,10 @@ LAB_SCHEMA = {
     },
 }
 TOLERANCE = {"type": "object", "additionalProperties": False, "minProperties": 1,
-             "properties": {"lower": {"type": "number"}, "upper": {"type": "number"}}}
+             "properties": {"lower": {"type": "number"}, "upper": {"type": "number"},
+                            "unit": {"type": "string", "description": "the limits' unit (default: deg for an angle, "
+                                                                      "else the measurand's unit)"}}}
+ANGLE_SHOWN = "deg"  # angles in files and on the certificate are degrees (docs/conventions.md); the budget keeps rad
 CUSTOMER_SCHEMA = {
     "type": "object", "required": ["customer"], "additionalProperties": False,
     "properties": {
@@ -59,7 +63,8 @@ CUSTOMER_SCHEMA = {
                      "properties": {k: {"type": "string"} for k in ("name", "address", "order", "contact")}},
         "decision_rule": {"enum": list(RULES)},  # metrostand.limits' rules; the guard band is each result's U
         "tolerances": {"type": "object", "additionalProperties": TOLERANCE,
-                       "description": "per measurand key (f[1], 2->1.yaw, acc.s_x ...), limits in the measurand's unit"},
+                       "description": "per measurand key (f[1], 2->1.yaw, acc.s_x ...): limits in deg for an angle, "
+                                      "else in the measurand's unit, or in the tolerance's own unit"},
     },
 }
 
@@ -91,14 +96,16 @@ def _fmt(x: float | None, digits: int = 2) -> str:
 def value_and_U(x: float, U: float) -> tuple[str, str]:
     """A result as printed (JCGM 100 §7.2.6): its expanded uncertainty U to two significant digits (trailing zeros
     kept: 4.0e-4 is '0.00040'), the value rounded to the same decimal place; the one formatting of the results and
-    the conformity tables. U of 0 or not finite: the value to 10 significant digits and U as it is."""
+    the conformity tables; below 1e-3 (value and U) both in exponent notation, the value's mantissa to U's decimal
+    place (-1.320e-05 with 4.1e-07). U of 0 or not finite: the value to 10 significant digits and U as it is."""
     if not (U > 0 and math.isfinite(U)):
         return f"{x:.10g}", f"{U:g}"
     dec = 1 - math.floor(math.log10(U))
     if round(U, dec) >= 10.0 ** (2 - dec):  # 0.0996 rounds to 0.10: two digits one place up
         dec -= 1
-    if dec > 15:
-        return f"{x:.{dec + math.floor(math.log10(max(abs(x), U)))}e}", f"{U:.1e}"
+    if dec > 15 or max(abs(x), U) < 1e-3:  # small numbers: -1.320e-05 with 4.1e-07, not 0.00001320
+        e = math.floor(math.log10(max(abs(round(x, dec)), round(U, dec))))  # the value's exponent (U's if larger)
+        return f"{round(x, dec) / 10.0 ** e:.{max(0, dec + e)}f}e{e:+03d}", f"{round(U, dec):.1e}"
     if dec >= 0:
         return f"{x:.{dec}f}", f"{U:.{dec}f}"
     return f"{round(x, dec):.0f}", f"{round(U, dec):.0f}"
@@ -145,8 +152,9 @@ def check_budget(budget: Any) -> CheckedBudget:
 
 
 def conformity(budget: dict[str, Any], customer: dict[str, Any] | None, marks: Marks | None = None) -> dict[str, Any] | None:
-    """Per toleranced measurand: limits, the verdict of the customer's decision rule and its acceptance limits. A
-    tolerance of a measurand the budget has not is a UserError, at its key in the customer file when ``marks``."""
+    """Per toleranced measurand: limits, the verdict of the customer's decision rule and its acceptance limits, value, U
+    and limits in the tolerance's unit (:func:`tolerance_unit`). A tolerance of a measurand the budget has not is a
+    UserError, at its key in the customer file when ``marks``."""
     tol = (customer or {}).get("tolerances") or {}
     if not tol:
         return None
@@ -161,13 +169,54 @@ def conformity(budget: dict[str, Any], customer: dict[str, Any] | None, marks: M
     rows = []
     for key, lim in tol.items():
         m = by_key[key]
-        U = m["expanded_uncertainty"]
-        limit = Limit(key, m["unit"], lim.get("lower"), lim.get("upper"), rule, U if rule == "guarded_acceptance" else 0.0)
+        unit, factor = tolerance_unit(key, m["unit"], lim.get("unit"), marks)
+        value, U = m["value"] * factor, m["expanded_uncertainty"] * factor  # in the limits' unit
+        limit = Limit(key, unit, lim.get("lower"), lim.get("upper"), rule, U if rule == "guarded_acceptance" else 0.0)
         lo, hi = limit.acceptance()
-        rows.append({"key": key, "unit": m["unit"], "value": m["value"], "U": U, "lower": limit.low, "upper": limit.high,
-                     "verdict": "pass" if limit.accepts(m["value"]) else "fail",
+        rows.append({"key": key, "unit": unit, "value": value, "U": U, "lower": limit.low, "upper": limit.high,
+                     "verdict": "pass" if limit.accepts(value) else "fail",
                      "acceptance": [None if math.isinf(lo) else lo, None if math.isinf(hi) else hi]})
     return {"rule": rule, "rule_text": RULE_TEXT[rule], "items": rows, "all_pass": all(r["verdict"] == "pass" for r in rows)}
+
+
+def tolerance_unit(key: str, unit: str, given: str | None, marks: Marks | None = None) -> tuple[str, float]:
+    """The unit of a tolerance on a measurand in ``unit`` and the factor from ``unit`` to it: the tolerance's own
+    ``given`` unit, else deg for an angle (angles in files are degrees, docs/conventions.md), else ``unit``. A
+    ``given`` unit of another quantity is a UserError, at its ``unit:`` in the customer file when ``marks``."""
+    if given is None:
+        given = ANGLE_SHOWN if SI_UNIT.get(unit) == "rad" else unit
+    if given == unit:
+        return given, 1.0
+    if given in UNITS and unit in UNITS and SI_UNIT[given] == SI_UNIT[unit]:
+        return given, UNITS[unit] / UNITS[given]
+    line, col = marks.at(("tolerances", key, "unit")) if marks else (None, None)
+    same = sorted(u for u in UNITS if SI_UNIT[u] == SI_UNIT.get(unit)) or [unit]
+    raise UserError(f"tolerances.{key}.unit: {given!r} is not a unit of {key} (in {unit})", file=marks.file if marks else None,
+                    line=line, col=col, hint=f"give the limits in {' or '.join(same)}")
+
+
+def shown(value: float, unit: str) -> tuple[float, str]:
+    """A quantity as the certificate shows it: angles (a budget keeps rad) in deg, the rest as they are; ``value``
+    may be an uncertainty (the factor is the same)."""
+    return (value * UNITS[unit] / UNITS[ANGLE_SHOWN], ANGLE_SHOWN) if SI_UNIT.get(unit) == "rad" else (value, unit)
+
+
+def untraceable(budget: dict[str, Any]) -> list[str]:
+    """Why the budget's results are not a measurement of a physical unit traceable to the SI, empty when nothing says
+    so: a stand of simulated devices (``stand.simulated``) or simulated data (``data.simulated``), Type B inputs that
+    name no certificate (assumed values)."""
+    found = []
+    sim = budget["stand"].get("simulated") or []
+    if sim or budget["data"].get("simulated"):
+        found.append("simulated stand: not a measurement of a physical unit ("
+                     + (f"simulated devices: {', '.join(sim)}" if sim else "the data set holds a simulator's truth") + ")")
+    assumed = [x["id"] for x in budget["inputs"] if not x.get("certificate")]
+    if assumed:
+        found.append("traceability not established: inputs assumed ("
+                     + (f"none of the {len(assumed)} Type B inputs names a certificate" if len(assumed) == len(budget["inputs"])
+                        else f"{len(assumed)} of {len(budget['inputs'])} Type B inputs name no certificate: {', '.join(assumed)}")
+                     + ")")
+    return found
 
 
 def _identity(budget: dict[str, Any], lab: dict[str, Any]) -> list[list[str]]:
@@ -190,6 +239,21 @@ def notice(budget: dict[str, Any]) -> str | None:
             f"this certificate was issued on request ({ACCEPT_SUSPECT}).")
 
 
+def untraceable_notice(budget: dict[str, Any]) -> str | None:
+    """The certificate's statement of :func:`untraceable`, None when nothing."""
+    found = untraceable(budget)
+    if not found:
+        return None
+    return (f"NOT TRACEABLE: {'; '.join(found)}. The results below are not a calibration traceable to the SI and the "
+            f"laboratory's accreditation does not cover them; this certificate was issued on request ({ACCEPT_UNTRACEABLE}).")
+
+
+def notices(budget: dict[str, Any]) -> list[str]:
+    """What the certificate states in bold under its title and first in its results: :func:`notice`,
+    :func:`untraceable_notice`."""
+    return [n for n in (notice(budget), untraceable_notice(budget)) if n]
+
+
 def stand_version(recorded: dict[str, Any] | None) -> list[str]:
     """What the certificate says of a stand file other than the one the run log recorded (``stand.recorded``)."""
     if recorded is None or recorded["identical"]:
@@ -201,7 +265,7 @@ def stand_version(recorded: dict[str, Any] | None) -> list[str]:
 
 
 def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date) -> list[dict[str, Any]]:
-    """The certificate's sections: ``{"title", "paragraphs": [...], "tables": [{"header", "rows"}], "figures": [...]}``."""
+    """The certificate's sections: ``{"title", "paragraphs": [...], "tables": [{"header", "rows", "caption"?}], "figures": [...]}``."""
     budget, customer = cert.budget, cert.customer
     data, run = budget["data"], budget["data"].get("run") or {}
     L = lab["lab"]
@@ -212,7 +276,11 @@ def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date
     def sec(title: str, paragraphs: list[str] = (), tables: list[dict[str, Any]] = (), figures: list[str] = ()) -> None:  # type: ignore[assignment]
         secs.append({"title": title, "paragraphs": list(paragraphs), "tables": list(tables), "figures": list(figures)})
 
-    sec("Calibration laboratory", [L["name"], L["address"]] + [x for x in (L.get("accreditation"), L.get("contact")) if x]
+    warnings = notices(budget)
+    accreditation = L.get("accreditation") and (L["accreditation"] + (" (does not cover this certificate's results: they are "
+                                                                       "not traceable, see the statement under the title)"
+                                                                       if untraceable(budget) else ""))
+    sec("Calibration laboratory", [L["name"], L["address"]] + [x for x in (accreditation, L.get("contact")) if x]
         + [f"Certificate number {number}, issued {issued.isoformat()}"])
     c = (customer or {}).get("customer")
     sec("Customer", [c["name"]] + [x for x in (c.get("address"), c.get("order") and f"order {c['order']}") if x]
@@ -232,12 +300,12 @@ def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date
                        "Fit: " + (f"{analysis['points']} points, " if analysis.get("points") is not None else "")
                        + f"χ²/dof {_fmt(analysis.get('chi2_dof'), 4)}, {_fmt(analysis.get('dof'), 6)} degrees of freedom.",
                        "Ambient temperature: not logged by this stand."])
-    res_rows = [[m["key"], *value_and_U(m["value"], m["expanded_uncertainty"]), m["unit"], f"{m['coverage_factor']:.2f}",
-                 _fmt(m["effective_dof"], 3)] for m in budget["measurands"]]
-    warning = notice(budget)
-    sec("Results", [warning] * bool(warning) + ["Each result is followed by its expanded uncertainty U = k·u_c at a "
-                                                "coverage probability of about 95 %."],
-        [{"header": ["quantity", "value", "U", "unit", "k", "ν_eff"], "rows": res_rows}])
+    res_rows = [[m["key"], *value_and_U(shown(m["value"], m["unit"])[0], shown(m["expanded_uncertainty"], m["unit"])[0]),
+                 shown(1.0, m["unit"])[1], f"{m['coverage_factor']:.2f}", _fmt(m["effective_dof"], 3)] for m in budget["measurands"]]
+    more = calibration_tables(budget)
+    sec("Results", warnings + ["Each result is followed by its expanded uncertainty U = k·u_c at a coverage probability "
+                               f"of about 95 %; angles in {ANGLE_SHOWN}."],
+        [{"header": ["quantity", "value", "U", "unit", "k", "ν_eff"], "rows": res_rows}] + more)
     mc = budget.get("monte_carlo")
     para = ["The expanded uncertainties combine the fit's Type A uncertainty with every Type B input below "
             "by linear propagation (JCGM 100); k is Student's t at 95 % for the Welch–Satterthwaite effective "
@@ -248,7 +316,8 @@ def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date
                     f"digits): linear and Monte Carlo results agree within JCGM 101 §8's numerical tolerance"
                     + (f" except for {', '.join(bad)}." if bad else " for every quantity."))
     sec("Measurement uncertainty", para)
-    sec("Traceability of the Type B inputs", tables=[{"header": ["input", "value", "u (SI)", "source", "certificate"],
+    sec("Traceability of the Type B inputs", [f"{x[0].upper()}{x[1:]}." for x in untraceable(budget)],
+        [{"header": ["input", "value", "u (SI)", "source", "certificate"],
                                                        "rows": [[x["id"], x["declared"], f"{_fmt(x['standard_uncertainty'])} {x['unit']}",
                                                                  x["source"], x["certificate"] or "-"] for x in budget["inputs"]]}])
     sec("Raw data", [f"The results were computed from the run log {Path(data['path']).name}, SHA-256 {data['sha256']}."]
@@ -263,8 +332,8 @@ def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date
     else:
         sec("Statement of conformity", [f"Decision rule: {conf['rule_text']}.",
                                         "All toleranced quantities conform." if conf["all_pass"] else "Not every toleranced quantity conforms."],
-            [{"header": ["quantity", "value", "U", "lower", "upper", "verdict"],
-              "rows": [[r["key"], *value_and_U(r["value"], r["U"]), "-" if r["lower"] is None else f"{r['lower']:g}",
+            [{"header": ["quantity", "value", "U", "unit", "lower", "upper", "verdict"],
+              "rows": [[r["key"], *value_and_U(r["value"], r["U"]), r["unit"], "-" if r["lower"] is None else f"{r['lower']:g}",
                         "-" if r["upper"] is None else f"{r['upper']:g}", r["verdict"]] for r in conf["items"]]}])
     rmap = analysis.get("residual_map")
     sec("Plots", ["Figure 1: share of each input in the combined variance u_c² of every result."
@@ -274,6 +343,40 @@ def content(cert: Certifiable, lab: dict[str, Any], number: str, issued: dt.date
     sec("Authorisation", [f"{sig.get('name', '')} {('— ' + sig['function']) if sig.get('function') else ''}".strip() or "signatory: -",
                           "This certificate shall not be reproduced except in full without the laboratory's approval."])
     return secs
+
+
+def calibration_tables(budget: dict[str, Any]) -> list[dict[str, Any]]:
+    """What the calibration document (``analysis.result``) has beside the measurands, where it has it, as tables
+    (``caption``, ``header``, ``rows``): each structure matrix M_{S_k}^{S_1} (docs/conventions.md §4: what the user takes
+    away) to the decimal place of its z-x-z angles' largest U (rad), the star direction α, β with the fit's σ and the
+    section-6 angular-distance errors on the test points (§6); angles in deg."""
+    result = (budget.get("analysis") or {}).get("result") or {}
+    U = {m["key"]: m["expanded_uncertainty"] for m in budget["measurands"]}
+    out = []
+    rows = []
+    for pair, block in (result.get("structure") or {}).items():
+        us = [U[f"{pair}.{a}"] for a in ("yaw", "pitch", "roll") if f"{pair}.{a}" in U]
+        if "matrix" in block and us:
+            rows += [[pair if i == 0 else "", *(value_and_U(x, max(us))[0] for x in row)] for i, row in enumerate(block["matrix"])]
+    if rows:
+        out.append({"caption": "Structure matrices M_{S_k}^{S_1} (maps S_k coordinates to S_1, docs/conventions.md §4), each "
+                               "element to the decimal place of its z-x-z angles' U: their uncertainty is that of the angles.",
+                    "header": ["structure", "column 1", "column 2", "column 3"], "rows": rows})
+    params = result.get("parameters") or {}
+    star = [[k, *value_and_U(shown(params[k]["value"], params[k]["unit"])[0], shown(params[k]["sigma"], params[k]["unit"])[0]),
+             shown(1.0, params[k]["unit"])[1]] for k in ("alpha", "beta")
+            if isinstance(params.get(k), dict) and params[k].get("sigma") is not None]
+    if star:
+        out.append({"caption": "Star direction α, β (docs/conventions.md §3; fitted with the sensor, not budgeted: σ is the "
+                               "fit's standard uncertainty).", "header": ["quantity", "value", "σ", "unit"], "rows": star})
+    metrics = result.get("metrics") or {}
+    dist = [[f"{kind} FOV {k}", f"{shown(v, 'rad')[0]:.3e}", ANGLE_SHOWN]
+            for kind, block in (("intra", metrics.get("intra_fov_rad")), ("inter", metrics.get("inter_fov_rad")))
+            for k, v in (block or {}).items()]
+    if dist:
+        out.append({"caption": f"Angular-distance errors (RMS) on the {metrics.get('test_points', '')} test points left out of "
+                               "the fit (docs/conventions.md §6).", "header": ["metric", "value", "unit"], "rows": dist})
+    return out
 
 
 # -- plots ------------------------------------------------------------------------------------------
@@ -399,9 +502,9 @@ class _Pages:
 
 
 def write_pdf(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], title: str, keywords: str = "",
-              warning: str | None = None) -> None:
-    """The certificate PDF; ``keywords`` (ASCII) go into its document information dictionary; ``warning`` (a
-    :func:`notice`) is printed in bold under the title."""
+              warnings: list[str] = ()) -> None:  # type: ignore[assignment]
+    """The certificate PDF; ``keywords`` (ASCII) go into its document information dictionary; ``warnings``
+    (:func:`notices`) are printed in bold under the title."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -411,7 +514,7 @@ def write_pdf(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], t
     with matplotlib.rc_context({"pdf.fonttype": 42}), PdfPages(path, metadata=metadata) as pdf:
         pages = _Pages(pdf, title)
         pages.text(title, 15, True)
-        if warning:
+        for warning in warnings:
             pages.text(warning, 10, True)
         for i, s in enumerate(secs, 1):
             pages.need(4 * LINE)
@@ -420,6 +523,8 @@ def write_pdf(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], t
             for p in s["paragraphs"]:
                 pages.text(p)
             for t in s["tables"]:
+                if t.get("caption"):
+                    pages.text(t["caption"])
                 pages.table(t["header"], t["rows"])
             for f in s["figures"]:
                 if figures.get(f):
@@ -443,12 +548,13 @@ img { max-width: 100%; }
 </head>
 <body>
 <h1>{{ title }}</h1>
-{% if warning %}<p class="notice"><strong>{{ warning }}</strong></p>
-{% endif %}{% for s in sections %}
+{% for warning in warnings %}<p class="notice"><strong>{{ warning }}</strong></p>
+{% endfor %}{% for s in sections %}
 <section id="s{{ loop.index }}">
 <h2>{{ loop.index }}. {{ s.title }}</h2>
 {% for p in s.paragraphs %}<p>{{ p }}</p>
-{% endfor %}{% for t in s.tables %}<table>
+{% endfor %}{% for t in s.tables %}{% if t.caption %}<p>{{ t.caption }}</p>
+{% endif %}<table>
 {% if t.header|select|list %}<thead><tr>{% for h in t.header %}<th>{{ h }}</th>{% endfor %}</tr></thead>
 {% endif %}<tbody>
 {% for r in t.rows %}<tr>{% for c in r %}<td>{{ c }}</td>{% endfor %}</tr>
@@ -463,14 +569,14 @@ img { max-width: 100%; }
 
 
 def write_html(path: Path, secs: list[dict[str, Any]], figures: dict[str, str], title: str, keywords: str = "",
-               warning: str | None = None) -> None:
-    """The certificate HTML; ``keywords`` go into its ``<meta name="keywords">``, ``warning`` (a :func:`notice`)
+               warnings: list[str] = ()) -> None:  # type: ignore[assignment]
+    """The certificate HTML; ``keywords`` go into its ``<meta name="keywords">``, ``warnings`` (:func:`notices`)
     under the title."""
     import jinja2
 
     env = jinja2.Environment(autoescape=True)
     path.write_text(env.from_string(HTML).render(title=title, sections=secs, figures=figures, keywords=keywords,
-                                                 warning=warning), encoding="utf-8")
+                                                 warnings=list(warnings)), encoding="utf-8")
 
 
 def certificate_number(cert: Certifiable, lab: dict[str, Any], issued: dt.date) -> str:
@@ -503,6 +609,6 @@ def write_certificate(cert: Certifiable, lab: dict[str, Any], out: str | Path, i
     paths = {"pdf": out / "certificate.pdf", "html": out / "certificate.html"}
     data = budget["data"]
     keywords = RUN_HASH_MARK + data["sha256"] if data["kind"] == "run_log" else ""
-    write_pdf(paths["pdf"], secs, figures, title, keywords, notice(budget))
-    write_html(paths["html"], secs, figures, title, keywords, notice(budget))
+    write_pdf(paths["pdf"], secs, figures, title, keywords, notices(budget))
+    write_html(paths["html"], secs, figures, title, keywords, notices(budget))
     return paths

@@ -11,7 +11,7 @@ from metrostand.errors import UserError, read_document
 from metrostand.hooks import Command
 from metrostand.options import integer, output_file, output_folder
 
-from .names import ACCEPT_SUSPECT, FORMAT
+from .names import ACCEPT_SUSPECT, ACCEPT_UNTRACEABLE, FORMAT
 
 DEFAULT_FORMAT = "multifov-dataset/1"  # run logs of no device kind a model budgets: the flagship analysis
 
@@ -20,15 +20,18 @@ def provenance(path: str | Path, metadata: dict[str, dict[str, str]] | None, fil
     """What the budget records of its data: path, SHA-256 and, for a run log (``metadata``: its metadata, as
     :func:`run_log` read it), the run's metadata and the devices' identities as they reported them. A run log's
     SHA-256 is the file's; a data set's (``files``: those it was read from) that of its ``manifest``, the descriptor
-    and every file it references with each one's SHA-256 (:func:`metrostand.formats.manifest_sha256`)."""
+    and every file it references with each one's SHA-256 (:func:`metrostand.formats.manifest_sha256`), and whether
+    it is ``simulated`` (its descriptor holds a simulator's ``simulation`` block)."""
     from metrostand.formats import descriptor, manifest, manifest_sha256
     from metrostand.runlog import sha256_of
 
     p = Path(path)
     out: dict[str, Any] = {"path": str(p), "kind": "run_log" if p.suffix.lower() == ".mcap" else "dataset"}
     if out["kind"] == "dataset":
-        out["manifest"] = manifest(descriptor(p)[0], files)
+        desc = descriptor(p)
+        out["manifest"] = manifest(desc.file, files)
         out["sha256"] = manifest_sha256(out["manifest"])
+        out["simulated"] = isinstance(desc.doc, dict) and "simulation" in desc.doc  # a simulator's hidden truth
         return out
     meta = metadata or {}
     out["sha256"] = sha256_of(p)
@@ -137,7 +140,7 @@ def budget_document(data: str, stand_path: str, *, mc: bool = False, batch: int 
     linear = B.linear_budget(problem, inputs)
     doc: dict[str, Any] = {"format": FORMAT, "data": {**provenance(data, metadata, getattr(problem, "data_files", [])), "format": model.format},
                            "stand": {"path": str(stand.path), "name": stand.name, "sha256": stand_sha256,
-                                     "recorded": recorded},
+                                     "recorded": recorded, "simulated": sorted(n for n, k in stand.kinds.items() if k.simulated)},
                            "inputs": [x.as_dict() for x in inputs], "coverage_probability": B.COVERAGE,
                            "measurands": linear, "analysis": problem.describe(), "software": versions(registry),
                            "monte_carlo": None, "comparison": None, "suspect": suspect}
@@ -238,10 +241,29 @@ def _certificate_configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--customer", help="customer file (YAML: customer, tolerances, decision_rule)")
     p.add_argument("--out", type=output_folder, required=True, help="write certificate.pdf and certificate.html into this directory")
     _accept_suspect(p, "certify its budget (made with budget --accept-suspect), the finding stated prominently on the certificate")
+    p.add_argument(ACCEPT_UNTRACEABLE, action="store_true",
+                   help="a budget of a simulated stand or of Type B inputs that name no certificate (assumed values): certify "
+                        "it anyway, 'NOT TRACEABLE' and why stated prominently on the certificate")
+
+
+def complete(budget: dict[str, Any], path: str) -> None:
+    """A UserError naming the first measurand that the budget's analysis reports (its uncertainty model's
+    ``measurand_keys``) and the budget (at ``path``) lacks: a certificate states every result of the calibration."""
+    from metrostand.registry import default_registry
+
+    model = default_registry().all("uncertainty_models").get(budget["data"].get("format"))
+    have = {m["key"] for m in budget["measurands"]}
+    missing = [k for k in (model.measurand_keys(budget) if model is not None and model.measurand_keys else []) if k not in have]
+    if missing:
+        raise UserError(f"measurands: no {', '.join(missing)} (its calibration reports {len(have) + len(missing)} "
+                        f"measurands, the budget has {len(have)})", file=path,
+                        hint="give the budget as metrostand budget wrote it, or budget the data again")
 
 
 def _certificate_run(args: argparse.Namespace) -> int:
-    from .certificate import CUSTOMER_SCHEMA, LAB_SCHEMA, check_budget, read_profile, write_certificate
+    from metrostand.errors import SuspectResult
+
+    from .certificate import CUSTOMER_SCHEMA, LAB_SCHEMA, check_budget, read_profile, untraceable, write_certificate
 
     budget = read_document(args.budget, FORMAT, "give the JSON that metrostand budget wrote")[0]
     try:
@@ -249,9 +271,15 @@ def _certificate_run(args: argparse.Namespace) -> int:
     except UserError as exc:
         exc.file = args.budget
         raise
+    complete(budget, args.budget)
     if budget["suspect"] is not None and not args.accept_suspect:
         refuse_suspect(budget["suspect"], args.budget, "certificate", "a certificate states what the data support: "
                                                                       "repeat the calibration")
+    if (why := untraceable(budget)) and not args.accept_untraceable:
+        raise SuspectResult(f"NOT TRACEABLE: {'; '.join(why)}", file=args.budget,
+                            hint="a certificate states a measurement of a physical unit traceable to the SI: calibrate on "
+                                 "a physical stand whose Type B inputs name their certificates (uncertainty.inputs[]."
+                                 f"certificate), or give certificate {ACCEPT_UNTRACEABLE} to issue it with that stated")
     lab = read_profile(args.lab, LAB_SCHEMA)[0]
     customer, marks = read_profile(args.customer, CUSTOMER_SCHEMA) if args.customer else (None, None)
     cert = checked.for_customer(customer, marks)  # the customer's tolerances name the budget's measurands
