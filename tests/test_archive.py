@@ -72,7 +72,7 @@ def test_a_certificate_pdf_is_filed_under_the_run_it_names_and_one_add_registers
     budget, lab, cert = tmp_path / "budget.json", tmp_path / "lab.yaml", tmp_path / "CERT"  # CERT: not run/'s results folder
     assert cli.main(["budget", str(log), "--stand", str(STAND), "--json", str(budget)]) == 0
     lab.write_text(LAB)
-    assert cli.main(["certificate", str(budget), "--lab", str(lab), "--out", str(cert)]) == 0
+    assert cli.main(["certificate", str(budget), "--lab", str(lab), "--out", str(cert), "--accept-untraceable"]) == 0
     capsys.readouterr()
     # the certificates before their run log on the command line, into a new archive: the log is registered first
     db = tmp_path / "one.sqlite"
@@ -100,7 +100,7 @@ def test_a_copied_run_log_is_one_run_under_two_paths(same_noise, tmp_path, capsy
     budget, lab, cert = tmp_path / "budget.json", tmp_path / "lab.yaml", tmp_path / "CERT"
     assert cli.main(["budget", str(a), "--stand", str(STAND), "--json", str(budget)]) == 0
     lab.write_text(LAB)
-    assert cli.main(["certificate", str(budget), "--lab", str(lab), "--out", str(cert)]) == 0
+    assert cli.main(["certificate", str(budget), "--lab", str(lab), "--out", str(cert), "--accept-untraceable"]) == 0
     (tmp_path / "b").mkdir()  # b.mcap's results folder
     in_b = Path(shutil.copy(cert / "certificate.html", tmp_path / "b" / "certificate.html"))
     digest = json.loads(budget.read_text())["data"]["sha256"]

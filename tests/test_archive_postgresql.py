@@ -54,7 +54,7 @@ def test_a_certificate_pdf_given_before_its_log_is_filed_under_it_on_postgresql(
     budget, lab = tmp_path / "budget.json", tmp_path / "lab.yaml"
     assert cli.main(["budget", str(log), "--stand", str(STAND), "--json", str(budget)]) == 0
     lab.write_text("lab: {name: Lab, address: Road 1}\n")
-    assert cli.main(["certificate", str(budget), "--lab", str(lab), "--out", str(tmp_path / "CERT")]) == 0
+    assert cli.main(["certificate", str(budget), "--lab", str(lab), "--out", str(tmp_path / "CERT"), "--accept-untraceable"]) == 0
     capsys.readouterr()
     pdf = tmp_path / "CERT" / "certificate.pdf"
     assert cli.main(["archive", "add", str(pdf), str(log), "--db", pg_url]) == 0, capsys.readouterr().err

@@ -71,7 +71,7 @@ def served(tmp_path_factory):
     assert cli.main(["budget", str(logs[2]), "--stand", str(STAND), "--json", str(budget), "--accept-suspect"]) == 0
     lab.write_text(LAB)
     assert cli.main(["certificate", str(budget), "--lab", str(lab), "--out", str(folder / "certificate"),
-                     "--accept-suspect"]) == 0
+                     "--accept-suspect", "--accept-untraceable"]) == 0
     cert = folder / "certificate" / "certificate.html"
     db = folder / "archive.sqlite"
     assert cli.main(["archive", "add", *map(str, logs), str(cert), "--db", str(db)]) == 0

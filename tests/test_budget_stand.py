@@ -43,7 +43,7 @@ def test_a_newer_version_of_the_stand_is_taken_and_its_changed_inputs_stated(tmp
     assert u[str(newer)] * 2 == u[str(STAND)]  # the newer file's input is the one budgeted
     (tmp_path / "lab.yaml").write_text("lab: {name: Lab, address: Road 1}\n")
     for doc, name in ((a, "a.json"), (b, "b.json")):
-        assert run_cli(capsys, "certificate", tmp_path / name, "--lab", tmp_path / "lab.yaml", "--out", tmp_path / name[0])[0] == 0
+        assert run_cli(capsys, "certificate", tmp_path / name, "--lab", tmp_path / "lab.yaml", "--out", tmp_path / name[0], "--accept-untraceable")[0] == 0
     said = "The stand file is not the one the run log recorded"
     assert said not in (tmp_path / "a" / "certificate.html").read_text()
     assert (f"{said} (SHA-256 {a['stand']['sha256']}): Type B inputs changed: star_simulator.collimation."

@@ -42,9 +42,9 @@ def test_an_imu_certificate_states_only_what_its_budget_has(tmp_path, capsys):
     m = {x["key"]: x for x in json.loads(budget.read_text())["measurands"]}["acc.s_x"]
     customer = tmp_path / "customer.yaml"
     customer.write_text(f"customer: {{name: C}}\ntolerances:\n  acc.s_x: {{lower: {m['value'] - 0.01!r}, upper: {m['value'] + 0.01!r}}}\n")
-    assert cli.main(["certificate", str(budget), "--lab", str(tmp_path / "lab.yaml"), "--out", str(tmp_path / "plain")]) == 0
+    assert cli.main(["certificate", str(budget), "--lab", str(tmp_path / "lab.yaml"), "--out", str(tmp_path / "plain"), "--accept-untraceable"]) == 0
     assert cli.main(["certificate", str(budget), "--lab", str(tmp_path / "lab.yaml"), "--customer", str(customer),
-                     "--out", str(tmp_path / "conf")]) == 0
+                     "--out", str(tmp_path / "conf"), "--accept-untraceable"]) == 0
     plain, conf = ((tmp_path / d / "certificate.html").read_text() for d in ("plain", "conf"))
     assert "Fit: χ²/dof " in plain and "?" not in plain[plain.index("Fit:"):plain.index("degrees of freedom")]
     assert "image positions" not in plain and "Figure 2" not in plain  # the IMU's analysis has no residual map
@@ -54,7 +54,7 @@ def test_an_imu_certificate_states_only_what_its_budget_has(tmp_path, capsys):
     numbers = [re.search(r"Certificate number (QAI-\d{8}-[0-9a-f]{8})", h).group(1) for h in (plain, conf)]
     assert numbers[0] != numbers[1]  # two certificates of one budget: with and without the conformity statement
     again = tmp_path / "again"
-    assert cli.main(["certificate", str(budget), "--lab", str(tmp_path / "lab.yaml"), "--out", str(again)]) == 0
+    assert cli.main(["certificate", str(budget), "--lab", str(tmp_path / "lab.yaml"), "--out", str(again), "--accept-untraceable"]) == 0
     assert f"Certificate number {numbers[0]}" in (again / "certificate.html").read_text()  # the same content, the same number
 
     reversed_ = tmp_path / "reversed.yaml"

@@ -93,6 +93,9 @@ def bad(tmp_path_factory) -> Path:
         "measurands": [{"key": "f[1]", "unit": "mm", "value": 1.0, "type_a": {"standard_uncertainty": 0.1, "dof": 10},
                         "type_b": [], "combined_standard_uncertainty": 0.1, "effective_dof": 10, "coverage_factor": 2.2,
                         "expanded_uncertainty": 0.22}], "suspect": None}))
+    budget = json.loads((d / "budget.json").read_text())
+    budget["data"]["format"], budget["analysis"] = "multifov-dataset/1", {"result": {"parameters": {"fovs": {"1": {}}}}}
+    (d / "budget_no_x0.json").write_text(json.dumps(budget))  # its calibration reports x0[1] .. p2[1] too
     (d / "budget_cut.json").write_text('{"format": "metrostand-budget/1", "measurands": []}')
     (d / "lab.yaml").write_text("lab: {name: Lab, address: Road 1}\n")
     from metrostand.plugins.archive.db import open_archive
@@ -101,6 +104,7 @@ def bad(tmp_path_factory) -> Path:
     (d / "lab_noaddress.yaml").write_text("lab:\n  name: Lab\n")
     (d / "customer_badkey.yaml").write_text("customer: {name: C}\ntolerances:\n  nosuch: {lower: 1}\n")
     (d / "customer_inf.yaml").write_text("customer: {name: C}\ntolerances:\n  f[1]: {lower: -.inf, upper: 2}\n")
+    (d / "customer_unit.yaml").write_text("customer: {name: C}\ntolerances:\n  f[1]: {lower: 1, upper: 2, unit: deg}\n")
     assert cli.main(["simulate", str(d / "ds"), "--frames", "2", "--half-width", "0.5", "--step", "0.25"]) == 0
     assert cli.main(["imu", "simulate", str(d / "imu_ds"), "--design", "single", "--static-s", "2", "--rate-hz", "50"]) == 0
     (d / "imu_cal_cut.json").write_text('{"format": "imu-calibration/1", "parameters": {}}')
@@ -261,6 +265,10 @@ CASES: list[tuple[list[str], str]] = [
     (["certificate", "{d}/budget.json", "--lab", "{d}/lab.yaml", "--customer", "{d}/customer_inf.yaml", "--out", "{d}/cert"],
      "customer_inf.yaml:3:17: tolerances.f[1].lower: -inf is not a finite number — write a finite value (no .nan, .inf)"),
     (["certificate", "{d}/budget.json", "--lab", "{d}/empty.yaml", "--out", "{d}/cert"], "empty.yaml:1:1: (top): the file is empty (expected a YAML mapping)"),
+    (["certificate", "{d}/budget_no_x0.json", "--lab", "{d}/lab.yaml", "--out", "{d}/cert"],
+     "budget_no_x0.json: measurands: no x0[1], y0[1], q1[1], q2[1], p1[1], p2[1] (its calibration reports 7 measurands"),
+    (["certificate", "{d}/budget.json", "--lab", "{d}/lab.yaml", "--customer", "{d}/customer_unit.yaml", "--out", "{d}/cert"],
+     "customer_unit.yaml:3:36: tolerances.f[1].unit: 'deg' is not a unit of f[1] (in mm) — give the limits in mm"),
     (["calibrate", "{d}/binary.yaml", "--json", "{d}/c.json"], "not a YAML file"),
     (["calibrate", "{d}/nan_cell/dataset.yaml", "--json", "{d}/c.json"], "observations.csv:4:9: v_px: non-numeric value 'abc' — write "
      "the measured number there, or remove the row of a frame that has none"),

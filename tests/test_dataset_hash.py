@@ -47,7 +47,7 @@ def test_the_data_set_hash_covers_samples_csv_in_budget_certificate_and_archive(
     assert code == 2 and "its data set ds/dataset.yaml changed since it was budgeted" in err
 
     (tmp_path / "lab.yaml").write_text("lab: {name: Lab, address: Road 1}\n")
-    assert run_cli(capsys, "certificate", "b2.json", "--lab", "lab.yaml", "--out", "cert")[0] == 0
+    assert run_cli(capsys, "certificate", "b2.json", "--lab", "lab.yaml", "--out", "cert", "--accept-untraceable")[0] == 0
     html = Path("cert", "certificate.html").read_text()
     raw = html[html.index("Raw data"):html.index("Statement of conformity")]
     assert changed["sha256"] in raw and changed["manifest"][1]["sha256"] in raw and "samples.csv" in raw

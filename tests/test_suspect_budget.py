@@ -44,7 +44,8 @@ def _refused_then_accepted(capsys, tmp: Path, data: Path, stand: Path, expect: s
     code, _, err = run_cli(capsys, "certificate", budget, "--lab", tmp / "lab.yaml", "--out", tmp / "cert")
     assert code == 3 and len(err.splitlines()) == 1 and expect in err and "certificate --accept-suspect" in err
     assert not (tmp / "cert").exists()
-    assert run_cli(capsys, "certificate", budget, "--lab", tmp / "lab.yaml", "--out", tmp / "cert", "--accept-suspect")[0] == 0
+    assert run_cli(capsys, "certificate", budget, "--lab", tmp / "lab.yaml", "--out", tmp / "cert", "--accept-suspect",
+                   "--accept-untraceable")[0] == 0
     html = (tmp / "cert" / "certificate.html").read_text()
     head = html[html.index("<h1>"):html.index("<section")]
     assert '<p class="notice"><strong>SUSPECT RESULT: ' in head and expect in head

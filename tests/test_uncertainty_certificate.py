@@ -68,7 +68,8 @@ def test_certificate_pdf_and_html(budget, tmp_path):
     lab = tmp_path / "lab.yaml"
     lab.write_text(LAB)
     out = tmp_path / "cert"
-    assert cli.main(["certificate", str(budget), "--lab", str(lab), "--customer", str(cust), "--out", str(out)]) == 0
+    assert cli.main(["certificate", str(budget), "--lab", str(lab), "--customer", str(cust), "--out", str(out),
+                     "--accept-untraceable"]) == 0
     # PDF: render every page to PNG, read the text back
     pdf = pdfium.PdfDocument(str(out / "certificate.pdf"))
     assert len(pdf) >= 3

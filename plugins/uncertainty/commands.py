@@ -275,14 +275,14 @@ def _certificate_run(args: argparse.Namespace) -> int:
     if budget["suspect"] is not None and not args.accept_suspect:
         refuse_suspect(budget["suspect"], args.budget, "certificate", "a certificate states what the data support: "
                                                                       "repeat the calibration")
+    lab = read_profile(args.lab, LAB_SCHEMA)[0]
+    customer, marks = read_profile(args.customer, CUSTOMER_SCHEMA) if args.customer else (None, None)
+    cert = checked.for_customer(customer, marks)  # the customer's tolerances name the budget's measurands
     if (why := untraceable(budget)) and not args.accept_untraceable:
         raise SuspectResult(f"NOT TRACEABLE: {'; '.join(why)}", file=args.budget,
                             hint="a certificate states a measurement of a physical unit traceable to the SI: calibrate on "
                                  "a physical stand whose Type B inputs name their certificates (uncertainty.inputs[]."
                                  f"certificate), or give certificate {ACCEPT_UNTRACEABLE} to issue it with that stated")
-    lab = read_profile(args.lab, LAB_SCHEMA)[0]
-    customer, marks = read_profile(args.customer, CUSTOMER_SCHEMA) if args.customer else (None, None)
-    cert = checked.for_customer(customer, marks)  # the customer's tolerances name the budget's measurands
     paths = write_certificate(cert, lab, args.out)
     print(f"certificate -> {paths['pdf']}, {paths['html']}")
     return 0
