@@ -107,6 +107,10 @@ def bad(tmp_path_factory) -> Path:
     (d / "customer_unit.yaml").write_text("customer: {name: C}\ntolerances:\n  f[1]: {lower: 1, upper: 2, unit: deg}\n")
     assert cli.main(["simulate", str(d / "ds"), "--frames", "2", "--half-width", "0.5", "--step", "0.25"]) == 0
     assert cli.main(["imu", "simulate", str(d / "imu_ds"), "--design", "single", "--static-s", "2", "--rate-hz", "50"]) == 0
+    assert cli.main(["calibrate", str(d / "ds" / "dataset.yaml"), "--json", str(d / "cal.json")]) in (0, 3)
+    cal = json.loads((d / "cal.json").read_text())
+    del cal["parameters"]["fovs"]["2"]["f"]
+    (d / "cal_no_f.json").write_text(json.dumps(cal))
     (d / "imu_cal_cut.json").write_text('{"format": "imu-calibration/1", "parameters": {}}')
     csv = d / "ds" / "observations.csv"
     (d / "ds" / "other_format.yaml").write_text((d / "ds" / "dataset.yaml").read_text().replace("format: multifov-dataset/1",
@@ -360,6 +364,8 @@ CASES: list[tuple[list[str], str]] = [
     (["archive", "add", "{d}/tiny.mcap", "--db", "{d}/a.sqlite"], "tiny.mcap: is not an MCAP file"),
     (["archive", "add", "{d}/junk.json", "--db", "{d}/a.sqlite"], "junk.json: not a calibration document (format 'something else')"),
     (["archive", "add", "{d}/binary.yaml", "--db", "{d}/a.sqlite"], "neither a run log, a calibration document nor a certificate"),
+    (["archive", "add", "{d}/cal_no_f.json", "--serial", "S1", "--db", "{d}/a.sqlite"],
+     "cal_no_f.json: parameters.fovs.2: no f (required by multifov-calibration/1) — give the multifov-calibration/1 document"),
     (["archive", "list", "--db", "nosuch://x"], "'nosuch://x' is not a database URL"),
     (["archive", "verify", "--db", "{d}/binary.yaml"], "cannot open the archive sqlite:///"),
     (["archive", "serve", "--db", "{d}/nosuch.sqlite"], "nosuch.sqlite: no archive at this path — create it with `metrostand archive add"),

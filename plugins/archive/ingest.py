@@ -252,6 +252,7 @@ def register_calibration_file(session: Any, path: Path, *, serial: str | None, s
         got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise UserError(f"not a calibration document (format {got!r})", file=path,
                         hint=f"give a calibration or budget written by metrostand ({', '.join([*SENSOR_TYPES, BUDGET_FORMAT])})")
+    check_format(doc, path)
     lines: list[str] = []
     row = None
     log = Path(run) if run else _owning_log(path)
@@ -262,6 +263,28 @@ def register_calibration_file(session: Any, path: Path, *, serial: str | None, s
         sensor = sensor_row(session, sensor_type or SENSOR_TYPES[doc["format"]], serial)
     when = datetime.fromtimestamp(path.stat().st_mtime, timezone.utc)
     return lines + [register_calibration(session, doc, str(path.resolve()), run=row, sensor=sensor, when=when)[1]]
+
+
+def check_format(doc: dict[str, Any], path: Path) -> None:
+    """A UserError naming the first field of the calibration document ``doc`` (the file ``path``) that its format's
+    schema (``schemas/<format>.schema.json``) rejects: a parameter of the format missing (``parameters.fovs.2: no f``),
+    a wrong value; the archive files no calibration it could not read in full."""
+    import jsonschema
+
+    from metrostand.validation import load_schema
+
+    fmt = doc["format"]
+    schema = load_schema(fmt.replace("/", "-") + ".schema.json")
+    err = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(doc))
+    if err is None:
+        return
+    where = ".".join(str(x) for x in err.absolute_path) or "(top)"
+    if err.validator == "required" and isinstance(err.instance, dict):
+        missing = [k for k in err.validator_value if k not in err.instance]
+        what = f"{where}: no {', '.join(missing)} (required by {fmt})"
+    else:
+        what = f"{where}: {err.message}"
+    raise UserError(what, file=path, hint=f"give the {fmt} document as metrostand wrote it (metrostand calibrate --json)")
 
 
 def register_budget_file(session: Any, path: Path, doc: dict[str, Any], *, serial: str | None, run: str | None) -> list[str]:
