@@ -30,7 +30,8 @@ def _archive_configure(p: argparse.ArgumentParser) -> None:
                                                        "run whose results folder holds it)")
     add.add_argument("--operator", help="who ran it (when the run log does not say)")
     for name, text in (("list", "list sensors, runs, calibrations and certificates"),
-                       ("verify", "re-hash every registered run log and certificate; report changed or vanished ones")):
+                       ("verify", "re-hash every registered file (run logs, calibrations, budgets, certificates, data "
+                                  "sets); report changed or vanished ones")):
         _db(sub.add_parser(name, help=text))
     serve = sub.add_parser("serve", help="the archive as a read-only web page on localhost")
     _db(serve)
