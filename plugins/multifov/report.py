@@ -94,10 +94,16 @@ def linearity_line(lin: dict[str, Any]) -> str:
             "parameters too weakly for the covariance to describe their errors (widen the grid, add points).")
 
 
+def _deg(e: dict[str, Any]) -> str:
+    """An angle entry (``value``, ``sigma`` in rad) as ``value ± σ`` in degrees, both in the one unit."""
+    return f"{np.rad2deg(e['value']):.6f} ± {np.rad2deg(e['sigma']):.2g}"
+
+
 def summary_markdown(doc: dict[str, Any]) -> str:
-    """A short Markdown summary of a multifov-calibration/1 document."""
+    """A short Markdown summary of a multifov-calibration/1 document: angles in deg with their σ in deg (the document
+    keeps rad, docs/spec-notes.md), angular-distance errors in rad and arcsec."""
     p, m = doc["parameters"], doc["metrics"]
-    units = {"yaw": "rad", "pitch": "rad", "roll": "rad", "f": "mm", "x0": "px", "y0": "px"}
+    units = {"yaw": "deg", "pitch": "deg", "roll": "deg", "f": "mm", "x0": "px", "y0": "px"}
     lines = [f"# Calibration summary: {doc['dataset'].get('name', '')}", ""]
     if "checks" in doc:  # added by ``metrostand calibrate`` (.checks)
         from .checks import headline, passed_line
@@ -107,21 +113,21 @@ def summary_markdown(doc: dict[str, Any]) -> str:
     lines += [
         f"- residual RMS {m['residual_rms_px']:.4f} px, χ²/dof {m['chi2_dof']:.3f} ({m['chi2_units']}), "
         f"{m['cal_points']} calibration and {m['test_points']} test points",
-        f"- star α = {p['alpha']['value']:.6f} ± {p['alpha']['sigma']:.2e} rad, "
-        f"β = {p['beta']['value']:.6f} ± {p['beta']['sigma']:.2e} rad",
+        f"- star α = {_deg(p['alpha'])} deg, β = {_deg(p['beta'])} deg",
         f"- solver: {', '.join(str(s['name']) + ' ' + str(s['iterations']) + ' it' for s in doc['solver']['stages'])}, "
         f"{doc['solver']['solve_seconds'] * 1e3:.1f} ms",
         linearity_line(m["linearity"]), "",
         "| FOV | " + " | ".join(f"{k} ({u})" for k, u in units.items()) + " | q1 | q2 | p1 | p2 |",
         "| --- |" + " --- |" * 10]
     for fid, e in p["fovs"].items():
-        lines.append(f"| {fid} | " + " | ".join(f"{e[k]['value']:.6g} ± {e[k]['sigma']:.2g}" for k in list(units) + ["q1", "q2", "p1", "p2"]) + " |")
-    lines += ["", "| structure | yaw (deg) | pitch (deg) | roll (deg) | σ (rad) |", "| --- | --- | --- | --- | --- |"]
+        lines.append(f"| {fid} | " + " | ".join(_deg(e[k]) if units[k] == "deg" else f"{e[k]['value']:.6g} ± {e[k]['sigma']:.2g}"
+                                                 for k in units) + " | "
+                     + " | ".join(f"{e[k]['value']:.6g} ± {e[k]['sigma']:.2g}" for k in ("q1", "q2", "p1", "p2")) + " |")
+    lines += ["", "| structure | yaw (deg) | pitch (deg) | roll (deg) |", "| --- | --- | --- | --- |"]
     for k, s in doc["structure"].items():
         e, sg = s["euler_deg"], s["euler_sigma_rad"]
-        lines.append(f"| {k} | {e['yaw']:.6f} | {e['pitch']:.6f} | {e['roll']:.6f} | "
-                     f"{sg['yaw']:.2e}, {sg['pitch']:.2e}, {sg['roll']:.2e} |")
+        lines.append(f"| {k} | " + " | ".join(_deg({"value": np.deg2rad(e[a]), "sigma": sg[a]}) for a in ("yaw", "pitch", "roll")) + " |")
     lines += ["", "Angular-distance errors on the test points (docs/conventions.md §6):", ""]
-    lines += [f"- intra FOV {k}: {v:.3e} rad" for k, v in m["intra_fov_rad"].items()]
-    lines += [f"- inter FOV {k}: {v:.3e} rad" for k, v in m["inter_fov_rad"].items()]
+    lines += [f"- {kind} FOV {k}: {v:.3e} rad ({np.rad2deg(v) * 3600:.3f} arcsec)"
+              for kind, block in (("intra", m["intra_fov_rad"]), ("inter", m["inter_fov_rad"])) for k, v in block.items()]
     return "\n".join(lines) + "\n"

@@ -222,9 +222,16 @@ def _budget_run(args: argparse.Namespace) -> int:
               file=sys.stderr)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(doc, indent=1, allow_nan=False), encoding="utf-8")
+    from .certificate import calibration_tables, shown
+
     for m in doc["measurands"]:
-        print(f"{m['key']:>14} = {m['value']:.10g} {m['unit']}: u_A {m['type_a']['standard_uncertainty']:.3g}, "
+        deg = f" ({shown(m['value'], m['unit'])[0]:.10g} {shown(1.0, m['unit'])[1]})" if shown(1.0, m["unit"])[1] != m["unit"] else ""
+        print(f"{m['key']:>14} = {m['value']:.10g} {m['unit']}{deg}: u_A {m['type_a']['standard_uncertainty']:.3g}, "
               f"u_c {m['combined_standard_uncertainty']:.3g}, k {m['coverage_factor']:.3f}, U {m['expanded_uncertainty']:.3g}")
+    for t in calibration_tables(doc):  # as the certificate states them
+        print(t["caption"])
+        for row in t["rows"]:
+            print("  " + "  ".join(f"{c:>12}" for c in row))
     if doc["comparison"] is not None:
         mc = doc["monte_carlo"]
         bad = [c["key"] for c in doc["comparison"] if not c["agree"]]
