@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from imu_sessions import ferraris_session
 from metrostand import cli
 
 REPO = Path(__file__).resolve().parents[1]
@@ -45,6 +46,8 @@ def bad(tmp_path_factory) -> Path:
     (d / "junk.json").write_text('{"format": "something else"}')
     (d / "notjson.json").write_text('{"format": "sky-calibration/1",\n "models": oops}\n')  # a JSON cut by hand
     (d / "session.csv").write_text("acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n" + "0,0,9.81,0,0,0\n" * 20)
+    (d / "si").mkdir()
+    ferraris_session(d / "si")  # a session in m/s² and deg/s, to be imported as counts
     (d / "sections_list.json").write_text('[[0, 10], [10, 20]]')  # ranges without their section names
     (d / "sections_range.json").write_text('{"x_p": [0, 10]}')
     (d / "emu_fault.yaml").write_text("faults:\n  - {kind: bogus}\n")
@@ -53,6 +56,12 @@ def bad(tmp_path_factory) -> Path:
     (d / "emu_fault_stand.yaml").write_text(emu_serial.replace("emulator: {", "emulator: {faults: [{kind: interlok}], ", 1))
     (d / "emu_nan.yaml").write_text("speed: 20\nsettle_s: .nan\n")
     (d / "emu_imu_truth.yaml").write_text("truth: {acc.q: 1}\n")
+    emu_imu = (REPO / "procedures" / "stands" / "emu_imu_modbus.yaml").read_text()
+    assert "        listen: pty\n" in emu_imu
+    (d / "two_serials_stand.yaml").write_text(emu_imu.replace("      rate_hz: 200\n", "      rate_hz: 200\n      serial: LAB-1\n", 1)
+                                              .replace("        listen: pty\n", "        listen: pty\n        serial: LAB-2\n", 1))
+    (d / "emu_typo.yaml").write_text("speed: 20\nsettle: 0.05\n")  # settle_s misspelt: once served as if not given
+    (d / "emu_typo_stand.yaml").write_text(emu_serial.replace("        rate_hz: 1000\n", "        rate_hz: 1000\n        centroid_sigma: 0.1\n", 1))
     text = PAPER_PROC.read_text()
     (d / "typo.yaml").write_text(text.replace("\nsteps:", "\nstesp:"))
     (d / "power.yaml").write_text(text.replace('frames: "${frames}"', 'frames: "${9**9**9}"'))
@@ -102,6 +111,9 @@ def bad(tmp_path_factory) -> Path:
     from metrostand.plugins.archive.db import open_archive
 
     open_archive(str(d / "a.sqlite")).close()  # an empty archive (the read commands refuse a missing one)
+    (d / "registered.mcap").write_bytes(log)
+    (d / "copy.mcap").write_bytes(log)  # a copy of a registered run
+    assert cli.main(["archive", "add", str(d / "registered.mcap"), "--db", str(d / "copies.sqlite")]) == 0
     (d / "lab_noaddress.yaml").write_text("lab:\n  name: Lab\n")
     (d / "customer_badkey.yaml").write_text("customer: {name: C}\ntolerances:\n  nosuch: {lower: 1}\n")
     (d / "customer_inf.yaml").write_text("customer: {name: C}\ntolerances:\n  f[1]: {lower: -.inf, upper: 2}\n")
@@ -222,6 +234,10 @@ CASES: list[tuple[list[str], str]] = [
     (["imu", "simulate", "{d}/imu_sim", "--effect", "nosuch:x=1"], "--effect nosuch: not an IMU effect"),
     (["imu", "allan", "{d}/nosuch.yaml", "--json", "{d}/a.json"], "nosuch.yaml: no such data set descriptor"),
     (["imu", "montecarlo", "--trials", "x"], "argument --trials: expected an integer >= 1, got 'x'"),
+    (["imu", "import", "{d}/si/session.csv", "--sections", "{d}/si/session_sections.json", "--sample-rate-hz", "100",
+      "--units", "counts", "--out", "{d}/imu"], "session.csv: --units counts: the accelerometer scales estimated from the "
+     "statics, 1, 1, 1 counts per m/s² (x, y, z), are implausible for counts (fewer than 2 per m/s², docs/imu.md): the "
+     "outputs look like m/s² already — import it with --units si"),
     (["imu", "import", "{d}/nosuch.csv", "--sample-rate-hz", "-5", "--out", "{d}/imu"], "argument --sample-rate-hz: expected a finite number > 0, got '-5'"),
     (["imu", "import", "{d}/nosuch.csv", "--sample-rate-hz", "nan", "--out", "{d}/imu"], "argument --sample-rate-hz: expected a finite number > 0, got 'nan'"),
     (["imu", "simulate", "{d}/imu_sim", "--static-s", "inf"], "argument --static-s: expected a finite number > 0, got 'inf'"),
@@ -359,11 +375,21 @@ CASES: list[tuple[list[str], str]] = [
     (["emulate", "scpi_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_nan.yaml"],
      "emu_nan.yaml:2:11: setting settle_s: nan is not a finite number — write a finite value (no .nan, .inf)"),
     (["emulate", "imu", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_imu_truth.yaml"], "emu_imu_truth.yaml: emulator settings: "),
+    (["emulate", "scpi_turntable", "--listen", "127.0.0.1:0", "--settings", "{d}/emu_typo.yaml"],
+     "emu_typo.yaml:2:1: setting settle: unknown key 'settle', did you mean 'settle_s'? (expected one of: faults, idn, limits, "
+     "rate_noise_deg_s, settle_s, speed) — fix that setting (the scpi_turntable emulator's settings: docs/hardware.md)"),
+    (["run", "{d}/no_capture.yaml", "--stand", "{d}/two_serials_stand.yaml", "--out", "{d}/two_serials.mcap"],
+     "device 'imu': settings serial 'LAB-1' and emulator.serial 'LAB-2' name two units — give the unit's serial once"),
+    (["validate", "{d}/emu_typo_stand.yaml"], "emu_typo_stand.yaml:41:9: devices.sensor.settings.emulator.centroid_sigma: unknown "
+     "key 'centroid_sigma', did you mean 'centroid_sigma_px'?"),
     (["emulate", "scpi_turntable", "--listen", "abc"], "--listen abc: expected host:port with a port number 0..65535, got 'abc'"),
     (["emulate", "imu", "--listen", "127.0.0.1:99999"], "expected host:port with a port number 0..65535"),
     (["plugins", "--nosuch"], "unrecognized arguments: --nosuch"),
     # archive, history (plugins/archive)
     (["archive", "add", "{d}/nosuch.mcap", "--db", "{d}/a.sqlite"], "nosuch.mcap: no such file"),
+    (["archive", "add", "{d}/copy.mcap", "--serial", "OTHER-7", "--db", "{d}/copies.sqlite"],
+     "copy.mcap: --serial OTHER-7 contradicts run #1, whose log this is: it is of star_sensor SIM-MFOV-1 — give --serial "
+     "SIM-MFOV-1 or none"),
     (["archive", "add", "{d}/tiny.mcap", "--db", "{d}/a.sqlite"], "tiny.mcap: is not an MCAP file"),
     (["archive", "add", "{d}/junk.json", "--db", "{d}/a.sqlite"], "junk.json: not a calibration document (format 'something else')"),
     (["archive", "add", "{d}/binary.yaml", "--db", "{d}/a.sqlite"], "neither a run log, a calibration document nor a certificate"),
