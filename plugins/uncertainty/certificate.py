@@ -171,10 +171,10 @@ def conformity(budget: dict[str, Any], customer: dict[str, Any] | None, marks: M
         m = by_key[key]
         unit, factor = tolerance_unit(key, m["unit"], lim.get("unit"), marks)
         value, U = m["value"] * factor, m["expanded_uncertainty"] * factor  # in the limits' unit
-        limit = Limit(key, unit, lim.get("lower"), lim.get("upper"), rule, U if rule == "guarded_acceptance" else 0.0)
-        lo, hi = limit.acceptance()
+        limit = Limit(key, unit, lim.get("lower"), lim.get("upper"), rule, by_u=rule == "guarded_acceptance")
+        lo, hi = limit.acceptance(U)
         rows.append({"key": key, "unit": unit, "value": value, "U": U, "lower": limit.low, "upper": limit.high,
-                     "verdict": "pass" if limit.accepts(value) else "fail",
+                     "verdict": "pass" if limit.accepts(value, U) else "fail",
                      "acceptance": [None if math.isinf(lo) else lo, None if math.isinf(hi) else hi]})
     return {"rule": rule, "rule_text": RULE_TEXT[rule], "items": rows, "all_pass": all(r["verdict"] == "pass" for r in rows)}
 
