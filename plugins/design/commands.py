@@ -13,7 +13,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from metrostand.errors import UserError
 from metrostand.options import integer, number, output_folder
@@ -34,11 +34,17 @@ def _positive(text: str) -> float:
     return v
 
 
-def _pair(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
+def _pair(text: str, value: Callable[[str], float] = _positive) -> tuple[str, float]:
+    name, sep, number_ = text.partition("=")
     if not sep or not name:
         raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
-    return name.strip(), _positive(value)
+    return name.strip(), value(number_)
+
+
+def _signed_pair(text: str) -> tuple[str, float]:
+    """NAME=VALUE with any finite VALUE (``--a-priori``: the distortion may be ≤ 0; :func:`.margin.given` checks the
+    half-widths)."""
+    return _pair(text, number())
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -51,10 +57,11 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help=f"default targets as a fraction of the paper protocol's σ (default {DEFAULT_MARGIN})")
     p.add_argument("--effect-scale", nargs="*", type=_pair, default=[], metavar="EFFECT=SCALE",
                    help="size each effect must be detected at (≥ 5σ), as a multiple of its stated size (default 1)")
-    p.add_argument("--a-priori", nargs="*", type=_pair, default=[], metavar="INPUT=HALF_WIDTH",
+    p.add_argument("--a-priori", nargs="*", type=_signed_pair, default=[], metavar="INPUT=VALUE",
                    help="a-priori half-widths of what moves a spot, setting each point's edge margin: star_deg, install_deg, "
                         "mount_deg, principal_point_px, focal_mm, and k (σ of the margin); default: the paper's sensors' largest "
-                        "deviations (docs/design.md, Edge margin)")
+                        "deviations (docs/design.md, Edge margin); and the lens' distortion q1, q2, p1, p2 the effects are "
+                        "tested at where the nominal block states none (default: the paper's prototype, docs/design.md, Effects)")
     p.add_argument("--settle", type=number(0), default=0.5, help="settle after each move before capturing, s (default 0.5, the paper's)")
     p.add_argument("--trials", type=int, default=0, help="Monte Carlo trials of the designed track and the paper's (default 0: none)")
     p.add_argument("--seed", type=integer(0), default=1, help="Monte Carlo seed (default 1)")
@@ -156,7 +163,8 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
     problem.targets = resolve_targets(paper_pred.targeted(), list(targets), margin)
     stage = progress.stage if progress is not None else (lambda label, total=None: None)
     stage("effects on the pool")
-    # effects whose first-order signature the base parameters absorb on every candidate track: no track reveals them
+    # effects whose signature the base parameters absorb on every candidate track (at the nominal values with the lens'
+    # distortion, :func:`.tracks.effect_point`): no track reveals them
     pool = pool or pool_of(setup.nominal, prior)
     on_pool = pool_significance(problem, pool)
     blind = sorted(k for k, v in on_pool.items() if v < problem.min_significance)
@@ -207,8 +215,8 @@ def design(stand: str | Path, *, targets: list[tuple[str, float]] = (), margin: 
         "usable_field": usable_field_json(field, pool),
         "sweep_bound": {**lines, "over_paper": lines["seconds_lower"] / paper_s,
                         "over_stop_and_stare": None if stop is None else lines["seconds_lower"] / stop.seconds},
-        "not_revealable": {k: {"significance_on_pool": on_pool[k], "why": "its first-order signature lies in the span of the base "
-                                                                        "parameters at the nominal values on every candidate point"}
+        "not_revealable": {k: {"significance_on_pool": on_pool[k], "why": "its signature lies in the span of the base parameters at "
+                                                                        "the nominal values with the lens' distortion on every candidate point"}
                            for k in blind},
         "families": {"stop_and_stare": _summary(stop, paper_s, bound, setup.timing.frame_period_s),
                      "sweep": _summary(sweep_best, paper_s, bound, setup.timing.frame_period_s),
@@ -274,17 +282,12 @@ def _summary(ev: Any, paper_s: float, bound: Any, frame_period_s: float) -> dict
 
 def pool_significance(problem: Any, pool: Any) -> dict[str, float]:
     """Each effect's significance on the bound's pool of points (every station, the whole image) at 30 frames a point."""
-    from . import information as inf
-    from .search import point_obs
-    from .tracks import layout, nominal_model, timed_track
+    from .search import point_obs, significances
+    from .tracks import layout, timed_track
 
-    model, p = nominal_model(problem.nominal)
     pool = pool.with_frames(30)
     track, _ = timed_track(layout(problem.nominal, pool, prior=problem.prior), pool, problem.timing)
-    obs, frames = point_obs(track)
-    return {inf.effect_label(e): inf.effect_significance(model, p, obs, frames, problem.sigma_px, e,
-                                                         problem.effect_scale.get(inf.effect_label(e), 1.0))["significance"]
-            for e in problem.effects}
+    return significances(problem, *point_obs(track))
 
 
 def run(args: argparse.Namespace) -> int:
