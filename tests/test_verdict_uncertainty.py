@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 import verdict_plugin
+from verdict_support import STAND, fixed_value, procedure, run
 from metrostand import cli
 from metrostand.limits import Limit
 from metrostand.procedure import load_procedure
@@ -21,7 +22,6 @@ from metrostand.validation import ValidationFailed
 from metrostand.verdict import judge, table
 
 HERE = Path(__file__).parent
-STAND = HERE / "engine_files" / "stand_sim_nosensor.yaml"
 REPO = HERE.parent
 GUARD_U = {"guard_band": "U", "decision_rule": "guarded_acceptance"}
 
@@ -29,23 +29,6 @@ GUARD_U = {"guard_band": "U", "decision_rule": "guarded_acceptance"}
 @pytest.fixture(scope="module")
 def registry() -> Registry:
     return Registry(extra_plugins=[verdict_plugin])
-
-
-def procedure(tmp_path: Path, limits: dict, args: dict, name: str = "p.yaml") -> Path:
-    """The sensor-less sim stand, a move, then ``fixed_value`` with ``args`` (its value parameter ``value``)."""
-    doc = {"name": "u_test", "parameters": {"value": {"type": "float", "default": 0.0}}, "limits": limits,
-           "steps": [{"light": {"on": True}}, {"move": {"outer": 1.0}},
-                     {"analysis": {"name": "fixed_value", "args": {"value": "${value}", **args}}}, {"light": {"on": False}}]}
-    path = tmp_path / name
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
-
-
-def run(tmp_path: Path, registry: Registry, proc: Path, value: float, out: str = "r.mcap") -> dict:
-    result, log = run_procedure(proc, STAND, registry=registry, out=tmp_path / out, sets={"value": value}, seed=1,
-                                echo=lambda s: None, serial="UUT-7")
-    assert RunLogReader(log).verdict() == result.verdict
-    return result.verdict
 
 
 def offset(verdict: dict) -> dict:
@@ -84,7 +67,7 @@ def test_u_beyond_half_the_tolerance_zone_fails_saying_no_value_can_be_accepted_
 def test_table_run_log_and_junit_show_u_beside_the_value(tmp_path, registry):
     xmlschema = pytest.importorskip("xmlschema")
     limits = {"offset_mm": {"max_abs": 3.0, "unit": "mm", **GUARD_U}, "spread_mm": {"max": 1.0, "unit": "mm"}}
-    proc = procedure(tmp_path, limits, {"u": 0.45})  # U = 0.9: accept |x| ≤ 2.1
+    proc = procedure(tmp_path, limits, [fixed_value(u=0.45)])  # U = 0.9: accept |x| ≤ 2.1
     good, bad = run(tmp_path, registry, proc, 2.0, "good.mcap"), run(tmp_path, registry, proc, 2.2, "bad.mcap")
     assert (offset(good)["outcome"], offset(bad)["outcome"]) == ("pass", "fail")
     assert offset(bad)["uncertainty"] == {"u": 0.45, "k": 2.0, "U": 0.9}
@@ -125,18 +108,18 @@ def test_a_step_handler_reports_u_through_runner_measure(tmp_path, registry):
 
 
 def test_guard_band_u_on_a_measurement_without_uncertainty_is_refused_at_its_line(tmp_path, registry):
-    path = procedure(tmp_path, {"spread_mm": {"max": 1.0, "unit": "mm", **GUARD_U}}, {})
+    path = procedure(tmp_path, {"spread_mm": {"max": 1.0, "unit": "mm", **GUARD_U}})
     line = next(i for i, s in enumerate(path.read_text().splitlines(), 1) if "guard_band: U" in s)
     with pytest.raises(ValidationFailed) as info:
         load_procedure(path, registry)
     (issue,) = info.value.lines()
     assert issue.startswith(f"{path}:{line}:") and "guard_band U: spread_mm has no uncertainty" in issue
     assert "give a fixed guard band in 'mm' or decision_rule simple_acceptance" in issue
-    assert load_procedure(procedure(tmp_path, {"offset_mm": {"max": 1.0, "unit": "mm", **GUARD_U}}, {}, "ok.yaml"), registry)
+    assert load_procedure(procedure(tmp_path, {"offset_mm": {"max": 1.0, "unit": "mm", **GUARD_U}}, name="ok.yaml"), registry)
     for bad, says in (({"max": 1.0, "unit": "mm", "guard_band": "U"}, "a guard band needs its decision rule named"),
                       ({"max": 1.0, "unit": "mm", "guard_band": "2U", "decision_rule": "guarded_acceptance"}, "guard_band")):
         with pytest.raises(ValidationFailed) as info:
-            load_procedure(procedure(tmp_path, {"offset_mm": bad}, {}, "bad.yaml"), registry)
+            load_procedure(procedure(tmp_path, {"offset_mm": bad}, name="bad.yaml"), registry)
         assert any(says in s and f"{tmp_path / 'bad.yaml'}:" in s for s in info.value.lines()), info.value.lines()
 
 

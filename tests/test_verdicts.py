@@ -7,9 +7,9 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
-import yaml
 
 import verdict_plugin
+from verdict_support import STAND, procedure, run
 from metrostand import cli
 from metrostand.limits import Limit
 from metrostand.registry import Registry
@@ -19,7 +19,6 @@ from metrostand.validation import ValidationFailed
 from metrostand.verdict import judge
 
 HERE = Path(__file__).parent
-STAND = HERE / "engine_files" / "stand_sim_nosensor.yaml"
 REPO = HERE.parent
 ACCEPT = REPO / "procedures" / "star_sensor_acceptance.yaml"
 SIM, SIM_TILTED = (REPO / "procedures" / "stands" / f"{n}.yaml" for n in ("sim_paper_3fov", "sim_paper_3fov_tilted"))
@@ -28,24 +27,6 @@ SIM, SIM_TILTED = (REPO / "procedures" / "stands" / f"{n}.yaml" for n in ("sim_p
 @pytest.fixture(scope="module")
 def registry() -> Registry:
     return Registry(extra_plugins=[verdict_plugin])
-
-
-def procedure(tmp_path: Path, limits: dict, steps: list | None = None, name: str = "p.yaml") -> Path:
-    """A procedure on the sensor-less sim stand: light on, a move, the given steps (default: fixed_value of
-    parameter ``value``), light off."""
-    steps = steps if steps is not None else [{"analysis": {"name": "fixed_value", "args": {"value": "${value}"}}}]
-    doc = {"name": "verdict_test", "parameters": {"value": {"type": "float", "default": 0.0}}, "limits": limits,
-           "steps": [{"light": {"on": True}}, {"move": {"outer": 1.0}}, *steps, {"light": {"on": False}}]}
-    path = tmp_path / name
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
-
-
-def run(tmp_path: Path, registry: Registry, proc: Path, value: float, out: str = "r.mcap") -> dict:
-    result, log = run_procedure(proc, STAND, registry=registry, out=tmp_path / out, sets={"value": value}, seed=1,
-                                echo=lambda s: None, serial="UUT-7")
-    assert RunLogReader(log).verdict() == result.verdict  # the run log holds the verdict as the run had it
-    return result.verdict
 
 
 def outcome_of(verdict: dict, name: str) -> str:
