@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .errors import EXIT_ERROR, EXIT_FAIL, EXIT_SUSPECT, EXIT_USER, as_user_error
+from .errors import EXIT_ERROR, EXIT_FAIL, EXIT_SUSPECT, EXIT_USER, UserError, as_user_error
 from .hooks import Command
 from .options import integer, output_file
 from .output import say
@@ -31,7 +31,6 @@ def _validate_configure(p: argparse.ArgumentParser) -> None:
 
 
 def _validate_run(args: argparse.Namespace) -> int:
-    from .errors import UserError
     from .plan import LimitViolation
     from .procedure import load_procedure
     from .registry import default_registry
@@ -150,7 +149,6 @@ def _close_options(options: list[tuple], failure: BaseException | None) -> None:
 
 
 def _run_run(args: argparse.Namespace) -> int:
-    from .errors import UserError
     from .runner import RunAborted
     from .session import run_procedure
     from .status import DeviceError

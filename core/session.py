@@ -26,6 +26,7 @@ from .clock import Clock
 from .errors import UserError
 from .plan import LimitViolation, Plan, make_plan
 from .procedure import Procedure, compile_procedure, load_procedure
+from .registry import PluginError, default_registry
 from .runlog import RunLog, RunLogReader, copy_header
 from .runner import Runner, RunResult
 from .stand import StandSpec, build_stand, check_safety_rates, declared_limits, effective_limits, load_stand
@@ -112,8 +113,6 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
     ``on_log(path)`` is called once the run log holds its header, before anything moves; ``warn(text)`` gets what
     the run goes on despite (a device ``metrostand replay`` could not rebuild, :func:`replay_gaps`).
     """
-    from .registry import default_registry
-
     registry = registry or default_registry()
     reader = None
     if resume is not None:
@@ -204,8 +203,6 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
 def replay_gaps(spec: StandSpec, registry: Any) -> list[str]:
     """One line per device of ``spec`` that ``metrostand replay`` could not rebuild from the run's log: neither its
     plugin nor any other provides a replay device for its kind or role (the run itself is not affected)."""
-    from .registry import PluginError
-
     out = []
     for name, dev in spec.devices.items():
         try:

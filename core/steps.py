@@ -17,6 +17,7 @@ from typing import Any, Iterator
 from .hooks import ReplayFactory, StepType, hookimpl
 from .messages import Msg
 from .procedure import CompileContext, CompileError
+from .validation import schema_problems
 
 # A grid beyond a million points (weeks on a stand at a second a point) is a typo in its width or step,
 # and expanding it would only exhaust memory.
@@ -195,8 +196,6 @@ def _checkpoint(body: dict[str, Any], ctx: CompileContext) -> Iterator[Msg]:
 def _args_problems(args: Any, schema: dict[str, Any]) -> list[tuple[tuple, str]]:
     """``args`` of an analysis step against its analysis' ``args_schema``: (path within the step, problem) each; a
     value still an expression (``${...}``: evaluated when the procedure compiles) passes."""
-    from .validation import schema_problems
-
     def at(path: tuple) -> Any:
         value = args
         for key in path:

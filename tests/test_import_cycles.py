@@ -1,5 +1,6 @@
 """No import cycle hidden inside a function: a module may import another inside a function (heavy modules load
-on use, so ``metrostand --help`` answers fast), but never one that imports it back at module level.
+on use, so ``metrostand --help`` answers fast), but never one that imports it back at module level, nor one it
+has loaded already (such an import defers nothing and only hides what the module depends on).
 
 Read from the source (``ast``), so the test sees every function, called or not. Module-level imports are the
 graph; one inside a function is a hidden cycle when its target reaches the importing module along that graph.
@@ -99,6 +100,24 @@ def test_no_cycle_hidden_inside_a_function():
     assert not cycles, "\n".join(cycles)
 
 
+def _loaded(top: dict[str, set[str]], module: str) -> set[str]:
+    """Every module that loading ``module`` loads (its module-level imports, theirs, and so on)."""
+    seen, todo = set(top[module]), list(top[module])
+    while todo:
+        for nxt in top[todo.pop()] - seen:
+            seen.add(nxt)
+            todo.append(nxt)
+    return seen
+
+
+def test_an_import_inside_a_function_defers_loading():
+    top, inner = _imports()
+    loaded = {m: _loaded(top, m) for m in {m for m, _, _ in inner}}
+    needless = [f"{MODULES[m].relative_to(ROOT)}:{line}: imports {target}, which the module has loaded already "
+                "(move the import to the top)" for m, line, target in inner if target in loaded[m]]
+    assert not needless, "\n".join(needless)
+
+
 def test_a_hidden_cycle_is_found(tmp_path, monkeypatch):
     """The check itself: two modules that import each other, one of them inside a function."""
     (tmp_path / "core").mkdir()
@@ -111,3 +130,4 @@ def test_a_hidden_cycle_is_found(tmp_path, monkeypatch):
     top, inner = _imports()
     assert inner == [("metrostand.b", 3, "metrostand.a")]
     assert _reaches(top, "metrostand.a", "metrostand.b") == ["metrostand.a", "metrostand.b"]
+    assert _loaded(top, "metrostand.a") == {"metrostand.b"}

@@ -13,8 +13,10 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..plan import LimitViolation
+from ..registry import default_registry
 from ..runner import RunAborted
-from ..session import StandNotStarted
+from ..session import StandNotStarted, run_procedure
+from ..stand import load_stand
 from ..status import DeviceError
 
 Action = Callable[[dict[str, Any]], None]
@@ -42,10 +44,6 @@ def run_emulated(procedure: str | Path, stand: str | Path, out: str | Path, *, s
                  registry: Any = None, on_message: Callable[[Any], None] | None = None) -> EmulatedRun:
     """Run ``procedure`` on ``stand``; ``at_point[k](devices)`` runs as point ``k`` begins (fault injection);
     ``on_message(msg)`` is called before the runner executes each message (an operator's Ctrl-C there)."""
-    from ..registry import default_registry
-    from ..session import run_procedure
-    from ..stand import load_stand
-
     registry = registry or default_registry()
     spec = load_stand(stand, registry)
     devices: dict[str, Any] = {}

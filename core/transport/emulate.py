@@ -11,6 +11,8 @@ import socket
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
+from ..errors import UserError
+from ..validation import ValidationFailed, in_file_order, load_yaml, nonfinite_issues, schema_issues
 from .line_server import parse_listen
 
 if TYPE_CHECKING:
@@ -31,9 +33,6 @@ def configure(p: argparse.ArgumentParser) -> None:
 def read_settings(path: str, emu: Emulator) -> dict[str, Any]:
     """The settings file of ``emu`` (YAML or JSON), checked against its ``settings_schema`` and for non-finite numbers:
     one located line per wrong setting (``FILE:LINE:COL: setting NAME: what — what to do``)."""
-    from ..errors import UserError
-    from ..validation import ValidationFailed, in_file_order, load_yaml, nonfinite_issues, schema_issues
-
     settings, marks, _ = load_yaml(path)
     settings = settings or {}
     if not isinstance(settings, dict):
@@ -47,7 +46,6 @@ def read_settings(path: str, emu: Emulator) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import UserError
     from ..registry import default_registry
 
     emulators = default_registry().all("emulators")

@@ -24,6 +24,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 from .. import signals
 from ..devices import AxisLimits
+from ..errors import UserError
 from ..kinematics import AxisKinematics
 from ..validation import Issue, Marks, schema_issues
 
@@ -318,8 +319,6 @@ def stand_serial(settings: Mapping[str, Any], emu: dict[str, Any], device: str) 
     """Give a sensor's in-process emulator (its ``emulator:`` block ``emu``) the device's ``serial`` setting as the
     serial it reports, as a simulated sensor reports its ``serial``: the stand names its unit once, where a real
     stream's driver takes it. An ``emulator: {serial: ...}`` naming another unit is refused."""
-    from ..errors import UserError
-
     given = settings.get("serial")
     if not given:
         return

@@ -15,6 +15,7 @@ from __future__ import annotations
 from typing import Any, Callable, Mapping, TypeVar
 
 from ..devices import Identity, LightState
+from ..readings import conform, encode_capture
 from ..status import DeviceError, Status
 
 T = TypeVar("T")
@@ -171,8 +172,6 @@ class ReplayedSensor(_Replayed):
         return self.driver.describe()
 
     def capture(self, n_frames: int) -> list:
-        from ..readings import conform, encode_capture
-
         fault = self.tape.fault("capture")
         if fault is not None:
             return self._faults("capture", fault, lambda: self.driver.capture(n_frames))

@@ -22,7 +22,7 @@ from typing import Any
 
 from metrostand.errors import UserError, read_text
 from metrostand.runlog import RunLogReader, sha256_of
-from metrostand.validation import schema_format
+from metrostand.validation import load_schema, schema_format
 
 from .models import Calibration, Certificate, Result, Run, RunCopy, Sensor, Verdict
 from .results import SENSOR_TYPES, doc_hash, quantities
@@ -288,7 +288,6 @@ def check_format(doc: dict[str, Any], path: Path) -> None:
     a wrong value; the archive files no calibration it could not read in full."""
     import jsonschema
 
-    from metrostand.validation import load_schema
 
     fmt = doc["format"]
     schema = load_schema(fmt.replace("/", "-") + ".schema.json")

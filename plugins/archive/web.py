@@ -17,10 +17,11 @@ import threading
 from typing import Any
 from urllib.parse import quote
 
+from metrostand.errors import UserError
 from metrostand.runlog import sha256_of
 
 from .db import Archive
-from .history import K_FLAG, history
+from .history import K_FLAG, history, plot
 from .models import Certificate, Run, Sensor
 
 _STYLE = """body{font-family:sans-serif;margin:1.5em;color:#222}table{border-collapse:collapse;margin:.5em 0 1.5em}
@@ -85,8 +86,6 @@ def make_app(archive: Archive) -> Any:
                       f"src=\"/sensors/{row.id}/plots/{_e(quote(parameter))}.svg\">")
 
     def sensor_plot(request: Any) -> Response:
-        from .history import plot
-
         with archive.session() as s:
             row = s.get(Sensor, request.path_params["id"])
             entries = history(s, row).parameters.get(request.path_params["parameter"]) if row else None
@@ -140,8 +139,6 @@ def serve(archive: Archive, port: int) -> None:
         sock.bind(("127.0.0.1", port))
         sock.listen(config.backlog)  # before the banner: a client that connects on reading it queues, not refused
     except OSError as exc:
-        from metrostand.errors import UserError
-
         raise UserError(f"--port {port}: cannot listen on 127.0.0.1:{port} ({exc.strerror})",
                         hint="give another --port (0: any free one)") from None
     server = uvicorn.Server(config)

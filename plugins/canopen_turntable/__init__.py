@@ -5,7 +5,7 @@ import itertools
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, hookimpl
-from metrostand.transport.emulation import TABLE_SETTINGS, emulator_settings_schema
+from metrostand.transport.emulation import TABLE_SETTINGS, emulator_settings_schema, with_requested_emulator
 from metrostand.transport.stage import stage_settings_schema
 
 SCHEMA = stage_settings_schema({
@@ -27,8 +27,6 @@ _buses = itertools.count()  # each in-process emulator on its own virtual bus
 
 
 def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
-    from metrostand.transport.emulation import with_requested_emulator
-
     from .driver import CanopenTurntable
     from .emulator import CanopenTurntableEmulator
 

@@ -20,9 +20,10 @@ from typing import Any
 import numpy as np
 
 from metrostand.parallel import map_trials
+from metrostand.plugins.multifov.model import Geometry
 from metrostand.plugins.multifov.track import TrackOptions
 
-from .sky_sim import SkyErrors
+from .sky_sim import SkyErrors, fit_structure, simulate_sky
 
 FORMAT = "metrostand-compare-methods/1"
 PAPER_TABLE3 = {  # rad (docs/conventions.md §9); the reductions are those of the printed table
@@ -79,10 +80,8 @@ def trial(args: tuple[CompareConfig, int]) -> dict[str, Any]:
     """One trial (index ``t``): both methods on one simulated sensor, lab noise and night."""
     from metrostand.plugins.multifov import protocols
     from metrostand.plugins.multifov.estimator import calibrate
-    from metrostand.plugins.multifov.model import Geometry
     from metrostand.plugins.multifov.simulate import simulate_dataset, truth_model
 
-    from .sky_sim import fit_structure, simulate_sky
 
     cfg, t = args
     lab = cfg.lab

@@ -28,6 +28,7 @@ from typing import Any, Callable, Sequence, TypeVar
 
 import numpy as np
 
+from metrostand.plugins.multifov import rotations as rz
 from metrostand.plugins.multifov.model import BASE_FOV_NAMES, Effect, Geometry, MultiFovModel, Observations
 
 from . import structure
@@ -428,8 +429,6 @@ def alternative_tracks(stage: Stage, geometry: Geometry) -> dict[str, Observatio
 def _inner_stations(stage: Stage, geometry: Geometry, offsets_deg: Sequence[float]) -> Observations | None:
     """The points repeated with the inner axis turned by each offset, outer/middle re-solved to keep the
     star where it was in the FOV (nominal x, y, z chain only); points leaving the image are dropped."""
-    from metrostand.plugins.multifov import rotations as rz
-
     if not np.allclose(geometry.axes, np.eye(3)):
         return None
     obs, model, p = stage.obs, stage.model, stage.fit.p

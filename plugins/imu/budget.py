@@ -27,12 +27,13 @@ from typing import Any
 
 import numpy as np
 
+from metrostand.plugins.multifov.estimator import UndeterminedParametersError
 from metrostand.plugins.uncertainty.budget import Measurand
 from metrostand.plugins.uncertainty.inputs import TypeBInput, from_entry
 
 from .names import BUDGET_QUANTITIES as QUANTITIES
 from . import table_inputs as T
-from .calibrate import ImuFit, calibration_rows, fit, fit_dataset, row_weights
+from .calibrate import ImuFit, calibration_rows, fit, fit_dataset, row_weights, to_json
 from .dataset import ImuDataset
 from .model import BASE_NAMES, TRIADS, Rows, base_units
 
@@ -201,9 +202,6 @@ def load(path: str, warn: Any = None, reader: Any = None) -> ImuBudget:
     """The budget problem of IMU data (an ``imu-dataset/1`` data set or an IMU run log; ``reader``: the log as read
     already): its base calibration as ``metrostand calibrate`` fits it (a run log's undetermined parameters held,
     :func:`.runlog.held`), linearised."""
-    from metrostand.plugins.multifov.estimator import UndeterminedParametersError
-
-    from .calibrate import to_json
     from .runlog import imu_data
 
     from .checks import check, findings

@@ -16,7 +16,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from metrostand.plugins.multifov.estimator import check_fixed
+from metrostand.plugins.multifov.estimator import UndeterminedParametersError, check_fixed
 
 from .dataset import ImuDataset, first_samples
 from .model import BASE_NAMES, Effect, ImuModel, Rows, base_units, inverse, triad_matrix
@@ -103,7 +103,6 @@ def fit(model: ImuModel, rows: Rows, y: np.ndarray, sigma: np.ndarray, p0: np.nd
     rows cannot determine."""
     from scipy.optimize import least_squares
 
-    from metrostand.plugins.multifov.estimator import UndeterminedParametersError
 
     t0 = time.perf_counter()
     keys = model.keys(rows)

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from metrostand.errors import UserError
+from metrostand.errors import UserError, read_document
 from metrostand.hooks import Command, DataHandler
 from metrostand.options import integer, number, output_file, output_folder
 
@@ -193,8 +193,6 @@ def _allan(args: argparse.Namespace) -> int:
     ds = read_dataset(args.data)
     p = None
     if args.calibration:
-        from metrostand.errors import read_document
-
         from .calibrate import FORMAT as CALIBRATION
 
         hint = f"give --calibration the {CALIBRATION} JSON of 'metrostand calibrate'"

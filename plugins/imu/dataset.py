@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from metrostand.errors import UserError
+from metrostand.plugins.multifov.rotations import fov_rotation
 
 from .names import DATASET_FORMAT as FORMAT
 from .model import Rows, hand_rows, segment_means, table_rows
@@ -105,8 +106,6 @@ class ImuDataset:
         return self._cache["on_table"]
 
     def mount(self) -> np.ndarray:
-        from metrostand.plugins.multifov.rotations import fov_rotation
-
         return fov_rotation(*np.deg2rad(self.sensor.get("mount_deg") or [0.0, 0.0, 0.0]))[0]
 
     def codes(self, name: str) -> tuple[np.ndarray, np.ndarray]:

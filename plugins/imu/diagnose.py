@@ -24,6 +24,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from metrostand.plugins.diagnosis.selection import Scored, forward_select
+from metrostand.plugins.multifov.estimator import UndeterminedParametersError
 
 from .calibrate import ImuFit, fit, fit_dataset
 from .dataset import ImuDataset
@@ -108,8 +109,6 @@ def _log_sf(stat: float, dof: int) -> float:
 
 
 def score(problem: ImuProblem, stage: Stage, cand: Candidate, alpha: float) -> None:
-    from metrostand.plugins.multifov.estimator import UndeterminedParametersError
-
     if cand.effect_id == "outliers":
         _score_outliers(problem, stage, cand, alpha)
         return
@@ -168,7 +167,6 @@ def sample_chi2(problem: ImuProblem, stage: Stage) -> tuple[np.ndarray, np.ndarr
 def _score_outliers(problem: ImuProblem, stage: Stage, cand: Candidate, alpha: float) -> None:
     from scipy.stats import chi2
 
-    from metrostand.plugins.multifov.estimator import UndeterminedParametersError
 
     d, idx = sample_chi2(problem, stage)
     n = len(d)

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from .allan import term_text
+from .allan import allan_report, term_text
 from .calibrate import ImuFit
 from .dataset import ImuDataset
 
@@ -87,8 +87,6 @@ def summary_markdown(doc: dict[str, Any], allan: dict[str, Any] | None = None) -
 
 
 def write_report(ds: ImuDataset, res: ImuFit, doc: dict[str, Any], directory: str | Path) -> list[Path]:
-    from .allan import allan_report
-
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     files = [plot_residuals(res, d / "residuals.png")]

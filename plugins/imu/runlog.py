@@ -18,6 +18,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .device import AXES_SCHEMA, CHANNELS, SITE_SCHEMA, VEC3_SCHEMA
+from metrostand.errors import UserError
+from metrostand.readings import channels_of_schema
 
 AXES = ("outer", "middle", "inner")
 NOMINAL_SCHEMA = {"type": "object", "additionalProperties": False, "properties": {
@@ -103,8 +105,6 @@ def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = N
     :class:`~metrostand.runlog.RunLogReader` when the caller read it already (else it is read here)."""
     import yaml
 
-    from metrostand.errors import UserError
-    from metrostand.readings import channels_of_schema
     from metrostand.runlog import RunLogReader
 
     reader = RunLogReader(path) if reader is None else reader

@@ -21,7 +21,8 @@ import numpy as np
 
 from .effects import EFFECTS
 from .model import BASE_NAMES, ImuModel, table_rows
-from .simulate import SITE, Noise, noise_state
+from .simulate import Noise, SITE, noise_state, true_parameters
+from metrostand.plugins.multifov.rotations import fov_rotation
 
 AXES = ("outer", "middle", "inner")
 UNSUPPORTED = {"segment_orientation": "a table with encoders knows its positions (hand-held sessions only)",
@@ -154,9 +155,6 @@ def source_from_settings(settings: Mapping[str, Any]) -> ImuSource:
     """An :class:`ImuSource` from a device's settings (``truth``, ``truth_seed``: a random realistic truth
     (:func:`.simulate.true_parameters`) that ``truth`` entries override, ``effects``, ``noise``, ``site``,
     ``axes`` ``{outer, middle, inner}``, ``mount_deg`` z-x-z, ``rate_hz``)."""
-    from metrostand.plugins.multifov.rotations import fov_rotation
-
-    from .simulate import true_parameters
 
     truth: dict[str, float] = {}
     if settings.get("truth_seed") is not None:

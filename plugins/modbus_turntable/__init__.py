@@ -4,7 +4,8 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
-from metrostand.transport.emulation import FAULTS_SCHEMA, LISTEN_SCHEMA, TABLE_SETTINGS, emulator_settings_schema
+from metrostand.status import DeviceError
+from metrostand.transport.emulation import FAULTS_SCHEMA, LISTEN_SCHEMA, TABLE_SETTINGS, emulator_settings_schema, with_requested_emulator
 from metrostand.transport.stage import stage_settings_schema
 
 from .regmap import SCHEMA as MAP_SCHEMA
@@ -46,9 +47,6 @@ SCHEMA["allOf"] = [
 
 
 def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
-    from metrostand.status import DeviceError
-    from metrostand.transport.emulation import with_requested_emulator
-
     from .driver import ModbusTurntable
     from .emulator import ModbusTurntableEmulator
 

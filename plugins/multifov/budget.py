@@ -30,7 +30,7 @@ from metrostand.plugins.uncertainty.inputs import TypeBInput, input_error
 from .names import BUDGET_QUANTITIES as QUANTITIES
 from . import rotations as rz
 from .calibration import CalibrationResult, structure_angles
-from .estimator import fit
+from .estimator import UndeterminedParametersError, calibrate, fit
 from .model import Effect, MultiFovModel, Observations, ParamSpec, StageContext, Tangent
 
 AXES = ("outer", "middle", "inner")
@@ -261,8 +261,6 @@ def load(path: str, warn: Any = None, reader: Any = None) -> MultiFovBudget:
     calibration, linearised."""
     from .checks import check, findings
     from .dataset import load_any
-    from .estimator import UndeterminedParametersError, calibrate
-
     ds = load_any(path, warn, reader)
     try:
         res = calibrate(ds)

@@ -378,7 +378,6 @@ def dataset_from_runlog(path: str | Path, warn: Callable[[str], None] | None = N
     """
     import yaml
 
-    from metrostand.errors import UserError
     from metrostand.runlog import RunLogReader
 
     from .nominal import of_stand

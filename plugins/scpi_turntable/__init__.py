@@ -4,7 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
-from metrostand.transport.emulation import LISTEN_SCHEMA, TABLE_SETTINGS, emulator_settings_schema
+from metrostand.transport.emulation import LISTEN_SCHEMA, TABLE_SETTINGS, emulator_settings_schema, with_requested_emulator
 from metrostand.transport.stage import stage_settings_schema
 
 SCHEMA = stage_settings_schema({
@@ -23,8 +23,6 @@ SCHEMA["properties"]["emulator"] = emulator_settings_schema(
 
 
 def make_turntable(settings: dict[str, Any], ctx: DeviceContext):
-    from metrostand.transport.emulation import with_requested_emulator
-
     from .driver import ScpiTurntable
     from .emulator import ScpiTurntableEmulator
 

@@ -7,7 +7,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from .calibrate import SkyCamera, SkyFit, fit_sky, initial_camera, pooled_pairs, weighted_rms
-from .effects import SkyEffect, atmospheric_refraction, proper_motion, stellar_aberration
+from .catalog import default_catalog
+from .effects import SKY_EFFECT_IDS, SkyEffect, atmospheric_refraction, proper_motion, stellar_aberration
 from .site import SiteFit, fit_site
 
 
@@ -44,10 +45,7 @@ def calibrate_and_diagnose(frames: Sequence[Any], pixel_pitch_mm: float, image_s
                            alpha: float = 0.01, pair_weights: bool = False):
     """Base fit, zenith, sky candidates and the diagnosis on the solved frames: (base fit, camera, site, diagnosis);
     ``pair_weights``: weighted pair statistics (docs/sky.md)."""
-    from .catalog import default_catalog
     from .diagnosis import diagnose_sky
-    from .effects import SKY_EFFECT_IDS
-
     solved = [f for f in frames if f.ok]
     camera = SkyCamera(pixel_pitch_mm, image_size_px)
     base = fit_sky(solved, camera, initial_camera(camera, focal_mm))
@@ -82,7 +80,6 @@ def evaluate(frames: Sequence[Any], doc: dict[str, Any]) -> dict[str, Any]:
     (weighted RMS, the weights of both models from the baseline's σ0) and their noise floor."""
     from metrostand.plugins.diagnosis.diagnose import registry_effects
 
-    from .catalog import default_catalog
 
     factories = registry_effects()
     solved = [f for f in frames if f.ok]

@@ -4,7 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
-from metrostand.transport.emulation import FAULTS_SCHEMA, LISTEN_SCHEMA, emulator_settings_schema
+from metrostand.transport.emulation import FAULTS_SCHEMA, LISTEN_SCHEMA, emulator_settings_schema, with_requested_emulator
 
 EMULATOR_SCHEMA = emulator_settings_schema({"faults": FAULTS_SCHEMA, "idn": {"type": "string"}})
 SCHEMA = {"type": "object", "additionalProperties": False, "anyOf": [{"required": ["url"]}, {"required": ["emulator"]}],
@@ -19,8 +19,6 @@ SCHEMA = {"type": "object", "additionalProperties": False, "anyOf": [{"required"
 
 
 def make_light(settings: dict[str, Any], ctx: DeviceContext):
-    from metrostand.transport.emulation import with_requested_emulator
-
     from .driver import StarSimulator
     from .emulator import StarSimulatorEmulator
 

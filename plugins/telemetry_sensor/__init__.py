@@ -4,7 +4,7 @@ from __future__ import annotations
 from typing import Any
 
 from metrostand.hooks import DeviceContext, DeviceKind, ReplayFactory, Emulator, hookimpl
-from metrostand.transport.emulation import ANGLES_SCHEMA, FAULTS_SCHEMA, LISTEN_SCHEMA, emulator_settings_schema
+from metrostand.transport.emulation import ANGLES_SCHEMA, FAULTS_SCHEMA, LISTEN_SCHEMA, emulator_settings_schema, stand_serial, with_requested_emulator
 
 _FOV = {"type": "object", "required": ["id"], "properties": {
     "id": {"type": "integer", "minimum": 0, "maximum": 255},
@@ -54,8 +54,6 @@ def settings_schema() -> dict[str, Any]:
 
 
 def make_sensor(settings: dict[str, Any], ctx: DeviceContext):
-    from metrostand.transport.emulation import stand_serial, with_requested_emulator
-
     from .driver import TelemetrySensor
     from .emulator import TelemetryEmulator
     from .scene import multifov_scene

@@ -15,7 +15,7 @@ from metrostand.transport.emulation import FaultPlan, serve_until_interrupted
 from metrostand.transport.stream_link import StreamLink
 
 from .frame import counter_requests, encode
-from .scene import Scene
+from .scene import Scene, multifov_scene
 
 
 SERIAL = "EMU-MFOV-0001"  # the serial it reports without a ``serial`` setting
@@ -68,8 +68,6 @@ class TelemetryEmulator:
 
 
 def serve(listen: str | None, settings: dict[str, Any]) -> None:
-    from .scene import multifov_scene
-
     angles = dict(settings.get("angles_deg", {}))
     emu = TelemetryEmulator(multifov_scene(settings.get("sensor", settings), lambda: angles), settings)
     conn = emu.start(listen, settings.get("udp_to"))

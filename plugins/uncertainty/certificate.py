@@ -24,7 +24,7 @@ import numpy as np
 
 from metrostand.errors import UserError
 from metrostand.limits import RULES, Limit
-from metrostand.validation import Issue, Marks, ValidationFailed, load_validated
+from metrostand.validation import Issue, Marks, ValidationFailed, load_schema, load_validated
 
 from .inputs import SI_UNIT, UNITS
 from .names import ACCEPT_SUSPECT, ACCEPT_UNTRACEABLE, FORMAT
@@ -138,7 +138,6 @@ def check_budget(budget: Any) -> CheckedBudget:
     ``metrostand-budget/1`` document (schemas/metrostand-budget-1.schema.json)."""
     import jsonschema
 
-    from metrostand.validation import load_schema
 
     fmt = budget.get("format") if isinstance(budget, dict) else None
     if fmt != FORMAT:

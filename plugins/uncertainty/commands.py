@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from metrostand.errors import UserError, read_document
+from metrostand.errors import SuspectResult, UserError, read_document
 from metrostand.hooks import Command
 from metrostand.options import integer, output_file, output_folder
 
@@ -96,8 +96,6 @@ def suspect_statement(problem: Any, reader: Any, partial: UserError | None, data
 
 def refuse_suspect(suspect: dict[str, Any], file: str | Path, command: str, todo: str) -> None:
     """Raise the exit-3 refusal of a ``suspect`` result (:func:`suspect_statement`) for ``command``."""
-    from metrostand.errors import SuspectResult
-
     raise SuspectResult(f"SUSPECT: {suspect['statement']}",
                         file=file, hint=f"{todo}, or give {command} {ACCEPT_SUSPECT} to {command} it with that stated")
 
@@ -268,8 +266,6 @@ def complete(budget: dict[str, Any], path: str) -> None:
 
 
 def _certificate_run(args: argparse.Namespace) -> int:
-    from metrostand.errors import SuspectResult
-
     from .certificate import CUSTOMER_SCHEMA, LAB_SCHEMA, check_budget, read_profile, untraceable, write_certificate
 
     budget = read_document(args.budget, FORMAT, "give the JSON that metrostand budget wrote")[0]
