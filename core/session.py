@@ -26,7 +26,7 @@ from .clock import Clock
 from .errors import UserError
 from .plan import LimitViolation, Plan, make_plan
 from .procedure import Procedure, compile_procedure, load_procedure
-from .registry import PluginError, default_registry
+from .registry import PluginError
 from .runlog import RunLog, RunLogReader, copy_header
 from .runner import Runner, RunResult
 from .stand import StandSpec, build_stand, check_safety_rates, declared_limits, effective_limits, load_stand
@@ -113,6 +113,8 @@ def run_procedure(procedure: str | Path, stand: str | Path, *, registry: Any = N
     ``on_log(path)`` is called once the run log holds its header, before anything moves; ``warn(text)`` gets what
     the run goes on despite (a device ``metrostand replay`` could not rebuild, :func:`replay_gaps`).
     """
+    from .registry import default_registry
+
     registry = registry or default_registry()
     reader = None
     if resume is not None:

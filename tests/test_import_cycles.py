@@ -13,6 +13,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = {"core": "metrostand", "plugins": "metrostand.plugins"}  # the pyproject's package layout
+# Looked up when called, not bound when loaded: tests give the CLI their own plugins by replacing
+# metrostand.registry.default_registry, which only a name imported at the call sees.
+LATE_BOUND = frozenset({"default_registry"})
 
 
 def _modules() -> dict[str, Path]:
@@ -110,11 +113,19 @@ def _loaded(top: dict[str, set[str]], module: str) -> set[str]:
     return seen
 
 
+def _late_bound(module: str, line: int) -> bool:
+    """Whether the import at ``line`` of ``module`` takes :data:`LATE_BOUND` names only."""
+    node = next(n for n in ast.walk(ast.parse(MODULES[module].read_text(encoding="utf-8")))
+                if isinstance(n, (ast.Import, ast.ImportFrom)) and n.lineno == line)
+    return all(a.name in LATE_BOUND for a in node.names)
+
+
 def test_an_import_inside_a_function_defers_loading():
     top, inner = _imports()
     loaded = {m: _loaded(top, m) for m in {m for m, _, _ in inner}}
     needless = [f"{MODULES[m].relative_to(ROOT)}:{line}: imports {target}, which the module has loaded already "
-                "(move the import to the top)" for m, line, target in inner if target in loaded[m]]
+                "(move the import to the top)" for m, line, target in inner
+                if target in loaded[m] and not _late_bound(m, line)]
     assert not needless, "\n".join(needless)
 
 

@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..plan import LimitViolation
-from ..registry import default_registry
 from ..runner import RunAborted
 from ..session import StandNotStarted, run_procedure
 from ..stand import load_stand
@@ -44,6 +43,7 @@ def run_emulated(procedure: str | Path, stand: str | Path, out: str | Path, *, s
                  registry: Any = None, on_message: Callable[[Any], None] | None = None) -> EmulatedRun:
     """Run ``procedure`` on ``stand``; ``at_point[k](devices)`` runs as point ``k`` begins (fault injection);
     ``on_message(msg)`` is called before the runner executes each message (an operator's Ctrl-C there)."""
+    from ..registry import default_registry
     registry = registry or default_registry()
     spec = load_stand(stand, registry)
     devices: dict[str, Any] = {}
