@@ -39,18 +39,19 @@ F_TOLERANCE = 0.2  # |fitted f / nominal f − 1| beyond which the optics check 
 
 
 def chi2_band(dof: int, prob: float = 1.0 - FALSE_ALARM) -> tuple[float, float]:
-    """Central ``prob`` interval of χ²(dof)/dof."""
-    from scipy.stats import chi2
+    """Central ``prob`` interval of χ²(dof)/dof (χ² quantiles as 2 P⁻¹(dof/2, q), P the regularised lower incomplete
+    gamma function: scipy.special, which the fit has loaded, not scipy.stats, which would add ~0.5 s to every run)."""
+    from scipy.special import gammaincinv
 
-    lo, hi = chi2.ppf([(1.0 - prob) / 2, (1.0 + prob) / 2], dof)
+    lo, hi = 2.0 * gammaincinv(dof / 2.0, [(1.0 - prob) / 2, (1.0 + prob) / 2])
     return float(lo / dof), float(hi / dof)
 
 
 def outlier_threshold(n_frames: int) -> float:
     """|z| beyond which any of 2 × n_frames Gaussian values lies with probability :data:`FALSE_ALARM`."""
-    from scipy.stats import norm
+    from scipy.special import ndtri
 
-    return float(norm.isf(FALSE_ALARM / (2 * 2 * max(n_frames, 1))))
+    return float(-ndtri(FALSE_ALARM / (2 * 2 * max(n_frames, 1))))
 
 
 def _chi2_check(res: CalibrationResult, ds: Dataset, n_per_point: np.ndarray) -> dict[str, Any]:
