@@ -82,7 +82,6 @@ def trial(args: tuple[CompareConfig, int]) -> dict[str, Any]:
     from metrostand.plugins.multifov.estimator import calibrate
     from metrostand.plugins.multifov.simulate import simulate_dataset, truth_model
 
-
     cfg, t = args
     lab = cfg.lab
     nominal, truth = protocols.builtin(cfg.geometry)

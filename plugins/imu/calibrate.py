@@ -103,7 +103,6 @@ def fit(model: ImuModel, rows: Rows, y: np.ndarray, sigma: np.ndarray, p0: np.nd
     rows cannot determine."""
     from scipy.optimize import least_squares
 
-
     t0 = time.perf_counter()
     keys = model.keys(rows)
     w = row_weights(rows, sigma)

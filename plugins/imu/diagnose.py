@@ -167,7 +167,6 @@ def sample_chi2(problem: ImuProblem, stage: Stage) -> tuple[np.ndarray, np.ndarr
 def _score_outliers(problem: ImuProblem, stage: Stage, cand: Candidate, alpha: float) -> None:
     from scipy.stats import chi2
 
-
     d, idx = sample_chi2(problem, stage)
     n = len(d)
     if not n:

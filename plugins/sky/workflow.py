@@ -80,7 +80,6 @@ def evaluate(frames: Sequence[Any], doc: dict[str, Any]) -> dict[str, Any]:
     (weighted RMS, the weights of both models from the baseline's σ0) and their noise floor."""
     from metrostand.plugins.diagnosis.diagnose import registry_effects
 
-
     factories = registry_effects()
     solved = [f for f in frames if f.ok]
     cam_doc = doc["camera"]
