@@ -211,6 +211,15 @@ def schema_problems(data: Any, schema: dict[str, Any]) -> list[tuple[PathT, str,
     return problems
 
 
+def best_schema_error(data: Any, schema: dict[str, Any]) -> tuple[str, Any] | None:
+    """The most relevant error of a JSON document ``data`` against ``schema`` (jsonschema's ``best_match``) with its
+    JSON path as dotted text (``parameters.fovs.2``; ``(top)`` at the root); None when ``data`` is valid."""
+    import jsonschema
+
+    err = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(data))
+    return None if err is None else (".".join(str(x) for x in err.absolute_path) or "(top)", err)
+
+
 def schema_issues(data: Any, schema: dict[str, Any], marks: Marks, base: PathT = ()) -> list[Issue]:
     """Validate ``data`` (found at ``base`` in the file) against ``schema``; located issues, file order."""
     return in_file_order(marks.issue(base + path, message, key=at_key) for path, message, at_key in schema_problems(data, schema))

@@ -22,7 +22,7 @@ from typing import Any
 
 from metrostand.errors import UserError, read_text
 from metrostand.runlog import RunLogReader, sha256_of
-from metrostand.validation import load_schema, schema_format
+from metrostand.validation import best_schema_error, load_schema, schema_format
 
 from .models import Calibration, Certificate, Result, Run, RunCopy, Sensor, Verdict
 from .results import SENSOR_TYPES, doc_hash, quantities
@@ -286,15 +286,11 @@ def check_format(doc: dict[str, Any], path: Path) -> None:
     """A UserError naming the first field of the calibration document ``doc`` (the file ``path``) that its format's
     schema (``schemas/<format>.schema.json``) rejects: a parameter of the format missing (``parameters.fovs.2: no f``),
     a wrong value; the archive files no calibration it could not read in full."""
-    import jsonschema
-
-
     fmt = doc["format"]
-    schema = load_schema(fmt.replace("/", "-") + ".schema.json")
-    err = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(doc))
-    if err is None:
+    found = best_schema_error(doc, load_schema(fmt.replace("/", "-") + ".schema.json"))
+    if found is None:
         return
-    where = ".".join(str(x) for x in err.absolute_path) or "(top)"
+    where, err = found
     if err.validator == "required" and isinstance(err.instance, dict):
         missing = [k for k in err.validator_value if k not in err.instance]
         what = f"{where}: no {', '.join(missing)} (required by {fmt})"

@@ -24,7 +24,7 @@ import numpy as np
 
 from metrostand.errors import UserError
 from metrostand.limits import RULES, Limit
-from metrostand.validation import Issue, Marks, ValidationFailed, load_schema, load_validated
+from metrostand.validation import Issue, Marks, ValidationFailed, best_schema_error, load_schema, load_validated
 
 from .inputs import SI_UNIT, UNITS
 from .names import ACCEPT_SUSPECT, ACCEPT_UNTRACEABLE, FORMAT
@@ -136,16 +136,13 @@ class Certifiable:
 def check_budget(budget: Any) -> CheckedBudget:
     """``budget`` as a :class:`CheckedBudget`; a UserError (naming the first wrong field) unless it is a
     ``metrostand-budget/1`` document (schemas/metrostand-budget-1.schema.json)."""
-    import jsonschema
-
-
     fmt = budget.get("format") if isinstance(budget, dict) else None
     if fmt != FORMAT:
         raise UserError(f"not a budget document (format {fmt!r}, expected {FORMAT})",
                         hint="give the JSON that metrostand budget wrote")
-    err = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(load_schema("metrostand-budget-1.schema.json")).iter_errors(budget))
-    if err is not None:
-        where = ".".join(str(x) for x in err.absolute_path) or "(top)"
+    found = best_schema_error(budget, load_schema("metrostand-budget-1.schema.json"))
+    if found is not None:
+        where, err = found
         raise UserError(f"{where}: {err.message}", hint="give the JSON that metrostand budget wrote")
     return CheckedBudget(budget)
 
