@@ -75,10 +75,9 @@ def check_calibration(ctx: Any) -> None:
     """Before anything moves: the calibration is of the unit under test (its ``sensor.serial``, when both are known)
     and holds every parameter the model needs (a UserError naming the file and the key)."""
     from .calibration import FORMAT
-
-    doc, source = ctx.reference("calibration", FORMAT, "star_sensor_acceptance")
     from .nominal import of_stand
 
+    doc, source = ctx.reference("calibration", FORMAT, "star_sensor_acceptance")
     ctx.refuse_other_unit((doc.get("sensor") or {}).get("serial") or "", source)
     nominal = ctx.nominal or of_stand(ctx.stand)
     if nominal:  # without it the analysis says so when it runs
