@@ -213,7 +213,7 @@ def schema_problems(data: Any, schema: dict[str, Any]) -> list[tuple[PathT, str,
 
 def best_schema_error(data: Any, schema: dict[str, Any]) -> tuple[str, Any] | None:
     """The most relevant error of a JSON document ``data`` against ``schema`` (jsonschema's ``best_match``) with its
-    JSON path as dotted text (``parameters.fovs.2``; ``(top)`` at the root); None when ``data`` is valid."""
+    JSON path as dotted text (``measurands.3.unit``; ``(top)`` at the root); None when ``data`` is valid."""
     import jsonschema
 
     err = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(data))
